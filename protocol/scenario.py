@@ -1,0 +1,208 @@
+"""The scenario: every setting of a run, as typed frozen dataclasses.
+
+Field metadata carries the per-value rules (``gt``, ``ge``, ``le``, ``lt``, ``matrix``)
+that :mod:`protocol.scenario_load` enforces with the key path in every message. Units are
+SI and sit in the names; powers given in dBm say so in the name and have watt properties.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from protocol.frames import GeodeticOrigin
+from protocol.units import db_to_linear, dbm_to_w
+
+__all__ = [
+    "Airspace",
+    "BaseStation",
+    "Battery",
+    "Uas",
+    "Nfz",
+    "StreamSettings",
+    "ControlSettings",
+    "LinkSettings",
+    "WindSettings",
+    "Scenario",
+    "FblFormula",
+    "Superposition",
+    "DecodeFailurePolicy",
+]
+
+FblFormula = Literal["correct", "paper"]
+Superposition = Literal["sink_once", "paper"]
+DecodeFailurePolicy = Literal["hold", "zero_increment"]
+
+
+def _rule(**rules: float) -> dict:
+    return dict(rules)
+
+
+@dataclass(frozen=True)
+class Airspace:
+    """The rectangular airspace F in the paper plane (x east, y north)."""
+
+    x_min_m: float
+    x_max_m: float
+    y_min_m: float
+    y_max_m: float
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        """True when (x, y) lies in F or on its boundary."""
+        return self.x_min_m <= x_m <= self.x_max_m and self.y_min_m <= y_m <= self.y_max_m
+
+
+@dataclass(frozen=True)
+class BaseStation:
+    """The BS: a ULA of ``n_antennas`` at ``position_m`` and ``height_m``."""
+
+    position_m: tuple[float, float]
+    height_m: float
+    n_antennas: int = field(metadata=_rule(ge=1))
+    spacing_wavelengths: float = field(metadata=_rule(gt=0))
+    pmax_dbm: float
+    noise_dbm: float
+    processing_noise_dbm: float
+    beta0_db: float
+
+    @property
+    def pmax_w(self) -> float:
+        return float(dbm_to_w(self.pmax_dbm))
+
+    @property
+    def noise_w(self) -> float:
+        return float(dbm_to_w(self.noise_dbm))
+
+    @property
+    def processing_noise_w(self) -> float:
+        return float(dbm_to_w(self.processing_noise_dbm))
+
+    @property
+    def beta0(self) -> float:
+        return float(db_to_linear(self.beta0_db))
+
+
+@dataclass(frozen=True)
+class Battery:
+    """A vehicle's battery: capacity, initial state of charge and a constant propulsion draw."""
+
+    capacity_j: float = field(metadata=_rule(gt=0))
+    initial_soc: float = field(metadata=_rule(ge=0, le=1))
+    propulsion_power_w: float = field(metadata=_rule(ge=0))
+
+
+@dataclass(frozen=True)
+class Uas:
+    """One UAS: MAVLink system id, start, destination, altitude and EH efficiency."""
+
+    id: int = field(metadata=_rule(ge=1, le=250))
+    start_m: tuple[float, float]
+    destination_m: tuple[float, float]
+    altitude_m: float = field(metadata=_rule(gt=0))
+    eh_efficiency: float = field(metadata=_rule(gt=0, le=1))
+    battery: Battery
+
+
+@dataclass(frozen=True)
+class Nfz:
+    """A circular no-fly zone moving at constant velocity (zero for a static one)."""
+
+    name: str
+    centre_m: tuple[float, float]
+    radius_m: float = field(metadata=_rule(gt=0))
+    velocity_mps: tuple[float, float]
+    margin_m: float = field(metadata=_rule(ge=0))
+
+    @property
+    def is_mobile(self) -> bool:
+        return self.velocity_mps[0] != 0.0 or self.velocity_mps[1] != 0.0
+
+    def centre_at(self, t_s: float) -> tuple[float, float]:
+        """Centre at time ``t_s`` after the start of the run."""
+        return (
+            self.centre_m[0] + self.velocity_mps[0] * t_s,
+            self.centre_m[1] + self.velocity_mps[1] * t_s,
+        )
+
+
+@dataclass(frozen=True)
+class StreamSettings:
+    """Stream-function guidance field (Section IV) and how the reference is flown."""
+
+    c0: float = field(metadata=_rule(gt=0))
+    cv: float = field(metadata=_rule(ge=0))
+    theta1_rad: float = field(metadata=_rule(gt=0, lt=math.pi))
+    theta2_rad: float = field(metadata=_rule(gt=0, lt=math.pi))
+    cruise_speed_mps: float = field(metadata=_rule(gt=0))
+    arrival_radius_m: float = field(metadata=_rule(gt=0))
+    superposition: Superposition
+    source_at_start: bool
+    max_duration_s: float = field(metadata=_rule(gt=0))
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """MPC settings (Section V-A): slot length, horizon, weights and input bounds."""
+
+    dt_s: float = field(metadata=_rule(gt=0))
+    horizon: int = field(metadata=_rule(ge=1))
+    q: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=4))
+    r: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=2))
+    qf: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=4))
+    u_min_mps2: tuple[float, float]
+    u_max_mps2: tuple[float, float]
+    du_min_mps2: tuple[float, float]
+    du_max_mps2: tuple[float, float]
+    min_speed_mps: float = field(metadata=_rule(gt=0))
+    max_speed_mps: float = field(metadata=_rule(gt=0))
+    keep_out: bool
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Downlink settings (Sections II-B, III): FBL coding and the EH floor."""
+
+    blocklength: int = field(metadata=_rule(ge=1))
+    target_eps: float = field(metadata=_rule(gt=0, lt=0.5))
+    se_threshold_bps_hz: float = field(metadata=_rule(ge=0))
+    pe_min_dbm: float
+    fbl_formula: FblFormula
+    decode_failure_policy: DecodeFailurePolicy
+
+    @property
+    def pe_min_w(self) -> float:
+        return float(dbm_to_w(self.pe_min_dbm))
+
+
+@dataclass(frozen=True)
+class WindSettings:
+    """Steady wind plus an Ornstein-Uhlenbeck gust per axis, added to ground velocity."""
+
+    mean_mps: tuple[float, float]
+    gust_sigma_mps: float = field(metadata=_rule(ge=0))
+    gust_tau_s: float = field(metadata=_rule(gt=0))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole run's settings. ``uas`` and ``nfz`` keep file order."""
+
+    name: str
+    seed: int = field(metadata=_rule(ge=0))
+    origin: GeodeticOrigin
+    airspace: Airspace
+    base_station: BaseStation
+    uas: tuple[Uas, ...]
+    nfz: tuple[Nfz, ...]
+    stream: StreamSettings
+    control: ControlSettings
+    link: LinkSettings
+    wind: WindSettings
+
+    def uas_by_id(self, uas_id: int) -> Uas:
+        """The UAS with MAVLink system id ``uas_id``; KeyError if none."""
+        for vehicle in self.uas:
+            if vehicle.id == uas_id:
+                return vehicle
+        raise KeyError(uas_id)
