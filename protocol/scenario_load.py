@@ -163,7 +163,7 @@ def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
         number = float(value)
         if not math.isfinite(number):
             raise ScenarioError(path, f"must be a finite number, got {_show(value)}")
-        _check_bounds(number, path, rules)
+        _check_bounds(number, path, rules, shown=value)
         return number
     if tp is str:
         if not isinstance(value, str) or not value:
@@ -172,14 +172,15 @@ def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
     raise TypeError(f"unsupported scenario field type {tp!r} at {path}")  # a bug, not user input
 
 
-def _check_bounds(value: float, path: str, rules: Mapping[str, Any]) -> None:
+def _check_bounds(value: float, path: str, rules: Mapping[str, Any], shown: Any = None) -> None:
+    """Apply the field's ``gt``/``ge``/``lt``/``le`` rules; the message shows the value as written."""
     checks = (("gt", value > rules.get("gt", -math.inf), ">"), ("ge", value >= rules.get("ge", -math.inf), ">="),
               ("lt", value < rules.get("lt", math.inf), "<"), ("le", value <= rules.get("le", math.inf), "<="))
     for key, ok, sym in checks:
         if key in rules and not ok:
             bound = rules[key]
-            shown = f"{bound:g}" if isinstance(bound, float) else str(bound)
-            raise ScenarioError(path, f"must be {sym} {shown}, got {_show(value)}")
+            limit = f"{bound:g}" if isinstance(bound, float) else str(bound)
+            raise ScenarioError(path, f"must be {sym} {limit}, got {_show(value if shown is None else shown)}")
 
 
 def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
