@@ -1,5 +1,29 @@
-"""MCAP recording, reading, replay and export of lawn-swipt runs."""
+"""MCAP recording, reading, replay and export of lawn-swipt runs.
+
+:class:`~logs.recorder.McapLog` writes one process's file of a run (raw MAVLink datagrams,
+JSON channels with JSON Schemas, the scenario as metadata; crash-safe), and
+:func:`~logs.reader.open_run` reads a run directory back, merged in time order.
+Imports only ``protocol``.
+"""
 
 from logs.errors import LogError
+from logs.reader import FileSummary, LogRecord, RunLog, open_run, read_mcap_file
+from logs.recorder import MAVLINK_ENCODING, McapLog, create_run_dir, sim_time_ns, to_jsonable
+from logs.schemas import SCHEMAS, SchemaViolation, check_record
 
-__all__ = ["LogError"]
+__all__ = [
+    "LogError",
+    "McapLog",
+    "create_run_dir",
+    "sim_time_ns",
+    "to_jsonable",
+    "MAVLINK_ENCODING",
+    "open_run",
+    "read_mcap_file",
+    "RunLog",
+    "FileSummary",
+    "LogRecord",
+    "SCHEMAS",
+    "SchemaViolation",
+    "check_record",
+]

@@ -29,6 +29,15 @@ class Reference:
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 
+    @property
+    def duration_s(self) -> float:
+        """Time of the last sample."""
+        return float(self.t_s[-1]) if len(self) else 0.0
+
+    def path_length_m(self) -> float:
+        """Length of the sampled path (sum of the chords)."""
+        return float(np.sum(np.hypot(np.diff(self.state[:, 0]), np.diff(self.state[:, 1]))))
+
     def window(self, n: int, length: int) -> tuple[np.ndarray, np.ndarray]:
         """States and inputs for slots ``n .. n+length-1``, holding the last sample beyond the end."""
         idx = np.minimum(np.arange(n, n + length), len(self) - 1)

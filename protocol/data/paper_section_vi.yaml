@@ -49,15 +49,16 @@ uas:                         # [paper] starts, shared destination [1, 1] m, H_k 
 
 # [paper] Table I positions, radii and static/mobile status. The paper gives no velocities:
 # each mobile zone gets 1-2 m/s (a slow surveillance or emergency asset) aimed so that it
-# crosses a UAS path while that UAS passes (flights last ~60 s at the cruise speed below).
+# crosses a UAS path while that UAS passes (flights last ~60 s at the cruise speed below);
+# directions chosen from the planned paths so each mobile zone meets a UAS (min clearance 6-15 m).
 # margin_m: a 5 m separation buffer, about 2 s of flight at the worst wind gust.
 nfz:
   - {name: NFZ1, centre_m: [140.0, 200.0], radius_m: 30.0, velocity_mps: [0.0, 0.0], margin_m: 5.0}
-  - {name: NFZ2, centre_m: [250.0, 350.0], radius_m: 26.0, velocity_mps: [1.2, -1.2], margin_m: 5.0}  # into UAS 3's path
-  - {name: NFZ3, centre_m: [250.0, 110.0], radius_m: 34.0, velocity_mps: [0.0, 1.5], margin_m: 5.0}   # north, toward UAS 1's path
-  - {name: NFZ4, centre_m: [100.0, 400.0], radius_m: 28.0, velocity_mps: [1.5, 0.0], margin_m: 5.0}   # east, across UAS 2's descent
+  - {name: NFZ2, centre_m: [250.0, 350.0], radius_m: 26.0, velocity_mps: [2.0, 0.0], margin_m: 5.0}    # east, across UAS 3's path as it passes (~15 s)
+  - {name: NFZ3, centre_m: [250.0, 110.0], radius_m: 34.0, velocity_mps: [-1.06, -1.06], margin_m: 5.0}  # south-west (1.5 m/s), into UAS 1's descent
+  - {name: NFZ4, centre_m: [100.0, 400.0], radius_m: 28.0, velocity_mps: [-1.5, 0.0], margin_m: 5.0}  # west, across UAS 2's descent
   - {name: NFZ5, centre_m: [400.0, 300.0], radius_m: 30.0, velocity_mps: [0.0, 0.0], margin_m: 5.0}
-  - {name: NFZ6, centre_m: [300.0, 200.0], radius_m: 22.0, velocity_mps: [0.0, 1.0], margin_m: 5.0}   # north, across UAS 1's track
+  - {name: NFZ6, centre_m: [300.0, 200.0], radius_m: 22.0, velocity_mps: [-2.0, 0.0], margin_m: 5.0}  # west, across UAS 3's track (~35 s)
 
 stream:
   c0: 5.0                    # [paper] C_0

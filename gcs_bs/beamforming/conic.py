@@ -1,0 +1,187 @@
+"""The fixed-alpha beamforming problem as a conic program, solved by Clarabel directly.
+
+For fixed PS ratios the SINR constraint ``SINR_k >= g_min`` is linear in (W, V) (NOTES 5),
+so the beamforming step is a linear SDP (``psd`` blocks: reduced real ``Y_k`` per UAS plus
+``Y_V``) or, with MRT directions fixed, an LP in the beam powers (``mrt``). The problem is
+built once per shape; each slot only rewrites the numbers (``DefaultSolver.update``).
+
+Variables ``x`` stack the blocks (svec of each ``Y``, Clarabel's upper-triangle column-major
+order with off-diagonals scaled by sqrt 2, so ``svec(M) . svec(Y) = tr(MY)``), then the
+fairness epigraph variable ``tau`` if asked. Constraint rows (``A x + s = b``):
+
+* SINR_k:  ``-a_k(Y_k) + g sum_{b != k} a_k(Y_b) <= -g (n + n_p / alpha_k)`` (scaled to b = -1),
+* power:   ``sum_b tr(Y_b) <= 1``,
+* EH_k:    ``-a_k(sum_b Y_b) <= n - pe / (eta (1 - alpha_k))``,
+* fairness: ``ell_k tau - eta (1-alpha_k) a_k(sum_b Y_b) <= eta (1-alpha_k) n``,
+* cones:   ``-svec(Y_b) in PSD`` (or ``-p_k <= 0``),
+
+with ``a_k(Y) = c_k^T Y c_k``, each UAS row divided by ``|c_k|^2`` for conditioning. An
+inactive row (unserved UAS, unreachable EH floor) is zeroed with ``b = 1``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["BlockKind", "ConicResult", "BeamConic", "svec_index", "svec", "smat"]
+
+BlockKind = Literal["psd", "mrt"]
+
+
+def svec_index(r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of each svec entry (upper triangle, column-major)."""
+    rows, cols = [], []
+    for j in range(r):
+        for i in range(j + 1):
+            rows.append(i)
+            cols.append(j)
+    return np.array(rows), np.array(cols)
+
+
+def svec(mats: np.ndarray) -> np.ndarray:
+    """svec of symmetric matrices ``(..., r, r)`` -> ``(..., r(r+1)/2)``."""
+    r = mats.shape[-1]
+    i, j = svec_index(r)
+    weight = np.where(i == j, 1.0, math.sqrt(2.0))
+    return mats[..., i, j] * weight
+
+
+def smat(vecs: np.ndarray, r: int) -> np.ndarray:
+    """Inverse of :func:`svec`."""
+    i, j = svec_index(r)
+    weight = np.where(i == j, 1.0, 1.0 / math.sqrt(2.0))
+    out = np.zeros(vecs.shape[:-1] + (r, r))
+    out[..., i, j] = vecs * weight
+    out[..., j, i] = vecs * weight
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ConicResult:
+    """Solution of one fixed-alpha beamforming problem in reduced normalised units."""
+
+    ok: bool
+    status: str
+    y: np.ndarray          # (n_blocks, r, r) for psd, (K, 1, 1) powers for mrt
+    received: np.ndarray   # (K, n_blocks): a_k(Y_b), normalised SNR units
+    tau: float
+    solve_time_s: float
+    wall_time_s: float
+
+
+class BeamConic:
+    """A Clarabel problem for one shape ``(kind, K, r, fairness)``, updated in place per slot."""
+
+    def __init__(self, kind: BlockKind, n_uas: int, r: int, fairness: bool) -> None:
+        self.kind, self.k, self.r, self.fairness = kind, n_uas, r, fairness
+        self.n_blocks = n_uas + 1 if kind == "psd" else n_uas
+        self.m = r * (r + 1) // 2 if kind == "psd" else 1
+        self.n = self.n_blocks * self.m + (1 if fairness else 0)
+        self.n_top = 2 * n_uas + 1 + (n_uas if fairness else 0)
+        self.n_cone = self.n_blocks * self.m
+        diag = svec(np.eye(r)) if kind == "psd" else np.ones(1)
+        self._trace = np.tile(diag, self.n_blocks)
+        # CSC pattern: each column holds every top row (dense) and its own cone row.
+        n_rows = self.n_top + self.n_cone
+        col_rows = []
+        for col in range(self.n):
+            rows = list(range(self.n_top))
+            if col < self.n_cone:
+                rows.append(self.n_top + col)
+            col_rows.append(rows)
+        self._indptr = np.cumsum([0] + [len(rr) for rr in col_rows])
+        self._indices = np.concatenate([np.array(rr) for rr in col_rows])
+        self._shape = (n_rows, self.n)
+        self._cones = [clarabel.NonnegativeConeT(self.n_top)]
+        if kind == "psd":
+            self._cones += [clarabel.PSDTriangleConeT(r) for _ in range(self.n_blocks)]
+        else:
+            self._cones += [clarabel.NonnegativeConeT(self.n_cone)]
+        self._p = sp.csc_matrix((self.n, self.n))
+        self._solver: clarabel.DefaultSolver | None = None
+
+    def _functionals(self, c: np.ndarray, directions: np.ndarray | None) -> np.ndarray:
+        """``F[k, b, :]``: coefficients of ``a_k(Y_b)`` on block b's variables."""
+        if self.kind == "psd":
+            f = svec(np.einsum("ki,kj->kij", c, c))  # (K, m)
+            return np.broadcast_to(f[:, None, :], (self.k, self.n_blocks, self.m))
+        proj = (c @ directions.T) ** 2  # (K users, K beams)
+        return proj[:, :, None]
+
+    def solve(self, c: np.ndarray, alpha: np.ndarray, g_min: np.ndarray, eta: np.ndarray, noise: float,
+              processing_noise: float, pe_min: float, served: np.ndarray, eh_active: np.ndarray,
+              mpc_cost: np.ndarray | None = None, directions: np.ndarray | None = None) -> ConicResult:
+        """Solve for fixed ``alpha``; all powers normalised (noise sigma_k^2 = ``noise``)."""
+        t0 = time.perf_counter()
+        k, nb, m = self.k, self.n_blocks, self.m
+        f = self._functionals(c, directions)  # (K, nb, m)
+        norm2 = np.maximum(np.sum(c**2, axis=1), 1e-300)
+        fn = f / norm2[:, None, None]
+        top = np.zeros((self.n_top, self.n))
+        b_top = np.ones(self.n_top)
+        owner = np.arange(k)
+        # SINR rows scaled so that b = -1 (solver tolerances then act relative to the target);
+        # the target carries a 1e-7 relative margin against that tolerance.
+        g_eff = g_min * (1.0 + 1e-7)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(served, g_eff * (noise + processing_noise / alpha), 1.0)
+        sinr_rows = np.zeros((k, nb, m))
+        sinr_rows[:] = (g_eff / need)[:, None, None] * f
+        sinr_rows[owner, owner] = -f[owner, owner] / need[:, None]
+        top[:k, : self.n_cone] = np.where(served[:, None], sinr_rows.reshape(k, -1), 0.0)
+        b_top[:k] = np.where(served, -1.0, 1.0)
+        top[k, : self.n_cone] = self._trace
+        b_top[k] = 1.0
+        one_minus = 1.0 - alpha
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b_eh = noise - pe_min * (1.0 + 1e-7) / (eta * one_minus)
+        eh_scale = np.where(eh_active, 1.0 / np.maximum(np.abs(b_eh), 1.0), 0.0)
+        top[k + 1: 2 * k + 1, : self.n_cone] = -(f * eh_scale[:, None, None]).reshape(k, -1)
+        b_top[k + 1: 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
+        q = np.zeros(self.n)
+        weights = eta * one_minus  # harvest per unit received power
+        if self.fairness:
+            ell = mpc_cost / np.mean(mpc_cost)
+            # tau is min_k P^e_k / ell_k in units of t_scale (normalised SNR units).
+            t_scale = float(np.mean(weights * norm2))
+            rows = slice(2 * k + 1, 3 * k + 1)
+            top[rows, : self.n_cone] = -fn.reshape(k, -1)
+            top[rows, self.n_cone] = ell * t_scale / (weights * norm2)
+            b_top[rows] = noise / norm2
+            q[self.n_cone] = -1.0
+        else:
+            t_scale = 0.0
+            obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
+            q[: self.n_cone] = -obj.reshape(-1)
+        cone_cols = np.vstack([top[:, : self.n_cone], -np.ones((1, self.n_cone))])
+        data = np.concatenate([cone_cols.T.reshape(-1), top[:, self.n_cone:].T.reshape(-1)])
+        a_mat = sp.csc_matrix((data, self._indices, self._indptr), shape=self._shape)
+        b = np.concatenate([b_top, np.zeros(self.n_cone)])
+        if self._solver is None:
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            settings.presolve_enable = False
+            settings.input_sparse_dropzeros = False
+            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, b, self._cones, settings)
+        else:
+            self._solver.update(q=q, A=a_mat, b=b)
+        sol = self._solver.solve()
+        t_end = time.perf_counter()
+        status = str(sol.status)
+        ok = status in ("Solved", "AlmostSolved")
+        x = np.asarray(sol.x)
+        if self.kind == "psd":
+            y = smat(x[: self.n_cone].reshape(nb, m), self.r)
+        else:
+            y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
+        received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((k, nb))
+        tau = float(x[self.n_cone] * t_scale) if self.fairness and ok else 0.0
+        return ConicResult(ok=ok, status=status, y=y, received=received, tau=tau,
+                           solve_time_s=float(sol.solve_time), wall_time_s=t_end - t0)

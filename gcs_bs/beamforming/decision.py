@@ -1,0 +1,136 @@
+"""Inputs and outputs of the per-slot beamforming / power-splitting optimiser (Section V-B)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from gcs_bs.errors import GcsError
+
+__all__ = ["Scheme", "SCHEMES", "BeamformingError", "SlotRequest", "BeamformingDecision"]
+
+Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
+SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
+
+
+class BeamformingError(GcsError):
+    """An invalid request to the beamforming optimiser (shapes, unknown scheme)."""
+
+
+@dataclass(frozen=True, eq=False)
+class SlotRequest:
+    """What the BS knows at the start of a slot, per UAS (arrays of shape ``(K,)`` / ``(K, 2)``).
+
+    ``mpc_cost`` is ell_k of eq. ``lqr``: the weights of the fairness scheme and the
+    numerator of the normalised objective ``sum(ell) / sum(P^e)`` (eq. ``obj1p``).
+    """
+
+    position_m: np.ndarray
+    altitude_m: np.ndarray
+    rate_req: np.ndarray
+    mpc_cost: np.ndarray
+    eh_efficiency: np.ndarray
+
+    @classmethod
+    def build(cls, position_m: Any, altitude_m: Any, rate_req: Any, mpc_cost: Any = 1.0,
+              eh_efficiency: Any = 0.8) -> SlotRequest:
+        """Broadcast and check the per-UAS inputs."""
+        pos = np.atleast_2d(np.asarray(position_m, dtype=float))
+        if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
+            raise BeamformingError(f"positions must be (K, 2), got shape {pos.shape}")
+        k = pos.shape[0]
+        out = [np.broadcast_to(np.asarray(v, dtype=float), (k,)).copy()
+               for v in (altitude_m, rate_req, mpc_cost, eh_efficiency)]
+        if not np.all(np.isfinite(pos)) or not all(np.all(np.isfinite(v)) for v in out):
+            raise BeamformingError("slot inputs must be finite")
+        if np.any(out[1] < 0) or np.any(out[2] <= 0) or np.any((out[3] <= 0) | (out[3] > 1)):
+            raise BeamformingError("need rate_req >= 0, mpc_cost > 0 and 0 < eh_efficiency <= 1")
+        return cls(pos, out[0], out[1], out[2], out[3])
+
+    @property
+    def n_uas(self) -> int:
+        return int(self.position_m.shape[0])
+
+
+def _complex_json(a: np.ndarray) -> Any:
+    return np.stack([a.real, a.imag], axis=-1).tolist()
+
+
+@dataclass(frozen=True, eq=False)
+class BeamformingDecision:
+    """One slot's radiated configuration and its predicted per-UAS link (SI units).
+
+    ``w`` is ``(K, Nt)`` complex (``|w_k|^2`` in W), ``cov_w`` the energy covariance V
+    (``(Nt, Nt)``, PSD, W), ``alpha`` the PS ratios. Per UAS: predicted SINR, its threshold
+    ``g_min``, FBL rate (bit/use), block error at ``rate_req``, received and harvested power,
+    whether it is ``served`` (has a data stream), ``feasible`` (every constraint of its own
+    holds) and a ``reason`` when not. ``objective_history`` is the scheme's own objective after
+    every AO iteration (sum P^e in W; min_k P^e_k/ell_k for ``fairness``) and
+    ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
+    rank of each W_k returned by the solver, before the rank-one construction.
+    """
+
+    scheme: str
+    fbl_formula: str
+    w: np.ndarray
+    cov_w: np.ndarray
+    alpha: np.ndarray
+    sinr: np.ndarray
+    g_min: np.ndarray
+    rate_bits: np.ndarray
+    rate_req: np.ndarray
+    block_error: np.ndarray
+    received_w: np.ndarray
+    harvested_w: np.ndarray
+    served: np.ndarray
+    feasible: np.ndarray
+    reason: tuple[str, ...]
+    mpc_cost: np.ndarray
+    iterations: int
+    objective_history: tuple[float, ...]
+    harvest_history_w: tuple[float, ...]
+    solver_time_s: float
+    wall_time_s: float
+    solver_status: tuple[str, ...]
+    sdp_rank: np.ndarray
+
+    @property
+    def sum_harvested_w(self) -> float:
+        return float(np.sum(self.harvested_w))
+
+    @property
+    def normalised_objective(self) -> float:
+        """``sum(ell) / sum(P^e)`` of eq. ``obj1p`` (1/W)."""
+        return float(np.sum(self.mpc_cost) / self.sum_harvested_w) if self.sum_harvested_w > 0 else float("inf")
+
+    @property
+    def total_power_w(self) -> float:
+        return float(np.sum(np.abs(self.w) ** 2) + np.real(np.trace(self.cov_w)))
+
+    @property
+    def all_feasible(self) -> bool:
+        return bool(np.all(self.feasible))
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-ready data; complex numbers as ``[re, im]``."""
+        return {
+            "scheme": self.scheme, "fbl_formula": self.fbl_formula,
+            "w": _complex_json(self.w), "cov_w": _complex_json(self.cov_w),
+            "alpha": self.alpha.tolist(), "sum_harvested_w": self.sum_harvested_w,
+            "normalised_objective": self.normalised_objective, "total_power_w": self.total_power_w,
+            "iterations": self.iterations, "objective_history": list(self.objective_history),
+            "harvest_history_w": list(self.harvest_history_w), "solver_time_s": self.solver_time_s,
+            "wall_time_s": self.wall_time_s, "solver_status": list(self.solver_status),
+            "sdp_rank": self.sdp_rank.tolist(),
+            "uas": [
+                {"index": k, "sinr": float(self.sinr[k]), "g_min": float(self.g_min[k]),
+                 "rate_bits": float(self.rate_bits[k]), "rate_req": float(self.rate_req[k]),
+                 "block_error": float(self.block_error[k]), "received_w": float(self.received_w[k]),
+                 "harvested_w": float(self.harvested_w[k]), "alpha": float(self.alpha[k]),
+                 "served": bool(self.served[k]), "feasible": bool(self.feasible[k]),
+                 "reason": self.reason[k], "mpc_cost": float(self.mpc_cost[k])}
+                for k in range(self.alpha.shape[0])
+            ],
+        }

@@ -1,0 +1,310 @@
+"""The augmented-state MPC of Section V-A, solved with OSQP called directly.
+
+One :class:`MpcController` per UAS: the OSQP solver is set up at the first step with a
+fixed sparsity pattern (dense upper-triangular Hessian, fixed constraint rows) and updated
+every slot (``q, l, u, Px, Ax``), warm-started from the previous solution shifted by one.
+
+Choices (documented, see also :mod:`gcs_bs.control.prediction`):
+
+* Linearisation point: by default the reference at EACH horizon step (time-varying
+  prediction, ``A_j`` at ``(x_ref[n+j], u_ref[n+j])``), which predicts turns correctly;
+  ``time_varying=False`` gives the paper's single ``A_k`` per slot (at ``n``).
+* ``u~ = u - u_ref``; the memory ``u~_prev = u_prev - u_ref[n]``, so ``Delta u~_0`` is the
+  applied increment. Bounds are on the APPLIED increments and inputs:
+  ``du_min <= u_j - u_{j-1} <= du_max`` and ``u_min <= u_ref[n+j] + u~_j <= u_max``, the
+  latter through a cumulative-sum matrix; both boxes thus move with ``u_ref``.
+* Keep-out rows (:mod:`gcs_bs.control.keep_out`) with one slack per NFZ and an L1
+  penalty, so the QP is feasible whenever ``0`` lies in the increment box.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import ArrayLike
+
+from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error
+from gcs_bs.control.keep_out import KeepOutZones
+from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
+from gcs_bs.control.prediction import (augment, cumulative_sum_matrix, prediction_matrices,
+                                       quadratic_cost, stacked_weights)
+from gcs_bs.planner.reference import Reference
+from protocol.scenario import Scenario
+
+__all__ = ["MpcOptions", "SlotQp", "MpcController"]
+
+
+@dataclass(frozen=True)
+class MpcOptions:
+    """Solver and formulation options of the MPC (the weights and bounds come from the scenario)."""
+
+    horizon: int = 10
+    keep_out: bool = True
+    time_varying: bool = True
+    slack_penalty: float = 1.0e3
+    max_keep_out_zones: int = 2
+    #: a fixed interval (iterations) for OSQP's rho adaptation; its default (0) times the setup,
+    #: which makes the iterates depend on machine load
+    adaptive_rho_interval: int = 25
+    eps_abs: float = 1.0e-7
+    eps_rel: float = 1.0e-7
+    max_iter: int = 20000
+    polishing: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class SlotQp:
+    """One slot's QP in its paper ingredients, for inspection and independent re-solves.
+
+    Variables ``z = [dU~ (2 Nc), slack (n_slack)]``. Cost ``ell = |S x^ + T dU~|^2_Q^ +
+    |dU~|^2_R^`` plus ``slack_penalty * sum(slack)``; constraints ``du_lo <= dU~ <= du_hi``,
+    ``cu_lo <= C dU~ <= cu_hi``, ``ko_a dU~ + slack[ko_slack] >= ko_lo`` (rows with
+    ``ko_lo = -inf`` are off), ``slack >= 0``. Keep-out slot i holds NFZ ``ko_zone[i]`` (-1: unused).
+    """
+
+    x_hat: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    q_hat: np.ndarray
+    r_hat: np.ndarray
+    c: np.ndarray
+    du_lo: np.ndarray
+    du_hi: np.ndarray
+    cu_lo: np.ndarray
+    cu_hi: np.ndarray
+    ko_a: np.ndarray
+    ko_lo: np.ndarray
+    ko_slack: np.ndarray
+    ko_zone: np.ndarray
+    n_slack: int
+    slack_penalty: float
+    u_ref: np.ndarray
+    u_tilde_prev: np.ndarray
+
+
+def _flush(v: np.ndarray) -> np.ndarray:
+    """``v`` with magnitudes below 1e-20 set to 0 (far below any tolerance, far above subnormals)."""
+    return np.where(np.abs(v) < 1e-20, 0.0, v)
+
+
+class _Pattern:
+    """A fixed CSC sparsity pattern: dense matrices in, CSC data in pattern order out."""
+
+    def __init__(self, mask: np.ndarray) -> None:
+        cols, rows = np.nonzero(mask.T)
+        self.rows, self.cols = rows, cols
+        self.shape = mask.shape
+        self.indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=mask.shape[1])))).astype(np.int64)
+
+    def data(self, dense: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(dense[self.rows, self.cols])
+
+    def csc(self, dense: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((self.data(dense), self.rows.astype(np.int64), self.indptr), shape=self.shape)
+
+
+class MpcController:
+    """MPC for one UAS: ``step(estimate_state, slot_index, reference) -> Command``."""
+
+    def __init__(self, scenario: Scenario, options: MpcOptions | None = None) -> None:
+        opts = options or MpcOptions(horizon=scenario.control.horizon, keep_out=scenario.control.keep_out)
+        if opts.horizon < 1:
+            raise ControlError(f"MPC horizon must be >= 1, got {opts.horizon}")
+        c = scenario.control
+        self.options = opts
+        self.dt_s = float(c.dt_s)
+        self.horizon = int(opts.horizon)
+        self.limits = InputLimits.from_control(c)
+        self._q_hat, self._r_hat = stacked_weights(np.array(c.q), np.array(c.r), np.array(c.qf), self.horizon)
+        self._zones = KeepOutZones.from_nfz(scenario.nfz if opts.keep_out else ())
+        self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
+        self._c = cumulative_sum_matrix(self.horizon)
+        nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
+        self._n_ko = m
+        self._n_var = 2 * nc + m
+        self._p_pattern = _Pattern(np.triu(np.pad(np.ones((2 * nc, 2 * nc), bool), ((0, m), (0, m)))))
+        self._a_pattern = _Pattern(self._constraint_mask())
+        self._solver: osqp.OSQP | None = None
+        self._u_prev: np.ndarray | None = None
+        self._z_prev: np.ndarray | None = None
+        self._y_prev: np.ndarray | None = None
+        self.last_qp: SlotQp | None = None
+        self.last_solution: np.ndarray | None = None
+        self.last_iterations = 0
+        self.last_osqp_run_time_s = 0.0
+        self._polishing = opts.polishing
+
+    # -- memory ------------------------------------------------------------------------
+
+    def reset(self, u_prev: ArrayLike | None = None) -> None:
+        """Forget the previous input and warm start; seed ``u_prev`` (None: the reference input)."""
+        self._u_prev = None if u_prev is None else np.clip(np.asarray(u_prev, float), self.limits.u_min_mps2,
+                                                          self.limits.u_max_mps2)
+        self._z_prev = None
+        self._y_prev = None
+
+    @property
+    def u_prev(self) -> np.ndarray | None:
+        """The input applied at the previous slot (the augmented state's memory)."""
+        return None if self._u_prev is None else self._u_prev.copy()
+
+    # -- structure ---------------------------------------------------------------------
+
+    def _constraint_mask(self) -> np.ndarray:
+        nc, m = self.horizon, self._n_ko
+        rows = 4 * nc + m * nc + m
+        mask = np.zeros((rows, self._n_var), bool)
+        mask[: 2 * nc, : 2 * nc] = np.eye(2 * nc, dtype=bool)
+        mask[2 * nc: 4 * nc, : 2 * nc] = self._c != 0.0
+        for mi in range(m):
+            for j in range(1, nc + 1):
+                r = 4 * nc + mi * nc + (j - 1)
+                mask[r, : 2 * j] = True
+                mask[r, 2 * nc + mi] = True
+            mask[4 * nc + m * nc + mi, 2 * nc + mi] = True
+        return mask
+
+    # -- the slot ----------------------------------------------------------------------
+
+    def build(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> SlotQp:
+        """This slot's QP for the given estimate (uses, but does not change, the memory)."""
+        x = check_estimate(estimate_state)
+        nc, dt = self.horizon, self.dt_s
+        states, u_ref = reference.window(slot_index, nc + 1)
+        u_prev = self._u_prev if self._u_prev is not None else np.clip(u_ref[0], self.limits.u_min_mps2,
+                                                                       self.limits.u_max_mps2)
+        if self.options.time_varying:
+            lin_x, lin_u = states[:nc], u_ref[:nc]
+        else:
+            lin_x, lin_u = np.repeat(states[:1], nc, 0), np.repeat(u_ref[:1], nc, 0)
+        a, b = jacobians(lin_x, lin_u, self.limits.min_speed_mps)
+        ad, bd = discretise(a, b, dt)
+        u_tilde_prev = u_prev - u_ref[0]
+        x_hat = np.concatenate([state_error(x, states[0]), u_tilde_prev])
+        s, t = prediction_matrices(*augment(ad, bd))
+        dref = np.zeros((nc, 2))
+        dref[1:] = u_ref[1:nc] - u_ref[: nc - 1]
+        lim = self.limits
+        du_lo, du_hi = (lim.du_min_mps2 - dref).ravel(), (lim.du_max_mps2 - dref).ravel()
+        cu_lo = (lim.u_min_mps2 - u_ref[:nc] - u_tilde_prev).ravel()
+        cu_hi = (lim.u_max_mps2 - u_ref[:nc] - u_tilde_prev).ravel()
+        m = self._n_ko
+        ko_zone = np.full(m, -1)
+        if m:
+            free = s @ x_hat
+            warm = self._shifted_warm_start()
+            pred = (free + t @ warm[: 2 * nc]).reshape(nc + 1, 4)[1:, :2] + states[1:, :2]
+            t_s = (slot_index + np.arange(1, nc + 1)) * dt
+            hp = self._zones.half_planes(pred, t_s, self._reach_m)
+            reachable = np.flatnonzero(hp.active)
+            chosen = reachable[np.argsort(hp.gap_m[reachable], kind="stable")][:m]
+            ko_zone[: chosen.size] = chosen
+            normal = np.zeros((m, nc, 2))
+            offset = np.zeros((m, nc))
+            normal[: chosen.size], offset[: chosen.size] = hp.normal[chosen], hp.offset_m[chosen]
+            t_pos = t.reshape(nc + 1, 4, 2 * nc)[1:, :2, :]
+            ko_a = np.einsum("mjk,jkc->mjc", normal, t_pos).reshape(m * nc, 2 * nc)
+            base = states[1:, :2][None] + free.reshape(nc + 1, 4)[None, 1:, :2]
+            ko_lo = offset - np.einsum("mjk,mjk->mj", normal, base)
+            ko_lo = np.where((ko_zone >= 0)[:, None], ko_lo, -np.inf).ravel()
+            ko_slack = np.repeat(np.arange(m), nc)
+        else:
+            ko_a, ko_lo, ko_slack = np.zeros((0, 2 * nc)), np.zeros(0), np.zeros(0, int)
+        return SlotQp(x_hat, s, t, self._q_hat, self._r_hat, self._c, du_lo, du_hi, cu_lo, cu_hi,
+                      ko_a, ko_lo, ko_slack, ko_zone, m, self.options.slack_penalty, u_ref[:nc].copy(),
+                      u_tilde_prev)
+
+    def _shifted_warm_start(self) -> np.ndarray:
+        nc, z = self.horizon, np.zeros(self._n_var)
+        if self._z_prev is not None:
+            z[: 2 * nc - 2] = self._z_prev[2: 2 * nc]
+            z[2 * nc:] = self._z_prev[2 * nc:]
+        return z
+
+    def _dense(self, qp: SlotQp) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        nc, m = self.horizon, qp.n_slack
+        p_du, q_du, const = quadratic_cost(qp.s, qp.t, qp.x_hat, qp.q_hat, qp.r_hat)
+        p = np.zeros((self._n_var, self._n_var))
+        p[: 2 * nc, : 2 * nc] = p_du
+        q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
+        a = np.zeros(self._a_pattern.shape)
+        a[: 2 * nc, : 2 * nc] = np.eye(2 * nc)
+        a[2 * nc: 4 * nc, : 2 * nc] = qp.c
+        if m:
+            rows = 4 * nc + np.arange(m * nc)
+            a[rows, : 2 * nc] = qp.ko_a
+            a[rows, 2 * nc + qp.ko_slack] = 1.0
+            a[4 * nc + m * nc + np.arange(m), 2 * nc + np.arange(m)] = 1.0
+        lo = np.concatenate([qp.du_lo, qp.cu_lo, qp.ko_lo, np.zeros(m)])
+        hi = np.concatenate([qp.du_hi, qp.cu_hi, np.full(m * nc + m, np.inf)])
+        return p, q, a, lo, hi, const
+
+    def _unconstrained_feasible(self, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray,
+                                hi: np.ndarray) -> bool:
+        """Whether the unconstrained minimiser (slacks at 0) meets every row (to 1e-9)."""
+        nd = 2 * self.horizon
+        z = np.zeros(self._n_var)
+        z[:nd] = -np.linalg.solve(p[:nd, :nd], q[:nd])
+        az = a @ z
+        return bool(np.all(az >= lo - 1e-9) and np.all(az <= hi + 1e-9))
+
+    def step(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> Command:
+        """Solve this slot's QP, apply the first increment, remember the input."""
+        qp = self.build(estimate_state, slot_index, reference)
+        p, q, a, lo, hi, const = self._dense(qp)
+        lim = self.limits
+        u_prev = qp.u_ref[0] + qp.u_tilde_prev
+        want_polish = self.options.polishing and not self._unconstrained_feasible(p, q, a, lo, hi)
+        warm = self._shifted_warm_start()
+        t0 = time.perf_counter()
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            self._solver.setup(self._p_pattern.csc(p), q, self._a_pattern.csc(a), lo, hi, verbose=False,
+                               eps_abs=self.options.eps_abs, eps_rel=self.options.eps_rel,
+                               max_iter=self.options.max_iter, polishing=want_polish, warm_starting=True,
+                               adaptive_rho_interval=self.options.adaptive_rho_interval)
+            self._polishing = want_polish
+        else:
+            self._solver.update(q=q, l=lo, u=hi, Px=self._p_pattern.data(p), Ax=self._a_pattern.data(a))
+        # Polish only when some constraint binds. OSQP 1.x prints "Polishing not needed"
+        # to stdout, even with verbose off, whenever the optimum has no active constraint
+        # (osqp/osqp#785); the unconstrained minimiser tells beforehand: if it is feasible
+        # it is the optimum and nothing binds, otherwise some constraint must be active.
+        if want_polish != self._polishing:
+            self._solver.update_settings(polishing=want_polish)
+            self._polishing = want_polish
+        # Warm start x from the shifted plan and y from the last duals, tiny values flushed
+        # to zero: unused slacks and loose rows' duals decay geometrically across
+        # warm-started solves into subnormal floats, which slow every ADMM iteration ~5x.
+        if self._y_prev is None:
+            self._solver.warm_start(x=_flush(warm))
+        else:
+            self._solver.warm_start(x=_flush(warm), y=_flush(self._y_prev))
+        res = self._solver.solve(raise_error=False)
+        solve_time = time.perf_counter() - t0
+        self.last_iterations = int(res.info.iter)
+        self._y_prev = np.array(res.y) if np.all(np.isfinite(res.y)) else None
+        self.last_osqp_run_time_s = float(res.info.run_time)
+        status = str(res.info.status)
+        nc = self.horizon
+        if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
+            z = np.array(res.x)
+            du = z[:2]
+            cost = float(0.5 * z[: 2 * nc] @ p[: 2 * nc, : 2 * nc] @ z[: 2 * nc] + q[: 2 * nc] @ z[: 2 * nc] + const)
+        else:
+            z = np.zeros(self._n_var)
+            du = np.clip(np.zeros(2), lim.du_min_mps2, lim.du_max_mps2)
+            cost = float(const)
+            status = f"fallback ({status})"
+        u = lim.saturate(u_prev + du, u_prev)
+        self._u_prev = u
+        self._z_prev = z
+        self.last_qp = qp
+        self.last_solution = z
+        a_tilde = np.eye(4) + self.dt_s * jacobians(reference.state_at(slot_index), reference.input_at(slot_index),
+                                                    lim.min_speed_mps)[0]
+        return Command(slot_index, u.copy(), u - u_prev, stabilizability_rate_bits(a_tilde), cost, solve_time, status)

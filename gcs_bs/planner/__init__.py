@@ -1,0 +1,26 @@
+"""The stream-function reference planner (paper Section IV, Algorithm 1)."""
+
+from gcs_bs.planner.errors import PlannerError
+from gcs_bs.planner.field import FieldZone, GuidanceField
+from gcs_bs.planner.plan import (
+    NfzTrack,
+    PlannerSettings,
+    min_clearance,
+    nfz_tracks,
+    plan_reference,
+    plan_references,
+)
+from gcs_bs.planner.reference import Reference
+
+__all__ = [
+    "PlannerError",
+    "FieldZone",
+    "GuidanceField",
+    "NfzTrack",
+    "PlannerSettings",
+    "Reference",
+    "min_clearance",
+    "nfz_tracks",
+    "plan_reference",
+    "plan_references",
+]

@@ -1,0 +1,61 @@
+"""The MAVLink dialect of this project and the one adapter to pymavlink.
+
+This subpackage is the only code of the project that imports pymavlink. It generates the
+``lawn_swipt`` dialect (``protocol/data/lawn_swipt.xml``, which includes common.xml) with
+mavgen on first use, encodes and parses MAVLink 2 frames (with signing), carries the
+channel emulator's side-channel transmit configuration, and moves datagrams over UDP.
+"""
+
+from protocol.mavlink.codec import (
+    MavCodec,
+    ParseResult,
+    ParseStats,
+    command_frame_bits,
+    frame_bits,
+    message_to_dict,
+)
+from protocol.mavlink.dialect import DIALECT_NAME, MESSAGE_ID_RANGE, DialectInfo, dialect_info, load_dialect
+from protocol.mavlink.errors import EndpointError, MavlinkError
+from protocol.mavlink.messages import LINK_REPORT, SLOT_COMMAND, TX_BEAM, TX_CONFIG, LinkReport, SlotCommand
+from protocol.mavlink.signing import (
+    SignatureVerdict,
+    SignatureVerifier,
+    SigningConfig,
+    SigningPolicy,
+    signing_key_from_passphrase,
+)
+from protocol.mavlink.transport import UdpEndpoint, UdpTransport, parse_endpoint
+from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_from_covariance
+
+__all__ = [
+    "DIALECT_NAME",
+    "MESSAGE_ID_RANGE",
+    "DialectInfo",
+    "dialect_info",
+    "load_dialect",
+    "MavlinkError",
+    "EndpointError",
+    "MavCodec",
+    "ParseResult",
+    "ParseStats",
+    "command_frame_bits",
+    "frame_bits",
+    "message_to_dict",
+    "SLOT_COMMAND",
+    "TX_CONFIG",
+    "TX_BEAM",
+    "LINK_REPORT",
+    "SlotCommand",
+    "LinkReport",
+    "SigningConfig",
+    "SigningPolicy",
+    "SignatureVerdict",
+    "SignatureVerifier",
+    "signing_key_from_passphrase",
+    "UdpEndpoint",
+    "UdpTransport",
+    "parse_endpoint",
+    "TxConfig",
+    "TxConfigAssembler",
+    "energy_beams_from_covariance",
+]

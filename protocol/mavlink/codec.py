@@ -1,0 +1,313 @@
+"""Encode our and the standard MAVLink 2 messages to frames, and parse datagrams robustly.
+
+:class:`MavCodec` is one MAVLink endpoint's view of the wire: it owns the sequence number,
+outgoing signing, and a :class:`~protocol.mavlink.signing.SignatureVerifier` for incoming
+frames. Encoding and decoding are pymavlink's generated code; this module only frames
+datagrams. :meth:`MavCodec.parse_datagram` never raises on garbage: it scans for the
+MAVLink 2 start byte 0xFD, tries a frame there and, when that candidate is rejected,
+resumes one byte later (so a corrupt frame never hides the good frames after it). Each
+UDP datagram is parsed on its own: a frame cut by the end of the datagram is *truncated*,
+never completed by the next one. MAVLink 1 frames (0xFE) are not accepted.
+
+Frame length D: :func:`command_frame_bits` is the length of a LAWN_SLOT_COMMAND frame with
+its whole 36-byte payload, 48 bytes = 384 bits (61 bytes = 488 bits signed). pymavlink
+strips trailing zero bytes of a MAVLink 2 payload, so a frame can only be shorter than D
+(by one byte when target_component is 0, which commands never use). D is the fixed
+maximum, not the length of each encoded frame, because the rate requirement R >= D/l is
+fixed before the frame content (which includes the rate) exists; the block carries D bits.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, fields
+from types import ModuleType
+from typing import Any
+
+from protocol.mavlink.dialect import DialectInfo, load_dialect
+from protocol.mavlink.errors import MavlinkError
+from protocol.mavlink.messages import LINK_REPORT, SLOT_COMMAND, LinkReport, SlotCommand
+from protocol.mavlink.signing import (
+    SIGNATURE_LEN_BYTES,
+    SignatureVerdict,
+    SignatureVerifier,
+    SigningConfig,
+    wall_clock_ticks,
+)
+from protocol.mavlink.txconfig import TxConfig, tx_config_message_fields
+
+__all__ = [
+    "MAVLINK2_MAGIC",
+    "HEADER_LEN_BYTES",
+    "CRC_LEN_BYTES",
+    "MAX_DATAGRAM_BYTES",
+    "ParseStats",
+    "ParseResult",
+    "MavCodec",
+    "command_frame_bits",
+    "frame_bits",
+    "message_to_dict",
+]
+
+MAVLINK2_MAGIC = 0xFD
+HEADER_LEN_BYTES = 10
+CRC_LEN_BYTES = 2
+#: Largest UDP payload over IPv4; larger datagrams are refused whole.
+MAX_DATAGRAM_BYTES = 65507
+_IFLAG_SIGNED = 0x01
+
+
+@dataclass(frozen=True)
+class ParseStats:
+    """Counts of one or more parsed datagrams. Rejections count frame *candidates*."""
+
+    datagrams: int = 0
+    bytes: int = 0
+    frames: int = 0  # accepted and returned
+    signed_frames: int = 0  # of the accepted, how many carried a verified (or unchecked) signature
+    garbage_bytes: int = 0  # bytes skipped while looking for a start byte
+    truncated: int = 0  # a frame candidate ran past the end of the datagram
+    bad_header: int = 0  # unknown incompatibility flags
+    bad_crc: int = 0
+    unknown_id: int = 0  # well-formed frame of a message id not in the dialect (skipped whole)
+    oversized: int = 0  # payload longer than the message's definition (CRC valid; skipped)
+    oversized_datagrams: int = 0
+    malformed: int = 0  # CRC valid but pymavlink could not decode it
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+
+    def __add__(self, other: "ParseStats") -> "ParseStats":
+        return ParseStats(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
+
+    @property
+    def rejected(self) -> int:
+        """Frame candidates rejected for any reason (garbage bytes not included)."""
+        return (
+            self.truncated + self.bad_header + self.bad_crc + self.unknown_id + self.oversized
+            + self.malformed + self.unsigned_rejected + self.bad_signature + self.replayed
+        )
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class ParseResult:
+    """Accepted messages of one datagram, in wire order, with what was rejected."""
+
+    messages: list[Any]
+    stats: ParseStats
+
+
+_REJECT_FIELD = {
+    SignatureVerdict.REJECT_UNSIGNED: "unsigned_rejected",
+    SignatureVerdict.REJECT_BAD_SIGNATURE: "bad_signature",
+    SignatureVerdict.REJECT_REPLAY: "replayed",
+}
+
+
+class MavCodec:
+    """One MAVLink 2 endpoint (system id, component id): encode frames, parse datagrams."""
+
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int,
+        *,
+        signing: SigningConfig | None = None,
+        dialect: ModuleType | None = None,
+    ) -> None:
+        if not 0 <= system_id <= 255 or not 0 <= component_id <= 255:
+            raise MavlinkError(f"system and component ids must be 0..255, got {system_id}, {component_id}")
+        self._d = dialect if dialect is not None else load_dialect()
+        self._tx = self._d.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._rx = self._d.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._by_name = {cls.msgname: cls for cls in self._d.mavlink_map.values()}
+        self._signing = signing
+        self._verifier = SignatureVerifier(signing)
+        self._totals = ParseStats()
+        if signing is not None and signing.signs_outgoing:
+            self._tx.signing.secret_key = bytes(signing.secret_key)
+            self._tx.signing.link_id = signing.link_id
+            self._tx.signing.sign_outgoing = True
+            start = signing.initial_timestamp_ticks
+            self._tx.signing.timestamp = wall_clock_ticks() if start is None else start
+
+    @property
+    def dialect(self) -> ModuleType:
+        """The generated pymavlink module."""
+        return self._d
+
+    @property
+    def dialect_info(self) -> DialectInfo:
+        return self._d.LAWN_DIALECT_INFO
+
+    @property
+    def system_id(self) -> int:
+        return int(self._tx.srcSystem)
+
+    @property
+    def component_id(self) -> int:
+        return int(self._tx.srcComponent)
+
+    @property
+    def signing(self) -> SigningConfig | None:
+        return self._signing
+
+    @property
+    def stats(self) -> ParseStats:
+        """Totals over every datagram parsed so far."""
+        return self._totals
+
+    @property
+    def verifier(self) -> SignatureVerifier:
+        return self._verifier
+
+    # ------------------------------------------------------------------ encoding
+
+    def message(self, name: str, **values: Any) -> Any:
+        """A pymavlink message object of type ``name`` (e.g. "HEARTBEAT") from its fields."""
+        cls = self._by_name.get(name.upper())
+        if cls is None:
+            raise MavlinkError(f"no message {name!r} in dialect {self.dialect_info.name}")
+        for fname, ftype in zip(cls.fieldnames, cls.fieldtypes):
+            if ftype == "char" and isinstance(values.get(fname), str):
+                values[fname] = values[fname].encode("utf-8")
+        try:
+            return cls(**values)
+        except TypeError as exc:
+            raise MavlinkError(f"{name}: {exc}; fields are {', '.join(cls.fieldnames)}") from None
+
+    def encode(self, msg: Any | str, **values: Any) -> bytes:
+        """One MAVLink 2 frame of ``msg`` (a message object, or a name plus its fields)."""
+        if isinstance(msg, str):
+            msg = self.message(msg, **values)
+        elif values:
+            raise MavlinkError("field values are only accepted with a message name")
+        signing = self._tx.signing
+        if signing.sign_outgoing and self._signing is not None and self._signing.initial_timestamp_ticks is None:
+            signing.timestamp = max(signing.timestamp, wall_clock_ticks())
+        try:
+            frame = msg.pack(self._tx)
+        except (struct.error, TypeError, ValueError, OverflowError) as exc:
+            raise MavlinkError(f"cannot encode {msg.get_type()}: {exc}") from None
+        self._tx.seq = (self._tx.seq + 1) % 256
+        return bytes(frame)
+
+    def encode_slot_command(self, cmd: SlotCommand) -> bytes:
+        """The LAWN_SLOT_COMMAND frame of ``cmd``."""
+        return self.encode(SLOT_COMMAND, **cmd.fields())
+
+    def encode_link_report(self, report: LinkReport) -> bytes:
+        """The LAWN_LINK_REPORT frame of ``report``."""
+        return self.encode(LINK_REPORT, **report.fields())
+
+    def encode_tx_config(self, cfg: TxConfig) -> list[bytes]:
+        """The side-channel frames of ``cfg``: LAWN_TX_CONFIG, then every LAWN_TX_BEAM chunk."""
+        return [self.encode(name, **vals) for name, vals in tx_config_message_fields(cfg)]
+
+    # ------------------------------------------------------------------ parsing
+
+    def parse_datagram(self, data: bytes | bytearray | memoryview) -> ParseResult:
+        """Accepted messages of one datagram and counts of everything rejected; never raises."""
+        data = bytes(data)
+        n = len(data)
+        c = dict.fromkeys((f.name for f in fields(ParseStats)), 0)
+        c["datagrams"], c["bytes"] = 1, n
+        messages: list[Any] = []
+        if n > MAX_DATAGRAM_BYTES:
+            c["oversized_datagrams"] = 1
+            n = 0
+        mavlink_map = self._d.mavlink_map
+        i = 0
+        while i < n:
+            if data[i] != MAVLINK2_MAGIC:
+                j = data.find(b"\xfd", i)
+                j = n if j < 0 else j
+                c["garbage_bytes"] += j - i
+                i = j
+                continue
+            if n - i < HEADER_LEN_BYTES + CRC_LEN_BYTES:
+                c["truncated"] += 1
+                i += 1
+                continue
+            plen, iflags = data[i + 1], data[i + 2]
+            if iflags & ~_IFLAG_SIGNED:
+                c["bad_header"] += 1
+                i += 1
+                continue
+            signed = bool(iflags & _IFLAG_SIGNED)
+            flen = HEADER_LEN_BYTES + plen + CRC_LEN_BYTES + (SIGNATURE_LEN_BYTES if signed else 0)
+            if i + flen > n:
+                c["truncated"] += 1
+                i += 1
+                continue
+            frame = data[i : i + flen]
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+            cls = mavlink_map.get(msg_id)
+            if cls is None:
+                c["unknown_id"] += 1
+                i += flen
+                continue
+            try:
+                msg = self._rx.decode(bytearray(frame))
+            except Exception:  # pymavlink raises MAVError (and, on odd input, others)
+                c["bad_crc" if not self._crc_ok(frame, plen, cls) else "malformed"] += 1
+                i += 1
+                continue
+            if plen > cls.unpacker.size:
+                c["oversized"] += 1
+                i += flen
+                continue
+            verdict = self._verifier.check(frame, signed, msg_id, frame[5], frame[6])
+            if not verdict.accepted:
+                c[_REJECT_FIELD[verdict]] += 1
+                i += flen
+                continue
+            msg._signed = verdict is SignatureVerdict.ACCEPT_SIGNED
+            msg._link_id = frame[-13] if signed else None
+            c["frames"] += 1
+            c["signed_frames"] += int(signed)
+            messages.append(msg)
+            i += flen
+        stats = ParseStats(**c)
+        self._totals = self._totals + stats
+        return ParseResult(messages, stats)
+
+    def _crc_ok(self, frame: bytes, plen: int, cls: Any) -> bool:
+        end = HEADER_LEN_BYTES + plen
+        crc = self._d.x25crc(bytearray(frame[1:end]))
+        crc.accumulate(struct.pack("B", cls.crc_extra))
+        return crc.crc == struct.unpack("<H", frame[end : end + 2])[0]
+
+
+def command_frame_bits(signed: bool, dialect: ModuleType | None = None) -> int:
+    """D: bits of a LAWN_SLOT_COMMAND MAVLink 2 frame with its full payload (see module doc)."""
+    d = dialect if dialect is not None else load_dialect()
+    payload = d.MAVLink_lawn_slot_command_message.unpacker.size
+    return 8 * (HEADER_LEN_BYTES + payload + CRC_LEN_BYTES + (SIGNATURE_LEN_BYTES if signed else 0))
+
+
+def frame_bits(frame: bytes) -> int:
+    """Length of an encoded frame in bits."""
+    return 8 * len(frame)
+
+
+def message_to_dict(msg: Any) -> dict[str, Any]:
+    """A decoded message as JSON-ready data: type, header and fields (char arrays as text)."""
+    out: dict[str, Any] = {
+        "type": msg.get_type(),
+        "msg_id": int(msg.get_msgId()),
+        "src_system": int(msg.get_srcSystem()),
+        "src_component": int(msg.get_srcComponent()),
+        "seq": int(msg.get_seq()),
+    }
+    for name in msg.get_fieldnames():
+        value = msg.format_attr(name)
+        if isinstance(value, (bytes, bytearray)):
+            value = bytes(value).hex()
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[name] = value
+    return out

@@ -1,0 +1,15 @@
+"""Errors of the MAVLink adapter: subclasses of :class:`protocol.errors.ProtocolError`."""
+
+from __future__ import annotations
+
+from protocol.errors import ProtocolError
+
+__all__ = ["MavlinkError", "EndpointError"]
+
+
+class MavlinkError(ProtocolError):
+    """The dialect cannot be generated or loaded, or a message cannot be encoded."""
+
+
+class EndpointError(MavlinkError):
+    """A ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` string is malformed or cannot be bound."""

@@ -1,0 +1,239 @@
+"""The per-slot transmit configuration (w_k, V) on the channel emulator's side channel.
+
+This is NOT a message a real BS sends: the simulated air interface of each vehicle needs
+what the BS radiated in a slot to compute, for its true channel h, the received powers
+``|w_k^H h|^2`` (signal and interference) and ``h^H V h`` (energy beams). Any exact
+representation of (W, V) giving those numbers works; we send
+
+* the information beams w_k (W_k = w_k w_k^H is rank one: NOTES.md section 5), and
+* V as energy beams e_j = sqrt(lambda_j) u_j from its eigen-decomposition, so that
+  ``V = sum_j e_j e_j^H`` and ``h^H V h = sum_j |e_j^H h|^2``; eigenvalues below
+  ``rank_rtol * lambda_max`` (solver round-off of a PSD matrix) are dropped.
+
+Wire format: one LAWN_TX_CONFIG header (slot, total power, K, Nt, J, the K system ids), then
+``(K + J) * ceil(Nt / 16)`` LAWN_TX_BEAM chunks of 16 complex float32 entries. Limits:
+K <= 16 (the header's id array), Nt <= 255 and J <= Nt (uint8 fields); K=3, Nt=6 takes
+1 + 3 + J <= 10 frames. Entries are float32, so each received power is exact to
+``2 * 2**-24 * (sum_i |w_i| |h_i|)**2`` (the bound the tests check).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import numpy as np
+
+from protocol.mavlink.errors import MavlinkError
+from protocol.mavlink.messages import TX_BEAM, TX_CONFIG
+
+__all__ = [
+    "BEAM_CHUNK_ENTRIES",
+    "MAX_TX_UAS",
+    "MAX_TX_ANTENNAS",
+    "BEAM_KIND_INFORMATION",
+    "BEAM_KIND_ENERGY",
+    "TxConfig",
+    "energy_beams_from_covariance",
+    "tx_config_message_fields",
+    "TxConfigAssembler",
+]
+
+BEAM_CHUNK_ENTRIES = 16
+MAX_TX_UAS = 16
+MAX_TX_ANTENNAS = 255
+BEAM_KIND_INFORMATION = 0
+BEAM_KIND_ENERGY = 1
+
+
+def energy_beams_from_covariance(v: np.ndarray, rank_rtol: float = 1e-12) -> np.ndarray:
+    """Rows e_j with ``V = sum_j e_j e_j^H`` (eigenvalues <= rank_rtol * max dropped)."""
+    v = np.asarray(v, dtype=np.complex128)
+    if v.ndim != 2 or v.shape[0] != v.shape[1]:
+        raise MavlinkError(f"V must be a square matrix, got shape {v.shape}")
+    herm = 0.5 * (v + v.conj().T)
+    lam, vec = np.linalg.eigh(herm)
+    top = float(lam.max()) if lam.size else 0.0
+    keep = lam > rank_rtol * top if top > 0 else np.zeros_like(lam, dtype=bool)
+    keep_idx = np.flatnonzero(keep)[::-1]  # strongest first
+    return (vec[:, keep_idx] * np.sqrt(lam[keep_idx])).T.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class TxConfig:
+    """What the BS radiated in one slot. Rows of ``info_beams`` are w_k, of ``energy_beams`` e_j."""
+
+    slot: int
+    time_usec: int
+    uas_sysids: tuple[int, ...]
+    info_beams: np.ndarray  # (K, Nt) complex
+    energy_beams: np.ndarray  # (J, Nt) complex
+    total_power_w: float
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.info_beams, dtype=np.complex128)
+        e = np.asarray(self.energy_beams, dtype=np.complex128)
+        if w.ndim != 2 or e.ndim != 2 or (e.shape[0] and e.shape[1] != w.shape[1]):
+            raise MavlinkError(f"beams must be (K, Nt) and (J, Nt) arrays, got {w.shape} and {e.shape}")
+        k, nt = w.shape
+        if not 1 <= k <= MAX_TX_UAS or len(self.uas_sysids) != k:
+            raise MavlinkError(f"need 1..{MAX_TX_UAS} information beams with one system id each, got {k} and {len(self.uas_sysids)}")
+        if not 1 <= nt <= MAX_TX_ANTENNAS or e.shape[0] > nt:
+            raise MavlinkError(f"need 1..{MAX_TX_ANTENNAS} antennas and at most Nt energy beams, got Nt={nt}, J={e.shape[0]}")
+        if not all(1 <= s <= 255 for s in self.uas_sysids):
+            raise MavlinkError(f"system ids must be 1..255, got {self.uas_sysids}")
+        object.__setattr__(self, "info_beams", w)
+        object.__setattr__(self, "energy_beams", e.reshape(e.shape[0], nt))
+
+    @classmethod
+    def from_covariance(
+        cls,
+        slot: int,
+        time_usec: int,
+        uas_sysids: tuple[int, ...],
+        info_beams: np.ndarray,
+        v: np.ndarray,
+        rank_rtol: float = 1e-12,
+    ) -> "TxConfig":
+        """From the beams w_k and the energy covariance V; total power = sum ||w_k||^2 + tr V."""
+        w = np.asarray(info_beams, dtype=np.complex128)
+        e = energy_beams_from_covariance(v, rank_rtol)
+        total = float(np.sum(np.abs(w) ** 2) + np.real(np.trace(np.asarray(v))))
+        return cls(slot, time_usec, tuple(int(s) for s in uas_sysids), w, e, total)
+
+    @property
+    def n_antennas(self) -> int:
+        return int(self.info_beams.shape[1])
+
+    def energy_covariance(self) -> np.ndarray:
+        """V rebuilt from the energy beams."""
+        e = self.energy_beams
+        return e.T @ e.conj()
+
+    def received_powers_w(self, h: np.ndarray) -> tuple[np.ndarray, float]:
+        """For channel h (Nt,): ``|w_k^H h|^2`` per beam k, and ``h^H V h``."""
+        h = np.asarray(h, dtype=np.complex128).reshape(-1)
+        info = np.abs(self.info_beams.conj() @ h) ** 2
+        energy = float(np.sum(np.abs(self.energy_beams.conj() @ h) ** 2))
+        return info, energy
+
+    def beam_of(self, sysid: int) -> int:
+        """Index k of the information beam serving system ``sysid``; KeyError if none."""
+        try:
+            return self.uas_sysids.index(sysid)
+        except ValueError:
+            raise KeyError(sysid) from None
+
+
+def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(message name, keyword fields) of the header then every beam chunk of ``cfg``."""
+    nt = cfg.n_antennas
+    k = cfg.info_beams.shape[0]
+    j = cfg.energy_beams.shape[0]
+    sysids = list(cfg.uas_sysids) + [0] * (MAX_TX_UAS - k)
+    yield TX_CONFIG, {
+        "slot": cfg.slot,
+        "time_usec": cfg.time_usec,
+        "total_power_w": cfg.total_power_w,
+        "n_uas": k,
+        "n_antennas": nt,
+        "n_energy_beams": j,
+        "uas_sysid": sysids,
+    }
+    for kind, beams in ((BEAM_KIND_INFORMATION, cfg.info_beams), (BEAM_KIND_ENERGY, cfg.energy_beams)):
+        for index, beam in enumerate(beams):
+            for offset in range(0, nt, BEAM_CHUNK_ENTRIES):
+                part = beam[offset : offset + BEAM_CHUNK_ENTRIES]
+                pad = BEAM_CHUNK_ENTRIES - part.size
+                yield TX_BEAM, {
+                    "slot": cfg.slot,
+                    "re": [float(x) for x in part.real] + [0.0] * pad,
+                    "im": [float(x) for x in part.imag] + [0.0] * pad,
+                    "kind": kind,
+                    "index": index,
+                    "offset": offset,
+                    "count": int(part.size),
+                }
+
+
+class _Pending:
+    def __init__(self) -> None:
+        self.header: Any = None
+        self.chunks: dict[tuple[int, int, int], Any] = {}
+
+
+class TxConfigAssembler:
+    """Reassembles TxConfigs from LAWN_TX_CONFIG / LAWN_TX_BEAM messages in any order.
+
+    ``add`` returns the TxConfig when its slot becomes complete (once per slot). Only the
+    ``max_pending`` newest incomplete slots are kept; older ones are dropped and counted.
+    """
+
+    def __init__(self, max_pending: int = 4) -> None:
+        self._max_pending = max(1, int(max_pending))
+        self._pending: dict[int, _Pending] = {}
+        self._done: set[int] = set()
+        self.dropped_slots = 0
+        self.bad_chunks = 0
+
+    def add(self, msg: Any) -> TxConfig | None:
+        """Feed one decoded message (others are ignored); the completed TxConfig or None."""
+        name = msg.get_type()
+        if name not in (TX_CONFIG, TX_BEAM):
+            return None
+        slot = int(msg.slot)
+        if slot in self._done:
+            return None
+        entry = self._pending.get(slot)
+        if entry is None:
+            entry = self._pending[slot] = _Pending()
+            self._evict()
+        if name == TX_CONFIG:
+            entry.header = msg
+        else:
+            count = int(msg.count)
+            if not 1 <= count <= BEAM_CHUNK_ENTRIES or int(msg.offset) % BEAM_CHUNK_ENTRIES:
+                self.bad_chunks += 1
+                return None
+            entry.chunks[(int(msg.kind), int(msg.index), int(msg.offset))] = msg
+        return self._try_complete(slot, entry)
+
+    def _evict(self) -> None:
+        while len(self._pending) > self._max_pending:
+            oldest = min(self._pending)
+            del self._pending[oldest]
+            self.dropped_slots += 1
+        if len(self._done) > 4 * self._max_pending:
+            newest = max(self._done)
+            self._done = {s for s in self._done if s > newest - 4 * self._max_pending}
+
+    def _try_complete(self, slot: int, entry: _Pending) -> TxConfig | None:
+        head = entry.header
+        if head is None:
+            return None
+        k, nt, j = int(head.n_uas), int(head.n_antennas), int(head.n_energy_beams)
+        offsets = range(0, nt, BEAM_CHUNK_ENTRIES)
+        needed = [(kd, i, off) for kd, n in ((BEAM_KIND_INFORMATION, k), (BEAM_KIND_ENERGY, j)) for i in range(n) for off in offsets]
+        if any(key not in entry.chunks for key in needed):
+            return None
+        beams = {BEAM_KIND_INFORMATION: np.zeros((k, nt), np.complex128), BEAM_KIND_ENERGY: np.zeros((j, nt), np.complex128)}
+        for kind, index, offset in needed:
+            chunk = entry.chunks[(kind, index, offset)]
+            count = min(int(chunk.count), nt - offset)
+            re = np.asarray(chunk.re[:count], np.float64)
+            im = np.asarray(chunk.im[:count], np.float64)
+            beams[kind][index, offset : offset + count] = re + 1j * im
+        del self._pending[slot]
+        self._done.add(slot)
+        try:
+            return TxConfig(
+                slot=slot,
+                time_usec=int(head.time_usec),
+                uas_sysids=tuple(int(s) for s in head.uas_sysid[:k]),
+                info_beams=beams[BEAM_KIND_INFORMATION],
+                energy_beams=beams[BEAM_KIND_ENERGY],
+                total_power_w=float(head.total_power_w),
+            )
+        except MavlinkError:
+            self.bad_chunks += 1
+            return None

@@ -1,0 +1,213 @@
+"""The per-slot optimiser: feasibility by independent recomputation, optimality against the
+paper's Algorithm 2 and the benchmarks, the closed-form split, the exact reductions and the
+rank-one construction."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from scipy.special import ndtri
+
+from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+from gcs_bs.beamforming.conic import BeamConic
+from gcs_bs.beamforming.geometry import (
+    closed_form_alpha, rank_one_construction, reduce_channels, unitary_real_transform,
+)
+from protocol.scenario_load import load_scenario
+
+warnings.filterwarnings("ignore", module="cvxpy")
+
+SC = load_scenario()
+BS, LINK = SC.base_station, SC.link
+
+
+def _paper_check(d, pos, alt, eta, rate_req):
+    """Recompute every constraint of p1 from the paper's formulas, independently of protocol.link."""
+    k = len(pos)
+    h = []
+    for q in pos:
+        d2 = (q[0] - BS.position_m[0]) ** 2 + (q[1] - BS.position_m[1]) ** 2 + (alt - BS.height_m) ** 2
+        phi = math.acos((alt - BS.height_m) / math.sqrt(d2))
+        a = np.exp(1j * 2 * math.pi * BS.spacing_wavelengths * np.arange(BS.n_antennas) * math.cos(phi))
+        h.append(math.sqrt(BS.beta0 / d2) * a)
+    s2, sp2 = BS.noise_w, BS.processing_noise_w
+    W = [np.outer(w, w.conj()) for w in d.w]
+    V = d.cov_w
+    assert np.min(np.linalg.eigvalsh(V)) >= -1e-12 * max(1.0, np.abs(V).max())
+    total = sum(np.real(np.trace(x)) for x in W) + np.real(np.trace(V))
+    assert total <= BS.pmax_w * (1 + 1e-9)  # p1e, after the solver's round-off is scaled away
+    for j in range(k):
+        H = np.outer(h[j], h[j].conj())
+        tr = lambda m: float(np.real(np.trace(m @ H)))  # noqa: E731
+        sig = tr(W[j])
+        inter = sum(tr(W[i]) for i in range(k) if i != j) + tr(V)
+        a = d.alpha[j]
+        gamma = a * sig / (a * (inter + s2) + sp2)
+        p_e = eta * (1 - a) * (sig + inter + tr(V) * 0 + s2)
+        if not d.served[j]:
+            continue
+        assert 0 <= a <= 1
+        # SINR >= g_min to 1e-6 relative (solver tolerance 1e-8, margins of 1e-7 in the rows).
+        assert gamma >= d.g_min[j] * (1 - 1e-6)
+        v = 1 - (1 + gamma) ** -2
+        rate = math.log2(1 + gamma) - math.sqrt(v / LINK.blocklength) * float(ndtri(1 - LINK.target_eps)) / math.log(2)
+        assert rate >= rate_req * (1 - 1e-6) - 1e-9
+        assert p_e >= LINK.pe_min_w * (1 - 1e-6)
+        assert p_e == pytest.approx(d.harvested_w[j], rel=1e-9)
+
+
+def _random_slots(n, seed, k=3):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        r = rng.uniform(40, 220, size=k)
+        th = rng.uniform(0, 2 * np.pi, size=k)
+        pos = np.column_stack([200 + r * np.cos(th), 200 + r * np.sin(th)])
+        out.append((pos, float(rng.uniform(0.05, 0.7))))
+    return out
+
+
+@pytest.fixture(scope="module")
+def opt():
+    return SlotOptimiser(BS, LINK)
+
+
+@pytest.mark.parametrize("scheme", ["exact", "paper", "fairness", "mrt", "random-ps"])
+def test_decision_is_feasible_by_recomputation(opt, scheme):
+    pos = np.array([[260.0, 230.0], [140.0, 300.0], [330.0, 80.0]])
+    rate = 0.5
+    req = SlotRequest.build(pos, 20.0, rate, [1.0, 2.0, 0.5], 0.8)
+    d = opt.solve(req, scheme, rng=np.random.default_rng(5))
+    assert d.all_feasible, d.reason
+    _paper_check(d, pos, 20.0, 0.8, rate)
+    assert d.w.shape == (3, 6) and d.cov_w.shape == (6, 6)
+
+
+def test_exact_reaches_paper_and_benchmarks_on_random_slots(opt):
+    compared = 0
+    for pos, rate in _random_slots(40, seed=11):
+        req = SlotRequest.build(pos, 20.0, rate, 1.0, 0.8)
+        ex = opt.solve(req, "exact")
+        if not ex.all_feasible:
+            continue
+        pa = opt.solve(req, "paper")
+        if not np.all(pa.served):
+            continue
+        _paper_check(ex, pos, 20.0, 0.8, rate)
+        _paper_check(pa, pos, 20.0, 0.8, rate)
+        mrt = opt.solve(req, "mrt")
+        rps = opt.solve(req, "random-ps", rng=np.random.default_rng(compared))
+        for other in (pa, mrt, rps):
+            if np.all(other.served):
+                # 1e-4 relative: the paper's SCA is a restriction of the exact SDP at equal alpha.
+                assert ex.sum_harvested_w >= other.sum_harvested_w * (1 - 1e-4), other.scheme
+        for dec in (ex, pa, mrt):
+            hist = np.array(dec.objective_history)
+            # Non-decreasing AO up to the solvers' relative tolerance (1e-8) and SCA round-off.
+            assert np.all(np.diff(hist) >= -1e-6 * np.abs(hist[1:])), (dec.scheme, hist)
+        compared += 1
+        if compared == 20:
+            break
+    assert compared == 20
+
+
+def test_closed_form_alpha_equals_cvxpy_p6():
+    rng = np.random.default_rng(2)
+    g = 2.4
+    for _ in range(10):
+        s = rng.uniform(50, 5e4)
+        i = rng.uniform(1, s / (3 * g))
+        eta, pe, n_p = 0.8, rng.uniform(1, 10), 1.0
+        a = cp.Variable()
+        cons = [a >= 0, a <= 1, a * s >= g * (a * i + n_p), eta * (1 - a) * (s + i) >= pe]
+        cp.Problem(cp.Maximize(eta * (1 - a) * (s + i)), cons).solve(solver=cp.CLARABEL)
+        alpha, ok = closed_form_alpha(np.array([s]), np.array([i]), np.array([g]), n_p,
+                                      np.array([1 - pe / (eta * (s + i))]))
+        assert ok[0]
+        # Clarabel's interior point stops within 1e-8 of the optimum; 1e-6 absolute is the brief.
+        assert float(a.value) == pytest.approx(float(alpha[0]), abs=1e-6)
+
+
+def test_rank_one_construction_keeps_every_power():
+    rng = np.random.default_rng(4)
+    k, nt = 3, 6
+    h = rng.normal(size=(k, nt)) + 1j * rng.normal(size=(k, nt))
+    mats = []
+    for _ in range(k + 1):
+        x = rng.normal(size=(nt, nt)) + 1j * rng.normal(size=(nt, nt))
+        mats.append(x @ x.conj().T)
+    w, v = rank_one_construction(np.array(mats[:k]), mats[k], h, np.ones(k, bool))
+    for j in range(k):
+        H = np.outer(h[j], h[j].conj())
+        tr = lambda m: np.real(np.trace(m @ H))  # noqa: E731
+        sig0, sig1 = tr(mats[j]), tr(np.outer(w[j], w[j].conj()))
+        int0 = sum(tr(mats[i]) for i in range(k + 1) if i != j)
+        int1 = sum(tr(np.outer(w[i], w[i].conj())) for i in range(k) if i != j) + tr(v)
+        assert sig1 == pytest.approx(sig0, rel=1e-9)
+        assert int1 == pytest.approx(int0, rel=1e-9)
+        assert sig1 + int1 == pytest.approx(sig0 + int0, rel=1e-9)
+    tot0 = sum(np.real(np.trace(m)) for m in mats)
+    tot1 = np.sum(np.abs(w) ** 2) + np.real(np.trace(v))
+    assert tot1 == pytest.approx(tot0, rel=1e-9)
+    assert np.min(np.linalg.eigvalsh(v)) >= -1e-9 * np.max(np.linalg.eigvalsh(v))
+
+
+def test_real_transform_and_reduction_are_exact():
+    for n in (5, 6):
+        q = unitary_real_transform(n)
+        np.testing.assert_allclose(q.conj().T @ q, np.eye(n), atol=1e-14)
+    pos = np.array([[260.0, 230.0], [140.0, 300.0], [330.0, 80.0]])
+    from protocol.link import channel_matrix
+
+    h = channel_matrix(BS, pos, 20.0)
+    red = reduce_channels(h, BS.pmax_w, BS.noise_w)
+    ht = h * math.sqrt(red.scale)
+    # Reduced real c_k reproduce every |h~_j^H h~_k| (the Gram matrix), to round-off.
+    np.testing.assert_allclose(np.abs(red.c @ red.c.T), np.abs(ht.conj() @ ht.T), rtol=1e-10)
+    # The fixed-alpha SDP: reduced real Clarabel problem == full complex cvxpy problem.
+    alpha = np.array([0.01, 0.02, 0.05])
+    g = np.full(3, 1.2)
+    eta, n_p, pe = np.full(3, 0.8), 1.0, LINK.pe_min_w / BS.noise_w
+    on = np.ones(3, bool)
+    res = BeamConic("psd", 3, 3, False).solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
+    ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
+    W = [cp.Variable((6, 6), hermitian=True) for _ in range(4)]
+    H = [np.outer(x, x.conj()) for x in ht]
+    rec = [[cp.real(cp.trace(H[j] @ W[b])) for b in range(4)] for j in range(3)]
+    cons = [x >> 0 for x in W] + [sum(cp.real(cp.trace(x)) for x in W) <= 1]
+    for j in range(3):
+        others = sum(rec[j][b] for b in range(4) if b != j)
+        cons.append(alpha[j] * rec[j][j] >= g[j] * (alpha[j] * (others + 1) + n_p))
+    prob = cp.Problem(cp.Maximize(sum(eta[j] * (1 - alpha[j]) * (sum(rec[j]) + 1) for j in range(3))), cons)
+    prob.solve(solver=cp.CLARABEL)
+    # Both solvers stop at relative gap 1e-8; 1e-6 leaves room for cvxpy's scaling.
+    assert ours == pytest.approx(prob.value, rel=1e-6)
+
+
+def test_infeasible_slot_returns_a_report(opt):
+    # UAS 1 near the BS, UAS 2 far away at a rate it cannot reach even alone at Pmax.
+    pos = np.array([[220.0, 210.0], [500.0, 500.0]])
+    req = SlotRequest.build(pos, 20.0, [0.5, 14.0], 1.0, 0.8)
+    for scheme in ("exact", "paper", "mrt"):
+        d = opt.solve(req, scheme)
+        assert d.feasible[0] and d.served[0]
+        assert not d.feasible[1] and not d.served[1]
+        assert "too far" in d.reason[1]
+        assert d.alpha[1] == 0 and np.allclose(d.w[1], 0)
+        assert d.harvested_w[1] > 0  # still harvests the energy beams
+    # Jointly infeasible: co-located UAS at a rate two streams cannot share.
+    pos = np.array([[400.0, 400.0], [400.5, 400.0]])
+    d = opt.solve(SlotRequest.build(pos, 20.0, 1.5, 1.0, 0.8), "exact")
+    assert int(np.sum(d.feasible)) == 1 and "jointly infeasible" in " ".join(d.reason)
+
+
+def test_warm_start_skips_iterations(opt):
+    pos = np.array([[260.0, 230.0], [140.0, 300.0], [330.0, 80.0]])
+    req = SlotRequest.build(pos, 20.0, 0.5, 1.0, 0.8)
+    first = opt.solve(req, "exact")
+    again = opt.solve(SlotRequest.build(pos + 0.5, 20.0, 0.5, 1.0, 0.8), "exact", previous=first)
+    assert again.iterations <= 2 and again.all_feasible
