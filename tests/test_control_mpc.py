@@ -103,8 +103,10 @@ def _check_against_cvxpy(sc, ctrl, ref, estimates):
         cmd = ctrl.step(x, n, ref)
         qp = ctrl.last_qp
         z = ctrl.last_solution[: qp.t.shape[1]]
-        # OSQP at eps 1e-7 with polishing vs Clarabel at 1e-12: the solutions of this strongly
-        # convex QP (Hessian eigenvalues >= 2 lambda_min(R) = 2) agree to ~1e-7; assert 1e-5.
+        # OSQP at eps 1e-8 (polished when a constraint binds) vs Clarabel at 1e-12: in dU the QP
+        # is strongly convex (Hessian eigenvalues >= 2 lambda_min(R) = 2), so a residual of
+        # ~1e-8 moves the minimiser by ~1e-8 / 2 times the constraint scaling; measured <= 2e-6
+        # even with an active slack (where polishing can fail); assert 1e-5.
         assert np.allclose(z, _cvxpy_solve(qp), atol=1e-5, rtol=0)
         # applied increments and inputs along the whole plan respect both boxes (1e-6: ADMM's
         # primal residual is below eps_abs + eps_rel |Az| ~ 1e-6 at these magnitudes)

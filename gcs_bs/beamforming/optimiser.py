@@ -193,12 +193,16 @@ class SlotOptimiser:
         solver_time = 0.0
         best = None
         reference = None
+        probing, may_probe = False, True
         for it in range(1, self.max_iterations + 1):
             res = conic.solve(red.c, np.where(served, alpha, 0.0), g, eta, 1.0, n_p, pe, served, eh_active,
                               ell, dirs)
             statuses.append(res.status)
             solver_time += res.solve_time_s
             if not res.ok:
+                if probing:  # the halved split was infeasible: back to the plain AO
+                    alpha, probing, may_probe = best[1], False, False
+                    continue
                 break
             y, rec = res.y, res.received
             trace = float(np.sum(np.trace(y, axis1=1, axis2=2)))
@@ -215,16 +219,30 @@ class SlotOptimiser:
             pe_before = eta * (1.0 - np.where(served, alpha, 0.0)) * p_r
             pe_after = eta * (1.0 - new_alpha) * p_r
             value = (lambda p: float(np.min(p / ell))) if fair else (lambda p: float(np.sum(p)))
+            if probing:
+                probing = False
+                if value(pe_after) <= reference * (1.0 + self.tolerance):
+                    alpha, may_probe = best[1], False  # no gain: back to the plain AO
+                    continue
             if reference is None:
                 reference = value(pe_before)
             objective.append(value(pe_after) * self.bs.noise_w)
             harvest.append(float(np.sum(pe_after)) * self.bs.noise_w)
             best = (y, new_alpha)
-            converged = abs(value(pe_after) - reference) <= self.tolerance * abs(value(pe_after))
+            change = abs(value(pe_after) - reference) / max(abs(value(pe_after)), 1e-300)
             reference = value(pe_after)
             alpha = new_alpha
-            if converged or scheme == "random-ps":
+            if scheme == "random-ps":
                 break
+            if change <= 1e-3 and may_probe and np.any(served & (alpha > 1e-9)):
+                # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe the split
+                # halved: only an improvement is kept, so the sequence stays monotone.
+                probing = True
+                alpha = np.where(served, 0.5 * alpha, 0.0)
+                continue
+            if change <= self.tolerance:
+                break
+            may_probe = may_probe or change > 1e-3
         if best is None:
             return _AoResult(False, np.zeros(0), alpha0, 0, (), (), tuple(statuses), solver_time)
         y, alpha = best

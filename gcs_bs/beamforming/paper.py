@@ -38,9 +38,14 @@ def _rate_constraint(zeta, zeta_l, rate_req, link: LinkSettings):
     return cp.log(1.0 + zeta) / math.log(2.0) - cp.multiply(coef, _vub(zeta, zeta_l)) >= rate_req
 
 
-def _sca_product(zeta, delta, zeta_l, delta_l):
-    """Right side of eq. ``constr7``: the Lemma 2 upper bound of ``zeta delta``."""
-    return 0.5 * (cp.multiply(zeta_l / delta_l, cp.square(delta)) + cp.multiply(delta_l / zeta_l, cp.square(zeta)))
+def _sca_product(zeta, delta_hat, zeta_l):
+    """Right side of eq. ``constr7`` divided by ``delta^(l)``: the Lemma 2 bound of ``zeta delta``.
+
+    With ``delta = delta_hat delta^(l)`` (a rescaling for the solver's sake, the constraint is
+    unchanged) ``(1/2)(zeta_l/delta_l delta^2 + delta_l/zeta_l zeta^2) / delta_l
+    = (1/2)(zeta_l delta_hat^2 + zeta^2 / zeta_l)``.
+    """
+    return 0.5 * (cp.multiply(zeta_l, cp.square(delta_hat)) + cp.multiply(1.0 / zeta_l, cp.square(zeta)))
 
 
 def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarray, eta: np.ndarray,
@@ -81,8 +86,8 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
             cons.append(_rate_constraint(zeta, zeta_l[srv], rate_req[srv], link))
             for n, j in enumerate(srv):
                 others = cp.sum(cp.hstack([rec[j][b] for b in range(k + 1) if b != j]))
-                cons.append(alpha[j] * (others + 1.0) + n_p <= delta[n])
-                cons.append(alpha[j] * rec[j][j] >= _sca_product(zeta[n], delta[n], zeta_l[j], delta_l[j]))
+                cons.append((alpha[j] * (others + 1.0) + n_p) / delta_l[j] <= delta[n])
+                cons.append(alpha[j] * rec[j][j] / delta_l[j] >= _sca_product(zeta[n], delta[n], zeta_l[j]))
             for j in range(k):
                 if not served[j]:
                     cons.append(w_vars[j] == 0)
@@ -105,7 +110,7 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
         if len(srv):
             zeta_l = zeta_l.copy()
             delta_l = delta_l.copy()
-            zeta_l[srv], delta_l[srv] = np.maximum(zeta.value, 1e-9), np.maximum(delta.value, 1e-9)
+            zeta_l[srv], delta_l[srv] = np.maximum(zeta.value, 1e-9), np.maximum(delta.value * delta_l[srv], 1e-12)
         own = recv[np.arange(k), np.arange(k)]
         p_rv = recv.sum(axis=1) + 1.0
         if reference is None:
@@ -116,8 +121,8 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
             a = cp.Variable(len(srv))
             zeta, delta = cp.Variable(len(srv)), cp.Variable(len(srv))
             cons = [a >= 0, a <= 1, _rate_constraint(zeta, zeta_l[srv], rate_req[srv], link),
-                    cp.multiply(a, p_rv[srv] - own[srv]) + n_p <= delta,
-                    cp.multiply(a, own[srv]) >= _sca_product(zeta, delta, zeta_l[srv], delta_l[srv])]
+                    cp.multiply(a, (p_rv[srv] - own[srv]) / delta_l[srv]) + n_p / delta_l[srv] <= delta,
+                    cp.multiply(a, own[srv] / delta_l[srv]) >= _sca_product(zeta, delta, zeta_l[srv])]
             cons += [eta[j] * (1.0 - a[n]) * p_rv[j] >= pe for n, j in enumerate(srv) if eh_active[j]]
             prob6 = cp.Problem(cp.Maximize(cp.sum(cp.multiply(eta[srv] * p_rv[srv], 1.0 - a)) / scale), cons)
             t = time.perf_counter()
@@ -129,7 +134,8 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
             statuses.append(f"p6:{prob6.status if prob6 is not None else 'solver_error'}")
             if prob6 is not None and prob6.status in _OK:
                 new_alpha[srv] = np.clip(a.value, 0.0, 1.0)
-                zeta_l[srv], delta_l[srv] = np.maximum(zeta.value, 1e-9), np.maximum(delta.value, 1e-9)
+                zeta_l[srv] = np.maximum(zeta.value, 1e-9)
+                delta_l[srv] = np.maximum(delta.value * delta_l[srv], 1e-12)
         value = float(np.sum(eta * (1.0 - new_alpha) * p_rv))
         objective.append(value * bs.noise_w)
         harvest.append(value * bs.noise_w)

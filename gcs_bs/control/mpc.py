@@ -50,8 +50,11 @@ class MpcOptions:
     #: a fixed interval (iterations) for OSQP's rho adaptation; its default (0) times the setup,
     #: which makes the iterates depend on machine load
     adaptive_rho_interval: int = 25
-    eps_abs: float = 1.0e-7
-    eps_rel: float = 1.0e-7
+    #: 1e-8, not 1e-7: when a shared keep-out slack is active, OSQP's polish can fail (the
+    #: active set is degenerate) and 1e-7 then leaves ~2e-5 in the plan; 1e-8 keeps it ~1e-6
+    #: at the same median of 50 iterations
+    eps_abs: float = 1.0e-8
+    eps_rel: float = 1.0e-8
     max_iter: int = 20000
     polishing: bool = True
 
