@@ -147,12 +147,12 @@ class McapLog:
         self.partial_path = self.run_dir / f"{process}.mcap{PARTIAL_SUFFIX}"
         if self.final_path.exists():
             raise LogError(f"{self.final_path} already exists: one file per process and run")
+        self._dialect = dialect if dialect is not None else dialect_info()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         try:
             self._stream = open(self.partial_path, "xb")
         except FileExistsError:
             raise LogError(f"{self.partial_path} exists: another {process} is writing this run") from None
-        self._dialect = dialect if dialect is not None else dialect_info()
         self._wall = wall_clock_ns
         self._mono = monotonic_s
         self._flush_interval_s = float(flush_interval_s)

@@ -38,6 +38,9 @@ from protocol.scenario import BaseStation, LinkSettings
 
 __all__ = ["SlotOptimiser", "solve_slot"]
 
+#: The AO probes a halved split once an iteration gains less than this (relative).
+_PROBE_BELOW = 0.05
+
 
 @dataclass(frozen=True, eq=False)
 class _AoResult:
@@ -234,15 +237,18 @@ class SlotOptimiser:
             alpha = new_alpha
             if scheme == "random-ps":
                 break
-            if change <= 1e-3 and may_probe and np.any(served & (alpha > 1e-9)):
+            if change <= _PROBE_BELOW and may_probe and np.any(served & (alpha > 1e-9)):
                 # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe the split
                 # halved: only an improvement is kept, so the sequence stays monotone.
                 probing = True
-                alpha = np.where(served, 0.5 * alpha, 0.0)
+                gain = np.where(served, alpha * pe_after / np.maximum(1.0 - alpha, 1e-12), -1.0)
+                target = int(np.argmax(gain))  # the UAS whose split costs the most harvest
+                alpha = alpha.copy()
+                alpha[target] *= 0.5
                 continue
             if change <= self.tolerance:
                 break
-            may_probe = may_probe or change > 1e-3
+            may_probe = may_probe or change > _PROBE_BELOW
         if best is None:
             return _AoResult(False, np.zeros(0), alpha0, 0, (), (), tuple(statuses), solver_time)
         y, alpha = best

@@ -27,6 +27,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gcs_bs.cli.plan_cmd",
     "gcs_bs.cli.slot_cmd",
     "gcs_bs.cli.sweep_cmd",
+    "gcs_bs.cli.mavlink_cmd",
+    "gcs_bs.cli.log_cmd",
 )
 
 USER_ERRORS = (ProtocolError, GcsError, UasSimError, LogError)

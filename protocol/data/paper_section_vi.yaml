@@ -87,8 +87,8 @@ control:
   keep_out: true             # our NFZ keep-out rows in the QP (the paper has none)
 
 link:
-  blocklength: 256           # channel uses per command block: a MAVLink command frame of
-                             # ~55 bytes (~440 bits) then needs R ~ 1.7 bit/use
+  blocklength: 256           # channel uses per command block: the LAWN_SLOT_COMMAND frame is
+                             # 48 bytes (384 bits; 61 bytes signed), so D/l = 1.5 bit/use
   target_eps: 0.001          # block error target 1e-3: a URLLC-class control link, and
                              # frequent enough that decode failures appear in a 60 s flight
   se_threshold_bps_hz: 0.5   # configured SE floor; R_req = max(R_st, D/l, this)

@@ -1,0 +1,131 @@
+"""The vehicle's answers to a GCS: commands, parameters, missions and external setpoints.
+
+``VehicleServices.handle(msg, now_s)`` returns the replies as ``(message name, fields)``;
+it never raises on odd input (unknown commands get COMMAND_ACK UNSUPPORTED, unknown
+parameters no reply, non-finite setpoints are ignored and counted).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from uas_sim.telemetry import MESSAGE_IDS, STREAM_INTERVALS_S
+
+__all__ = ["ExternalSetpoint", "VehicleServices"]
+
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_PARAM_TYPE_REAL32 = 9
+MAV_MISSION_TYPE_MISSION = 0
+MAV_FRAME_LOCAL_NED = 1
+# SET_POSITION_TARGET_LOCAL_NED type_mask: bits 6-8 clear = acceleration used.
+_ACCEL_IGNORE_BITS = 0b111 << 6
+#: An external acceleration setpoint stays in force this long (simulation seconds).
+SETPOINT_TIMEOUT_S = 0.5
+
+
+@dataclass(frozen=True)
+class ExternalSetpoint:
+    """An acceleration setpoint from SET_POSITION_TARGET_LOCAL_NED, in the paper plane."""
+
+    u_mps2: tuple[float, float]
+    received_t_s: float
+
+
+@dataclass
+class VehicleServices:
+    """Parameter table, stream intervals and external setpoint of one vehicle."""
+
+    system_id: int
+    params: dict[str, float]
+    reply_message: Callable[[str], tuple[str, dict] | None]
+    intervals_s: dict[str, float] = field(default_factory=lambda: dict(STREAM_INTERVALS_S))
+    setpoint: ExternalSetpoint | None = None
+    rejected_setpoints: int = 0
+
+    def active_setpoint(self, now_s: float) -> ExternalSetpoint | None:
+        """The external setpoint if it is recent enough to fly."""
+        if self.setpoint is not None and now_s - self.setpoint.received_t_s <= SETPOINT_TIMEOUT_S:
+            return self.setpoint
+        return None
+
+    def _for_us(self, msg: Any) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, self.system_id)
+
+    def _param_value(self, name: str) -> tuple[str, dict]:
+        names = sorted(self.params)
+        return "PARAM_VALUE", {"param_id": name, "param_value": float(self.params[name]),
+                               "param_type": MAV_PARAM_TYPE_REAL32, "param_count": len(names),
+                               "param_index": names.index(name)}
+
+    def _ack(self, command: int, result: int) -> tuple[str, dict]:
+        return "COMMAND_ACK", {"command": command, "result": result}
+
+    def handle(self, msg: Any, now_s: float) -> list[tuple[str, dict]]:
+        """Replies to one message (empty for messages this service does not own)."""
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG" and self._for_us(msg):
+            return self._command(msg)
+        if kind == "PARAM_REQUEST_LIST" and self._for_us(msg):
+            return [self._param_value(name) for name in sorted(self.params)]
+        if kind == "PARAM_REQUEST_READ" and self._for_us(msg):
+            names = sorted(self.params)
+            pid = msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)
+            pid = pid.rstrip("\x00")
+            if pid in self.params:
+                return [self._param_value(pid)]
+            if pid == "" and 0 <= msg.param_index < len(names):
+                return [self._param_value(names[msg.param_index])]
+            return []
+        if kind == "PARAM_SET" and self._for_us(msg):
+            pid = (msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)).rstrip("\x00")
+            if pid in self.params and math.isfinite(msg.param_value):
+                self.params[pid] = float(msg.param_value)
+                return [self._param_value(pid)]
+            return []
+        if kind == "MISSION_REQUEST_LIST" and self._for_us(msg):
+            return [("MISSION_COUNT", {"target_system": msg.get_srcSystem(), "target_component": msg.get_srcComponent(),
+                                       "count": 0, "mission_type": getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)})]
+        if kind == "SET_POSITION_TARGET_LOCAL_NED" and self._for_us(msg):
+            self._setpoint(msg, now_s)
+        return []
+
+    def _setpoint(self, msg: Any, now_s: float) -> None:
+        afx, afy = float(msg.afx), float(msg.afy)
+        if msg.type_mask & _ACCEL_IGNORE_BITS or not (math.isfinite(afx) and math.isfinite(afy)):
+            self.rejected_setpoints += 1
+            return
+        # NED acceleration (north, east) -> paper plane (x east, y north).
+        self.setpoint = ExternalSetpoint((afy, afx), now_s)
+
+    def _command(self, msg: Any) -> list[tuple[str, dict]]:
+        cmd = int(msg.command)
+        if cmd == MAV_CMD_REQUEST_MESSAGE or cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            msg_id = 148 if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(msg.param1)
+            name = MESSAGE_IDS.get(msg_id)
+            reply = self.reply_message(name) if name else None
+            if reply is None:
+                return [self._ack(cmd, MAV_RESULT_DENIED)]
+            return [self._ack(cmd, MAV_RESULT_ACCEPTED), reply]
+        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = MESSAGE_IDS.get(int(msg.param1)) if np.isfinite(msg.param1) else None
+            interval_us = float(msg.param2)
+            if name is None or name not in self.intervals_s or not math.isfinite(interval_us):
+                return [self._ack(cmd, MAV_RESULT_DENIED)]
+            if interval_us == 0:
+                self.intervals_s[name] = STREAM_INTERVALS_S[name]
+            elif interval_us < 0:
+                self.intervals_s[name] = math.inf
+            else:
+                self.intervals_s[name] = interval_us / 1e6
+            return [self._ack(cmd, MAV_RESULT_ACCEPTED)]
+        return [self._ack(cmd, MAV_RESULT_UNSUPPORTED)]

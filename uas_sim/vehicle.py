@@ -1,0 +1,294 @@
+"""The vehicle process loop: MAVLink in, FBL decode draw, truth dynamics, telemetry out, MCAP.
+
+A vehicle steps one slot when the BS's LAWN_SLOT_COMMAND for that slot arrives (the GCS
+paces the run: as fast as the machine allows in lockstep, every dt of wall clock in real
+time). Per slot: the side-channel transmit configuration and the command's PS ratio give
+the true SINR at the true position, the seeded draw decides whether the command decodes,
+the decode-failure policy picks what to fly, the truth model integrates dt with wind, the
+battery harvests, and the vehicle reports LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT
+and LAWN_LINK_REPORT (in that order), plus the slower standard streams on simulation time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from logs.recorder import McapLog, sim_time_ns
+from protocol.frames import wrap_angle_rad
+from protocol.mavlink import (
+    LINK_REPORT,
+    SLOT_COMMAND,
+    LinkReport,
+    MavCodec,
+    SlotCommand,
+    TxConfig,
+    TxConfigAssembler,
+)
+from protocol.scenario import Scenario
+from uas_sim import telemetry as tm
+from uas_sim.battery import BatteryModel
+from uas_sim.dynamics import TruthModel, truth_model_for
+from uas_sim.receiver import Reception, Receiver
+from uas_sim.seeding import wind_rng
+from uas_sim.services import VehicleServices
+
+__all__ = ["VehicleConfig", "VehicleCounters", "VehicleSim", "spawn_state"]
+
+Address = tuple[str, int]
+_HELLO_INTERVAL_S = 0.2
+_VERSION = (0, 1, 0)
+
+
+def spawn_state(scenario: Scenario, uas_id: int, start_m: tuple[float, float] | None = None) -> np.ndarray:
+    """Where a vehicle enters the airspace: its start, heading at its destination, at cruise speed.
+
+    The in-process ``track`` loop and the networked vehicle both start here, so the two fly
+    the same flight for the same seed.
+    """
+    uas = scenario.uas_by_id(uas_id)
+    x0, y0 = start_m if start_m is not None else uas.start_m
+    xf, yf = uas.destination_m
+    return np.array([x0, y0, math.atan2(yf - y0, xf - x0), scenario.stream.cruise_speed_mps])
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """How one vehicle process runs."""
+
+    scenario: Scenario
+    uas_id: int
+    seed: int
+    gcs: Address
+    bind: Address = ("127.0.0.1", 0)
+    outputs: tuple[Address, ...] = ()
+    run_dir: Path | None = None
+    idle_exit_s: float = 60.0
+
+
+@dataclass
+class VehicleCounters:
+    """What the vehicle dropped, by kind (also written to the log at the end)."""
+
+    stale_commands: int = 0
+    out_of_range_commands: int = 0
+    foreign_commands: int = 0
+    decoded: int = 0
+    failed_decodes: int = 0
+    skipped_slots: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class VehicleSim:
+    """One simulated UAS: its truth model, receiver, battery, services and MAVLink endpoint."""
+
+    def __init__(self, config: VehicleConfig, transport: Any, log: McapLog | None = None,
+                 codec: MavCodec | None = None, wall_s: Callable[[], float] = time.monotonic) -> None:
+        s = config.scenario
+        self.config = config
+        self.uas = s.uas_by_id(config.uas_id)
+        self.dt_s = s.control.dt_s
+        self.transport = transport
+        self.log = log
+        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1)
+        self.truth: TruthModel = truth_model_for(s, spawn_state(s, config.uas_id), wind_rng(config.seed, config.uas_id))
+        self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
+        self.battery = BatteryModel(self.uas.battery)
+        self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)
+        self.assembler = TxConfigAssembler(max_pending=8)
+        self.counters = VehicleCounters()
+        self.next_slot = 0
+        self.last_decoded_u = np.zeros(2)
+        self.last_decoded_slot = 0xFFFFFFFF  # none yet
+        self.holding = False
+        self._tx: dict[int, TxConfig] = {}
+        self._last_sent_s: dict[str, float] = {}
+        self._yaw_rate = 0.0
+        self._wall = wall_s
+        self._last_gcs_wall = wall_s()
+        self._last_hello_wall = -math.inf
+        self.started = False
+        self.stop_requested = False
+
+    # ------------------------------------------------------------------ helpers
+    def _params(self) -> dict[str, float]:
+        return {"SYSID_THISMAV": float(self.config.uas_id), "LAWN_ALT_M": self.uas.altitude_m,
+                "LAWN_EH_ETA": self.uas.eh_efficiency, "LAWN_DT_S": self.dt_s,
+                "LAWN_FAIL_POLICY": 0.0 if self.config.scenario.link.decode_failure_policy == "hold" else 1.0}
+
+    @property
+    def t_s(self) -> float:
+        """Simulation time: the start of the next slot."""
+        return self.next_slot * self.dt_s
+
+    def snapshot(self) -> tm.VehicleSnapshot:
+        st = self.truth.state
+        vg = self.truth.ground_velocity_mps()
+        return tm.VehicleSnapshot(self.t_s, float(st[0]), float(st[1]), self.uas.altitude_m, float(st[2]),
+                                  (float(vg[0]), float(vg[1])), self._yaw_rate, self.battery.state(),
+                                  self.holding, self.services.active_setpoint(self.t_s) is not None,
+                                  not self.holding)
+
+    def _reply_message(self, name: str) -> tuple[str, dict] | None:
+        snap, origin = self.snapshot(), self.config.scenario.origin
+        builders = {
+            "HEARTBEAT": lambda: tm.heartbeat(snap), "SYS_STATUS": lambda: tm.sys_status(snap),
+            "BATTERY_STATUS": lambda: tm.battery_status(snap), "ATTITUDE": lambda: tm.attitude(snap),
+            "LOCAL_POSITION_NED": lambda: tm.local_position_ned(snap),
+            "GLOBAL_POSITION_INT": lambda: tm.global_position_int(snap, origin),
+            "GPS_RAW_INT": lambda: tm.gps_raw_int(snap, origin),
+            "HOME_POSITION": lambda: tm.home_position(origin, self.uas.start_m),
+            "EXTENDED_SYS_STATE": tm.extended_sys_state,
+            "AUTOPILOT_VERSION": lambda: tm.autopilot_version(self.config.uas_id, _VERSION),
+        }
+        build = builders.get(name)
+        return build() if build else None
+
+    def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
+        frame = self.codec.encode(name, **fields)
+        targets = [to] if to is not None else [self.config.gcs, *self.config.outputs]
+        for addr in targets:
+            self.transport.sendto(frame, addr)
+            if self.log is not None:
+                self.log.write_mavlink("tx", f"{addr[0]}:{addr[1]}", frame, sim_time_ns(self.t_s))
+
+    def send_streams(self, force: bool = False) -> None:
+        """Send every standard stream that is due at the current simulation time."""
+        now = self.t_s
+        for name, interval in self.services.intervals_s.items():
+            last = self._last_sent_s.get(name, -math.inf)
+            if force or now - last >= interval - 1e-9:
+                reply = self._reply_message(name)
+                if reply is not None:
+                    self._send(*reply)
+                    self._last_sent_s[name] = now
+
+    # ------------------------------------------------------------------ input
+    def handle_datagram(self, data: bytes, addr: Address) -> None:
+        """Parse one datagram; apply what is valid, count the rest; never raises on bad input."""
+        if self.log is not None:
+            self.log.write_mavlink("rx", f"{addr[0]}:{addr[1]}", data, sim_time_ns(self.t_s))
+        result = self.codec.parse_datagram(data)
+        for msg in result.messages:
+            self._dispatch(msg, addr)
+
+    def _dispatch(self, msg: Any, addr: Address) -> None:
+        kind = msg.get_type()
+        if addr == self.config.gcs or msg.get_srcSystem() == 255:
+            self._last_gcs_wall = self._wall()
+        cfg = self.assembler.add(msg)
+        if cfg is not None:
+            self._tx[cfg.slot] = cfg
+            for old in [s for s in self._tx if s < self.next_slot - 2]:
+                del self._tx[old]
+            return
+        if kind == SLOT_COMMAND:
+            self._on_command(SlotCommand.from_message(msg))
+            return
+        for name, fields in self.services.handle(msg, self.t_s):
+            self._send(name, fields, to=addr)
+
+    def _on_command(self, cmd: SlotCommand) -> None:
+        if cmd.target_system != self.config.uas_id:
+            self.counters.foreign_commands += 1
+            return
+        if cmd.slot < self.next_slot:
+            self.counters.stale_commands += 1
+            return
+        if not (_finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
+                and 0.0 <= cmd.alpha <= 1.0 and cmd.blocklength > 0 and cmd.rate_bits_per_use >= 0.0):
+            self.counters.out_of_range_commands += 1
+            return
+        self.started = True
+        while self.next_slot < cmd.slot:  # slots the BS skipped: fly them on the failure policy
+            self.counters.skipped_slots += 1
+            self._fly_slot(None, None)
+        self._fly_slot(cmd, self._tx.pop(cmd.slot, None))
+
+    # ------------------------------------------------------------------ one slot
+    def _fly_slot(self, cmd: SlotCommand | None, tx: TxConfig | None) -> Reception | None:
+        slot, t0 = self.next_slot, self.t_s
+        start = self.truth.state
+        rec = self.receiver.receive(cmd, tx, start[:2]) if cmd is not None else None
+        decoded = rec is not None and rec.decoded
+        if decoded:
+            self.last_decoded_u = np.array([cmd.u1_mps2, cmd.u2_mps2])
+            self.last_decoded_slot = slot
+            self.counters.decoded += 1
+        elif rec is not None:
+            self.counters.failed_decodes += 1
+        self.holding = not decoded
+        policy = self.config.scenario.link.decode_failure_policy
+        u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
+        setpoint = self.services.active_setpoint(t0)
+        if setpoint is not None:
+            u = np.array(setpoint.u_mps2)
+        wind = self.truth.wind_mps()
+        end = self.truth.step(u, self.dt_s)
+        self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
+        harvested = rec.harvested_power_w if rec is not None else 0.0
+        battery = self.battery.step(harvested, self.dt_s)
+        self.next_slot += 1
+        if self.log is not None:
+            t_ns = sim_time_ns(t0)
+            self.log.write_truth({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "x_m": float(start[0]),
+                                  "y_m": float(start[1]), "theta_rad": float(start[2]), "v_mps": float(start[3]),
+                                  "u_applied_mps2": [float(u[0]), float(u[1])],
+                                  "wind_mps": [float(wind[0]), float(wind[1])],
+                                  "battery_energy_j": battery.energy_j, "battery_soc": battery.soc,
+                                  "harvested_energy_j": battery.harvested_j}, t_ns)
+            if rec is not None:
+                self.log.write_link_draw({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "decoded": rec.decoded,
+                                          "sinr": rec.sinr, "eps": rec.eps, "uniform": rec.uniform,
+                                          "rate_bits_per_use": rec.rate_bits_per_use, "blocklength": rec.blocklength,
+                                          "signal_power_w": rec.signal_power_w,
+                                          "interference_power_w": rec.interference_power_w,
+                                          "harvested_power_w": rec.harvested_power_w,
+                                          "tx_config_missing": rec.tx_config_missing}, t_ns)
+        self.send_streams()
+        report = LinkReport(slot=slot, time_usec=int(round(t0 * 1e6)), command_slot=self.last_decoded_slot,
+                            decoded=decoded, sinr=rec.sinr if rec else 0.0, eps=rec.eps if rec else 1.0,
+                            harvested_power_w=harvested, harvested_energy_j=battery.harvested_j,
+                            battery_energy_j=battery.energy_j, battery_soc=battery.soc, holding=self.holding,
+                            tx_config_missing=bool(rec and rec.tx_config_missing))
+        self._send(LINK_REPORT, report.fields())
+        return rec
+
+    # ------------------------------------------------------------------ loop
+    def poll(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
+        if not self.started and self._wall() - self._last_hello_wall >= _HELLO_INTERVAL_S:
+            self.send_streams(force=True)
+            self._last_hello_wall = self._wall()
+        if self.transport.wait(timeout_s):
+            for data, addr in self.transport.recv_all():
+                self.handle_datagram(data, addr)
+        if self.log is not None:
+            self.log.maybe_flush()
+
+    def run(self) -> int:
+        """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
+        while not self.stop_requested:
+            self.poll(0.05)
+            if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
+                break
+        return 0
+
+    def counters_record(self) -> dict[str, Any]:
+        """Drop and decode counters plus the parser's totals, for the log and the summary."""
+        c = self.counters
+        return {"uas_id": self.uas.id, "slots": self.next_slot, "decoded": c.decoded,
+                "failed_decodes": c.failed_decodes, "stale_commands": c.stale_commands,
+                "out_of_range_commands": c.out_of_range_commands, "foreign_commands": c.foreign_commands,
+                "skipped_slots": c.skipped_slots, "rejected_setpoints": self.services.rejected_setpoints,
+                "tx_chunks_bad": self.assembler.bad_chunks, "tx_slots_dropped": self.assembler.dropped_slots,
+                "parser": self.codec.stats.as_dict()}
