@@ -84,7 +84,7 @@ def _cvxpy_solve(qp):
     if qp.n_slack:
         slack = cp.Variable(qp.n_slack)
         cons.append(slack >= 0)
-        cost = cost + qp.slack_penalty * cp.sum(slack)
+        cost = cost + qp.slack_penalty * cp.sum(slack) + qp.slack_quadratic * cp.sum_squares(slack)
         if live.any():
             pick = np.zeros((qp.ko_a.shape[0], qp.n_slack))
             pick[np.arange(qp.ko_a.shape[0]), qp.ko_slack] = 1.0

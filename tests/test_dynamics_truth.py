@@ -122,3 +122,15 @@ def test_rhs_matches_paper_equation_and_rejects_bad_input():
         truth.step([np.nan, 0.0], 0.1)
     with pytest.raises(DynamicsError):
         truth.step([0.0, 0.0], 0.0)
+
+
+def test_scalar_fast_path_equals_vectorised_path():
+    # the per-vehicle float path and the numpy path do the same arithmetic (to round-off)
+    limits = VehicleLimits((-4.0, -4.0), (4.0, 4.0), 1.0, 16.0)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        x = np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-4, 4), rng.uniform(0.5, 17)])
+        u, w = rng.uniform(-6, 6, 2), rng.normal(0, 2, 2)
+        fast = rk4_step(x, u, 0.1, 10, limits, w)
+        slow = rk4_step(x[None, :], u[None, :], 0.1, 10, limits, w[None, :])[0]
+        assert np.allclose(fast, slow, rtol=0, atol=1e-12)

@@ -12,6 +12,7 @@ call of :meth:`TruthModel.step` (zero-order hold; the gust correlation time is ~
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -102,6 +103,9 @@ def rk4_step(state: ArrayLike, u: ArrayLike | Callable[[np.ndarray], np.ndarray]
         raise DynamicsError(f"substeps must be >= 1, got {substeps}")
     x = np.array(state, dtype=float)
     h = dt_s / substeps
+    if limits is not None and not callable(u) and x.shape == (4,):
+        return _rk4_scalar(x, np.asarray(u, dtype=float), h, substeps, limits,
+                           np.zeros(2) if wind_mps is None else np.asarray(wind_mps, dtype=float))
     law = u if callable(u) else (lambda _x: u)
     for _ in range(substeps):
         k1 = kinematics_rhs(x, law(x), limits, wind_mps)
@@ -115,6 +119,38 @@ def rk4_step(state: ArrayLike, u: ArrayLike | Callable[[np.ndarray], np.ndarray]
         if limits is not None:
             x[..., 3] = np.clip(x[..., 3], limits.min_speed_mps, limits.max_speed_mps)
     return x
+
+
+def _rk4_scalar(x: np.ndarray, u: np.ndarray, h: float, substeps: int, limits: VehicleLimits,
+                wind: np.ndarray) -> np.ndarray:
+    """:func:`rk4_step` for one vehicle in plain floats (numpy's per-call overhead dominates at size 4).
+
+    The same arithmetic as the vectorised path (same stages, limits and clipping).
+    """
+    u1, u2 = float(u[0]), float(u[1])
+    wx, wy = float(wind[0]), float(wind[1])
+    vmin, vmax = limits.min_speed_mps, limits.max_speed_mps
+    cos, sin = math.cos, math.sin
+
+    def f(th: float, v: float) -> tuple[float, float, float, float]:
+        c, s = cos(th), sin(th)
+        vdot = u1 * c + u2 * s
+        if (v <= vmin and vdot < 0.0) or (v >= vmax and vdot > 0.0):
+            vdot = 0.0
+        return v * c + wx, v * s + wy, (-u1 * s + u2 * c) / max(v, vmin), vdot
+
+    px, py, th, v = (float(val) for val in x)
+    for _ in range(substeps):
+        a1, b1, c1, d1 = f(th, v)
+        a2, b2, c2, d2 = f(th + 0.5 * h * c1, v + 0.5 * h * d1)
+        a3, b3, c3, d3 = f(th + 0.5 * h * c2, v + 0.5 * h * d2)
+        a4, b4, c4, d4 = f(th + h * c3, v + h * d3)
+        px += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        py += (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        th += (h / 6.0) * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        v += (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        v = min(max(v, vmin), vmax)
+    return np.array([px, py, th, v])
 
 
 class TruthModel:

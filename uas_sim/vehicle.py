@@ -153,13 +153,21 @@ class VehicleSim:
         build = builders.get(name)
         return build() if build else None
 
+    def peer_label(self, addr: Address) -> str:
+        """The log channel name of a peer: ``gcs``, ``out<i>`` for extra outputs, else ``other``."""
+        if addr == self.config.gcs:
+            return "gcs"
+        if addr in self.config.outputs:
+            return f"out{self.config.outputs.index(addr)}"
+        return "other"
+
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         frame = self.codec.encode(name, **fields)
         targets = [to] if to is not None else [self.config.gcs, *self.config.outputs]
         for addr in targets:
             self.transport.sendto(frame, addr)
             if self.log is not None:
-                self.log.write_mavlink("tx", f"{addr[0]}:{addr[1]}", frame, sim_time_ns(self.t_s))
+                self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(self.t_s))
 
     def send_streams(self, force: bool = False) -> None:
         """Send every standard stream that is due at the current simulation time."""
@@ -176,7 +184,7 @@ class VehicleSim:
     def handle_datagram(self, data: bytes, addr: Address) -> None:
         """Parse one datagram; apply what is valid, count the rest; never raises on bad input."""
         if self.log is not None:
-            self.log.write_mavlink("rx", f"{addr[0]}:{addr[1]}", data, sim_time_ns(self.t_s))
+            self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(self.t_s))
         result = self.codec.parse_datagram(data)
         for msg in result.messages:
             self._dispatch(msg, addr)
@@ -282,6 +290,16 @@ class VehicleSim:
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
         return 0
+
+    def write_final_state(self) -> None:
+        """Log the state at the start of the next (never flown) slot: the end of the flight."""
+        if self.log is None:
+            return
+        st, b = self.truth.state, self.battery.state()
+        self.log.write_truth({"slot": self.next_slot, "t_s": self.t_s, "uas_id": self.uas.id, "x_m": float(st[0]),
+                              "y_m": float(st[1]), "theta_rad": float(st[2]), "v_mps": float(st[3]),
+                              "u_applied_mps2": [0.0, 0.0], "final": True, "battery_energy_j": b.energy_j,
+                              "battery_soc": b.soc, "harvested_energy_j": b.harvested_j}, sim_time_ns(self.t_s))
 
     def counters_record(self) -> dict[str, Any]:
         """Drop and decode counters plus the parser's totals, for the log and the summary."""

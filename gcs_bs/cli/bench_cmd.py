@@ -15,6 +15,7 @@ __all__ = ["BENCH_TARGETS", "register"]
 #: Target modules, in the order ``lawn-swipt bench --help`` lists them.
 BENCH_TARGETS: tuple[str, ...] = (
     "gcs_bs.cli.bench_mpc",
+    "gcs_bs.beamforming.bench",
 )
 
 

@@ -50,7 +50,7 @@ class CvxpySlotQp:
             pick = np.zeros((nk, template.n_slack))
             pick[np.arange(nk), template.ko_slack] = 1.0
             cons += [self.ko_a @ self.du + pick @ self.slack >= self.ko_lo, self.slack >= 0]
-            objective = objective + template.slack_penalty * cp.sum(self.slack)
+            objective = objective + template.slack_penalty * cp.sum(self.slack) + template.slack_quadratic * cp.sum_squares(self.slack)
         self.problem = cp.Problem(cp.Minimize(objective), cons)
 
     def solve(self, qp: SlotQp) -> tuple[np.ndarray, float, str]:

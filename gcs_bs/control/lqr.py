@@ -37,8 +37,9 @@ class LqrController:
     """LQR for one UAS: ``step(estimate_state, slot_index, reference) -> Command``."""
 
     #: Re-solve the Riccati equation when the linearisation point moves by more than this
-    #: (rad, m/s, m/s^2 in the max-norm): well below the changes that alter K noticeably.
-    relinearise_tol = 1e-3
+    #: (rad, m/s, m/s^2 in the max-norm). K is smooth in the point; 0.02 rad of heading is
+    #: ~1 deg, and re-solving every slot (scipy's DARE ~1-5 ms) would dominate the loop.
+    relinearise_tol = 2e-2
 
     def __init__(self, scenario: Scenario) -> None:
         c = scenario.control

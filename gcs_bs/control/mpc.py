@@ -46,10 +46,16 @@ class MpcOptions:
     keep_out: bool = True
     time_varying: bool = True
     slack_penalty: float = 1.0e3
+    #: a small quadratic slack weight on top of the L1 penalty: the exact-penalty property
+    #: is kept (the L1 term dominates for violations below penalty / weight = 1000 m) and the
+    #: QP becomes strongly convex in the slacks, which ADMM needs to converge quickly
+    slack_quadratic: float = 1.0
     max_keep_out_zones: int = 2
-    #: a fixed interval (iterations) for OSQP's rho adaptation; its default (0) times the setup,
-    #: which makes the iterates depend on machine load
-    adaptive_rho_interval: int = 25
+    #: OSQP's rho adaptation interval; 0 (OSQP's default) adapts on a share of the setup
+    #: time, which converges fastest here (mean 76 vs 330 iterations at Nc=20 with keep-out
+    #: rows, fixed interval 25) but makes the iterates, not the solution beyond the
+    #: tolerance, depend on machine load: closed loops are reproducible to ~1e-8, not bitwise
+    adaptive_rho_interval: int = 0
     #: 1e-8, not 1e-7: when a shared keep-out slack is active, OSQP's polish can fail (the
     #: active set is degenerate) and 1e-7 then leaves ~2e-5 in the plan; 1e-8 keeps it ~1e-6
     #: at the same median of 50 iterations
@@ -64,7 +70,7 @@ class SlotQp:
     """One slot's QP in its paper ingredients, for inspection and independent re-solves.
 
     Variables ``z = [dU~ (2 Nc), slack (n_slack)]``. Cost ``ell = |S x^ + T dU~|^2_Q^ +
-    |dU~|^2_R^`` plus ``slack_penalty * sum(slack)``; constraints ``du_lo <= dU~ <= du_hi``,
+    |dU~|^2_R^`` plus ``slack_penalty * sum(slack) + slack_quadratic * |slack|^2``; constraints ``du_lo <= dU~ <= du_hi``,
     ``cu_lo <= C dU~ <= cu_hi``, ``ko_a dU~ + slack[ko_slack] >= ko_lo`` (rows with
     ``ko_lo = -inf`` are off), ``slack >= 0``. Keep-out slot i holds NFZ ``ko_zone[i]`` (-1: unused).
     """
@@ -85,6 +91,7 @@ class SlotQp:
     ko_zone: np.ndarray
     n_slack: int
     slack_penalty: float
+    slack_quadratic: float
     u_ref: np.ndarray
     u_tilde_prev: np.ndarray
 
@@ -129,7 +136,9 @@ class MpcController:
         nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
         self._n_ko = m
         self._n_var = 2 * nc + m
-        self._p_pattern = _Pattern(np.triu(np.pad(np.ones((2 * nc, 2 * nc), bool), ((0, m), (0, m)))))
+        p_mask = np.triu(np.pad(np.ones((2 * nc, 2 * nc), bool), ((0, m), (0, m))))
+        p_mask[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = True
+        self._p_pattern = _Pattern(p_mask)
         self._a_pattern = _Pattern(self._constraint_mask())
         self._solver: osqp.OSQP | None = None
         self._u_prev: np.ndarray | None = None
@@ -218,7 +227,8 @@ class MpcController:
         else:
             ko_a, ko_lo, ko_slack = np.zeros((0, 2 * nc)), np.zeros(0), np.zeros(0, int)
         return SlotQp(x_hat, s, t, self._q_hat, self._r_hat, self._c, du_lo, du_hi, cu_lo, cu_hi,
-                      ko_a, ko_lo, ko_slack, ko_zone, m, self.options.slack_penalty, u_ref[:nc].copy(),
+                      ko_a, ko_lo, ko_slack, ko_zone, m, self.options.slack_penalty,
+                      self.options.slack_quadratic, u_ref[:nc].copy(),
                       u_tilde_prev)
 
     def _shifted_warm_start(self) -> np.ndarray:
@@ -233,6 +243,7 @@ class MpcController:
         p_du, q_du, const = quadratic_cost(qp.s, qp.t, qp.x_hat, qp.q_hat, qp.r_hat)
         p = np.zeros((self._n_var, self._n_var))
         p[: 2 * nc, : 2 * nc] = p_du
+        p[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = 2.0 * qp.slack_quadratic
         q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
         a = np.zeros(self._a_pattern.shape)
         a[: 2 * nc, : 2 * nc] = np.eye(2 * nc)

@@ -1,0 +1,89 @@
+"""What the ground station knows of each vehicle: its address, state estimate, reports, silence.
+
+The estimate is what the vehicle's LOCAL_POSITION_NED says: position and ground velocity,
+turned into the paper-plane state ``[x, y, course, ground speed]`` the controllers take
+(the same quantity the in-process loop feeds them, ``TruthModel.observed_state``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol.frames import ned_to_plane
+from protocol.mavlink import LINK_REPORT, LinkReport
+
+__all__ = ["VehicleTrack", "FleetTracker"]
+
+Address = tuple[str, int]
+
+
+@dataclass
+class VehicleTrack:
+    """The BS's view of one UAS."""
+
+    uas_id: int
+    address: Address | None = None
+    estimate: np.ndarray | None = None
+    last_heard_wall_s: float = -math.inf
+    reports: dict[int, LinkReport] = field(default_factory=dict)
+    lost: bool = False
+    lost_events: int = 0
+    reacquired_events: int = 0
+    heartbeats: int = 0
+
+    def update_position(self, msg: Any) -> None:
+        x, y, _ = ned_to_plane(float(msg.x), float(msg.y), float(msg.z))
+        vx, vy = float(msg.vy), float(msg.vx)  # NED (north, east) velocity -> plane (east, north)
+        if not all(math.isfinite(v) for v in (x, y, vx, vy)):
+            return
+        speed = math.hypot(vx, vy)
+        course = math.atan2(vy, vx)
+        if self.estimate is not None:
+            prev = float(self.estimate[2])
+            course = prev + math.remainder(course - prev, 2.0 * math.pi)
+            if speed < 1e-9:
+                course = prev
+        self.estimate = np.array([x, y, course, speed])
+
+
+class FleetTracker:
+    """Routes incoming messages to the right :class:`VehicleTrack` by MAVLink system id."""
+
+    def __init__(self, uas_ids: list[int]) -> None:
+        self.tracks = {k: VehicleTrack(k) for k in uas_ids}
+        self.unknown_systems = 0
+
+    def on_message(self, msg: Any, addr: Address, wall_s: float) -> VehicleTrack | None:
+        """Update the sender's track; None for systems outside the scenario (counted)."""
+        track = self.tracks.get(msg.get_srcSystem())
+        if track is None:
+            self.unknown_systems += 1
+            return None
+        track.address = addr
+        track.last_heard_wall_s = wall_s
+        if track.lost:
+            track.lost = False
+            track.reacquired_events += 1
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            track.update_position(msg)
+        elif kind == LINK_REPORT:
+            report = LinkReport.from_message(msg)
+            track.reports[report.slot] = report
+        elif kind == "HEARTBEAT":
+            track.heartbeats += 1
+        return track
+
+    def mark_silent(self, wall_s: float, lost_after_s: float) -> list[int]:
+        """Mark vehicles silent for more than ``lost_after_s`` as lost; returns the newly lost ids."""
+        newly = []
+        for track in self.tracks.values():
+            if not track.lost and track.address is not None and wall_s - track.last_heard_wall_s > lost_after_s:
+                track.lost = True
+                track.lost_events += 1
+                newly.append(track.uas_id)
+        return newly

@@ -1,0 +1,98 @@
+"""``python -m gcs_bs``: the base-station (GCS) process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from gcs_bs.beamforming import SCHEMES
+from gcs_bs.errors import GcsError
+from gcs_bs.station import Station, StationConfig
+from logs.errors import LogError
+from logs.recorder import McapLog
+from protocol.errors import ProtocolError
+from protocol.mavlink import UdpTransport
+from protocol.scenario_load import load_scenario, with_overrides
+
+__all__ = ["build_parser", "main"]
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m gcs_bs", description="The lawn-swipt base station / GCS process.")
+    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
+    p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    p.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
+                   help="address the vehicles send to (port 0: ephemeral; default 127.0.0.1:0)")
+    p.add_argument("--scheme", choices=SCHEMES, default="exact", help="beamforming scheme (default exact)")
+    p.add_argument("--controller", choices=("mpc", "lqr", "pid"), default="mpc", help="controller (default mpc)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="advance slot by slot as fast as the vehicles answer (default; deterministic)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
+    p.add_argument("--run-dir", type=Path, default=None, help="write gcs.mcap here")
+    p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
+    p.add_argument("--progress", action="store_true", help="print 'progress N TOTAL' lines on stdout")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the station until every UAS arrives or the duration ends; exit 2 on user errors."""
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        seed = scenario.seed if args.seed is None else args.seed
+        if args.seed is not None:
+            scenario = with_overrides(scenario, {"seed": seed})
+        transport = UdpTransport(bind=args.bind)
+        config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration)
+        log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
+        station = Station(config, transport, log)
+    except (ProtocolError, GcsError, LogError) as exc:
+        print(f"gcs_bs: error: {exc}", file=sys.stderr)
+        return 2
+
+    def _stop(signum: int, frame: object) -> None:
+        station.stop_requested = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    if log is not None:
+        for k, ref in station.refs.items():
+            log.write_json("/gcs/reference", {"uas_id": k, "dt_s": ref.dt_s, "arrived": ref.arrived,
+                                              "t_s": ref.t_s, "x_m": ref.state[:, 0], "y_m": ref.state[:, 1],
+                                              "theta_rad": ref.state[:, 2], "v_mps": ref.state[:, 3],
+                                              "u1_mps2": ref.u[:, 0], "u2_mps2": ref.u[:, 1]}, 0)
+    if args.ready_file is not None:
+        host, port = transport.local_address
+        tmp = args.ready_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"host": host, "port": port}))
+        tmp.replace(args.ready_file)
+
+    def _progress(n: int, total: int) -> None:
+        if args.progress and (n % 10 == 0 or n == total):
+            print(f"progress {n} {total}", flush=True)
+
+    status = "ok"
+    try:
+        station.run(_progress)
+        return 0
+    except BaseException:
+        status = "error"
+        raise
+    finally:
+        if log is not None:
+            log.write_json("/gcs/summary", station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
+            log.close(status)
+        transport.close()

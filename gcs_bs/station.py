@@ -1,0 +1,322 @@
+"""The base-station process loop: estimates in, MPC + beamforming per slot, MAVLink commands out.
+
+Each slot n: for every UAS still flying, the controller step on its latest estimate (the
+same object and call the in-process ``track`` loop uses), then ``R_req = max(R_st, D/l,
+SE threshold)`` per UAS, the per-slot beamforming optimiser on the estimated positions,
+then the side-channel transmit configuration to every vehicle and each UAS's
+LAWN_SLOT_COMMAND. In lockstep the station then waits for every commanded vehicle's
+LAWN_LINK_REPORT of slot n (bounded by ``report_timeout_s``); in real time it waits for the
+next dt of wall clock. A vehicle silent for ``lost_after_s`` is marked lost and no longer
+waited for or served; it is reacquired when it speaks again.
+
+A UAS is done (no longer commanded) at the first slot at which its reference has ended
+and its estimate lies within the arrival radius (the rule of the in-process loop).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.control import Command, make_controller
+from gcs_bs.estimates import FleetTracker
+from gcs_bs.planner import Reference, plan_references
+from logs.recorder import McapLog, sim_time_ns
+from protocol.link import block_error_probability, required_rate
+from protocol.mavlink import MavCodec, SlotCommand, TxConfig, command_frame_bits
+from protocol.scenario import Scenario
+
+__all__ = ["StationConfig", "StationResult", "Station", "GRACE_S"]
+
+Address = tuple[str, int]
+#: Flight time allowed beyond the longest reference (the in-process loop's grace).
+GRACE_S = 20.0
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """How the station runs."""
+
+    scenario: Scenario
+    seed: int
+    scheme: str = "exact"
+    controller: str = "mpc"
+    lockstep: bool = True
+    duration_s: float | None = None
+    report_timeout_s: float = 2.0
+    lost_after_s: float = 3.0
+    start_timeout_s: float = 60.0
+
+
+@dataclass
+class StationResult:
+    """What the run did, for the summary."""
+
+    slots: int = 0
+    done: dict[int, int] = field(default_factory=dict)
+    first_arrival: dict[int, int] = field(default_factory=dict)
+    commands_sent: dict[int, int] = field(default_factory=dict)
+    lost: list[int] = field(default_factory=list)
+    missed_deadlines: int = 0
+    slot_times_s: list[float] = field(default_factory=list)
+    end_reason: str = ""
+
+
+def _complex_parts(a: np.ndarray) -> tuple[list, list]:
+    return np.real(a).tolist(), np.imag(a).tolist()
+
+
+class Station:
+    """The BS: one controller per UAS, one beamforming optimiser, one MAVLink endpoint."""
+
+    def __init__(self, config: StationConfig, transport: Any, log: McapLog | None = None,
+                 references: dict[int, Reference] | None = None,
+                 wall_s: Callable[[], float] = time.monotonic) -> None:
+        s = config.scenario
+        self.config = config
+        self.transport = transport
+        self.log = log
+        self.wall_s = wall_s
+        self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
+        self.refs = references if references is not None else plan_references(s)
+        self.ids = [u.id for u in s.uas]
+        self.controllers = {k: make_controller(config.controller, s) for k in self.ids}
+        self.optimiser = SlotOptimiser(s.base_station, s.link)
+        self.fleet = FleetTracker(self.ids)
+        self.frame_bits = command_frame_bits(signed=False)
+        self.dt_s = s.control.dt_s
+        longest = max(len(r) for r in self.refs.values()) * self.dt_s
+        self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
+        self.rng = np.random.default_rng([config.seed, 0, 0, 2])  # the random-ps scheme's draws
+        self.previous: BeamformingDecision | None = None
+        self.applied_u = {k: np.zeros(2) for k in self.ids}
+        self.sent_u: dict[int, np.ndarray] = {}
+        self.result = StationResult(commands_sent={k: 0 for k in self.ids})
+        self.stop_requested = False
+
+    # ------------------------------------------------------------------ I/O
+    def peer_label(self, addr: Address) -> str:
+        """The log channel name of a peer: ``uas<id>`` for a known vehicle address, else ``other``."""
+        for k, track in self.fleet.tracks.items():
+            if track.address == addr:
+                return f"uas{k}"
+        return "other"
+
+    def _send(self, frame: bytes, addr: Address, t_s: float) -> None:
+        self.transport.sendto(frame, addr)
+        if self.log is not None:
+            self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(t_s))
+
+    def pump(self, timeout_s: float, t_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams and apply every message that arrived."""
+        if self.transport.wait(timeout_s):
+            now = self.wall_s()
+            for data, addr in self.transport.recv_all():
+                messages = self.codec.parse_datagram(data).messages
+                for msg in messages:
+                    self.fleet.on_message(msg, addr, now)
+                if self.log is not None:
+                    self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
+        if self.log is not None:
+            self.log.maybe_flush()
+
+    def _heartbeat(self, t_s: float) -> None:
+        frame = self.codec.encode("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID, base_mode=0,
+                                  custom_mode=0, system_status=4, mavlink_version=3)
+        for track in self.fleet.tracks.values():
+            if track.address is not None:
+                self._send(frame, track.address, t_s)
+
+    def wait_for_vehicles(self) -> None:
+        """Block until every vehicle has sent its initial estimate (or the start timeout ends)."""
+        deadline = self.wall_s() + self.config.start_timeout_s
+        while self.wall_s() < deadline and not self.stop_requested:
+            if all(t.estimate is not None for t in self.fleet.tracks.values()):
+                return
+            self.pump(0.05, 0.0)
+        missing = [k for k, t in self.fleet.tracks.items() if t.estimate is None]
+        if missing:
+            for k in missing:
+                self.fleet.tracks[k].lost = True
+                self.result.lost.append(k)
+
+    # ------------------------------------------------------------------ one slot
+    def _active(self, n: int) -> list[int]:
+        out = []
+        arrive_r = self.config.scenario.stream.arrival_radius_m
+        for k in self.ids:
+            track = self.fleet.tracks[k]
+            if k in self.result.done or track.lost or track.estimate is None:
+                continue
+            dest = np.asarray(self.config.scenario.uas_by_id(k).destination_m)
+            near = float(np.hypot(*(track.estimate[:2] - dest))) <= arrive_r
+            if near and k not in self.result.first_arrival:
+                self.result.first_arrival[k] = n
+            if near and n >= len(self.refs[k]) - 1:
+                self.result.done[k] = n
+                continue
+            out.append(k)
+        return out
+
+    def _absorb_reports(self, n: int, ids: list[int]) -> None:
+        """Keep each controller's memory equal to what its vehicle actually flew in slot n."""
+        hold = self.config.scenario.link.decode_failure_policy == "hold"
+        for k in ids:
+            report = self.fleet.tracks[k].reports.get(n)
+            if report is None:
+                continue
+            if report.decoded:
+                self.applied_u[k] = self.sent_u[k]
+            else:
+                self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
+                self.controllers[k].reset(u_prev=self.applied_u[k])
+
+    def step_slot(self, n: int) -> list[int]:
+        """Compute and send slot ``n``; returns the UAS commanded."""
+        s, t_s = self.config.scenario, n * self.dt_s
+        ids = self._active(n)
+        if not ids:
+            return []
+        t0 = time.perf_counter()
+        commands: dict[int, Command] = {k: self.controllers[k].step(self.fleet.tracks[k].estimate, n, self.refs[k])
+                                        for k in ids}
+        t1 = time.perf_counter()
+        l = s.link.blocklength
+        rate_req = np.array([required_rate(commands[k].r_st_bits, self.frame_bits, l, s.link.se_threshold_bps_hz)
+                             for k in ids])
+        uas = [s.uas_by_id(k) for k in ids]
+        request = SlotRequest.build([self.fleet.tracks[k].estimate[:2] for k in ids], [u.altitude_m for u in uas],
+                                    rate_req, [max(commands[k].cost, 1e-12) for k in ids],
+                                    [u.eh_efficiency for u in uas])
+        previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
+        decision = self.optimiser.solve(request, self.config.scheme, previous, self.rng)
+        self.previous = decision
+        t2 = time.perf_counter()
+        coding_rate = self.frame_bits / l
+        tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w)
+        frames = self.codec.encode_tx_config(tx)
+        for track in self.fleet.tracks.values():
+            if track.address is not None and not track.lost:
+                for frame in frames:
+                    self._send(frame, track.address, t_s)
+        eps_pred = block_error_probability(decision.sinr, coding_rate, l, s.link.fbl_formula)
+        for i, k in enumerate(ids):
+            u = np.asarray(commands[k].u, dtype=float)
+            self.sent_u[k] = u
+            cmd = SlotCommand(target_system=k, slot=n, time_usec=int(round(t_s * 1e6)), u1_mps2=float(u[0]),
+                              u2_mps2=float(u[1]), alpha=float(decision.alpha[i]), rate_bits_per_use=coding_rate,
+                              target_eps=s.link.target_eps, blocklength=l)
+            self._send(self.codec.encode_slot_command(cmd), self.fleet.tracks[k].address, t_s)
+            self.result.commands_sent[k] += 1
+        t3 = time.perf_counter()
+        if self.log is not None:
+            self.log.write_decision(self._decision_record(n, t_s, ids, commands, rate_req, decision, eps_pred), sim_time_ns(t_s))
+            self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": t1 - t0, "beamforming_s": t2 - t1,
+                                   "total_s": t3 - t0, "solver_s": decision.solver_time_s}, sim_time_ns(t_s))
+        self.result.slot_times_s.append(t3 - t0)
+        return ids
+
+    def _decision_record(self, n: int, t_s: float, ids: list[int], commands: dict[int, Command], rate_req: np.ndarray,
+                         d: BeamformingDecision, eps_pred: np.ndarray) -> dict[str, Any]:
+        w_re, w_im = _complex_parts(d.w)
+        v_re, v_im = _complex_parts(d.cov_w)
+        uas = []
+        for i, k in enumerate(ids):
+            est = self.fleet.tracks[k].estimate
+            c = commands[k]
+            uas.append({"id": k, "estimate": {"x_m": float(est[0]), "y_m": float(est[1]), "theta_rad": float(est[2]),
+                                              "v_mps": float(est[3])},
+                        "u_mps2": [float(c.u[0]), float(c.u[1])], "alpha": float(d.alpha[i]),
+                        "predicted_sinr": float(d.sinr[i]), "g_min": float(d.g_min[i]),
+                        "rate_bits_per_use": float(d.rate_bits[i]), "rate_req_bits_per_use": float(rate_req[i]),
+                        "eps": float(eps_pred[i]), "harvested_power_w": float(d.harvested_w[i]),
+                        "received_power_w": float(d.received_w[i]), "mpc_cost": float(c.cost),
+                        "r_st_bits": float(c.r_st_bits), "mpc_status": c.status, "served": bool(d.served[i]),
+                        "feasible": bool(d.feasible[i]), "reason": d.reason[i]})
+        objective = d.normalised_objective
+        return {"slot": n, "t_s": t_s, "fbl_formula": self.config.scenario.link.fbl_formula,
+                "r_req_bits_per_use": float(np.max(rate_req)), "g_min": float(np.max(d.g_min)),
+                "frame_bits": self.frame_bits, "scheme": d.scheme, "uas": uas,
+                "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
+                                "total_power_w": d.total_power_w, "iterations": d.iterations,
+                                "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
+                                "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
+                "objective": objective if math.isfinite(objective) else None,
+                "status": "ok" if d.all_feasible else "degraded"}
+
+    # ------------------------------------------------------------------ loop
+    def run(self, progress: Callable[[int, int], None] | None = None) -> StationResult:
+        """Fly the whole run; returns what happened (also written to the log)."""
+        self.wait_for_vehicles()
+        n_max = int(math.ceil(self.duration_s / self.dt_s))
+        start_wall = self.wall_s()
+        n = 0
+        for n in range(n_max):
+            if self.stop_requested:
+                self.result.end_reason = "stopped"
+                break
+            t_s = n * self.dt_s
+            if n % max(1, int(round(1.0 / self.dt_s))) == 0:
+                self._heartbeat(t_s)
+            ids = self.step_slot(n)
+            if not ids and all(k in self.result.done or self.fleet.tracks[k].lost for k in self.ids):
+                self.result.end_reason = "all arrived" if not any(t.lost for t in self.fleet.tracks.values()) \
+                    else "all arrived or lost"
+                break
+            if self.config.lockstep:
+                self._await_reports(n, ids)
+            else:
+                deadline = start_wall + (n + 1) * self.dt_s
+                if self.wall_s() > deadline:
+                    self.result.missed_deadlines += 1
+                while self.wall_s() < deadline:
+                    self.pump(max(0.0, deadline - self.wall_s()), t_s)
+            self._absorb_reports(n, ids)
+            for k in self.fleet.mark_silent(self.wall_s(), self.config.lost_after_s):
+                self.result.lost.append(k)
+            if progress is not None:
+                progress(n + 1, n_max)
+        else:
+            self.result.end_reason = "duration reached"
+        self.result.slots = n + 1
+        return self.result
+
+    def _await_reports(self, n: int, ids: list[int]) -> None:
+        deadline = self.wall_s() + self.config.report_timeout_s
+        t_s = n * self.dt_s
+        while not self.stop_requested:
+            pending = [k for k in ids if n not in self.fleet.tracks[k].reports and not self.fleet.tracks[k].lost]
+            if not pending:
+                return
+            now = self.wall_s()
+            if now >= deadline:
+                for k in pending:  # no report in time: a silent vehicle, soon marked lost
+                    if now - self.fleet.tracks[k].last_heard_wall_s > self.config.lost_after_s:
+                        self.fleet.tracks[k].lost = True
+                        self.fleet.tracks[k].lost_events += 1
+                        self.result.lost.append(k)
+                return
+            self.pump(min(0.05, deadline - now), t_s)
+
+    def summary_record(self) -> dict[str, Any]:
+        """The run's outcome as the station saw it."""
+        r = self.result
+        times = np.array(r.slot_times_s) if r.slot_times_s else np.zeros(1)
+        return {"slots": r.slots, "end_reason": r.end_reason, "done_slot": {str(k): v for k, v in r.done.items()},
+                "first_arrival_slot": {str(k): v for k, v in r.first_arrival.items()},
+                "commands_sent": {str(k): v for k, v in r.commands_sent.items()},
+                "lost": sorted(set(r.lost)), "missed_deadlines": r.missed_deadlines,
+                "lockstep": self.config.lockstep, "scheme": self.config.scheme, "controller": self.config.controller,
+                "slot_time_s": {"p50": float(np.percentile(times, 50)), "p90": float(np.percentile(times, 90)),
+                                "p99": float(np.percentile(times, 99)), "max": float(times.max())},
+                "unknown_systems": self.fleet.unknown_systems, "parser": self.codec.stats.as_dict()}

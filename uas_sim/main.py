@@ -1,0 +1,91 @@
+"""``python -m uas_sim``: one simulated vehicle process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from logs.errors import LogError
+from logs.recorder import McapLog
+from protocol.errors import ProtocolError
+from protocol.mavlink import UdpTransport, parse_endpoint
+from protocol.scenario_load import load_scenario, with_overrides
+from uas_sim.errors import UasSimError
+from uas_sim.vehicle import VehicleConfig, VehicleSim
+
+__all__ = ["build_parser", "main"]
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m uas_sim", description="One simulated lawn-swipt UAS (MAVLink over UDP).")
+    p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
+    p.add_argument("--id", type=int, required=True, help="UAS id in the scenario = MAVLink system id")
+    p.add_argument("--gcs", type=_address, required=True, metavar="HOST:PORT", help="the ground station's UDP address")
+    p.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
+                   help="local address to bind (port 0: ephemeral; default 127.0.0.1:0)")
+    p.add_argument("--out", action="append", default=[], metavar="udpout:HOST:PORT",
+                   help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)")
+    p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    p.add_argument("--run-dir", type=Path, default=None, help="write uas<ID>.mcap here")
+    p.add_argument("--idle-exit-s", type=float, default=60.0, help="exit after this long without the GCS")
+    p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one vehicle until SIGINT/SIGTERM or the GCS goes silent; exit 2 on user errors."""
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        seed = scenario.seed if args.seed is None else args.seed
+        if args.seed is not None:
+            scenario = with_overrides(scenario, {"seed": seed})
+        scenario.uas_by_id(args.id)
+        outputs = []
+        for text in args.out:
+            ep = parse_endpoint(text)
+            outputs.append((ep.host, ep.port))
+        config = VehicleConfig(scenario, args.id, seed, args.gcs, args.bind, tuple(outputs), args.run_dir, args.idle_exit_s)
+        transport = UdpTransport(bind=args.bind)
+    except KeyError:
+        print(f"uas_sim: error: --id {args.id}: no such UAS in the scenario", file=sys.stderr)
+        return 2
+    except (ProtocolError, UasSimError, LogError) as exc:
+        print(f"uas_sim: error: {exc}", file=sys.stderr)
+        return 2
+    log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None
+    sim = VehicleSim(config, transport, log)
+
+    def _stop(signum: int, frame: object) -> None:
+        sim.stop_requested = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    if args.ready_file is not None:
+        host, port = transport.local_address
+        tmp = args.ready_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"host": host, "port": port}))
+        tmp.replace(args.ready_file)
+    status = "ok"
+    try:
+        return sim.run()
+    except BaseException:
+        status = "error"
+        raise
+    finally:
+        if log is not None:
+            sim.write_final_state()
+            log.write_json(f"/uas{args.id}/counters", sim.counters_record(), log_time_ns=int(round(sim.t_s * 1e9)))
+            log.close(status)
+        transport.close()
