@@ -22,13 +22,15 @@ __all__ = ["COMMAND_MODULES", "build_parser", "main"]
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
     "gcs_bs.cli.scenario_cmd",
-    "gcs_bs.cli.track_cmd",
-    "gcs_bs.cli.bench_cmd",
     "gcs_bs.cli.plan_cmd",
+    "gcs_bs.cli.track_cmd",
     "gcs_bs.cli.slot_cmd",
     "gcs_bs.cli.sweep_cmd",
-    "gcs_bs.cli.mavlink_cmd",
+    "gcs_bs.cli.run_cmd",
+    "gcs_bs.cli.summary_cmd",
     "gcs_bs.cli.log_cmd",
+    "gcs_bs.cli.mavlink_cmd",
+    "gcs_bs.cli.bench_cmd",
 )
 
 USER_ERRORS = (ProtocolError, GcsError, UasSimError, LogError)

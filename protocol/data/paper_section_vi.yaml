@@ -87,8 +87,12 @@ control:
   keep_out: true             # our NFZ keep-out rows in the QP (the paper has none)
 
 link:
-  blocklength: 256           # channel uses per command block: the LAWN_SLOT_COMMAND frame is
-                             # 48 bytes (384 bits; 61 bytes signed), so D/l = 1.5 bit/use
+  blocklength: 1024          # channel uses per command block (~1 ms at 1 MHz: still short-packet).
+                             # The LAWN_SLOT_COMMAND frame is 48 bytes (384 bits; 61 signed),
+                             # so D/l = 0.375 bit/use. With the paper's vertical-axis AoD the
+                             # three channels are nearly collinear beyond ~100 m: at l = 256
+                             # (D/l = 1.5, g_min = 2.4) the BS could serve only 1-2 of 3 UAS
+                             # at once; at 1024 every slot of the default flight is feasible
   target_eps: 0.001          # block error target 1e-3: a URLLC-class control link, and
                              # frequent enough that decode failures appear in a 60 s flight
   se_threshold_bps_hz: 0.5   # configured SE floor; R_req = max(R_st, D/l, this)

@@ -1,0 +1,141 @@
+"""The summary of a recorded run, computed from its MCAP files alone.
+
+Per UAS: RMSE and maximum of the position error to the reference (flown position at the
+start of slot n against the reference at slot n, slots 0..done, the in-process ``track``
+rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
+radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
+final state of charge; and the GCS's slot-time percentiles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logs.errors import LogError
+from logs.reader import RunLog, open_run
+
+__all__ = ["UasSummary", "RunSummary", "summarise_run", "format_summary"]
+
+
+@dataclass(frozen=True)
+class UasSummary:
+    """One UAS's outcome."""
+
+    uas_id: int
+    slots: int
+    rmse_m: float
+    max_error_m: float
+    min_clearance_m: float
+    clearance_m: dict[str, float]
+    arrived: bool
+    arrival_time_s: float
+    lost: bool
+    commands_sent: int
+    commands_decoded: int
+    decode_failures: int
+    mean_eps: float
+    mean_harvested_power_w: float
+    harvested_energy_j: float
+    battery_soc: float
+    dropped: dict[str, int]
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The whole run."""
+
+    run_dir: str
+    finished: bool
+    end_reason: str
+    slots: int
+    uas: tuple[UasSummary, ...]
+    slot_time_s: dict[str, float]
+    files: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"run_dir": self.run_dir, "finished": self.finished, "end_reason": self.end_reason,
+                "slots": self.slots, "slot_time_s": self.slot_time_s, "files": self.files,
+                "uas": [u.__dict__ for u in self.uas]}
+
+
+def _by_topic(run: RunLog, topic: str) -> list[dict[str, Any]]:
+    return [r.value for r in run.messages([topic]) if isinstance(r.value, dict)]
+
+
+def summarise_run(run_dir: str | Path) -> RunSummary:
+    """Read a run directory and compute its summary (works on runs cut short; says so)."""
+    run = open_run(run_dir)
+    scenario = run.scenario
+    if scenario is None:
+        raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
+    refs = {int(r["uas_id"]): r for r in _by_topic(run, "/gcs/reference")}
+    station = (_by_topic(run, "/gcs/summary") or [{}])[-1]
+    done = {int(k): int(v) for k, v in station.get("done_slot", {}).items()}
+    lost = set(station.get("lost", []))
+    sent = {int(k): int(v) for k, v in station.get("commands_sent", {}).items()}
+    timing = _by_topic(run, "/gcs/timing")
+    times = np.array([t["total_s"] for t in timing]) if timing else np.array([math.nan])
+    arrive_r = float(scenario["stream"]["arrival_radius_m"])
+    out = []
+    for uas in scenario["uas"]:
+        k = int(uas["id"])
+        truth = sorted(_by_topic(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
+        draws = _by_topic(run, f"/uas{k}/link")
+        counters = (_by_topic(run, f"/uas{k}/counters") or [{}])[-1]
+        last = done.get(k)
+        rows = [r for r in truth if last is None or r["slot"] <= last]
+        if not rows:
+            out.append(UasSummary(k, 0, math.nan, math.nan, math.nan, {}, False, math.nan, k in lost,
+                                  sent.get(k, 0), 0, 0, math.nan, math.nan, 0.0, math.nan, {}))
+            continue
+        slot = np.array([r["slot"] for r in rows])
+        xy = np.array([[r["x_m"], r["y_m"]] for r in rows])
+        t = np.array([r["t_s"] for r in rows])
+        err = np.full(len(rows), math.nan)
+        if k in refs:
+            ref = refs[k]
+            idx = np.minimum(slot, len(ref["x_m"]) - 1)
+            err = np.hypot(xy[:, 0] - np.asarray(ref["x_m"])[idx], xy[:, 1] - np.asarray(ref["y_m"])[idx])
+        clearance = {}
+        for zone in scenario["nfz"]:
+            cx = zone["centre_m"][0] + zone["velocity_mps"][0] * t
+            cy = zone["centre_m"][1] + zone["velocity_mps"][1] * t
+            clearance[zone["name"]] = float(np.min(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)) - zone["radius_m"])
+        dest = np.asarray(uas["destination_m"])
+        near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
+        decoded = sum(1 for d in draws if d["decoded"])
+        dropped = {key: int(v) for key, v in counters.items() if key.endswith(("_commands", "_setpoints")) and v}
+        out.append(UasSummary(
+            uas_id=k, slots=len(rows), rmse_m=float(np.sqrt(np.mean(err**2))), max_error_m=float(np.max(err)),
+            min_clearance_m=min(clearance.values(), default=math.inf), clearance_m=clearance,
+            arrived=bool(near.size), arrival_time_s=float(t[near[0]]) if near.size else math.nan, lost=k in lost,
+            commands_sent=sent.get(k, len(draws)), commands_decoded=decoded, decode_failures=len(draws) - decoded,
+            mean_eps=float(np.mean([d["eps"] for d in draws])) if draws else math.nan,
+            mean_harvested_power_w=float(np.mean([d.get("harvested_power_w", 0.0) for d in draws])) if draws else 0.0,
+            harvested_energy_j=float(truth[-1].get("harvested_energy_j", 0.0)),
+            battery_soc=float(truth[-1].get("battery_soc", math.nan)), dropped=dropped))
+    pct = {"p50": float(np.nanpercentile(times, 50)), "p90": float(np.nanpercentile(times, 90)),
+           "p99": float(np.nanpercentile(times, 99)), "max": float(np.nanmax(times))}
+    files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
+    return RunSummary(str(run_dir), run.finished, station.get("end_reason", "cut short (no GCS summary)"),
+                      int(station.get("slots", len(timing))), tuple(out), pct, files)
+
+
+def format_summary(s: RunSummary) -> str:
+    """A human-readable table of the summary."""
+    lines = [f"run {s.run_dir}: {s.slots} slots, {s.end_reason}" + ("" if s.finished else " (log cut short)"),
+             " id  arrived  t_arr_s  rmse_m  max_err_m  min_clear_m  sent  decoded  fail  mean_eps   P^e_mean_W  E_harv_J  soc  lost"]
+    for u in s.uas:
+        lines.append(f"{u.uas_id:3d}  {'yes' if u.arrived else 'no ':7s} {u.arrival_time_s:8.1f} {u.rmse_m:7.2f} "
+                     f"{u.max_error_m:10.2f} {u.min_clearance_m:12.2f} {u.commands_sent:5d} {u.commands_decoded:8d} "
+                     f"{u.decode_failures:5d} {u.mean_eps:9.2e} {u.mean_harvested_power_w:11.3e} "
+                     f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}")
+    st = s.slot_time_s
+    lines.append(f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
+                 f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms")
+    return "\n".join(lines)
