@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 from pathlib import Path
@@ -27,6 +28,16 @@ def _address(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _spawn(text: str) -> tuple[float, float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not all(map(math.isfinite, values)):
+        raise argparse.ArgumentTypeError(f"expected four finite numbers X,Y,THETA,V, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m uas_sim", description="One simulated lawn-swipt UAS (MAVLink over UDP).")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
@@ -39,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     p.add_argument("--run-dir", type=Path, default=None, help="write uas<ID>.mcap here")
     p.add_argument("--idle-exit-s", type=float, default=60.0, help="exit after this long without the GCS")
+    p.add_argument("--spawn", type=_spawn, default=None, metavar="X,Y,THETA,V",
+                   help="entry state: position (m), heading (rad, CCW from east), speed (m/s); "
+                        "default: the start, heading at the destination, at cruise speed")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
     return p
 
@@ -56,7 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for text in args.out:
             ep = parse_endpoint(text)
             outputs.append((ep.host, ep.port))
-        config = VehicleConfig(scenario, args.id, seed, args.gcs, args.bind, tuple(outputs), args.run_dir, args.idle_exit_s)
+        config = VehicleConfig(scenario, args.id, seed, args.gcs, args.bind, tuple(outputs), args.run_dir, args.idle_exit_s,
+                               args.spawn)
         transport = UdpTransport(bind=args.bind)
     except KeyError:
         print(f"uas_sim: error: --id {args.id}: no such UAS in the scenario", file=sys.stderr)

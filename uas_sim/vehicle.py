@@ -46,10 +46,10 @@ _VERSION = (0, 1, 0)
 
 
 def spawn_state(scenario: Scenario, uas_id: int, start_m: tuple[float, float] | None = None) -> np.ndarray:
-    """Where a vehicle enters the airspace: its start, heading at its destination, at cruise speed.
-
-    The in-process ``track`` loop and the networked vehicle both start here, so the two fly
-    the same flight for the same seed.
+    """Where a vehicle enters the airspace when no spawn pose is given: its start, heading at
+    its destination, at cruise speed. ``lawn-swipt run`` spawns each vehicle on its
+    reference's first state instead (``--spawn``), as the in-process ``track`` loop does, so
+    the two fly the same flight for the same seed.
     """
     uas = scenario.uas_by_id(uas_id)
     x0, y0 = start_m if start_m is not None else uas.start_m
@@ -69,6 +69,7 @@ class VehicleConfig:
     outputs: tuple[Address, ...] = ()
     run_dir: Path | None = None
     idle_exit_s: float = 60.0
+    spawn: tuple[float, float, float, float] | None = None
 
 
 @dataclass
@@ -100,7 +101,8 @@ class VehicleSim:
         self.transport = transport
         self.log = log
         self.codec = codec if codec is not None else MavCodec(config.uas_id, 1)
-        self.truth: TruthModel = truth_model_for(s, spawn_state(s, config.uas_id), wind_rng(config.seed, config.uas_id))
+        x0 = np.asarray(config.spawn, dtype=float) if config.spawn is not None else spawn_state(s, config.uas_id)
+        self.truth: TruthModel = truth_model_for(s, x0, wind_rng(config.seed, config.uas_id))
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
         self.battery = BatteryModel(self.uas.battery)
         self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)

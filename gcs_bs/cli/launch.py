@@ -72,6 +72,7 @@ class SitlRun:
     gcs: subprocess.Popen | None = None
     vehicles: dict[int, subprocess.Popen] = field(default_factory=dict)
     gcs_address: tuple[str, int] | None = None
+    spawns: dict[int, tuple[float, ...]] = field(default_factory=dict)
 
     def _spawn(self, args: Sequence[str], name: str) -> subprocess.Popen:
         out = open(self.run_dir / f"{name}.stdout", "w")
@@ -97,6 +98,10 @@ class SitlRun:
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
         self.gcs = self._spawn(gcs_args, "gcs")
+        if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
+            from gcs_bs.planner import plan_references
+
+            self.spawns = {k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()}
         ready = _wait_file(self.run_dir / "gcs.ready", self.gcs, o.start_timeout_s, "the GCS")
         self.gcs_address = (ready["host"], int(ready["port"]))
         for uas in self.scenario.uas:
@@ -111,6 +116,8 @@ class SitlRun:
                 "--run-dir", str(self.run_dir)]
         if o.seed is not None:
             args += ["--seed", str(o.seed)]
+        if uas_id in self.spawns:
+            args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
         for endpoint in o.mavlink_out:
             args += ["--out", endpoint]
         proc = self._spawn(args, f"uas{uas_id}")

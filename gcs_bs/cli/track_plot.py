@@ -82,10 +82,11 @@ def plot_cdf(rmse_by_label: dict[str, np.ndarray], path: str | Path, subtitle: s
         v = np.sort(np.asarray(values))
         y = np.arange(1, v.size + 1) / v.size
         ax.step(np.r_[v[0], v], np.r_[0.0, y], where="post", label=f"{label} (median {np.median(v):.2f} m)")
-    ax.set_xlabel("RMSE of position to the reference, m")
+    ax.set_xscale("log")  # a few runs with large errors would otherwise squash the bulk
+    ax.set_xlabel("RMSE of position to the reference, m (log scale)")
     ax.set_ylabel("CDF")
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=9, loc="lower right")
     ax.set_title("Tracking RMSE (Fig. 4)" + (f"\n{subtitle}" if subtitle else ""), fontsize=9)
     fig.tight_layout()

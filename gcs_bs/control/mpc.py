@@ -51,11 +51,12 @@ class MpcOptions:
     #: QP becomes strongly convex in the slacks, which ADMM needs to converge quickly
     slack_quadratic: float = 1.0
     max_keep_out_zones: int = 2
-    #: OSQP's rho adaptation interval; 0 (OSQP's default) adapts on a share of the setup
-    #: time, which converges fastest here (mean 76 vs 330 iterations at Nc=20 with keep-out
-    #: rows, fixed interval 25) but makes the iterates, not the solution beyond the
-    #: tolerance, depend on machine load: closed loops are reproducible to ~1e-8, not bitwise
-    adaptive_rho_interval: int = 0
+    #: OSQP's rho adaptation interval in iterations. 0 (OSQP's default) adapts on a share of
+    #: the setup *time*, which makes the iterates depend on machine load (closed loops then
+    #: agree only to ~1e-8); a fixed interval keeps lockstep runs bit-for-bit reproducible,
+    #: as the SITL promises. 25 measured as fast along the default flight (median 0.15 ms
+    #: per solve vs 0.17 ms time-based, Nc = 10 with keep-out rows)
+    adaptive_rho_interval: int = 25
     #: 1e-8, not 1e-7: when a shared keep-out slack is active, OSQP's polish can fail (the
     #: active set is degenerate) and 1e-7 then leaves ~2e-5 in the plan; 1e-8 keeps it ~1e-6
     #: at the same median of 50 iterations

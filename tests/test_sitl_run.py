@@ -1,0 +1,437 @@
+"""SITL acceptance: ``lawn-swipt run`` with real processes, real UDP on 127.0.0.1 and real MCAP.
+
+Runs in this file (all lockstep, all on ephemeral ports):
+
+* one default run of the paper scenario, shared by the module (``default_run``);
+* one 20 s run of the scenario with a 5 % block-error target (``lossy_run``), for the decode
+  statistics, and two 8 s runs of it with the same seed, for determinism;
+* one short run whose telemetry is also forwarded to a plain pymavlink listener;
+* one default run in which UAS 2's process is SIGKILLed mid-flight;
+* one bare vehicle process that this test talks to as a third-party GCS.
+
+pymavlink is used here directly, as an outside MAVLink tool would use it (its own ``common``
+dialect, which knows nothing of our LAWN_* messages), next to the project's own codec.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavcommon
+
+from gcs_bs.cli import main as cli_main
+from gcs_bs.cli.launch import RunOptions, SitlRun
+from logs.reader import open_run
+from logs.recorder import MAVLINK_ENCODING
+from logs.summary import summarise_run
+from protocol.frames import GeodeticOrigin
+from protocol.mavlink import MESSAGE_ID_RANGE, MavCodec, load_dialect
+from protocol.scenario_load import dump_scenario, load_scenario, with_overrides
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+LOSSY_EPS = 0.05
+
+
+def _cli_run(out: Path, *extra: str) -> int:
+    return cli_main(["run", "--out", str(out), *extra])
+
+
+def _lossy_scenario_file(folder: Path) -> Path:
+    """The paper scenario with a 5 % error target and no SE floor: R_req = D/l sets g_min, eps ~ 5 %."""
+    scenario = with_overrides(load_scenario(None), {"link.target_eps": LOSSY_EPS, "link.se_threshold_bps_hz": 0.0})
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "lossy.yaml"
+    path.write_text(dump_scenario(scenario), "utf-8")
+    return path
+
+
+def _values(run: Any, topic: str) -> list[tuple[int, Any]]:
+    return [(r.log_time_ns, r.value) for r in run.messages([topic])]
+
+
+def _udp_listener() -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.1)
+    return sock
+
+
+def _parse_common(data: bytes, parser: Any) -> list[Any]:
+    """The messages of one datagram as plain pymavlink (common.xml) sees them (ours: ``UNKNOWN_<id>``)."""
+    out = []
+    for msg in parser.parse_buffer(data) or []:
+        if msg.get_type() != "BAD_DATA":
+            out.append(msg)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- runs
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("default") / "run"
+    assert _cli_run(out) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def lossy_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("lossy")
+
+
+@pytest.fixture(scope="module")
+def lossy_run(lossy_dir: Path) -> Path:
+    out = lossy_dir / "run"
+    assert _cli_run(out, str(_lossy_scenario_file(lossy_dir)), "--duration", "20") == 0
+    return out
+
+
+# ---------------------------------------------------------------------------------------- 1
+
+
+def test_default_run_arrives_clear_of_every_nfz_with_finished_logs(default_run: Path) -> None:
+    summary = summarise_run(default_run)
+    scenario = load_scenario(None)
+    assert summary.finished and summary.end_reason == "all arrived"
+    assert {f for f in summary.files} == {"gcs", *(f"uas{u.id}" for u in scenario.uas)}
+    assert all(f["finished"] and f["error"] is None for f in summary.files.values()), summary.files
+    assert [u.uas_id for u in summary.uas] == [u.id for u in scenario.uas]
+    for u in summary.uas:
+        assert u.arrived and not u.lost, u
+        assert u.min_clearance_m >= 0.0, (u.uas_id, u.clearance_m)
+        assert u.commands_sent > 0 and u.commands_decoded > 0
+    assert not list(default_run.glob("*.partial"))
+
+
+def test_default_run_mavlink_frames_decode_with_pymavlink(default_run: Path) -> None:
+    run = open_run(default_run)
+    ours = load_dialect()  # the project's dialect module, pymavlink's generated code
+    plain = mavcommon.MAVLink(None)
+    plain.robust_parsing = True  # an outside tool: skip what common.xml does not define
+    lo, hi = MESSAGE_ID_RANGE
+    datagrams = frames = standard = 0
+    kinds: dict[str, set[str]] = {}
+    for f in run.files:
+        assert not f.dialect_mismatch and f.mavlink_stats.rejected == 0, (f.process, f.mavlink_stats)
+    for rec in run.messages():
+        if rec.message_encoding != MAVLINK_ENCODING:
+            continue
+        datagrams += 1
+        parser = ours.MAVLink(None)  # one parser per datagram: a datagram holds whole frames
+        msgs = parser.parse_buffer(rec.data) or []
+        assert msgs and parser.buf_len() == 0, rec.topic  # every byte consumed by complete frames
+        assert all(m.get_type() != "BAD_DATA" for m in msgs), rec.topic
+        assert [m.get_type() for m in msgs] == [m.get_type() for m in rec.value]  # same as the project codec
+        frames += len(msgs)
+        kinds.setdefault(rec.process, set()).update(m.get_type() for m in msgs)
+        for m in _parse_common(rec.data, plain):  # common.xml: ours come out as UNKNOWN_<id>, the rest decode
+            unknown = m.get_type().startswith("UNKNOWN_")
+            msg_id = int(m.get_type()[len("UNKNOWN_"):]) if unknown else m.get_msgId()
+            assert unknown == (lo <= msg_id <= hi), m.get_type()
+            standard += not unknown
+    assert frames >= datagrams > 1000
+    assert standard > 0
+    for k in (1, 2, 3):
+        assert {"HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "LAWN_LINK_REPORT"} <= kinds[f"uas{k}"]
+    assert {"HEARTBEAT", "LAWN_SLOT_COMMAND", "LAWN_LINK_REPORT"} <= kinds["gcs"]
+
+
+# ---------------------------------------------------------------------------------------- 2
+
+
+def test_decode_failures_match_the_true_error_probability(lossy_run: Path) -> None:
+    run = open_run(lossy_run)
+    summary = summarise_run(lossy_run)
+    assert summary.finished
+    draws = [r.value for k in (1, 2, 3) for r in run.messages([f"/uas{k}/link"])]
+    assert all(not d["tx_config_missing"] for d in draws)
+    eps = np.array([d["eps"] for d in draws])
+    failures = sum(1 for d in draws if not d["decoded"])
+    assert len(draws) == 3 * 200
+    # The draw: decoded iff U >= eps with U ~ U(0,1) independent per (seed, UAS, slot), so the
+    # failure count is Poisson-binomial with mean sum(eps) and variance sum(eps (1 - eps)).
+    # Its normal approximation (~30 expected failures) makes |obs - mean| >= 4 sigma a 6e-5
+    # event: a false alarm essentially never, while a biased draw shows up.
+    mean, sigma = float(eps.sum()), float(np.sqrt(np.sum(eps * (1.0 - eps))))
+    assert 20.0 < mean < 40.0  # the override really puts eps near 5 %
+    assert abs(failures - mean) < 4.0 * sigma, (failures, mean, sigma)
+    # and each failure is exactly the draw rule
+    assert all(d["decoded"] == (d["uniform"] >= d["eps"]) for d in draws)
+    assert sum(u.decode_failures for u in summary.uas) == failures
+
+
+def test_gcs_predicted_eps_agrees_with_the_vehicles_true_eps(lossy_run: Path) -> None:
+    run = open_run(lossy_run)
+    predicted: dict[tuple[int, int], dict] = {}
+    for rec in run.messages(["/gcs/decision"]):
+        for u in rec.value["uas"]:
+            predicted[(rec.value["slot"], u["id"])] = u
+    n = 0
+    for k in (1, 2, 3):
+        for rec in run.messages([f"/uas{k}/link"]):
+            d = rec.value
+            p = predicted[(d["slot"], k)]
+            # Same formulas on both ends; the vehicle evaluates them at its true position and
+            # with the beams as sent, the GCS at LOCAL_POSITION_NED's float32 position and its
+            # float64 beams: inputs agree to float32 rounding (2^-24 ~ 6e-8 relative). The SINR
+            # is a smooth ratio of beam-gain sums, allow 1e-5 relative (~170 float32 ulps, for
+            # cancellation in the interference sums). eps = Q(x), x = (ln(1+g) - R ln 2) sqrt(l/V):
+            # d ln eps / d ln g = (phi/Q)(x) * g sqrt(l/V)/(1+g) ~ 2.1 * 12 ~ 25 at eps 5 %, l 1024,
+            # so 1e-5 on g is <= 2.5e-4 on eps; allow 1e-3.
+            assert d["sinr"] == pytest.approx(p["predicted_sinr"], rel=1e-5), (k, d["slot"])
+            assert d["eps"] == pytest.approx(p["eps"], rel=1e-3), (k, d["slot"])
+            assert d["eps"] == pytest.approx(LOSSY_EPS, rel=0.05)  # the optimiser meets the target, g = g_min
+            n += 1
+    assert n == 600
+
+
+# ---------------------------------------------------------------------------------------- 3
+
+
+def test_same_seed_gives_identical_decisions_and_draws(lossy_dir: Path) -> None:
+    scenario = _lossy_scenario_file(lossy_dir)
+    runs = []
+    for name in ("seed_a", "seed_b"):
+        out = lossy_dir / name
+        assert _cli_run(out, str(scenario), "--duration", "8", "--seed", "11") == 0
+        runs.append(open_run(out))
+    a, b = runs
+    decisions = _values(a, "/gcs/decision")
+    assert len(decisions) == 80
+    assert decisions == _values(b, "/gcs/decision")
+    failures = 0
+    for k in (1, 2, 3):
+        draws = _values(a, f"/uas{k}/link")
+        assert len(draws) == 80
+        assert draws == _values(b, f"/uas{k}/link")
+        assert _values(a, f"/uas{k}/truth") == _values(b, f"/uas{k}/truth")
+        failures += sum(1 for _, d in draws if not d["decoded"])
+    # ~12 failures expected (240 draws at 5 %; P(none) = 0.95^240 ~ 5e-6): the failure path
+    # (hold, controller reset) is part of what repeats
+    assert failures > 0
+
+
+# ---------------------------------------------------------------------------------------- 4
+
+
+def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
+    scenario = load_scenario(None)
+    origin = GeodeticOrigin(scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
+    sock = _udp_listener()
+    port = sock.getsockname()[1]
+    parser = mavcommon.MAVLink(None)
+    parser.robust_parsing = True
+    got: list[tuple[float, Any]] = []
+    stop = threading.Event()
+
+    def listen() -> None:
+        while not stop.is_set():
+            try:
+                data, _ = sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            now = time.monotonic()
+            got.extend((now, m) for m in _parse_common(data, parser))
+
+    thread = threading.Thread(target=listen, daemon=True)
+    thread.start()
+    t0 = time.monotonic()
+    try:
+        with SitlRun(scenario, tmp_path / "run", RunOptions(duration_s=5.0, mavlink_out=(f"udpout:127.0.0.1:{port}",))) as run:
+            assert run.wait(timeout_s=60) == 0
+    finally:
+        stop.set()
+        thread.join(5)
+        sock.close()
+    log = open_run(tmp_path / "run")
+    truth = {k: next(r.value for r in log.messages([f"/uas{k}/truth"]) if r.value["slot"] == 0) for k in (1, 2, 3)}
+    first: dict[tuple[int, str], float] = {}
+    for t, m in got:
+        first.setdefault((m.get_srcSystem(), m.get_type()), t - t0)
+    for k in (1, 2, 3):
+        for kind in ("HEARTBEAT", "GLOBAL_POSITION_INT"):
+            assert (k, kind) in first, (k, kind, sorted(first))
+            assert first[(k, kind)] < 5.0, (k, kind, first[(k, kind)])
+    # only the vehicles are forwarded, not the GCS (pymavlink leaves the header of the
+    # UNKNOWN_<id> messages, our LAWN_LINK_REPORT here, empty: count the standard ones)
+    assert {m.get_srcSystem() for _, m in got if not m.get_type().startswith("UNKNOWN_")} == {1, 2, 3}
+    by_sys: dict[int, dict[str, list[Any]]] = {}
+    for _, m in got:
+        by_sys.setdefault(m.get_srcSystem(), {}).setdefault(m.get_type(), []).append(m)
+    for u in scenario.uas:
+        msgs = by_sys[u.id]
+        # GLOBAL_POSITION_INT: inside the 500 m airspace around the origin (1e-7 deg ~ 1 cm)
+        for g in msgs["GLOBAL_POSITION_INT"]:
+            x, y, alt = origin.to_plane(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
+            assert -1.0 <= x <= 501.0 and -1.0 <= y <= 501.0, (u.id, x, y)
+            assert alt == pytest.approx(u.altitude_m, abs=0.01) and g.relative_alt == round(u.altitude_m * 1000)
+        # NOTES 7: LOCAL_POSITION_NED x = north = paper y, y = east = paper x, z = -altitude
+        lpn = msgs["LOCAL_POSITION_NED"][0]  # sent before the first slot: the spawn state
+        assert lpn.x == pytest.approx(u.start_m[1], abs=1e-3) and lpn.y == pytest.approx(u.start_m[0], abs=1e-3)
+        assert lpn.z == pytest.approx(-u.altitude_m)
+        spawn = truth[u.id]  # the vehicle's own truth record of slot 0: state and wind at spawn
+        assert (lpn.x, lpn.y) == pytest.approx((spawn["y_m"], spawn["x_m"]), abs=1e-3)
+        ground_east = spawn["v_mps"] * math.cos(spawn["theta_rad"]) + spawn["wind_mps"][0]
+        ground_north = spawn["v_mps"] * math.sin(spawn["theta_rad"]) + spawn["wind_mps"][1]
+        assert (lpn.vx, lpn.vy) == pytest.approx((ground_north, ground_east), abs=1e-4)  # float32 of ~10 m/s
+        # heading: at the destination, and ATTITUDE.yaw is clockwise from north
+        to_dest = math.atan2(u.destination_m[1] - u.start_m[1], u.destination_m[0] - u.start_m[0])
+        assert spawn["theta_rad"] == pytest.approx(to_dest, abs=1e-9)
+        att = msgs["ATTITUDE"][0]
+        assert math.remainder(att.yaw - (math.pi / 2 - to_dest), 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
+        # and every LOCAL_POSITION_NED matches the GLOBAL_POSITION_INT of the same instant
+        glob = {g.time_boot_ms: g for g in msgs["GLOBAL_POSITION_INT"]}
+        matched = 0
+        for p in msgs["LOCAL_POSITION_NED"]:
+            g = glob.get(p.time_boot_ms)
+            if g is None:
+                continue
+            x, y, _ = origin.to_plane(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
+            assert (x, y) == pytest.approx((p.y, p.x), abs=0.02)  # lat/lon quantised to ~1.1 cm
+            matched += 1
+        assert matched >= 10
+
+
+# ---------------------------------------------------------------------------------------- 5
+
+
+def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
+    scenario = load_scenario(None)
+    run_dir = tmp_path / "run"
+    killed_at: list[int] = []
+    kill_wall_ns: list[int] = []
+    with SitlRun(scenario, run_dir, RunOptions()) as run:
+        def progress(n: int, total: int) -> None:
+            if n >= 150 and not killed_at:  # 15 s of flight, well before UAS 2 arrives (~53 s)
+                kill_wall_ns.append(time.time_ns())
+                run.kill_vehicle(2)
+                killed_at.append(n)
+
+        status = run.wait(progress, timeout_s=120)
+        assert run.vehicles[2].returncode == -signal.SIGKILL
+    assert status == 0 and killed_at
+    summary = summarise_run(run_dir)
+    by_id = {u.uas_id: u for u in summary.uas}
+    assert by_id[2].lost and not by_id[2].arrived
+    for k in (1, 3):
+        assert by_id[k].arrived and not by_id[k].lost, by_id[k]
+        assert by_id[k].min_clearance_m >= 0.0
+    assert summary.end_reason == "all arrived or lost"
+    assert summary.files["gcs"]["finished"] and summary.files["uas1"]["finished"] and summary.files["uas3"]["finished"]
+    assert not summary.files["uas2"]["finished"]  # SIGKILLed: its .partial file is still readable
+    run_log = open_run(run_dir)
+    commanded = [(r.value["slot"], [u["id"] for u in r.value["uas"]]) for r in run_log.messages(["/gcs/decision"])]
+    kill = killed_at[0]
+    dropped = next(slot for slot, ids in commanded if 2 not in ids)  # first slot without UAS 2
+    assert dropped >= kill  # it was commanded until it was killed ...
+    after = [ids for slot, ids in commanded if slot >= dropped]
+    assert after and all(2 not in ids for ids in after)  # ... never after it was marked lost ...
+    assert sum(1 in ids for ids in after) > 100 and sum(3 in ids for ids in after) > 100  # ... the others were
+    # The GCS waits report_timeout_s = 2 s per slot for a silent vehicle and marks it lost after
+    # lost_after_s = 3 s of silence: the second unanswered slot, so at most 2 slots are commanded
+    # after the last report the GCS received from UAS 2.
+    reports = [m.slot for r in run_log.messages(["/gcs/mavlink/rx/uas2"]) for m in r.value
+               if m.get_type() == "LAWN_LINK_REPORT"]
+    assert reports == list(range(len(reports))) and dropped - reports[-1] <= 3, (dropped, reports[-1])
+    # UAS 2's own .partial file misses at most the last flush interval (0.5 s of wall time; the
+    # vehicle polls every 50 ms); publish_time is the wall clock of the write
+    uas2 = [r for r in run_log.messages(["/uas2/link"])]
+    assert [r.value["slot"] for r in uas2] == list(range(len(uas2)))
+    assert kill_wall_ns[0] - uas2[-1].publish_time_ns < 1.0e9
+
+
+# ---------------------------------------------------------------------------------------- 6
+
+
+def _recv_until(sock: socket.socket, parser: Any, want: str, timeout_s: float = 5.0,
+                match: Any = lambda m: True) -> list[Any]:
+    """Every message received until one of type ``want`` satisfying ``match`` arrives."""
+    out: list[Any] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            data, _ = sock.recvfrom(65535)
+        except socket.timeout:
+            continue
+        for m in _parse_common(data, parser):
+            out.append(m)
+            if m.get_type() == want and match(m):
+                return out
+    raise AssertionError(f"no {want} within {timeout_s} s; got {[m.get_type() for m in out]}")
+
+
+def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
+    sock = _udp_listener()
+    port = sock.getsockname()[1]
+    ready = tmp_path / "uas1.ready"
+    proc = subprocess.Popen([sys.executable, "-m", "uas_sim", "--id", "1", "--gcs", f"127.0.0.1:{port}",
+                             "--ready-file", str(ready), "--idle-exit-s", "30"], cwd=REPO,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 30
+        while not ready.exists():
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        info = json.loads(ready.read_text())
+        vehicle = (info["host"], int(info["port"]))
+        gcs = mavcommon.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.robust_parsing = True
+        rx = mavcommon.MAVLink(None)
+        rx.robust_parsing = True
+
+        def send(msg: Any) -> None:
+            sock.sendto(msg.pack(gcs), vehicle)
+
+        hello = _recv_until(sock, rx, "HEARTBEAT")  # the vehicle streams to --gcs before any GCS speaks
+        assert hello[-1].get_srcSystem() == 1 and hello[-1].type == mavcommon.MAV_TYPE_QUADROTOR
+
+        send(gcs.command_long_encode(1, 1, mavcommon.MAV_CMD_REQUEST_MESSAGE, 0,
+                                     mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
+        got = _recv_until(sock, rx, "AUTOPILOT_VERSION")
+        acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == mavcommon.MAV_CMD_REQUEST_MESSAGE]
+        assert [a.result for a in acks] == [mavcommon.MAV_RESULT_ACCEPTED]
+        assert got[-1].capabilities & mavcommon.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+
+        unknown = 31010  # MAV_CMD_USER_1: not a command this vehicle implements
+        send(gcs.command_long_encode(1, 1, unknown, 0, 0, 0, 0, 0, 0, 0, 0))
+        got = _recv_until(sock, rx, "COMMAND_ACK", match=lambda m: m.command == unknown)
+        assert got[-1].result == mavcommon.MAV_RESULT_UNSUPPORTED == 3
+
+        send(gcs.param_request_list_encode(1, 1))
+        params: dict[str, Any] = {}
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and (not params or len(params) < next(iter(params.values())).param_count):
+            for m in _recv_until(sock, rx, "PARAM_VALUE"):
+                if m.get_type() == "PARAM_VALUE":
+                    params[m.param_id] = m
+        assert params and len(params) == next(iter(params.values())).param_count
+        assert sorted(p.param_index for p in params.values()) == list(range(len(params)))
+        assert params["SYSID_THISMAV"].param_value == 1.0
+
+        send(gcs.mission_request_list_encode(1, 1))
+        got = _recv_until(sock, rx, "MISSION_COUNT")
+        assert got[-1].count == 0 and got[-1].target_system == 255 and got[-1].get_srcSystem() == 1
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        sock.close()
+    assert proc.returncode == 0, proc.stderr.read() if proc.stderr else ""
