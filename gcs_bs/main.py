@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 from pathlib import Path
@@ -16,23 +15,16 @@ from logs.errors import LogError
 from logs.recorder import McapLog
 from protocol.errors import ProtocolError
 from protocol.mavlink import UdpTransport
-from protocol.scenario_load import load_scenario, with_overrides
+from protocol.process import host_port, load_run_scenario, write_ready_file
 
 __all__ = ["build_parser", "main"]
-
-
-def _address(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m gcs_bs", description="The lawn-swipt base station / GCS process.")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
-    p.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
+    p.add_argument("--bind", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
                    help="address the vehicles send to (port 0: ephemeral; default 127.0.0.1:0)")
     p.add_argument("--scheme", choices=SCHEMES, default="exact", help="beamforming scheme (default exact)")
     p.add_argument("--controller", choices=("mpc", "lqr", "pid"), default="mpc", help="controller (default mpc)")
@@ -51,10 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the station until every UAS arrives or the duration ends; exit 2 on user errors."""
     args = build_parser().parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario)
-        seed = scenario.seed if args.seed is None else args.seed
-        if args.seed is not None:
-            scenario = with_overrides(scenario, {"seed": seed})
+        scenario = load_run_scenario(args.scenario, args.seed)
+        seed = scenario.seed
         transport = UdpTransport(bind=args.bind)
         config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration)
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
@@ -75,10 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                               "theta_rad": ref.state[:, 2], "v_mps": ref.state[:, 3],
                                               "u1_mps2": ref.u[:, 0], "u2_mps2": ref.u[:, 1]}, 0)
     if args.ready_file is not None:
-        host, port = transport.local_address
-        tmp = args.ready_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"host": host, "port": port}))
-        tmp.replace(args.ready_file)
+        write_ready_file(args.ready_file, transport.local_address)
 
     def _progress(n: int, total: int) -> None:
         if args.progress and (n % 10 == 0 or n == total):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import sys
@@ -14,18 +13,11 @@ from logs.errors import LogError
 from logs.recorder import McapLog
 from protocol.errors import ProtocolError
 from protocol.mavlink import UdpTransport, parse_endpoint
-from protocol.scenario_load import load_scenario, with_overrides
+from protocol.process import host_port, load_run_scenario, write_ready_file
 from uas_sim.errors import UasSimError
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
 __all__ = ["build_parser", "main"]
-
-
-def _address(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)
 
 
 def _spawn(text: str) -> tuple[float, float, float, float]:
@@ -42,8 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m uas_sim", description="One simulated lawn-swipt UAS (MAVLink over UDP).")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
     p.add_argument("--id", type=int, required=True, help="UAS id in the scenario = MAVLink system id")
-    p.add_argument("--gcs", type=_address, required=True, metavar="HOST:PORT", help="the ground station's UDP address")
-    p.add_argument("--bind", type=_address, default=("127.0.0.1", 0), metavar="HOST:PORT",
+    p.add_argument("--gcs", type=host_port, required=True, metavar="HOST:PORT", help="the ground station's UDP address")
+    p.add_argument("--bind", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
                    help="local address to bind (port 0: ephemeral; default 127.0.0.1:0)")
     p.add_argument("--out", action="append", default=[], metavar="udpout:HOST:PORT",
                    help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)")
@@ -61,10 +53,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one vehicle until SIGINT/SIGTERM or the GCS goes silent; exit 2 on user errors."""
     args = build_parser().parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario)
-        seed = scenario.seed if args.seed is None else args.seed
-        if args.seed is not None:
-            scenario = with_overrides(scenario, {"seed": seed})
+        scenario = load_run_scenario(args.scenario, args.seed)
+        seed = scenario.seed
         scenario.uas_by_id(args.id)
         outputs = []
         for text in args.out:
@@ -88,10 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     if args.ready_file is not None:
-        host, port = transport.local_address
-        tmp = args.ready_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"host": host, "port": port}))
-        tmp.replace(args.ready_file)
+        write_ready_file(args.ready_file, transport.local_address)
     status = "ok"
     try:
         return sim.run()

@@ -197,14 +197,20 @@ class SlotOptimiser:
         best = None
         reference = None
         probing, may_probe = False, True
+        # Probes tried in turn when the AO stalls: halve the costliest split; for ``exact`` also
+        # double every split (a warm start from the previous slot can leave alpha too small,
+        # where the SINR rows bind and the AO cannot raise it by itself).
+        probe_kinds = ("halve", "double") if scheme == "exact" else ("halve",)
+        pending: list[str] = []
         for it in range(1, self.max_iterations + 1):
             res = conic.solve(red.c, np.where(served, alpha, 0.0), g, eta, 1.0, n_p, pe, served, eh_active,
                               ell, dirs)
             statuses.append(res.status)
             solver_time += res.solve_time_s
             if not res.ok:
-                if probing:  # the halved split was infeasible: back to the plain AO
-                    alpha, probing, may_probe = best[1], False, False
+                if probing:  # the probed split was infeasible: next probe, else back to the plain AO
+                    alpha, probing = self._next_probe(pending, best[1], served, None, eh_active, pe, eta, p_best)
+                    may_probe = probing
                     continue
                 break
             y, rec = res.y, res.received
@@ -225,13 +231,17 @@ class SlotOptimiser:
             if probing:
                 probing = False
                 if value(pe_after) <= reference * (1.0 + self.tolerance):
-                    alpha, may_probe = best[1], False  # no gain: back to the plain AO
+                    # no gain: the next probe, else back to the plain AO
+                    alpha, probing = self._next_probe(pending, best[1], served, None, eh_active, pe, eta, p_best)
+                    may_probe = probing
                     continue
+                pending = []
             if reference is None:
                 reference = value(pe_before)
             objective.append(value(pe_after) * self.bs.noise_w)
             harvest.append(float(np.sum(pe_after)) * self.bs.noise_w)
             best = (y, new_alpha)
+            p_best = pe_after
             change = abs(value(pe_after) - reference) / max(abs(value(pe_after)), 1e-300)
             reference = value(pe_after)
             alpha = new_alpha
@@ -240,11 +250,9 @@ class SlotOptimiser:
             if change <= _PROBE_BELOW and may_probe and np.any(served & (alpha > 1e-9)):
                 # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe the split
                 # halved: only an improvement is kept, so the sequence stays monotone.
-                probing = True
-                gain = np.where(served, alpha * pe_after / np.maximum(1.0 - alpha, 1e-12), -1.0)
-                target = int(np.argmax(gain))  # the UAS whose split costs the most harvest
-                alpha = alpha.copy()
-                alpha[target] *= 0.5
+                pending = list(probe_kinds)
+                alpha, probing = self._next_probe(pending, alpha, served, pe_after, eh_active, pe, eta, p_best)
+                may_probe = probing
                 continue
             if change <= self.tolerance:
                 break
@@ -261,6 +269,22 @@ class SlotOptimiser:
             w_blocks = lift(y, red, self.bs.pmax_w)
         return _AoResult(True, w_blocks, alpha, len(objective), tuple(objective), tuple(harvest),
                          tuple(statuses), solver_time)
+
+    @staticmethod
+    def _next_probe(pending: list[str], alpha: np.ndarray, served: np.ndarray, _unused: object,
+                    eh_active: np.ndarray, pe: float, eta: np.ndarray,
+                    p_best: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The next probed split from the best one so far, or (best, False) when none is left."""
+        if not pending:
+            return alpha, False
+        kind = pending.pop(0)
+        out = alpha.copy()
+        if kind == "halve":
+            gain = np.where(served, alpha * p_best / np.maximum(1.0 - alpha, 1e-12), -1.0)
+            out[int(np.argmax(gain))] *= 0.5  # the UAS whose split costs the most harvest
+        else:  # double every split, staying strictly below 1
+            out = np.where(served & (alpha > 0), np.minimum(2.0 * alpha, 0.5 * (1.0 + alpha)), alpha)
+        return out, True
 
     # ---------------------------------------------------------------------------------
     def _finish(self, scheme: str, h: np.ndarray, res: _AoResult, g: np.ndarray, served: np.ndarray,

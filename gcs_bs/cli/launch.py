@@ -13,6 +13,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,16 +132,38 @@ class SitlRun:
         proc.wait(timeout=10)
 
     def wait(self, progress: Callable[[int, int], None] | None = None, timeout_s: float | None = None) -> int:
-        """Follow the GCS until it exits; returns its exit status."""
+        """Follow the GCS until it exits; returns its exit status.
+
+        With ``timeout_s``, a GCS still running then is killed (a silent, wedged GCS too: the
+        deadline does not depend on its output) and :class:`LaunchError` is raised.
+        """
         assert self.gcs is not None and self.gcs.stdout is not None
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        for line in self.gcs.stdout:
-            parts = line.split()
-            if progress is not None and len(parts) == 3 and parts[0] == "progress":
-                progress(int(parts[1]), int(parts[2]))
-            if deadline is not None and time.monotonic() > deadline:
-                raise LaunchError(f"the run did not finish within {timeout_s:g} s")
-        return self.gcs.wait()
+        gcs = self.gcs
+        expired = threading.Event()
+
+        def _expire() -> None:
+            expired.set()
+            if gcs.poll() is None:
+                gcs.kill()
+
+        timer = threading.Timer(timeout_s, _expire) if timeout_s is not None else None
+        if timer is not None:
+            timer.daemon = True
+            timer.start()
+        try:
+            for line in gcs.stdout:
+                if expired.is_set():
+                    break
+                parts = line.split()
+                if progress is not None and len(parts) == 3 and parts[0] == "progress":
+                    progress(int(parts[1]), int(parts[2]))
+            status = gcs.wait()
+        finally:
+            if timer is not None:
+                timer.cancel()
+        if expired.is_set():
+            raise LaunchError(f"the run did not finish within {timeout_s:g} s")
+        return status
 
     def stop(self, timeout_s: float = 15.0) -> None:
         """Stop every process: SIGTERM (each finishes its log), SIGKILL what is still there after ``timeout_s``."""
