@@ -209,7 +209,7 @@ class SlotOptimiser:
             solver_time += res.solve_time_s
             if not res.ok:
                 if probing:  # the probed split was infeasible: next probe, else back to the plain AO
-                    alpha, probing = self._next_probe(pending, best[1], served, None, eh_active, pe, eta, p_best)
+                    alpha, probing = self._next_probe(pending, best[1], served, p_best)
                     may_probe = probing
                     continue
                 break
@@ -232,7 +232,7 @@ class SlotOptimiser:
                 probing = False
                 if value(pe_after) <= reference * (1.0 + self.tolerance):
                     # no gain: the next probe, else back to the plain AO
-                    alpha, probing = self._next_probe(pending, best[1], served, None, eh_active, pe, eta, p_best)
+                    alpha, probing = self._next_probe(pending, best[1], served, p_best)
                     may_probe = probing
                     continue
                 pending = []
@@ -248,10 +248,10 @@ class SlotOptimiser:
             if scheme == "random-ps":
                 break
             if change <= _PROBE_BELOW and may_probe and np.any(served & (alpha > 1e-9)):
-                # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe the split
-                # halved: only an improvement is kept, so the sequence stays monotone.
+                # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe other splits
+                # (``probe_kinds``): only an improvement is kept, so the sequence stays monotone.
                 pending = list(probe_kinds)
-                alpha, probing = self._next_probe(pending, alpha, served, pe_after, eh_active, pe, eta, p_best)
+                alpha, probing = self._next_probe(pending, alpha, served, p_best)
                 may_probe = probing
                 continue
             if change <= self.tolerance:
@@ -271,8 +271,7 @@ class SlotOptimiser:
                          tuple(statuses), solver_time)
 
     @staticmethod
-    def _next_probe(pending: list[str], alpha: np.ndarray, served: np.ndarray, _unused: object,
-                    eh_active: np.ndarray, pe: float, eta: np.ndarray,
+    def _next_probe(pending: list[str], alpha: np.ndarray, served: np.ndarray,
                     p_best: np.ndarray) -> tuple[np.ndarray, bool]:
         """The next probed split from the best one so far, or (best, False) when none is left."""
         if not pending:
