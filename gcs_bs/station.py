@@ -23,12 +23,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
-from gcs_bs.control import Command, make_controller
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
+from gcs_bs.verify import SlotDecider
 from logs.recorder import McapLog, sim_time_ns
-from protocol.link import block_error_probability, required_rate
 from protocol.mavlink import MavCodec, SlotCommand, TxConfig, command_frame_bits
 from protocol.scenario import Scenario
 
@@ -72,10 +70,6 @@ class StationResult:
     end_reason: str = ""
 
 
-def _complex_parts(a: np.ndarray) -> tuple[list, list]:
-    return np.real(a).tolist(), np.imag(a).tolist()
-
-
 class Station:
     """The BS: one controller per UAS, one beamforming optimiser, one MAVLink endpoint."""
 
@@ -90,17 +84,14 @@ class Station:
         self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
         self.refs = references if references is not None else plan_references(s)
         self.ids = [u.id for u in s.uas]
-        self.controllers = {k: make_controller(config.controller, s) for k in self.ids}
-        self.optimiser = SlotOptimiser(s.base_station, s.link)
         self.fleet = FleetTracker(self.ids)
         self.frame_bits = command_frame_bits(signed=False)
         self.dt_s = s.control.dt_s
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
-        self.rng = np.random.default_rng([config.seed, 0, 0, 2])  # the random-ps scheme's draws
-        self.previous: BeamformingDecision | None = None
-        self.applied_u = {k: np.zeros(2) for k in self.ids}
-        self.sent_u: dict[int, np.ndarray] = {}
+        # the slot decision (controllers, optimiser and their memory), shared with ``lawn-swipt verify``
+        self.decider = SlotDecider(s, config.seed, config.scheme, config.controller, self.frame_bits, self.refs)
+        self.controllers, self.optimiser = self.decider.controllers, self.decider.optimiser
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False
 
@@ -170,16 +161,8 @@ class Station:
 
     def _absorb_reports(self, n: int, ids: list[int]) -> None:
         """Keep each controller's memory equal to what its vehicle actually flew in slot n."""
-        hold = self.config.scenario.link.decode_failure_policy == "hold"
-        for k in ids:
-            report = self.fleet.tracks[k].reports.get(n)
-            if report is None:
-                continue
-            if report.decoded:
-                self.applied_u[k] = self.sent_u[k]
-            else:
-                self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
-                self.controllers[k].reset(u_prev=self.applied_u[k])
+        reports = {k: self.fleet.tracks[k].reports.get(n) for k in ids}
+        self.decider.absorb({k: r.decoded for k, r in reports.items() if r is not None})
 
     def step_slot(self, n: int) -> list[int]:
         """Compute and send slot ``n``; returns the UAS commanded."""
@@ -188,20 +171,10 @@ class Station:
         if not ids:
             return []
         t0 = time.perf_counter()
-        commands: dict[int, Command] = {k: self.controllers[k].step(self.fleet.tracks[k].estimate, n, self.refs[k])
-                                        for k in ids}
-        t1 = time.perf_counter()
-        l = s.link.blocklength
-        rate_req = np.array([required_rate(commands[k].r_st_bits, self.frame_bits, l, s.link.se_threshold_bps_hz)
-                             for k in ids])
-        uas = [s.uas_by_id(k) for k in ids]
-        request = SlotRequest.build([self.fleet.tracks[k].estimate[:2] for k in ids], [u.altitude_m for u in uas],
-                                    rate_req, [max(commands[k].cost, 1e-12) for k in ids],
-                                    [u.eh_efficiency for u in uas])
-        previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
-        decision = self.optimiser.solve(request, self.config.scheme, previous, self.rng)
-        self.previous = decision
+        out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids})
+        decision = out.decision
         t2 = time.perf_counter()
+        l = s.link.blocklength
         coding_rate = self.frame_bits / l
         tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w)
         frames = self.codec.encode_tx_config(tx)
@@ -209,10 +182,8 @@ class Station:
             if track.address is not None and not track.lost:
                 for frame in frames:
                     self._send(frame, track.address, t_s)
-        eps_pred = block_error_probability(decision.sinr, coding_rate, l, s.link.fbl_formula)
         for i, k in enumerate(ids):
-            u = np.asarray(commands[k].u, dtype=float)
-            self.sent_u[k] = u
+            u = self.decider.sent_u[k]
             cmd = SlotCommand(target_system=k, slot=n, time_usec=int(round(t_s * 1e6)), u1_mps2=float(u[0]),
                               u2_mps2=float(u[1]), alpha=float(decision.alpha[i]), rate_bits_per_use=coding_rate,
                               target_eps=s.link.target_eps, blocklength=l)
@@ -220,39 +191,11 @@ class Station:
             self.result.commands_sent[k] += 1
         t3 = time.perf_counter()
         if self.log is not None:
-            self.log.write_decision(self._decision_record(n, t_s, ids, commands, rate_req, decision, eps_pred), sim_time_ns(t_s))
-            self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": t1 - t0, "beamforming_s": t2 - t1,
+            self.log.write_decision(out.record, sim_time_ns(t_s))
+            self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": out.mpc_s, "beamforming_s": out.beamforming_s,
                                    "total_s": t3 - t0, "solver_s": decision.solver_time_s}, sim_time_ns(t_s))
         self.result.slot_times_s.append(t3 - t0)
         return ids
-
-    def _decision_record(self, n: int, t_s: float, ids: list[int], commands: dict[int, Command], rate_req: np.ndarray,
-                         d: BeamformingDecision, eps_pred: np.ndarray) -> dict[str, Any]:
-        w_re, w_im = _complex_parts(d.w)
-        v_re, v_im = _complex_parts(d.cov_w)
-        uas = []
-        for i, k in enumerate(ids):
-            est = self.fleet.tracks[k].estimate
-            c = commands[k]
-            uas.append({"id": k, "estimate": {"x_m": float(est[0]), "y_m": float(est[1]), "theta_rad": float(est[2]),
-                                              "v_mps": float(est[3])},
-                        "u_mps2": [float(c.u[0]), float(c.u[1])], "alpha": float(d.alpha[i]),
-                        "predicted_sinr": float(d.sinr[i]), "g_min": float(d.g_min[i]),
-                        "rate_bits_per_use": float(d.rate_bits[i]), "rate_req_bits_per_use": float(rate_req[i]),
-                        "eps": float(eps_pred[i]), "harvested_power_w": float(d.harvested_w[i]),
-                        "received_power_w": float(d.received_w[i]), "mpc_cost": float(c.cost),
-                        "r_st_bits": float(c.r_st_bits), "mpc_status": c.status, "served": bool(d.served[i]),
-                        "feasible": bool(d.feasible[i]), "reason": d.reason[i]})
-        objective = d.normalised_objective
-        return {"slot": n, "t_s": t_s, "fbl_formula": self.config.scenario.link.fbl_formula,
-                "r_req_bits_per_use": float(np.max(rate_req)), "g_min": float(np.max(d.g_min)),
-                "frame_bits": self.frame_bits, "scheme": d.scheme, "uas": uas,
-                "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
-                                "total_power_w": d.total_power_w, "iterations": d.iterations,
-                                "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
-                                "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
-                "objective": objective if math.isfinite(objective) else None,
-                "status": "ok" if d.all_feasible else "degraded"}
 
     # ------------------------------------------------------------------ loop
     def run(self, progress: Callable[[int, int], None] | None = None) -> StationResult:

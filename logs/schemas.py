@@ -199,6 +199,13 @@ def check_record(record: Any, schema: Mapping[str, Any], path: str = "$") -> Non
             raise SchemaViolation(f"{path}: at least {schema['minItems']} items, got {len(record)}")
         if "maxItems" in schema and len(record) > schema["maxItems"]:
             raise SchemaViolation(f"{path}: at most {schema['maxItems']} items, got {len(record)}")
-        if "items" in schema:
+        items = schema.get("items")
+        if items is not None and items.keys() == {"type"} and items["type"] in ("number", "integer"):
+            # Fast path for the long numeric arrays of decisions and references (hot in the GCS loop).
+            kind = items["type"]
             for i, item in enumerate(record):
-                check_record(item, schema["items"], f"{path}[{i}]")
+                if not _type_ok(item, kind):
+                    raise SchemaViolation(f"{path}[{i}]: expected {kind}, got {type(item).__name__}")
+        elif items is not None:
+            for i, item in enumerate(record):
+                check_record(item, items, f"{path}[{i}]")

@@ -7,7 +7,8 @@ Runs in this file (all lockstep, all on ephemeral ports):
   statistics, and two 8 s runs of it with the same seed, for determinism;
 * one short run whose telemetry is also forwarded to a plain pymavlink listener;
 * one default run in which UAS 2's process is SIGKILLed mid-flight;
-* one bare vehicle process that this test talks to as a third-party GCS.
+* one bare vehicle process that this test talks to as a third-party GCS;
+* one run whose GCS is frozen (SIGSTOP), for ``SitlRun.wait``'s timeout.
 
 pymavlink is used here directly, as an outside MAVLink tool would use it (its own ``common``
 dialect, which knows nothing of our LAWN_* messages), next to the project's own codec.
@@ -31,12 +32,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
 from gcs_bs.cli import main as cli_main
-from gcs_bs.cli.launch import RunOptions, SitlRun
+from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
 from logs.reader import open_run
 from logs.recorder import MAVLINK_ENCODING
 from logs.summary import summarise_run
 from protocol.frames import GeodeticOrigin
-from protocol.mavlink import MESSAGE_ID_RANGE, MavCodec, load_dialect
+from protocol.mavlink import MESSAGE_ID_RANGE, load_dialect
 from protocol.scenario_load import dump_scenario, load_scenario, with_overrides
 
 pytestmark = pytest.mark.slow
@@ -107,7 +108,7 @@ def test_default_run_arrives_clear_of_every_nfz_with_finished_logs(default_run: 
     summary = summarise_run(default_run)
     scenario = load_scenario(None)
     assert summary.finished and summary.end_reason == "all arrived"
-    assert {f for f in summary.files} == {"gcs", *(f"uas{u.id}" for u in scenario.uas)}
+    assert set(summary.files) == {"gcs", *(f"uas{u.id}" for u in scenario.uas)}
     assert all(f["finished"] and f["error"] is None for f in summary.files.values()), summary.files
     assert [u.uas_id for u in summary.uas] == [u.id for u in scenario.uas]
     for u in summary.uas:
@@ -244,14 +245,15 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
                 data, _ = sock.recvfrom(65535)
             except socket.timeout:
                 continue
-            now = time.monotonic()
+            now = time.time_ns()
             got.extend((now, m) for m in _parse_common(data, parser))
 
     thread = threading.Thread(target=listen, daemon=True)
     thread.start()
-    t0 = time.monotonic()
+    launch_ns = time.time_ns()
     try:
         with SitlRun(scenario, tmp_path / "run", RunOptions(duration_s=5.0, mavlink_out=(f"udpout:127.0.0.1:{port}",))) as run:
+            spawns = dict(run.spawns)
             assert run.wait(timeout_s=60) == 0
     finally:
         stop.set()
@@ -259,13 +261,21 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
         sock.close()
     log = open_run(tmp_path / "run")
     truth = {k: next(r.value for r in log.messages([f"/uas{k}/truth"]) if r.value["slot"] == 0) for k in (1, 2, 3)}
-    first: dict[tuple[int, str], float] = {}
+    first: dict[tuple[int, str], tuple[int, Any]] = {}
     for t, m in got:
-        first.setdefault((m.get_srcSystem(), m.get_type()), t - t0)
+        first.setdefault((m.get_srcSystem(), m.get_type()), (t, m))
     for k in (1, 2, 3):
+        # "the start" of a vehicle: its first transmission (publish_time = wall clock of the
+        # write), not the launch: importing numpy/scipy/pymavlink takes the process 1-2 s on an
+        # idle 2-core machine and up to ~6 s on a loaded one, which says nothing about MAVLink.
+        started_ns = min(r.publish_time_ns for r in log.messages([f"/uas{k}/mavlink/tx/gcs"]))
         for kind in ("HEARTBEAT", "GLOBAL_POSITION_INT"):
             assert (k, kind) in first, (k, kind, sorted(first))
-            assert first[(k, kind)] < 5.0, (k, kind, first[(k, kind)])
+            t, m = first[(k, kind)]
+            assert (t - started_ns) * 1e-9 < 5.0, (k, kind, (t - started_ns) * 1e-9)
+            assert (t - launch_ns) * 1e-9 < 30.0  # and not at some late point of the run
+        # streamed from the first poll, before any slot is flown (no GCS needed to be seen)
+        assert first[(k, "GLOBAL_POSITION_INT")][1].time_boot_ms == 0
     # only the vehicles are forwarded, not the GCS (pymavlink leaves the header of the
     # UNKNOWN_<id> messages, our LAWN_LINK_REPORT here, empty: count the standard ones)
     assert {m.get_srcSystem() for _, m in got if not m.get_type().startswith("UNKNOWN_")} == {1, 2, 3}
@@ -281,18 +291,17 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
             assert alt == pytest.approx(u.altitude_m, abs=0.01) and g.relative_alt == round(u.altitude_m * 1000)
         # NOTES 7: LOCAL_POSITION_NED x = north = paper y, y = east = paper x, z = -altitude
         lpn = msgs["LOCAL_POSITION_NED"][0]  # sent before the first slot: the spawn state
-        assert lpn.x == pytest.approx(u.start_m[1], abs=1e-3) and lpn.y == pytest.approx(u.start_m[0], abs=1e-3)
+        x0, y0, theta0, v0 = spawns[u.id]  # the launcher spawns each UAS on its reference's first state
+        assert (x0, y0) == pytest.approx(u.start_m, abs=1e-6)
+        assert lpn.x == pytest.approx(y0, abs=1e-3) and lpn.y == pytest.approx(x0, abs=1e-3)  # float32 of ~500 m
         assert lpn.z == pytest.approx(-u.altitude_m)
         spawn = truth[u.id]  # the vehicle's own truth record of slot 0: state and wind at spawn
-        assert (lpn.x, lpn.y) == pytest.approx((spawn["y_m"], spawn["x_m"]), abs=1e-3)
-        ground_east = spawn["v_mps"] * math.cos(spawn["theta_rad"]) + spawn["wind_mps"][0]
-        ground_north = spawn["v_mps"] * math.sin(spawn["theta_rad"]) + spawn["wind_mps"][1]
+        assert (spawn["x_m"], spawn["y_m"], spawn["theta_rad"], spawn["v_mps"]) == (x0, y0, theta0, v0)
+        ground_east = v0 * math.cos(theta0) + spawn["wind_mps"][0]
+        ground_north = v0 * math.sin(theta0) + spawn["wind_mps"][1]
         assert (lpn.vx, lpn.vy) == pytest.approx((ground_north, ground_east), abs=1e-4)  # float32 of ~10 m/s
-        # heading: at the destination, and ATTITUDE.yaw is clockwise from north
-        to_dest = math.atan2(u.destination_m[1] - u.start_m[1], u.destination_m[0] - u.start_m[0])
-        assert spawn["theta_rad"] == pytest.approx(to_dest, abs=1e-9)
-        att = msgs["ATTITUDE"][0]
-        assert math.remainder(att.yaw - (math.pi / 2 - to_dest), 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
+        att = msgs["ATTITUDE"][0]  # yaw clockwise from north, theta counter-clockwise from east
+        assert math.remainder(att.yaw - (math.pi / 2 - theta0), 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
         # and every LOCAL_POSITION_NED matches the GLOBAL_POSITION_INT of the same instant
         glob = {g.time_boot_ms: g for g in msgs["GLOBAL_POSITION_INT"]}
         matched = 0
@@ -377,14 +386,15 @@ def _recv_until(sock: socket.socket, parser: Any, want: str, timeout_s: float = 
 def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
     sock = _udp_listener()
     port = sock.getsockname()[1]
-    ready = tmp_path / "uas1.ready"
-    proc = subprocess.Popen([sys.executable, "-m", "uas_sim", "--id", "1", "--gcs", f"127.0.0.1:{port}",
-                             "--ready-file", str(ready), "--idle-exit-s", "30"], cwd=REPO,
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ready, stderr = tmp_path / "uas1.ready", tmp_path / "uas1.stderr"
+    with open(stderr, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "uas_sim", "--id", "1", "--gcs", f"127.0.0.1:{port}",
+                                 "--ready-file", str(ready), "--idle-exit-s", "30"], cwd=REPO,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
     try:
         deadline = time.monotonic() + 30
         while not ready.exists():
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert proc.poll() is None, stderr.read_text()
             assert time.monotonic() < deadline
             time.sleep(0.02)
         info = json.loads(ready.read_text())
@@ -434,4 +444,18 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
             proc.kill()
             proc.wait()
         sock.close()
-    assert proc.returncode == 0, proc.stderr.read() if proc.stderr else ""
+    assert proc.returncode == 0, stderr.read_text()
+
+
+# ---------------------------------------------------------------------------------------- launcher
+
+
+def test_wait_timeout_holds_for_a_silent_gcs(tmp_path: Path) -> None:
+    """A wedged GCS (alive, printing nothing) must not block ``SitlRun.wait`` past its timeout."""
+    with SitlRun(load_scenario(None), tmp_path / "run", RunOptions(duration_s=30.0)) as run:
+        assert run.gcs is not None
+        run.gcs.send_signal(signal.SIGSTOP)
+        t0 = time.monotonic()
+        with pytest.raises(LaunchError, match="did not finish within 1 s"):
+            run.wait(timeout_s=1.0)
+        assert time.monotonic() - t0 < 5.0 and run.gcs.poll() is not None  # killed by the watchdog

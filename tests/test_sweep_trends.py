@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bs.beamforming.sweep import flight_slots, run_flight
+from gcs_bs.beamforming.sweep import flight_slots, mean_history, run_flight
 from protocol.mavlink import command_frame_bits
 from protocol.scenario_load import load_scenario, with_overrides
 
@@ -34,3 +34,88 @@ def test_exact_on_or_above_benchmarks_where_they_serve_the_same_uas(slots):
         same = ex["served"] == other["served"]
         # 1e-6 relative: solver tolerance on equal problems (same served set).
         assert np.all(ex["harvest_w"][same] >= other["harvest_w"][same] * (1 - 1e-6)), scheme
+
+
+# --- SE threshold (Fig. 9) ----------------------------------------------------------------
+# R_req = max(D/l, threshold) with D/l = 384/1024 = 0.375 bit/use.
+FLOOR = D / SC.link.blocklength
+THRESHOLDS = (FLOOR, 0.75, 1.5, 3.0)
+
+
+def _at_threshold(threshold: float, scheme: str, slots) -> dict:
+    return run_flight(with_overrides(SC, {"link.se_threshold_bps_hz": threshold}), scheme, slots, D)
+
+
+@pytest.fixture(scope="module")
+def by_threshold(slots):
+    return {s: [_at_threshold(t, s, slots) for t in THRESHOLDS] for s in ("exact", "fairness", "random-ps")}
+
+
+def test_threshold_below_the_frame_floor_changes_nothing(slots):
+    assert FLOOR == pytest.approx(0.375)
+    low = _at_threshold(0.1, "exact", slots)
+    at = _at_threshold(FLOOR, "exact", slots)
+    assert low["rate_req"] == at["rate_req"] == FLOOR
+    # Same R_req, same g_min, same deterministic solver path: identical results.
+    np.testing.assert_array_equal(low["harvest_w"], at["harvest_w"])
+
+
+def test_served_sets_shrink_as_the_threshold_rises(by_threshold):
+    for scheme, runs in by_threshold.items():
+        for lo, hi in zip(runs, runs[1:]):
+            # A UAS served at the stricter threshold is served at the looser one, slot by slot.
+            assert np.all(hi["served_mask"] <= lo["served_mask"]), scheme
+        assert np.mean(runs[-1]["served"]) < np.mean(runs[0]["served"]), scheme
+
+
+def _same_set_ratios(lo: dict, hi: dict, key: str = "harvest_w") -> np.ndarray:
+    same = np.all(lo["served_mask"] == hi["served_mask"], axis=1)
+    return hi[key][same] / lo[key][same]
+
+
+def test_harvest_falls_as_the_threshold_rises_for_the_same_served_uas(by_threshold):
+    """Per slot with the same served set a higher g_min only shrinks the feasible set.
+
+    Dropping a UAS turns its beam into energy, so the flight average is not monotone
+    (it rises again above 1 bit/s/Hz); the comparison is therefore per slot and served set.
+    exact and random-ps maximise sum P^e (random-ps keeps its seeded draws of alpha, the
+    same per slot at every threshold); fairness maximises min_k P^e_k.
+    """
+    for scheme, runs in by_threshold.items():
+        ratios = []
+        for lo, hi in zip(runs, runs[1:]):
+            key = "min_harvest_w" if scheme == "fairness" else "harvest_w"
+            for r in (lo, hi):
+                r["min_harvest_w"] = np.min(r["harvest_uas_w"], axis=1)
+            ratio = _same_set_ratios(lo, hi, key)
+            # 1e-6 relative: Clarabel's accuracy (~1e-8) on two problems of equal optimum.
+            assert np.all(ratio <= 1.0 + 1e-6), (scheme, ratio)
+            ratios.append(ratio)
+        allr = np.concatenate(ratios)
+        assert allr.size >= 8, scheme  # enough slots compared for the trend to mean something
+        assert np.mean(allr) < 0.9, (scheme, np.mean(allr))
+    # Flight averages from the floor to 0.75 bit/s/Hz, where (nearly) every UAS is still served.
+    for scheme in ("exact", "fairness"):
+        lo, hi = by_threshold[scheme][:2]
+        assert np.mean(hi["harvest_w"]) < 0.8 * np.mean(lo["harvest_w"]), scheme
+
+
+# --- convergence (Fig. 5) -----------------------------------------------------------------
+def test_ao_converges_monotonically_and_fast_with_warm_start(slots):
+    warm = run_flight(SC, "exact", slots, D)
+    cold = run_flight(SC, "exact", slots, D, warm_start=False)
+    # The paper's "no more than 10 iterations" holds on average for the warm-started AO the
+    # station runs (measured mean ~7, max 18 at this stride); from a cold start it does not
+    # (mean ~14 at the 1e-6 stopping rule) but is within 10 % of its final value by 10.
+    assert np.mean(warm["iterations"]) <= 10.0
+    assert np.max(warm["iterations"]) <= 20
+    frac_at_10 = mean_history(cold["histories"], normalise=True)[9]
+    assert frac_at_10 >= 0.9, frac_at_10
+    assert np.mean(warm["harvest_w"]) >= np.mean(cold["harvest_w"]) * (1 - 1e-3)
+    for h in cold["histories"] + warm["histories"]:
+        steps = np.diff(np.asarray(h)) / np.asarray(h)[1:]
+        # Monotone non-decreasing (each step re-solves a problem the last point is feasible
+        # for), up to 1e-6 relative for the conic solver's accuracy.
+        assert np.all(steps >= -1e-6), steps
+    for scheme, limit in (("mrt", 2), ("random-ps", 1)):
+        assert np.max(run_flight(SC, scheme, slots, D, warm_start=False)["iterations"]) <= limit, scheme

@@ -2,35 +2,47 @@
 average harvested energy against Pmax, Nt and the SE threshold, for every scheme.
 
 Positions come from the planner's references (``gcs_bs.planner.plan_references``), one
-slot every ``stride`` slots. Each (setting, scheme) pair runs the slots in order with warm
-start in its own task; tasks spread over a process pool. The sweeps have no tracking loop,
-so every MPC cost ell_k is 1: the fairness scheme is then max-min P^e and the normalised
-objective is K / sum P^e. R_req = max(0, D/l, SE threshold) (R_st = 0, NOTES 2).
+slot every ``stride`` slots. Each (setting, scheme) pair runs the slots in order in its own
+task (tasks spread over a process pool). Every sweep warm-starts each slot from the previous
+one, as the station does, except ``convergence``: Fig. 5 shows the AO from its default
+start, so every slot is solved cold. The sweeps have no tracking loop, so every MPC cost
+ell_k is 1: the fairness scheme is then max-min P^e and the normalised objective is
+K / sum P^e. R_req = max(0, D/l, SE threshold) (R_st = 0, NOTES 2).
+
+A UAS the optimiser cannot serve gets no data stream and its beam power becomes energy, so a
+scheme serving fewer UAS harvests more: every row keeps the per-slot served count.
 """
 
 from __future__ import annotations
 
 import csv
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gcs_bs.beamforming.sweep_plot import plot_sweep
 from protocol.scenario import Scenario
 
 __all__ = ["SWEEPS", "FlightSlots", "flight_slots", "run_flight", "sweep_settings", "run_sweep",
-           "write_sweep_csv", "plot_sweep"]
+           "write_sweep_csv", "plot_sweep", "mean_history", "iterations_to_within"]
 
 SWEEPS: tuple[str, ...] = ("pmax", "antennas", "threshold", "convergence", "objective")
 
+#: x values of the three value sweeps. The SE threshold starts below the D/l floor
+#: (0.375 bit/use at D = 384 bits, l = 1024) where it has no effect, and goes up until at
+#: most one UAS at a time can be served (the three channels are nearly collinear).
 _VALUES: dict[str, tuple[str, tuple[float, ...]]] = {
     "pmax": ("base_station.pmax_dbm", (25.0, 30.0, 35.0, 40.0, 45.0)),
     "antennas": ("base_station.n_antennas", (2, 4, 6, 8, 10)),
-    "threshold": ("link.se_threshold_bps_hz", (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)),
+    "threshold": ("link.se_threshold_bps_hz", (0.25, 0.375, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
 }
+
+#: Relative distance to the final value that counts as "converged" in Fig. 5's summary.
+CONVERGED_WITHIN: float = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,8 +70,14 @@ def flight_slots(scenario: Scenario, stride: int) -> FlightSlots:
                        eta=np.array([u.eh_efficiency for u in scenario.uas]))
 
 
-def run_flight(scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: int) -> dict[str, Any]:
-    """Solve every slot in order with warm start; per-slot arrays of the results."""
+def run_flight(scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: int,
+               warm_start: bool = True) -> dict[str, Any]:
+    """Solve every slot in order (warm-started from the previous one unless told not to).
+
+    Returns per-slot arrays: ``harvest_w`` (sum P^e), ``objective`` (sum ell / sum P^e, 1/W),
+    ``iterations``, ``served`` / ``feasible`` counts, ``served_mask`` and ``harvest_uas_w`` (N, K), ``wall_s``, the slot ``index`` and
+    ``t_s``, and ``histories`` (sum P^e after every AO iteration, W).
+    """
     import warnings
 
     from gcs_bs.beamforming import SlotOptimiser, SlotRequest
@@ -71,23 +89,27 @@ def run_flight(scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: 
     opt = SlotOptimiser(scenario.base_station, link)
     rng = np.random.default_rng(scenario.seed)
     prev = None
-    harvest, objective, iters, served, feasible, wall = [], [], [], [], [], []
-    histories = []
+    harvest, objective, iters, served, feasible, wall, masks = [], [], [], [], [], [], []
+    histories, per_uas = [], []
     for n in range(slots.index.shape[0]):
         req = SlotRequest.build(slots.position_m[n], slots.altitude_m, rate, 1.0, slots.eta)
         t0 = time.perf_counter()
-        d = opt.solve(req, scheme, previous=prev, rng=rng)
+        d = opt.solve(req, scheme, previous=prev if warm_start else None, rng=rng)
         wall.append(time.perf_counter() - t0)
         prev = d
         harvest.append(d.sum_harvested_w)
         objective.append(d.normalised_objective)
         iters.append(d.iterations)
         served.append(int(np.sum(d.served)))
+        masks.append(d.served.copy())
+        per_uas.append(d.harvested_w.copy())
         feasible.append(int(np.sum(d.feasible)))
         histories.append(d.harvest_history_w)
     return {"harvest_w": np.array(harvest), "objective": np.array(objective), "iterations": np.array(iters),
-            "served": np.array(served), "feasible": np.array(feasible), "wall_s": np.array(wall),
-            "histories": histories}
+            "served": np.array(served), "served_mask": np.array(masks),
+            "harvest_uas_w": np.array(per_uas), "feasible": np.array(feasible), "wall_s": np.array(wall),
+            "index": slots.index.copy(), "t_s": slots.t_s.copy(), "histories": histories,
+            "rate_req": rate, "n_uas": int(slots.position_m.shape[1])}
 
 
 def sweep_settings(kind: str) -> list[tuple[float, dict[str, Any]]]:
@@ -98,30 +120,39 @@ def sweep_settings(kind: str) -> list[tuple[float, dict[str, Any]]]:
     return [(float("nan"), {})]
 
 
-def _task(args: tuple[Scenario, dict[str, Any], str, int, int]) -> dict[str, Any]:
+def _task(args: tuple[Scenario, dict[str, Any], str, int, int, bool]) -> dict[str, Any]:
     from protocol.scenario_load import with_overrides
 
-    scenario, overrides, scheme, stride, frame_bits = args
+    scenario, overrides, scheme, stride, frame_bits, warm = args
     sc = with_overrides(scenario, overrides) if overrides else scenario
-    return run_flight(sc, scheme, flight_slots(sc, stride), frame_bits)
+    t0 = time.perf_counter()
+    out = run_flight(sc, scheme, flight_slots(sc, stride), frame_bits, warm_start=warm)
+    out["task_s"] = time.perf_counter() - t0
+    return out
 
 
 def run_sweep(kind: str, scenario: Scenario, schemes: tuple[str, ...], stride: int, frame_bits: int,
-              workers: int = 2, progress: bool = True) -> tuple[list[dict[str, Any]], FlightSlots]:
-    """Run a sweep; one result row per (x value, scheme) with the per-slot arrays."""
+              workers: int = 2, progress: bool = True,
+              paper_stride: int | None = None) -> tuple[list[dict[str, Any]], FlightSlots]:
+    """Run a sweep; one result row per (x value, scheme) with the per-slot arrays.
+
+    ``paper_stride`` subsamples the ``paper`` scheme more coarsely (it rebuilds cvxpy problems
+    every iteration and is ~100x slower); each row carries its own slot ``index`` / ``t_s``.
+    """
     from tqdm import tqdm
 
     points = sweep_settings(kind)
     jobs = [(x, ov, s) for x, ov in points for s in schemes]
-    # Slow schemes first so the two workers finish together.
+    warm = kind != "convergence"
+    # Slow schemes first so the workers finish together.
     order = sorted(range(len(jobs)), key=lambda j: jobs[j][2] != "paper")
-    args = [(scenario, jobs[j][1], jobs[j][2], stride, frame_bits) for j in order]
+    args = [(scenario, jobs[j][1], jobs[j][2],
+             paper_stride if (paper_stride and jobs[j][2] == "paper") else stride, frame_bits, warm)
+            for j in order]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(_task, a): j for a, j in zip(args, order)}
         bar = tqdm(total=len(futures), desc=f"sweep {kind}", disable=not progress, unit="run")
-        from concurrent.futures import as_completed
-
         for fut in as_completed(futures):
             j = futures[fut]
             x, _, s = jobs[j]
@@ -131,6 +162,31 @@ def run_sweep(kind: str, scenario: Scenario, schemes: tuple[str, ...], stride: i
     return [r for r in results if r is not None], flight_slots(scenario, stride)
 
 
+def mean_history(histories: list[tuple[float, ...]], normalise: bool = False) -> np.ndarray:
+    """Average over slots of the per-iteration harvest, each padded with its final value.
+
+    With ``normalise`` each slot's history is divided by its final value first, so slots of
+    very different harvest (microwatts near the BS, tenths far away) weigh the same.
+    """
+    kept = [np.asarray(h, dtype=float) for h in histories if len(h)]
+    if not kept:
+        return np.zeros(0)
+    longest = max(h.shape[0] for h in kept)
+    padded = np.array([np.concatenate([h, np.full(longest - h.shape[0], h[-1])]) for h in kept])
+    if normalise:
+        padded = padded / np.where(padded[:, -1:] > 0, padded[:, -1:], 1.0)
+    return padded.mean(axis=0)
+
+
+def iterations_to_within(history: tuple[float, ...], rel: float = CONVERGED_WITHIN) -> int:
+    """First AO iteration (1-based) whose sum P^e is within ``rel`` of the final one (0 if none)."""
+    h = np.asarray(history, dtype=float)
+    if h.size == 0:
+        return 0
+    close = np.abs(h - h[-1]) <= rel * abs(h[-1])
+    return int(np.argmax(close)) + 1
+
+
 def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path,
                     dt_s: float) -> None:
     """The sweep's table: one line per point (or per slot / iteration for the flight sweeps)."""
@@ -138,73 +194,32 @@ def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, p
     with path.open("w", newline="") as fh:
         out = csv.writer(fh)
         if kind == "convergence":
-            out.writerow(["scheme", "iteration", "mean_sum_harvest_w", "n_slots"])
+            out.writerow(["scheme", "iteration", "mean_sum_harvest_w", "mean_fraction_of_final", "n_slots",
+                          "mean_iterations", "max_iterations", f"mean_iterations_to_{CONVERGED_WITHIN:g}"])
             for r in rows:
-                for it, value in enumerate(_mean_history(r["histories"]), start=1):
-                    out.writerow([r["scheme"], it, f"{value:.9e}", len(r["histories"])])
+                absolute = mean_history(r["histories"])
+                frac = mean_history(r["histories"], normalise=True)
+                within = np.mean([iterations_to_within(h) for h in r["histories"]])
+                for it in range(absolute.shape[0]):
+                    out.writerow([r["scheme"], it + 1, f"{absolute[it]:.9e}", f"{frac[it]:.9f}",
+                                  len(r["histories"]), f"{np.mean(r['iterations']):.3f}",
+                                  int(np.max(r["iterations"])), f"{within:.3f}"])
         elif kind == "objective":
-            out.writerow(["scheme", "slot", "t_s", "normalised_objective_per_w", "sum_harvest_w", "served", "feasible"])
+            out.writerow(["scheme", "slot", "t_s", "normalised_objective_per_w", "sum_harvest_w", "served",
+                          "feasible", "iterations", "wall_s"])
             for r in rows:
-                for n in range(slots.index.shape[0]):
-                    out.writerow([r["scheme"], int(slots.index[n]), f"{slots.t_s[n]:.2f}", f"{r['objective'][n]:.9e}",
-                                  f"{r['harvest_w'][n]:.9e}", int(r["served"][n]), int(r["feasible"][n])])
+                for n in range(r["index"].shape[0]):
+                    out.writerow([r["scheme"], int(r["index"][n]), f"{r['t_s'][n]:.2f}",
+                                  f"{r['objective'][n]:.9e}", f"{r['harvest_w'][n]:.9e}", int(r["served"][n]),
+                                  int(r["feasible"][n]), int(r["iterations"][n]), f"{r['wall_s'][n]:.6f}"])
         else:
-            out.writerow([kind, "scheme", "mean_sum_harvest_w", "mean_energy_per_slot_j", "mean_served",
-                          "mean_feasible", "mean_iterations", "median_wall_s", "n_slots"])
+            out.writerow([kind, "scheme", "rate_req_bit_per_use", "mean_sum_harvest_w", "mean_energy_per_slot_j",
+                          "mean_served", "min_served", "fraction_all_served", "mean_feasible",
+                          "mean_iterations", "max_iterations", "median_wall_s", "n_slots"])
             for r in rows:
-                out.writerow([r["x"], r["scheme"], f"{np.mean(r['harvest_w']):.9e}",
+                out.writerow([r["x"], r["scheme"], f"{r['rate_req']:.6f}", f"{np.mean(r['harvest_w']):.9e}",
                               f"{np.mean(r['harvest_w']) * dt_s:.9e}", f"{np.mean(r['served']):.4f}",
+                              int(np.min(r["served"])), f"{np.mean(r['served'] == r['n_uas']):.4f}",
                               f"{np.mean(r['feasible']):.4f}", f"{np.mean(r['iterations']):.3f}",
-                              f"{np.median(r['wall_s']):.6f}", len(r["harvest_w"])])
-
-
-def _mean_history(histories: list[tuple[float, ...]]) -> np.ndarray:
-    """Average over slots of the per-iteration harvest, each padded with its final value."""
-    longest = max((len(h) for h in histories), default=0)
-    padded = np.array([list(h) + [h[-1]] * (longest - len(h)) for h in histories if len(h)])
-    return padded.mean(axis=0) if padded.size else np.zeros(0)
-
-
-_LABELS = {"pmax": "P_max (dBm)", "antennas": "transmit antennas N_t", "threshold": "SE threshold (bit/s/Hz)"}
-
-
-def plot_sweep(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path, dt_s: float,
-               fbl_formula: str) -> None:
-    """The sweep's figure as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
-    schemes = list(dict.fromkeys(r["scheme"] for r in rows))
-    markers = dict(zip(schemes, "osd^vx"))
-    if kind == "convergence":
-        for r in rows:
-            hist = _mean_history(r["histories"])
-            ax.plot(np.arange(1, hist.shape[0] + 1), hist * 1e6, marker=markers[r["scheme"]], label=r["scheme"])
-        ax.set_xlabel("AO iteration")
-        ax.set_ylabel("average sum harvested power (uW)")
-        ax.set_title("Convergence (Fig. 5)")
-    elif kind == "objective":
-        for r in rows:
-            ax.semilogy(slots.t_s, r["objective"], marker=markers[r["scheme"]], markersize=3, label=r["scheme"])
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("sum ell / sum P^e (1/W), ell = 1")
-        ax.set_title("Normalised objective along the flight (Fig. 6)")
-    else:
-        for s in schemes:
-            pts = sorted((r["x"], np.mean(r["harvest_w"]) * dt_s * 1e6) for r in rows if r["scheme"] == s)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker=markers[s], label=s)
-        ax.set_xlabel(_LABELS[kind])
-        ax.set_ylabel(f"average harvested energy per slot (uJ, dt = {dt_s:g} s)")
-        ax.set_yscale("log")
-        ax.set_title({"pmax": "Fig. 7", "antennas": "Fig. 8", "threshold": "Fig. 9"}[kind]
-                     + f": harvested energy vs {_LABELS[kind]}")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.text(0.99, 0.01, f"FBL formula: {fbl_formula}; {slots.index.shape[0]} slots", ha="right", fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+                              int(np.max(r["iterations"])), f"{np.median(r['wall_s']):.6f}",
+                              len(r["harvest_w"])])

@@ -76,11 +76,10 @@ class SitlRun:
     spawns: dict[int, tuple[float, ...]] = field(default_factory=dict)
 
     def _spawn(self, args: Sequence[str], name: str) -> subprocess.Popen:
-        out = open(self.run_dir / f"{name}.stdout", "w")
         err_path = self.run_dir / f"{name}.stderr"
-        err = open(err_path, "w")
-        proc = subprocess.Popen([sys.executable, *args], stdout=out if name != "gcs" else subprocess.PIPE,
-                                stderr=err, stdin=subprocess.DEVNULL, text=True)
+        with open(self.run_dir / f"{name}.stdout", "w") as out, open(err_path, "w") as err:  # the child keeps its copies
+            proc = subprocess.Popen([sys.executable, *args], stdout=out if name != "gcs" else subprocess.PIPE,
+                                    stderr=err, stdin=subprocess.DEVNULL, text=True)
         proc._stderr_path = str(err_path)  # type: ignore[attr-defined]
         return proc
 

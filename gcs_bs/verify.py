@@ -1,0 +1,362 @@
+"""The per-slot decision of the base station, and ``verify``: recompute a run's decisions from its log.
+
+:class:`SlotDecider` is the one place where a slot's decision is computed: every UAS's
+controller step on its estimate, ``R_req = max(R_st, D/l, SE threshold)``, the beamforming
+optimiser (warm-started from the previous slot) and the decision record the station logs.
+The station (:class:`gcs_bs.station.Station`) and :func:`verify_run` both call it, so the
+recomputation cannot drift from what flew.
+
+:func:`verify_run` rebuilds the station's decider from the run's scenario, seed, scheme and
+controller, then slot by slot feeds it the inputs the station had, all read from the log:
+
+* the estimates and the set of UAS commanded (the decision record of that slot),
+* the reference trajectories (``/gcs/reference``),
+* the LAWN_LINK_REPORT outcomes the station absorbed after slot ``n`` (received on its rx
+  channels with ``log_time <= n dt``, the last one per UAS winning, as in
+  ``Station._absorb_reports``): a failed decode resets that controller's memory,
+* the warm start: the previous slot's logged PS ratios and served flags (all the optimiser
+  reads of the previous decision).
+
+It then compares the recomputed record to the logged one with :data:`DEFAULT_TOLERANCES`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.control import Command, make_controller
+from gcs_bs.errors import GcsError
+from gcs_bs.planner import Reference, plan_references
+from logs.reader import RunLog, open_run
+from protocol.errors import ProtocolError
+from protocol.link import block_error_probability, required_rate
+from protocol.mavlink import LINK_REPORT, LinkReport
+from protocol.scenario import Scenario
+from protocol.scenario_load import parse_scenario
+
+__all__ = ["SlotOutcome", "SlotDecider", "Tolerances", "DEFAULT_TOLERANCES", "SlotMismatch",
+           "VerifyResult", "VerifyError", "verify_run", "format_verify"]
+
+
+class VerifyError(GcsError):
+    """The run cannot be verified (no decisions, no scenario, unreadable log)."""
+
+
+@dataclass(frozen=True, eq=False)
+class SlotOutcome:
+    """One slot's decision: the commands, the beamforming decision and the record to log."""
+
+    slot: int
+    ids: tuple[int, ...]
+    commands: dict[int, Command]
+    rate_req: np.ndarray
+    decision: BeamformingDecision
+    eps_pred: np.ndarray
+    record: dict[str, Any]
+    mpc_s: float
+    beamforming_s: float
+
+
+def _complex_parts(a: np.ndarray) -> tuple[list, list]:
+    return np.real(a).tolist(), np.imag(a).tolist()
+
+
+class SlotDecider:
+    """Controllers (one per UAS), the slot optimiser and their memory: a slot's decision, pure of I/O."""
+
+    def __init__(self, scenario: Scenario, seed: int, scheme: str, controller: str, frame_bits: int,
+                 references: Mapping[int, Reference]) -> None:
+        self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
+        self.frame_bits = int(frame_bits)
+        self.refs = dict(references)
+        self.controllers = {u.id: make_controller(controller, scenario) for u in scenario.uas}
+        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
+        self.rng = np.random.default_rng([seed, 0, 0, 2])  # the random-ps scheme's draws
+        self.previous: BeamformingDecision | None = None
+        self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
+        self.sent_u: dict[int, np.ndarray] = {}
+
+    def decide(self, n: int, estimates: Mapping[int, np.ndarray]) -> SlotOutcome:
+        """The decision of slot ``n`` for the UAS of ``estimates`` (in that order)."""
+        s, t_s = self.scenario, n * self.scenario.control.dt_s
+        ids = list(estimates)
+        t0 = time.perf_counter()
+        commands = {k: self.controllers[k].step(estimates[k], n, self.refs[k]) for k in ids}
+        t1 = time.perf_counter()
+        l = s.link.blocklength
+        rate_req = np.array([required_rate(commands[k].r_st_bits, self.frame_bits, l, s.link.se_threshold_bps_hz)
+                             for k in ids])
+        uas = [s.uas_by_id(k) for k in ids]
+        request = SlotRequest.build([np.asarray(estimates[k])[:2] for k in ids], [u.altitude_m for u in uas],
+                                    rate_req, [max(commands[k].cost, 1e-12) for k in ids],
+                                    [u.eh_efficiency for u in uas])
+        previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
+        decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
+        self.previous = decision
+        t2 = time.perf_counter()
+        eps_pred = block_error_probability(decision.sinr, self.frame_bits / l, l, s.link.fbl_formula)
+        for k in ids:
+            self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
+        record = self._record(n, t_s, ids, estimates, commands, rate_req, decision, eps_pred)
+        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, eps_pred, record, t1 - t0, t2 - t1)
+
+    def absorb(self, decoded: Mapping[int, bool]) -> None:
+        """Keep each controller's memory equal to what its vehicle flew: ``decoded[k]`` of the slot's report."""
+        hold = self.scenario.link.decode_failure_policy == "hold"
+        for k, ok in decoded.items():
+            if ok:
+                self.applied_u[k] = self.sent_u[k]
+            else:
+                self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
+                self.controllers[k].reset(u_prev=self.applied_u[k])
+
+    def _record(self, n: int, t_s: float, ids: list[int], estimates: Mapping[int, np.ndarray],
+                commands: dict[int, Command], rate_req: np.ndarray, d: BeamformingDecision,
+                eps_pred: np.ndarray) -> dict[str, Any]:
+        w_re, w_im = _complex_parts(d.w)
+        v_re, v_im = _complex_parts(d.cov_w)
+        uas = []
+        for i, k in enumerate(ids):
+            est, c = np.asarray(estimates[k], dtype=float), commands[k]
+            uas.append({"id": k, "estimate": {"x_m": float(est[0]), "y_m": float(est[1]), "theta_rad": float(est[2]),
+                                              "v_mps": float(est[3])},
+                        "u_mps2": [float(c.u[0]), float(c.u[1])], "alpha": float(d.alpha[i]),
+                        "predicted_sinr": float(d.sinr[i]), "g_min": float(d.g_min[i]),
+                        "rate_bits_per_use": float(d.rate_bits[i]), "rate_req_bits_per_use": float(rate_req[i]),
+                        "eps": float(eps_pred[i]), "harvested_power_w": float(d.harvested_w[i]),
+                        "received_power_w": float(d.received_w[i]), "mpc_cost": float(c.cost),
+                        "r_st_bits": float(c.r_st_bits), "mpc_status": c.status, "served": bool(d.served[i]),
+                        "feasible": bool(d.feasible[i]), "reason": d.reason[i]})
+        objective = d.normalised_objective
+        return {"slot": n, "t_s": t_s, "fbl_formula": self.scenario.link.fbl_formula,
+                "r_req_bits_per_use": float(np.max(rate_req)), "g_min": float(np.max(d.g_min)),
+                "frame_bits": self.frame_bits, "scheme": d.scheme, "controller": self.controller_kind, "uas": uas,
+                "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
+                                "total_power_w": d.total_power_w, "iterations": d.iterations,
+                                "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
+                                "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
+                "objective": objective if math.isfinite(objective) else None,
+                "status": "ok" if d.all_feasible else "degraded"}
+
+
+# ---------------------------------------------------------------------------------- verify
+@dataclass(frozen=True)
+class Tolerances:
+    """How far a recomputed decision may differ from the logged one.
+
+    The recomputation runs the same deterministic code on the same inputs, so on one machine
+    it is bit-identical (measured: 0 difference). The tolerances only absorb a different BLAS
+    or summation order elsewhere: OSQP and Clarabel stop at relative accuracies near 1e-8, so
+    1e-6 is two orders above solver noise and still far below any meaningful change (a
+    command is sent as float32, ~6e-8 relative). ``eps`` is exponentially sensitive to the
+    SINR: d(ln eps)/d(ln g) ~ x^2 with x = Q^-1(eps) <= 8 at eps >= 1e-15, so a 1e-6 relative
+    SINR change moves eps by < 1e-4 relative: its tolerance is 1e-4 relative (1e-300 absolute).
+    """
+
+    u_abs_mps2: float = 1e-6
+    rel: float = 1e-6
+    eps_rel: float = 1e-4
+    power_abs_w: float = 1e-15  # below every power of the scenario (noise is 1e-11 W)
+
+
+DEFAULT_TOLERANCES = Tolerances()
+
+
+@dataclass(frozen=True)
+class SlotMismatch:
+    """One slot whose recomputed decision differs: what, and by how much."""
+
+    slot: int
+    t_s: float
+    differences: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """The verdict on a run."""
+
+    run_dir: str
+    slots_checked: int
+    mismatches: tuple[SlotMismatch, ...]
+    max_abs_u_diff_mps2: float
+    max_rel_diff: float
+    tolerances: Tolerances
+    scheme: str
+    controller: str
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def ok(self) -> bool:
+        return not self.mismatches and self.slots_checked > 0
+
+
+def _rel(a: float | None, b: float | None, floor: float = 1e-300) -> float:
+    if a is None or b is None:
+        return 0.0 if a is b else math.inf
+    return abs(a - b) / max(abs(a), abs(b), floor)
+
+
+def _compare(logged: dict[str, Any], new: dict[str, Any], tol: Tolerances, worst: list[float]) -> list[str]:
+    diffs: list[str] = []
+    lu, nu = logged.get("uas", []), new["uas"]
+    if [u["id"] for u in lu] != [u["id"] for u in nu]:
+        return [f"UAS commanded: logged {[u['id'] for u in lu]}, recomputed {[u['id'] for u in nu]}"]
+    for a, b in zip(lu, nu):
+        k = a["id"]
+        du = max(abs(float(x) - float(y)) for x, y in zip(a["u_mps2"], b["u_mps2"]))
+        worst[0] = max(worst[0], du)
+        if not du <= tol.u_abs_mps2:
+            diffs.append(f"uas {k} u_mps2 logged {a['u_mps2']} recomputed {b['u_mps2']} (|diff| {du:.3g} > "
+                         f"{tol.u_abs_mps2:g} m/s^2)")
+        for key in ("alpha", "predicted_sinr", "g_min", "rate_bits_per_use", "rate_req_bits_per_use",
+                    "harvested_power_w", "received_power_w", "mpc_cost", "r_st_bits"):
+            if key not in a:
+                continue
+            floor = tol.power_abs_w if key.endswith("_w") else 1e-300
+            r = _rel(a[key], b[key], floor)
+            worst[1] = max(worst[1], r)
+            if not r <= tol.rel:
+                diffs.append(f"uas {k} {key} logged {a[key]!r} recomputed {b[key]!r} (rel {r:.3g} > {tol.rel:g})")
+        if "eps" in a and not _rel(a["eps"], b["eps"]) <= tol.eps_rel:
+            diffs.append(f"uas {k} eps logged {a['eps']!r} recomputed {b['eps']!r}")
+        for key in ("served", "feasible", "mpc_status"):
+            if key in a and a[key] != b[key]:
+                diffs.append(f"uas {k} {key} logged {a[key]!r} recomputed {b[key]!r}")
+    for key in ("scheme", "status", "fbl_formula"):
+        if key in logged and logged[key] != new[key]:
+            diffs.append(f"{key} logged {logged[key]!r} recomputed {new[key]!r}")
+    lb, nb = logged.get("beamforming", {}), new["beamforming"]
+    r = _rel(lb.get("total_power_w"), nb["total_power_w"])
+    worst[1] = max(worst[1], r)
+    if not r <= tol.rel:
+        diffs.append(f"total_power_w logged {lb.get('total_power_w')!r} recomputed {nb['total_power_w']!r}")
+    for name, parts in (("w", ("w_re", "w_im")), ("V", ("v_re", "v_im"))):
+        try:
+            a = np.asarray(lb[parts[0]], float) + 1j * np.asarray(lb[parts[1]], float)
+        except (KeyError, ValueError, TypeError):
+            diffs.append(f"beamforming {name} missing or malformed in the log")
+            continue
+        b = np.asarray(nb[parts[0]], float) + 1j * np.asarray(nb[parts[1]], float)
+        if a.shape != b.shape:
+            diffs.append(f"beamforming {name} shape logged {a.shape} recomputed {b.shape}")
+            continue
+        scale = max(float(np.linalg.norm(a)), float(np.linalg.norm(b)), 1e-300)
+        r = float(np.linalg.norm(a - b)) / scale
+        worst[1] = max(worst[1], r)
+        if not r <= tol.rel:
+            diffs.append(f"beamforming {name} differs (relative Frobenius {r:.3g} > {tol.rel:g})")
+    return diffs
+
+
+def _references(run: RunLog, scenario: Scenario) -> dict[int, Reference]:
+    refs: dict[int, Reference] = {}
+    for rec in run.messages(["/gcs/reference"]):
+        v = rec.value
+        if not isinstance(v, dict):
+            continue
+        state = np.column_stack([v["x_m"], v["y_m"], v["theta_rad"], v["v_mps"]]).astype(float)
+        u = np.column_stack([v["u1_mps2"], v["u2_mps2"]]).astype(float)
+        refs[int(v["uas_id"])] = Reference(int(v["uas_id"]), float(v["dt_s"]), np.asarray(v["t_s"], float),
+                                           state, u, bool(v["arrived"]))
+    if set(refs) != {u.id for u in scenario.uas}:
+        refs = plan_references(scenario)  # the planner is deterministic: the station planned the same
+    return refs
+
+
+def _reports(run: RunLog) -> dict[int, list[tuple[int, int, bool]]]:
+    """Per UAS: (log_time_ns, slot, decoded) of every LAWN_LINK_REPORT the GCS received, in time order."""
+    out: dict[int, list[tuple[int, int, bool]]] = {}
+    topics = [t for t in run.topics() if t.startswith("/gcs/mavlink/rx/")]
+    for rec in run.messages(topics):
+        for msg in rec.value if isinstance(rec.value, list) else []:
+            if msg.get_type() == LINK_REPORT:
+                rep = LinkReport.from_message(msg)
+                out.setdefault(int(msg.get_srcSystem()), []).append((rec.log_time_ns, int(rep.slot), bool(rep.decoded)))
+    return out
+
+
+def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
+               progress: Callable[[int, int], None] | None = None) -> VerifyResult:
+    """Recompute every logged decision of ``run_dir`` and list the slots that differ."""
+    run = open_run(run_dir)
+    data = run.scenario
+    if data is None:
+        raise VerifyError(f"{run_dir}: no scenario metadata: not a lawn-swipt run")
+    try:
+        scenario = parse_scenario(data)
+    except ProtocolError as exc:
+        raise VerifyError(f"{run_dir}: recorded scenario does not load: {exc}") from None
+    decisions = sorted((r.value for r in run.messages(["/gcs/decision"]) if isinstance(r.value, dict)),
+                       key=lambda d: d["slot"])
+    if not decisions:
+        raise VerifyError(f"{run_dir}: no /gcs/decision records to verify")
+    summary = next((r.value for r in run.messages(["/gcs/summary"]) if isinstance(r.value, dict)), {})
+    notes: list[str] = [f"{f.path.name}: read {f.messages_read} messages, stopped by {f.error}"
+                        for f in run.files if f.error]
+    scheme = str(decisions[0].get("scheme", summary.get("scheme", "exact")))
+    controller = str(decisions[0].get("controller", summary.get("controller", "mpc")))
+    frame_bits = int(decisions[0].get("frame_bits", 384))
+    decider = SlotDecider(scenario, scenario.seed, scheme, controller, frame_bits, _references(run, scenario))
+    reports = _reports(run)
+    dt_ns = {}
+    mismatches: list[SlotMismatch] = []
+    worst = [0.0, 0.0]
+    previous_logged: dict[str, Any] | None = None
+    for i, logged in enumerate(decisions):
+        n = int(logged["slot"])
+        try:
+            estimates = {int(u["id"]): np.array([u["estimate"][key] for key in ("x_m", "y_m", "theta_rad", "v_mps")],
+                                                dtype=float) for u in logged["uas"]}
+            if previous_logged is not None and decider.previous is not None \
+                    and len(previous_logged["uas"]) == decider.previous.alpha.shape[0]:
+                decider.previous = replace(decider.previous,
+                                           alpha=np.array([u["alpha"] for u in previous_logged["uas"]], float),
+                                           served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]))
+            out = decider.decide(n, estimates)
+            diffs = _compare(logged, out.record, tolerances, worst)
+        except (KeyError, TypeError, ValueError) as exc:
+            diffs = [f"decision record malformed: {type(exc).__name__}: {exc}"]
+            out = None
+        if diffs:
+            mismatches.append(SlotMismatch(n, float(logged.get("t_s", math.nan)), tuple(diffs)))
+        previous_logged = logged
+        # the reports the station had received when it absorbed slot n (logged at t <= n dt)
+        bound = dt_ns.setdefault(n, int(round(n * scenario.control.dt_s * 1e9)))
+        decoded: dict[int, bool] = {}
+        for k in (estimates if out is not None else {}):
+            for t_ns, slot, ok in reports.get(k, ()):
+                if t_ns > bound:
+                    break
+                if slot == n:
+                    decoded[k] = ok
+        if out is not None:
+            decider.absorb(decoded)
+        if progress is not None:
+            progress(i + 1, len(decisions))
+    return VerifyResult(str(run_dir), len(decisions), tuple(mismatches), worst[0], worst[1], tolerances,
+                        scheme, controller, tuple(notes))
+
+
+def format_verify(result: VerifyResult, limit: int = 20) -> str:
+    """The verdict as text: one line per differing slot (first ``limit``), then the totals."""
+    tol = result.tolerances
+    lines = []
+    for m in result.mismatches[:limit]:
+        lines.append(f"slot {m.slot} (t = {m.t_s:.2f} s): " + "; ".join(m.differences[:4])
+                     + (f"; ... {len(m.differences) - 4} more" if len(m.differences) > 4 else ""))
+    if len(result.mismatches) > limit:
+        lines.append(f"... {len(result.mismatches) - limit} more slots differ")
+    lines.extend(result.notes)
+    verdict = "OK" if result.ok else f"{len(result.mismatches)} of {result.slots_checked} slots DIFFER"
+    lines.append(f"verify {result.run_dir}: {result.slots_checked} slots recomputed ({result.scheme}, "
+                 f"{result.controller}): {verdict}; max |du| {result.max_abs_u_diff_mps2:.3g} m/s^2, max rel "
+                 f"{result.max_rel_diff:.3g} (tolerances: u {tol.u_abs_mps2:g} m/s^2 abs, alpha/SINR/powers/beams "
+                 f"{tol.rel:g} rel, eps {tol.eps_rel:g} rel)")
+    return "\n".join(lines)
