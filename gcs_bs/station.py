@@ -26,6 +26,7 @@ import numpy as np
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.verify import SlotDecider
+from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
 from protocol.mavlink import MavCodec, SlotCommand, TxConfig, command_frame_bits
 from protocol.scenario import Scenario
@@ -92,6 +93,7 @@ class Station:
         # the slot decision (controllers, optimiser and their memory), shared with ``lawn-swipt verify``
         self.decider = SlotDecider(s, config.seed, config.scheme, config.controller, self.frame_bits, self.refs)
         self.controllers, self.optimiser = self.decider.controllers, self.decider.optimiser
+        self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False
 
@@ -177,18 +179,19 @@ class Station:
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
         tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w)
-        frames = self.codec.encode_tx_config(tx)
-        for track in self.fleet.tracks.values():
-            if track.address is not None and not track.lost:
-                for frame in frames:
-                    self._send(frame, track.address, t_s)
+        side_channel = b"".join(self.codec.encode_tx_config(tx))
+        commands_out: dict[int, bytes] = {}
         for i, k in enumerate(ids):
             u = self.decider.sent_u[k]
             cmd = SlotCommand(target_system=k, slot=n, time_usec=int(round(t_s * 1e6)), u1_mps2=float(u[0]),
                               u2_mps2=float(u[1]), alpha=float(decision.alpha[i]), rate_bits_per_use=coding_rate,
                               target_eps=s.link.target_eps, blocklength=l)
-            self._send(self.codec.encode_slot_command(cmd), self.fleet.tracks[k].address, t_s)
+            commands_out[k] = self.codec.encode_slot_command(cmd)
             self.result.commands_sent[k] += 1
+        # One datagram per vehicle: the side-channel transmit configuration, then its command.
+        for k, track in self.fleet.tracks.items():
+            if track.address is not None and not track.lost:
+                self._send(side_channel + commands_out.get(k, b""), track.address, t_s)
         t3 = time.perf_counter()
         if self.log is not None:
             self.log.write_decision(out.record, sim_time_ns(t_s))
@@ -201,6 +204,8 @@ class Station:
     def run(self, progress: Callable[[int, int], None] | None = None) -> StationResult:
         """Fly the whole run; returns what happened (also written to the log)."""
         self.wait_for_vehicles()
+        if self.foxglove is not None:
+            self.foxglove.start(self.log)
         n_max = int(math.ceil(self.duration_s / self.dt_s))
         start_wall = self.wall_s()
         n = 0
@@ -212,6 +217,9 @@ class Station:
             if n % max(1, int(round(1.0 / self.dt_s))) == 0:
                 self._heartbeat(t_s)
             ids = self.step_slot(n)
+            if self.foxglove is not None:  # the slot's Foxglove channels (sim time only)
+                self.foxglove.slot(self.log, n, t_s, {k: t.estimate for k, t in self.fleet.tracks.items()},
+                                   sim_time_ns(t_s))
             if not ids and all(k in self.result.done or self.fleet.tracks[k].lost for k in self.ids):
                 self.result.end_reason = "all arrived" if not any(t.lost for t in self.fleet.tracks.values()) \
                     else "all arrived or lost"

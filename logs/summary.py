@@ -56,10 +56,13 @@ class RunSummary:
     uas: tuple[UasSummary, ...]
     slot_time_s: dict[str, float]
     files: dict[str, dict[str, Any]] = field(default_factory=dict)
+    missed_deadlines: int = 0
+    lockstep: bool = True
 
     def as_dict(self) -> dict[str, Any]:
         return {"run_dir": self.run_dir, "finished": self.finished, "end_reason": self.end_reason,
                 "slots": self.slots, "slot_time_s": self.slot_time_s, "files": self.files,
+                "lockstep": self.lockstep, "missed_deadlines": self.missed_deadlines,
                 "uas": [u.__dict__ for u in self.uas]}
 
 
@@ -123,7 +126,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
            "p99": float(np.nanpercentile(times, 99)), "max": float(np.nanmax(times))}
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
     return RunSummary(str(run_dir), run.finished, station.get("end_reason", "cut short (no GCS summary)"),
-                      int(station.get("slots", len(timing))), tuple(out), pct, files)
+                      int(station.get("slots", len(timing))), tuple(out), pct, files,
+                      int(station.get("missed_deadlines", 0)), bool(station.get("lockstep", True)))
 
 
 def format_summary(s: RunSummary) -> str:
@@ -137,5 +141,6 @@ def format_summary(s: RunSummary) -> str:
                      f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}")
     st = s.slot_time_s
     lines.append(f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
-                 f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms")
+                 f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"
+                 + ("" if s.lockstep else f"; missed slot deadlines: {s.missed_deadlines}"))
     return "\n".join(lines)

@@ -113,6 +113,7 @@ class VehicleSim:
         self.last_decoded_slot = 0xFFFFFFFF  # none yet
         self.holding = False
         self._tx: dict[int, TxConfig] = {}
+        self._outbox: dict[Address, list[bytes]] = {}
         self._last_sent_s: dict[str, float] = {}
         self._yaw_rate = 0.0
         self._wall = wall_s
@@ -164,12 +165,20 @@ class VehicleSim:
         return "other"
 
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
+        """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
         frame = self.codec.encode(name, **fields)
-        targets = [to] if to is not None else [self.config.gcs, *self.config.outputs]
-        for addr in targets:
-            self.transport.sendto(frame, addr)
+        for addr in ([to] if to is not None else [self.config.gcs, *self.config.outputs]):
+            self._outbox.setdefault(addr, []).append(frame)
+
+    def flush_outbox(self) -> None:
+        """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
+        frames per datagram, as autopilots send them), each logged as sent."""
+        for addr, frames in self._outbox.items():
+            data = b"".join(frames)
+            self.transport.sendto(data, addr)
             if self.log is not None:
-                self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(self.t_s))
+                self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(self.t_s))
+        self._outbox.clear()
 
     def send_streams(self, force: bool = False) -> None:
         """Send every standard stream that is due at the current simulation time."""
@@ -190,6 +199,7 @@ class VehicleSim:
         result = self.codec.parse_datagram(data)
         for msg in result.messages:
             self._dispatch(msg, addr)
+        self.flush_outbox()
 
     def _dispatch(self, msg: Any, addr: Address) -> None:
         kind = msg.get_type()
@@ -278,6 +288,7 @@ class VehicleSim:
         """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
         if not self.started and self._wall() - self._last_hello_wall >= _HELLO_INTERVAL_S:
             self.send_streams(force=True)
+            self.flush_outbox()
             self._last_hello_wall = self._wall()
         if self.transport.wait(timeout_s):
             for data, addr in self.transport.recv_all():

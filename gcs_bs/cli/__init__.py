@@ -29,6 +29,10 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gcs_bs.cli.run_cmd",
     "gcs_bs.cli.summary_cmd",
     "gcs_bs.cli.log_cmd",
+    "gcs_bs.cli.replay_cmd",
+    "gcs_bs.cli.verify_cmd",
+    "gcs_bs.cli.report_cmd",
+    "gcs_bs.cli.export_tlog_cmd",
     "gcs_bs.cli.mavlink_cmd",
     "gcs_bs.cli.bench_cmd",
 )

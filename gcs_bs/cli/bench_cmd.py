@@ -16,6 +16,7 @@ __all__ = ["BENCH_TARGETS", "register"]
 BENCH_TARGETS: tuple[str, ...] = (
     "gcs_bs.cli.bench_mpc",
     "gcs_bs.beamforming.bench",
+    "gcs_bs.cli.bench_run",
 )
 
 

@@ -1,0 +1,225 @@
+"""Foxglove-viewable channels of a run: JSON messages with Foxglove's well-known schemas.
+
+Open a run's ``gcs.mcap`` in Foxglove: the Map panel shows ``/foxglove/uas<k>/location``
+(``foxglove.LocationFix``, from the scenario's geodetic origin), the 3D panel (display frame
+``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``: the BS, the reference paths
+and the destinations, once at t = 0), ``/foxglove/dynamic`` (every slot: NFZ cylinders where
+each NFZ is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: the
+flown paths so far), with ``/tf`` (``foxglove.FrameTransform`` world -> uas<k>, every slot).
+
+Frame ``world`` is ENU with its origin at the plane's (0, 0) on the ground: the paper plane's
+x east, y north (NOTES 7), z up, so scene coordinates are the paper's metres directly.
+Positions are the GCS's estimates (what the station saw); times are simulation time only, so
+the channels are as deterministic as the decisions.
+
+The schemas (:data:`FOXGLOVE_SCHEMAS`) are built here field by field after the published
+definitions (github.com/foxglove/foxglove-sdk, ``schemas/jsonschema``), with their ``required``
+lists, and registered under the names Foxglove recognises (``foxglove.LocationFix``...).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from protocol.scenario import Scenario
+
+__all__ = ["LOCATION_FIX_SCHEMA", "SCENE_UPDATE_SCHEMA", "FRAME_TRANSFORM_SCHEMA", "FOXGLOVE_SCHEMAS",
+           "WORLD_FRAME", "timestamp", "location_fix", "frame_transform", "scene_entity", "FoxgloveChannels"]
+
+WORLD_FRAME = "world"
+_NUM, _STR, _BOOL = {"type": "number"}, {"type": "string"}, {"type": "boolean"}
+
+
+def _object(title: str | None, props: Mapping[str, Any], required: Sequence[str] | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "object", "properties": dict(props),
+                           "required": list(props) if required is None else list(required)}
+    if title:
+        out["title"] = title
+    return out
+
+
+def _array(items: Mapping[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "items": dict(items)}
+
+
+def _enum(title: str, names: Sequence[str]) -> dict[str, Any]:
+    return {"title": title, "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
+
+
+_TIME = {"type": "object", "title": "time", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                                          "nsec": {"type": "integer", "minimum": 0,
+                                                                   "maximum": 999_999_999}}}
+_DURATION = {"type": "object", "title": "duration",
+             "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0,
+                                                                 "maximum": 999_999_999}}}
+_VEC3 = _object("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
+_POINT3 = _object("foxglove.Point3", {"x": _NUM, "y": _NUM, "z": _NUM})
+_QUAT = _object("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
+_COLOR = _object("foxglove.Color", {"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM})
+_POSE = _object("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT})
+_SIZED = {"pose": _POSE, "size": _VEC3, "color": _COLOR}
+_PRIMITIVES = {
+    "arrows": _object("foxglove.ArrowPrimitive", {"pose": _POSE, "shaft_length": _NUM, "shaft_diameter": _NUM,
+                                                   "head_length": _NUM, "head_diameter": _NUM, "color": _COLOR}),
+    "cubes": _object("foxglove.CubePrimitive", _SIZED),
+    "spheres": _object("foxglove.SpherePrimitive", _SIZED),
+    "cylinders": _object("foxglove.CylinderPrimitive", {**_SIZED, "bottom_scale": _NUM, "top_scale": _NUM}),
+    "lines": _object("foxglove.LinePrimitive",
+                     {"type": _enum("foxglove.LineType", ("LINE_STRIP", "LINE_LOOP", "LINE_LIST")), "pose": _POSE,
+                      "thickness": _NUM, "scale_invariant": _BOOL, "points": _array(_POINT3), "color": _COLOR,
+                      "colors": _array(_COLOR), "indices": _array({"type": "integer", "minimum": 0})}),
+    "triangles": _object("foxglove.TriangleListPrimitive",
+                         {"pose": _POSE, "points": _array(_POINT3), "color": _COLOR, "colors": _array(_COLOR),
+                          "indices": _array({"type": "integer", "minimum": 0})}),
+    "texts": _object("foxglove.TextPrimitive", {"pose": _POSE, "billboard": _BOOL, "font_size": _NUM,
+                                                "scale_invariant": _BOOL, "color": _COLOR, "text": _STR}),
+    "models": _object("foxglove.ModelPrimitive", {"pose": _POSE, "scale": _VEC3, "color": _COLOR,
+                                                  "override_color": _BOOL, "url": _STR, "media_type": _STR,
+                                                  "data": {"type": "string", "contentEncoding": "base64"}}),
+}
+_ENTITY = _object("foxglove.SceneEntity", {
+    "timestamp": _TIME, "frame_id": _STR, "id": _STR, "lifetime": _DURATION, "frame_locked": _BOOL,
+    "metadata": _array(_object("foxglove.KeyValuePair", {"key": _STR, "value": _STR})),
+    **{name: _array(schema) for name, schema in _PRIMITIVES.items()}})
+_DELETION = _object("foxglove.SceneEntityDeletion", {"timestamp": _TIME,
+                                                     "type": _enum("foxglove.SceneEntityDeletionType",
+                                                                   ("MATCHING_ID", "ALL")), "id": _STR})
+
+#: ``foxglove.LocationFix``: a GNSS-style fix (degrees, metres above MSL).
+LOCATION_FIX_SCHEMA = _object("foxglove.LocationFix", {
+    "timestamp": _TIME, "frame_id": _STR, "latitude": _NUM, "longitude": _NUM, "altitude": _NUM,
+    "position_covariance": {"type": "array", "items": _NUM, "minItems": 9, "maxItems": 9},
+    "position_covariance_type": _enum("foxglove.PositionCovarianceType",
+                                      ("UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN")),
+    "color": _COLOR}, ["latitude", "longitude", "altitude", "position_covariance", "position_covariance_type"])
+#: ``foxglove.SceneUpdate``: entities to add or replace, and deletions.
+SCENE_UPDATE_SCHEMA = _object("foxglove.SceneUpdate", {"deletions": _array(_DELETION), "entities": _array(_ENTITY)})
+#: ``foxglove.FrameTransform``: the pose of a child frame in its parent.
+FRAME_TRANSFORM_SCHEMA = _object("foxglove.FrameTransform", {
+    "timestamp": _TIME, "parent_frame_id": _STR, "child_frame_id": _STR, "translation": _VEC3, "rotation": _QUAT})
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    s["title"]: s for s in (LOCATION_FIX_SCHEMA, SCENE_UPDATE_SCHEMA, FRAME_TRANSFORM_SCHEMA)}
+
+_PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29))
+
+
+def timestamp(t_ns: int) -> dict[str, int]:
+    """A Foxglove time from sim time in ns."""
+    return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
+
+
+def _color(rgb: Sequence[float], a: float = 1.0) -> dict[str, float]:
+    return {"r": float(rgb[0]), "g": float(rgb[1]), "b": float(rgb[2]), "a": float(a)}
+
+
+def _yaw_quat(yaw_rad: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw_rad / 2.0), "w": math.cos(yaw_rad / 2.0)}
+
+
+def _pose(x: float, y: float, z: float, yaw_rad: float = 0.0) -> dict[str, Any]:
+    return {"position": {"x": float(x), "y": float(y), "z": float(z)}, "orientation": _yaw_quat(yaw_rad)}
+
+
+def location_fix(t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m: float,
+                 sigma_m: float = 1.0) -> dict[str, Any]:
+    """A LocationFix message (diagonal ENU covariance ``sigma_m^2``)."""
+    var = float(sigma_m) ** 2
+    return {"timestamp": timestamp(t_ns), "frame_id": frame_id, "latitude": float(lat_deg),
+            "longitude": float(lon_deg), "altitude": float(alt_m),
+            "position_covariance": [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var], "position_covariance_type": 2}
+
+
+def frame_transform(t_ns: int, parent: str, child: str, xyz_m: Sequence[float], yaw_rad: float) -> dict[str, Any]:
+    """A FrameTransform: ``child`` at ``xyz_m`` in ``parent``, rotated by ``yaw_rad`` about z (ENU, CCW from x)."""
+    return {"timestamp": timestamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": {"x": float(xyz_m[0]), "y": float(xyz_m[1]), "z": float(xyz_m[2])},
+            "rotation": _yaw_quat(yaw_rad)}
+
+
+def scene_entity(t_ns: int, entity_id: str, frame_id: str = WORLD_FRAME, **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    """A SceneEntity with every primitive list present (empty unless given); lifetime 0 = until replaced."""
+    unknown = set(primitives) - set(_PRIMITIVES)
+    if unknown:
+        raise ValueError(f"unknown primitive lists {sorted(unknown)}")
+    return {"timestamp": timestamp(t_ns), "frame_id": frame_id, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": False, "metadata": [],
+            **{name: list(primitives.get(name, [])) for name in _PRIMITIVES}}
+
+
+def _line(points_xyz: np.ndarray, rgb: Sequence[float], thickness_px: float, alpha: float = 1.0) -> dict[str, Any]:
+    return {"type": 0, "pose": _pose(0, 0, 0), "thickness": float(thickness_px), "scale_invariant": True,
+            "points": [{"x": float(p[0]), "y": float(p[1]), "z": float(p[2])} for p in points_xyz],
+            "color": _color(rgb, alpha), "colors": [], "indices": []}
+
+
+def _text(x: float, y: float, z: float, text: str) -> dict[str, Any]:
+    return {"pose": _pose(x, y, z), "billboard": True, "font_size": 14.0, "scale_invariant": True,
+            "color": _color((0.1, 0.1, 0.1)), "text": text}
+
+
+class FoxgloveChannels:
+    """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema)``)."""
+
+    def __init__(self, scenario: Scenario, references: Mapping[int, Any], trail_every: int = 10) -> None:
+        self.scenario = scenario
+        self.refs = references
+        self.trail_every = max(1, int(trail_every))
+        self.colors = {u.id: _PALETTE[i % len(_PALETTE)] for i, u in enumerate(scenario.uas)}
+        self.trails: dict[int, list[tuple[float, float, float]]] = {u.id: [] for u in scenario.uas}
+
+    def start(self, log: Any, t_ns: int = 0) -> None:
+        """The static scene: the BS, each reference path, each destination."""
+        s = self.scenario
+        bs = s.base_station
+        entities = [scene_entity(t_ns, "bs", cubes=[{"pose": _pose(bs.position_m[0], bs.position_m[1], bs.height_m / 2),
+                                                      "size": {"x": 6.0, "y": 6.0, "z": bs.height_m},
+                                                      "color": _color((0.2, 0.2, 0.2))}],
+                                 texts=[_text(bs.position_m[0], bs.position_m[1], bs.height_m + 6, "BS")])]
+        for u in s.uas:
+            ref = self.refs.get(u.id)
+            if ref is not None:
+                pts = np.column_stack([ref.state[:, 0], ref.state[:, 1], np.full(len(ref), u.altitude_m)])
+                entities.append(scene_entity(t_ns, f"reference/uas{u.id}",
+                                             lines=[_line(pts[::5] if len(pts) > 10 else pts, self.colors[u.id], 2.0, 0.5)]))
+            d = u.destination_m
+            entities.append(scene_entity(t_ns, f"destination/uas{u.id}",
+                                         spheres=[{"pose": _pose(d[0], d[1], u.altitude_m),
+                                                   "size": {"x": 4.0, "y": 4.0, "z": 4.0},
+                                                   "color": _color(self.colors[u.id], 0.6)}]))
+        log.write_json("/foxglove/scene", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA)
+
+    def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
+        """One slot: each UAS's fix and transform, NFZ cylinders and UAS markers; the trails every ``trail_every``."""
+        s = self.scenario
+        entities = []
+        for z in s.nfz:
+            cx, cy = z.centre_at(t_s)
+            h = 2.0 * max((u.altitude_m for u in s.uas), default=20.0)
+            entities.append(scene_entity(t_ns, f"nfz/{z.name}", cylinders=[{
+                "pose": _pose(cx, cy, h / 2), "size": {"x": 2 * z.radius_m, "y": 2 * z.radius_m, "z": h},
+                "bottom_scale": 1.0, "top_scale": 1.0, "color": _color((0.85, 0.1, 0.1), 0.35)}],
+                texts=[_text(cx, cy, h + 4, z.name)]))
+        for k, est in estimates.items():
+            if est is None:
+                continue
+            uas = s.uas_by_id(k)
+            x, y, theta = float(est[0]), float(est[1]), float(est[2])
+            lat, lon, alt = s.origin.to_geodetic(x, y, uas.altitude_m)
+            log.write_json(f"/foxglove/uas{k}/location", location_fix(t_ns, f"uas{k}", lat, lon, alt), t_ns,
+                           LOCATION_FIX_SCHEMA)
+            log.write_json("/tf", frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta), t_ns,
+                           FRAME_TRANSFORM_SCHEMA)
+            entities.append(scene_entity(t_ns, f"uas{k}", spheres=[{
+                "pose": _pose(x, y, uas.altitude_m), "size": {"x": 5.0, "y": 5.0, "z": 5.0},
+                "color": _color(self.colors[k])}], texts=[_text(x, y, uas.altitude_m + 6, f"UAS {k}")]))
+            self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
+        log.write_json("/foxglove/dynamic", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA)
+        if n % self.trail_every == 0:
+            trails = [scene_entity(t_ns, f"flown/uas{k}", lines=[_line(np.asarray(p[::5] + p[-1:]),
+                                                                         self.colors.get(k, (0, 0, 0)), 3.0)])
+                      for k, p in self.trails.items() if len(p) >= 2]  # 0.5 s spacing at dt = 0.1 s, plus now
+            if trails:
+                log.write_json("/foxglove/trails", {"deletions": [], "entities": trails}, t_ns, SCENE_UPDATE_SCHEMA)

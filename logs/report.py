@@ -1,0 +1,267 @@
+"""The report of one recorded run: PNG figures, a per-slot CSV and one self-contained HTML page.
+
+Figures (matplotlib, imported on use): ``trajectories.png`` (the paper's Fig. 3: reference
+and flown paths, the NFZs where they are at chosen times, the BS), ``objective.png`` (Fig. 6:
+the normalised objective ``sum(ell) / sum(P^e)`` per slot), ``link.png`` (per UAS harvested
+power, true and predicted SINR against g_min, decode outcomes) and ``tracking.png``
+(position error to the reference, battery state of charge). ``timeseries.csv`` holds the
+per-slot, per-UAS values behind them, ``summary.csv`` the :mod:`logs.summary` table, and
+``report.html`` shows everything with the images embedded as base64.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logs.errors import LogError
+from logs.reader import RunLog, open_run
+from logs.summary import RunSummary, format_summary, summarise_run
+
+__all__ = ["ReportResult", "run_series", "build_report"]
+
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
+FIGURES = ("trajectories", "objective", "link", "tracking")
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """Where the report went and what it holds."""
+
+    out_dir: Path
+    html: Path
+    figures: dict[str, Path]
+    csv_files: tuple[Path, ...]
+    rows: int
+    notes: tuple[str, ...]
+
+
+def _values(run: RunLog, topic: str) -> list[dict[str, Any]]:
+    return [r.value for r in run.messages([topic]) if isinstance(r.value, dict)]
+
+
+def run_series(run: RunLog) -> dict[str, Any]:
+    """The per-slot series of a run: per UAS truth, link, decisions, reference; the objective."""
+    scenario = run.scenario
+    if scenario is None:
+        raise LogError(f"{run.run_dir}: no scenario metadata: not a lawn-swipt run")
+    refs = {int(r["uas_id"]): r for r in _values(run, "/gcs/reference")}
+    decisions = sorted(_values(run, "/gcs/decision"), key=lambda d: d["slot"])
+    uas: dict[int, dict[str, np.ndarray]] = {}
+    for u in scenario["uas"]:
+        k = int(u["id"])
+        truth = sorted(_values(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
+        link = {int(r["slot"]): r for r in _values(run, f"/uas{k}/link")}
+        pred = {int(d["slot"]): e for d in decisions for e in d["uas"] if int(e["id"]) == k}
+        slots = np.array([int(r["slot"]) for r in truth], dtype=int)
+        nan = math.nan
+        series = {
+            "slot": slots, "t_s": np.array([r["t_s"] for r in truth], float),
+            "x_m": np.array([r["x_m"] for r in truth], float), "y_m": np.array([r["y_m"] for r in truth], float),
+            "soc": np.array([r.get("battery_soc", nan) for r in truth], float),
+            "sinr": np.array([link[n]["sinr"] if n in link else nan for n in slots], float),
+            "harvested_w": np.array([link[n].get("harvested_power_w", nan) if n in link else nan for n in slots], float),
+            "decoded": np.array([float(link[n]["decoded"]) if n in link else nan for n in slots], float),
+            "predicted_sinr": np.array([_num(pred[n].get("predicted_sinr")) if n in pred else nan for n in slots]),
+            "g_min": np.array([_num(pred[n].get("g_min")) if n in pred else nan for n in slots]),
+        }
+        ref = refs.get(k)
+        if ref is not None and len(ref["x_m"]):
+            idx = np.minimum(slots, len(ref["x_m"]) - 1)
+            series["ref_x_m"] = np.asarray(ref["x_m"], float)[idx]
+            series["ref_y_m"] = np.asarray(ref["y_m"], float)[idx]
+            series["ref_path"] = np.column_stack([ref["x_m"], ref["y_m"]]).astype(float)
+        else:
+            series["ref_x_m"] = series["ref_y_m"] = np.full(len(slots), nan)
+            series["ref_path"] = np.zeros((0, 2))
+        series["error_m"] = np.hypot(series["x_m"] - series["ref_x_m"], series["y_m"] - series["ref_y_m"])
+        uas[k] = series
+    objective = np.array([[d["t_s"], _num(d.get("objective"))] for d in decisions], float).reshape(-1, 2)
+    return {"scenario": scenario, "uas": uas, "objective": objective}
+
+
+def _num(v: Any) -> float:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+
+def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
+    sc = data["scenario"]
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    t_end = max((float(s["t_s"][-1]) for s in data["uas"].values() if len(s["t_s"])), default=0.0)
+    times = sorted({0.0, round(t_end / 2, 1), round(t_end, 1)})
+    for j, t in enumerate(times):
+        shade = 0.15 + 0.25 * j / max(len(times) - 1, 1)
+        for z in sc["nfz"]:
+            cx = z["centre_m"][0] + z["velocity_mps"][0] * t
+            cy = z["centre_m"][1] + z["velocity_mps"][1] * t
+            ax.add_patch(plt.Circle((cx, cy), z["radius_m"], color="tab:red", alpha=shade, lw=0))
+            if j == len(times) - 1 or not any(z["velocity_mps"]):
+                ax.annotate(z["name"], (cx, cy), ha="center", va="center", fontsize=7)
+    for i, (k, s) in enumerate(sorted(data["uas"].items())):
+        c = _COLORS[i % len(_COLORS)]
+        if len(s["ref_path"]):
+            ax.plot(s["ref_path"][:, 0], s["ref_path"][:, 1], "--", color=c, lw=1.0, label=f"UAS {k} reference")
+        ax.plot(s["x_m"], s["y_m"], "-", color=c, lw=2.0, label=f"UAS {k} flown")
+        if len(s["x_m"]):
+            ax.plot(s["x_m"][0], s["y_m"][0], "o", color=c)
+    bs = sc["base_station"]["position_m"]
+    ax.plot(bs[0], bs[1], "k^", ms=10, label="BS")
+    dests = {tuple(u["destination_m"]) for u in sc["uas"]}
+    for d in dests:
+        ax.plot(d[0], d[1], "k*", ms=10)
+    a = sc["airspace"]
+    ax.set(xlim=(a["x_min_m"], a["x_max_m"]), ylim=(a["y_min_m"], a["y_max_m"]), xlabel="x (east) [m]",
+           ylabel="y (north) [m]", aspect="equal",
+           title=f"Flown vs reference; NFZs at t = {', '.join(f'{t:g}' for t in times)} s (darker = later)")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_objective(plt: Any, data: dict[str, Any], path: Path) -> None:
+    obj = data["objective"]
+    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    ok = np.isfinite(obj[:, 1]) & (obj[:, 1] > 0) if len(obj) else np.zeros(0, bool)
+    if np.any(ok):
+        ax.semilogy(obj[ok, 0], obj[ok, 1], lw=1.2)
+    ax.set(xlabel="t [s]", ylabel="sum(l) / sum(P^e) [1/W]", title="Normalised objective per slot (Fig. 6)")
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_link(plt: Any, data: dict[str, Any], path: Path) -> None:
+    items = sorted(data["uas"].items())
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.0), sharex=True)
+    for i, (k, s) in enumerate(items):
+        c = _COLORS[i % len(_COLORS)]
+        axes[0].semilogy(s["t_s"], s["harvested_w"], color=c, lw=1.0, label=f"UAS {k}")
+        axes[1].plot(s["t_s"], s["sinr"], color=c, lw=1.0, label=f"UAS {k} true")
+        axes[1].plot(s["t_s"], s["predicted_sinr"], color=c, lw=0.8, ls=":", label=f"UAS {k} predicted")
+        fail = s["decoded"] == 0
+        axes[2].plot(s["t_s"][~fail], np.full(np.sum(~fail), k), "|", color=c, ms=6)
+        axes[2].plot(s["t_s"][fail], np.full(np.sum(fail), k), "x", color="tab:red", ms=7)
+    if items:
+        g = items[0][1]["g_min"]
+        axes[1].plot(items[0][1]["t_s"], g, "k--", lw=0.8, label="g_min")
+    axes[0].set(ylabel="harvested P^e [W]", title="Per-UAS link: harvested power, SINR, decode outcomes")
+    axes[1].set(ylabel="SINR (linear)")
+    axes[1].ticklabel_format(axis="y", useOffset=False)  # SINR sits at g_min: show the value, not 1e-8 jitter
+    axes[2].set(ylabel="UAS (| decoded, x failed)", xlabel="t [s]", yticks=[k for k, _ in items])
+    for ax in axes[:2]:
+        ax.legend(fontsize=6, ncol=3)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_tracking(plt: Any, data: dict[str, Any], path: Path) -> None:
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.6), sharex=True)
+    for i, (k, s) in enumerate(sorted(data["uas"].items())):
+        c = _COLORS[i % len(_COLORS)]
+        axes[0].plot(s["t_s"], s["error_m"], color=c, lw=1.0, label=f"UAS {k}")
+        axes[1].plot(s["t_s"], s["soc"] * 100.0, color=c, lw=1.0, label=f"UAS {k}")
+    axes[0].set(ylabel="|p - p_ref| [m]", title="Tracking error and battery")
+    axes[1].set(ylabel="state of charge [%]", xlabel="t [s]")
+    for ax in axes:
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _write_csv(data: dict[str, Any], out: Path) -> int:
+    keys = ("slot", "t_s", "x_m", "y_m", "ref_x_m", "ref_y_m", "error_m", "sinr", "predicted_sinr", "g_min",
+            "harvested_w", "decoded", "soc")
+    rows = 0
+    with open(out, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(("uas_id",) + keys)
+        for k, s in sorted(data["uas"].items()):
+            for j in range(len(s["slot"])):
+                w.writerow([k] + [_fmt(s[key][j]) for key in keys])
+                rows += 1
+    return rows
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return "" if not math.isfinite(float(v)) else repr(float(v))
+
+
+def _summary_csv(summary: RunSummary, out: Path) -> None:
+    cols = ("uas_id", "slots", "arrived", "arrival_time_s", "rmse_m", "max_error_m", "min_clearance_m",
+            "commands_sent", "commands_decoded", "decode_failures", "mean_eps", "mean_harvested_power_w",
+            "harvested_energy_j", "battery_soc", "lost")
+    with open(out, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for u in summary.uas:
+            w.writerow([getattr(u, c) for c in cols])
+
+
+def _html(run_dir: str, summary: RunSummary, figures: dict[str, Path], notes: list[str]) -> str:
+    head = ("<!doctype html><html><head><meta charset='utf-8'><title>lawn-swipt run report</title><style>"
+            "body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse;font-size:12px}"
+            "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}</style></head><body>")
+    parts = [head, f"<h1>Run {html.escape(run_dir)}</h1>",
+             f"<p>{summary.slots} slots, {html.escape(summary.end_reason)}"
+             + ("" if summary.finished else " <b>(log cut short)</b>") + "</p>"]
+    parts += [f"<p><b>note:</b> {html.escape(n)}</p>" for n in notes]
+    cols = ("uas_id", "arrived", "arrival_time_s", "rmse_m", "max_error_m", "min_clearance_m", "commands_sent",
+            "commands_decoded", "decode_failures", "mean_eps", "mean_harvested_power_w", "harvested_energy_j",
+            "battery_soc", "lost")
+    parts.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>")
+    for u in summary.uas:
+        cells = []
+        for c in cols:
+            v = getattr(u, c)
+            cells.append(f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
+        parts.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    parts.append("</table><pre>" + html.escape(format_summary(summary)) + "</pre>")
+    for name, path in figures.items():
+        b64 = base64.b64encode(path.read_bytes()).decode("ascii")
+        parts.append(f"<h2>{name}</h2><img alt='{name}' src='data:image/png;base64,{b64}'>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def build_report(run_dir: str | Path, out_dir: str | Path | None = None) -> ReportResult:
+    """Write the figures, CSVs and ``report.html`` of ``run_dir`` into ``out_dir`` (default ``run_dir/report``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = open_run(run_dir)
+    notes = [f"{f.path.name} read partially: {f.messages_read} messages, {f.bytes_read}/{f.file_size_bytes} bytes "
+             f"({f.error})" for f in run.files if f.error]
+    data = run_series(run)
+    if not any(len(s["slot"]) for s in data["uas"].values()):
+        raise LogError(f"{run_dir}: no vehicle truth records: nothing to plot")
+    summary = summarise_run(run_dir)
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {name: out / f"{name}.png" for name in FIGURES}
+    for name, draw in zip(FIGURES, (_fig_trajectories, _fig_objective, _fig_link, _fig_tracking)):
+        draw(plt, data, figures[name])
+    rows = _write_csv(data, out / "timeseries.csv")
+    _summary_csv(summary, out / "summary.csv")
+    page = out / "report.html"
+    page.write_text(_html(str(run_dir), summary, figures, notes), "utf-8")
+    return ReportResult(out, page, figures, (out / "timeseries.csv", out / "summary.csv"), rows, tuple(notes))
