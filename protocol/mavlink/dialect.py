@@ -21,6 +21,7 @@ import importlib.metadata
 import importlib.util
 import io
 import os
+import py_compile
 import shutil
 import sys
 import tempfile
@@ -192,6 +193,17 @@ def _generate(info: DialectInfo) -> None:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def _ensure_bytecode(module_path: str) -> None:
+    """Write the generated module's .pyc once (atomically), so every later process start loads
+    bytecode instead of compiling 1.8 MB of source, even where PYTHONDONTWRITEBYTECODE is set."""
+    pyc = importlib.util.cache_from_source(module_path)
+    if not Path(pyc).is_file():
+        try:
+            py_compile.compile(module_path, cfile=pyc, doraise=True)
+        except (OSError, py_compile.PyCompileError):
+            pass  # read-only cache: the import compiles in memory, only slower
+
+
 def load_dialect(xml_path: str | Path | None = None, cache_dir: str | Path | None = None) -> ModuleType:
     """The generated pymavlink module of the dialect (generated on first use, then cached).
 
@@ -203,6 +215,7 @@ def load_dialect(xml_path: str | Path | None = None, cache_dir: str | Path | Non
         return module
     if not Path(info.module_path).is_file():
         _generate(info)
+    _ensure_bytecode(info.module_path)
     spec = importlib.util.spec_from_file_location(info.module_name, info.module_path)
     if spec is None or spec.loader is None:
         raise MavlinkError(f"cannot import generated dialect {info.module_path}")
