@@ -93,9 +93,11 @@ def test_parallel_first_use_generates_one_importable_module(tmp_path: Path) -> N
     for proc, (out, err) in zip(procs, outs):
         assert proc.returncode == 0, err
         assert out.strip() == "[61500, 61501, 61502, 61503]"
-    files = sorted(cache.iterdir())
+    files = sorted(f for f in cache.iterdir() if f.name != "__pycache__")
     assert [f.suffix for f in files] == [".py"], files  # no temp dirs or half-written files left
     assert Path(dialect_info(cache_dir=cache).module_path) == files[0]
+    # the module's bytecode was written once, next to it, for fast start-up of later processes
+    assert [p.suffix for p in (cache / "__pycache__").iterdir()] == [".pyc"]
 
 
 def test_broken_xml_is_a_protocol_error(tmp_path: Path) -> None:
