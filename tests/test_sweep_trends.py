@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bs.beamforming.sweep import flight_slots, mean_history, run_flight
+from gcs_bs.beamforming.sweep import flight_slots, mean_history, plot_sweep, run_flight, write_sweep_csv
 from protocol.mavlink import command_frame_bits
 from protocol.scenario_load import load_scenario, with_overrides
 
@@ -119,3 +119,22 @@ def test_ao_converges_monotonically_and_fast_with_warm_start(slots):
         assert np.all(steps >= -1e-6), steps
     for scheme, limit in (("mrt", 2), ("random-ps", 1)):
         assert np.max(run_flight(SC, scheme, slots, D, warm_start=False)["iterations"]) <= limit, scheme
+
+
+def test_value_sweep_table_and_figure(tmp_path, by_threshold, slots):
+    import csv
+
+    rows = [{"x": t, "scheme": s, **r} for s, runs in by_threshold.items() for t, r in zip(THRESHOLDS, runs)]
+    write_sweep_csv("threshold", rows, slots, tmp_path / "t.csv", SC.control.dt_s)
+    with (tmp_path / "t.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == len(rows)
+    for line, r in zip(table, rows):
+        assert float(line["mean_served"]) == pytest.approx(np.mean(r["served"]), abs=1e-4)
+        assert float(line["rate_req_bit_per_use"]) == pytest.approx(max(FLOOR, r["x"]), abs=1e-6)
+        assert float(line["mean_energy_per_slot_j"]) == pytest.approx(
+            np.mean(r["harvest_w"]) * SC.control.dt_s, rel=1e-8)
+    png = tmp_path / "t.png"
+    plot_sweep("threshold", rows, slots, png, SC.control.dt_s, SC.link.fbl_formula, fixed="test",
+               rate_floor=FLOOR)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 200_000

@@ -93,9 +93,12 @@ link:
                              # three channels are nearly collinear beyond ~100 m: at l = 256
                              # (D/l = 1.5, g_min = 2.4) the BS could serve only 1-2 of 3 UAS
                              # at once; at 1024 every slot of the default flight is feasible
-  target_eps: 0.001          # block error target 1e-3: a URLLC-class control link, and
-                             # frequent enough that decode failures appear in a 60 s flight
-  se_threshold_bps_hz: 0.5   # configured SE floor; R_req = max(R_st, D/l, this)
+  target_eps: 0.001          # block error target 1e-3: a URLLC-class control link; about two
+                             # of the ~1900 command blocks of the default flight fail
+  se_threshold_bps_hz: 0.0   # configured SE floor; R_req = max(R_st, D/l, this). 0: the
+                             # command frame itself sets the rate (D/l), so the link runs at
+                             # the target eps and decode failures do occur; Fig. 9's sweep
+                             # raises it
   pe_min_dbm: -60.0          # P^e_min = 1 nW: reachable at every point of the airspace at
                              # P_max with power shared by three UAS (worst case ~ -36 dBm)
   fbl_formula: correct       # normal approximation with log2(e) (NOTES 1); "paper" is literal

@@ -1,0 +1,262 @@
+"""Replay, verify, tlog export, report and Foxglove channels on one real recorded SITL run.
+
+One module-scoped run (``lawn-swipt run --duration 10``, real processes and UDP) of the paper
+scenario with ``target_eps = 0.05`` and no SE floor, so decode failures (and with them the
+controllers' memory resets that ``verify`` must reproduce) occur in 10 s.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logs import open_run
+from logs.foxglove import FOXGLOVE_SCHEMAS
+from logs.replay import select_frames
+from logs.tlog import read_tlog, split_frames, tlog_records
+from protocol.mavlink import MavCodec, load_dialect
+from protocol.scenario_load import dump_scenario, load_scenario, parse_scenario, with_overrides
+
+CLI = [sys.executable, "-m", "gcs_bs.cli"]
+VENV_BIN = Path(sys.executable).parent
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("recorded")
+    scenario = with_overrides(load_scenario(None), {"link.target_eps": 0.05, "link.se_threshold_bps_hz": 0.0})
+    path = root / "scenario.yaml"
+    path.write_text(dump_scenario(scenario))
+    out = root / "run"
+    res = _cli("run", path, "--duration", "10", "--out", out, timeout=240)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def _frames(data: bytes) -> list[bytes]:
+    frames, skipped = split_frames(data)
+    assert skipped == 0
+    return frames
+
+
+# ---------------------------------------------------------------------------------- replay
+def test_replay_delivers_every_frame_in_order_with_timing(run_dir: Path) -> None:
+    expected = select_frames(open_run(run_dir), vehicle=2, start_s=2.0, end_s=7.0)
+    assert expected and all(f.uas_id == 2 for f in expected)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    port = sock.getsockname()[1]
+    got: list[tuple[float, bytes]] = []
+    stop = threading.Event()
+
+    def listen() -> None:
+        while not stop.is_set():
+            try:
+                data, _ = sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            got.append((time.monotonic(), data))
+
+    thread = threading.Thread(target=listen, daemon=True)
+    thread.start()
+    res = _cli("replay", run_dir, "--to", f"udpout:127.0.0.1:{port}", "--vehicle", 2, "--start", 2, "--end", 7)
+    time.sleep(0.3)
+    stop.set()
+    thread.join()
+    sock.close()
+    assert res.returncode == 0, res.stderr
+    # every recorded frame, in order, byte for byte, decoded by pymavlink (through our adapter)
+    codec = MavCodec(0, 0)
+    sent = [fr for f in expected for fr in _frames(f.data)]
+    received = [fr for _, d in got for fr in _frames(d)]
+    assert received == sent
+    decoded = [m for _, d in got for m in codec.parse_datagram(d).messages]
+    assert len(decoded) == len(sent) and all(m.get_srcSystem() == 2 for m in decoded)
+    # timing: the slot-to-slot gaps (0.1 s of sim time at speed 1) as received, against the log.
+    # Datagrams of one slot share a log time, so compare the first arrival of each slot.
+    t_log = np.array([f.log_time_ns for f in expected]) * 1e-9
+    arrivals = np.array([t for t, _ in got])
+    first = np.flatnonzero(np.r_[True, np.diff(t_log) > 0])
+    gap_log, gap_rx = np.diff(t_log[first]), np.diff(arrivals[first])
+    assert t_log[-1] - t_log[0] >= 4.9  # the 5-s window
+    rel = np.abs(gap_rx - gap_log) / gap_log
+    # within 10 % (10 ms of a 100 ms slot gap) for 95 % of gaps: sends are scheduled against one
+    # start instant, so a late wake-up on this shared 2-core machine shortens the next gap
+    # instead of drifting; the span as a whole must match to 2 % (0.1 s over 5 s).
+    assert np.quantile(rel, 0.95) <= 0.10, rel
+    span_err = abs((arrivals[first[-1]] - arrivals[0]) - (t_log[first[-1]] - t_log[0]))
+    assert span_err <= 0.02 * (t_log[-1] - t_log[0])
+
+
+# ---------------------------------------------------------------------------------- verify
+def _rewrite_with_altered_decision(src: Path, dst: Path, slot: int) -> None:
+    """Copy a gcs.mcap, changing one UAS's u in the decision record of ``slot``."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        writer = Writer(fout)
+        header = reader.get_header()
+        writer.start(profile=header.profile, library=header.library)
+        for meta in reader.iter_metadata():
+            writer.add_metadata(meta.name, meta.metadata)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas.get(channel.schema_id, 0), channel.metadata)
+            data = message.data
+            if channel.topic == "/gcs/decision":
+                record = json.loads(data)
+                if record["slot"] == slot:
+                    record["uas"][0]["u_mps2"][0] += 1e-3  # 1000 times the tolerance
+                    data = json.dumps(record).encode()
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
+        writer.finish()
+
+
+def test_verify_passes_on_the_run_and_names_an_altered_slot(run_dir: Path, tmp_path: Path) -> None:
+    res = _cli("verify", run_dir, "--json")
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = json.loads(res.stdout)
+    assert out["ok"] and out["slots_checked"] == 100 and out["mismatches"] == []
+    summary = json.loads(_cli("log", "cat", run_dir, "--topic", "/gcs/summary").stdout.splitlines()[-1])
+    failures = sum(1 for line in _cli("log", "cat", run_dir, "--topic", "/uas1/link", "--topic", "/uas2/link",
+                                      "--topic", "/uas3/link").stdout.splitlines() if '"decoded": false' in line)
+    assert summary["value"]["slots"] == 100 and failures > 0  # resets were exercised and reproduced
+    altered = tmp_path / "altered"
+    shutil.copytree(run_dir, altered)
+    _rewrite_with_altered_decision(run_dir / "gcs.mcap", altered / "gcs.mcap", slot=42)
+    res = _cli("verify", altered)
+    assert res.returncode == 1, res.stdout + res.stderr
+    lines = [line for line in res.stdout.splitlines() if line.startswith("slot ")]
+    assert len(lines) == 1 and lines[0].startswith("slot 42 ") and "u_mps2" in lines[0]
+
+
+# ---------------------------------------------------------------------------------- tlog
+def test_tlog_round_trips_through_pymavlink_and_mavlogdump(run_dir: Path, tmp_path: Path) -> None:
+    from pymavlink import mavutil
+
+    path = tmp_path / "run.tlog"
+    res = _cli("export-tlog", run_dir, "-o", path)
+    assert res.returncode == 0, res.stderr
+    expected = [(usec, frame) for usec, frame, _ in tlog_records(open_run(run_dir)) if frame]
+    assert read_tlog(path) == expected
+    saved = mavutil.mavlink
+    mavutil.mavlink = load_dialect()  # our dialect, so LAWN_* frames decode too
+    try:
+        conn = mavutil.mavlink_connection(str(path))
+        got = []
+        while (msg := conn.recv_match()) is not None:
+            if msg.get_type() != "BAD_DATA":
+                got.append((round(msg._timestamp * 1e6), bytes(msg.get_msgbuf())))
+        conn.close()
+    finally:
+        mavutil.mavlink = saved
+    assert [f for _, f in got] == [f for _, f in expected]
+    # pymavlink keeps the stamp as a float of seconds since 1970: 1 us resolution needs 2^-52 *
+    # 1.8e9 s = 0.4 us of float64 resolution, so the round trip is exact to +-1 us.
+    assert max(abs(a - b) for (a, _), (b, _) in zip(got, expected)) <= 1
+    n_local = sum(1 for _, f in expected if f[0] == 0xFD and int.from_bytes(f[7:10], "little") == 32)
+    dump = subprocess.run([sys.executable, str(VENV_BIN / "mavlogdump.py"), "--types", "LOCAL_POSITION_NED", str(path)],
+                          capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0, dump.stderr
+    lines = [line for line in dump.stdout.splitlines() if "LOCAL_POSITION_NED" in line]
+    assert n_local > 0 and len(lines) == n_local
+
+
+# ---------------------------------------------------------------------------------- report
+def test_report_writes_non_empty_figures_csv_and_html(run_dir: Path, tmp_path: Path) -> None:
+    import matplotlib.image as mpimg
+
+    out = tmp_path / "report"
+    res = _cli("report", run_dir, "-o", out)
+    assert res.returncode == 0, res.stderr
+    for name in ("trajectories", "objective", "link", "tracking"):
+        img = mpimg.imread(out / f"{name}.png")
+        assert img.shape[0] > 300 and img.shape[1] > 500
+        assert float(np.std(img[..., :3])) > 0.02  # not blank: lines and labels on white
+    rows = (out / "timeseries.csv").read_text().splitlines()
+    run = open_run(run_dir)
+    truth = sum(1 for _ in run.messages([f"/uas{k}/truth" for k in (1, 2, 3)]))
+    assert truth >= 300 and len(rows) == 1 + truth  # header + one row per UAS truth record
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 4 and "<table>" in page and "src='http" not in page
+
+
+# ---------------------------------------------------------------------------------- foxglove
+def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
+    from jsonschema import Draft202012Validator
+    from mcap.reader import make_reader
+
+    validators = {name: Draft202012Validator(schema) for name, schema in FOXGLOVE_SCHEMAS.items()}
+    for schema in FOXGLOVE_SCHEMAS.values():
+        Draft202012Validator.check_schema(schema)
+    counts: dict[str, int] = {}
+    run = open_run(run_dir)
+    scenario = parse_scenario(run.scenario)
+    decisions = {r.value["slot"]: r.value for r in run.messages(["/gcs/decision"])}
+    with open(run_dir / "gcs.mcap", "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            if schema is None or not schema.name.startswith("foxglove."):
+                continue
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            assert json.loads(schema.data) == FOXGLOVE_SCHEMAS[schema.name]
+            value = json.loads(message.data)
+            validators[schema.name].validate(value)
+            counts[schema.name] = counts.get(schema.name, 0) + 1
+            n = round(message.log_time / 1e8)
+            if schema.name == "foxglove.LocationFix" and n in decisions:
+                k = int(channel.topic.split("/")[2][3:])
+                est = next(u["estimate"] for u in decisions[n]["uas"] if u["id"] == k)
+                x, y, _ = scenario.origin.to_plane(value["latitude"], value["longitude"], value["altitude"])
+                assert abs(x - est["x_m"]) < 1e-6 and abs(y - est["y_m"]) < 1e-6  # degrees carry ~1e-9 m
+            if channel.topic == "/foxglove/dynamic":
+                for z in scenario.nfz:
+                    cyl = next(e for e in value["entities"] if e["id"] == f"nfz/{z.name}")["cylinders"][0]
+                    cx, cy = z.centre_at(message.log_time * 1e-9)
+                    assert abs(cyl["pose"]["position"]["x"] - cx) < 1e-9 and abs(cyl["size"]["x"] - 2 * z.radius_m) < 1e-9
+    assert counts["foxglove.LocationFix"] == 3 * 100 and counts["foxglove.FrameTransform"] == 3 * 100
+    assert counts["foxglove.SceneUpdate"] >= 1 + 100
+
+
+# ---------------------------------------------------------------------------------- bad input
+def test_missing_foreign_and_truncated_logs_give_clear_errors(run_dir: Path, tmp_path: Path) -> None:
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "gcs.mcap").write_bytes(b"PK\x03\x04 this is a zip file, not MCAP" * 10)
+    cut = tmp_path / "cut"
+    shutil.copytree(run_dir, cut)
+    data = (cut / "gcs.mcap").read_bytes()
+    (cut / "gcs.mcap").write_bytes(data[: len(data) // 2])  # mid-chunk
+    commands = [("verify",), ("report", "-o", tmp_path / "r"), ("export-tlog", "-o", tmp_path / "x.tlog"),
+                ("replay", "--to", "udpout:127.0.0.1:9", "--speed", "inf")]
+    for target in (tmp_path / "missing", foreign):
+        for cmd in commands:
+            res = _cli(cmd[0], target, *cmd[1:])
+            assert res.returncode == 2 and "Traceback" not in res.stderr, (cmd, res.stderr)
+            assert "error: " in res.stderr.strip().splitlines()[-1]
+    for cmd in commands:
+        res = _cli(cmd[0], cut, *cmd[1:])
+        assert "Traceback" not in res.stderr, (cmd, res.stderr)
+        assert res.returncode in (0, 1, 2)
+        text = res.stdout + res.stderr
+        assert "gcs.mcap" in text and ("read partially" in text or "stopped by" in text or "error" in text), (cmd, text)
