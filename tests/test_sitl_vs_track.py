@@ -20,20 +20,27 @@ from gcs_bs.cli import main
 from gcs_bs.cli.track_loop import ControllerSpec, fly
 from gcs_bs.planner import plan_references
 from logs.reader import open_run
-from protocol.scenario_load import load_scenario
+from protocol.scenario_load import dump_scenario, load_scenario, with_overrides
 
 DURATION_S = 15.0
 
 
+def _lossless_scenario():
+    """The paper scenario with a block error target so small that no command block fails."""
+    return with_overrides(load_scenario(), {"link.target_eps": 1e-9})
+
+
 @pytest.fixture(scope="module")
 def networked(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("vs_track") / "run"
-    assert main(["run", "--out", str(run_dir), "--duration", str(DURATION_S)]) == 0
-    return open_run(run_dir)
+    folder = tmp_path_factory.mktemp("vs_track")
+    path = folder / "lossless.yaml"
+    path.write_text(dump_scenario(_lossless_scenario()))
+    assert main(["run", str(path), "--out", str(folder / "run"), "--duration", str(DURATION_S)]) == 0
+    return open_run(folder / "run")
 
 
 def test_networked_run_and_in_process_track_fly_the_same_trajectories(networked):
-    scenario = load_scenario()
+    scenario = _lossless_scenario()
     result = fly(scenario, plan_references(scenario), ControllerSpec("mpc"))
     for track in result.tracks:
         k = track.uas_id
