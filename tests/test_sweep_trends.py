@@ -101,18 +101,22 @@ def test_harvest_falls_as_the_threshold_rises_for_the_same_served_uas(by_thresho
 
 
 # --- convergence (Fig. 5) -----------------------------------------------------------------
-def test_ao_converges_monotonically_and_fast_with_warm_start(slots):
+def test_ao_converges_within_ten_iterations_and_monotonically(slots):
     warm = run_flight(SC, "exact", slots, D)
     cold = run_flight(SC, "exact", slots, D, warm_start=False)
-    # The paper's "no more than 10 iterations" holds on average for the warm-started AO the
-    # station runs (measured mean ~7, max 18 at this stride); from a cold start it does not
-    # (mean ~14 at the 1e-6 stopping rule) but is within 10 % of its final value by 10.
-    assert np.mean(warm["iterations"]) <= 10.0
-    assert np.max(warm["iterations"]) <= 20
-    frac_at_10 = mean_history(cold["histories"], normalise=True)[9]
-    assert frac_at_10 >= 0.9, frac_at_10
+    fair = run_flight(SC, "fairness", slots, D, warm_start=False)
+    # The paper's "no more than 10 iterations" at the default R_req = D/l: measured at this
+    # stride exact cold mean 4.9 (max 6), warm 4.4 (max 6), fairness 2, on the 1e-6 rule.
+    for run in (warm, cold, fair):
+        assert np.mean(run["iterations"]) <= 10.0
+        assert np.max(run["iterations"]) <= 20
     assert np.mean(warm["harvest_w"]) >= np.mean(cold["harvest_w"]) * (1 - 1e-3)
-    for h in cold["histories"] + warm["histories"]:
+    # At a stricter SE threshold (0.5 bit/s/Hz) it does not hold from a cold start (mean ~14
+    # iterations, the AO creeps where SINRs bind), but 10 iterations reach within 10 % (0.94).
+    strict = run_flight(with_overrides(SC, {"link.se_threshold_bps_hz": 0.5}), "exact", slots, D,
+                        warm_start=False)
+    assert mean_history(strict["histories"], normalise=True)[9] >= 0.9
+    for h in cold["histories"] + warm["histories"] + strict["histories"]:
         steps = np.diff(np.asarray(h)) / np.asarray(h)[1:]
         # Monotone non-decreasing (each step re-solves a problem the last point is feasible
         # for), up to 1e-6 relative for the conic solver's accuracy.

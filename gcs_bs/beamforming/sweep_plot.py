@@ -7,6 +7,7 @@ panel alone would mislead.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -28,11 +29,13 @@ def fixed_settings_text(kind: str, scenario: Scenario, frame_bits: int) -> str:
     """One line naming what a sweep holds fixed (everything but its own x)."""
     bs, link = scenario.base_station, scenario.link
     parts = {"pmax": f"$P_{{max}}$ = {bs.pmax_dbm:g} dBm", "antennas": f"$N_t$ = {bs.n_antennas}",
-             "threshold": f"SE thr = {link.se_threshold_bps_hz:g}"}
+             "threshold": f"SE thr = {link.se_threshold_bps_hz:g} (R_req = "
+                          f"{max(link.se_threshold_bps_hz, frame_bits / link.blocklength):.3g} bit/use)"}
     fixed = [v for k, v in parts.items() if k != kind]
     fixed += [f"K = {len(scenario.uas)}", f"l = {link.blocklength}", f"D = {frame_bits} bit",
               f"eps = {link.target_eps:g}", r"$\ell_k$ = 1"]
-    return ", ".join(fixed)
+    # No-break spaces inside each item, so a wrapped title breaks only between items.
+    return ", ".join(part.replace(" ", "\u00a0") for part in fixed)
 
 
 def _style(scheme: str) -> dict[str, Any]:
@@ -146,7 +149,7 @@ def plot_sweep(kind: str, rows: list[dict[str, Any]], slots: Any, path: Path, dt
             title = f"{_FIG[kind]}: harvested energy vs {_LABELS[kind]}"
         axes[0].legend(fontsize=8, ncol=min(len(rows), 5), loc="best")
     if fixed:
-        title += "\n" + fixed
+        title += "\n" + textwrap.fill(fixed, width=72 if kind != "convergence" else 110)
     fig.suptitle(title, fontsize=10)
     for ax in np.atleast_1d(axes):
         ax.grid(True, which="both", alpha=0.3)
