@@ -34,8 +34,11 @@ class VehicleTrack:
     lost_events: int = 0
     reacquired_events: int = 0
     heartbeats: int = 0
+    vehicle_t_s: float = 0.0  # the vehicle's own simulation time (LOCAL_POSITION_NED.time_boot_ms)
+    last_report_slot: int = -1
 
     def update_position(self, msg: Any) -> None:
+        self.vehicle_t_s = max(self.vehicle_t_s, float(msg.time_boot_ms) * 1e-3)
         x, y, _ = ned_to_plane(float(msg.x), float(msg.y), float(msg.z))
         vx, vy = float(msg.vy), float(msg.vx)  # NED (north, east) velocity -> plane (east, north)
         if not all(math.isfinite(v) for v in (x, y, vx, vy)):
@@ -74,16 +77,27 @@ class FleetTracker:
         elif kind == LINK_REPORT:
             report = LinkReport.from_message(msg)
             track.reports[report.slot] = report
+            track.last_report_slot = max(track.last_report_slot, report.slot)
+            for old in [s for s in track.reports if s < report.slot - 64]:  # bounded memory on long runs
+                del track.reports[old]
         elif kind == "HEARTBEAT":
             track.heartbeats += 1
         return track
 
-    def mark_silent(self, wall_s: float, lost_after_s: float) -> list[int]:
-        """Mark vehicles silent for more than ``lost_after_s`` as lost; returns the newly lost ids."""
+    def mark_silent(self, wall_s: float, lost_after_s: float, ignore: frozenset[int] = frozenset()) -> list[int]:
+        """Mark vehicles silent for more than ``lost_after_s`` as lost (except ``ignore``: e.g. those
+        done, which are no longer commanded and so fly no more slots); returns the newly lost ids."""
         newly = []
         for track in self.tracks.values():
-            if not track.lost and track.address is not None and wall_s - track.last_heard_wall_s > lost_after_s:
+            if track.uas_id not in ignore and not track.lost and track.address is not None and wall_s - track.last_heard_wall_s > lost_after_s:
                 track.lost = True
                 track.lost_events += 1
                 newly.append(track.uas_id)
         return newly
+
+    def next_free_slot(self, dt_s: float) -> int:
+        """The first slot no vehicle has flown yet (0 for a fresh run; later for a GCS that
+        joins a run whose vehicles kept flying, e.g. in failsafe hold)."""
+        slots = [max(t.last_report_slot + 1, int(math.ceil(t.vehicle_t_s / dt_s - 1e-9)))
+                 for t in self.tracks.values() if t.address is not None]
+        return max(slots, default=0)

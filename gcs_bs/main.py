@@ -14,7 +14,8 @@ from gcs_bs.station import Station, StationConfig
 from logs.errors import LogError
 from logs.recorder import McapLog
 from protocol.errors import ProtocolError
-from protocol.mavlink import UdpTransport
+from protocol.keys import SigningKeyError, add_signing_arguments, load_signing_key, signing_config
+from protocol.mavlink import UdpTransport, load_dialect
 from protocol.process import host_port, load_run_scenario, write_ready_file
 
 __all__ = ["build_parser", "main"]
@@ -36,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", type=Path, default=None, help="write gcs.mcap here")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
     p.add_argument("--progress", action="store_true", help="print 'progress N TOTAL' lines on stdout")
+    p.add_argument("--lost-after-s", type=float, default=3.0, metavar="S",
+                   help="mark a vehicle lost after this long without hearing it (default 3 s)")
+    add_signing_arguments(p)
     return p
 
 
@@ -45,8 +49,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario = load_run_scenario(args.scenario, args.seed)
         seed = scenario.seed
+        signing = None
+        if args.signing != "off":
+            source = load_signing_key(args.key_file)
+            if source is None:
+                raise SigningKeyError(f"signing {args.signing} needs a key: --key-file FILE, LAWN_SWIPT_KEY_FILE or "
+                                      "LAWN_SWIPT_KEY (make one with `lawn-swipt keygen`), or --signing off")
+            signing = signing_config(source.key, args.signing, link_id=0, dialect=load_dialect(),
+                                     base_ticks=args.signing_base_ticks)
+        if not args.lost_after_s > 0:
+            raise GcsError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
-        config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration)
+        config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration,
+                               lost_after_s=args.lost_after_s, signing=signing)
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)
     except (ProtocolError, GcsError, LogError) as exc:

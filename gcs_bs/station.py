@@ -9,6 +9,18 @@ LAWN_LINK_REPORT of slot n (bounded by ``report_timeout_s``); in real time it wa
 next dt of wall clock. A vehicle silent for ``lost_after_s`` is marked lost and no longer
 waited for or served; it is reacquired when it speaks again.
 
+Signing: with ``StationConfig.signing`` every frame the station sends is MAVLink 2 signed and
+D includes the 13 signature bytes (488 bits); what the vehicles send is verified (bad,
+replayed and, under ``required``, unsigned frames are dropped and counted by the codec).
+While it waits in lockstep the station sends a HEARTBEAT every ``keepalive_s`` of wall clock,
+so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A station started
+while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
+has flown, plus ``resume_margin_s``, so its first commands are not stale.
+
+With more active UAS than the side channel can describe (``MAX_TX_UAS`` = 16 beams) the
+station serves a rotating window of 16 per slot; the others fly that slot on their decode-
+failure policy.
+
 A UAS is done (no longer commanded) at the first slot at which its reference has ended
 and its estimate lies within the arrival radius (the rule of the in-process loop).
 """
@@ -28,7 +40,8 @@ from gcs_bs.planner import Reference, plan_references
 from gcs_bs.verify import SlotDecider
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
-from protocol.mavlink import MavCodec, SlotCommand, TxConfig, command_frame_bits
+from protocol.mavlink import MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
+from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
 __all__ = ["StationConfig", "StationResult", "Station", "GRACE_S"]
@@ -40,6 +53,8 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+#: Datagrams with no accepted frame are logged raw up to this many, then only counted.
+MAX_LOGGED_REJECTED_DATAGRAMS = 200
 
 
 @dataclass(frozen=True)
@@ -55,6 +70,9 @@ class StationConfig:
     report_timeout_s: float = 2.0
     lost_after_s: float = 3.0
     start_timeout_s: float = 60.0
+    signing: SigningConfig | None = None
+    keepalive_s: float = 0.5
+    resume_margin_s: float = 1.0
 
 
 @dataclass
@@ -69,6 +87,8 @@ class StationResult:
     missed_deadlines: int = 0
     slot_times_s: list[float] = field(default_factory=list)
     end_reason: str = ""
+    start_slot: int = 0
+    reacquired: list[int] = field(default_factory=list)
 
 
 class Station:
@@ -82,11 +102,11 @@ class Station:
         self.transport = transport
         self.log = log
         self.wall_s = wall_s
-        self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
+        self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, signing=config.signing)
         self.refs = references if references is not None else plan_references(s)
         self.ids = [u.id for u in s.uas]
         self.fleet = FleetTracker(self.ids)
-        self.frame_bits = command_frame_bits(signed=False)
+        self.frame_bits = command_frame_bits(signed=config.signing is not None and config.signing.signs_outgoing)
         self.dt_s = s.control.dt_s
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
@@ -96,6 +116,9 @@ class Station:
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False
+        self._last_heartbeat_wall = -math.inf
+        self.logged_rejected_datagrams = 0
+        self.unlogged_rejected_datagrams = 0
 
     # ------------------------------------------------------------------ I/O
     def peer_label(self, addr: Address) -> str:
@@ -117,13 +140,21 @@ class Station:
             for data, addr in self.transport.recv_all():
                 messages = self.codec.parse_datagram(data).messages
                 for msg in messages:
-                    self.fleet.on_message(msg, addr, now)
-                if self.log is not None:
+                    track = self.fleet.on_message(msg, addr, now)
+                    if track is not None and track.reacquired_events and track.uas_id not in self.result.reacquired:
+                        self.result.reacquired.append(track.uas_id)
+                if self.log is None:
+                    continue
+                if messages or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
+                    self.logged_rejected_datagrams += not messages
                     self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
+                else:  # a flood of garbage is counted, not recorded byte for byte
+                    self.unlogged_rejected_datagrams += 1
         if self.log is not None:
             self.log.maybe_flush()
 
     def _heartbeat(self, t_s: float) -> None:
+        self._last_heartbeat_wall = self.wall_s()
         frame = self.codec.encode("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID, base_mode=0,
                                   custom_mode=0, system_status=4, mavlink_version=3)
         for track in self.fleet.tracks.values():
@@ -172,6 +203,9 @@ class Station:
         ids = self._active(n)
         if not ids:
             return []
+        if len(ids) > MAX_TX_UAS:  # the side channel describes at most 16 beams: serve a rotating window
+            first = (n * MAX_TX_UAS) % len(ids)
+            ids = sorted((ids + ids)[first:first + MAX_TX_UAS])
         t0 = time.perf_counter()
         out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids})
         decision = out.decision
@@ -207,14 +241,22 @@ class Station:
         if self.foxglove is not None:
             self.foxglove.start(self.log)
         n_max = int(math.ceil(self.duration_s / self.dt_s))
-        start_wall = self.wall_s()
-        n = 0
-        for n in range(n_max):
+        self.pump(0.0, 0.0)  # the freshest telemetry: where the vehicles' clocks are now
+        first = self.fleet.next_free_slot(self.dt_s)
+        if first > 0:  # joining a run in progress (a restarted GCS): vehicles fly hold meanwhile
+            first += int(math.ceil(self.config.resume_margin_s / self.dt_s))
+            if self.log is not None:
+                self.log.write_json("/gcs/resume", {"start_slot": first}, sim_time_ns(first * self.dt_s))
+        self.result.start_slot = first
+        start_wall = self.wall_s() - first * self.dt_s
+        n = first
+        for n in range(first, max(n_max, first + 1)):
             if self.stop_requested:
                 self.result.end_reason = "stopped"
                 break
             t_s = n * self.dt_s
-            if n % max(1, int(round(1.0 / self.dt_s))) == 0:
+            if (n % max(1, int(round(1.0 / self.dt_s))) == 0
+                    or self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s):
                 self._heartbeat(t_s)
             ids = self.step_slot(n)
             if self.foxglove is not None:  # the slot's Foxglove channels (sim time only)
@@ -230,10 +272,11 @@ class Station:
                 deadline = start_wall + (n + 1) * self.dt_s
                 if self.wall_s() > deadline:
                     self.result.missed_deadlines += 1
+                    self.pump(0.0, t_s)  # late: still read what arrived, or every vehicle looks silent
                 while self.wall_s() < deadline:
                     self.pump(max(0.0, deadline - self.wall_s()), t_s)
             self._absorb_reports(n, ids)
-            for k in self.fleet.mark_silent(self.wall_s(), self.config.lost_after_s):
+            for k in self.fleet.mark_silent(self.wall_s(), self.config.lost_after_s, frozenset(self.result.done)):
                 self.result.lost.append(k)
             if progress is not None:
                 progress(n + 1, n_max)
@@ -250,6 +293,8 @@ class Station:
             if not pending:
                 return
             now = self.wall_s()
+            if now - self._last_heartbeat_wall >= self.config.keepalive_s:
+                self._heartbeat(t_s)  # keep the others out of failsafe while one is slow or silent
             if now >= deadline:
                 for k in pending:  # no report in time: a silent vehicle, soon marked lost
                     if now - self.fleet.tracks[k].last_heard_wall_s > self.config.lost_after_s:
@@ -270,4 +315,7 @@ class Station:
                 "lockstep": self.config.lockstep, "scheme": self.config.scheme, "controller": self.config.controller,
                 "slot_time_s": {"p50": float(np.percentile(times, 50)), "p90": float(np.percentile(times, 90)),
                                 "p99": float(np.percentile(times, 99)), "max": float(times.max())},
-                "unknown_systems": self.fleet.unknown_systems, "parser": self.codec.stats.as_dict()}
+                "unknown_systems": self.fleet.unknown_systems, "parser": self.codec.stats.as_dict(),
+                "start_slot": r.start_slot, "reacquired": sorted(r.reacquired),
+                "signing": self.config.signing.policy if self.config.signing is not None else "off",
+                "frame_bits": self.frame_bits, "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams}

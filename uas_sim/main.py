@@ -12,7 +12,8 @@ from typing import Sequence
 from logs.errors import LogError
 from logs.recorder import McapLog
 from protocol.errors import ProtocolError
-from protocol.mavlink import UdpTransport, parse_endpoint
+from protocol.keys import add_signing_arguments, generate_key, load_signing_key, signing_config
+from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
 from protocol.process import host_port, load_run_scenario, write_ready_file
 from uas_sim.errors import UasSimError
 from uas_sim.vehicle import VehicleConfig, VehicleSim
@@ -46,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="entry state: position (m), heading (rad, CCW from east), speed (m/s); "
                         "default: the start, heading at the destination, at cruise speed")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
+    p.add_argument("--failsafe-s", type=float, default=1.0, metavar="S",
+                   help="enter hold after this long without a valid command (default 1 s)")
+    add_signing_arguments(p)
     return p
 
 
@@ -60,8 +64,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         for text in args.out:
             ep = parse_endpoint(text)
             outputs.append((ep.host, ep.port))
+        if not (math.isfinite(args.failsafe_s) and args.failsafe_s > 0):
+            raise UasSimError(f"--failsafe-s must be > 0, got {args.failsafe_s}")
+        signing, sign_gcs = None, False
+        if args.signing != "off":
+            source = load_signing_key(args.key_file)
+            if source is None and args.signing == "required":
+                # no key: nobody can command this vehicle (protected frames need a signature it
+                # would accept); it still streams and answers plain MAVLink tools, unsigned
+                print("uas_sim: no signing key: commands, setpoints and the side channel will be refused",
+                      file=sys.stderr)
+            key = source.key if source is not None else generate_key()
+            signing = signing_config(key, args.signing, link_id=1, dialect=load_dialect(),
+                                     base_ticks=args.signing_base_ticks)
+            sign_gcs = source is not None
         config = VehicleConfig(scenario, args.id, seed, args.gcs, args.bind, tuple(outputs), args.run_dir, args.idle_exit_s,
-                               args.spawn)
+                               args.spawn, signing, sign_gcs, args.failsafe_s)
         transport = UdpTransport(bind=args.bind)
     except KeyError:
         print(f"uas_sim: error: --id {args.id}: no such UAS in the scenario", file=sys.stderr)

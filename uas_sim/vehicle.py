@@ -7,6 +7,21 @@ the true SINR at the true position, the seeded draw decides whether the command 
 the decode-failure policy picks what to fly, the truth model integrates dt with wind, the
 battery harvests, and the vehicle reports LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT
 and LAWN_LINK_REPORT (in that order), plus the slower standard streams on simulation time.
+
+Security: frames to and from the GCS are MAVLink 2 signed (``VehicleConfig.signing``); under
+policy ``required`` unsigned commands, setpoints and side-channel frames are rejected and
+counted by the codec, as are bad signatures and replays. Telemetry to extra outputs is
+unsigned, so tools that do not sign can read it.
+
+Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no valid command
+and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
+on its own wall clock (every dt), brakes to the hold speed and circles the point where the
+failsafe began (:func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
+HEARTBEAT and the command link unhealthy in SYS_STATUS, and resumes at the next valid
+command (flying in hold any slots between its own clock and the command's slot).
+
+A vehicle that has not flown yet takes its slot clock from the first valid command, so a
+restarted vehicle process rejoins a run in progress.
 """
 
 from __future__ import annotations
@@ -30,6 +45,8 @@ from protocol.mavlink import (
     TxConfig,
     TxConfigAssembler,
 )
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
+from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
@@ -38,11 +55,57 @@ from uas_sim.receiver import Reception, Receiver
 from uas_sim.seeding import wind_rng
 from uas_sim.services import VehicleServices
 
-__all__ = ["VehicleConfig", "VehicleCounters", "VehicleSim", "spawn_state"]
+__all__ = ["VehicleConfig", "VehicleCounters", "VehicleSim", "HoldSettings", "hold_input", "spawn_state"]
 
 Address = tuple[str, int]
 _HELLO_INTERVAL_S = 0.2
 _VERSION = (0, 1, 0)
+#: Datagrams holding no accepted frame are logged raw up to this many, then only counted
+#: (a flood of garbage must not fill the disk).
+MAX_LOGGED_REJECTED_DATAGRAMS = 200
+_GCS_SYSTEM_ID = 255
+
+
+@dataclass(frozen=True)
+class HoldSettings:
+    """How a vehicle in failsafe hold flies: airspeed, loiter radius and gains.
+
+    The paper's minimum speed (1 m/s) is below the scenario's wind, so a vehicle braked to
+    it would drift away: the hold airspeed is the minimum speed plus the mean wind plus
+    three gust sigmas, and the radius makes the circle's centripetal acceleration half the
+    lateral bound at that speed.
+    """
+
+    speed_mps: float
+    radius_m: float
+    speed_gain_per_s: float = 1.0
+    course_gain_per_s: float = 1.0
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> "HoldSettings":
+        c, w = scenario.control, scenario.wind
+        speed = min(c.max_speed_mps, c.min_speed_mps + math.hypot(*w.mean_mps) + 3.0 * w.gust_sigma_mps)
+        a_lat = 0.5 * min(abs(c.u_min_mps2[0]), abs(c.u_max_mps2[0]), abs(c.u_min_mps2[1]), abs(c.u_max_mps2[1]))
+        return cls(speed, max(speed * speed / max(a_lat, 1e-6), scenario.stream.arrival_radius_m))
+
+
+def hold_input(state: np.ndarray, centre_m: tuple[float, float], hold: HoldSettings) -> np.ndarray:
+    """Planar acceleration that brakes to the hold speed and circles ``centre_m`` counter-clockwise.
+
+    A loiter vector field: the desired course is the circle's tangent turned toward the
+    circle by ``atan(d - R) / R``; along-track acceleration closes the speed error, cross-track
+    acceleration is the turn rate toward that course times the speed (the truth model clips
+    both to the actuator box).
+    """
+    x, y, theta, v = (float(a) for a in state)
+    dx, dy = x - centre_m[0], y - centre_m[1]
+    d = math.hypot(dx, dy)
+    phi = math.atan2(dy, dx)
+    course = phi + math.pi / 2 + math.atan((d - hold.radius_m) / hold.radius_m)
+    a_t = hold.speed_gain_per_s * (hold.speed_mps - v)
+    a_n = v * (hold.course_gain_per_s * wrap_angle_rad(course - theta) + v / hold.radius_m)
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([a_t * c - a_n * s, a_t * s + a_n * c])
 
 
 def spawn_state(scenario: Scenario, uas_id: int, start_m: tuple[float, float] | None = None) -> np.ndarray:
@@ -70,6 +133,9 @@ class VehicleConfig:
     run_dir: Path | None = None
     idle_exit_s: float = 60.0
     spawn: tuple[float, float, float, float] | None = None
+    signing: SigningConfig | None = None
+    sign_gcs_link: bool = True
+    failsafe_s: float = 1.0
 
 
 @dataclass
@@ -82,6 +148,11 @@ class VehicleCounters:
     decoded: int = 0
     failed_decodes: int = 0
     skipped_slots: int = 0
+    failsafe_events: int = 0
+    failsafe_resumes: int = 0
+    hold_slots: int = 0
+    unlogged_rejected_datagrams: int = 0
+    logged_rejected_datagrams: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -100,7 +171,9 @@ class VehicleSim:
         self.dt_s = s.control.dt_s
         self.transport = transport
         self.log = log
-        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1)
+        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=config.signing)
+        self.plain_codec = MavCodec(config.uas_id, 1)  # unsigned frames for tools that do not sign
+        self.hold = HoldSettings.for_scenario(s)
         x0 = np.asarray(config.spawn, dtype=float) if config.spawn is not None else spawn_state(s, config.uas_id)
         self.truth: TruthModel = truth_model_for(s, x0, wind_rng(config.seed, config.uas_id))
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
@@ -112,6 +185,9 @@ class VehicleSim:
         self.last_decoded_u = np.zeros(2)
         self.last_decoded_slot = 0xFFFFFFFF  # none yet
         self.holding = False
+        self.failsafe = False
+        self.hold_centre_m: tuple[float, float] | None = None
+        self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
         self._last_sent_s: dict[str, float] = {}
@@ -119,6 +195,8 @@ class VehicleSim:
         self._wall = wall_s
         self._last_gcs_wall = wall_s()
         self._last_hello_wall = -math.inf
+        self._last_valid_wall = wall_s()
+        self._next_hold_wall = math.inf
         self.started = False
         self.stop_requested = False
 
@@ -138,8 +216,8 @@ class VehicleSim:
         vg = self.truth.ground_velocity_mps()
         return tm.VehicleSnapshot(self.t_s, float(st[0]), float(st[1]), self.uas.altitude_m, float(st[2]),
                                   (float(vg[0]), float(vg[1])), self._yaw_rate, self.battery.state(),
-                                  self.holding, self.services.active_setpoint(self.t_s) is not None,
-                                  not self.holding)
+                                  self.holding or self.failsafe,
+                                  self.services.active_setpoint(self.t_s) is not None, not self.failsafe)
 
     def _reply_message(self, name: str) -> tuple[str, dict] | None:
         snap, origin = self.snapshot(), self.config.scenario.origin
@@ -166,8 +244,14 @@ class VehicleSim:
 
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
-        frame = self.codec.encode(name, **fields)
+        signed = plain = None
         for addr in ([to] if to is not None else [self.config.gcs, *self.config.outputs]):
+            if addr == self.config.gcs and self.config.sign_gcs_link:
+                signed = signed if signed is not None else self.codec.encode(name, **fields)
+                frame = signed
+            else:
+                plain = plain if plain is not None else self.plain_codec.encode(name, **fields)
+                frame = plain
             self._outbox.setdefault(addr, []).append(frame)
 
     def flush_outbox(self) -> None:
@@ -193,18 +277,34 @@ class VehicleSim:
 
     # ------------------------------------------------------------------ input
     def handle_datagram(self, data: bytes, addr: Address) -> None:
-        """Parse one datagram; apply what is valid, count the rest; never raises on bad input."""
-        if self.log is not None:
-            self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(self.t_s))
+        """Parse one datagram; apply what is valid, count the rest; never raises on bad input.
+
+        Every datagram with an accepted frame is logged raw; rejected-only datagrams are
+        logged up to :data:`MAX_LOGGED_REJECTED_DATAGRAMS` and then only counted.
+        """
+        t_ns = sim_time_ns(self.t_s)
         result = self.codec.parse_datagram(data)
+        if self.log is not None:
+            if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
+                self.counters.logged_rejected_datagrams += not result.messages
+                self.log.write_mavlink("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns)
+            else:
+                self.counters.unlogged_rejected_datagrams += 1
         for msg in result.messages:
-            self._dispatch(msg, addr)
+            try:
+                self._dispatch(msg, addr)
+            except Exception as exc:  # a well-formed frame we cannot apply: count it, never crash
+                key = f"unapplicable_{type(exc).__name__}"
+                self.counters.extra[key] = self.counters.extra.get(key, 0) + 1
         self.flush_outbox()
 
     def _dispatch(self, msg: Any, addr: Address) -> None:
         kind = msg.get_type()
-        if addr == self.config.gcs or msg.get_srcSystem() == 255:
+        if addr == self.config.gcs or msg.get_srcSystem() == _GCS_SYSTEM_ID:
             self._last_gcs_wall = self._wall()
+        if (kind == "HEARTBEAT" and msg.get_srcSystem() == _GCS_SYSTEM_ID and self.started and not self.failsafe
+                and (getattr(msg, "_signed", False) or not self._signing_on)):
+            self._last_valid_wall = self._wall()  # an authentic GCS heartbeat keeps the link alive
         cfg = self.assembler.add(msg)
         if cfg is not None:
             self._tx[cfg.slot] = cfg
@@ -225,13 +325,21 @@ class VehicleSim:
             self.counters.stale_commands += 1
             return
         if not (_finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
-                and 0.0 <= cmd.alpha <= 1.0 and cmd.blocklength > 0 and cmd.rate_bits_per_use >= 0.0):
+                and 0.0 <= cmd.alpha <= 1.0 and cmd.blocklength > 0 and cmd.rate_bits_per_use >= 0.0
+                and 0.0 < cmd.target_eps < 1.0):
             self.counters.out_of_range_commands += 1
             return
-        self.started = True
-        while self.next_slot < cmd.slot:  # slots the BS skipped: fly them on the failure policy
+        if not self.started:  # the first command sets the clock: a restarted process rejoins its run
+            self.next_slot = cmd.slot
+            self.started = True
+        self._last_valid_wall = self._wall()
+        while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
             self._fly_slot(None, None)
+        if self.failsafe:
+            self.failsafe = False
+            self.counters.failsafe_resumes += 1
+            self._next_hold_wall = math.inf
         self._fly_slot(cmd, self._tx.pop(cmd.slot, None))
 
     # ------------------------------------------------------------------ one slot
@@ -252,6 +360,9 @@ class VehicleSim:
         setpoint = self.services.active_setpoint(t0)
         if setpoint is not None:
             u = np.array(setpoint.u_mps2)
+        elif cmd is None and self.failsafe and self.hold_centre_m is not None:
+            u = hold_input(start, self.hold_centre_m, self.hold)
+            self.counters.hold_slots += 1
         wind = self.truth.wind_mps()
         end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
@@ -293,13 +404,39 @@ class VehicleSim:
         if self.transport.wait(timeout_s):
             for data, addr in self.transport.recv_all():
                 self.handle_datagram(data, addr)
+        self.check_failsafe()
         if self.log is not None:
             self.log.maybe_flush()
+
+    def check_failsafe(self) -> None:
+        """Enter hold after ``failsafe_s`` without a valid command; in hold, fly one slot per dt of wall clock."""
+        now = self._wall()
+        if not self.started:
+            return
+        if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
+            self.failsafe = True
+            self.counters.failsafe_events += 1
+            st = self.truth.state
+            self.hold_centre_m = (float(st[0]), float(st[1]))
+            self._next_hold_wall = now
+            if self.log is not None:
+                self.log.write_json(f"/uas{self.uas.id}/failsafe",
+                                    {"event": "hold", "slot": self.next_slot, "centre_m": list(self.hold_centre_m),
+                                     "silence_s": now - self._last_valid_wall}, sim_time_ns(self.t_s))
+            self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
+            self.flush_outbox()
+        while self.failsafe and now >= self._next_hold_wall:
+            self._fly_slot(None, None)
+            self.flush_outbox()
+            self._next_hold_wall += self.dt_s
+            if now - self._next_hold_wall > 1.0:  # far behind (machine stalled): do not fly a burst
+                self._next_hold_wall = now + self.dt_s
 
     def run(self) -> int:
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
         while not self.stop_requested:
-            self.poll(0.05)
+            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
+            self.poll(wait)
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
         return 0
@@ -321,5 +458,8 @@ class VehicleSim:
                 "failed_decodes": c.failed_decodes, "stale_commands": c.stale_commands,
                 "out_of_range_commands": c.out_of_range_commands, "foreign_commands": c.foreign_commands,
                 "skipped_slots": c.skipped_slots, "rejected_setpoints": self.services.rejected_setpoints,
+                "failsafe_events": c.failsafe_events, "failsafe_resumes": c.failsafe_resumes,
+                "hold_slots": c.hold_slots, "unlogged_rejected_datagrams": c.unlogged_rejected_datagrams,
+                "unapplicable": dict(c.extra), "signing": self.config.signing.policy if self._signing_on else "off",
                 "tx_chunks_bad": self.assembler.bad_chunks, "tx_slots_dropped": self.assembler.dropped_slots,
                 "parser": self.codec.stats.as_dict()}

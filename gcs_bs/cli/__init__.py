@@ -27,6 +27,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "gcs_bs.cli.slot_cmd",
     "gcs_bs.cli.sweep_cmd",
     "gcs_bs.cli.run_cmd",
+    "gcs_bs.cli.fleet_cmd",
+    "gcs_bs.cli.keygen_cmd",
     "gcs_bs.cli.summary_cmd",
     "gcs_bs.cli.log_cmd",
     "gcs_bs.cli.replay_cmd",

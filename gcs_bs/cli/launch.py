@@ -5,11 +5,19 @@ directory, starts ``python -m gcs_bs`` on an ephemeral port, starts ``python -m 
 for every UAS pointed at it, follows the GCS's progress, stops the vehicles cleanly
 (SIGTERM, so every MCAP file is finished) when the GCS ends, and never leaves a process
 behind, also on Ctrl-C or an exception.
+
+Every address is configurable (:class:`RunOptions`): where the GCS binds, the host the
+vehicles send to, where the vehicles bind, a per-vehicle GCS address (a router such as
+MAVProxy in between), and a command prefix per role (``ip netns exec NS``, ``ssh HOST``...)
+so the GCS and the vehicles can run in other network namespaces or on other machines.
+Each process writes a ready file with the address it bound; the run directory must be
+visible to every process (one machine, or a shared file system).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -43,6 +51,26 @@ class RunOptions:
     gcs_bind: str = "127.0.0.1:0"
     vehicle_bind_host: str = "127.0.0.1"
     start_timeout_s: float = 60.0
+    #: host the vehicles send to (default: the GCS's bound host; a wildcard bind means loopback)
+    gcs_advertise_host: str | None = None
+    #: per-UAS ``(id, "HOST:PORT")`` the vehicle sends its GCS traffic to instead (a router)
+    vehicle_gcs: tuple[tuple[int, str], ...] = ()
+    #: argv prefixes: run the GCS / the vehicles through e.g. ``("ip", "netns", "exec", "ns1")``
+    gcs_command_prefix: tuple[str, ...] = ()
+    vehicle_command_prefix: tuple[str, ...] = ()
+    #: a vehicle exits after this long without its GCS (None: the vehicle's default, 60 s)
+    vehicle_idle_exit_s: float | None = None
+    #: MAVLink 2 signing of the GCS-vehicle links; with no ``key_file`` (and no LAWN_SWIPT_KEY /
+    #: LAWN_SWIPT_KEY_FILE in the environment) a per-run key is made in ``<run>/signing.key`` (0600)
+    signing: str = "required"
+    key_file: str | None = None
+
+
+_WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
+
+
+def _join_host_port(host: str, port: int) -> str:
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
 def _wait_file(path: Path, proc: subprocess.Popen, timeout_s: float, what: str) -> dict:
@@ -74,11 +102,42 @@ class SitlRun:
     vehicles: dict[int, subprocess.Popen] = field(default_factory=dict)
     gcs_address: tuple[str, int] | None = None
     spawns: dict[int, tuple[float, ...]] = field(default_factory=dict)
+    #: where each vehicle process is bound (from its ready file)
+    vehicle_addresses: dict[int, tuple[str, int]] = field(default_factory=dict)
+    #: how many times each vehicle was restarted (earlier logs are kept under ``restarts/``)
+    restarts: dict[int, int] = field(default_factory=dict)
+    gcs_restarts: int = 0
+    _gcs_argv: list[str] = field(default_factory=list, repr=False)
+    _gcs_bound: str = ""
+
+    def _signing_args(self) -> list[str]:
+        """``--signing`` / ``--key-file`` for a child (making the per-run key once), and in lockstep
+        a signing counter from now (deterministic frames; later than every earlier process's)."""
+        from protocol.keys import KEY_ENV, KEY_FILE_ENV, generate_key, write_key_file
+
+        o = self.options
+        args = ["--signing", o.signing]
+        if o.signing == "off":
+            return args
+        key_file = o.key_file
+        if key_file is None and not (os.environ.get(KEY_ENV) or os.environ.get(KEY_FILE_ENV)):
+            path = self.run_dir / "signing.key"
+            if not path.exists():
+                write_key_file(path, generate_key())
+            key_file = str(path)
+        if key_file is not None:
+            args += ["--key-file", str(key_file)]
+        if o.lockstep:
+            from protocol.mavlink.signing import wall_clock_ticks
+
+            args += ["--signing-base-ticks", str(wall_clock_ticks())]
+        return args
 
     def _spawn(self, args: Sequence[str], name: str) -> subprocess.Popen:
         err_path = self.run_dir / f"{name}.stderr"
+        prefix = self.options.gcs_command_prefix if name == "gcs" else self.options.vehicle_command_prefix
         with open(self.run_dir / f"{name}.stdout", "w") as out, open(err_path, "w") as err:  # the child keeps its copies
-            proc = subprocess.Popen([sys.executable, *args], stdout=out if name != "gcs" else subprocess.PIPE,
+            proc = subprocess.Popen([*prefix, sys.executable, *args], stdout=out if name != "gcs" else subprocess.PIPE,
                                     stderr=err, stdin=subprocess.DEVNULL, text=True)
         proc._stderr_path = str(err_path)  # type: ignore[attr-defined]
         return proc
@@ -97,31 +156,69 @@ class SitlRun:
                     "--lockstep" if o.lockstep else "--realtime"]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
-        self.gcs = self._spawn(gcs_args, "gcs")
+        self._gcs_argv = gcs_args
+        self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
             from gcs_bs.planner import plan_references
 
             self.spawns = {k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()}
         ready = _wait_file(self.run_dir / "gcs.ready", self.gcs, o.start_timeout_s, "the GCS")
-        self.gcs_address = (ready["host"], int(ready["port"]))
+        host = o.gcs_advertise_host or _WILDCARD_TO_LOOPBACK.get(ready["host"], ready["host"])
+        self.gcs_address = (host, int(ready["port"]))
+        self._gcs_bound = _join_host_port(ready["host"], int(ready["port"]))
         for uas in self.scenario.uas:
-            self.start_vehicle(uas.id)
+            self.start_vehicle(uas.id, wait=False)
+        for uas in self.scenario.uas:
+            self._await_vehicle(uas.id)
 
-    def start_vehicle(self, uas_id: int) -> subprocess.Popen:
-        """Start (or restart) the process of one UAS."""
+    def start_fleet(self, gcs_address: tuple[str, int]) -> None:
+        """Start only the vehicles, pointed at a GCS that runs elsewhere (another host); returns
+        once all are listening. ``stop`` and ``wait_fleet`` end them."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "scenario.yaml").write_text(dump_scenario(self.scenario), "utf-8")
+        if not self.spawns:
+            from gcs_bs.planner import plan_references
+
+            self.spawns = {k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()}
+        self.gcs_address = gcs_address
+        for uas in self.scenario.uas:
+            self.start_vehicle(uas.id, wait=False)
+        for uas in self.scenario.uas:
+            self._await_vehicle(uas.id)
+
+    def wait_fleet(self) -> dict[int, int]:
+        """Wait until every vehicle process has ended (its GCS silent for the idle time, or a
+        signal); returns each one's exit status."""
+        return {k: proc.wait() for k, proc in self.vehicles.items()}
+
+    def _await_vehicle(self, uas_id: int) -> tuple[str, int]:
+        ready = _wait_file(self.run_dir / f"uas{uas_id}.ready", self.vehicles[uas_id], self.options.start_timeout_s,
+                           f"the vehicle of UAS {uas_id}")
+        self.vehicle_addresses[uas_id] = (ready["host"], int(ready["port"]))
+        return self.vehicle_addresses[uas_id]
+
+    def start_vehicle(self, uas_id: int, wait: bool = True) -> subprocess.Popen:
+        """Start (or restart) the process of one UAS; with ``wait``, return once it listens."""
         assert self.gcs_address is not None
         o = self.options
+        gcs = dict(o.vehicle_gcs).get(uas_id, _join_host_port(*self.gcs_address))
+        ready = self.run_dir / f"uas{uas_id}.ready"
+        ready.unlink(missing_ok=True)
         args = ["-m", "uas_sim", "--scenario", str(self.run_dir / "scenario.yaml"), "--id", str(uas_id),
-                "--gcs", f"{self.gcs_address[0]}:{self.gcs_address[1]}", "--bind", f"{o.vehicle_bind_host}:0",
-                "--run-dir", str(self.run_dir)]
+                "--gcs", gcs, "--bind", f"{_join_host_port(o.vehicle_bind_host, 0)}",
+                "--run-dir", str(self.run_dir), "--ready-file", str(ready)]
         if o.seed is not None:
             args += ["--seed", str(o.seed)]
         if uas_id in self.spawns:
             args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
         for endpoint in o.mavlink_out:
             args += ["--out", endpoint]
-        proc = self._spawn(args, f"uas{uas_id}")
+        if o.vehicle_idle_exit_s is not None:
+            args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
+        proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
+        if wait:
+            self._await_vehicle(uas_id)
         return proc
 
     def kill_vehicle(self, uas_id: int, sig: int = signal.SIGKILL) -> None:
@@ -129,6 +226,49 @@ class SitlRun:
         proc = self.vehicles[uas_id]
         proc.send_signal(sig)
         proc.wait(timeout=10)
+
+    def restart_vehicle(self, uas_id: int, sig: int = signal.SIGTERM) -> subprocess.Popen:
+        """Stop one vehicle (``sig``; SIGTERM finishes its log), keep its log under
+        ``restarts/uas<id>-<n>.*`` and start a fresh process for it (it re-enters at its spawn)."""
+        proc = self.vehicles[uas_id]
+        if proc.poll() is None:
+            proc.send_signal(sig)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        n = self.restarts.get(uas_id, 0) + 1
+        self.restarts[uas_id] = n
+        keep = self.run_dir / "restarts"
+        keep.mkdir(exist_ok=True)
+        for old in self.run_dir.glob(f"uas{uas_id}.*"):
+            if old.name.endswith((".mcap", ".mcap.partial", ".stderr", ".stdout")):
+                old.rename(keep / f"uas{uas_id}-{n}{old.name[len(f'uas{uas_id}'):]}")
+        return self.start_vehicle(uas_id)
+
+    def restart_gcs(self, sig: int = signal.SIGKILL, pause_s: float = 0.0) -> subprocess.Popen:
+        """Stop the GCS (``sig``), keep its log under ``restarts/gcs-<n>.*``, wait ``pause_s`` and
+        start a new GCS on the same address; it resumes the vehicles (which hold meanwhile)."""
+        assert self.gcs is not None and self._gcs_argv
+        if self.gcs.poll() is None:
+            self.gcs.send_signal(sig)
+            self.gcs.wait(timeout=10)
+        if self.gcs.stdout is not None:
+            self.gcs.stdout.close()
+        self.gcs_restarts += 1
+        keep = self.run_dir / "restarts"
+        keep.mkdir(exist_ok=True)
+        for old in self.run_dir.glob("gcs.*"):
+            if old.name.endswith((".mcap", ".mcap.partial", ".stderr", ".stdout")):
+                old.rename(keep / f"gcs-{self.gcs_restarts}{old.name[len('gcs'):]}")
+        (self.run_dir / "gcs.ready").unlink(missing_ok=True)
+        time.sleep(pause_s)
+        argv = list(self._gcs_argv)
+        argv[argv.index("--bind") + 1] = self._gcs_bound
+        self.gcs = self._spawn(argv + self._signing_args(), "gcs")
+        _wait_file(self.run_dir / "gcs.ready", self.gcs, self.options.start_timeout_s, "the restarted GCS")
+        return self.gcs
 
     def wait(self, progress: Callable[[int, int], None] | None = None, timeout_s: float | None = None) -> int:
         """Follow the GCS until it exits; returns its exit status.

@@ -30,6 +30,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default="mpc", choices=("mpc", "lqr", "pid"))
     p.add_argument("--mavlink-out", action="append", default=[], metavar="udpout:HOST:PORT",
                    help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC")
+    p.add_argument("--signing", choices=("required", "optional", "off"), default="required",
+                   help="MAVLink 2 signing of the GCS-vehicle links (default required; --mavlink-out stays unsigned)")
+    p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
+                   help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
+                        "else a fresh per-run key in RUNDIR/signing.key (0600)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -49,7 +54,8 @@ def _run(args: argparse.Namespace) -> int:
     if run_dir.exists() and any(run_dir.glob("*.mcap*")):
         raise LaunchError(f"{run_dir} already holds a run: choose another --out")
     options = RunOptions(seed=args.seed, lockstep=args.lockstep, duration_s=args.duration, scheme=args.scheme,
-                         controller=args.controller, mavlink_out=tuple(args.mavlink_out))
+                         controller=args.controller, mavlink_out=tuple(args.mavlink_out),
+                         signing=args.signing, key_file=str(args.key_file) if args.key_file is not None else None)
     with SitlRun(scenario, run_dir, options) as run, tqdm(total=0, unit="slot", desc="flying", leave=False,
                                                            disable=None) as bar:
         def progress(n: int, total: int) -> None:

@@ -11,6 +11,8 @@ stream look like a replay. :class:`SignatureVerifier` checks, in this order,
 2. only for authentic frames, per-stream monotonicity: a stream is
    ``(link_id, src_system, src_component)`` and its timestamp must strictly increase; a new
    stream may start at most one minute behind the newest timestamp seen (the MAVLink spec's rule);
+   with ``max_future_ticks`` set, a timestamp further than that ahead of this machine's clock is
+   a replay too (so a frame stamped far ahead cannot lock its stream out);
 3. then records the timestamp.
 
 Policy: ``off`` signs nothing and checks nothing; ``optional`` signs outgoing frames and
@@ -77,6 +79,7 @@ class SigningConfig:
     policy: SigningPolicy = "required"
     initial_timestamp_ticks: int | None = None
     unsigned_allowed_ids: frozenset[int] = field(default_factory=frozenset)
+    max_future_ticks: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.secret_key, (bytes, bytearray)) or len(self.secret_key) != 32:
@@ -144,6 +147,8 @@ class SignatureVerifier:
         link_id = frame[-13]
         low, high = _TS.unpack(bytes(frame[-12:-6]))
         ticks = low + (high << 32)
+        if cfg.max_future_ticks is not None and ticks > wall_clock_ticks() + cfg.max_future_ticks:
+            return SignatureVerdict.REJECT_REPLAY
         stream = (link_id, src_system, src_component)
         last = self._streams.get(stream)
         if last is not None and ticks <= last:

@@ -1,0 +1,92 @@
+"""``lawn-swipt fleet``: start only the vehicles, for a GCS that runs on another host.
+
+On the GCS host::
+
+    python -m gcs_bs --bind 0.0.0.0:14600 --run-dir runs/gcs-side --key-file run.key
+
+On the vehicle host::
+
+    lawn-swipt fleet --gcs GCS_HOST:14600 --bind VEHICLE_HOST --out runs/fleet-side --key-file run.key
+
+Every vehicle of the scenario binds ``--bind``:0, sends to ``--gcs``, enters on its
+reference's first state (as under ``lawn-swipt run``) and logs to ``--out``. The command
+prints each vehicle's address and returns when every vehicle has ended: after
+``--idle-exit`` seconds without the GCS, or on Ctrl-C / SIGTERM (then every log is finished).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from pathlib import Path
+from typing import Any
+
+from gcs_bs.cli.common import add_scenario_argument, scenario_from_args
+
+__all__ = ["register"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("fleet", help="start only the vehicles, for a GCS on another host",
+                              description="Start one vehicle process per UAS pointed at a GCS elsewhere "
+                                          "(python -m gcs_bs --bind HOST:PORT on that host); wait until they end.")
+    add_scenario_argument(p)
+    p.add_argument("--gcs", required=True, metavar="HOST:PORT", help="the GCS's UDP address")
+    p.add_argument("--bind", default="127.0.0.1", metavar="HOST", help="address the vehicles bind (default 127.0.0.1)")
+    p.add_argument("--out", type=Path, required=True, metavar="RUNDIR", help="where the vehicles' logs go")
+    p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's); as the GCS's")
+    p.add_argument("--mavlink-out", action="append", default=[], metavar="udpout:HOST:PORT",
+                   help="forward every vehicle's telemetry there too (repeatable)")
+    p.add_argument("--idle-exit", type=float, default=60.0, metavar="S",
+                   help="a vehicle ends after this long without its GCS (default 60 s)")
+    p.add_argument("--key-file", default=None, metavar="FILE", help="the GCS's signing key (32 bytes)")
+    p.add_argument("--signing", choices=("required", "optional", "off"), default="required",
+                   help="MAVLink 2 signing policy, as the GCS's (default required)")
+    p.set_defaults(func=_fleet)
+
+
+def _fleet(args: argparse.Namespace) -> int:
+    from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
+    from protocol.mavlink import parse_endpoint
+    from protocol.process import host_port
+
+    scenario = scenario_from_args(args)
+    for endpoint in args.mavlink_out:
+        parse_endpoint(endpoint)
+    try:
+        gcs = host_port(args.gcs)
+    except argparse.ArgumentTypeError as exc:
+        raise LaunchError(f"--gcs: {exc}") from None
+    if not args.idle_exit > 0:
+        raise LaunchError(f"--idle-exit must be > 0, got {args.idle_exit}")
+    if args.signing != "off" and args.key_file is None:
+        from protocol.keys import load_signing_key
+
+        if load_signing_key(None) is None:  # a per-run key made here would not be the GCS's
+            raise LaunchError("signing needs the GCS's key: --key-file FILE, LAWN_SWIPT_KEY_FILE or LAWN_SWIPT_KEY, "
+                              "or --signing off (as the GCS)")
+    if args.out.exists() and any(args.out.glob("uas*.mcap*")):
+        raise LaunchError(f"{args.out} already holds vehicle logs: choose another --out")
+    options = RunOptions(seed=args.seed, mavlink_out=tuple(args.mavlink_out), vehicle_bind_host=args.bind,
+                         vehicle_idle_exit_s=args.idle_exit, signing=args.signing, key_file=args.key_file)
+    run = SitlRun(scenario, args.out, options)
+
+    def _terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        run.start_fleet(gcs)
+        for k, (host, port) in sorted(run.vehicle_addresses.items()):
+            print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}", flush=True)
+        try:
+            run.wait_fleet()
+        except KeyboardInterrupt:
+            pass  # Ctrl-C or SIGTERM: stop the fleet below (SIGTERM: every log finished)
+    finally:
+        run.stop()
+        signal.signal(signal.SIGTERM, previous)
+    failed = {k: p.returncode for k, p in run.vehicles.items() if p.returncode != 0}
+    if failed:
+        raise LaunchError(f"vehicles exited with errors {failed}; see {args.out}/uas<ID>.stderr")
+    return 0

@@ -1,0 +1,163 @@
+"""The MAVLink 2 signing secret: where it comes from, how it is made, how it is kept.
+
+The 32-byte key is a secret shared by the GCS and its vehicles. It is read from a key file
+(``--key-file`` or the ``LAWN_SWIPT_KEY_FILE`` variable) or from the ``LAWN_SWIPT_KEY``
+variable, never from the scenario, and never written to a log. A key file holds the key as
+64 hex digits on one line (what ``lawn-swipt keygen`` writes, mode 0600); a 32-byte binary
+file is accepted too. ``LAWN_SWIPT_KEY`` holds 64 hex digits, or any other text taken as a
+passphrase (SHA-256 of its UTF-8 bytes, the derivation MAVProxy and QGC use).
+
+Also here: which messages the ``required`` policy protects (commands, setpoints and the
+simulation side channel: what moves a vehicle or changes the channel it is scored on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+from protocol.errors import ProtocolError
+from protocol.mavlink.signing import NEW_STREAM_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
+
+__all__ = [
+    "KEY_ENV",
+    "KEY_FILE_ENV",
+    "KEY_LEN_BYTES",
+    "PROTECTED_MESSAGES",
+    "SigningKeyError",
+    "KeySource",
+    "generate_key",
+    "key_from_text",
+    "read_key_file",
+    "write_key_file",
+    "load_signing_key",
+    "unsigned_allowed_ids",
+    "add_signing_arguments",
+    "signing_config",
+]
+
+KEY_ENV = "LAWN_SWIPT_KEY"
+KEY_FILE_ENV = "LAWN_SWIPT_KEY_FILE"
+KEY_LEN_BYTES = 32
+#: Messages a vehicle obeys only when signed under policy ``required``.
+PROTECTED_MESSAGES: frozenset[str] = frozenset({
+    "LAWN_SLOT_COMMAND", "LAWN_TX_CONFIG", "LAWN_TX_BEAM", "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "COMMAND_INT", "PARAM_SET",
+    "MISSION_ITEM_INT", "SET_MODE", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE",
+})
+
+
+class SigningKeyError(ProtocolError):
+    """The signing key cannot be read, or is not 32 bytes."""
+
+
+@dataclass(frozen=True)
+class KeySource:
+    """A loaded key and where it came from (the source is safe to log; the key is not)."""
+
+    key: bytes
+    source: str
+
+    def __repr__(self) -> str:  # never print the secret
+        return f"KeySource(source={self.source!r}, key=<{len(self.key)} bytes>)"
+
+
+def generate_key() -> bytes:
+    """A fresh 32-byte key from the operating system's CSPRNG (a secret, not a simulation draw)."""
+    return secrets.token_bytes(KEY_LEN_BYTES)
+
+
+def key_from_text(text: str) -> bytes:
+    """64 hex digits -> those 32 bytes; any other non-empty text -> SHA-256 passphrase key."""
+    t = text.strip()
+    if not t:
+        raise SigningKeyError("empty signing key")
+    if len(t) == 2 * KEY_LEN_BYTES:
+        try:
+            return bytes.fromhex(t)
+        except ValueError:
+            pass
+    return signing_key_from_passphrase(t)
+
+
+def read_key_file(path: str | Path) -> bytes:
+    """The key in ``path``: 64 hex digits (one line) or exactly 32 raw bytes."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"{p}: cannot read signing key: {exc.strerror}") from None
+    if len(raw) == KEY_LEN_BYTES and not all(0x20 <= b < 0x7F for b in raw):
+        return raw
+    try:
+        text = raw.decode("ascii").strip()
+        key = bytes.fromhex(text)
+    except (UnicodeDecodeError, ValueError):
+        raise SigningKeyError(f"{p}: not a signing key (expected 64 hex digits or 32 bytes)") from None
+    if len(key) != KEY_LEN_BYTES:
+        raise SigningKeyError(f"{p}: signing key must be 32 bytes, got {len(key)}")
+    return key
+
+
+def write_key_file(path: str | Path, key: bytes, *, overwrite: bool = False) -> Path:
+    """Write ``key`` as hex to ``path``, created with mode 0600 (refuses to overwrite unless asked)."""
+    if len(key) != KEY_LEN_BYTES:
+        raise SigningKeyError(f"signing key must be 32 bytes, got {len(key)}")
+    p = Path(path)
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    try:
+        fd = os.open(p, flags, stat.S_IRUSR | stat.S_IWUSR)
+    except FileExistsError:
+        raise SigningKeyError(f"{p} exists: refusing to overwrite a key") from None
+    except OSError as exc:
+        raise SigningKeyError(f"{p}: cannot write signing key: {exc.strerror}") from None
+    with os.fdopen(fd, "w") as fh:
+        os.fchmod(fh.fileno(), stat.S_IRUSR | stat.S_IWUSR)
+        fh.write(key.hex() + "\n")
+    return p
+
+
+def load_signing_key(key_file: str | Path | None = None, env: Mapping[str, str] | None = None) -> KeySource | None:
+    """The key from ``key_file``, else ``$LAWN_SWIPT_KEY_FILE``, else ``$LAWN_SWIPT_KEY``; None if none."""
+    e = os.environ if env is None else env
+    if key_file is not None:
+        return KeySource(read_key_file(key_file), f"file {key_file}")
+    if e.get(KEY_FILE_ENV):
+        return KeySource(read_key_file(e[KEY_FILE_ENV]), f"file ${KEY_FILE_ENV}")
+    if e.get(KEY_ENV):
+        return KeySource(key_from_text(e[KEY_ENV]), f"${KEY_ENV}")
+    return None
+
+
+def unsigned_allowed_ids(dialect: object, policy: SigningPolicy) -> frozenset[int]:
+    """Message ids accepted unsigned under ``policy``: every id except the protected ones when
+    ``required`` (so plain MAVLink tools can still read parameters and request streams)."""
+    if policy != "required":
+        return frozenset()
+    mavlink_map = getattr(dialect, "mavlink_map")
+    return frozenset(i for i, cls in mavlink_map.items() if cls.msgname not in PROTECTED_MESSAGES)
+
+
+def add_signing_arguments(parser: argparse.ArgumentParser) -> None:
+    """The signing options every process takes (``--key-file``, ``--signing``, ``--signing-base-ticks``)."""
+    parser.add_argument("--key-file", type=Path, default=None, metavar="FILE",
+                        help=f"32-byte signing key (default: ${KEY_FILE_ENV}, else ${KEY_ENV})")
+    parser.add_argument("--signing", choices=("required", "optional", "off"), default="required",
+                        help="MAVLink 2 signing policy for the GCS-vehicle link (default required)")
+    parser.add_argument("--signing-base-ticks", type=int, default=None, metavar="TICKS",
+                        help="sign with a counter from TICKS (10 us since 2015) instead of the wall clock: "
+                             "deterministic frames in lockstep")
+
+
+def signing_config(key: bytes, policy: SigningPolicy, *, link_id: int, dialect: object,
+                   base_ticks: int | None = None) -> SigningConfig:
+    """A process's :class:`SigningConfig`: protected messages per :data:`PROTECTED_MESSAGES`, and
+    timestamps more than a minute ahead of this clock rejected as replays."""
+    return SigningConfig(key, link_id=link_id, policy=policy, initial_timestamp_ticks=base_ticks,
+                         unsigned_allowed_ids=unsigned_allowed_ids(dialect, policy),
+                         max_future_ticks=NEW_STREAM_WINDOW_TICKS)

@@ -1,0 +1,180 @@
+"""Hostile input: a flood of malformed datagrams at every UDP port of a signed SITL run.
+
+During the flooded run each port (the GCS's and each vehicle's) receives 10,000 datagrams
+of garbage: random bytes, random bytes full of MAVLink start bytes, truncated frames, frames
+with bad CRCs, well-formed frames of unknown message ids, oversized datagrams, and signed
+(authentic) frames with out-of-range values: NaN and infinite accelerations, alpha outside
+[0, 1], blocklength 0, a target system not in the scenario, a slot from the past, NaN
+setpoints, and telemetry from a system not in the scenario. Every process must stay alive
+and finish its log, every kind must be counted, and the flights must be identical to a clean
+run with the same seed (lockstep: the outcome depends on nothing but the valid frames).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs_bs.cli.launch import RunOptions, SitlRun
+from logs.reader import open_run
+from logs.summary import summarise_run
+from protocol.keys import read_key_file
+from protocol.mavlink import MavCodec, SigningConfig, SlotCommand
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
+from protocol.scenario_load import load_scenario
+
+pytestmark = pytest.mark.slow
+
+PER_PORT = 10_000
+DURATION_S = 30.0
+_NAN, _INF = float("nan"), float("inf")
+
+
+def _codecs(key: bytes) -> dict[str, MavCodec]:
+    """The attacker's encoders: plain, and authentic ones (the run's key) on a stream of their own (link 9)."""
+    return {"plain": MavCodec(255, 190),
+            "signed": MavCodec(255, 190, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None)),
+            "stranger": MavCodec(42, 1, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None))}
+
+
+def _garbage(rng: np.random.Generator, codecs: dict[str, MavCodec], target: int | None,
+             slot: int) -> list[tuple[str, bytes]]:
+    """One round of every kind of bad datagram for a vehicle (``target``) or the GCS (None)."""
+    plain = codecs["plain"]
+    good = plain.encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = (9999).to_bytes(3, "little")  # not in the dialect
+    spray = rng.integers(0, 256, int(rng.integers(20, 400)), dtype=np.uint8)
+    spray[rng.integers(0, spray.size, spray.size // 8)] = 0xFD  # many frame candidates
+    out = [("random", rng.integers(0, 256, int(rng.integers(1, 600)), dtype=np.uint8).tobytes()),
+           ("spray", spray.tobytes()), ("truncated", good[: int(rng.integers(1, len(good)))]),
+           ("bad_crc", bytes(bad_crc)), ("unknown_id", bytes(unknown)), ("empty", b"")]
+    # authentic frames (the run's key, a stream of their own: link 9) with values never to apply
+    signed, stranger = codecs["signed"], codecs["stranger"]
+    if target is None:
+        out.append(("stranger", stranger.encode("LOCAL_POSITION_NED", time_boot_ms=0, x=_NAN, y=0.0, z=0.0, vx=_INF,
+                                                vy=0.0, vz=0.0)))
+        return out
+
+    def cmd(**kw: Any) -> bytes:
+        base = dict(target_system=target, slot=slot, time_usec=0, u1_mps2=0.0, u2_mps2=0.0, alpha=0.5,
+                    rate_bits_per_use=0.5, target_eps=1e-3, blocklength=1024)
+        base.update(kw)
+        return signed.encode_slot_command(SlotCommand(**base))
+
+    out += [("out_of_range", cmd(u1_mps2=_NAN)), ("out_of_range", cmd(u2_mps2=_INF)),
+            ("out_of_range", cmd(alpha=1.5)), ("out_of_range", cmd(alpha=-0.1)), ("out_of_range", cmd(blocklength=0)),
+            ("foreign", cmd(target_system=99)), ("stale", cmd(slot=0)),
+            ("setpoint", signed.encode("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=target,
+                                       target_component=1, coordinate_frame=1, type_mask=0b110000111111 & ~(0b111 << 6),
+                                       x=0, y=0, z=0, vx=0, vy=0, vz=0, afx=_NAN, afy=1.0, afz=0, yaw=0, yaw_rate=0))]
+    return out
+
+
+def _flood(run: SitlRun, key: bytes, counts: dict[str, dict[str, int]], slot: list[int], done: threading.Event) -> None:
+    rng = np.random.default_rng(2024)
+    codecs = _codecs(key)
+    ports: dict[str, tuple[str, int]] = {"gcs": run.gcs_address, **{f"uas{k}": a for k, a in run.vehicle_addresses.items()}}
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        for name, addr in ports.items():  # a few datagrams of the largest size UDP carries
+            for _ in range(5):
+                sock.sendto(rng.integers(0, 256, MAX_DATAGRAM_BYTES, dtype=np.uint8).tobytes(), addr)
+                counts[name]["oversized"] = counts[name].get("oversized", 0) + 1
+        while any(sum(c.values()) < PER_PORT for c in counts.values()):
+            for name, addr in ports.items():
+                target = None if name == "gcs" else int(name[3:])
+                for kind, data in _garbage(rng, codecs, target, 10**6):  # a future slot: only the values are wrong
+                    sock.sendto(data, addr)
+                    counts[name][kind] = counts[name].get(kind, 0) + 1
+            time.sleep(0.0005)  # paced: the receive buffers never overflow, so no valid frame is lost
+    done.set()
+
+
+def _fly(run_dir: Path, flood: bool) -> dict[str, Any]:
+    counts: dict[str, dict[str, int]] = {}
+    done = threading.Event()
+    with SitlRun(load_scenario(None), run_dir, RunOptions(duration_s=DURATION_S, seed=3)) as run:
+        counts.update({"gcs": {}, **{f"uas{k}": {} for k in run.vehicle_addresses}})
+        slot = [0]
+        key = read_key_file(run_dir / "signing.key")
+        thread = threading.Thread(target=_flood, args=(run, key, counts, slot, done), daemon=True)
+
+        def progress(n: int, total: int) -> None:
+            slot[0] = n
+            if flood and not thread.is_alive() and not done.is_set():
+                thread.start()
+            if flood and n == int(DURATION_S / 0.1) - 20:
+                done.wait(60)  # the whole flood lands during the flight
+
+        assert run.wait(progress, timeout_s=180) == 0
+        alive = {name: p.poll() is None for name, p in {"gcs": run.gcs, **{f"uas{k}": v for k, v in run.vehicles.items()}}.items()
+                 if name != "gcs"}
+    return {"counts": counts, "alive": alive, "done": done.is_set()}
+
+
+def _flown(log: Any, topic: str) -> list[tuple[int, Any]]:
+    """The records of the slots the GCS commanded (after the GCS ends, the launcher takes a
+    moment to stop the vehicles, which may fly a slot of failsafe hold meanwhile)."""
+    n = int(round(DURATION_S / 0.1))
+    return [(r.log_time_ns, r.value) for r in log.messages([topic]) if r.value.get("slot", 0) < n]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    root = tmp_path_factory.mktemp("flood")
+    return {"clean": (root / "clean", _fly(root / "clean", False)),
+            "flooded": (root / "flooded", _fly(root / "flooded", True))}
+
+
+def test_flood_leaves_every_process_alive_and_the_outcome_unchanged(runs: dict[str, Any]) -> None:
+    clean_dir, _ = runs["clean"]
+    flooded_dir, info = runs["flooded"]
+    assert info["done"] and all(info["alive"].values()), info["alive"]
+    assert all(sum(c.values()) >= PER_PORT for c in info["counts"].values()), info["counts"]
+    summary = summarise_run(flooded_dir)
+    assert summary.finished and summary.end_reason == "duration reached"  # every file closed cleanly
+    clean, flooded = open_run(clean_dir), open_run(flooded_dir)
+    for topic in ["/gcs/decision", *(f"/uas{k}/{c}" for k in (1, 2, 3) for c in ("truth", "link"))]:
+        a = _flown(clean, topic)
+        b = _flown(flooded, topic)
+        assert a == b and len(a) >= DURATION_S / 0.1, topic
+
+
+def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) -> None:
+    flooded_dir, info = runs["flooded"]
+    log = open_run(flooded_dir)
+    summary = summarise_run(flooded_dir)
+    for k in (1, 2, 3):
+        sent = info["counts"][f"uas{k}"]
+        c = [r.value for r in log.messages([f"/uas{k}/counters"])][-1]
+        p = c["parser"]
+        assert p["datagrams"] >= sum(sent.values())
+        # the largest datagrams UDP carries (65,507 bytes) arrive whole and are skipped as garbage
+        # (the codec's oversized_datagrams counts only larger ones, which UDP cannot deliver)
+        assert p["bytes"] >= sent["oversized"] * MAX_DATAGRAM_BYTES
+        assert p["bad_crc"] >= sent["bad_crc"] and p["unknown_id"] >= sent["unknown_id"]
+        assert p["truncated"] >= sent["truncated"] and p["garbage_bytes"] > 0
+        # the authentic but out-of-range frames: each dropped by the vehicle's own checks
+        assert c["out_of_range_commands"] == sent["out_of_range"]
+        assert c["foreign_commands"] == sent["foreign"]
+        assert c["stale_commands"] == sent["stale"]
+        assert c["rejected_setpoints"] == sent["setpoint"]
+        # garbage is counted, not recorded byte for byte (at most 200 rejected datagrams logged)
+        assert c["unlogged_rejected_datagrams"] > 0
+        dropped = next(u for u in summary.uas if u.uas_id == k).dropped
+        assert dropped["out_of_range_commands"] == sent["out_of_range"] and dropped["stale_commands"] == sent["stale"]
+    station = [r.value for r in log.messages(["/gcs/summary"])][-1]
+    sent = info["counts"]["gcs"]
+    assert station["parser"]["datagrams"] >= sum(sent.values())  # the flood landed while the GCS flew
+    assert station["unknown_systems"] == sent["stranger"]
+    assert station["parser"]["bytes"] >= sent["oversized"] * MAX_DATAGRAM_BYTES
+    assert station["parser"]["bad_crc"] >= sent["bad_crc"] and station["unlogged_rejected_datagrams"] > 0
