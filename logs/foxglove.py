@@ -4,8 +4,8 @@ Open a run's ``gcs.mcap`` in Foxglove: the Map panel shows ``/foxglove/uas<k>/lo
 (``foxglove.LocationFix``, from the scenario's geodetic origin), the 3D panel (display frame
 ``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``: the BS, the reference paths
 and the destinations, once at t = 0), ``/foxglove/dynamic`` (every slot: NFZ cylinders where
-each NFZ is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: the
-flown paths so far), with ``/tf`` (``foxglove.FrameTransform`` world -> uas<k>, every slot).
+each NFZ is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: one
+new segment of each flown path, which accumulate in the viewer), with ``/tf`` (``foxglove.FrameTransform`` world -> uas<k>, every slot).
 
 Frame ``world`` is ENU with its origin at the plane's (0, 0) on the ground: the paper plane's
 x east, y north (NOTES 7), z up, so scene coordinates are the paper's metres directly.
@@ -218,8 +218,12 @@ class FoxgloveChannels:
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
         log.write_json("/foxglove/dynamic", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA)
         if n % self.trail_every == 0:
-            trails = [scene_entity(t_ns, f"flown/uas{k}", lines=[_line(np.asarray(p[::5] + p[-1:]),
-                                                                         self.colors.get(k, (0, 0, 0)), 3.0)])
-                      for k, p in self.trails.items() if len(p) >= 2]  # 0.5 s spacing at dt = 0.1 s, plus now
+            # Each update adds one segment entity (the points since the last update, joined to
+            # it), so the flown path accumulates in the viewer while the writer keeps only the
+            # points of the current segment: constant memory and cost however long the run.
+            trails = [scene_entity(t_ns, f"flown/uas{k}/{n}", lines=[_line(np.asarray(p), self.colors.get(k, (0, 0, 0)),
+                                                                             3.0)])
+                      for k, p in self.trails.items() if len(p) >= 2]
             if trails:
                 log.write_json("/foxglove/trails", {"deletions": [], "entities": trails}, t_ns, SCENE_UPDATE_SCHEMA)
+            self.trails = {k: p[-1:] for k, p in self.trails.items()}

@@ -58,12 +58,38 @@ class RunSummary:
     files: dict[str, dict[str, Any]] = field(default_factory=dict)
     missed_deadlines: int = 0
     lockstep: bool = True
+    gcs_dropped: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {"run_dir": self.run_dir, "finished": self.finished, "end_reason": self.end_reason,
                 "slots": self.slots, "slot_time_s": self.slot_time_s, "files": self.files,
-                "lockstep": self.lockstep, "missed_deadlines": self.missed_deadlines,
+                "lockstep": self.lockstep, "missed_deadlines": self.missed_deadlines, "gcs_dropped": self.gcs_dropped,
                 "uas": [u.__dict__ for u in self.uas]}
+
+
+#: Parser counters that are totals, not rejections.
+_PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames"})
+
+
+def _dropped(counters: dict[str, Any]) -> dict[str, int]:
+    """Every non-zero count of dropped input, by kind: the process's own checks and its parser's."""
+    out = {key: int(v) for key, v in counters.items()
+           if isinstance(v, int) and not isinstance(v, bool) and v and key.endswith(("_commands", "_setpoints"))}
+    for key, v in (counters.get("unapplicable") or {}).items():
+        if v:
+            out[f"unapplicable_{key}"] = int(v)
+    for key, v in (counters.get("parser") or {}).items():
+        if v and key not in _PARSER_TOTALS:
+            out[f"parser_{key}"] = int(v)
+    return out
+
+
+def _gcs_dropped(station: dict[str, Any]) -> dict[str, int]:
+    """The GCS's dropped input: its parser's rejections and frames from systems outside the scenario."""
+    out = _dropped(station)
+    if station.get("unknown_systems"):
+        out["unknown_systems"] = int(station["unknown_systems"])
+    return out
 
 
 def _by_topic(run: RunLog, topic: str) -> list[dict[str, Any]]:
@@ -112,7 +138,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         dest = np.asarray(uas["destination_m"])
         near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
         decoded = sum(1 for d in draws if d["decoded"])
-        dropped = {key: int(v) for key, v in counters.items() if key.endswith(("_commands", "_setpoints")) and v}
+        dropped = _dropped(counters)
         out.append(UasSummary(
             uas_id=k, slots=len(rows), rmse_m=float(np.sqrt(np.mean(err**2))), max_error_m=float(np.max(err)),
             min_clearance_m=min(clearance.values(), default=math.inf), clearance_m=clearance,
@@ -127,7 +153,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
     return RunSummary(str(run_dir), run.finished, station.get("end_reason", "cut short (no GCS summary)"),
                       int(station.get("slots", len(timing))), tuple(out), pct, files,
-                      int(station.get("missed_deadlines", 0)), bool(station.get("lockstep", True)))
+                      int(station.get("missed_deadlines", 0)), bool(station.get("lockstep", True)),
+                      _gcs_dropped(station))
 
 
 def format_summary(s: RunSummary) -> str:
@@ -139,6 +166,11 @@ def format_summary(s: RunSummary) -> str:
                      f"{u.max_error_m:10.2f} {u.min_clearance_m:12.2f} {u.commands_sent:5d} {u.commands_decoded:8d} "
                      f"{u.decode_failures:5d} {u.mean_eps:9.2e} {u.mean_harvested_power_w:11.3e} "
                      f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}")
+    for u in s.uas:
+        if u.dropped:
+            lines.append(f"UAS {u.uas_id} dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(u.dropped.items())))
+    if s.gcs_dropped:
+        lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
     st = s.slot_time_s
     lines.append(f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
                  f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"

@@ -366,9 +366,14 @@ def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------- 6
 
 
+def _last(messages: list[Any], kind: str) -> Any:
+    """The last message of type ``kind``."""
+    return [m for m in messages if m.get_type() == kind][-1]
+
+
 def _recv_until(sock: socket.socket, parser: Any, want: str, timeout_s: float = 5.0,
                 match: Any = lambda m: True) -> list[Any]:
-    """Every message received until one of type ``want`` satisfying ``match`` arrives."""
+    """Every message received until a datagram brings one of type ``want`` satisfying ``match``."""
     out: list[Any] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -376,10 +381,10 @@ def _recv_until(sock: socket.socket, parser: Any, want: str, timeout_s: float = 
             data, _ = sock.recvfrom(65535)
         except socket.timeout:
             continue
-        for m in _parse_common(data, parser):
-            out.append(m)
-            if m.get_type() == want and match(m):
-                return out
+        batch = _parse_common(data, parser)  # a datagram may carry several frames: keep them all
+        out.extend(batch)
+        if any(m.get_type() == want and match(m) for m in batch):
+            return out
     raise AssertionError(f"no {want} within {timeout_s} s; got {[m.get_type() for m in out]}")
 
 
@@ -408,19 +413,21 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
             sock.sendto(msg.pack(gcs), vehicle)
 
         hello = _recv_until(sock, rx, "HEARTBEAT")  # the vehicle streams to --gcs before any GCS speaks
-        assert hello[-1].get_srcSystem() == 1 and hello[-1].type == mavcommon.MAV_TYPE_QUADROTOR
+        beat = _last(hello, "HEARTBEAT")
+        assert beat.get_srcSystem() == 1 and beat.type == mavcommon.MAV_TYPE_QUADROTOR
 
         send(gcs.command_long_encode(1, 1, mavcommon.MAV_CMD_REQUEST_MESSAGE, 0,
                                      mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
         got = _recv_until(sock, rx, "AUTOPILOT_VERSION")
         acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == mavcommon.MAV_CMD_REQUEST_MESSAGE]
         assert [a.result for a in acks] == [mavcommon.MAV_RESULT_ACCEPTED]
-        assert got[-1].capabilities & mavcommon.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        assert _last(got, "AUTOPILOT_VERSION").capabilities & mavcommon.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 
         unknown = 31010  # MAV_CMD_USER_1: not a command this vehicle implements
         send(gcs.command_long_encode(1, 1, unknown, 0, 0, 0, 0, 0, 0, 0, 0))
         got = _recv_until(sock, rx, "COMMAND_ACK", match=lambda m: m.command == unknown)
-        assert got[-1].result == mavcommon.MAV_RESULT_UNSUPPORTED == 3
+        ack = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == unknown]
+        assert [a.result for a in ack] == [mavcommon.MAV_RESULT_UNSUPPORTED] and mavcommon.MAV_RESULT_UNSUPPORTED == 3
 
         send(gcs.param_request_list_encode(1, 1))
         params: dict[str, Any] = {}
@@ -435,7 +442,8 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
 
         send(gcs.mission_request_list_encode(1, 1))
         got = _recv_until(sock, rx, "MISSION_COUNT")
-        assert got[-1].count == 0 and got[-1].target_system == 255 and got[-1].get_srcSystem() == 1
+        count = _last(got, "MISSION_COUNT")
+        assert count.count == 0 and count.target_system == 255 and count.get_srcSystem() == 1
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
