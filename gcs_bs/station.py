@@ -37,7 +37,7 @@ import numpy as np
 
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
-from gcs_bs.verify import SlotDecider
+from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
 from protocol.mavlink import MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits

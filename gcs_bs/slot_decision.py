@@ -1,0 +1,122 @@
+"""The per-slot decision of the base station: the one place where a slot's decision is computed.
+
+:class:`SlotDecider` runs every UAS's controller step on its estimate, ``R_req = max(R_st,
+D/l, SE threshold)``, the beamforming optimiser (warm-started from the previous slot) and
+builds the decision record the station logs. The station (:class:`gcs_bs.station.Station`)
+and ``lawn-swipt verify`` (:func:`gcs_bs.verify.verify_run`) both call it, so a
+recomputation cannot drift from what flew.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.control import Command, make_controller
+from gcs_bs.planner import Reference
+from protocol.link import block_error_probability, required_rate
+from protocol.scenario import Scenario
+
+__all__ = ["SlotOutcome", "SlotDecider"]
+
+
+@dataclass(frozen=True, eq=False)
+class SlotOutcome:
+    """One slot's decision: the commands, the beamforming decision and the record to log."""
+
+    slot: int
+    ids: tuple[int, ...]
+    commands: dict[int, Command]
+    rate_req: np.ndarray
+    decision: BeamformingDecision
+    eps_pred: np.ndarray
+    record: dict[str, Any]
+    mpc_s: float
+    beamforming_s: float
+
+
+def _complex_parts(a: np.ndarray) -> tuple[list, list]:
+    return np.real(a).tolist(), np.imag(a).tolist()
+
+
+class SlotDecider:
+    """Controllers (one per UAS), the slot optimiser and their memory: a slot's decision, pure of I/O."""
+
+    def __init__(self, scenario: Scenario, seed: int, scheme: str, controller: str, frame_bits: int,
+                 references: Mapping[int, Reference]) -> None:
+        self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
+        self.frame_bits = int(frame_bits)
+        self.refs = dict(references)
+        self.controllers = {u.id: make_controller(controller, scenario) for u in scenario.uas}
+        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
+        self.rng = np.random.default_rng([seed, 0, 0, 2])  # the random-ps scheme's draws
+        self.previous: BeamformingDecision | None = None
+        self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
+        self.sent_u: dict[int, np.ndarray] = {}
+
+    def decide(self, n: int, estimates: Mapping[int, np.ndarray]) -> SlotOutcome:
+        """The decision of slot ``n`` for the UAS of ``estimates`` (in that order)."""
+        s, t_s = self.scenario, n * self.scenario.control.dt_s
+        ids = list(estimates)
+        t0 = time.perf_counter()
+        commands = {k: self.controllers[k].step(estimates[k], n, self.refs[k]) for k in ids}
+        t1 = time.perf_counter()
+        l = s.link.blocklength
+        rate_req = np.array([required_rate(commands[k].r_st_bits, self.frame_bits, l, s.link.se_threshold_bps_hz)
+                             for k in ids])
+        uas = [s.uas_by_id(k) for k in ids]
+        request = SlotRequest.build([np.asarray(estimates[k])[:2] for k in ids], [u.altitude_m for u in uas],
+                                    rate_req, [max(commands[k].cost, 1e-12) for k in ids],
+                                    [u.eh_efficiency for u in uas])
+        previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
+        decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
+        self.previous = decision
+        t2 = time.perf_counter()
+        eps_pred = block_error_probability(decision.sinr, self.frame_bits / l, l, s.link.fbl_formula)
+        for k in ids:
+            self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
+        record = self._record(n, t_s, ids, estimates, commands, rate_req, decision, eps_pred)
+        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, eps_pred, record, t1 - t0, t2 - t1)
+
+    def absorb(self, decoded: Mapping[int, bool]) -> None:
+        """Keep each controller's memory equal to what its vehicle flew: ``decoded[k]`` of the slot's report."""
+        hold = self.scenario.link.decode_failure_policy == "hold"
+        for k, ok in decoded.items():
+            if ok:
+                self.applied_u[k] = self.sent_u[k]
+            else:
+                self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
+                self.controllers[k].reset(u_prev=self.applied_u[k])
+
+    def _record(self, n: int, t_s: float, ids: list[int], estimates: Mapping[int, np.ndarray],
+                commands: dict[int, Command], rate_req: np.ndarray, d: BeamformingDecision,
+                eps_pred: np.ndarray) -> dict[str, Any]:
+        w_re, w_im = _complex_parts(d.w)
+        v_re, v_im = _complex_parts(d.cov_w)
+        uas = []
+        for i, k in enumerate(ids):
+            est, c = np.asarray(estimates[k], dtype=float), commands[k]
+            uas.append({"id": k, "estimate": {"x_m": float(est[0]), "y_m": float(est[1]), "theta_rad": float(est[2]),
+                                              "v_mps": float(est[3])},
+                        "u_mps2": [float(c.u[0]), float(c.u[1])], "alpha": float(d.alpha[i]),
+                        "predicted_sinr": float(d.sinr[i]), "g_min": float(d.g_min[i]),
+                        "rate_bits_per_use": float(d.rate_bits[i]), "rate_req_bits_per_use": float(rate_req[i]),
+                        "eps": float(eps_pred[i]), "harvested_power_w": float(d.harvested_w[i]),
+                        "received_power_w": float(d.received_w[i]), "mpc_cost": float(c.cost),
+                        "r_st_bits": float(c.r_st_bits), "mpc_status": c.status, "served": bool(d.served[i]),
+                        "feasible": bool(d.feasible[i]), "reason": d.reason[i]})
+        objective = d.normalised_objective
+        return {"slot": n, "t_s": t_s, "fbl_formula": self.scenario.link.fbl_formula,
+                "r_req_bits_per_use": float(np.max(rate_req)), "g_min": float(np.max(d.g_min)),
+                "frame_bits": self.frame_bits, "scheme": d.scheme, "controller": self.controller_kind, "uas": uas,
+                "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
+                                "total_power_w": d.total_power_w, "iterations": d.iterations,
+                                "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
+                                "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
+                "objective": objective if math.isfinite(objective) else None,
+                "status": "ok" if d.all_feasible else "degraded"}
