@@ -130,10 +130,12 @@ def test_fixture_starts_and_tears_down_cleanly(cycle: int, leak_check: list[Sitl
 
 
 @pytest.mark.lawn_sitl(vehicles=3, seed=1)  # overridden by the indirect parameter below
-@pytest.mark.parametrize("lawn_sitl", [{"vehicles": 2, "seed": 9, "duration_s": 1.5, "mavlink_out": 1}], indirect=True)
+@pytest.mark.parametrize("lawn_sitl", [{"vehicles": 2, "seed": 9, "duration_s": 1.5, "mavlink_out": 1,
+                                        "signing_key": bytes(range(32))}], indirect=True)
 def test_indirect_parameters_override_the_marker(leak_check: list[SitlHandle], lawn_sitl: SitlHandle) -> None:
     leak_check.append(lawn_sitl)
     assert lawn_sitl.system_ids == (1, 2) and lawn_sitl.seed == 9
+    assert lawn_sitl.key_file is not None and lawn_sitl.key_file.read_text().strip() == bytes(range(32)).hex()
     (out,) = lawn_sitl.mavlink_out
     port = int(out.rsplit(":", 1)[1])
     assert out.startswith("udpout:127.0.0.1:") and port < ephemeral_port_range()[0]
@@ -144,7 +146,9 @@ def test_indirect_parameters_override_the_marker(leak_check: list[SitlHandle], l
         assert data[0] == 0xFD  # MAVLink 2 magic
     assert lawn_sitl.wait_for_end(60) == 0
     lawn_sitl.stop()
-    assert lawn_sitl.summary().end_reason == "duration reached"
+    summary = lawn_sitl.summary()
+    assert summary.end_reason == "duration reached"
+    assert all(u.commands_decoded > 0 for u in summary.uas)  # signed with the given key, accepted
 
 
 def test_kill_and_restart_one_vehicle_and_the_gcs(tmp_path: Path) -> None:
@@ -179,7 +183,8 @@ def test_wait_for_arrival_by_telemetry_then_for_the_end(tmp_path: Path) -> None:
         sitl.wait_for_arrival(timeout_s=120)  # and the GCS ended the run because it arrived
         assert sitl.gcs_status == 0
     (u,) = sitl.summary().uas
-    assert u.arrived and u.arrival_time_s <= v.slot * sitl.scenario.control.dt_s + 1e-9
+    # telemetry after slot n is the state the truth logs as slot n + 1
+    assert u.arrived and u.arrival_time_s <= (v.slot + 1) * sitl.scenario.control.dt_s + 1e-9
 
 
 def test_leaving_the_block_on_an_exception_stops_everything(tmp_path: Path) -> None:

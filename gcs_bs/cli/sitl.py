@@ -406,7 +406,7 @@ def launch_sitl(
     """Start a SITL run (GCS + one vehicle per UAS) and yield its :class:`SitlHandle`.
 
     ``scenario`` is a Scenario, a YAML path or None (the paper's); ``vehicles`` keeps the
-    first N UAS. ``mavlink_out`` endpoints (``udpout:HOST:PORT``) get every vehicle's
+    first N UAS; ``run_dir`` defaults to a new temporary directory (kept, for the logs). ``mavlink_out`` endpoints (``udpout:HOST:PORT``) get every vehicle's
     telemetry. ``signing`` is the GCS-vehicle MAVLink 2 signing policy (``required``,
     ``optional``, ``off``); its key is ``signing_key`` (32 bytes), else ``key_file``, else the
     environment's, else a fresh per-run key; :attr:`SitlHandle.key_file` says where it is, for
@@ -430,6 +430,11 @@ def launch_sitl(
         raise LaunchError(f"{run_dir} already holds a run: choose another run_dir")
     if signing not in ("required", "optional", "off"):
         raise LaunchError(f"signing={signing!r}: expected required, optional or off")
+    if signing_key is not None:
+        from protocol.keys import write_key_file
+
+        run_dir.mkdir(parents=True, exist_ok=True)
+        key_file = write_key_file(run_dir / "signing.key", bytes(signing_key), overwrite=True)
     tap = _Monitor(monitor_host, [u.id for u in s.uas]) if monitor else None
     outs = tuple(mavlink_out) + ((tap.endpoint,) if tap is not None else ())
     kwargs: dict[str, Any] = dict(
@@ -437,11 +442,6 @@ def launch_sitl(
         mavlink_out=outs, gcs_bind=gcs_bind, vehicle_bind_host=vehicle_bind_host, start_timeout_s=start_timeout_s,
         gcs_advertise_host=gcs_advertise_host, vehicle_gcs=tuple(sorted((vehicle_gcs or {}).items())),
         gcs_command_prefix=tuple(gcs_command_prefix), vehicle_command_prefix=tuple(vehicle_command_prefix))
-    if signing_key is not None:
-        from protocol.keys import write_key_file
-
-        run_dir.mkdir(parents=True, exist_ok=True)
-        key_file = write_key_file(run_dir / "signing.key", bytes(signing_key), overwrite=True)
     kwargs.update(signing=signing, key_file=None if key_file is None else str(key_file))
     run = SitlRun(s, run_dir, RunOptions(**kwargs),
                   spawns={int(k): tuple(float(v) for v in st) for k, st in (spawns or {}).items()})
