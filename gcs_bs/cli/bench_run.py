@@ -49,7 +49,7 @@ def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
     ctrl = {k: make_controller("mpc", scenario) for k in ids}
     veh = {k: truth_model_for(scenario, refs[k].state[0], wind_rng(scenario.seed, k)) for k in ids}
     opt = SlotOptimiser(scenario.base_station, scenario.link)
-    d_bits, link, dt = command_frame_bits(False), scenario.link, scenario.control.dt_s
+    d_bits, link, dt = command_frame_bits(True), scenario.link, scenario.control.dt_s  # signed, as `run`
     n_max = max(len(r) for r in refs.values())
     if duration_s is not None:
         n_max = min(n_max, int(duration_s / dt))

@@ -88,8 +88,9 @@ control:
 
 link:
   blocklength: 1024          # channel uses per command block (~1 ms at 1 MHz: still short-packet).
-                             # The LAWN_SLOT_COMMAND frame is 48 bytes (384 bits; 61 signed),
-                             # so D/l = 0.375 bit/use. With the paper's vertical-axis AoD the
+                             # The LAWN_SLOT_COMMAND frame is 61 bytes signed (488 bits; signing
+                             # is on by default), so D/l = 0.477 bit/use (0.375 unsigned, 384
+                             # bits). With the paper's vertical-axis AoD the
                              # three channels are nearly collinear beyond ~100 m: at l = 256
                              # (D/l = 1.5, g_min = 2.4) the BS could serve only 1-2 of 3 UAS
                              # at once; at 1024 every slot of the default flight is feasible
