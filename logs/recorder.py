@@ -39,7 +39,7 @@ from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
 import yaml
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from logs.errors import LogError
 from logs.schemas import (
@@ -157,7 +157,12 @@ class McapLog:
         self._mono = monotonic_s
         self._flush_interval_s = float(flush_interval_s)
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
-        self._writer = Writer(self._stream, chunk_size=chunk_size_bytes, compression=comp)
+        # No per-chunk message indexes: the writer keeps every chunk's index in memory until
+        # the summary is written, and with ~100 channels and a chunk closed at every flush
+        # that grew a 20-vehicle GCS by ~3 MiB/min. Chunk indexes (time ranges) stay, so a
+        # reader still seeks by time; within a chunk it scans, as our reader does anyway.
+        self._writer = Writer(self._stream, chunk_size=chunk_size_bytes, compression=comp,
+                              index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
