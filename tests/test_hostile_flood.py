@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from flight_records import commanded_records
 from gcs_bs.cli.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from logs.summary import summarise_run
@@ -121,13 +122,6 @@ def _fly(run_dir: Path, flood: bool) -> dict[str, Any]:
     return {"counts": counts, "alive": alive, "done": done.is_set()}
 
 
-def _flown(log: Any, topic: str) -> list[tuple[int, Any]]:
-    """The records of the slots the GCS commanded (after the GCS ends, the launcher takes a
-    moment to stop the vehicles, which may fly a slot of failsafe hold meanwhile)."""
-    n = int(round(DURATION_S / 0.1))
-    return [(r.log_time_ns, r.value) for r in log.messages([topic]) if r.value.get("slot", 0) < n]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("flood")
@@ -144,8 +138,8 @@ def test_flood_leaves_every_process_alive_and_the_outcome_unchanged(runs: dict[s
     assert summary.finished and summary.end_reason == "duration reached"  # every file closed cleanly
     clean, flooded = open_run(clean_dir), open_run(flooded_dir)
     for topic in ["/gcs/decision", *(f"/uas{k}/{c}" for k in (1, 2, 3) for c in ("truth", "link"))]:
-        a = _flown(clean, topic)
-        b = _flown(flooded, topic)
+        a = commanded_records(clean, topic, DURATION_S)
+        b = commanded_records(flooded, topic, DURATION_S)
         assert a == b and len(a) >= DURATION_S / 0.1, topic
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from gcs_bs.cli import main as cli_main
+from flight_records import commanded_records
 from gcs_bs.cli.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from protocol.keys import (
@@ -130,13 +131,6 @@ def _fly(run_dir: Path, attack: bool) -> dict[str, Any]:
     return {"sent": sent, "key": key}
 
 
-def _flown(log: Any, topic: str) -> list[tuple[int, Any]]:
-    """The records of the slots the GCS commanded (after the GCS ends, the launcher takes a
-    moment to stop the vehicles, which may fly a slot of failsafe hold meanwhile)."""
-    n = int(round(DURATION_S / 0.1))
-    return [(r.log_time_ns, r.value) for r in log.messages([topic]) if r.value.get("slot", 0) < n]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("signed")
@@ -164,8 +158,8 @@ def test_forged_unsigned_and_replayed_commands_are_rejected_counted_and_change_n
     assert totals == {"unsigned_rejected": per_kind, "bad_signature": per_kind, "replayed": per_kind}
     # and the flights are the clean run's, record for record (lockstep, same seed)
     for topic in ["/gcs/decision", *(f"/uas{k}/{c}" for k in (1, 2, 3) for c in ("truth", "link"))]:
-        a = _flown(clean, topic)
-        b = _flown(attacked, topic)
+        a = commanded_records(clean, topic, DURATION_S)
+        b = commanded_records(attacked, topic, DURATION_S)
         assert a == b and len(a) >= DURATION_S / 0.1, topic
     station = [r.value for r in attacked.messages(["/gcs/summary"])][-1]
     assert station["signing"] == "required" and station["frame_bits"] == 488
