@@ -58,6 +58,8 @@ __all__ = [
     "MAVLINK_ENCODING",
     "PROFILE",
     "PARTIAL_SUFFIX",
+    "VEHICLE_TX_TOPIC",
+    "GCS_TX_TOPIC",
     "Direction",
     "McapLog",
     "create_run_dir",
@@ -70,6 +72,10 @@ PROFILE = "lawn-swipt"
 PARTIAL_SUFFIX = ".partial"
 Direction = Literal["tx", "rx"]
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+#: The raw-MAVLink topics of what vehicle ``uas<k>`` sent to the GCS, and the GCS to it
+#: (``/<process>/mavlink/<direction>/<peer>``, with the peer labels the processes use).
+VEHICLE_TX_TOPIC = re.compile(r"^/uas(\d+)/mavlink/tx/gcs$")
+GCS_TX_TOPIC = re.compile(r"^/gcs/mavlink/tx/uas(\d+)$")
 
 
 def sim_time_ns(t_s: float) -> int:

@@ -15,17 +15,15 @@ time and go out back to back.
 from __future__ import annotations
 
 import math
-import re
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
 from logs.errors import LogError
 from logs.reader import RunLog
+from logs.recorder import VEHICLE_TX_TOPIC
 
 __all__ = ["ReplayFrame", "ReplayResult", "vehicle_tx_topics", "select_frames", "replay"]
-
-_TX_TOPIC = re.compile(r"^/uas(\d+)/mavlink/tx/gcs$")
 
 
 @dataclass(frozen=True)
@@ -57,7 +55,7 @@ def vehicle_tx_topics(run: RunLog) -> dict[int, str]:
     """UAS id -> the topic of what it sent to the GCS."""
     out = {}
     for topic in run.topics():
-        m = _TX_TOPIC.match(topic)
+        m = VEHICLE_TX_TOPIC.match(topic)
         if m:
             out[int(m.group(1))] = topic
     return dict(sorted(out.items()))

@@ -18,7 +18,6 @@ the link as a GCS-side tlog holds them. Our own messages (LAWN_*) decode with th
 from __future__ import annotations
 
 import math
-import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,13 +25,12 @@ from typing import Iterator
 
 from logs.errors import LogError
 from logs.reader import RunLog
+from logs.recorder import GCS_TX_TOPIC, VEHICLE_TX_TOPIC
 
 __all__ = ["TlogResult", "split_frames", "tlog_records", "write_tlog", "read_tlog"]
 
 _V2, _V1 = 0xFD, 0xFE
 _STAMP = struct.Struct(">Q")
-_VEHICLE_TX = re.compile(r"^/uas(\d+)/mavlink/tx/gcs$")
-_GCS_TX = re.compile(r"^/gcs/mavlink/tx/uas(\d+)$")
 
 
 @dataclass(frozen=True)
@@ -88,7 +86,7 @@ def tlog_records(run: RunLog, vehicle: int | None = None, vehicles_only: bool = 
     """(microseconds since the epoch, frame, skipped bytes) of the selected frames, in time order."""
     topics = []
     for topic in run.topics():
-        m = _VEHICLE_TX.match(topic) or (None if vehicles_only else _GCS_TX.match(topic))
+        m = VEHICLE_TX_TOPIC.match(topic) or (None if vehicles_only else GCS_TX_TOPIC.match(topic))
         if m and (vehicle is None or int(m.group(1)) == vehicle):
             topics.append(topic)
     if not topics:
