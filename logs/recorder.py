@@ -48,7 +48,7 @@ from logs.schemas import (
     LINK_DRAW_SCHEMA,
     TIMING_SCHEMA,
     TRUTH_SCHEMA,
-    check_record,
+    RecordChecker,
 )
 from protocol.mavlink import DIALECT_NAME, DialectInfo, dialect_info
 from protocol.scenario import Scenario
@@ -171,6 +171,7 @@ class McapLog:
                               index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
+        self._check = RecordChecker()
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._closed = False
@@ -272,11 +273,19 @@ class McapLog:
     def write_json(self, topic: str, record: Mapping[str, Any], log_time_ns: int, schema: Mapping[str, Any] | None = None) -> None:
         """Record a JSON object on ``topic`` (checked against ``schema``; a generic object schema if None)."""
         schema = GENERIC_SCHEMA if schema is None else schema
-        data = to_jsonable(dict(record))
-        check_record(data, schema)
+        record = record if type(record) is dict else dict(record)
+        text = None
+        if self._check.matches(record, schema):  # plain data already: straight to the C encoder
+            try:
+                text = json.dumps(record, sort_keys=True, separators=(",", ":"), allow_nan=False)
+            except (ValueError, TypeError):  # NaN/inf, or numpy values under keys the schema leaves open
+                text = None
+        if text is None:  # the full walk: numpy and tuples converted, NaN/inf to null, then checked
+            data = to_jsonable(record)
+            self._check(data, schema)
+            text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
         cid = self._channel(topic, "json", self._schema_id(schema), {"process": self.process})
-        payload = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False).encode("utf-8")
-        self._add(cid, payload, log_time_ns)
+        self._add(cid, text.encode("utf-8"), log_time_ns)
 
     def write_decision(self, record: Mapping[str, Any], log_time_ns: int) -> None:
         """The GCS's decision of one slot (:data:`logs.schemas.DECISION_SCHEMA`)."""

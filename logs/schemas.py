@@ -12,7 +12,7 @@ records. Solver wall-clock timings go to their own ``timing`` channel for that r
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from logs.errors import LogError
 
@@ -26,6 +26,7 @@ __all__ = [
     "SCHEMAS",
     "SchemaViolation",
     "check_record",
+    "RecordChecker",
 ]
 
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
@@ -209,3 +210,78 @@ def check_record(record: Any, schema: Mapping[str, Any], path: str = "$") -> Non
         elif items is not None:
             for i, item in enumerate(record):
                 check_record(item, items, f"{path}[{i}]")
+
+
+#: Exact Python types of decoded JSON per schema type (``bool`` is not a number here).
+_EXACT: dict[str, tuple[type, ...]] = {
+    "object": (dict,), "array": (list,), "string": (str,), "boolean": (bool,), "integer": (int,),
+    "number": (int, float), "null": (type(None),),
+}
+_MISSING = object()
+
+
+def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
+    """A predicate equivalent to :func:`check_record` passing, specialised to ``schema`` once."""
+    kinds = schema.get("type")
+    allowed = None if kinds is None else frozenset(
+        t for k in ([kinds] if isinstance(kinds, str) else kinds) for t in _EXACT[k])
+    enum = schema.get("enum")
+    required = tuple(schema.get("required", ()))
+    props = tuple((key, _compile(sub)) for key, sub in schema.get("properties", {}).items())
+    lo, hi = schema.get("minItems"), schema.get("maxItems")
+    items = schema.get("items")
+    leaf = None  # an items schema that only names types: checked on the set of element types
+    if items is not None and set(items) <= {"type", "title", "description"} and "type" in items:
+        leaf = frozenset(t for k in ([items["type"]] if isinstance(items["type"], str) else items["type"])
+                         for t in _EXACT[k])
+    item_check = _compile(items) if items is not None and leaf is None else None
+
+    def check(value: Any) -> bool:
+        t = type(value)
+        if allowed is not None and t not in allowed:
+            return False
+        if enum is not None and value not in enum:
+            return False
+        if t is dict:
+            for key in required:
+                if key not in value:
+                    return False
+            for key, sub in props:
+                item = value.get(key, _MISSING)
+                if item is not _MISSING and not sub(item):
+                    return False
+        elif t is list:
+            if (lo is not None and len(value) < lo) or (hi is not None and len(value) > hi):
+                return False
+            if leaf is not None:
+                return set(map(type, value)) <= leaf
+            if item_check is not None:
+                return all(map(item_check, value))
+        return True
+
+    return check
+
+
+class RecordChecker:
+    """:func:`check_record` for many records: each schema is compiled once into a predicate and
+    the descriptive walk runs only on a failing record, to name its key path.
+
+    The predicate accepts exact decoded-JSON types only (``dict``/``list``/``int``/``float``/
+    ``str``/``bool``/``None``): a tuple or numpy value fails it, so the recorder converts
+    such a record (:func:`logs.recorder.to_jsonable`) and checks again."""
+
+    def __init__(self) -> None:
+        self._compiled: dict[int, tuple[Mapping[str, Any], Callable[[Any], bool]]] = {}
+
+    def matches(self, record: Any, schema: Mapping[str, Any]) -> bool:
+        """Whether ``record`` (plain decoded-JSON types only) satisfies ``schema``."""
+        entry = self._compiled.get(id(schema))
+        if entry is None or entry[0] is not schema:
+            entry = self._compiled[id(schema)] = (schema, _compile(schema))
+        return entry[1](record)
+
+    def __call__(self, record: Any, schema: Mapping[str, Any]) -> None:
+        """Raise :class:`SchemaViolation` naming the key path where ``record`` breaks ``schema``."""
+        if not self.matches(record, schema):
+            check_record(record, schema)  # raises with the key path
+            raise SchemaViolation("$: does not match its schema")  # the two checkers disagree: a bug

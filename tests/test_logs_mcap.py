@@ -154,3 +154,48 @@ def test_schema_violations_and_misuse_are_log_errors(tmp_path: Path) -> None:
         log.write_json("/gcs/x", {"a": 1}, 0)  # closed
     with pytest.raises(LogError):
         open_run(tmp_path / "nothing")
+
+
+def test_compiled_checker_agrees_with_the_descriptive_walk() -> None:
+    """The recorder's compiled predicate accepts exactly what ``check_record`` accepts, and a
+    failing record still gets the descriptive key-path error."""
+    import copy
+
+    from logs import check_record
+    from logs.schemas import DECISION_SCHEMA, RecordChecker
+
+    def mutate(path: tuple, value: object) -> dict:
+        rec = copy.deepcopy(_decision(3))
+        rec["uas"][0]["harvested_power_w"] = None  # plain JSON: NaN is nulled before the check
+        node = rec
+        for key in path[:-1]:
+            node = node[key]
+        if value is KeyError:
+            del node[path[-1]]
+        else:
+            node[path[-1]] = value
+        return rec
+
+    cases = [
+        (("slot",), 4), (("slot",), 4.5), (("slot",), True), (("t_s",), 1), (("t_s",), "0.1"),
+        (("fbl_formula",), "paper"), (("fbl_formula",), "other"), (("uas", 0, "u_mps2"), [1.0]),
+        (("uas", 0, "u_mps2"), [1.0, 2.0, 3.0]), (("uas", 0, "u_mps2"), [1.0, None]), (("uas", 0, "alpha"), KeyError),
+        (("uas", 0, "eps"), None), (("uas", 0, "estimate", "v_mps"), [1.0]), (("beamforming", "w_re"), [[1.0], [False]]),
+        (("beamforming", "v_re"), [[1.0, 2]]), (("beamforming", "v_im"), [1.0]), (("objective",), None),
+        (("uas", 0, "extra"), {"anything": [1, "x"]}), (("status",), KeyError),
+    ]
+    checker = RecordChecker()
+    verdicts = []
+    for path, value in cases:
+        rec = mutate(path, value)
+        try:
+            check_record(rec, DECISION_SCHEMA)
+            expected = True
+        except SchemaViolation:
+            expected = False
+        assert checker.matches(rec, DECISION_SCHEMA) is expected, (path, value)
+        if not expected:
+            with pytest.raises(SchemaViolation, match=r"^\$"):
+                checker(rec, DECISION_SCHEMA)
+        verdicts.append(expected)
+    assert 5 <= sum(verdicts) <= len(cases) - 5  # both outcomes well represented

@@ -70,6 +70,8 @@ class BeamformingDecision:
     every AO iteration (sum P^e in W; min_k P^e_k/ell_k for ``fairness``) and
     ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
     rank of each W_k returned by the solver, before the rank-one construction.
+    ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
+    ``probe_gained`` says whether this slot's probes improved the objective.
     """
 
     scheme: str
@@ -95,6 +97,8 @@ class BeamformingDecision:
     wall_time_s: float
     solver_status: tuple[str, ...]
     sdp_rank: np.ndarray
+    probe_age: int = 0
+    probe_gained: bool = False
 
     @property
     def sum_harvested_w(self) -> float:

@@ -54,15 +54,24 @@ class _AoResult:
     harvest: tuple[float, ...]
     statuses: tuple[str, ...]
     solver_time_s: float
+    probed: bool = False       # some split probe was tried
+    probe_gained: bool = False  # and one improved the objective
 
 
 class SlotOptimiser:
     """Solves slots for one BS and link configuration, caching solver structures per shape."""
 
     def __init__(self, bs: BaseStation, link: LinkSettings, *, max_iterations: int = 20,
-                 tolerance: float = 1e-6) -> None:
+                 tolerance: float = 1e-6, probe_interval: int = 10) -> None:
+        if probe_interval < 1:
+            raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
         self.bs, self.link = bs, link
         self.max_iterations, self.tolerance = max_iterations, tolerance
+        #: On a warm-started slot the AO probes other splits (see ``_conic_ao``) only if the
+        #: previous slot's probes gained, or ``probe_interval`` slots after the last probe.
+        #: Along the default flight probing every slot costs 4.3 conic solves a slot for 0.13 %
+        #: more harvest than never probing warm (1.6 solves); 1 probes every slot.
+        self.probe_interval = probe_interval
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
         self._gmin: dict[float, float] = {}
 
@@ -103,8 +112,10 @@ class SlotOptimiser:
         served, eh_active, reasons = self._precheck(red, g, eta, n_p, pe)
         random_alpha = rng.uniform(0.0, 1.0, size=k) if scheme == "random-ps" else None
         warm = None
+        allow_probes = True
         if previous is not None and previous.alpha.shape == (k,):
             warm = np.where(previous.served & (previous.alpha > 0), previous.alpha, np.nan)
+            allow_probes = previous.probe_gained or previous.probe_age + 1 >= self.probe_interval
         result: _AoResult | None = None
         while result is None:
             starts = [random_alpha] if random_alpha is not None else [warm, None]
@@ -112,7 +123,8 @@ class SlotOptimiser:
                 alpha0 = self._default_alpha(red, g, eta, n_p, pe, served, eh_active)
                 if start is not None:
                     alpha0 = np.where(np.isfinite(start) & served, start, alpha0)
-                attempt = self._run(scheme, h, red, alpha0, g, eta, n_p, pe, served, eh_active, request)
+                attempt = self._run(scheme, h, red, alpha0, g, eta, n_p, pe, served, eh_active, request,
+                                    allow_probes or start is None)
                 if attempt.ok:
                     result = attempt
                     break
@@ -127,8 +139,9 @@ class SlotOptimiser:
                     eh_active[:] = False
                 else:  # cannot happen: harvest maximisation under the power budget is always feasible
                     raise RuntimeError(f"beamforming problem infeasible without constraints: {attempt.statuses}")
+        age = 0 if result.probed or previous is None else previous.probe_age + 1
         return self._finish(scheme, h, result, g, served, eh_active, reasons, request, t0,
-                            closed_form=scheme not in ("paper", "random-ps"))
+                            closed_form=scheme not in ("paper", "random-ps"), probe_age=age)
 
     # ---------------------------------------------------------------------------------
     def _precheck(self, red: ReducedChannels, g: np.ndarray, eta: np.ndarray, n_p: float,
@@ -166,7 +179,7 @@ class SlotOptimiser:
 
     def _run(self, scheme: str, h: np.ndarray, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray,
              eta: np.ndarray, n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-             request: SlotRequest) -> _AoResult:
+             request: SlotRequest, allow_probes: bool = True) -> _AoResult:
         if scheme == "paper":
             from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -178,11 +191,12 @@ class SlotOptimiser:
                 return _AoResult(False, np.zeros(0), alpha0, 0, (), (), (f"start:{start.status}",), 0.0)
             return paper_ao(h, self.bs, alpha0, g, eta, n_p, pe, served, eh_active, request.rate_req,
                             self.link, self.max_iterations, self.tolerance, start.received)
-        return self._conic_ao(scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost)
+        return self._conic_ao(scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost,
+                              allow_probes)
 
     def _conic_ao(self, scheme: str, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray, eta: np.ndarray,
                   n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-                  ell: np.ndarray) -> _AoResult:
+                  ell: np.ndarray, allow_probes: bool = True) -> _AoResult:
         """Alternate the fixed-alpha conic beam problem and the closed-form alpha."""
         k, r = red.c.shape
         kind = "mrt" if scheme == "mrt" else "psd"
@@ -196,7 +210,8 @@ class SlotOptimiser:
         solver_time = 0.0
         best = None
         reference = None
-        probing, may_probe = False, True
+        probing, may_probe = False, allow_probes
+        probed = gained = False
         # Probes tried in turn when the AO stalls: halve the costliest split; for ``exact`` also
         # double every split (a warm start from the previous slot can leave alpha too small,
         # where the SINR rows bind and the AO cannot raise it by itself).
@@ -236,6 +251,7 @@ class SlotOptimiser:
                     may_probe = probing
                     continue
                 pending = []
+                gained = True
             if reference is None:
                 reference = value(pe_before)
             objective.append(value(pe_after) * self.bs.noise_w)
@@ -251,12 +267,13 @@ class SlotOptimiser:
                 # AO stalls or creeps where the SINRs bind (alpha* = alpha). Probe other splits
                 # (``probe_kinds``): only an improvement is kept, so the sequence stays monotone.
                 pending = list(probe_kinds)
+                probed = True
                 alpha, probing = self._next_probe(pending, alpha, served, p_best)
                 may_probe = probing
                 continue
             if change <= self.tolerance:
                 break
-            may_probe = may_probe or change > _PROBE_BELOW
+            may_probe = allow_probes and (may_probe or change > _PROBE_BELOW)
         if best is None:
             return _AoResult(False, np.zeros(0), alpha0, 0, (), (), tuple(statuses), solver_time)
         y, alpha = best
@@ -268,7 +285,7 @@ class SlotOptimiser:
         else:
             w_blocks = lift(y, red, self.bs.pmax_w)
         return _AoResult(True, w_blocks, alpha, len(objective), tuple(objective), tuple(harvest),
-                         tuple(statuses), solver_time)
+                         tuple(statuses), solver_time, probed, gained)
 
     @staticmethod
     def _next_probe(pending: list[str], alpha: np.ndarray, served: np.ndarray,
@@ -288,7 +305,7 @@ class SlotOptimiser:
     # ---------------------------------------------------------------------------------
     def _finish(self, scheme: str, h: np.ndarray, res: _AoResult, g: np.ndarray, served: np.ndarray,
                 eh_active: np.ndarray, reasons: list[str], request: SlotRequest, t0: float,
-                closed_form: bool) -> BeamformingDecision:
+                closed_form: bool, probe_age: int = 0) -> BeamformingDecision:
         """Rank-one construction, final split and the predicted per-UAS link."""
         bs, link = self.bs, self.link
         k = h.shape[0]
@@ -325,7 +342,7 @@ class SlotOptimiser:
             served=served.copy(), feasible=feasible, reason=tuple(reasons), mpc_cost=request.mpc_cost.copy(),
             iterations=res.iterations, objective_history=res.objective, harvest_history_w=res.harvest,
             solver_time_s=res.solver_time_s, wall_time_s=time.perf_counter() - t0, solver_status=res.statuses,
-            sdp_rank=ranks)
+            sdp_rank=ranks, probe_age=probe_age, probe_gained=res.probe_gained)
 
 
 def solve_slot(bs: BaseStation, link: LinkSettings, request: SlotRequest, scheme: str = "exact",
