@@ -4,4 +4,5 @@ import sys
 
 from gcs_bs.main import main
 
-sys.exit(main())
+if __name__ == "__main__":  # not when the controller worker (spawn) re-imports this module
+    sys.exit(main())

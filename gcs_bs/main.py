@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -39,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action="store_true", help="print 'progress N TOTAL' lines on stdout")
     p.add_argument("--lost-after-s", type=float, default=3.0, metavar="S",
                    help="mark a vehicle lost after this long without hearing it (default 3 s)")
+    p.add_argument("--controller-worker", choices=("auto", "on", "off"), default="auto",
+                   help="run the UAS controllers in a worker process beside the beamforming (same commands; "
+                        "auto: on with 2 or more CPUs)")
     add_signing_arguments(p)
     return p
 
@@ -60,8 +64,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.lost_after_s > 0:
             raise GcsError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
+        worker = args.controller_worker == "on" or (args.controller_worker == "auto" and (os.cpu_count() or 1) >= 2)
         config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration,
-                               lost_after_s=args.lost_after_s, signing=signing)
+                               lost_after_s=args.lost_after_s, signing=signing, controller_worker=worker)
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)
     except (ProtocolError, GcsError, LogError) as exc:
@@ -97,4 +102,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         if log is not None:
             log.write_json("/gcs/summary", station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
             log.close(status)
+        station.decider.close()
         transport.close()

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
-from gcs_bs.control import Command, make_controller
+from gcs_bs.control import Command
+from gcs_bs.control.bank import make_controller_bank
+from gcs_bs.control.linearise import reference_rate_bits
+from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
@@ -45,14 +48,21 @@ def _complex_parts(a: np.ndarray) -> tuple[list, list]:
 
 
 class SlotDecider:
-    """Controllers (one per UAS), the slot optimiser and their memory: a slot's decision, pure of I/O."""
+    """Controllers (one per UAS), the slot optimiser and their memory: a slot's decision, pure of I/O.
+
+    With ``controller_worker`` the controllers run in a worker process while this one solves
+    the beamforming (every scheme but ``fairness``, whose weights are the MPC costs, and with
+    the MPC or PID, whose rates come from the reference): the same numbers, on two cores.
+    Call :meth:`close` to stop the worker."""
 
     def __init__(self, scenario: Scenario, seed: int, scheme: str, controller: str, frame_bits: int,
-                 references: Mapping[int, Reference]) -> None:
+                 references: Mapping[int, Reference], controller_worker: bool = False) -> None:
         self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
         self.frame_bits = int(frame_bits)
         self.refs = dict(references)
-        self.controllers = {u.id: make_controller(controller, scenario) for u in scenario.uas}
+        self.bank = make_controller_bank(scenario, controller, self.refs, controller_worker)
+        #: the beamforming starts before the controllers finish: rates from the reference
+        self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
         self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
         self.rng = np.random.default_rng([seed, 0, 0, 2])  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
@@ -64,24 +74,42 @@ class SlotDecider:
         s, t_s = self.scenario, n * self.scenario.control.dt_s
         ids = list(estimates)
         t0 = time.perf_counter()
-        commands = {k: self.controllers[k].step(estimates[k], n, self.refs[k]) for k in ids}
+        self.bank.submit(n, estimates)
+        commands: dict[int, Command] | None = None
+        if self.overlapped:
+            lim = s.control
+            r_st = [reference_rate_bits(self.refs[k], n, lim.dt_s, lim.min_speed_mps) for k in ids]
+        else:
+            commands = self.bank.collect()
+            r_st = [commands[k].r_st_bits for k in ids]
         t1 = time.perf_counter()
         l = s.link.blocklength
-        rate_req = np.array([required_rate(commands[k].r_st_bits, self.frame_bits, l, s.link.se_threshold_bps_hz)
-                             for k in ids])
+        rate_req = np.array([required_rate(r, self.frame_bits, l, s.link.se_threshold_bps_hz) for r in r_st])
         uas = [s.uas_by_id(k) for k in ids]
+        # the MPC costs weigh only the fairness scheme's objective: the others get them afterwards
+        costs = [max(commands[k].cost, 1e-12) for k in ids] if commands is not None else 1.0
         request = SlotRequest.build([np.asarray(estimates[k])[:2] for k in ids], [u.altitude_m for u in uas],
-                                    rate_req, [max(commands[k].cost, 1e-12) for k in ids],
-                                    [u.eh_efficiency for u in uas])
+                                    rate_req, costs, [u.eh_efficiency for u in uas])
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
         decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
-        self.previous = decision
         t2 = time.perf_counter()
+        if commands is None:
+            commands = self.bank.collect()
+            if any(commands[k].r_st_bits != r for k, r in zip(ids, r_st)):
+                raise GcsError("controller rates differ from the reference's: the overlap is not valid here")
+            decision = replace(decision, mpc_cost=np.array([max(commands[k].cost, 1e-12) for k in ids], dtype=float))
+        t3 = time.perf_counter()  # mpc_s: the time the controllers added to the slot, beside the beamforming
+        self.previous = decision
         eps_pred = block_error_probability(decision.sinr, self.frame_bits / l, l, s.link.fbl_formula)
         for k in ids:
             self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
         record = self._record(n, t_s, ids, estimates, commands, rate_req, decision, eps_pred)
-        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, eps_pred, record, t1 - t0, t2 - t1)
+        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, eps_pred, record, (t1 - t0) + (t3 - t2),
+                           t2 - t1)
+
+    def close(self) -> None:
+        """Stop the controller worker, if any."""
+        self.bank.close()
 
     def absorb(self, decoded: Mapping[int, bool]) -> None:
         """Keep each controller's memory equal to what its vehicle flew: ``decoded[k]`` of the slot's report."""
@@ -91,7 +119,7 @@ class SlotDecider:
                 self.applied_u[k] = self.sent_u[k]
             else:
                 self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
-                self.controllers[k].reset(u_prev=self.applied_u[k])
+                self.bank.reset(k, self.applied_u[k])
 
     def _record(self, n: int, t_s: float, ids: list[int], estimates: Mapping[int, np.ndarray],
                 commands: dict[int, Command], rate_req: np.ndarray, d: BeamformingDecision,
@@ -117,6 +145,7 @@ class SlotDecider:
                 "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
                                 "total_power_w": d.total_power_w, "iterations": d.iterations,
                                 "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
+                                "probe_age": d.probe_age, "probe_gained": d.probe_gained,
                                 "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
                 "objective": objective if math.isfinite(objective) else None,
                 "status": "ok" if d.all_feasible else "degraded"}

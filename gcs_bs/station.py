@@ -73,6 +73,8 @@ class StationConfig:
     signing: SigningConfig | None = None
     keepalive_s: float = 0.5
     resume_margin_s: float = 1.0
+    #: run the controllers in a worker process beside the beamforming (identical commands)
+    controller_worker: bool = False
 
 
 @dataclass
@@ -111,8 +113,9 @@ class Station:
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
         # the slot decision (controllers, optimiser and their memory), shared with ``lawn-swipt verify``
-        self.decider = SlotDecider(s, config.seed, config.scheme, config.controller, self.frame_bits, self.refs)
-        self.controllers, self.optimiser = self.decider.controllers, self.decider.optimiser
+        self.decider = SlotDecider(s, config.seed, config.scheme, config.controller, self.frame_bits, self.refs,
+                                   controller_worker=config.controller_worker)
+        self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False

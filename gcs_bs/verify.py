@@ -211,9 +211,12 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
                                                 dtype=float) for u in logged["uas"]}
             if previous_logged is not None and decider.previous is not None \
                     and len(previous_logged["uas"]) == decider.previous.alpha.shape[0]:
+                bf = previous_logged.get("beamforming", {})
                 decider.previous = replace(decider.previous,
                                            alpha=np.array([u["alpha"] for u in previous_logged["uas"]], float),
-                                           served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]))
+                                           served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]),
+                                           probe_age=int(bf.get("probe_age", decider.previous.probe_age)),
+                                           probe_gained=bool(bf.get("probe_gained", decider.previous.probe_gained)))
             out = decider.decide(n, estimates)
             diffs = _compare(logged, out.record, tolerances, worst)
         except (KeyError, TypeError, ValueError) as exc:

@@ -190,6 +190,8 @@ class VehicleSim:
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
+        #: log writes of the current input, done once its replies are sent (see flush_outbox)
+        self._deferred: list[tuple[Callable[..., None], tuple]] = []
         self._last_sent_s: dict[str, float] = {}
         self._yaw_rate = 0.0
         self._wall = wall_s
@@ -257,12 +259,18 @@ class VehicleSim:
     def flush_outbox(self) -> None:
         """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
         frames per datagram, as autopilots send them), each logged as sent."""
+        sent = []
         for addr, frames in self._outbox.items():
             data = b"".join(frames)
             self.transport.sendto(data, addr)
-            if self.log is not None:
-                self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(self.t_s))
+            sent.append((addr, data))
         self._outbox.clear()
+        if self.log is not None:  # logged once sent: the GCS waits for the report, not for our log
+            for write, args in self._deferred:
+                write(*args)
+            for addr, data in sent:
+                self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(self.t_s))
+        self._deferred.clear()
 
     def send_streams(self, force: bool = False) -> None:
         """Send every standard stream that is due at the current simulation time."""
@@ -287,7 +295,8 @@ class VehicleSim:
         if self.log is not None:
             if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
                 self.counters.logged_rejected_datagrams += not result.messages
-                self.log.write_mavlink("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns)
+                self._deferred.append((self.log.write_mavlink,
+                                       ("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns)))
             else:
                 self.counters.unlogged_rejected_datagrams += 1
         for msg in result.messages:
@@ -371,20 +380,20 @@ class VehicleSim:
         self.next_slot += 1
         if self.log is not None:
             t_ns = sim_time_ns(t0)
-            self.log.write_truth({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "x_m": float(start[0]),
+            self._deferred.append((self.log.write_truth, ({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "x_m": float(start[0]),
                                   "y_m": float(start[1]), "theta_rad": float(start[2]), "v_mps": float(start[3]),
                                   "u_applied_mps2": [float(u[0]), float(u[1])],
                                   "wind_mps": [float(wind[0]), float(wind[1])],
                                   "battery_energy_j": battery.energy_j, "battery_soc": battery.soc,
-                                  "harvested_energy_j": battery.harvested_j}, t_ns)
+                                  "harvested_energy_j": battery.harvested_j}, t_ns)))
             if rec is not None:
-                self.log.write_link_draw({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "decoded": rec.decoded,
+                self._deferred.append((self.log.write_link_draw, ({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "decoded": rec.decoded,
                                           "sinr": rec.sinr, "eps": rec.eps, "uniform": rec.uniform,
                                           "rate_bits_per_use": rec.rate_bits_per_use, "blocklength": rec.blocklength,
                                           "signal_power_w": rec.signal_power_w,
                                           "interference_power_w": rec.interference_power_w,
                                           "harvested_power_w": rec.harvested_power_w,
-                                          "tx_config_missing": rec.tx_config_missing}, t_ns)
+                                          "tx_config_missing": rec.tx_config_missing}, t_ns)))
         self.send_streams()
         report = LinkReport(slot=slot, time_usec=int(round(t0 * 1e6)), command_slot=self.last_decoded_slot,
                             decoded=decoded, sinr=rec.sinr if rec else 0.0, eps=rec.eps if rec else 1.0,

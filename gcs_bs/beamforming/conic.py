@@ -87,6 +87,8 @@ class BeamConic:
         self.n_top = 2 * n_uas + 1 + (n_uas if fairness else 0)
         self.n_cone = self.n_blocks * self.m
         diag = svec(np.eye(r)) if kind == "psd" else np.ones(1)
+        self._si, self._sj = svec_index(r)
+        self._sw = np.where(self._si == self._sj, 1.0, math.sqrt(2.0))
         self._trace = np.tile(diag, self.n_blocks)
         # CSC pattern: each column holds every top row (dense) and its own cone row.
         n_rows = self.n_top + self.n_cone
@@ -110,7 +112,7 @@ class BeamConic:
     def _functionals(self, c: np.ndarray, directions: np.ndarray | None) -> np.ndarray:
         """``F[k, b, :]``: coefficients of ``a_k(Y_b)`` on block b's variables."""
         if self.kind == "psd":
-            f = svec(np.einsum("ki,kj->kij", c, c))  # (K, m)
+            f = c[:, self._si] * c[:, self._sj] * self._sw  # svec(c_k c_k^T), (K, m)
             return np.broadcast_to(f[:, None, :], (self.k, self.n_blocks, self.m))
         proj = (c @ directions.T) ** 2  # (K users, K beams)
         return proj[:, :, None]
@@ -160,25 +162,34 @@ class BeamConic:
             t_scale = 0.0
             obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
             q[: self.n_cone] = -obj.reshape(-1)
-        cone_cols = np.vstack([top[:, : self.n_cone], -np.ones((1, self.n_cone))])
-        data = np.concatenate([cone_cols.T.reshape(-1), top[:, self.n_cone:].T.reshape(-1)])
-        a_mat = sp.csc_matrix((data, self._indices, self._indptr), shape=self._shape)
+        # CSC values in pattern order: per cone column its top rows then its cone row (-1),
+        # then the columns without a cone row (tau)
+        data = np.empty(self._indices.shape[0])
+        n_col = self.n_top + 1
+        cone_part = data[: self.n_cone * n_col].reshape(self.n_cone, n_col)
+        cone_part[:, : self.n_top] = top[:, : self.n_cone].T
+        cone_part[:, self.n_top] = -1.0
+        data[self.n_cone * n_col:] = top[:, self.n_cone:].T.reshape(-1)
         b = np.concatenate([b_top, np.zeros(self.n_cone)])
         if self._solver is None:
             settings = clarabel.DefaultSettings()
             settings.verbose = False
             settings.presolve_enable = False
             settings.input_sparse_dropzeros = False
+            a_mat = sp.csc_matrix((data, self._indices, self._indptr), shape=self._shape)
             self._solver = clarabel.DefaultSolver(self._p, q, a_mat, b, self._cones, settings)
         else:
-            self._solver.update(q=q, A=a_mat, b=b)
+            self._solver.update(q=q, A=data, b=b)  # same pattern: the values only
         sol = self._solver.solve()
         t_end = time.perf_counter()
         status = str(sol.status)
         ok = status in ("Solved", "AlmostSolved")
         x = np.asarray(sol.x)
         if self.kind == "psd":
-            y = smat(x[: self.n_cone].reshape(nb, m), self.r)
+            v = x[: self.n_cone].reshape(nb, m) / self._sw
+            y = np.zeros((nb, self.r, self.r))
+            y[:, self._si, self._sj] = v
+            y[:, self._sj, self._si] = v
         else:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
         received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((k, nb))

@@ -8,9 +8,11 @@ rate of Theorem 1 is ``R_st = sum_i max(0, log2 |lambda_i(A~)|)``.
 from __future__ import annotations
 
 import numpy as np
+from typing import Any
+
 from numpy.typing import ArrayLike
 
-__all__ = ["jacobians", "discretise", "stabilizability_rate_bits"]
+__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "reference_rate_bits"]
 
 
 def jacobians(x_bar: ArrayLike, u_bar: ArrayLike, min_speed_mps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -53,3 +55,11 @@ def stabilizability_rate_bits(a_tilde: np.ndarray) -> float:
     with np.errstate(divide="ignore"):
         logs = np.log2(mags)
     return float(np.sum(np.maximum(0.0, logs)))
+
+
+def reference_rate_bits(reference: Any, slot_index: int, dt_s: float, min_speed_mps: float) -> float:
+    """``R_st`` at the reference's point of slot ``slot_index`` (Euler ``A~``): the rate the MPC and
+    PID controllers report, a function of the reference alone, so the beamforming can use it
+    before the controllers have solved (:mod:`gcs_bs.control.bank`)."""
+    a, _ = jacobians(reference.state_at(slot_index), reference.input_at(slot_index), min_speed_mps)
+    return stabilizability_rate_bits(np.eye(a.shape[-1]) + dt_s * a)  # discretise's A~

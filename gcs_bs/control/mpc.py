@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 
 from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error
 from gcs_bs.control.keep_out import KeepOutZones
-from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
+from gcs_bs.control.linearise import discretise, jacobians, reference_rate_bits
 from gcs_bs.control.prediction import (augment, cumulative_sum_matrix, prediction_matrices,
                                        quadratic_cost, stacked_weights)
 from gcs_bs.planner.reference import Reference
@@ -320,6 +320,5 @@ class MpcController:
         self._z_prev = z
         self.last_qp = qp
         self.last_solution = z
-        a_tilde = np.eye(4) + self.dt_s * jacobians(reference.state_at(slot_index), reference.input_at(slot_index),
-                                                    lim.min_speed_mps)[0]
-        return Command(slot_index, u.copy(), u - u_prev, stabilizability_rate_bits(a_tilde), cost, solve_time, status)
+        r_st = reference_rate_bits(reference, slot_index, self.dt_s, lim.min_speed_mps)
+        return Command(slot_index, u.copy(), u - u_prev, r_st, cost, solve_time, status)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gcs_bs.control.base import Command, InputLimits, check_estimate
-from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
+from gcs_bs.control.linearise import reference_rate_bits
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
@@ -78,7 +78,6 @@ class PidController:
         self._integral = np.where(unsaturated, candidate, self._integral)
         elapsed = time.perf_counter() - t0
         self._u_prev = u
-        a, b = jacobians(x_ref, u_ref, self.limits.min_speed_mps)
-        r_st = stabilizability_rate_bits(discretise(a, b, self.dt_s)[0])
+        r_st = reference_rate_bits(reference, slot_index, self.dt_s, self.limits.min_speed_mps)
         cost = float(np.r_[e_p, 0.0, 0.0] @ self._q @ np.r_[e_p, 0.0, 0.0])
         return Command(slot_index, u.copy(), u - u_prev, r_st, cost, elapsed, "solved")

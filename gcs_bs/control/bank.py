@@ -1,0 +1,142 @@
+"""The controllers of every UAS, stepped here or in a worker process beside the beamforming.
+
+For every scheme but ``fairness`` the per-slot optimiser needs only the estimates and the
+stabilizability rates, which come from the reference (:func:`reference_rate_bits`), not from
+the controllers' solutions. So the base station can solve the beamforming while the MPC of
+every UAS runs on another core: :class:`WorkerControllers` holds the controllers in a child
+process (``multiprocessing`` spawn context, one pipe), :class:`LocalControllers` in this one.
+Both run the same controller objects in the same call order, so they give identical
+commands; ``submit`` starts a slot, ``collect`` returns its commands.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+from typing import Any, Mapping
+
+import numpy as np
+
+from gcs_bs.control.base import Command, ControlError
+from gcs_bs.control.factory import make_controller
+from gcs_bs.planner.reference import Reference
+from protocol.scenario import Scenario
+
+__all__ = ["LocalControllers", "WorkerControllers", "make_controller_bank"]
+
+
+class LocalControllers:
+    """One controller per UAS in this process; ``collect`` does the work."""
+
+    parallel = False
+
+    def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference]) -> None:
+        self.kind = kind
+        self.refs = dict(references)
+        self.controllers = {u.id: make_controller(kind, scenario) for u in scenario.uas}
+        self._pending: tuple[int, dict[int, np.ndarray]] | None = None
+
+    def reset(self, uas_id: int, u_prev: np.ndarray | None) -> None:
+        """Forget UAS ``uas_id``'s warm start; its previous input becomes ``u_prev``."""
+        self.controllers[uas_id].reset(u_prev=u_prev)
+
+    def submit(self, slot: int, estimates: Mapping[int, np.ndarray]) -> None:
+        """Start slot ``slot`` for the UAS of ``estimates``."""
+        self._pending = (int(slot), {k: np.asarray(v, dtype=float) for k, v in estimates.items()})
+
+    def collect(self) -> dict[int, Command]:
+        """The commands of the submitted slot, in the order of its estimates."""
+        if self._pending is None:
+            raise ControlError("collect() without a submitted slot")
+        n, estimates = self._pending
+        self._pending = None
+        return {k: self.controllers[k].step(x, n, self.refs[k]) for k, x in estimates.items()}
+
+    def close(self) -> None:
+        self._pending = None
+
+
+def _serve(conn: Any, scenario: Scenario, kind: str, references: Mapping[int, Reference]) -> None:
+    """The worker's loop: resets then one slot per request, until ``close`` or the pipe ends."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the station's to handle
+    local = LocalControllers(scenario, kind, references)
+    while True:
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return
+        if request[0] == "close":
+            return
+        _, slot, estimates, resets = request
+        try:
+            for uas_id, u_prev in resets:
+                local.reset(uas_id, u_prev)
+            local.submit(slot, estimates)
+            conn.send(("ok", local.collect()))
+        except Exception as exc:  # reported to the station, which raises it there
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class WorkerControllers:
+    """The same controllers in a child process: ``submit`` returns at once, ``collect`` waits.
+
+    Resets are queued and travel with the next ``submit``, so the worker sees them in the
+    order :class:`LocalControllers` would apply them."""
+
+    parallel = True
+
+    def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference],
+                 start_timeout_s: float = 60.0) -> None:
+        self.kind = kind
+        ctx = multiprocessing.get_context("spawn")  # no inherited sockets, log handles or locks
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, scenario, kind, dict(references)),
+                                 name="lawn-swipt-controllers", daemon=True)
+        self._proc.start()
+        child.close()
+        self._resets: list[tuple[int, np.ndarray | None]] = []
+        self._waiting = False
+        self._timeout_s = float(start_timeout_s)
+
+    def reset(self, uas_id: int, u_prev: np.ndarray | None) -> None:
+        self._resets.append((int(uas_id), None if u_prev is None else np.asarray(u_prev, dtype=float)))
+
+    def submit(self, slot: int, estimates: Mapping[int, np.ndarray]) -> None:
+        if self._waiting:
+            raise ControlError("submit() before the previous slot was collected")
+        self._conn.send(("step", int(slot), {k: np.asarray(v, dtype=float) for k, v in estimates.items()},
+                         self._resets))
+        self._resets = []
+        self._waiting = True
+
+    def collect(self) -> dict[int, Command]:
+        if not self._waiting:
+            raise ControlError("collect() without a submitted slot")
+        self._waiting = False
+        if not self._conn.poll(self._timeout_s):  # the first slot also waits for the worker's imports
+            raise ControlError(f"the controller worker did not answer within {self._timeout_s:.0f} s")
+        try:
+            status, value = self._conn.recv()
+        except (EOFError, OSError):
+            raise ControlError(f"the controller worker ended (exit code {self._proc.exitcode})") from None
+        if status != "ok":
+            raise ControlError(f"controller worker: {value}")
+        return value
+
+    def close(self) -> None:
+        """Stop the worker (it also ends by itself when this process's end of the pipe closes)."""
+        try:
+            self._conn.send(("close",))
+        except (OSError, ValueError):
+            pass
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout=5.0)
+        self._conn.close()
+
+
+def make_controller_bank(scenario: Scenario, kind: str, references: Mapping[int, Reference],
+                         worker: bool) -> LocalControllers | WorkerControllers:
+    """Controllers for every UAS: in a worker process if ``worker``, else here."""
+    return WorkerControllers(scenario, kind, references) if worker else LocalControllers(scenario, kind, references)

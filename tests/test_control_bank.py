@@ -1,0 +1,48 @@
+"""Controllers in a worker process give the very commands of controllers in this one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_bs.control import ControlError
+from gcs_bs.control.bank import LocalControllers, WorkerControllers
+from gcs_bs.control.linearise import reference_rate_bits
+from gcs_bs.planner import plan_references
+from protocol import load_scenario
+from uas_sim.dynamics import truth_model_for
+from uas_sim.seeding import wind_rng
+
+
+def test_worker_commands_are_identical_to_local_ones() -> None:
+    scenario = load_scenario()
+    refs = plan_references(scenario)
+    ids = sorted(refs)
+    local = LocalControllers(scenario, "mpc", refs)
+    worker = WorkerControllers(scenario, "mpc", refs)
+    try:
+        truth = {k: truth_model_for(scenario, refs[k].state[0], wind_rng(scenario.seed, k)) for k in ids}
+        for n in range(40):
+            if n == 17:  # a failed decode: the controller forgets its warm start, holds its input
+                for bank in (local, worker):
+                    bank.reset(ids[1], np.array([0.2, -0.1]))
+            estimates = {k: truth[k].observed_state() for k in ids}
+            local.submit(n, estimates)
+            worker.submit(n, estimates)
+            a, b = local.collect(), worker.collect()
+            assert list(a) == list(b) == ids
+            for k in ids:
+                # bit for bit: the same code on the same inputs in the same order
+                assert np.array_equal(a[k].u, b[k].u) and a[k].cost == b[k].cost and a[k].status == b[k].status
+                # the rate the beamforming uses before the controllers finish is the command's own
+                assert a[k].r_st_bits == reference_rate_bits(refs[k], n, scenario.control.dt_s,
+                                                             scenario.control.min_speed_mps)
+                truth[k].step(a[k].u, scenario.control.dt_s)
+        worker.submit(40, {ids[0]: np.array([np.nan, 0.0, 0.0, 10.0])})
+        with pytest.raises(ControlError, match="controller worker: .*"):
+            worker.collect()  # a bad estimate is reported from the worker, which keeps serving
+        worker.submit(41, {ids[0]: truth[ids[0]].observed_state()})
+        assert worker.collect()[ids[0]].status.startswith("solved")
+    finally:
+        worker.close()
+    assert not worker._proc.is_alive()
