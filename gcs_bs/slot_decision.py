@@ -19,7 +19,7 @@ import numpy as np
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
 from gcs_bs.control import Command
 from gcs_bs.control.bank import make_controller_bank
-from gcs_bs.control.linearise import reference_rate_bits
+from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
 from protocol.link import block_error_probability, required_rate
@@ -63,6 +63,7 @@ class SlotDecider:
         self.bank = make_controller_bank(scenario, controller, self.refs, controller_worker)
         #: the beamforming starts before the controllers finish: rates from the reference
         self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
+        self._rates = ReferenceRates(scenario.control.dt_s, scenario.control.min_speed_mps)
         self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
         self.rng = np.random.default_rng([seed, 0, 0, 2])  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
@@ -77,8 +78,7 @@ class SlotDecider:
         self.bank.submit(n, estimates)
         commands: dict[int, Command] | None = None
         if self.overlapped:
-            lim = s.control
-            r_st = [reference_rate_bits(self.refs[k], n, lim.dt_s, lim.min_speed_mps) for k in ids]
+            r_st = [self._rates(self.refs[k], n) for k in ids]
         else:
             commands = self.bank.collect()
             r_st = [commands[k].r_st_bits for k in ids]

@@ -215,7 +215,10 @@ class Station:
         t2 = time.perf_counter()
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
-        tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w)
+        # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off (they
+        # sit near 1e-11 along the default flight): not radiated, one side-channel frame fewer each
+        tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w,
+                                      rank_rtol=1e-9)
         side_channel = b"".join(self.codec.encode_tx_config(tx))
         commands_out: dict[int, bytes] = {}
         for i, k in enumerate(ids):

@@ -161,7 +161,8 @@ def _text(x: float, y: float, z: float, text: str) -> dict[str, Any]:
 
 
 class FoxgloveChannels:
-    """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema)``)."""
+    """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
+    check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
 
     def __init__(self, scenario: Scenario, references: Mapping[int, Any], trail_every: int = 10) -> None:
         self.scenario = scenario
@@ -189,7 +190,8 @@ class FoxgloveChannels:
                                          spheres=[{"pose": _pose(d[0], d[1], u.altitude_m),
                                                    "size": {"x": 4.0, "y": 4.0, "z": 4.0},
                                                    "color": _color(self.colors[u.id], 0.6)}]))
-        log.write_json("/foxglove/scene", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA)
+        log.write_json("/foxglove/scene", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA,
+                       check_every=False)
 
     def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
         """One slot: each UAS's fix and transform, NFZ cylinders and UAS markers; the trails every ``trail_every``."""
@@ -209,14 +211,15 @@ class FoxgloveChannels:
             x, y, theta = float(est[0]), float(est[1]), float(est[2])
             lat, lon, alt = s.origin.to_geodetic(x, y, uas.altitude_m)
             log.write_json(f"/foxglove/uas{k}/location", location_fix(t_ns, f"uas{k}", lat, lon, alt), t_ns,
-                           LOCATION_FIX_SCHEMA)
+                           LOCATION_FIX_SCHEMA, check_every=False)
             log.write_json("/tf", frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta), t_ns,
-                           FRAME_TRANSFORM_SCHEMA)
+                           FRAME_TRANSFORM_SCHEMA, check_every=False)
             entities.append(scene_entity(t_ns, f"uas{k}", spheres=[{
                 "pose": _pose(x, y, uas.altitude_m), "size": {"x": 5.0, "y": 5.0, "z": 5.0},
                 "color": _color(self.colors[k])}], texts=[_text(x, y, uas.altitude_m + 6, f"UAS {k}")]))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
-        log.write_json("/foxglove/dynamic", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA)
+        log.write_json("/foxglove/dynamic", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA,
+                       check_every=False)
         if n % self.trail_every == 0:
             # Each update adds one segment entity (the points since the last update, joined to
             # it), so the flown path accumulates in the viewer while the writer keeps only the
@@ -225,5 +228,6 @@ class FoxgloveChannels:
                                                                              3.0)])
                       for k, p in self.trails.items() if len(p) >= 2]
             if trails:
-                log.write_json("/foxglove/trails", {"deletions": [], "entities": trails}, t_ns, SCENE_UPDATE_SCHEMA)
+                log.write_json("/foxglove/trails", {"deletions": [], "entities": trails}, t_ns,
+                               SCENE_UPDATE_SCHEMA, check_every=False)
             self.trails = {k: p[-1:] for k, p in self.trails.items()}

@@ -172,6 +172,7 @@ class McapLog:
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
         self._check = RecordChecker()
+        self._checked_topics: set[str] = set()
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._closed = False
@@ -270,12 +271,18 @@ class McapLog:
         cid = self._channel(topic, MAVLINK_ENCODING, 0, meta)
         self._add(cid, bytes(data), log_time_ns)
 
-    def write_json(self, topic: str, record: Mapping[str, Any], log_time_ns: int, schema: Mapping[str, Any] | None = None) -> None:
-        """Record a JSON object on ``topic`` (checked against ``schema``; a generic object schema if None)."""
+    def write_json(self, topic: str, record: Mapping[str, Any], log_time_ns: int, schema: Mapping[str, Any] | None = None,
+                   *, check_every: bool = True) -> None:
+        """Record a JSON object on ``topic`` (checked against ``schema``; a generic object schema if None).
+
+        ``check_every=False`` checks only the topic's first record: for records a fixed builder
+        makes (the Foxglove channels, whose every message the tests validate with jsonschema),
+        where the per-record check would cost more than the rest of the write."""
         schema = GENERIC_SCHEMA if schema is None else schema
         record = record if type(record) is dict else dict(record)
         text = None
-        if self._check.matches(record, schema):  # plain data already: straight to the C encoder
+        trusted = not check_every and topic in self._checked_topics
+        if trusted or self._check.matches(record, schema):  # plain data: straight to the C encoder
             try:
                 text = json.dumps(record, sort_keys=True, separators=(",", ":"), allow_nan=False)
             except (ValueError, TypeError):  # NaN/inf, or numpy values under keys the schema leaves open
@@ -284,6 +291,7 @@ class McapLog:
             data = to_jsonable(record)
             self._check(data, schema)
             text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        self._checked_topics.add(topic)
         cid = self._channel(topic, "json", self._schema_id(schema), {"process": self.process})
         self._add(cid, text.encode("utf-8"), log_time_ns)
 

@@ -7,7 +7,7 @@ import pytest
 
 from gcs_bs.control import ControlError
 from gcs_bs.control.bank import LocalControllers, WorkerControllers
-from gcs_bs.control.linearise import reference_rate_bits
+from gcs_bs.control.linearise import ReferenceRates, reference_rate_bits
 from gcs_bs.planner import plan_references
 from protocol import load_scenario
 from uas_sim.dynamics import truth_model_for
@@ -46,3 +46,14 @@ def test_worker_commands_are_identical_to_local_ones() -> None:
     finally:
         worker.close()
     assert not worker._proc.is_alive()
+
+
+def test_rate_table_is_the_per_slot_rate() -> None:
+    """The batched table the controllers and the decider look rates up in equals the per-slot
+    definition exactly (the station checks the controllers' rates against its own)."""
+    scenario = load_scenario()
+    c = scenario.control
+    rates = ReferenceRates(c.dt_s, c.min_speed_mps)
+    for ref in plan_references(scenario).values():
+        for n in range(len(ref) + 3):  # and past the end, where the final state holds
+            assert rates(ref, n) == reference_rate_bits(ref, n, c.dt_s, c.min_speed_mps)

@@ -12,7 +12,7 @@ from typing import Any
 
 from numpy.typing import ArrayLike
 
-__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "reference_rate_bits"]
+__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "reference_rate_bits", "ReferenceRates"]
 
 
 def jacobians(x_bar: ArrayLike, u_bar: ArrayLike, min_speed_mps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -63,3 +63,30 @@ def reference_rate_bits(reference: Any, slot_index: int, dt_s: float, min_speed_
     before the controllers have solved (:mod:`gcs_bs.control.bank`)."""
     a, _ = jacobians(reference.state_at(slot_index), reference.input_at(slot_index), min_speed_mps)
     return stabilizability_rate_bits(np.eye(a.shape[-1]) + dt_s * a)  # discretise's A~
+
+
+class ReferenceRates:
+    """:func:`reference_rate_bits` for every slot of a reference, computed once (one batched
+    eigenvalue call) and looked up per slot: the same numbers, without per-slot linear algebra."""
+
+    def __init__(self, dt_s: float, min_speed_mps: float) -> None:
+        self.dt_s, self.min_speed_mps = float(dt_s), float(min_speed_mps)
+        self._tables: dict[int, tuple[Any, np.ndarray]] = {}
+
+    def table(self, reference: Any) -> np.ndarray:
+        """``R_st`` of slots ``0 .. len-1`` (beyond, the last entry holds)."""
+        entry = self._tables.get(id(reference))
+        if entry is None or entry[0] is not reference:
+            n = len(reference)
+            u = np.array(reference.u[:n], dtype=float)
+            u[n - 1:] = 0.0  # as ``Reference.input_at``: zero from the last sample on
+            a, _ = jacobians(reference.state[:n], u, self.min_speed_mps)
+            mags = np.abs(np.linalg.eigvals(np.eye(4) + self.dt_s * a))
+            with np.errstate(divide="ignore"):
+                logs = np.log2(mags)
+            entry = self._tables[id(reference)] = (reference, np.sum(np.maximum(0.0, logs), axis=-1))
+        return entry[1]
+
+    def __call__(self, reference: Any, slot_index: int) -> float:
+        table = self.table(reference)
+        return float(table[min(int(slot_index), table.shape[0] - 1)])

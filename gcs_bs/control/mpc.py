@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 
 from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error
 from gcs_bs.control.keep_out import KeepOutZones
-from gcs_bs.control.linearise import discretise, jacobians, reference_rate_bits
+from gcs_bs.control.linearise import ReferenceRates, discretise, jacobians
 from gcs_bs.control.prediction import (augment, cumulative_sum_matrix, prediction_matrices,
                                        quadratic_cost, stacked_weights)
 from gcs_bs.planner.reference import Reference
@@ -134,6 +134,7 @@ class MpcController:
         self._zones = KeepOutZones.from_nfz(scenario.nfz if opts.keep_out else ())
         self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
         self._c = cumulative_sum_matrix(self.horizon)
+        self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
         nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
         self._n_ko = m
         self._n_var = 2 * nc + m
@@ -320,5 +321,5 @@ class MpcController:
         self._z_prev = z
         self.last_qp = qp
         self.last_solution = z
-        r_st = reference_rate_bits(reference, slot_index, self.dt_s, lim.min_speed_mps)
+        r_st = self._rates(reference, slot_index)
         return Command(slot_index, u.copy(), u - u_prev, r_st, cost, solve_time, status)

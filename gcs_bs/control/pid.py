@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gcs_bs.control.base import Command, InputLimits, check_estimate
-from gcs_bs.control.linearise import reference_rate_bits
+from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
@@ -50,6 +50,7 @@ class PidController:
         c = scenario.control
         self.dt_s = float(c.dt_s)
         self.limits = InputLimits.from_control(c)
+        self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
         self.gains = gains or PidGains.triple_pole()
         self._q = np.array(c.q, float)
         self._integral = np.zeros(2)
@@ -78,6 +79,6 @@ class PidController:
         self._integral = np.where(unsaturated, candidate, self._integral)
         elapsed = time.perf_counter() - t0
         self._u_prev = u
-        r_st = reference_rate_bits(reference, slot_index, self.dt_s, self.limits.min_speed_mps)
+        r_st = self._rates(reference, slot_index)
         cost = float(np.r_[e_p, 0.0, 0.0] @ self._q @ np.r_[e_p, 0.0, 0.0])
         return Command(slot_index, u.copy(), u - u_prev, r_st, cost, elapsed, "solved")
