@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.special import ndtri
 
-from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+from gcs_bs.beamforming import BeamformingError, SlotOptimiser, SlotRequest
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.geometry import (
     closed_form_alpha, rank_one_construction, reduce_channels, unitary_real_transform,
@@ -217,3 +217,31 @@ def test_warm_start_skips_iterations(opt):
     # Same slot again from its own converged split: the AO has nothing left to gain.
     assert again.iterations <= first.iterations and again.all_feasible
     assert again.sum_harvested_w >= first.sum_harvested_w * (1 - 1e-6)
+
+
+def test_warm_slots_probe_only_after_a_gain_or_every_interval():
+    """Along a smooth flight the probing policy saves conic solves and loses (almost) nothing:
+    the probes only ever keep an improvement, and a warm slot probes again after a gain or
+    ``probe_interval`` slots. Tolerance: 1e-3 of the summed harvest (measured 1e-5 on the
+    default flight); the solves are counted through each decision's solver statuses."""
+    t = np.linspace(0.0, 6.0, 60)
+    tracks = [np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]), np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
+              np.column_stack([330.0 - 2 * t, 80.0 + 9 * t])]
+    totals = {}
+    for interval in (1, 10):
+        opt = SlotOptimiser(BS, LINK, probe_interval=interval)
+        previous, harvest, solves, ages = None, 0.0, 0, []
+        for n in range(t.size):
+            req = SlotRequest.build(np.array([tr[n] for tr in tracks]), 20.0, 0.5, 1.0, 0.8)
+            previous = opt.solve(req, "exact", previous)
+            assert previous.all_feasible
+            harvest += previous.sum_harvested_w
+            solves += len(previous.solver_status)
+            ages.append(previous.probe_age)
+        totals[interval] = (harvest, solves, ages)
+    (h1, s1, a1), (h10, s10, a10) = totals[1], totals[10]
+    assert h10 >= h1 * (1 - 1e-3)
+    assert s10 < 0.8 * s1
+    assert max(a10) <= 9 and max(a10) >= 1 and a1.count(0) >= a10.count(0)
+    with pytest.raises(BeamformingError, match="probe_interval"):
+        SlotOptimiser(BS, LINK, probe_interval=0)
