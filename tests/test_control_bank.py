@@ -45,7 +45,7 @@ def test_worker_commands_are_identical_to_local_ones() -> None:
         assert worker.collect()[ids[0]].status.startswith("solved")
     finally:
         worker.close()
-    assert not worker._proc.is_alive()
+    assert worker._proc.poll() == 0
 
 
 def test_rate_table_is_the_per_slot_rate() -> None:

@@ -141,6 +141,9 @@ def test_keep_out_rows_equal_independent_solve_near_an_nfz():
     estimates = [(n, ref.state[n] + np.array([0.0, -2.0, -0.05, 0.0])) for n in range(60, 90, 2)]
     _check_against_cvxpy(sc, ctrl, ref, estimates)
     assert np.any(ctrl.last_qp.ko_zone == 0)
+    # the plan without the keep-out rows enters the zone here, so the full QP was solved too
+    # (elsewhere the relaxed optimum is taken; the cvxpy comparison covers both paths)
+    assert "full" in ctrl._solvers and "relaxed" in ctrl._solvers
 
 
 def test_heading_error_is_wrapped_for_a_westbound_uas():

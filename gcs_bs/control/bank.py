@@ -4,15 +4,22 @@ For every scheme but ``fairness`` the per-slot optimiser needs only the estimate
 stabilizability rates, which come from the reference (:func:`reference_rate_bits`), not from
 the controllers' solutions. So the base station can solve the beamforming while the MPC of
 every UAS runs on another core: :class:`WorkerControllers` holds the controllers in a child
-process (``multiprocessing`` spawn context, one pipe), :class:`LocalControllers` in this one.
+process (``python -m gcs_bs.control.bank`` on one end of a socket pair, pickled requests
+through ``multiprocessing.connection``; started like any command, so it never re-imports the
+caller's ``__main__``), :class:`LocalControllers` in this one.
 Both run the same controller objects in the same call order, so they give identical
 commands; ``submit`` starts a slot, ``collect`` returns its commands.
 """
 
 from __future__ import annotations
 
-import multiprocessing
+import os
 import signal
+import socket
+import subprocess
+import sys
+from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -56,9 +63,14 @@ class LocalControllers:
         self._pending = None
 
 
-def _serve(conn: Any, scenario: Scenario, kind: str, references: Mapping[int, Reference]) -> None:
-    """The worker's loop: resets then one slot per request, until ``close`` or the pipe ends."""
+def _serve(conn: Any) -> None:
+    """The worker's loop: the set-up request, then resets and one slot per request, until
+    ``close`` or the station's end of the socket closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the station's to handle
+    try:
+        _, scenario, kind, references = conn.recv()
+    except (EOFError, OSError):
+        return
     local = LocalControllers(scenario, kind, references)
     while True:
         try:
@@ -88,12 +100,14 @@ class WorkerControllers:
     def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference],
                  start_timeout_s: float = 60.0) -> None:
         self.kind = kind
-        ctx = multiprocessing.get_context("spawn")  # no inherited sockets, log handles or locks
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, scenario, kind, dict(references)),
-                                 name="lawn-swipt-controllers", daemon=True)
-        self._proc.start()
-        child.close()
+        ours, theirs = socket.socketpair()
+        root = str(Path(__file__).resolve().parents[2])  # where gcs_bs is importable from
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        self._proc = subprocess.Popen([sys.executable, "-m", "gcs_bs.control.bank", str(theirs.fileno())],
+                                      pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
+        theirs.close()
+        self._conn = Connection(ours.detach())
+        self._conn.send(("setup", scenario, kind, dict(references)))
         self._resets: list[tuple[int, np.ndarray | None]] = []
         self._waiting = False
         self._timeout_s = float(start_timeout_s)
@@ -118,7 +132,7 @@ class WorkerControllers:
         try:
             status, value = self._conn.recv()
         except (EOFError, OSError):
-            raise ControlError(f"the controller worker ended (exit code {self._proc.exitcode})") from None
+            raise ControlError(f"the controller worker ended (exit code {self._proc.poll()})") from None
         if status != "ok":
             raise ControlError(f"controller worker: {value}")
         return value
@@ -129,10 +143,11 @@ class WorkerControllers:
             self._conn.send(("close",))
         except (OSError, ValueError):
             pass
-        self._proc.join(timeout=5.0)
-        if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join(timeout=5.0)
+        try:
+            self._proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
         self._conn.close()
 
 
@@ -140,3 +155,7 @@ def make_controller_bank(scenario: Scenario, kind: str, references: Mapping[int,
                          worker: bool) -> LocalControllers | WorkerControllers:
     """Controllers for every UAS: in a worker process if ``worker``, else here."""
     return WorkerControllers(scenario, kind, references) if worker else LocalControllers(scenario, kind, references)
+
+
+if __name__ == "__main__":  # the worker: ``python -m gcs_bs.control.bank FD``
+    _serve(Connection(int(sys.argv[1])))

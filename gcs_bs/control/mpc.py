@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -118,6 +119,15 @@ class _Pattern:
         return sp.csc_matrix((self.data(dense), self.rows.astype(np.int64), self.indptr), shape=self.shape)
 
 
+class _Osqp:
+    """One OSQP instance with its polishing setting and the duals of its last solve."""
+
+    def __init__(self) -> None:
+        self.solver: osqp.OSQP | None = None
+        self.polishing = False
+        self.y_prev: np.ndarray | None = None
+
+
 class MpcController:
     """MPC for one UAS: ``step(estimate_state, slot_index, reference) -> Command``."""
 
@@ -142,15 +152,14 @@ class MpcController:
         p_mask[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = True
         self._p_pattern = _Pattern(p_mask)
         self._a_pattern = _Pattern(self._constraint_mask())
-        self._solver: osqp.OSQP | None = None
+        #: one OSQP instance per problem variant: "relaxed" (keep-out rows off), "full"
+        self._solvers: dict[str, _Osqp] = {}
         self._u_prev: np.ndarray | None = None
         self._z_prev: np.ndarray | None = None
-        self._y_prev: np.ndarray | None = None
         self.last_qp: SlotQp | None = None
         self.last_solution: np.ndarray | None = None
         self.last_iterations = 0
         self.last_osqp_run_time_s = 0.0
-        self._polishing = opts.polishing
 
     # -- memory ------------------------------------------------------------------------
 
@@ -159,7 +168,8 @@ class MpcController:
         self._u_prev = None if u_prev is None else np.clip(np.asarray(u_prev, float), self.limits.u_min_mps2,
                                                           self.limits.u_max_mps2)
         self._z_prev = None
-        self._y_prev = None
+        for solver in self._solvers.values():
+            solver.y_prev = None
 
     @property
     def u_prev(self) -> np.ndarray | None:
@@ -268,43 +278,66 @@ class MpcController:
         az = a @ z
         return bool(np.all(az >= lo - 1e-9) and np.all(az <= hi + 1e-9))
 
+    def _solve(self, name: str, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               warm: np.ndarray) -> Any:
+        """Solve ``min 1/2 z'Pz + q'z, lo <= Az <= hi`` on the OSQP instance ``name``, warm-started."""
+        entry = self._solvers.setdefault(name, _Osqp())
+        # Polish only when some constraint binds. OSQP 1.x prints "Polishing not needed"
+        # to stdout, even with verbose off, whenever the optimum has no active constraint
+        # (osqp/osqp#785); the unconstrained minimiser tells beforehand: if it is feasible
+        # it is the optimum and nothing binds, otherwise some constraint must be active.
+        want_polish = self.options.polishing and not self._unconstrained_feasible(p, q, a, lo, hi)
+        if entry.solver is None:
+            entry.solver = osqp.OSQP()
+            entry.solver.setup(self._p_pattern.csc(p), q, self._a_pattern.csc(a), lo, hi, verbose=False,
+                               eps_abs=self.options.eps_abs, eps_rel=self.options.eps_rel,
+                               max_iter=self.options.max_iter, polishing=want_polish, warm_starting=True,
+                               adaptive_rho_interval=self.options.adaptive_rho_interval)
+            entry.polishing = want_polish
+        else:
+            entry.solver.update(q=q, l=lo, u=hi, Px=self._p_pattern.data(p), Ax=self._a_pattern.data(a))
+        if want_polish != entry.polishing:
+            entry.solver.update_settings(polishing=want_polish)
+            entry.polishing = want_polish
+        # Warm start x from the shifted plan and y from the last duals, tiny values flushed
+        # to zero: unused slacks and loose rows' duals decay geometrically across
+        # warm-started solves into subnormal floats, which slow every ADMM iteration ~5x.
+        if entry.y_prev is None:
+            entry.solver.warm_start(x=_flush(warm))
+        else:
+            entry.solver.warm_start(x=_flush(warm), y=_flush(entry.y_prev))
+        res = entry.solver.solve(raise_error=False)
+        entry.y_prev = np.array(res.y) if np.all(np.isfinite(res.y)) else None
+        return res
+
     def step(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> Command:
         """Solve this slot's QP, apply the first increment, remember the input."""
         qp = self.build(estimate_state, slot_index, reference)
         p, q, a, lo, hi, const = self._dense(qp)
         lim = self.limits
         u_prev = qp.u_ref[0] + qp.u_tilde_prev
-        want_polish = self.options.polishing and not self._unconstrained_feasible(p, q, a, lo, hi)
         warm = self._shifted_warm_start()
         t0 = time.perf_counter()
-        if self._solver is None:
-            self._solver = osqp.OSQP()
-            self._solver.setup(self._p_pattern.csc(p), q, self._a_pattern.csc(a), lo, hi, verbose=False,
-                               eps_abs=self.options.eps_abs, eps_rel=self.options.eps_rel,
-                               max_iter=self.options.max_iter, polishing=want_polish, warm_starting=True,
-                               adaptive_rho_interval=self.options.adaptive_rho_interval)
-            self._polishing = want_polish
-        else:
-            self._solver.update(q=q, l=lo, u=hi, Px=self._p_pattern.data(p), Ax=self._a_pattern.data(a))
-        # Polish only when some constraint binds. OSQP 1.x prints "Polishing not needed"
-        # to stdout, even with verbose off, whenever the optimum has no active constraint
-        # (osqp/osqp#785); the unconstrained minimiser tells beforehand: if it is feasible
-        # it is the optimum and nothing binds, otherwise some constraint must be active.
-        if want_polish != self._polishing:
-            self._solver.update_settings(polishing=want_polish)
-            self._polishing = want_polish
-        # Warm start x from the shifted plan and y from the last duals, tiny values flushed
-        # to zero: unused slacks and loose rows' duals decay geometrically across
-        # warm-started solves into subnormal floats, which slow every ADMM iteration ~5x.
-        if self._y_prev is None:
-            self._solver.warm_start(x=_flush(warm))
-        else:
-            self._solver.warm_start(x=_flush(warm), y=_flush(self._y_prev))
-        res = self._solver.solve(raise_error=False)
+        # The keep-out rows rarely bind, yet they slow ADMM several-fold (623 vs ~100 iterations
+        # on average along the default flight). So solve without them first: if that optimum
+        # (slacks 0) meets every keep-out row it is the optimum of the full QP too (a feasible
+        # point of a subset of its constraints, with the slack penalties at their minimum 0);
+        # otherwise solve the full QP.
+        ko_rows = np.zeros(lo.shape, bool)
+        ko_rows[4 * self.horizon: 4 * self.horizon + qp.ko_a.shape[0]] = True
+        active_ko = ko_rows & np.isfinite(lo)
+        lo_relaxed = np.where(active_ko, -np.inf, lo)
+        res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm)
+        iterations, run_time = int(res.info.iter), float(res.info.run_time)
+        if np.any(active_ko) and not (str(res.info.status) in ("solved", "solved inaccurate")
+                                      and np.all(np.isfinite(res.x))
+                                      and np.all((a[:, : 2 * self.horizon] @ np.asarray(res.x)[: 2 * self.horizon])
+                                                 [active_ko] >= lo[active_ko] - 1e-9)):
+            res = self._solve("full", p, q, a, lo, hi, warm)
+            iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
         solve_time = time.perf_counter() - t0
-        self.last_iterations = int(res.info.iter)
-        self._y_prev = np.array(res.y) if np.all(np.isfinite(res.y)) else None
-        self.last_osqp_run_time_s = float(res.info.run_time)
+        self.last_iterations = iterations
+        self.last_osqp_run_time_s = run_time
         status = str(res.info.status)
         nc = self.horizon
         if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
