@@ -62,11 +62,17 @@ class SlotOptimiser:
     """Solves slots for one BS and link configuration, caching solver structures per shape."""
 
     def __init__(self, bs: BaseStation, link: LinkSettings, *, max_iterations: int = 20,
-                 tolerance: float = 1e-6, probe_interval: int = 10) -> None:
+                 tolerance: float = 1e-6, warm_tolerance: float = 1e-4, probe_interval: int = 10) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
         self.bs, self.link = bs, link
         self.max_iterations, self.tolerance = max_iterations, tolerance
+        #: A slot warm-started from the previous one stops once an iteration gains less than
+        #: this (relative): in steady flight that is one AO iteration a slot, the optimum being
+        #: tracked across slots (the real-time-iteration idea of NMPC). Along the default
+        #: flight: 1.0 instead of 1.6 conic solves a slot (without probes) for 7e-7 of the
+        #: summed harvest. Cold starts iterate to ``tolerance``.
+        self.warm_tolerance = warm_tolerance
         #: On a warm-started slot the AO probes other splits (see ``_conic_ao``) only if the
         #: previous slot's probes gained, or ``probe_interval`` slots after the last probe.
         #: Along the default flight probing every slot costs 4.3 conic solves a slot for 0.13 %
@@ -123,8 +129,10 @@ class SlotOptimiser:
                 alpha0 = self._default_alpha(red, g, eta, n_p, pe, served, eh_active)
                 if start is not None:
                     alpha0 = np.where(np.isfinite(start) & served, start, alpha0)
+                warm_start = start is not None and random_alpha is None
                 attempt = self._run(scheme, h, red, alpha0, g, eta, n_p, pe, served, eh_active, request,
-                                    allow_probes or start is None)
+                                    allow_probes or start is None,
+                                    self.warm_tolerance if warm_start else self.tolerance)
                 if attempt.ok:
                     result = attempt
                     break
@@ -179,7 +187,7 @@ class SlotOptimiser:
 
     def _run(self, scheme: str, h: np.ndarray, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray,
              eta: np.ndarray, n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-             request: SlotRequest, allow_probes: bool = True) -> _AoResult:
+             request: SlotRequest, allow_probes: bool = True, tolerance: float | None = None) -> _AoResult:
         if scheme == "paper":
             from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -192,11 +200,11 @@ class SlotOptimiser:
             return paper_ao(h, self.bs, alpha0, g, eta, n_p, pe, served, eh_active, request.rate_req,
                             self.link, self.max_iterations, self.tolerance, start.received)
         return self._conic_ao(scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost,
-                              allow_probes)
+                              allow_probes, self.tolerance if tolerance is None else tolerance)
 
     def _conic_ao(self, scheme: str, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray, eta: np.ndarray,
                   n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-                  ell: np.ndarray, allow_probes: bool = True) -> _AoResult:
+                  ell: np.ndarray, allow_probes: bool = True, tolerance: float | None = None) -> _AoResult:
         """Alternate the fixed-alpha conic beam problem and the closed-form alpha."""
         k, r = red.c.shape
         kind = "mrt" if scheme == "mrt" else "psd"
@@ -271,7 +279,7 @@ class SlotOptimiser:
                 alpha, probing = self._next_probe(pending, alpha, served, p_best)
                 may_probe = probing
                 continue
-            if change <= self.tolerance:
+            if change <= (self.tolerance if tolerance is None else tolerance):
                 break
             may_probe = allow_probes and (may_probe or change > _PROBE_BELOW)
         if best is None:
