@@ -160,6 +160,11 @@ def _text(x: float, y: float, z: float, text: str) -> dict[str, Any]:
             "color": _color((0.1, 0.1, 0.1)), "text": text}
 
 
+def _write_scene(log: Any, topic: str, entities: list[dict[str, Any]], t_ns: int) -> None:
+    """One SceneUpdate adding or replacing ``entities`` (first record of the topic checked)."""
+    log.write_json(topic, {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA, check_every=False)
+
+
 class FoxgloveChannels:
     """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
     check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
@@ -190,8 +195,7 @@ class FoxgloveChannels:
                                          spheres=[{"pose": _pose(d[0], d[1], u.altitude_m),
                                                    "size": {"x": 4.0, "y": 4.0, "z": 4.0},
                                                    "color": _color(self.colors[u.id], 0.6)}]))
-        log.write_json("/foxglove/scene", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA,
-                       check_every=False)
+        _write_scene(log, "/foxglove/scene", entities, t_ns)
 
     def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
         """One slot: each UAS's fix and transform, NFZ cylinders and UAS markers; the trails every ``trail_every``."""
@@ -218,8 +222,7 @@ class FoxgloveChannels:
                 "pose": _pose(x, y, uas.altitude_m), "size": {"x": 5.0, "y": 5.0, "z": 5.0},
                 "color": _color(self.colors[k])}], texts=[_text(x, y, uas.altitude_m + 6, f"UAS {k}")]))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
-        log.write_json("/foxglove/dynamic", {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA,
-                       check_every=False)
+        _write_scene(log, "/foxglove/dynamic", entities, t_ns)
         if n % self.trail_every == 0:
             # Each update adds one segment entity (the points since the last update, joined to
             # it), so the flown path accumulates in the viewer while the writer keeps only the
@@ -228,6 +231,5 @@ class FoxgloveChannels:
                                                                              3.0)])
                       for k, p in self.trails.items() if len(p) >= 2]
             if trails:
-                log.write_json("/foxglove/trails", {"deletions": [], "entities": trails}, t_ns,
-                               SCENE_UPDATE_SCHEMA, check_every=False)
+                _write_scene(log, "/foxglove/trails", trails, t_ns)
             self.trails = {k: p[-1:] for k, p in self.trails.items()}

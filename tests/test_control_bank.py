@@ -7,11 +7,16 @@ import pytest
 
 from gcs_bs.control import ControlError
 from gcs_bs.control.bank import LocalControllers, WorkerControllers
-from gcs_bs.control.linearise import ReferenceRates, reference_rate_bits
+from gcs_bs.control.linearise import ReferenceRates, discretise, jacobians, stabilizability_rate_bits
 from gcs_bs.planner import plan_references
 from protocol import load_scenario
 from uas_sim.dynamics import truth_model_for
 from uas_sim.seeding import wind_rng
+
+
+def _rate_at(ref, n: int, dt_s: float, min_speed_mps: float) -> float:
+    """Theorem 1's rate at the reference's point of slot n, one slot at a time."""
+    return stabilizability_rate_bits(discretise(*jacobians(ref.state_at(n), ref.input_at(n), min_speed_mps), dt_s)[0])
 
 
 def test_worker_commands_are_identical_to_local_ones() -> None:
@@ -35,8 +40,7 @@ def test_worker_commands_are_identical_to_local_ones() -> None:
                 # bit for bit: the same code on the same inputs in the same order
                 assert np.array_equal(a[k].u, b[k].u) and a[k].cost == b[k].cost and a[k].status == b[k].status
                 # the rate the beamforming uses before the controllers finish is the command's own
-                assert a[k].r_st_bits == reference_rate_bits(refs[k], n, scenario.control.dt_s,
-                                                             scenario.control.min_speed_mps)
+                assert a[k].r_st_bits == _rate_at(refs[k], n, scenario.control.dt_s, scenario.control.min_speed_mps)
                 truth[k].step(a[k].u, scenario.control.dt_s)
         worker.submit(40, {ids[0]: np.array([np.nan, 0.0, 0.0, 10.0])})
         with pytest.raises(ControlError, match="controller worker: .*"):
@@ -56,4 +60,4 @@ def test_rate_table_is_the_per_slot_rate() -> None:
     rates = ReferenceRates(c.dt_s, c.min_speed_mps)
     for ref in plan_references(scenario).values():
         for n in range(len(ref) + 3):  # and past the end, where the final state holds
-            assert rates(ref, n) == reference_rate_bits(ref, n, c.dt_s, c.min_speed_mps)
+            assert rates(ref, n) == _rate_at(ref, n, c.dt_s, c.min_speed_mps)

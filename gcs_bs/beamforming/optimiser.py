@@ -187,7 +187,7 @@ class SlotOptimiser:
 
     def _run(self, scheme: str, h: np.ndarray, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray,
              eta: np.ndarray, n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-             request: SlotRequest, allow_probes: bool = True, tolerance: float | None = None) -> _AoResult:
+             request: SlotRequest, allow_probes: bool, tolerance: float) -> _AoResult:
         if scheme == "paper":
             from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -200,11 +200,11 @@ class SlotOptimiser:
             return paper_ao(h, self.bs, alpha0, g, eta, n_p, pe, served, eh_active, request.rate_req,
                             self.link, self.max_iterations, self.tolerance, start.received)
         return self._conic_ao(scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost,
-                              allow_probes, self.tolerance if tolerance is None else tolerance)
+                              allow_probes, tolerance)
 
     def _conic_ao(self, scheme: str, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray, eta: np.ndarray,
                   n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-                  ell: np.ndarray, allow_probes: bool = True, tolerance: float | None = None) -> _AoResult:
+                  ell: np.ndarray, allow_probes: bool, tolerance: float) -> _AoResult:
         """Alternate the fixed-alpha conic beam problem and the closed-form alpha."""
         k, r = red.c.shape
         kind = "mrt" if scheme == "mrt" else "psd"
@@ -279,7 +279,7 @@ class SlotOptimiser:
                 alpha, probing = self._next_probe(pending, alpha, served, p_best)
                 may_probe = probing
                 continue
-            if change <= (self.tolerance if tolerance is None else tolerance):
+            if change <= tolerance:
                 break
             may_probe = allow_probes and (may_probe or change > _PROBE_BELOW)
         if best is None:

@@ -1,7 +1,7 @@
 """The controllers of every UAS, stepped here or in a worker process beside the beamforming.
 
 For every scheme but ``fairness`` the per-slot optimiser needs only the estimates and the
-stabilizability rates, which come from the reference (:func:`reference_rate_bits`), not from
+stabilizability rates, which come from the reference (:class:`gcs_bs.control.linearise.ReferenceRates`), not from
 the controllers' solutions. So the base station can solve the beamforming while the MPC of
 every UAS runs on another core: :class:`WorkerControllers` holds the controllers in a child
 process (``python -m gcs_bs.control.bank`` on one end of a socket pair, pickled requests
@@ -35,10 +35,7 @@ __all__ = ["LocalControllers", "WorkerControllers", "make_controller_bank"]
 class LocalControllers:
     """One controller per UAS in this process; ``collect`` does the work."""
 
-    parallel = False
-
     def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference]) -> None:
-        self.kind = kind
         self.refs = dict(references)
         self.controllers = {u.id: make_controller(kind, scenario) for u in scenario.uas}
         self._pending: tuple[int, dict[int, np.ndarray]] | None = None
@@ -95,11 +92,8 @@ class WorkerControllers:
     Resets are queued and travel with the next ``submit``, so the worker sees them in the
     order :class:`LocalControllers` would apply them."""
 
-    parallel = True
-
     def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference],
                  start_timeout_s: float = 60.0) -> None:
-        self.kind = kind
         ours, theirs = socket.socketpair()
         root = str(Path(__file__).resolve().parents[2])  # where gcs_bs is importable from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}

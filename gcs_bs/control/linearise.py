@@ -7,12 +7,12 @@ rate of Theorem 1 is ``R_st = sum_i max(0, log2 |lambda_i(A~)|)``.
 
 from __future__ import annotations
 
-import numpy as np
 from typing import Any
 
+import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "reference_rate_bits", "ReferenceRates"]
+__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "ReferenceRates"]
 
 
 def jacobians(x_bar: ArrayLike, u_bar: ArrayLike, min_speed_mps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,25 +49,23 @@ def discretise(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, n
     return np.eye(a.shape[-1]) + dt_s * a, dt_s * b
 
 
-def stabilizability_rate_bits(a_tilde: np.ndarray) -> float:
-    """Theorem 1's data-rate floor ``sum max(0, log2 |eig(A~)|)`` in bits per slot."""
-    mags = np.abs(np.linalg.eigvals(np.asarray(a_tilde, dtype=float)))
+def stabilizability_rate_bits(a_tilde: np.ndarray) -> Any:
+    """Theorem 1's data-rate floor ``sum max(0, log2 |eig(A~)|)`` in bits per slot (a float;
+    for a stack ``(..., n, n)`` an array of one rate per matrix)."""
+    a = np.asarray(a_tilde, dtype=float)
+    mags = np.abs(np.linalg.eigvals(a))
     with np.errstate(divide="ignore"):
         logs = np.log2(mags)
-    return float(np.sum(np.maximum(0.0, logs)))
-
-
-def reference_rate_bits(reference: Any, slot_index: int, dt_s: float, min_speed_mps: float) -> float:
-    """``R_st`` at the reference's point of slot ``slot_index`` (Euler ``A~``): the rate the MPC and
-    PID controllers report, a function of the reference alone, so the beamforming can use it
-    before the controllers have solved (:mod:`gcs_bs.control.bank`)."""
-    a, _ = jacobians(reference.state_at(slot_index), reference.input_at(slot_index), min_speed_mps)
-    return stabilizability_rate_bits(np.eye(a.shape[-1]) + dt_s * a)  # discretise's A~
+    rates = np.sum(np.maximum(0.0, logs), axis=-1)
+    return float(rates) if a.ndim == 2 else rates
 
 
 class ReferenceRates:
-    """:func:`reference_rate_bits` for every slot of a reference, computed once (one batched
-    eigenvalue call) and looked up per slot: the same numbers, without per-slot linear algebra."""
+    """``R_st`` at the reference's point of every slot (Euler ``A~`` at ``state_at(n)``,
+    ``input_at(n)``), computed once per reference in one batched call and looked up per slot.
+
+    It is what the MPC and PID report, and a function of the reference alone, so the
+    beamforming can use it before the controllers have solved (:mod:`gcs_bs.control.bank`)."""
 
     def __init__(self, dt_s: float, min_speed_mps: float) -> None:
         self.dt_s, self.min_speed_mps = float(dt_s), float(min_speed_mps)
@@ -80,11 +78,8 @@ class ReferenceRates:
             n = len(reference)
             u = np.array(reference.u[:n], dtype=float)
             u[n - 1:] = 0.0  # as ``Reference.input_at``: zero from the last sample on
-            a, _ = jacobians(reference.state[:n], u, self.min_speed_mps)
-            mags = np.abs(np.linalg.eigvals(np.eye(4) + self.dt_s * a))
-            with np.errstate(divide="ignore"):
-                logs = np.log2(mags)
-            entry = self._tables[id(reference)] = (reference, np.sum(np.maximum(0.0, logs), axis=-1))
+            a, b = jacobians(reference.state[:n], u, self.min_speed_mps)
+            entry = self._tables[id(reference)] = (reference, stabilizability_rate_bits(discretise(a, b, self.dt_s)[0]))
         return entry[1]
 
     def __call__(self, reference: Any, slot_index: int) -> float:

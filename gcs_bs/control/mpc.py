@@ -152,6 +152,8 @@ class MpcController:
         p_mask[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = True
         self._p_pattern = _Pattern(p_mask)
         self._a_pattern = _Pattern(self._constraint_mask())
+        self._ko_rows = np.zeros(self._a_pattern.shape[0], bool)  # the keep-out rows of A (see _dense)
+        self._ko_rows[4 * nc: 4 * nc + m * nc] = True
         #: one OSQP instance per problem variant: "relaxed" (keep-out rows off), "full"
         self._solvers: dict[str, _Osqp] = {}
         self._u_prev: np.ndarray | None = None
@@ -323,9 +325,7 @@ class MpcController:
         # (slacks 0) meets every keep-out row it is the optimum of the full QP too (a feasible
         # point of a subset of its constraints, with the slack penalties at their minimum 0);
         # otherwise solve the full QP.
-        ko_rows = np.zeros(lo.shape, bool)
-        ko_rows[4 * self.horizon: 4 * self.horizon + qp.ko_a.shape[0]] = True
-        active_ko = ko_rows & np.isfinite(lo)
+        active_ko = self._ko_rows & np.isfinite(lo)
         lo_relaxed = np.where(active_ko, -np.inf, lo)
         res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm)
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
