@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from gcs_bs.control import LqrController, MpcController, MpcOptions, PidController, make_controller
 from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
-from gcs_bs.control.prediction import augment, prediction_matrices
+from gcs_bs.control.horizon import BLOCK_SLOTS, HorizonModels
+from gcs_bs.control.prediction import augment, prediction_matrices, quadratic_cost, stacked_weights
 from gcs_bs.control.synthetic import arc_reference, concat_references
 from protocol.scenario_load import load_scenario, with_overrides
 from uas_sim.dynamics import kinematics_rhs
@@ -70,6 +71,31 @@ def test_time_varying_prediction_equals_recursion():
     for j in range(nc):
         x = ah[j] @ x + bh[j] @ du[2 * j: 2 * j + 2]
         assert np.allclose(y[4 * (j + 1): 4 * (j + 2)], x[:4], atol=1e-12)
+
+
+@pytest.mark.parametrize("time_varying", [True, False])
+def test_block_horizon_models_equal_the_per_slot_construction(time_varying):
+    """The batched, cached reference-only QP data of a slot equals building it for that slot
+    alone (Reference.window, jacobians, prediction_matrices, quadratic_cost), at block edges and
+    past the end of the reference (where the window holds the last sample and u_ref is 0)."""
+    ref = concat_references(arc_reference((0, 0), 0.2, 9.0, 0.25, 30, 0.1), -0.3, 20)
+    nc, dt, vmin = 8, 0.1, 1.0
+    q_hat, r_hat = stacked_weights(np.diag([2.0, 2.0, 0.5, 0.3]), np.diag([0.1, 0.2]), np.diag([5.0, 5, 1, 1]), nc)
+    models = HorizonModels(nc, dt, vmin, q_hat, r_hat, time_varying)
+    rng = np.random.default_rng(3)
+    for n in (0, 1, BLOCK_SLOTS - 1, BLOCK_SLOTS, len(ref) - nc, len(ref) - 2, len(ref) + 3, 2):
+        m = models.model(ref, n)
+        states, u_ref = ref.window(n, nc + 1)
+        lin_x, lin_u = (states[:nc], u_ref[:nc]) if time_varying else (np.repeat(states[:1], nc, 0),
+                                                                          np.repeat(u_ref[:1], nc, 0))
+        s, t = prediction_matrices(*augment(*discretise(*jacobians(lin_x, lin_u, vmin), dt)))
+        x_hat = rng.normal(size=6)
+        p, q, const = quadratic_cost(s, t, x_hat, q_hat, r_hat)
+        assert np.array_equal(m.states, states) and np.array_equal(m.u_ref, u_ref)
+        # batched and 2-D matrix products may sum in different orders: agreement to round-off
+        for got, want in ((m.s, s), (m.t, t), (m.p, p), (m.g @ x_hat, q), (m.k_free @ x_hat, -np.linalg.solve(p, q))):
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(want).max()))
+        assert float(x_hat @ m.h @ x_hat) == pytest.approx(const, rel=1e-12, abs=1e-12)
 
 
 def _cvxpy_solve(qp):

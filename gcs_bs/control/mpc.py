@@ -29,10 +29,10 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error
+from gcs_bs.control.horizon import HorizonModel, HorizonModels
 from gcs_bs.control.keep_out import KeepOutZones
-from gcs_bs.control.linearise import ReferenceRates, discretise, jacobians
-from gcs_bs.control.prediction import (augment, cumulative_sum_matrix, prediction_matrices,
-                                       quadratic_cost, stacked_weights)
+from gcs_bs.control.linearise import ReferenceRates
+from gcs_bs.control.prediction import cumulative_sum_matrix, stacked_weights
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
@@ -145,6 +145,8 @@ class MpcController:
         self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
         self._c = cumulative_sum_matrix(self.horizon)
         self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
+        self._models = HorizonModels(self.horizon, self.dt_s, self.limits.min_speed_mps, self._q_hat, self._r_hat,
+                                     opts.time_varying)
         nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
         self._n_ko = m
         self._n_var = 2 * nc + m
@@ -198,20 +200,17 @@ class MpcController:
 
     def build(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> SlotQp:
         """This slot's QP for the given estimate (uses, but does not change, the memory)."""
+        return self._build(estimate_state, slot_index, self._models.model(reference, slot_index))
+
+    def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel) -> SlotQp:
         x = check_estimate(estimate_state)
         nc, dt = self.horizon, self.dt_s
-        states, u_ref = reference.window(slot_index, nc + 1)
+        states, u_ref = model.states, model.u_ref
         u_prev = self._u_prev if self._u_prev is not None else np.clip(u_ref[0], self.limits.u_min_mps2,
                                                                        self.limits.u_max_mps2)
-        if self.options.time_varying:
-            lin_x, lin_u = states[:nc], u_ref[:nc]
-        else:
-            lin_x, lin_u = np.repeat(states[:1], nc, 0), np.repeat(u_ref[:1], nc, 0)
-        a, b = jacobians(lin_x, lin_u, self.limits.min_speed_mps)
-        ad, bd = discretise(a, b, dt)
+        s, t = model.s, model.t
         u_tilde_prev = u_prev - u_ref[0]
         x_hat = np.concatenate([state_error(x, states[0]), u_tilde_prev])
-        s, t = prediction_matrices(*augment(ad, bd))
         dref = np.zeros((nc, 2))
         dref[1:] = u_ref[1:nc] - u_ref[: nc - 1]
         lim = self.limits
@@ -252,11 +251,13 @@ class MpcController:
             z[2 * nc:] = self._z_prev[2 * nc:]
         return z
 
-    def _dense(self, qp: SlotQp) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    def _dense(self, qp: SlotQp, model: HorizonModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                np.ndarray, float]:
+        """``P, q, A, lo, hi`` and the cost constant (the quadratic_cost of ``qp``, from ``model``)."""
         nc, m = self.horizon, qp.n_slack
-        p_du, q_du, const = quadratic_cost(qp.s, qp.t, qp.x_hat, qp.q_hat, qp.r_hat)
+        q_du, const = model.g @ qp.x_hat, float(qp.x_hat @ model.h @ qp.x_hat)
         p = np.zeros((self._n_var, self._n_var))
-        p[: 2 * nc, : 2 * nc] = p_du
+        p[: 2 * nc, : 2 * nc] = model.p
         p[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = 2.0 * qp.slack_quadratic
         q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
         a = np.zeros(self._a_pattern.shape)
@@ -271,24 +272,21 @@ class MpcController:
         hi = np.concatenate([qp.du_hi, qp.cu_hi, np.full(m * nc + m, np.inf)])
         return p, q, a, lo, hi, const
 
-    def _unconstrained_feasible(self, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray,
+    def _unconstrained_feasible(self, free_minimiser: np.ndarray, a: np.ndarray, lo: np.ndarray,
                                 hi: np.ndarray) -> bool:
-        """Whether the unconstrained minimiser (slacks at 0) meets every row (to 1e-9)."""
-        nd = 2 * self.horizon
-        z = np.zeros(self._n_var)
-        z[:nd] = -np.linalg.solve(p[:nd, :nd], q[:nd])
-        az = a @ z
+        """Whether the unconstrained minimiser (``dU``; slacks at 0) meets every row (to 1e-9)."""
+        az = a[:, : 2 * self.horizon] @ free_minimiser
         return bool(np.all(az >= lo - 1e-9) and np.all(az <= hi + 1e-9))
 
     def _solve(self, name: str, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               warm: np.ndarray) -> Any:
+               warm: np.ndarray, free_minimiser: np.ndarray) -> Any:
         """Solve ``min 1/2 z'Pz + q'z, lo <= Az <= hi`` on the OSQP instance ``name``, warm-started."""
         entry = self._solvers.setdefault(name, _Osqp())
         # Polish only when some constraint binds. OSQP 1.x prints "Polishing not needed"
         # to stdout, even with verbose off, whenever the optimum has no active constraint
         # (osqp/osqp#785); the unconstrained minimiser tells beforehand: if it is feasible
         # it is the optimum and nothing binds, otherwise some constraint must be active.
-        want_polish = self.options.polishing and not self._unconstrained_feasible(p, q, a, lo, hi)
+        want_polish = self.options.polishing and not self._unconstrained_feasible(free_minimiser, a, lo, hi)
         if entry.solver is None:
             entry.solver = osqp.OSQP()
             entry.solver.setup(self._p_pattern.csc(p), q, self._a_pattern.csc(a), lo, hi, verbose=False,
@@ -314,8 +312,10 @@ class MpcController:
 
     def step(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> Command:
         """Solve this slot's QP, apply the first increment, remember the input."""
-        qp = self.build(estimate_state, slot_index, reference)
-        p, q, a, lo, hi, const = self._dense(qp)
+        model = self._models.model(reference, slot_index)
+        qp = self._build(estimate_state, slot_index, model)
+        p, q, a, lo, hi, const = self._dense(qp, model)
+        free_minimiser = model.k_free @ qp.x_hat
         lim = self.limits
         u_prev = qp.u_ref[0] + qp.u_tilde_prev
         warm = self._shifted_warm_start()
@@ -327,13 +327,13 @@ class MpcController:
         # otherwise solve the full QP.
         active_ko = self._ko_rows & np.isfinite(lo)
         lo_relaxed = np.where(active_ko, -np.inf, lo)
-        res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm)
+        res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm, free_minimiser)
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
         if np.any(active_ko) and not (str(res.info.status) in ("solved", "solved inaccurate")
                                       and np.all(np.isfinite(res.x))
                                       and np.all((a[:, : 2 * self.horizon] @ np.asarray(res.x)[: 2 * self.horizon])
                                                  [active_ko] >= lo[active_ko] - 1e-9)):
-            res = self._solve("full", p, q, a, lo, hi, warm)
+            res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
             iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
         solve_time = time.perf_counter() - t0
         self.last_iterations = iterations

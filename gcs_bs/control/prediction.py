@@ -44,21 +44,22 @@ def augment(a_tilde: np.ndarray, b_tilde: np.ndarray) -> tuple[np.ndarray, np.nd
 def prediction_matrices(a_hat: np.ndarray, b_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``S`` (4 Nc + 4, 6) and ``T`` (4 Nc + 4, 2 Nc) of eq. (finalste) for ``A^_j, B^_j``, j < Nc.
 
-    ``a_hat`` is (Nc, 6, 6) and ``b_hat`` (Nc, 6, 2): one linearisation per horizon step
-    (pass the same matrix Nc times for the paper's single ``A_k`` per slot).
+    ``a_hat`` is (..., Nc, 6, 6) and ``b_hat`` (..., Nc, 6, 2): one linearisation per horizon
+    step (pass the same matrix Nc times for the paper's single ``A_k`` per slot); leading
+    axes are a batch of slots, giving ``S`` (..., 4 Nc + 4, 6) and ``T`` (..., 4 Nc + 4, 2 Nc).
     """
-    nc = a_hat.shape[0]
-    s = np.zeros((4 * nc + 4, 6))
-    t = np.zeros((4 * nc + 4, 2 * nc))
-    phi = np.eye(6)
-    gain = np.zeros((6, 2 * nc))
-    s[:4] = phi[:4]
+    lead, nc = a_hat.shape[:-3], a_hat.shape[-3]
+    s = np.zeros(lead + (4 * nc + 4, 6))
+    t = np.zeros(lead + (4 * nc + 4, 2 * nc))
+    phi = np.broadcast_to(np.eye(6), lead + (6, 6))
+    gain = np.zeros(lead + (6, 2 * nc))
+    s[..., :4, :] = phi[..., :4, :]
     for j in range(nc):
-        phi = a_hat[j] @ phi
-        gain[:, : 2 * j] = a_hat[j] @ gain[:, : 2 * j]
-        gain[:, 2 * j: 2 * j + 2] = b_hat[j]
-        s[4 * (j + 1): 4 * (j + 2)] = phi[:4]
-        t[4 * (j + 1): 4 * (j + 2)] = gain[:4]
+        phi = a_hat[..., j, :, :] @ phi
+        gain[..., :, : 2 * j] = a_hat[..., j, :, :] @ gain[..., :, : 2 * j]
+        gain[..., :, 2 * j: 2 * j + 2] = b_hat[..., j, :, :]
+        s[..., 4 * (j + 1): 4 * (j + 2), :] = phi[..., :4, :]
+        t[..., 4 * (j + 1): 4 * (j + 2), :] = gain[..., :4, :]
     return s, t
 
 

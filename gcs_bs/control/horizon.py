@@ -1,0 +1,100 @@
+"""The reference-only part of every slot's MPC QP, computed for a block of slots at once.
+
+With the linearisation along the reference (:mod:`gcs_bs.control.linearise`), the prediction
+matrices ``S, T`` of slot ``n``, the Hessian ``P = 2 (T'Q^T + R^)`` and the maps from the
+augmented state to the linear cost, the constant and the unconstrained minimiser depend on
+the reference window at ``n`` only, never on the estimate. So they are computed with batched
+numpy for :data:`BLOCK_SLOTS` consecutive slots at a time (the reference is known before the
+flight, as in any LTV-MPC along a planned path), and a slot's step is left with matrix-vector
+products in ``x^``. Memory stays bounded: only the most recent blocks are kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs_bs.control.linearise import discretise, jacobians
+from gcs_bs.control.prediction import augment, prediction_matrices
+from gcs_bs.planner.reference import Reference
+
+__all__ = ["BLOCK_SLOTS", "HorizonModel", "HorizonModels"]
+
+#: slots per computed block (a block of Nc = 10 holds ~1.4 MB; two are kept per reference)
+BLOCK_SLOTS = 32
+
+
+@dataclass(frozen=True, eq=False)
+class HorizonModel:
+    """One slot's reference-only QP data: ``e = s x^``, ``q = g x^``, ``const = x^' h x^``,
+    the unconstrained minimiser ``dU = k_free x^``; ``states``/``u_ref`` is the window."""
+
+    states: np.ndarray
+    u_ref: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    k_free: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Block:
+    reference: Reference
+    first: int
+    states: np.ndarray
+    u_ref: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    k_free: np.ndarray
+
+
+class HorizonModels:
+    """``model(reference, n)``: slot ``n``'s :class:`HorizonModel`, from a cached block."""
+
+    def __init__(self, horizon: int, dt_s: float, min_speed_mps: float, q_hat: np.ndarray, r_hat: np.ndarray,
+                 time_varying: bool = True, keep_blocks: int = 2) -> None:
+        self.horizon, self.dt_s, self.min_speed_mps = int(horizon), float(dt_s), float(min_speed_mps)
+        self.q_hat, self.r_hat = q_hat, r_hat
+        self.time_varying = bool(time_varying)
+        self.keep_blocks = max(1, int(keep_blocks))
+        self._blocks: list[_Block] = []
+
+    def model(self, reference: Reference, n: int) -> HorizonModel:
+        """The model of slot ``n`` along ``reference`` (a block is computed on first use)."""
+        first = (int(n) // BLOCK_SLOTS) * BLOCK_SLOTS
+        block = next((b for b in self._blocks if b.reference is reference and b.first == first), None)
+        if block is None:
+            block = self._compute(reference, first)
+            self._blocks = [block, *self._blocks][: self.keep_blocks]
+        i = int(n) - first
+        return HorizonModel(block.states[i], block.u_ref[i], block.s[i], block.t[i], block.p[i], block.g[i],
+                            block.h[i], block.k_free[i])
+
+    def _compute(self, reference: Reference, first: int) -> _Block:
+        nc = self.horizon
+        slots = first + np.arange(BLOCK_SLOTS)
+        idx = slots[:, None] + np.arange(nc + 1)[None, :]  # the window of each slot (Reference.window)
+        last = len(reference) - 1
+        states = reference.state[np.minimum(idx, last)]
+        u_ref = reference.u[np.minimum(idx, last)]
+        u_ref[idx >= last] = 0.0
+        if self.time_varying:
+            lin_x, lin_u = states[:, :nc], u_ref[:, :nc]
+        else:
+            lin_x, lin_u = np.repeat(states[:, :1], nc, 1), np.repeat(u_ref[:, :1], nc, 1)
+        a, b = jacobians(lin_x, lin_u, self.min_speed_mps)
+        s, t = prediction_matrices(*augment(*discretise(a, b, self.dt_s)))
+        qt = self.q_hat @ t
+        st = np.swapaxes(s, -1, -2)
+        p = 2.0 * (np.swapaxes(t, -1, -2) @ qt + self.r_hat)
+        p = 0.5 * (p + np.swapaxes(p, -1, -2))
+        g = 2.0 * (np.swapaxes(qt, -1, -2) @ s)
+        h = st @ self.q_hat @ s
+        k_free = -np.linalg.solve(p, g)
+        return _Block(reference, first, states, u_ref, s, t, p, g, h, k_free)
