@@ -228,12 +228,18 @@ class Station:
                               target_eps=s.link.target_eps, blocklength=l)
             commands_out[k] = self.codec.encode_slot_command(cmd)
             self.result.commands_sent[k] += 1
-        # One datagram per vehicle: the side-channel transmit configuration, then its command.
+        # One datagram per vehicle: the side-channel transmit configuration, then its command;
+        # all sent before any is logged, so no vehicle waits for the log of another's datagram.
+        sent = []
         for k, track in self.fleet.tracks.items():
             if track.address is not None and not track.lost:
-                self._send(side_channel + commands_out.get(k, b""), track.address, t_s)
+                data = side_channel + commands_out.get(k, b"")
+                self.transport.sendto(data, track.address)
+                sent.append((data, track.address))
         t3 = time.perf_counter()
         if self.log is not None:
+            for data, addr in sent:
+                self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
             self.log.write_decision(out.record, sim_time_ns(t_s))
             self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": out.mpc_s, "beamforming_s": out.beamforming_s,
                                    "total_s": t3 - t0, "solver_s": decision.solver_time_s}, sim_time_ns(t_s))

@@ -87,8 +87,16 @@ def channel_matrix(bs: BaseStation, position_m: ArrayLike, altitude_m: ArrayLike
 
 
 def channel_vector(bs: BaseStation, position_m: ArrayLike, altitude_m: float) -> np.ndarray:
-    """LoS channel of one UAS at ``position_m`` (x, y) and ``altitude_m``: ``(Nt,)`` complex."""
-    return channel_matrix(bs, np.asarray(position_m, dtype=float)[None, :], altitude_m)[0]
+    """LoS channel of one UAS at ``position_m`` (x, y) and ``altitude_m``: ``(Nt,)`` complex.
+
+    A row of :func:`channel_matrix` (equal to round-off), with scalar arithmetic for the
+    geometry (a vehicle evaluates its own channel every slot)."""
+    x, y = (float(v) for v in np.asarray(position_m, dtype=float).reshape(2))
+    dx, dy, dz = x - float(bs.position_m[0]), y - float(bs.position_m[1]), float(altitude_m) - bs.height_m
+    dist2 = dx * dx + dy * dy + dz * dz
+    cos_aod = math.cos(math.acos(min(1.0, max(-1.0, dz / math.sqrt(dist2)))))
+    n = np.arange(bs.n_antennas, dtype=float)
+    return math.sqrt(bs.beta0 / dist2) * np.exp(1j * 2.0 * math.pi * bs.spacing_wavelengths * n * cos_aod)
 
 
 def _gram(h: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -467,3 +467,19 @@ def test_wait_timeout_holds_for_a_silent_gcs(tmp_path: Path) -> None:
         with pytest.raises(LaunchError, match="did not finish within 1 s"):
             run.wait(timeout_s=1.0)
         assert time.monotonic() - t0 < 5.0 and run.gcs.poll() is not None  # killed by the watchdog
+
+
+def test_run_refuses_an_out_that_is_a_file_or_an_earlier_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A bad --out is a one-line user error (exit 2) naming the path; nothing is launched or overwritten."""
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    assert _cli_run(a_file) == 2
+    err = capsys.readouterr().err
+    assert "is a file" in err and str(a_file) in err and "Traceback" not in err
+    assert a_file.read_text() == "mine"
+    earlier = tmp_path / "earlier"
+    earlier.mkdir()
+    (earlier / "gcs.mcap").write_bytes(b"x")
+    assert _cli_run(earlier) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert sorted(p.name for p in earlier.iterdir()) == ["gcs.mcap"]

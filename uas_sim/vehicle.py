@@ -156,6 +156,20 @@ class VehicleCounters:
     extra: dict[str, int] = field(default_factory=dict)
 
 
+#: the streams the BS's estimate comes from: sent with the slot's report, ahead of the others
+ESTIMATE_STREAMS = frozenset({"LOCAL_POSITION_NED"})
+#: the stream messages built from a :class:`uas_sim.telemetry.VehicleSnapshot` (and the origin)
+_SNAPSHOT_BUILDERS: dict[str, Callable[[tm.VehicleSnapshot, Any], tuple[str, dict]]] = {
+    "HEARTBEAT": lambda snap, origin: tm.heartbeat(snap),
+    "SYS_STATUS": lambda snap, origin: tm.sys_status(snap),
+    "BATTERY_STATUS": lambda snap, origin: tm.battery_status(snap),
+    "ATTITUDE": lambda snap, origin: tm.attitude(snap),
+    "LOCAL_POSITION_NED": lambda snap, origin: tm.local_position_ned(snap),
+    "GLOBAL_POSITION_INT": tm.global_position_int,
+    "GPS_RAW_INT": tm.gps_raw_int,
+}
+
+
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -190,6 +204,7 @@ class VehicleSim:
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
+        self._sent: list[tuple[Address, bytes]] = []  # sent, not yet logged
         #: log writes of the current input, done once its replies are sent (see flush_outbox)
         self._deferred: list[tuple[Callable[..., None], tuple]] = []
         self._last_sent_s: dict[str, float] = {}
@@ -221,20 +236,19 @@ class VehicleSim:
                                   self.holding or self.failsafe,
                                   self.services.active_setpoint(self.t_s) is not None, not self.failsafe)
 
-    def _reply_message(self, name: str) -> tuple[str, dict] | None:
-        snap, origin = self.snapshot(), self.config.scenario.origin
-        builders = {
-            "HEARTBEAT": lambda: tm.heartbeat(snap), "SYS_STATUS": lambda: tm.sys_status(snap),
-            "BATTERY_STATUS": lambda: tm.battery_status(snap), "ATTITUDE": lambda: tm.attitude(snap),
-            "LOCAL_POSITION_NED": lambda: tm.local_position_ned(snap),
-            "GLOBAL_POSITION_INT": lambda: tm.global_position_int(snap, origin),
-            "GPS_RAW_INT": lambda: tm.gps_raw_int(snap, origin),
-            "HOME_POSITION": lambda: tm.home_position(origin, self.uas.start_m),
-            "EXTENDED_SYS_STATE": tm.extended_sys_state,
-            "AUTOPILOT_VERSION": lambda: tm.autopilot_version(self.config.uas_id, _VERSION),
-        }
-        build = builders.get(name)
-        return build() if build else None
+    def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
+        """``(name, fields)`` of message ``name`` now (from ``snap`` if given), None if we do not send it."""
+        origin = self.config.scenario.origin
+        if name == "EXTENDED_SYS_STATE":
+            return tm.extended_sys_state()
+        if name == "HOME_POSITION":
+            return tm.home_position(origin, self.uas.start_m)
+        if name == "AUTOPILOT_VERSION":
+            return tm.autopilot_version(self.config.uas_id, _VERSION)
+        build = _SNAPSHOT_BUILDERS.get(name)
+        if build is None:
+            return None
+        return build(snap if snap is not None else self.snapshot(), origin)
 
     def peer_label(self, addr: Address) -> str:
         """The log channel name of a peer: ``gcs``, ``out<i>`` for extra outputs, else ``other``."""
@@ -256,29 +270,37 @@ class VehicleSim:
                 frame = plain
             self._outbox.setdefault(addr, []).append(frame)
 
-    def flush_outbox(self) -> None:
-        """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
-        frames per datagram, as autopilots send them), each logged as sent."""
-        sent = []
+    def _transmit(self) -> None:
+        """Send the queued frames now, one datagram per destination (MAVLink over UDP allows
+        several frames per datagram, as autopilots send them); logged at :meth:`flush_outbox`."""
         for addr, frames in self._outbox.items():
             data = b"".join(frames)
             self.transport.sendto(data, addr)
-            sent.append((addr, data))
+            self._sent.append((addr, data))
         self._outbox.clear()
+
+    def flush_outbox(self) -> None:
+        """Send the queued frames, then do the deferred log writes and log every datagram sent."""
+        self._transmit()
         if self.log is not None:  # logged once sent: the GCS waits for the report, not for our log
             for write, args in self._deferred:
                 write(*args)
-            for addr, data in sent:
+            for addr, data in self._sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(self.t_s))
         self._deferred.clear()
+        self._sent.clear()
 
-    def send_streams(self, force: bool = False) -> None:
-        """Send every standard stream that is due at the current simulation time."""
-        now = self.t_s
+    def send_streams(self, force: bool = False, only: frozenset[str] | None = None) -> None:
+        """Send every standard stream that is due at the current simulation time (of ``only``, if given)."""
+        now, snap = self.t_s, None
         for name, interval in self.services.intervals_s.items():
+            if only is not None and name not in only:
+                continue
             last = self._last_sent_s.get(name, -math.inf)
             if force or now - last >= interval - 1e-9:
-                reply = self._reply_message(name)
+                if snap is None and name in _SNAPSHOT_BUILDERS:
+                    snap = self.snapshot()
+                reply = self._reply_message(name, snap)
                 if reply is not None:
                     self._send(*reply)
                     self._last_sent_s[name] = now
@@ -394,13 +416,18 @@ class VehicleSim:
                                           "interference_power_w": rec.interference_power_w,
                                           "harvested_power_w": rec.harvested_power_w,
                                           "tx_config_missing": rec.tx_config_missing}, t_ns)))
-        self.send_streams()
         report = LinkReport(slot=slot, time_usec=int(round(t0 * 1e6)), command_slot=self.last_decoded_slot,
                             decoded=decoded, sinr=rec.sinr if rec else 0.0, eps=rec.eps if rec else 1.0,
                             harvested_power_w=harvested, harvested_energy_j=battery.harvested_j,
                             battery_energy_j=battery.energy_j, battery_soc=battery.soc, holding=self.holding,
                             tx_config_missing=bool(rec and rec.tx_config_missing))
+        # The slot's first datagram carries what the BS needs for the next slot, the position
+        # stream and then the report (the lockstep BS waits for it); the other due streams follow
+        # in a second one, so encoding them is not on the BS's path.
+        self.send_streams(only=ESTIMATE_STREAMS)
         self._send(LINK_REPORT, report.fields())
+        self._transmit()
+        self.send_streams()
         return rec
 
     # ------------------------------------------------------------------ loop

@@ -51,6 +51,8 @@ def _run(args: argparse.Namespace) -> int:
         parse_endpoint(endpoint)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out if args.out is not None else Path("runs") / f"{stamp}-{scenario.name}"
+    if run_dir.exists() and not run_dir.is_dir():
+        raise LaunchError(f"--out {run_dir} is a file, not a run directory: choose another --out")
     if run_dir.exists() and any(run_dir.glob("*.mcap*")):
         raise LaunchError(f"{run_dir} already holds a run: choose another --out")
     options = RunOptions(seed=args.seed, lockstep=args.lockstep, duration_s=args.duration, scheme=args.scheme,

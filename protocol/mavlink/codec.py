@@ -124,6 +124,9 @@ class MavCodec:
         self._tx = self._d.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._rx = self._d.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._by_name = {cls.msgname: cls for cls in self._d.mavlink_map.values()}
+        #: the char[] fields of each message, which take text (encoded to bytes here)
+        self._text_fields = {cls.msgname: tuple(f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char")
+                             for cls in self._d.mavlink_map.values()}
         self._signing = signing
         self._verifier = SignatureVerifier(signing)
         self._totals = ParseStats()
@@ -171,8 +174,8 @@ class MavCodec:
         cls = self._by_name.get(name.upper())
         if cls is None:
             raise MavlinkError(f"no message {name!r} in dialect {self.dialect_info.name}")
-        for fname, ftype in zip(cls.fieldnames, cls.fieldtypes):
-            if ftype == "char" and isinstance(values.get(fname), str):
+        for fname in self._text_fields[cls.msgname]:
+            if isinstance(values.get(fname), str):
                 values[fname] = values[fname].encode("utf-8")
         try:
             return cls(**values)

@@ -212,6 +212,8 @@ class TxConfigAssembler:
         if head is None:
             return None
         k, nt, j = int(head.n_uas), int(head.n_antennas), int(head.n_energy_beams)
+        if len(entry.chunks) < (k + j) * -(-nt // BEAM_CHUNK_ENTRIES):
+            return None  # not all there yet (the check below also rejects extra or foreign chunks)
         offsets = range(0, nt, BEAM_CHUNK_ENTRIES)
         needed = [(kd, i, off) for kd, n in ((BEAM_KIND_INFORMATION, k), (BEAM_KIND_ENERGY, j)) for i in range(n) for off in offsets]
         if any(key not in entry.chunks for key in needed):
