@@ -84,6 +84,11 @@ class FleetTracker:
             track.heartbeats += 1
         return track
 
+    def on_ignored(self, src_system: int) -> None:
+        """A frame the station does not apply (not verified either): only counted if its sender is unknown."""
+        if src_system not in self.tracks:
+            self.unknown_systems += 1
+
     def mark_silent(self, wall_s: float, lost_after_s: float, ignore: frozenset[int] = frozenset()) -> list[int]:
         """Mark vehicles silent for more than ``lost_after_s`` as lost (except ``ignore``: e.g. those
         done, which are no longer commanded and so fly no more slots); returns the newly lost ids."""

@@ -40,7 +40,7 @@ from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
-from protocol.mavlink import MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
+from protocol.mavlink import LINK_REPORT, MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
@@ -105,6 +105,9 @@ class Station:
         self.log = log
         self.wall_s = wall_s
         self.codec = MavCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, signing=config.signing)
+        #: what the station applies (FleetTracker.on_message); other telemetry is CRC-checked,
+        #: counted as ignored and logged raw, not decoded
+        self._apply_ids = self.codec.message_ids("HEARTBEAT", "LOCAL_POSITION_NED", LINK_REPORT)
         self.refs = references if references is not None else plan_references(s)
         self.ids = [u.id for u in s.uas]
         self.fleet = FleetTracker(self.ids)
@@ -141,15 +144,19 @@ class Station:
         if self.transport.wait(timeout_s):
             now = self.wall_s()
             for data, addr in self.transport.recv_all():
-                messages = self.codec.parse_datagram(data).messages
+                result = self.codec.parse_datagram(data, self._apply_ids)
+                messages = result.messages
+                for src in result.ignored_systems:
+                    self.fleet.on_ignored(src)
                 for msg in messages:
                     track = self.fleet.on_message(msg, addr, now)
                     if track is not None and track.reacquired_events and track.uas_id not in self.result.reacquired:
                         self.result.reacquired.append(track.uas_id)
                 if self.log is None:
                     continue
-                if messages or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                    self.logged_rejected_datagrams += not messages
+                valid = bool(messages) or result.stats.ignored > 0
+                if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
+                    self.logged_rejected_datagrams += not valid
                     self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
                 else:  # a flood of garbage is counted, not recorded byte for byte
                     self.unlogged_rejected_datagrams += 1

@@ -67,8 +67,8 @@ class RunSummary:
                 "uas": [u.__dict__ for u in self.uas]}
 
 
-#: Parser counters that are totals, not rejections.
-_PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames"})
+#: Parser counters that are totals, not rejections ("ignored": valid frames a process does not apply).
+_PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames", "ignored"})
 
 
 def _dropped(counters: dict[str, Any]) -> dict[str, int]:

@@ -217,3 +217,25 @@ def test_a_corrupt_frame_does_not_hide_the_next(codec: MavCodec) -> None:
     result = codec.parse_datagram(bytes(bad) + b)
     assert [m.slot for m in result.messages] == [2]
     assert result.stats.bad_crc >= 1
+
+
+def test_apply_ids_skips_other_messages_undecoded_but_still_checks_their_crc() -> None:
+    """A receiver that applies only some messages (the station) gets those decoded; CRC-valid
+    frames of other ids are counted as ignored with their sender, broken ones still as bad_crc."""
+    tx, rx = MavCodec(7, 1), MavCodec(255, 190)
+    attitude = tx.encode("ATTITUDE", time_boot_ms=1, roll=0.1, pitch=0.2, yaw=0.3, rollspeed=0, pitchspeed=0, yawspeed=0)
+    position = tx.encode("LOCAL_POSITION_NED", time_boot_ms=1, x=1.0, y=2.0, z=-3.0, vx=0, vy=0, vz=0)
+    broken = bytearray(attitude)
+    broken[-1] ^= 0xFF
+    apply = rx.message_ids("LOCAL_POSITION_NED", "HEARTBEAT")
+    result = rx.parse_datagram(attitude + position + bytes(broken), apply_ids=apply)
+    assert [m.get_type() for m in result.messages] == ["LOCAL_POSITION_NED"]
+    assert result.messages[0].y == 2.0
+    assert result.stats.ignored == 1 and result.ignored_systems == (7,)
+    assert result.stats.bad_crc == 1 and result.stats.frames == 1
+    everything = rx.parse_datagram(attitude + position)  # without apply_ids every frame is decoded
+    assert [m.get_type() for m in everything.messages] == ["ATTITUDE", "LOCAL_POSITION_NED"]
+    assert everything.stats.ignored == 0
+    assert rx.stats.ignored == 1 and rx.stats.frames == 3  # the totals add up every datagram
+    with pytest.raises(MavlinkError, match="NO_SUCH_MESSAGE"):
+        rx.message_ids("NO_SUCH_MESSAGE")

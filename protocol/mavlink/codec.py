@@ -73,6 +73,7 @@ class ParseStats:
     oversized: int = 0  # payload longer than the message's definition (CRC valid; skipped)
     oversized_datagrams: int = 0
     malformed: int = 0  # CRC valid but pymavlink could not decode it
+    ignored: int = 0  # CRC valid, of a message id the caller does not apply (not decoded, not verified)
     unsigned_rejected: int = 0
     bad_signature: int = 0
     replayed: int = 0
@@ -98,6 +99,8 @@ class ParseResult:
 
     messages: list[Any]
     stats: ParseStats
+    #: the source system id of each ignored frame (see ``parse_datagram(apply_ids=...)``)
+    ignored_systems: tuple[int, ...] = ()
 
 
 _REJECT_FIELD = {
@@ -129,7 +132,8 @@ class MavCodec:
                              for cls in self._d.mavlink_map.values()}
         self._signing = signing
         self._verifier = SignatureVerifier(signing)
-        self._totals = ParseStats()
+        self._stat_names = tuple(f.name for f in fields(ParseStats))
+        self._totals = dict.fromkeys(self._stat_names, 0)
         if signing is not None and signing.signs_outgoing:
             self._tx.signing.secret_key = bytes(signing.secret_key)
             self._tx.signing.link_id = signing.link_id
@@ -161,13 +165,20 @@ class MavCodec:
     @property
     def stats(self) -> ParseStats:
         """Totals over every datagram parsed so far."""
-        return self._totals
+        return ParseStats(**self._totals)
 
     @property
     def verifier(self) -> SignatureVerifier:
         return self._verifier
 
     # ------------------------------------------------------------------ encoding
+
+    def message_ids(self, *names: str) -> frozenset[int]:
+        """The message ids of ``names`` in this codec's dialect (e.g. for ``parse_datagram(apply_ids=...)``)."""
+        missing = [n for n in names if n.upper() not in self._by_name]
+        if missing:
+            raise MavlinkError(f"no message {', '.join(missing)} in dialect {self.dialect_info.name}")
+        return frozenset(int(self._by_name[n.upper()].id) for n in names)
 
     def message(self, name: str, **values: Any) -> Any:
         """A pymavlink message object of type ``name`` (e.g. "HEARTBEAT") from its fields."""
@@ -212,13 +223,18 @@ class MavCodec:
 
     # ------------------------------------------------------------------ parsing
 
-    def parse_datagram(self, data: bytes | bytearray | memoryview) -> ParseResult:
-        """Accepted messages of one datagram and counts of everything rejected; never raises."""
+    def parse_datagram(self, data: bytes | bytearray | memoryview,
+                       apply_ids: frozenset[int] | None = None) -> ParseResult:
+        """Accepted messages of one datagram and counts of everything rejected; never raises.
+
+        With ``apply_ids``, CRC-valid frames of other message ids are counted as ``ignored``
+        and skipped undecoded (their signatures unchecked: nothing of them is applied)."""
         data = bytes(data)
         n = len(data)
-        c = dict.fromkeys((f.name for f in fields(ParseStats)), 0)
+        c = dict.fromkeys(self._stat_names, 0)
         c["datagrams"], c["bytes"] = 1, n
         messages: list[Any] = []
+        ignored: list[int] = []
         if n > MAX_DATAGRAM_BYTES:
             c["oversized_datagrams"] = 1
             n = 0
@@ -253,6 +269,15 @@ class MavCodec:
                 c["unknown_id"] += 1
                 i += flen
                 continue
+            if apply_ids is not None and msg_id not in apply_ids:
+                if self._crc_ok(frame, plen, cls):
+                    c["ignored"] += 1
+                    ignored.append(frame[5])
+                    i += flen
+                else:
+                    c["bad_crc"] += 1
+                    i += 1
+                continue
             try:
                 msg = self._rx.decode(bytearray(frame))
             except Exception:  # pymavlink raises MAVError (and, on odd input, others)
@@ -274,9 +299,10 @@ class MavCodec:
             c["signed_frames"] += int(signed)
             messages.append(msg)
             i += flen
-        stats = ParseStats(**c)
-        self._totals = self._totals + stats
-        return ParseResult(messages, stats)
+        totals = self._totals
+        for name, value in c.items():
+            totals[name] += value
+        return ParseResult(messages, ParseStats(**c), tuple(ignored))
 
     def _crc_ok(self, frame: bytes, plen: int, cls: Any) -> bool:
         end = HEADER_LEN_BYTES + plen
