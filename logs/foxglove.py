@@ -2,15 +2,17 @@
 
 Open a run's ``gcs.mcap`` in Foxglove: the Map panel shows ``/foxglove/uas<k>/location``
 (``foxglove.LocationFix``, from the scenario's geodetic origin), the 3D panel (display frame
-``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``: the BS, the reference paths
-and the destinations, once at t = 0), ``/foxglove/dynamic`` (every slot: NFZ cylinders where
-each NFZ is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: one
+``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``: the BS, the reference paths,
+the destinations and the static NFZs, once at t = 0), ``/foxglove/dynamic`` (every slot: the
+moving NFZs' cylinders where each is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: one
 new segment of each flown path, which accumulate in the viewer), with ``/tf`` (``foxglove.FrameTransform`` world -> uas<k>, every slot).
 
 Frame ``world`` is ENU with its origin at the plane's (0, 0) on the ground: the paper plane's
 x east, y north (NOTES 7), z up, so scene coordinates are the paper's metres directly.
 Positions are the GCS's estimates (what the station saw); times are simulation time only, so
-the channels are as deterministic as the decisions.
+the channels are as deterministic as the decisions. Scene and transform coordinates are
+rounded to the millimetre and quaternions to 1e-9 (a viewer needs no more, and short numbers
+halve the JSON encoding); the LocationFix degrees are not rounded.
 
 The schemas (:data:`FOXGLOVE_SCHEMAS`) are built here field by field after the published
 definitions (github.com/foxglove/foxglove-sdk, ``schemas/jsonschema``), with their ``required``
@@ -116,11 +118,16 @@ def _color(rgb: Sequence[float], a: float = 1.0) -> dict[str, float]:
 
 
 def _yaw_quat(yaw_rad: float) -> dict[str, float]:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw_rad / 2.0), "w": math.cos(yaw_rad / 2.0)}
+    return {"x": 0.0, "y": 0.0, "z": round(math.sin(yaw_rad / 2.0), 9), "w": round(math.cos(yaw_rad / 2.0), 9)}
+
+
+def _xyz(x: float, y: float, z: float) -> dict[str, float]:
+    """A point in metres, to the millimetre."""
+    return {"x": round(float(x), 3), "y": round(float(y), 3), "z": round(float(z), 3)}
 
 
 def _pose(x: float, y: float, z: float, yaw_rad: float = 0.0) -> dict[str, Any]:
-    return {"position": {"x": float(x), "y": float(y), "z": float(z)}, "orientation": _yaw_quat(yaw_rad)}
+    return {"position": _xyz(x, y, z), "orientation": _yaw_quat(yaw_rad)}
 
 
 def location_fix(t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m: float,
@@ -135,7 +142,7 @@ def location_fix(t_ns: int, frame_id: str, lat_deg: float, lon_deg: float, alt_m
 def frame_transform(t_ns: int, parent: str, child: str, xyz_m: Sequence[float], yaw_rad: float) -> dict[str, Any]:
     """A FrameTransform: ``child`` at ``xyz_m`` in ``parent``, rotated by ``yaw_rad`` about z (ENU, CCW from x)."""
     return {"timestamp": timestamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": {"x": float(xyz_m[0]), "y": float(xyz_m[1]), "z": float(xyz_m[2])},
+            "translation": _xyz(xyz_m[0], xyz_m[1], xyz_m[2]),
             "rotation": _yaw_quat(yaw_rad)}
 
 
@@ -151,7 +158,7 @@ def scene_entity(t_ns: int, entity_id: str, frame_id: str = WORLD_FRAME, **primi
 
 def _line(points_xyz: np.ndarray, rgb: Sequence[float], thickness_px: float, alpha: float = 1.0) -> dict[str, Any]:
     return {"type": 0, "pose": _pose(0, 0, 0), "thickness": float(thickness_px), "scale_invariant": True,
-            "points": [{"x": float(p[0]), "y": float(p[1]), "z": float(p[2])} for p in points_xyz],
+            "points": [_xyz(p[0], p[1], p[2]) for p in points_xyz],
             "color": _color(rgb, alpha), "colors": [], "indices": []}
 
 
@@ -165,6 +172,13 @@ def _write_scene(log: Any, topic: str, entities: list[dict[str, Any]], t_ns: int
     log.write_json(topic, {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA, check_every=False)
 
 
+def _nfz_entity(t_ns: int, name: str, centre_m: Sequence[float], radius_m: float, height_m: float) -> dict[str, Any]:
+    return scene_entity(t_ns, f"nfz/{name}", cylinders=[{
+        "pose": _pose(centre_m[0], centre_m[1], height_m / 2), "size": _xyz(2 * radius_m, 2 * radius_m, height_m),
+        "bottom_scale": 1.0, "top_scale": 1.0, "color": _color((0.85, 0.1, 0.1), 0.35)}],
+        texts=[_text(centre_m[0], centre_m[1], height_m + 4, name)])
+
+
 class FoxgloveChannels:
     """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
     check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
@@ -175,6 +189,9 @@ class FoxgloveChannels:
         self.trail_every = max(1, int(trail_every))
         self.colors = {u.id: _PALETTE[i % len(_PALETTE)] for i, u in enumerate(scenario.uas)}
         self.trails: dict[int, list[tuple[float, float, float]]] = {u.id: [] for u in scenario.uas}
+        self.nfz_height_m = 2.0 * max((u.altitude_m for u in scenario.uas), default=20.0)
+        #: NFZs that move are redrawn every slot; the static ones are part of the static scene
+        self.moving_nfz = tuple(z for z in scenario.nfz if any(v != 0.0 for v in z.velocity_mps))
 
     def start(self, log: Any, t_ns: int = 0) -> None:
         """The static scene: the BS, each reference path, each destination."""
@@ -195,19 +212,14 @@ class FoxgloveChannels:
                                          spheres=[{"pose": _pose(d[0], d[1], u.altitude_m),
                                                    "size": {"x": 4.0, "y": 4.0, "z": 4.0},
                                                    "color": _color(self.colors[u.id], 0.6)}]))
+        entities += [_nfz_entity(t_ns, z.name, z.centre_m, z.radius_m, self.nfz_height_m)
+                     for z in s.nfz if z not in self.moving_nfz]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
     def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
-        """One slot: each UAS's fix and transform, NFZ cylinders and UAS markers; the trails every ``trail_every``."""
+        """One slot: each UAS's fix and transform, moving NFZ cylinders and UAS markers; the trails every ``trail_every``."""
         s = self.scenario
-        entities = []
-        for z in s.nfz:
-            cx, cy = z.centre_at(t_s)
-            h = 2.0 * max((u.altitude_m for u in s.uas), default=20.0)
-            entities.append(scene_entity(t_ns, f"nfz/{z.name}", cylinders=[{
-                "pose": _pose(cx, cy, h / 2), "size": {"x": 2 * z.radius_m, "y": 2 * z.radius_m, "z": h},
-                "bottom_scale": 1.0, "top_scale": 1.0, "color": _color((0.85, 0.1, 0.1), 0.35)}],
-                texts=[_text(cx, cy, h + 4, z.name)]))
+        entities = [_nfz_entity(t_ns, z.name, z.centre_at(t_s), z.radius_m, self.nfz_height_m) for z in self.moving_nfz]
         for k, est in estimates.items():
             if est is None:
                 continue
@@ -219,7 +231,7 @@ class FoxgloveChannels:
             log.write_json("/tf", frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta), t_ns,
                            FRAME_TRANSFORM_SCHEMA, check_every=False)
             entities.append(scene_entity(t_ns, f"uas{k}", spheres=[{
-                "pose": _pose(x, y, uas.altitude_m), "size": {"x": 5.0, "y": 5.0, "z": 5.0},
+                "pose": _pose(x, y, uas.altitude_m), "size": _xyz(5.0, 5.0, 5.0),
                 "color": _color(self.colors[k])}], texts=[_text(x, y, uas.altitude_m + 6, f"UAS {k}")]))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
         _write_scene(log, "/foxglove/dynamic", entities, t_ns)

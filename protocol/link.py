@@ -44,6 +44,7 @@ __all__ = [
     "fbl_rate",
     "block_error_probability",
     "sinr_threshold",
+    "SinrThresholds",
     "required_rate",
     "evaluate_downlink",
 ]
@@ -177,26 +178,57 @@ def sinr_threshold(rate_req: float, blocklength: int, eps: float, formula: FblFo
 
     ``fbl_rate`` falls from 0 at ``g = 0`` to a negative minimum, then rises without bound
     (NOTES 1), so for ``rate_req >= 0`` the set ``fbl_rate(g) >= rate_req`` (g > 0) is
-    exactly ``g >= g_min``. Found by bracketing (brentq) to full double precision.
+    exactly ``g >= g_min``. Found by bracketing (brentq) to full double precision. For many
+    rates at one code, :class:`SinrThresholds` finds the minimum once.
     """
-    if not rate_req >= 0.0 or not math.isfinite(rate_req):
-        raise ProtocolError(f"required rate must be a finite number >= 0, got {rate_req!r}")
+    return SinrThresholds(blocklength, eps, formula)(rate_req)
 
-    def lhs(g: float) -> float:
-        return float(fbl_rate(g, blocklength, eps, formula)) - rate_req
 
-    # Minimum of the rate on a log-scale in g (unimodal there); the root lies above it.
-    res = minimize_scalar(lambda s: float(fbl_rate(math.exp(s), blocklength, eps, formula)),
-                          bounds=(-40.0, 10.0), method="bounded", options={"xatol": 1e-10})
-    lo = math.exp(float(res.x))
-    hi = max(2.0 * lo, 1.0)
-    while lhs(hi) <= 0.0:
-        hi *= 2.0
-        if hi > 1e300:
-            raise ProtocolError(f"no SINR reaches rate {rate_req:g} bit/use")
-    if lhs(lo) >= 0.0:  # only when rate_req == 0 and the rate never dips (cannot happen for l finite)
-        return lo
-    return float(brentq(lhs, lo, hi, xtol=1e-15, rtol=4.0 * np.finfo(float).eps, maxiter=200))
+class SinrThresholds:
+    """:func:`sinr_threshold` for one ``(blocklength, eps, formula)`` and many rates: the
+    minimum of ``fbl_rate`` (the bracket's lower end) is found once, and the last
+    ``max_cached`` thresholds are kept (rates repeat: ``D / l`` sets most slots' ``R_req``)."""
+
+    def __init__(self, blocklength: int, eps: float, formula: FblFormula = "correct", max_cached: int = 4096) -> None:
+        _check_formula(formula)
+        self.blocklength, self.eps, self.formula = int(blocklength), float(eps), formula
+        self.max_cached = max(0, int(max_cached))
+        self._cache: dict[float, float] = {}
+        # Minimum of the rate on a log-scale in g (unimodal there); every root lies above it.
+        res = minimize_scalar(lambda s: float(fbl_rate(math.exp(s), self.blocklength, self.eps, formula)),
+                              bounds=(-40.0, 10.0), method="bounded", options={"xatol": 1e-10})
+        self.minimum_sinr = math.exp(float(res.x))
+
+    def __call__(self, rate_req: float) -> float:
+        """``g_min`` of ``rate_req`` (bits per channel use)."""
+        if not rate_req >= 0.0 or not math.isfinite(rate_req):
+            raise ProtocolError(f"required rate must be a finite number >= 0, got {rate_req!r}")
+        key = float(rate_req)
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        g = self._root(key)
+        if len(self._cache) >= self.max_cached:  # oldest first out (dicts keep insertion order)
+            self._cache.pop(next(iter(self._cache)), None)
+        if self.max_cached:
+            self._cache[key] = g
+        return g
+
+    def _root(self, rate_req: float) -> float:
+        l, eps, formula = self.blocklength, self.eps, self.formula
+
+        def lhs(g: float) -> float:
+            return float(fbl_rate(g, l, eps, formula)) - rate_req
+
+        lo = self.minimum_sinr
+        hi = max(2.0 * lo, 1.0)
+        while lhs(hi) <= 0.0:
+            hi *= 2.0
+            if hi > 1e300:
+                raise ProtocolError(f"no SINR reaches rate {rate_req:g} bit/use")
+        if lhs(lo) >= 0.0:  # only when rate_req == 0 and the rate never dips (cannot happen for l finite)
+            return lo
+        return float(brentq(lhs, lo, hi, xtol=1e-15, rtol=4.0 * np.finfo(float).eps, maxiter=200))
 
 
 def required_rate(r_st: float, frame_bits: int, blocklength: int, se_threshold: float) -> float:

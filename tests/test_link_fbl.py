@@ -11,8 +11,9 @@ from scipy.special import ndtri
 
 from protocol.link import (
     LOG2_E, block_error_probability, channel_matrix, channel_vector, fbl_rate, harvested_power_w,
-    received_power_w, required_rate, signal_interference_w, sinr, sinr_threshold, steering_vector,
+    received_power_w, required_rate, signal_interference_w, SinrThresholds, sinr, sinr_threshold, steering_vector,
 )
+from protocol.errors import ProtocolError
 from protocol.scenario_load import load_scenario
 
 
@@ -57,6 +58,18 @@ def test_g_min_is_the_unique_threshold(rate, l, eps, formula):
     assert np.all(lhs(above) >= -1e-12)  # the constraint holds for every g >= g_min
     below = g_min * np.logspace(-8, -1e-6, 400)
     assert np.all(lhs(below) < 0)  # and fails for every g in (0, g_min): the root is unique
+
+
+def test_threshold_table_equals_the_one_off_solve_and_stays_bounded():
+    """The cached thresholds are the same numbers as sinr_threshold (same bracket, same root),
+    and the cache keeps only the last max_cached rates."""
+    table = SinrThresholds(1024, 1e-3, "correct", max_cached=8)
+    rates = np.linspace(0.05, 3.0, 30)
+    for r in [*rates, *rates[:5]]:
+        assert table(float(r)) == sinr_threshold(float(r), 1024, 1e-3, "correct")
+    assert len(table._cache) == 8
+    with pytest.raises(ProtocolError, match="required rate"):
+        table(float("nan"))
 
 
 def test_rate_is_unimodal_negative_dip():

@@ -229,11 +229,18 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
                 est = next(u["estimate"] for u in decisions[n]["uas"] if u["id"] == k)
                 x, y, _ = scenario.origin.to_plane(value["latitude"], value["longitude"], value["altitude"])
                 assert abs(x - est["x_m"]) < 1e-6 and abs(y - est["y_m"]) < 1e-6  # degrees carry ~1e-9 m
-            if channel.topic == "/foxglove/dynamic":
+            if channel.topic in ("/foxglove/dynamic", "/foxglove/scene"):
+                # every NFZ where it is: the static ones once in the scene, the moving ones every slot
+                moving = channel.topic == "/foxglove/dynamic"
                 for z in scenario.nfz:
+                    if any(v != 0.0 for v in z.velocity_mps) != moving:
+                        assert not any(e["id"] == f"nfz/{z.name}" for e in value["entities"])
+                        continue
                     cyl = next(e for e in value["entities"] if e["id"] == f"nfz/{z.name}")["cylinders"][0]
                     cx, cy = z.centre_at(message.log_time * 1e-9)
-                    assert abs(cyl["pose"]["position"]["x"] - cx) < 1e-9 and abs(cyl["size"]["x"] - 2 * z.radius_m) < 1e-9
+                    # scene coordinates are rounded to the millimetre
+                    assert abs(cyl["pose"]["position"]["x"] - cx) <= 5e-4 and abs(cyl["pose"]["position"]["y"] - cy) <= 5e-4
+                    assert abs(cyl["size"]["x"] - 2 * z.radius_m) <= 5e-4
     assert counts["foxglove.LocationFix"] == 3 * 100 and counts["foxglove.FrameTransform"] == 3 * 100
     assert counts["foxglove.SceneUpdate"] >= 1 + 100
 

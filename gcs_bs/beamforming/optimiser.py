@@ -31,8 +31,7 @@ from gcs_bs.beamforming.geometry import (
     ReducedChannels, closed_form_alpha, lift, numerical_rank, rank_one_construction, reduce_channels,
 )
 from protocol.link import (
-    block_error_probability, channel_matrix, fbl_rate, harvested_power_w, signal_interference_w, sinr,
-    sinr_threshold,
+    SinrThresholds, block_error_probability, channel_matrix, fbl_rate, harvested_power_w, signal_interference_w, sinr,
 )
 from protocol.scenario import BaseStation, LinkSettings
 
@@ -79,19 +78,12 @@ class SlotOptimiser:
         #: more harvest than never probing warm (1.6 solves); 1 probes every slot.
         self.probe_interval = probe_interval
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
-        self._gmin: dict[float, float] = {}
+        self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
 
     # ---------------------------------------------------------------------------------
     def g_min(self, rate_req: np.ndarray) -> np.ndarray:
         """``g_min`` per UAS for the link's blocklength, target eps and FBL formula (cached)."""
-        out = np.empty(rate_req.shape)
-        for i, rate in enumerate(rate_req):
-            key = float(rate)
-            if key not in self._gmin:
-                self._gmin[key] = sinr_threshold(key, self.link.blocklength, self.link.target_eps,
-                                                 self.link.fbl_formula)
-            out[i] = self._gmin[key]
-        return out
+        return np.array([self._gmin(float(rate)) for rate in rate_req], dtype=float).reshape(rate_req.shape)
 
     def _conic(self, kind: str, k: int, r: int, fairness: bool) -> BeamConic:
         key = (kind, k, r, fairness)

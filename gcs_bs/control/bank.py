@@ -60,6 +60,17 @@ class LocalControllers:
         self._pending = None
 
 
+def _command_to_wire(c: Command) -> tuple:
+    """A Command as plain Python numbers (pickled several times faster than its numpy arrays)."""
+    return (c.slot_index, float(c.u[0]), float(c.u[1]), float(c.delta_u[0]), float(c.delta_u[1]), c.r_st_bits,
+            c.cost, c.solve_time_s, c.status)
+
+
+def _command_from_wire(t: tuple) -> Command:
+    slot, u0, u1, du0, du1, r_st, cost, solve_s, status = t
+    return Command(slot, np.array([u0, u1]), np.array([du0, du1]), r_st, cost, solve_s, status)
+
+
 def _serve(conn: Any) -> None:
     """The worker's loop: the set-up request, then resets and one slot per request, until
     ``close`` or the station's end of the socket closes."""
@@ -79,9 +90,9 @@ def _serve(conn: Any) -> None:
         _, slot, estimates, resets = request
         try:
             for uas_id, u_prev in resets:
-                local.reset(uas_id, u_prev)
-            local.submit(slot, estimates)
-            conn.send(("ok", local.collect()))
+                local.reset(uas_id, None if u_prev is None else np.array(u_prev, dtype=float))
+            local.submit(slot, {k: np.array(x, dtype=float) for k, x in estimates.items()})
+            conn.send(("ok", [(k, _command_to_wire(c)) for k, c in local.collect().items()]))
         except Exception as exc:  # reported to the station, which raises it there
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
 
@@ -107,13 +118,14 @@ class WorkerControllers:
         self._timeout_s = float(start_timeout_s)
 
     def reset(self, uas_id: int, u_prev: np.ndarray | None) -> None:
-        self._resets.append((int(uas_id), None if u_prev is None else np.asarray(u_prev, dtype=float)))
+        self._resets.append((int(uas_id), None if u_prev is None else [float(v) for v in np.asarray(u_prev, float)]))
 
     def submit(self, slot: int, estimates: Mapping[int, np.ndarray]) -> None:
         if self._waiting:
             raise ControlError("submit() before the previous slot was collected")
-        self._conn.send(("step", int(slot), {k: np.asarray(v, dtype=float) for k, v in estimates.items()},
-                         self._resets))
+        # plain floats on the wire: they round-trip exactly and pickle faster than arrays
+        self._conn.send(("step", int(slot), {k: [float(v) for v in np.asarray(x, dtype=float)]
+                                             for k, x in estimates.items()}, self._resets))
         self._resets = []
         self._waiting = True
 
@@ -129,7 +141,7 @@ class WorkerControllers:
             raise ControlError(f"the controller worker ended (exit code {self._proc.poll()})") from None
         if status != "ok":
             raise ControlError(f"controller worker: {value}")
-        return value
+        return {k: _command_from_wire(c) for k, c in value}
 
     def close(self) -> None:
         """Stop the worker (it also ends by itself when this process's end of the pipe closes)."""
