@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 from protocol.frames import GeodeticOrigin
@@ -66,19 +67,19 @@ class BaseStation:
     processing_noise_dbm: float
     beta0_db: float
 
-    @property
+    @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def pmax_w(self) -> float:
         return float(dbm_to_w(self.pmax_dbm))
 
-    @property
+    @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def noise_w(self) -> float:
         return float(dbm_to_w(self.noise_dbm))
 
-    @property
+    @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def processing_noise_w(self) -> float:
         return float(dbm_to_w(self.processing_noise_dbm))
 
-    @property
+    @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def beta0(self) -> float:
         return float(db_to_linear(self.beta0_db))
 
@@ -170,7 +171,7 @@ class LinkSettings:
     fbl_formula: FblFormula
     decode_failure_policy: DecodeFailurePolicy
 
-    @property
+    @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def pe_min_w(self) -> float:
         return float(dbm_to_w(self.pe_min_dbm))
 
