@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -70,8 +70,13 @@ class SlotDecider:
         self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
         self.sent_u: dict[int, np.ndarray] = {}
 
-    def decide(self, n: int, estimates: Mapping[int, np.ndarray]) -> SlotOutcome:
-        """The decision of slot ``n`` for the UAS of ``estimates`` (in that order)."""
+    def decide(self, n: int, estimates: Mapping[int, np.ndarray],
+               on_beamforming: Callable[[BeamformingDecision], None] | None = None) -> SlotOutcome:
+        """The decision of slot ``n`` for the UAS of ``estimates`` (in that order).
+
+        ``on_beamforming`` is called with the beamforming decision as soon as it is known (its
+        beams are final), before waiting for the controller worker: the station encodes the
+        transmit configuration there, off the slot's critical path."""
         s, t_s = self.scenario, n * self.scenario.control.dt_s
         ids = list(estimates)
         t0 = time.perf_counter()
@@ -93,6 +98,8 @@ class SlotDecider:
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
         decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
         t2 = time.perf_counter()
+        if on_beamforming is not None:
+            on_beamforming(decision)
         if commands is None:
             commands = self.bank.collect()
             if any(commands[k].r_st_bits != r for k, r in zip(ids, r_st)):

@@ -35,6 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from gcs_bs.beamforming import BeamformingDecision
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
@@ -217,16 +218,19 @@ class Station:
             first = (n * MAX_TX_UAS) % len(ids)
             ids = sorted((ids + ids)[first:first + MAX_TX_UAS])
         t0 = time.perf_counter()
-        out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids})
+        side: list[bytes] = []
+
+        def encode_side_channel(bf: BeamformingDecision) -> None:
+            # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off
+            # (near 1e-11 along the default flight): not radiated, one side-channel frame fewer
+            tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
+            side.append(b"".join(self.codec.encode_tx_config(tx)))
+
+        out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids}, encode_side_channel)
         decision = out.decision
-        t2 = time.perf_counter()
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
-        # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off (they
-        # sit near 1e-11 along the default flight): not radiated, one side-channel frame fewer each
-        tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), decision.w, decision.cov_w,
-                                      rank_rtol=1e-9)
-        side_channel = b"".join(self.codec.encode_tx_config(tx))
+        side_channel = side[0]
         commands_out: dict[int, bytes] = {}
         for i, k in enumerate(ids):
             u = self.decider.sent_u[k]

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
 import numpy as np
+import orjson
 import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
@@ -282,18 +283,22 @@ class McapLog:
         record = record if type(record) is dict else dict(record)
         text = None
         trusted = not check_every and topic in self._checked_topics
-        if trusted or self._check.matches(record, schema):  # plain data: straight to the C encoder
+        if trusted or self._check.matches(record, schema):  # plain data: straight to the encoder
             try:
-                text = json.dumps(record, sort_keys=True, separators=(",", ":"), allow_nan=False)
-            except (ValueError, TypeError):  # NaN/inf, or numpy values under keys the schema leaves open
+                text = orjson.dumps(record, option=orjson.OPT_SORT_KEYS)
+            except orjson.JSONEncodeError:  # numpy values, or non-string keys, under keys the schema leaves open
+                text = None
+            if text is not None and b"null" in text:
+                # orjson writes NaN/inf as null: let the full walk decide whether a null is allowed
+                # here (a record's own None values take that path too; it gives the same bytes)
                 text = None
         if text is None:  # the full walk: numpy and tuples converted, NaN/inf to null, then checked
             data = to_jsonable(record)
             self._check(data, schema)
-            text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+            text = orjson.dumps(data, option=orjson.OPT_SORT_KEYS)
         self._checked_topics.add(topic)
         cid = self._channel(topic, "json", self._schema_id(schema), {"process": self.process})
-        self._add(cid, text.encode("utf-8"), log_time_ns)
+        self._add(cid, text, log_time_ns)
 
     def write_decision(self, record: Mapping[str, Any], log_time_ns: int) -> None:
         """The GCS's decision of one slot (:data:`logs.schemas.DECISION_SCHEMA`)."""

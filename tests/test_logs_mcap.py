@@ -141,6 +141,10 @@ def test_schema_violations_and_misuse_are_log_errors(tmp_path: Path) -> None:
             log.write_decision(bad, 0)
         with pytest.raises(SchemaViolation):
             log.write_truth({"slot": "one"}, 0)
+        # a NaN where the schema wants a number: nulled, then refused with its key path (the
+        # encoder would write it as null silently; the recorder must not)
+        with pytest.raises(SchemaViolation, match=r"\$\.t_s: expected number"):
+            log.write_timing({"slot": 1, "t_s": float("nan"), "mpc_s": 0.0, "beamforming_s": 0.0, "total_s": 0.0}, 0)
         with pytest.raises(LogError):
             log.write_mavlink("sideways", "uas1", b"", 0)  # type: ignore[arg-type]
         with pytest.raises(LogError):
