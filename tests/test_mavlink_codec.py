@@ -64,11 +64,11 @@ def test_link_report_round_trip(codec: MavCodec, slot, t, cs, dec, hold, miss, v
 
 def test_tx_messages_round_trip_field_by_field(codec: MavCodec) -> None:
     rng = np.random.default_rng(1)
-    re = rng.normal(size=16).tolist()
-    im = rng.normal(size=16).tolist()
-    frame = codec.encode("LAWN_TX_BEAM", slot=9, re=re, im=im, kind=1, index=3, offset=16, count=16)
+    re = rng.normal(size=30).tolist()
+    im = rng.normal(size=30).tolist()
+    frame = codec.encode("LAWN_TX_BEAM", slot=9, re=re, im=im, start=60, count=30)
     m = codec.parse_datagram(frame).messages[0]
-    assert (m.slot, m.kind, m.index, m.offset, m.count) == (9, 1, 3, 16, 16)
+    assert (m.slot, m.start, m.count) == (9, 60, 30)
     assert m.re == [f32(x) for x in re] and m.im == [f32(x) for x in im]
     ids = [7, 3, 250] + [0] * 13
     frame = codec.encode("LAWN_TX_CONFIG", slot=9, time_usec=900000, total_power_w=9.5, n_uas=3, n_antennas=6, n_energy_beams=2, uas_sysid=ids)

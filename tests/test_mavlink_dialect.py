@@ -17,7 +17,6 @@ from protocol.mavlink.messages import (
     LINK_FLAG_HOLDING,
     LINK_FLAG_TX_CONFIG_MISSING,
 )
-from protocol.mavlink.txconfig import BEAM_KIND_ENERGY, BEAM_KIND_INFORMATION
 
 OUR_MESSAGES = {"LAWN_SLOT_COMMAND", "LAWN_TX_CONFIG", "LAWN_TX_BEAM", "LAWN_LINK_REPORT"}
 
@@ -58,8 +57,6 @@ def test_constants_mirror_the_xml_enums() -> None:
     assert d.LAWN_LINK_FLAGS_DECODED == LINK_FLAG_DECODED
     assert d.LAWN_LINK_FLAGS_HOLDING == LINK_FLAG_HOLDING
     assert d.LAWN_LINK_FLAGS_TX_CONFIG_MISSING == LINK_FLAG_TX_CONFIG_MISSING
-    assert d.LAWN_BEAM_KIND_INFORMATION == BEAM_KIND_INFORMATION
-    assert d.LAWN_BEAM_KIND_ENERGY == BEAM_KIND_ENERGY
 
 
 def test_cache_key_follows_the_xml_content(tmp_path: Path) -> None:

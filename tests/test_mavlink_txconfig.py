@@ -50,7 +50,7 @@ def test_chunked_config_reassembles_with_exact_received_powers(k: int, nt: int, 
         TxConfig.from_covariance(3, 300_000, tuple(range(1, k + 1)), _crandn(rng, k, nt), np.zeros((nt, nt))), np.zeros((nt, nt))
     )
     assert cfg.energy_beams.shape[0] == rank_v  # V's rank is found (round-off eigenvalues dropped)
-    n_frames = 1 + (k + rank_v) * -(-nt // 16)
+    n_frames = 1 + -(-(k + rank_v) * nt // 30)  # the header, then the stacked beams 30 entries a chunk
     assert len(MavCodec(255, 190).encode_tx_config(cfg)) == n_frames
     got = _send_and_reassemble(cfg, rng)
     assert (got.slot, got.time_usec, got.uas_sysids) == (cfg.slot, cfg.time_usec, cfg.uas_sysids)
@@ -87,7 +87,7 @@ def test_assembler_incomplete_duplicates_and_eviction() -> None:
     rx = MavCodec(1, 1)
     tx = MavCodec(255, 190)
     asm = TxConfigAssembler(max_pending=2)
-    frames = {s: tx.encode_tx_config(_random_config(rng, 3, 6, 2, slot=s)[0]) for s in range(4)}
+    frames = {s: tx.encode_tx_config(_random_config(rng, 3, 16, 2, slot=s)[0]) for s in range(4)}  # 4 frames a slot
     for f in frames[0][:-1]:  # slot 0 misses its last chunk
         assert asm.add(rx.parse_datagram(f).messages[0]) is None
     for f in frames[1] + frames[1]:  # duplicates after completion are ignored
@@ -100,6 +100,27 @@ def test_assembler_incomplete_duplicates_and_eviction() -> None:
     assert asm.add(rx.parse_datagram(frames[0][-1]).messages[0]) is None  # slot 0 restarts incomplete
     heartbeat = MavCodec(9, 1).encode("HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
     assert asm.add(rx.parse_datagram(heartbeat).messages[0]) is None
+
+
+def test_the_default_slot_is_two_frames_and_misfit_chunks_are_dropped() -> None:
+    """K=3, Nt=6, J=1 (the default flight) fits one chunk; a chunk whose count does not fit its
+    header is counted and dropped, and the slot completes when a right one comes."""
+    rng = np.random.default_rng(4)
+    w = _crandn(rng, 3, 6)
+    e = _crandn(rng, 1, 6)
+    cfg = TxConfig.from_covariance(5, 0, (1, 2, 3), w, e.T @ e.conj())
+    tx, rx = MavCodec(255, 190), MavCodec(1, 1)
+    header, chunk = tx.encode_tx_config(cfg)
+    good = rx.parse_datagram(chunk).messages[0]
+    asm = TxConfigAssembler()
+    short = tx.encode("LAWN_TX_BEAM", slot=5, start=0, count=12, re=list(good.re), im=list(good.im))
+    assert asm.add(rx.parse_datagram(short).messages[0]) is None
+    assert asm.add(rx.parse_datagram(header).messages[0]) is None and asm.bad_chunks == 1
+    misaligned = tx.encode("LAWN_TX_BEAM", slot=5, start=7, count=24, re=list(good.re), im=list(good.im))
+    assert asm.add(rx.parse_datagram(misaligned).messages[0]) is None and asm.bad_chunks == 2
+    got = asm.add(good)
+    assert got is not None and got.slot == 5 and got.energy_beams.shape == (1, 6)
+    assert np.allclose(got.info_beams, w, rtol=0, atol=4 * U32 * np.abs(w).max())
 
 
 def test_limits_and_shapes() -> None:

@@ -28,15 +28,6 @@
   <include>common.xml</include>
   <dialect>61</dialect>
   <enums>
-    <enum name="LAWN_BEAM_KIND">
-      <description>Which part of the BS transmit configuration a LAWN_TX_BEAM chunk carries.</description>
-      <entry value="0" name="LAWN_BEAM_KIND_INFORMATION">
-        <description>Information beam w_k of UAS index k (W_k = w_k w_k^H).</description>
-      </entry>
-      <entry value="1" name="LAWN_BEAM_KIND_ENERGY">
-        <description>Energy beam e_j: V = sum_j e_j e_j^H (scaled eigenvectors of V).</description>
-      </entry>
-    </enum>
     <enum name="LAWN_LINK_FLAGS" bitmask="true">
       <description>Flags of a LAWN_LINK_REPORT.</description>
       <entry value="1" name="LAWN_LINK_FLAGS_DECODED">
@@ -65,7 +56,7 @@
       <field type="uint16_t" name="blocklength">Blocklength l of the block, channel uses.</field>
     </message>
     <message id="61501" name="LAWN_TX_CONFIG">
-      <description>Side channel of the channel emulator (not a real BS message): header of the slot's transmit configuration. It is followed by (n_uas + n_energy_beams) * ceil(n_antennas / 16) LAWN_TX_BEAM chunks of the same slot.</description>
+      <description>Side channel of the channel emulator (not a real BS message): header of the slot's transmit configuration. It is followed by ceil((n_uas + n_energy_beams) * n_antennas / 30) LAWN_TX_BEAM chunks of the same slot.</description>
       <field type="uint32_t" name="slot">Slot index.</field>
       <field type="uint64_t" name="time_usec" units="us">Simulation time at the start of the slot.</field>
       <field type="float" name="total_power_w" units="W">Total transmit power tr(sum_k W_k + V).</field>
@@ -75,14 +66,12 @@
       <field type="uint8_t[16]" name="uas_sysid">MAVLink system id of the UAS served by information beam k (0 for k >= n_uas).</field>
     </message>
     <message id="61502" name="LAWN_TX_BEAM">
-      <description>Side channel of the channel emulator: up to 16 complex entries of one beam, starting at antenna index offset.</description>
+      <description>Side channel of the channel emulator: up to 30 consecutive complex entries of the slot's stacked beam matrix [w_1; ..; w_K; e_1; ..; e_J] (one row of n_antennas entries per beam, rows concatenated), starting at entry start. Every chunk but the last carries 30 entries.</description>
       <field type="uint32_t" name="slot">Slot index.</field>
-      <field type="float[16]" name="re" units="W^0.5">Real parts of the beam entries offset .. offset + count - 1.</field>
-      <field type="float[16]" name="im" units="W^0.5">Imaginary parts of the same entries.</field>
-      <field type="uint8_t" name="kind" enum="LAWN_BEAM_KIND">Information beam (index = UAS index k) or energy beam (index = j).</field>
-      <field type="uint8_t" name="index">Beam index k or j.</field>
-      <field type="uint8_t" name="offset">Antenna index of the first entry of this chunk.</field>
-      <field type="uint8_t" name="count">Number of valid entries, 1 .. 16.</field>
+      <field type="uint32_t" name="start">Index of the first entry in the stacked beam matrix (beam start / n_antennas, antenna start % n_antennas); a multiple of 30.</field>
+      <field type="float[30]" name="re" units="W^0.5">Real parts of the entries start .. start + count - 1.</field>
+      <field type="float[30]" name="im" units="W^0.5">Imaginary parts of the same entries.</field>
+      <field type="uint8_t" name="count">Number of valid entries, 1 .. 30.</field>
     </message>
     <message id="61503" name="LAWN_LINK_REPORT">
       <description>The UAS's per-slot link and energy report: what its receiver drew for the slot's command block and what it harvested.</description>

@@ -11,9 +11,11 @@ representation of (W, V) giving those numbers works; we send
   ``rank_rtol * lambda_max`` (solver round-off of a PSD matrix) are dropped.
 
 Wire format: one LAWN_TX_CONFIG header (slot, total power, K, Nt, J, the K system ids), then
-``(K + J) * ceil(Nt / 16)`` LAWN_TX_BEAM chunks of 16 complex float32 entries. Limits:
-K <= 16 (the header's id array), Nt <= 255 and J <= Nt (uint8 fields); K=3, Nt=6 takes
-1 + 3 + J <= 10 frames. Entries are float32, so each received power is exact to
+the stacked beam matrix ``[w_1; ..; w_K; e_1; ..; e_J]`` ((K + J) rows of Nt entries, rows
+concatenated) in ``ceil((K + J) * Nt / 30)`` LAWN_TX_BEAM chunks of up to 30 complex float32
+entries, each naming its first entry's index. Limits: K <= 16 (the header's id array), Nt <= 255
+and J <= Nt (uint8 fields); K=3, Nt=6 with J <= 2 takes 2 frames (header and one chunk), and
+at most 1 + 3 = 4 for J = Nt. Entries are float32, so each received power is exact to
 ``2 * 2**-24 * (sum_i |w_i| |h_i|)**2`` (the bound the tests check).
 """
 
@@ -31,19 +33,15 @@ __all__ = [
     "BEAM_CHUNK_ENTRIES",
     "MAX_TX_UAS",
     "MAX_TX_ANTENNAS",
-    "BEAM_KIND_INFORMATION",
-    "BEAM_KIND_ENERGY",
     "TxConfig",
     "energy_beams_from_covariance",
     "tx_config_message_fields",
     "TxConfigAssembler",
 ]
 
-BEAM_CHUNK_ENTRIES = 16
+BEAM_CHUNK_ENTRIES = 30  # complex entries per LAWN_TX_BEAM (2 x 30 float32: the payload's 255 bytes allow no more)
 MAX_TX_UAS = 16
 MAX_TX_ANTENNAS = 255
-BEAM_KIND_INFORMATION = 0
-BEAM_KIND_ENERGY = 1
 
 
 def energy_beams_from_covariance(v: np.ndarray, rank_rtol: float = 1e-12) -> np.ndarray:
@@ -140,26 +138,19 @@ def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, Any
         "n_energy_beams": j,
         "uas_sysid": sysids,
     }
-    for kind, beams in ((BEAM_KIND_INFORMATION, cfg.info_beams), (BEAM_KIND_ENERGY, cfg.energy_beams)):
-        for index, beam in enumerate(beams):
-            for offset in range(0, nt, BEAM_CHUNK_ENTRIES):
-                part = beam[offset : offset + BEAM_CHUNK_ENTRIES]
-                pad = BEAM_CHUNK_ENTRIES - part.size
-                yield TX_BEAM, {
-                    "slot": cfg.slot,
-                    "re": [float(x) for x in part.real] + [0.0] * pad,
-                    "im": [float(x) for x in part.imag] + [0.0] * pad,
-                    "kind": kind,
-                    "index": index,
-                    "offset": offset,
-                    "count": int(part.size),
-                }
+    stacked = np.concatenate([cfg.info_beams, cfg.energy_beams]).reshape(-1)
+    re, im = stacked.real.tolist(), stacked.imag.tolist()
+    for start in range(0, stacked.size, BEAM_CHUNK_ENTRIES):
+        count = min(BEAM_CHUNK_ENTRIES, stacked.size - start)
+        pad = [0.0] * (BEAM_CHUNK_ENTRIES - count)
+        yield TX_BEAM, {"slot": cfg.slot, "start": start, "count": count,
+                        "re": re[start : start + count] + pad, "im": im[start : start + count] + pad}
 
 
 class _Pending:
     def __init__(self) -> None:
         self.header: Any = None
-        self.chunks: dict[tuple[int, int, int], Any] = {}
+        self.chunks: dict[int, Any] = {}  # by first entry
 
 
 class TxConfigAssembler:
@@ -191,11 +182,11 @@ class TxConfigAssembler:
         if name == TX_CONFIG:
             entry.header = msg
         else:
-            count = int(msg.count)
-            if not 1 <= count <= BEAM_CHUNK_ENTRIES or int(msg.offset) % BEAM_CHUNK_ENTRIES:
+            count, start = int(msg.count), int(msg.start)
+            if not 1 <= count <= BEAM_CHUNK_ENTRIES or start % BEAM_CHUNK_ENTRIES:
                 self.bad_chunks += 1
                 return None
-            entry.chunks[(int(msg.kind), int(msg.index), int(msg.offset))] = msg
+            entry.chunks[start] = msg
         return self._try_complete(slot, entry)
 
     def _evict(self) -> None:
@@ -212,19 +203,22 @@ class TxConfigAssembler:
         if head is None:
             return None
         k, nt, j = int(head.n_uas), int(head.n_antennas), int(head.n_energy_beams)
-        if len(entry.chunks) < (k + j) * -(-nt // BEAM_CHUNK_ENTRIES):
-            return None  # not all there yet (the check below also rejects extra or foreign chunks)
-        offsets = range(0, nt, BEAM_CHUNK_ENTRIES)
-        needed = [(kd, i, off) for kd, n in ((BEAM_KIND_INFORMATION, k), (BEAM_KIND_ENERGY, j)) for i in range(n) for off in offsets]
-        if any(key not in entry.chunks for key in needed):
-            return None
-        beams = {BEAM_KIND_INFORMATION: np.zeros((k, nt), np.complex128), BEAM_KIND_ENERGY: np.zeros((j, nt), np.complex128)}
-        for kind, index, offset in needed:
-            chunk = entry.chunks[(kind, index, offset)]
-            count = min(int(chunk.count), nt - offset)
-            re = np.asarray(chunk.re[:count], np.float64)
-            im = np.asarray(chunk.im[:count], np.float64)
-            beams[kind][index, offset : offset + count] = re + 1j * im
+        total = (k + j) * nt
+        starts = range(0, total, BEAM_CHUNK_ENTRIES)
+        if len(entry.chunks) < len(starts) or any(s not in entry.chunks for s in starts):
+            return None  # not all there yet
+        re = np.empty(total)
+        im = np.empty(total)
+        for start in starts:
+            chunk = entry.chunks[start]
+            count = min(BEAM_CHUNK_ENTRIES, total - start)
+            if int(chunk.count) != count:  # does not fit this header: dropped, a right one may still come
+                self.bad_chunks += 1
+                del entry.chunks[start]
+                return None
+            re[start : start + count] = chunk.re[:count]
+            im[start : start + count] = chunk.im[:count]
+        stacked = (re + 1j * im).reshape(k + j, nt)
         del self._pending[slot]
         self._done.add(slot)
         try:
@@ -232,8 +226,8 @@ class TxConfigAssembler:
                 slot=slot,
                 time_usec=int(head.time_usec),
                 uas_sysids=tuple(int(s) for s in head.uas_sysid[:k]),
-                info_beams=beams[BEAM_KIND_INFORMATION],
-                energy_beams=beams[BEAM_KIND_ENERGY],
+                info_beams=stacked[:k],
+                energy_beams=stacked[k:],
                 total_power_w=float(head.total_power_w),
             )
         except MavlinkError:
