@@ -156,6 +156,16 @@ class MpcController:
         self._a_pattern = _Pattern(self._constraint_mask())
         self._ko_rows = np.zeros(self._a_pattern.shape[0], bool)  # the keep-out rows of A (see _dense)
         self._ko_rows[4 * nc: 4 * nc + m * nc] = True
+        # the slot-independent parts of P and A (see _dense): the slacks' block, the increment
+        # identity, the cumulative sums and each keep-out row's slack column
+        self._p_fixed = np.zeros((self._n_var, self._n_var))
+        self._p_fixed[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = 2.0 * opts.slack_quadratic
+        self._a_fixed = np.zeros(self._a_pattern.shape)
+        self._a_fixed[: 2 * nc, : 2 * nc] = np.eye(2 * nc)
+        self._a_fixed[2 * nc: 4 * nc, : 2 * nc] = self._c
+        self._a_fixed[4 * nc + np.arange(m * nc), 2 * nc + np.repeat(np.arange(m), nc)] = 1.0
+        self._a_fixed[4 * nc + m * nc + np.arange(m), 2 * nc + np.arange(m)] = 1.0
+        self._hi_fixed = np.full(m * nc + m, np.inf)
         #: one OSQP instance per problem variant: "relaxed" (keep-out rows off), "full"
         self._solvers: dict[str, _Osqp] = {}
         self._u_prev: np.ndarray | None = None
@@ -256,20 +266,14 @@ class MpcController:
         """``P, q, A, lo, hi`` and the cost constant (the quadratic_cost of ``qp``, from ``model``)."""
         nc, m = self.horizon, qp.n_slack
         q_du, const = model.g @ qp.x_hat, float(qp.x_hat @ model.h @ qp.x_hat)
-        p = np.zeros((self._n_var, self._n_var))
+        p = self._p_fixed.copy()
         p[: 2 * nc, : 2 * nc] = model.p
-        p[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = 2.0 * qp.slack_quadratic
         q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
-        a = np.zeros(self._a_pattern.shape)
-        a[: 2 * nc, : 2 * nc] = np.eye(2 * nc)
-        a[2 * nc: 4 * nc, : 2 * nc] = qp.c
+        a = self._a_fixed.copy()
         if m:
-            rows = 4 * nc + np.arange(m * nc)
-            a[rows, : 2 * nc] = qp.ko_a
-            a[rows, 2 * nc + qp.ko_slack] = 1.0
-            a[4 * nc + m * nc + np.arange(m), 2 * nc + np.arange(m)] = 1.0
+            a[4 * nc: 4 * nc + m * nc, : 2 * nc] = qp.ko_a
         lo = np.concatenate([qp.du_lo, qp.cu_lo, qp.ko_lo, np.zeros(m)])
-        hi = np.concatenate([qp.du_hi, qp.cu_hi, np.full(m * nc + m, np.inf)])
+        hi = np.concatenate([qp.du_hi, qp.cu_hi, self._hi_fixed])
         return p, q, a, lo, hi, const
 
     def _unconstrained_feasible(self, free_minimiser: np.ndarray, a: np.ndarray, lo: np.ndarray,
