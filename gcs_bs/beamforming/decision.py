@@ -41,13 +41,18 @@ class SlotRequest:
         if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
             raise BeamformingError(f"positions must be (K, 2), got shape {pos.shape}")
         k = pos.shape[0]
-        out = [np.broadcast_to(np.asarray(v, dtype=float), (k,)).copy()
-               for v in (altitude_m, rate_req, mpc_cost, eh_efficiency)]
-        if not np.all(np.isfinite(pos)) or not all(np.all(np.isfinite(v)) for v in out):
+        values = np.empty((4, k))  # altitude, rate_req, mpc_cost, eh_efficiency (broadcast)
+        for row, v in enumerate((altitude_m, rate_req, mpc_cost, eh_efficiency)):
+            try:
+                values[row] = v
+            except ValueError:
+                raise BeamformingError(f"per-UAS inputs must be scalars or have {k} entries") from None
+        if not (np.isfinite(pos).all() and np.isfinite(values).all()):
             raise BeamformingError("slot inputs must be finite")
-        if np.any(out[1] < 0) or np.any(out[2] <= 0) or np.any((out[3] <= 0) | (out[3] > 1)):
+        alt, rate, cost, eta = values
+        if (rate < 0).any() or (cost <= 0).any() or ((eta <= 0) | (eta > 1)).any():
             raise BeamformingError("need rate_req >= 0, mpc_cost > 0 and 0 < eh_efficiency <= 1")
-        return cls(pos, out[0], out[1], out[2], out[3])
+        return cls(pos.copy() if pos is position_m else pos, alt, rate, cost, eta)
 
     @property
     def n_uas(self) -> int:

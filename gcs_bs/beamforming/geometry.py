@@ -66,12 +66,13 @@ class ReducedChannels:
         return np.sum(self.c**2, axis=1)
 
 
-def reduce_channels(h: np.ndarray, pmax_w: float, noise_w: float) -> ReducedChannels:
-    """Normalise, make real and range-reduce the ``(K, Nt)`` ULA channels ``h``."""
+def reduce_channels(h: np.ndarray, pmax_w: float, noise_w: float, q: np.ndarray | None = None) -> ReducedChannels:
+    """Normalise, make real and range-reduce the ``(K, Nt)`` ULA channels ``h``
+    (``q``: :func:`unitary_real_transform` of Nt, if the caller keeps it)."""
     k, nt = h.shape
     scale = pmax_w / noise_w
-    q = unitary_real_transform(nt)
-    z = (np.conj(q).T @ h.T).T * math.sqrt(scale)  # (K, Nt): Q^H h~_k
+    q = unitary_real_transform(nt) if q is None else q
+    z = (h @ np.conj(q)) * math.sqrt(scale)  # (K, Nt): row k is (Q^H h~_k)^T
     phase = 0.5 * np.angle(np.sum(z * z, axis=1))
     zr = z * np.exp(-1j * phase)[:, None]
     g = zr.real

@@ -29,6 +29,7 @@ from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import SCHEMES, BeamformingDecision, BeamformingError, SlotRequest
 from gcs_bs.beamforming.geometry import (
     ReducedChannels, closed_form_alpha, lift, numerical_rank, rank_one_construction, reduce_channels,
+    unitary_real_transform,
 )
 from protocol.link import (
     SinrThresholds, block_error_probability, channel_matrix, fbl_rate, harvested_power_w, signal_interference_w, sinr,
@@ -79,6 +80,7 @@ class SlotOptimiser:
         self.probe_interval = probe_interval
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
+        self._real_transform = unitary_real_transform(bs.n_antennas)
 
     # ---------------------------------------------------------------------------------
     def g_min(self, rate_req: np.ndarray) -> np.ndarray:
@@ -102,7 +104,7 @@ class SlotOptimiser:
         t0 = time.perf_counter()
         bs, k = self.bs, request.n_uas
         h = channel_matrix(bs, request.position_m, request.altitude_m)
-        red = reduce_channels(h, bs.pmax_w, bs.noise_w)
+        red = reduce_channels(h, bs.pmax_w, bs.noise_w, self._real_transform)
         g = self.g_min(request.rate_req)
         eta = request.eh_efficiency
         n_p = bs.processing_noise_w / bs.noise_w
