@@ -156,8 +156,6 @@ class VehicleCounters:
     extra: dict[str, int] = field(default_factory=dict)
 
 
-#: the streams the BS's estimate comes from: sent with the slot's report, ahead of the others
-ESTIMATE_STREAMS = frozenset({"LOCAL_POSITION_NED"})
 #: the stream messages built from a :class:`uas_sim.telemetry.VehicleSnapshot` (and the origin)
 _SNAPSHOT_BUILDERS: dict[str, Callable[[tm.VehicleSnapshot, Any], tuple[str, dict]]] = {
     "HEARTBEAT": lambda snap, origin: tm.heartbeat(snap),
@@ -290,12 +288,10 @@ class VehicleSim:
         self._deferred.clear()
         self._sent.clear()
 
-    def send_streams(self, force: bool = False, only: frozenset[str] | None = None) -> None:
-        """Send every standard stream that is due at the current simulation time (of ``only``, if given)."""
+    def send_streams(self, force: bool = False) -> None:
+        """Send every standard stream that is due at the current simulation time."""
         now, snap = self.t_s, None
         for name, interval in self.services.intervals_s.items():
-            if only is not None and name not in only:
-                continue
             last = self._last_sent_s.get(name, -math.inf)
             if force or now - last >= interval - 1e-9:
                 if snap is None and name in _SNAPSHOT_BUILDERS:
@@ -421,13 +417,11 @@ class VehicleSim:
                             harvested_power_w=harvested, harvested_energy_j=battery.harvested_j,
                             battery_energy_j=battery.energy_j, battery_soc=battery.soc, holding=self.holding,
                             tx_config_missing=bool(rec and rec.tx_config_missing))
-        # The slot's first datagram carries what the BS needs for the next slot, the position
-        # stream and then the report (the lockstep BS waits for it); the other due streams follow
-        # in a second one, so encoding them is not on the BS's path.
-        self.send_streams(only=ESTIMATE_STREAMS)
-        self._send(LINK_REPORT, report.fields())
-        self._transmit()
+        # One datagram a slot: the due streams, then the report. (Sending the position and the
+        # report ahead in a datagram of their own measured slower: a loopback sendto and the
+        # BS's extra wake-up cost more than the two or three encodes they would skip.)
         self.send_streams()
+        self._send(LINK_REPORT, report.fields())
         return rec
 
     # ------------------------------------------------------------------ loop
