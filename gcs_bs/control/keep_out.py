@@ -25,6 +25,9 @@ from protocol.scenario import Nfz
 
 __all__ = ["KeepOutZones", "HalfPlanes"]
 
+_FALLBACK_NORMAL = np.array([1.0, 0.0])
+_FALLBACK_NORMAL.setflags(write=False)
+
 
 @dataclass(frozen=True, eq=False)
 class HalfPlanes:
@@ -66,9 +69,10 @@ class KeepOutZones:
         """Tangent half-planes at the points closest to ``predicted_xy_m`` (Nc, 2) at ``t_s`` (Nc)."""
         centres = self.centres_at(t_s)
         delta = predicted_xy_m[None, :, :] - centres
-        dist = np.linalg.norm(delta, axis=-1)
-        safe = np.where(dist > 1e-9, dist, 1.0)
-        normal = np.where(dist[..., None] > 1e-9, delta / safe[..., None], np.array([1.0, 0.0]))
-        offset = np.einsum("mjk,mjk->mj", normal, centres) + self.radius_eff_m[:, None]
+        dist = np.sqrt(np.square(delta).sum(axis=-1))
+        far = dist > 1e-9
+        # a predicted point on a centre has no closest direction: any unit normal does (x)
+        normal = np.where(far[..., None], delta / np.where(far, dist, 1.0)[..., None], _FALLBACK_NORMAL)
+        offset = (normal * centres).sum(axis=-1) + self.radius_eff_m[:, None]
         gap = (dist - self.radius_eff_m[:, None]).min(axis=1, initial=np.inf)
         return HalfPlanes(normal, offset, gap <= reach_m, gap)
