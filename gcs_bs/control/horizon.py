@@ -44,14 +44,7 @@ class HorizonModel:
 class _Block:
     reference: Reference
     first: int
-    states: np.ndarray
-    u_ref: np.ndarray
-    s: np.ndarray
-    t: np.ndarray
-    p: np.ndarray
-    g: np.ndarray
-    h: np.ndarray
-    k_free: np.ndarray
+    stacked: HorizonModel  # every field with a leading axis of BLOCK_SLOTS slots
 
 
 class HorizonModels:
@@ -72,9 +65,8 @@ class HorizonModels:
         if block is None:
             block = self._compute(reference, first)
             self._blocks = [block, *self._blocks][: self.keep_blocks]
-        i = int(n) - first
-        return HorizonModel(block.states[i], block.u_ref[i], block.s[i], block.t[i], block.p[i], block.g[i],
-                            block.h[i], block.k_free[i])
+        i, d = int(n) - first, block.stacked
+        return HorizonModel(d.states[i], d.u_ref[i], d.s[i], d.t[i], d.p[i], d.g[i], d.h[i], d.k_free[i])
 
     def _compute(self, reference: Reference, first: int) -> _Block:
         nc = self.horizon
@@ -97,4 +89,4 @@ class HorizonModels:
         g = 2.0 * (np.swapaxes(qt, -1, -2) @ s)
         h = st @ self.q_hat @ s
         k_free = -np.linalg.solve(p, g)
-        return _Block(reference, first, states, u_ref, s, t, p, g, h, k_free)
+        return _Block(reference, first, HorizonModel(states, u_ref, s, t, p, g, h, k_free))
