@@ -189,7 +189,7 @@ class SinrThresholds:
     minimum of ``fbl_rate`` (the bracket's lower end) is found once, and the last
     ``max_cached`` thresholds are kept (rates repeat: ``D / l`` sets most slots' ``R_req``)."""
 
-    def __init__(self, blocklength: int, eps: float, formula: FblFormula = "correct", max_cached: int = 4096) -> None:
+    def __init__(self, blocklength: int, eps: float, formula: FblFormula = "correct", max_cached: int = 1024) -> None:
         _check_formula(formula)
         self.blocklength, self.eps, self.formula = int(blocklength), float(eps), formula
         self.max_cached = max(0, int(max_cached))
