@@ -202,7 +202,6 @@ class VehicleSim:
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
-        self._sent: list[tuple[Address, bytes]] = []  # sent, not yet logged
         #: log writes of the current input, done once its replies are sent (see flush_outbox)
         self._deferred: list[tuple[Callable[..., None], tuple]] = []
         self._last_sent_s: dict[str, float] = {}
@@ -268,25 +267,22 @@ class VehicleSim:
                 frame = plain
             self._outbox.setdefault(addr, []).append(frame)
 
-    def _transmit(self) -> None:
-        """Send the queued frames now, one datagram per destination (MAVLink over UDP allows
-        several frames per datagram, as autopilots send them); logged at :meth:`flush_outbox`."""
+    def flush_outbox(self) -> None:
+        """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
+        frames per datagram, as autopilots send them); then the deferred log writes, and each
+        datagram logged as sent."""
+        sent = []
         for addr, frames in self._outbox.items():
             data = b"".join(frames)
             self.transport.sendto(data, addr)
-            self._sent.append((addr, data))
+            sent.append((addr, data))
         self._outbox.clear()
-
-    def flush_outbox(self) -> None:
-        """Send the queued frames, then do the deferred log writes and log every datagram sent."""
-        self._transmit()
         if self.log is not None:  # logged once sent: the GCS waits for the report, not for our log
             for write, args in self._deferred:
                 write(*args)
-            for addr, data in self._sent:
+            for addr, data in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(self.t_s))
         self._deferred.clear()
-        self._sent.clear()
 
     def send_streams(self, force: bool = False) -> None:
         """Send every standard stream that is due at the current simulation time."""
@@ -417,9 +413,9 @@ class VehicleSim:
                             harvested_power_w=harvested, harvested_energy_j=battery.harvested_j,
                             battery_energy_j=battery.energy_j, battery_soc=battery.soc, holding=self.holding,
                             tx_config_missing=bool(rec and rec.tx_config_missing))
-        # One datagram a slot: the due streams, then the report. (Sending the position and the
-        # report ahead in a datagram of their own measured slower: a loopback sendto and the
-        # BS's extra wake-up cost more than the two or three encodes they would skip.)
+        # One datagram a slot: the due streams, then the report. (The position and the report
+        # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
+        # extra wake-up cost more than the two or three encodes they would skip.)
         self.send_streams()
         self._send(LINK_REPORT, report.fields())
         return rec
