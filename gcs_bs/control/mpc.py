@@ -212,7 +212,8 @@ class MpcController:
         """This slot's QP for the given estimate (uses, but does not change, the memory)."""
         return self._build(estimate_state, slot_index, self._models.model(reference, slot_index))
 
-    def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel) -> SlotQp:
+    def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel,
+               warm: np.ndarray | None = None) -> SlotQp:
         x = check_estimate(estimate_state)
         nc, dt = self.horizon, self.dt_s
         states, u_ref = model.states, model.u_ref
@@ -231,7 +232,7 @@ class MpcController:
         ko_zone = np.full(m, -1)
         if m:
             free = s @ x_hat
-            warm = self._shifted_warm_start()
+            warm = self._shifted_warm_start() if warm is None else warm
             pred = (free + t @ warm[: 2 * nc]).reshape(nc + 1, 4)[1:, :2] + states[1:, :2]
             t_s = (slot_index + np.arange(1, nc + 1)) * dt
             hp = self._zones.half_planes(pred, t_s, self._reach_m)
@@ -317,12 +318,12 @@ class MpcController:
     def step(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> Command:
         """Solve this slot's QP, apply the first increment, remember the input."""
         model = self._models.model(reference, slot_index)
-        qp = self._build(estimate_state, slot_index, model)
+        warm = self._shifted_warm_start()
+        qp = self._build(estimate_state, slot_index, model, warm)
         p, q, a, lo, hi, const = self._dense(qp, model)
         free_minimiser = model.k_free @ qp.x_hat
         lim = self.limits
         u_prev = qp.u_ref[0] + qp.u_tilde_prev
-        warm = self._shifted_warm_start()
         t0 = time.perf_counter()
         # The keep-out rows rarely bind, yet they slow ADMM several-fold (623 vs ~100 iterations
         # on average along the default flight). So solve without them first: if that optimum
@@ -333,10 +334,10 @@ class MpcController:
         lo_relaxed = np.where(active_ko, -np.inf, lo)
         res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm, free_minimiser)
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
-        if np.any(active_ko) and not (str(res.info.status) in ("solved", "solved inaccurate")
-                                      and np.all(np.isfinite(res.x))
-                                      and np.all((a[:, : 2 * self.horizon] @ np.asarray(res.x)[: 2 * self.horizon])
-                                                 [active_ko] >= lo[active_ko] - 1e-9)):
+        if active_ko.any() and not (str(res.info.status) in ("solved", "solved inaccurate")
+                                    and np.isfinite(res.x).all()
+                                    and (a[active_ko, : 2 * self.horizon] @ res.x[: 2 * self.horizon]
+                                         >= lo[active_ko] - 1e-9).all()):
             res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
             iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
         solve_time = time.perf_counter() - t0
