@@ -4,5 +4,5 @@ import sys
 
 from gcs_bs.main import main
 
-if __name__ == "__main__":  # not when the controller worker (spawn) re-imports this module
+if __name__ == "__main__":  # importing the module (a tool, a multiprocessing spawn) runs nothing
     sys.exit(main())

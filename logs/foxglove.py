@@ -191,10 +191,10 @@ class FoxgloveChannels:
         self.trails: dict[int, list[tuple[float, float, float]]] = {u.id: [] for u in scenario.uas}
         self.nfz_height_m = 2.0 * max((u.altitude_m for u in scenario.uas), default=20.0)
         #: NFZs that move are redrawn every slot; the static ones are part of the static scene
-        self.moving_nfz = tuple(z for z in scenario.nfz if any(v != 0.0 for v in z.velocity_mps))
+        self.moving_nfz = tuple(z for z in scenario.nfz if z.is_mobile)
 
     def start(self, log: Any, t_ns: int = 0) -> None:
-        """The static scene: the BS, each reference path, each destination."""
+        """The static scene: the BS, each reference path, each destination, the static NFZs."""
         s = self.scenario
         bs = s.base_station
         entities = [scene_entity(t_ns, "bs", cubes=[{"pose": _pose(bs.position_m[0], bs.position_m[1], bs.height_m / 2),
@@ -213,7 +213,7 @@ class FoxgloveChannels:
                                                    "size": {"x": 4.0, "y": 4.0, "z": 4.0},
                                                    "color": _color(self.colors[u.id], 0.6)}]))
         entities += [_nfz_entity(t_ns, z.name, z.centre_m, z.radius_m, self.nfz_height_m)
-                     for z in s.nfz if z not in self.moving_nfz]
+                     for z in s.nfz if not z.is_mobile]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
     def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:

@@ -95,7 +95,7 @@ def channel_vector(bs: BaseStation, position_m: ArrayLike, altitude_m: float) ->
     x, y = (float(v) for v in np.asarray(position_m, dtype=float).reshape(2))
     dx, dy, dz = x - float(bs.position_m[0]), y - float(bs.position_m[1]), float(altitude_m) - bs.height_m
     dist2 = dx * dx + dy * dy + dz * dz
-    cos_aod = math.cos(math.acos(min(1.0, max(-1.0, dz / math.sqrt(dist2)))))
+    cos_aod = min(1.0, max(-1.0, dz / math.sqrt(dist2)))  # cos of the AoD from the vertical
     n = np.arange(bs.n_antennas, dtype=float)
     return math.sqrt(bs.beta0 / dist2) * np.exp(1j * 2.0 * math.pi * bs.spacing_wavelengths * n * cos_aod)
 
@@ -208,9 +208,9 @@ class SinrThresholds:
         if hit is not None:
             return hit
         g = self._root(key)
-        if len(self._cache) >= self.max_cached:  # oldest first out (dicts keep insertion order)
-            self._cache.pop(next(iter(self._cache)), None)
         if self.max_cached:
+            if len(self._cache) >= self.max_cached:  # oldest first out (dicts keep insertion order)
+                del self._cache[next(iter(self._cache))]
             self._cache[key] = g
         return g
 

@@ -68,6 +68,7 @@ def test_threshold_table_equals_the_one_off_solve_and_stays_bounded():
     for r in [*rates, *rates[:5]]:
         assert table(float(r)) == sinr_threshold(float(r), 1024, 1e-3, "correct")
     assert len(table._cache) == 8
+    assert SinrThresholds(1024, 1e-3, "correct", max_cached=0)(0.5) == sinr_threshold(0.5, 1024, 1e-3, "correct")
     with pytest.raises(ProtocolError, match="required rate"):
         table(float("nan"))
 

@@ -233,7 +233,7 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
                 # every NFZ where it is: the static ones once in the scene, the moving ones every slot
                 moving = channel.topic == "/foxglove/dynamic"
                 for z in scenario.nfz:
-                    if any(v != 0.0 for v in z.velocity_mps) != moving:
+                    if z.is_mobile != moving:
                         assert not any(e["id"] == f"nfz/{z.name}" for e in value["entities"])
                         continue
                     cyl = next(e for e in value["entities"] if e["id"] == f"nfz/{z.name}")["cylinders"][0]

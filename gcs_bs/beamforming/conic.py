@@ -53,13 +53,13 @@ def svec(mats: np.ndarray) -> np.ndarray:
     return mats[..., i, j] * weight
 
 
-def smat(vecs: np.ndarray, r: int) -> np.ndarray:
-    """Inverse of :func:`svec`."""
-    i, j = svec_index(r)
-    weight = np.where(i == j, 1.0, 1.0 / math.sqrt(2.0))
+def smat(vecs: np.ndarray, r: int, index: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Inverse of :func:`svec` (``index``: :func:`svec_index` of ``r``, if the caller keeps it)."""
+    i, j = svec_index(r) if index is None else index
+    v = vecs / np.where(i == j, 1.0, math.sqrt(2.0))  # undoes svec's weights exactly where it can
     out = np.zeros(vecs.shape[:-1] + (r, r))
-    out[..., i, j] = vecs * weight
-    out[..., j, i] = vecs * weight
+    out[..., i, j] = v
+    out[..., j, i] = v
     return out
 
 
@@ -186,10 +186,7 @@ class BeamConic:
         ok = status in ("Solved", "AlmostSolved")
         x = np.asarray(sol.x)
         if self.kind == "psd":
-            v = x[: self.n_cone].reshape(nb, m) / self._sw
-            y = np.zeros((nb, self.r, self.r))
-            y[:, self._si, self._sj] = v
-            y[:, self._sj, self._si] = v
+            y = smat(x[: self.n_cone].reshape(nb, m), self.r, (self._si, self._sj))
         else:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
         received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((k, nb))

@@ -37,7 +37,7 @@ class SlotRequest:
     def build(cls, position_m: Any, altitude_m: Any, rate_req: Any, mpc_cost: Any = 1.0,
               eh_efficiency: Any = 0.8) -> SlotRequest:
         """Broadcast and check the per-UAS inputs."""
-        pos = np.atleast_2d(np.asarray(position_m, dtype=float))
+        pos = np.array(position_m, dtype=float, ndmin=2)  # a copy: the request is a value
         if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
             raise BeamformingError(f"positions must be (K, 2), got shape {pos.shape}")
         k = pos.shape[0]
@@ -52,7 +52,7 @@ class SlotRequest:
         alt, rate, cost, eta = values
         if (rate < 0).any() or (cost <= 0).any() or ((eta <= 0) | (eta > 1)).any():
             raise BeamformingError("need rate_req >= 0, mpc_cost > 0 and 0 < eh_efficiency <= 1")
-        return cls(pos.copy() if pos is position_m else pos, alt, rate, cost, eta)
+        return cls(pos, alt, rate, cost, eta)
 
     @property
     def n_uas(self) -> int:

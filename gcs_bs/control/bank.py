@@ -89,9 +89,9 @@ def _serve(conn: Any) -> None:
             return
         _, slot, estimates, resets = request
         try:
-            for uas_id, u_prev in resets:
-                local.reset(uas_id, None if u_prev is None else np.array(u_prev, dtype=float))
-            local.submit(slot, {k: np.array(x, dtype=float) for k, x in estimates.items()})
+            for uas_id, u_prev in resets:  # the controllers and LocalControllers take lists as arrays
+                local.reset(uas_id, u_prev)
+            local.submit(slot, estimates)
             conn.send(("ok", [(k, _command_to_wire(c)) for k, c in local.collect().items()]))
         except Exception as exc:  # reported to the station, which raises it there
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
@@ -113,7 +113,7 @@ class WorkerControllers:
         theirs.close()
         self._conn = Connection(ours.detach())
         self._conn.send(("setup", scenario, kind, dict(references)))
-        self._resets: list[tuple[int, np.ndarray | None]] = []
+        self._resets: list[tuple[int, list[float] | None]] = []  # plain floats, sent with the next submit
         self._waiting = False
         self._timeout_s = float(start_timeout_s)
 

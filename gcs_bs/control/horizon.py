@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs_bs.control.linearise import discretise, jacobians
-from gcs_bs.control.prediction import augment, prediction_matrices
+from gcs_bs.control.prediction import augment, cost_maps, prediction_matrices
 from gcs_bs.planner.reference import Reference
 
 __all__ = ["BLOCK_SLOTS", "HorizonModel", "HorizonModels"]
@@ -82,11 +82,6 @@ class HorizonModels:
             lin_x, lin_u = np.repeat(states[:, :1], nc, 1), np.repeat(u_ref[:, :1], nc, 1)
         a, b = jacobians(lin_x, lin_u, self.min_speed_mps)
         s, t = prediction_matrices(*augment(*discretise(a, b, self.dt_s)))
-        qt = self.q_hat @ t
-        st = np.swapaxes(s, -1, -2)
-        p = 2.0 * (np.swapaxes(t, -1, -2) @ qt + self.r_hat)
-        p = 0.5 * (p + np.swapaxes(p, -1, -2))
-        g = 2.0 * (np.swapaxes(qt, -1, -2) @ s)
-        h = st @ self.q_hat @ s
+        p, g, h = cost_maps(s, t, self.q_hat, self.r_hat)
         k_free = -np.linalg.solve(p, g)
         return _Block(reference, first, HorizonModel(states, u_ref, s, t, p, g, h, k_free))

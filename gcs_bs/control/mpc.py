@@ -210,10 +210,10 @@ class MpcController:
 
     def build(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> SlotQp:
         """This slot's QP for the given estimate (uses, but does not change, the memory)."""
-        return self._build(estimate_state, slot_index, self._models.model(reference, slot_index))
+        return self._build(estimate_state, slot_index, self._models.model(reference, slot_index),
+                           self._shifted_warm_start())
 
-    def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel,
-               warm: np.ndarray | None = None) -> SlotQp:
+    def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel, warm: np.ndarray) -> SlotQp:
         x = check_estimate(estimate_state)
         nc, dt = self.horizon, self.dt_s
         states, u_ref = model.states, model.u_ref
@@ -232,7 +232,6 @@ class MpcController:
         ko_zone = np.full(m, -1)
         if m:
             free = s @ x_hat
-            warm = self._shifted_warm_start() if warm is None else warm
             pred = (free + t @ warm[: 2 * nc]).reshape(nc + 1, 4)[1:, :2] + states[1:, :2]
             t_s = (slot_index + np.arange(1, nc + 1)) * dt
             hp = self._zones.half_planes(pred, t_s, self._reach_m)

@@ -22,6 +22,7 @@ __all__ = [
     "prediction_matrices",
     "cumulative_sum_matrix",
     "stacked_weights",
+    "cost_maps",
     "quadratic_cost",
 ]
 
@@ -77,11 +78,18 @@ def stacked_weights(q: np.ndarray, r: np.ndarray, qf: np.ndarray, nc: int) -> tu
     return q_hat, np.kron(np.eye(nc), r)
 
 
+def cost_maps(s: np.ndarray, t: np.ndarray, q_hat: np.ndarray,
+              r_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(P, G, H)`` with ``ell(dU) = 1/2 dU'P dU + (G x^)'dU + x^'H x^`` (eq. finallqr), for
+    ``S``/``T`` of one slot or a batch of slots (leading axes): the cost as maps of ``x^``."""
+    qt = q_hat @ t
+    p = 2.0 * (np.swapaxes(t, -1, -2) @ qt + r_hat)
+    p = 0.5 * (p + np.swapaxes(p, -1, -2))
+    return p, 2.0 * (np.swapaxes(qt, -1, -2) @ s), np.swapaxes(s, -1, -2) @ q_hat @ s
+
+
 def quadratic_cost(s: np.ndarray, t: np.ndarray, x_hat: np.ndarray, q_hat: np.ndarray,
                    r_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """``(P, q, c)`` with ``ell(dU) = 1/2 dU'P dU + q'dU + c`` exactly (eq. finallqr)."""
-    e = s @ x_hat
-    qt = q_hat @ t
-    p = 2.0 * (t.T @ qt + r_hat)
-    p = 0.5 * (p + p.T)
-    return p, 2.0 * (qt.T @ e), float(e @ q_hat @ e)
+    p, g, h = cost_maps(s, t, q_hat, r_hat)
+    return p, g @ x_hat, float(x_hat @ h @ x_hat)
