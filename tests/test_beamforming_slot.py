@@ -170,26 +170,35 @@ def test_real_transform_and_reduction_are_exact():
     ht = h * math.sqrt(red.scale)
     # Reduced real c_k reproduce every |h~_j^H h~_k| (the Gram matrix), to round-off.
     np.testing.assert_allclose(np.abs(red.c @ red.c.T), np.abs(ht.conj() @ ht.T), rtol=1e-10)
-    # The fixed-alpha SDP: reduced real Clarabel problem == full complex cvxpy problem.
-    alpha = np.array([0.01, 0.02, 0.05])
-    g = np.full(3, 1.2)
-    eta, n_p, pe = np.full(3, 0.8), 1.0, LINK.pe_min_w / BS.noise_w
+    # The fixed-alpha SDP: the reduced real Clarabel problem without an energy block equals
+    # the full complex cvxpy problem with one (V), so dropping V loses nothing. Cases: loose and
+    # tighter SINR targets, and an EH floor that binds (the harvest-optimal beam alone misses it).
+    eta, n_p = np.full(3, 0.8), 1.0
     on = np.ones(3, bool)
-    res = BeamConic("psd", 3, 3, False).solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
-    ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
-    W = [cp.Variable((6, 6), hermitian=True) for _ in range(4)]
+    nrm = red.norms2  # cvxpy rows divided by |h~_k|^2, as ours are, so both solve accurately
     H = [np.outer(x, x.conj()) for x in ht]
-    rec = [[cp.real(cp.trace(H[j] @ W[b])) for b in range(4)] for j in range(3)]
-    cons = [x >> 0 for x in W] + [sum(cp.real(cp.trace(x)) for x in W) <= 1]
-    for j in range(3):
-        others = sum(rec[j][b] for b in range(4) if b != j)
-        need = g[j] * (alpha[j] + n_p)  # row scaling for the solver, the constraint is unchanged
-        cons.append(alpha[j] * rec[j][j] / need >= g[j] * (alpha[j] * (others + 1) + n_p) / need)
-    scale = float(np.sum(np.abs(ht) ** 2))
-    prob = cp.Problem(cp.Maximize(sum(eta[j] * (1 - alpha[j]) * (sum(rec[j]) + 1) for j in range(3)) / scale), cons)
-    prob.solve(solver=cp.CLARABEL)
-    # Both solvers stop at relative gap 1e-8; 1e-6 leaves room for cvxpy's scaling.
-    assert ours == pytest.approx(prob.value * scale, rel=1e-6)
+    conic = BeamConic("psd", 3, 3, False)
+    for alpha, g, pe in ((np.array([0.01, 0.02, 0.05]), np.full(3, 1.2), LINK.pe_min_w / BS.noise_w),
+                         (np.array([0.3, 0.5, 0.4]), np.array([3.0, 2.0, 4.0]), 0.0),
+                         (np.array([0.2, 0.2, 0.2]), np.full(3, 2.0), 0.5 * np.min(red.c @ red.c.T))):
+        res = conic.solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
+        assert res.ok and res.y.shape == (3, 3, 3)
+        ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
+        W = [cp.Variable((6, 6), hermitian=True) for _ in range(4)]  # W_1..W_3, V
+        rec = [[cp.real(cp.trace(H[j] @ W[b])) / nrm[j] for b in range(4)] for j in range(3)]
+        cons = [x >> 0 for x in W] + [sum(cp.real(cp.trace(x)) for x in W) <= 1]
+        for j in range(3):
+            others = sum(rec[j][b] for b in range(4) if b != j)
+            cons.append(alpha[j] * rec[j][j] >= g[j] * (alpha[j] * (others + 1 / nrm[j]) + n_p / nrm[j]))
+            if pe > 0:
+                cons.append(sum(rec[j]) + 1 / nrm[j] >= pe / (eta[j] * (1 - alpha[j])) / nrm[j])
+        weight = eta * (1 - alpha) * nrm
+        prob = cp.Problem(cp.Maximize(sum(weight[j] * (sum(rec[j]) + 1 / nrm[j]) for j in range(3)) / weight.sum()),
+                          cons)
+        prob.solve(solver=cp.CLARABEL)
+        assert prob.status in ("optimal", "optimal_inaccurate")  # the reference solver's own status
+        # Gaps stop at 1e-8 relative, and our SINR/EH rows carry a 1e-7 relative margin: 1e-6.
+        assert ours == pytest.approx(prob.value * weight.sum(), rel=1e-6)
 
 
 def test_infeasible_slot_returns_a_report(opt):
