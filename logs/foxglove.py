@@ -2,10 +2,14 @@
 
 Open a run's ``gcs.mcap`` in Foxglove: the Map panel shows ``/foxglove/uas<k>/location``
 (``foxglove.LocationFix``, from the scenario's geodetic origin), the 3D panel (display frame
-``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``: the BS, the reference paths,
-the destinations and the static NFZs, once at t = 0), ``/foxglove/dynamic`` (every slot: the
-moving NFZs' cylinders where each is at that time, the UAS) and ``/foxglove/trails`` (every ``trail_every`` slots: one
-new segment of each flown path, which accumulate in the viewer), with ``/tf`` (``foxglove.FrameTransform`` world -> uas<k>, every slot).
+``world``) shows ``/foxglove/scene`` (``foxglove.SceneUpdate``, once at t = 0: the BS, the
+reference paths, the destinations, the static NFZs, and a marker for each UAS and each
+moving NFZ in that object's own frame, ``frame_locked`` so it follows the frame), ``/tf``
+(``foxglove.FrameTransforms``, every slot: world -> ``uas<k>`` at the estimate and heading,
+world -> ``nfz/<name>`` where each moving NFZ is at that time) and ``/foxglove/trails``
+(every ``trail_every`` slots: one new segment of each flown path, which accumulate in the
+viewer). The markers are drawn once and moved by the transforms, so a slot costs one
+LocationFix per UAS and one small FrameTransforms, not a redrawn scene (3x less JSON).
 
 Frame ``world`` is ENU with its origin at the plane's (0, 0) on the ground: the paper plane's
 x east, y north (NOTES 7), z up, so scene coordinates are the paper's metres directly.
@@ -28,8 +32,9 @@ import numpy as np
 
 from protocol.scenario import Scenario
 
-__all__ = ["LOCATION_FIX_SCHEMA", "SCENE_UPDATE_SCHEMA", "FRAME_TRANSFORM_SCHEMA", "FOXGLOVE_SCHEMAS",
-           "WORLD_FRAME", "timestamp", "location_fix", "frame_transform", "scene_entity", "FoxgloveChannels"]
+__all__ = ["LOCATION_FIX_SCHEMA", "SCENE_UPDATE_SCHEMA", "FRAME_TRANSFORM_SCHEMA", "FRAME_TRANSFORMS_SCHEMA",
+           "FOXGLOVE_SCHEMAS", "WORLD_FRAME", "timestamp", "location_fix", "frame_transform", "scene_entity",
+           "FoxgloveChannels"]
 
 WORLD_FRAME = "world"
 _NUM, _STR, _BOOL = {"type": "number"}, {"type": "string"}, {"type": "boolean"}
@@ -102,8 +107,11 @@ SCENE_UPDATE_SCHEMA = _object("foxglove.SceneUpdate", {"deletions": _array(_DELE
 #: ``foxglove.FrameTransform``: the pose of a child frame in its parent.
 FRAME_TRANSFORM_SCHEMA = _object("foxglove.FrameTransform", {
     "timestamp": _TIME, "parent_frame_id": _STR, "child_frame_id": _STR, "translation": _VEC3, "rotation": _QUAT})
+#: ``foxglove.FrameTransforms``: several transforms in one message (the ``/tf`` channel).
+FRAME_TRANSFORMS_SCHEMA = _object("foxglove.FrameTransforms", {"transforms": _array(FRAME_TRANSFORM_SCHEMA)})
+#: The schemas of the channels written (FrameTransform only inside FrameTransforms).
 FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    s["title"]: s for s in (LOCATION_FIX_SCHEMA, SCENE_UPDATE_SCHEMA, FRAME_TRANSFORM_SCHEMA)}
+    s["title"]: s for s in (LOCATION_FIX_SCHEMA, SCENE_UPDATE_SCHEMA, FRAME_TRANSFORMS_SCHEMA)}
 
 _PALETTE = ((0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29))
 
@@ -146,13 +154,16 @@ def frame_transform(t_ns: int, parent: str, child: str, xyz_m: Sequence[float], 
             "rotation": _yaw_quat(yaw_rad)}
 
 
-def scene_entity(t_ns: int, entity_id: str, frame_id: str = WORLD_FRAME, **primitives: list[dict[str, Any]]) -> dict[str, Any]:
-    """A SceneEntity with every primitive list present (empty unless given); lifetime 0 = until replaced."""
+def scene_entity(t_ns: int, entity_id: str, frame_id: str = WORLD_FRAME, frame_locked: bool = False,
+                 **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    """A SceneEntity with every primitive list present (empty unless given); lifetime 0 = until replaced.
+    ``frame_locked``: the entity follows ``frame_id`` as its transform moves (else it stays where
+    the frame was at ``t_ns``)."""
     unknown = set(primitives) - set(_PRIMITIVES)
     if unknown:
         raise ValueError(f"unknown primitive lists {sorted(unknown)}")
     return {"timestamp": timestamp(t_ns), "frame_id": frame_id, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": False, "metadata": [],
+            "frame_locked": bool(frame_locked), "metadata": [],
             **{name: list(primitives.get(name, [])) for name in _PRIMITIVES}}
 
 
@@ -172,8 +183,10 @@ def _write_scene(log: Any, topic: str, entities: list[dict[str, Any]], t_ns: int
     log.write_json(topic, {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA, check_every=False)
 
 
-def _nfz_entity(t_ns: int, name: str, centre_m: Sequence[float], radius_m: float, height_m: float) -> dict[str, Any]:
-    return scene_entity(t_ns, f"nfz/{name}", cylinders=[{
+def _nfz_entity(t_ns: int, name: str, centre_m: Sequence[float], radius_m: float, height_m: float,
+                frame_id: str = WORLD_FRAME) -> dict[str, Any]:
+    """An NFZ cylinder with its name, at ``centre_m`` in ``frame_id`` (frame-locked unless in ``world``)."""
+    return scene_entity(t_ns, f"nfz/{name}", frame_id, frame_id != WORLD_FRAME, cylinders=[{
         "pose": _pose(centre_m[0], centre_m[1], height_m / 2), "size": _xyz(2 * radius_m, 2 * radius_m, height_m),
         "bottom_scale": 1.0, "top_scale": 1.0, "color": _color((0.85, 0.1, 0.1), 0.35)}],
         texts=[_text(centre_m[0], centre_m[1], height_m + 4, name)])
@@ -194,7 +207,8 @@ class FoxgloveChannels:
         self.moving_nfz = tuple(z for z in scenario.nfz if z.is_mobile)
 
     def start(self, log: Any, t_ns: int = 0) -> None:
-        """The static scene: the BS, each reference path, each destination, the static NFZs."""
+        """The scene: the BS, each reference path and destination, the static NFZs, and the
+        frame-locked markers of each UAS and moving NFZ (placed by ``/tf`` every slot)."""
         s = self.scenario
         bs = s.base_station
         entities = [scene_entity(t_ns, "bs", cubes=[{"pose": _pose(bs.position_m[0], bs.position_m[1], bs.height_m / 2),
@@ -212,14 +226,19 @@ class FoxgloveChannels:
                                          spheres=[{"pose": _pose(d[0], d[1], u.altitude_m),
                                                    "size": {"x": 4.0, "y": 4.0, "z": 4.0},
                                                    "color": _color(self.colors[u.id], 0.6)}]))
+            entities.append(scene_entity(t_ns, f"uas{u.id}", f"uas{u.id}", True, spheres=[{
+                "pose": _pose(0, 0, 0), "size": _xyz(5.0, 5.0, 5.0), "color": _color(self.colors[u.id])}],
+                texts=[_text(0, 0, 6, f"UAS {u.id}")]))
         entities += [_nfz_entity(t_ns, z.name, z.centre_m, z.radius_m, self.nfz_height_m)
                      for z in s.nfz if not z.is_mobile]
+        entities += [_nfz_entity(t_ns, z.name, (0.0, 0.0), z.radius_m, self.nfz_height_m, f"nfz/{z.name}")
+                     for z in self.moving_nfz]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
     def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
-        """One slot: each UAS's fix and transform, moving NFZ cylinders and UAS markers; the trails every ``trail_every``."""
+        """One slot: each UAS's fix, the transforms of every UAS and moving NFZ; the trails every ``trail_every``."""
         s = self.scenario
-        entities = [_nfz_entity(t_ns, z.name, z.centre_at(t_s), z.radius_m, self.nfz_height_m) for z in self.moving_nfz]
+        transforms = []
         for k, est in estimates.items():
             if est is None:
                 continue
@@ -228,13 +247,13 @@ class FoxgloveChannels:
             lat, lon, alt = s.origin.to_geodetic(x, y, uas.altitude_m)
             log.write_json(f"/foxglove/uas{k}/location", location_fix(t_ns, f"uas{k}", lat, lon, alt), t_ns,
                            LOCATION_FIX_SCHEMA, check_every=False)
-            log.write_json("/tf", frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta), t_ns,
-                           FRAME_TRANSFORM_SCHEMA, check_every=False)
-            entities.append(scene_entity(t_ns, f"uas{k}", spheres=[{
-                "pose": _pose(x, y, uas.altitude_m), "size": _xyz(5.0, 5.0, 5.0),
-                "color": _color(self.colors[k])}], texts=[_text(x, y, uas.altitude_m + 6, f"UAS {k}")]))
+            transforms.append(frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
-        _write_scene(log, "/foxglove/dynamic", entities, t_ns)
+        for z in self.moving_nfz:
+            cx, cy = z.centre_at(t_s)
+            transforms.append(frame_transform(t_ns, WORLD_FRAME, f"nfz/{z.name}", (cx, cy, 0.0), 0.0))
+        if transforms:
+            log.write_json("/tf", {"transforms": transforms}, t_ns, FRAME_TRANSFORMS_SCHEMA, check_every=False)
         if n % self.trail_every == 0:
             # Each update adds one segment entity (the points since the last update, joined to
             # it), so the flown path accumulates in the viewer while the writer keeps only the

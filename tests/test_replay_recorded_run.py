@@ -8,6 +8,7 @@ controllers' memory resets that ``verify`` must reproduce) occur in 10 s.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import socket
 import subprocess
@@ -211,6 +212,7 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
     for schema in FOXGLOVE_SCHEMAS.values():
         Draft202012Validator.check_schema(schema)
     counts: dict[str, int] = {}
+    scenes: list[dict] = []
     run = open_run(run_dir)
     scenario = parse_scenario(run.scenario)
     decisions = {r.value["slot"]: r.value for r in run.messages(["/gcs/decision"])}
@@ -229,20 +231,46 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
                 est = next(u["estimate"] for u in decisions[n]["uas"] if u["id"] == k)
                 x, y, _ = scenario.origin.to_plane(value["latitude"], value["longitude"], value["altitude"])
                 assert abs(x - est["x_m"]) < 1e-6 and abs(y - est["y_m"]) < 1e-6  # degrees carry ~1e-9 m
-            if channel.topic in ("/foxglove/dynamic", "/foxglove/scene"):
-                # every NFZ where it is: the static ones once in the scene, the moving ones every slot
-                moving = channel.topic == "/foxglove/dynamic"
-                for z in scenario.nfz:
-                    if z.is_mobile != moving:
-                        assert not any(e["id"] == f"nfz/{z.name}" for e in value["entities"])
-                        continue
-                    cyl = next(e for e in value["entities"] if e["id"] == f"nfz/{z.name}")["cylinders"][0]
-                    cx, cy = z.centre_at(message.log_time * 1e-9)
-                    # scene coordinates are rounded to the millimetre
-                    assert abs(cyl["pose"]["position"]["x"] - cx) <= 5e-4 and abs(cyl["pose"]["position"]["y"] - cy) <= 5e-4
-                    assert abs(cyl["size"]["x"] - 2 * z.radius_m) <= 5e-4
-    assert counts["foxglove.LocationFix"] == 3 * 100 and counts["foxglove.FrameTransform"] == 3 * 100
-    assert counts["foxglove.SceneUpdate"] >= 1 + 100
+            if schema.name == "foxglove.FrameTransforms":
+                assert channel.topic == "/tf"
+                frames = {tf["child_frame_id"]: tf for tf in value["transforms"]}
+                assert {tf["parent_frame_id"] for tf in value["transforms"]} == {"world"}
+                for z in scenario.nfz:  # every moving NFZ's frame where the NFZ is at that time
+                    if z.is_mobile:
+                        cx, cy = z.centre_at(message.log_time * 1e-9)
+                        pos = frames[f"nfz/{z.name}"]["translation"]  # rounded to the millimetre
+                        assert abs(pos["x"] - cx) <= 5e-4 and abs(pos["y"] - cy) <= 5e-4 and pos["z"] == 0.0
+                    else:
+                        assert f"nfz/{z.name}" not in frames
+                if n in decisions:  # every UAS's frame at the GCS's estimate, heading as ENU yaw
+                    for u in decisions[n]["uas"]:
+                        tf = frames[f"uas{u['id']}"]
+                        assert abs(tf["translation"]["x"] - u["estimate"]["x_m"]) <= 5e-4
+                        assert abs(tf["translation"]["y"] - u["estimate"]["y_m"]) <= 5e-4
+                        yaw = 2 * math.atan2(tf["rotation"]["z"], tf["rotation"]["w"])
+                        assert abs(math.remainder(yaw - u["estimate"]["theta_rad"], 2 * math.pi)) <= 1e-8
+            if channel.topic == "/foxglove/scene":
+                scenes.append(value)
+    # One scene: the static NFZs where they are in the world; each moving NFZ and each UAS a
+    # marker in its own frame, frame-locked, so the transforms above move it.
+    assert len(scenes) == 1
+    entities = {e["id"]: e for e in scenes[0]["entities"]}
+    for z in scenario.nfz:
+        e = entities[f"nfz/{z.name}"]
+        cyl = e["cylinders"][0]
+        assert abs(cyl["size"]["x"] - 2 * z.radius_m) <= 5e-4
+        if z.is_mobile:
+            assert e["frame_id"] == f"nfz/{z.name}" and e["frame_locked"]
+            assert cyl["pose"]["position"]["x"] == 0.0 and cyl["pose"]["position"]["y"] == 0.0
+        else:
+            assert e["frame_id"] == "world" and not e["frame_locked"]
+            assert abs(cyl["pose"]["position"]["x"] - z.centre_m[0]) <= 5e-4
+            assert abs(cyl["pose"]["position"]["y"] - z.centre_m[1]) <= 5e-4
+    for u in scenario.uas:
+        e = entities[f"uas{u.id}"]
+        assert e["frame_id"] == f"uas{u.id}" and e["frame_locked"] and e["spheres"]
+    assert counts["foxglove.LocationFix"] == 3 * 100 and counts["foxglove.FrameTransforms"] == 100
+    assert counts["foxglove.SceneUpdate"] == 1 + 9  # the scene, then a trail segment at slots 10, 20, ... 90
 
 
 # ---------------------------------------------------------------------------------- bad input
