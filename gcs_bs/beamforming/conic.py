@@ -116,6 +116,17 @@ class BeamConic:
             self._cones += [clarabel.NonnegativeConeT(self.n_cone)]
         self._p = sp.csc_matrix((self.n, self.n))
         self._solver: clarabel.DefaultSolver | None = None
+        # The CSC values (pattern order: per cone column its top rows then its cone row, then
+        # the columns without a cone row) and b, kept between slots: the constant entries
+        # (power row, cone rows) are written once, each solve rewrites the others in place.
+        self._data = np.zeros(self._indices.shape[0])
+        n_col = self.n_top + 1
+        self._cols = self._data[: self.n_cone * n_col].reshape(self.n_blocks, self.m, n_col)  # a view
+        self._cols[:, :, n_uas] = self._trace.reshape(self.n_blocks, self.m)
+        self._cols[:, :, self.n_top] = -1.0
+        self._tau = self._data[self.n_cone * n_col:]  # the tau column's top rows (fairness), a view
+        self._b = np.zeros(n_rows)
+        self._b[n_uas] = 1.0
 
     def _functionals(self, c: np.ndarray, directions: np.ndarray | None) -> np.ndarray:
         """``F[k, b, :]``: coefficients of ``a_k(Y_b)`` on block b's variables."""
@@ -132,28 +143,24 @@ class BeamConic:
         t0 = time.perf_counter()
         k, nb, m = self.k, self.n_blocks, self.m
         f = self._functionals(c, directions)  # (K, nb, m)
+        ft = f.transpose(1, 2, 0)  # (nb, m, K): the layout of the CSC values
         norm2 = np.maximum(np.sum(c**2, axis=1), 1e-300)
-        fn = f / norm2[:, None, None]
-        top = np.zeros((self.n_top, self.n))
-        b_top = np.ones(self.n_top)
+        cols, b_top = self._cols, self._b
         owner = np.arange(k)
         # SINR rows scaled so that b = -1 (solver tolerances then act relative to the target);
         # the target carries a 1e-7 relative margin against that tolerance.
         g_eff = g_min * (1.0 + 1e-7)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            need = np.where(served, g_eff * (noise + processing_noise / alpha), 1.0)
-        sinr_rows = np.zeros((k, nb, m))
-        sinr_rows[:] = (g_eff / need)[:, None, None] * f
-        sinr_rows[owner, owner] = -f[owner, owner] / need[:, None]
-        top[:k, : self.n_cone] = np.where(served[:, None], sinr_rows.reshape(k, -1), 0.0)
-        b_top[:k] = np.where(served, -1.0, 1.0)
-        top[k, : self.n_cone] = self._trace
-        b_top[k] = 1.0
         one_minus = 1.0 - alpha
         with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(served, g_eff * (noise + processing_noise / alpha), 1.0)
             b_eh = noise - pe_min * (1.0 + 1e-7) / (eta * one_minus)
+        sinr = cols[:, :, :k]
+        np.multiply(g_eff / need, ft, out=sinr)
+        sinr[owner, :, owner] = -f[owner, owner] / need[:, None]
+        sinr[:, :, ~served] = 0.0
+        b_top[:k] = np.where(served, -1.0, 1.0)
         eh_scale = np.where(eh_active, 1.0 / np.maximum(np.abs(b_eh), 1.0), 0.0)
-        top[k + 1: 2 * k + 1, : self.n_cone] = -(f * eh_scale[:, None, None]).reshape(k, -1)
+        np.negative(ft * eh_scale, out=cols[:, :, k + 1: 2 * k + 1])
         b_top[k + 1: 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
@@ -161,31 +168,22 @@ class BeamConic:
             ell = mpc_cost / np.mean(mpc_cost)
             # tau is min_k P^e_k / ell_k in units of t_scale (normalised SNR units).
             t_scale = float(np.mean(weights * norm2))
-            rows = slice(2 * k + 1, 3 * k + 1)
-            top[rows, : self.n_cone] = -fn.reshape(k, -1)
-            top[rows, self.n_cone] = ell * t_scale / (weights * norm2)
-            b_top[rows] = noise / norm2
+            np.negative(ft / norm2, out=cols[:, :, 2 * k + 1: 3 * k + 1])
+            self._tau[2 * k + 1: 3 * k + 1] = ell * t_scale / (weights * norm2)
+            b_top[2 * k + 1: 3 * k + 1] = noise / norm2
             q[self.n_cone] = -1.0
         else:
             t_scale = 0.0
             obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
             q[: self.n_cone] = -obj.reshape(-1)
-        # CSC values in pattern order: per cone column its top rows then its cone row (-1),
-        # then the columns without a cone row (tau)
-        data = np.empty(self._indices.shape[0])
-        n_col = self.n_top + 1
-        cone_part = data[: self.n_cone * n_col].reshape(self.n_cone, n_col)
-        cone_part[:, : self.n_top] = top[:, : self.n_cone].T
-        cone_part[:, self.n_top] = -1.0
-        data[self.n_cone * n_col:] = top[:, self.n_cone:].T.reshape(-1)
-        b = np.concatenate([b_top, np.zeros(self.n_cone)])
+        data, b = self._data, self._b
         if self._solver is None:
             settings = clarabel.DefaultSettings()
             settings.verbose = False
             settings.presolve_enable = False
             settings.input_sparse_dropzeros = False
-            a_mat = sp.csc_matrix((data, self._indices, self._indptr), shape=self._shape)
-            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, b, self._cones, settings)
+            a_mat = sp.csc_matrix((data.copy(), self._indices, self._indptr), shape=self._shape)
+            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, b.copy(), self._cones, settings)
         else:
             self._solver.update(q=q, A=data, b=b)  # same pattern: the values only
         sol = self._solver.solve()
