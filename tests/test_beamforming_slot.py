@@ -252,14 +252,5 @@ def test_warm_slots_probe_only_after_a_gain_or_every_interval():
     assert h10 >= h1 * (1 - 1e-3)
     assert s10 < 0.8 * s1
     assert max(a10) <= 9 and max(a10) >= 1 and a1.count(0) >= a10.count(0)
-    # A probe's gain counts (for probing again next slot) only above warm_tolerance: with a
-    # tolerance no probe can beat, warm slots probe exactly every probe_interval slots.
-    opt = SlotOptimiser(BS, LINK, probe_interval=10, warm_tolerance=0.5)
-    previous, ages = None, []
-    for n in range(30):
-        previous = opt.solve(SlotRequest.build(np.array([tr[n] for tr in tracks]), 20.0, 0.5, 1.0, 0.8), "exact",
-                             previous)
-        ages.append(previous.probe_age)
-    assert ages == [n % 10 for n in range(30)]
     with pytest.raises(BeamformingError, match="probe_interval"):
         SlotOptimiser(BS, LINK, probe_interval=0)

@@ -74,8 +74,7 @@ class SlotOptimiser:
         #: summed harvest. Cold starts iterate to ``tolerance``.
         self.warm_tolerance = warm_tolerance
         #: On a warm-started slot the AO probes other splits (see ``_conic_ao``) only if the
-        #: previous slot's probes gained more than ``warm_tolerance``, or ``probe_interval``
-        #: slots after the last probe.
+        #: previous slot's probes gained, or ``probe_interval`` slots after the last probe.
         #: Along the default flight probing every slot costs 4.3 conic solves a slot for 0.13 %
         #: more harvest than never probing warm (1.6 solves); 1 probes every slot.
         self.probe_interval = probe_interval
@@ -254,10 +253,7 @@ class SlotOptimiser:
                     may_probe = probing
                     continue
                 pending = []
-                # kept if it gains at all; it makes the next slot probe only if it gains more than
-                # a warm AO iteration must (else a chain of 5e-5 gains probes every slot: 2.2
-                # instead of 1.9 solves a slot along a SITL flight, for 6e-5 of the harvest)
-                gained = gained or value(pe_after) > reference * (1.0 + self.warm_tolerance)
+                gained = True
             if reference is None:
                 reference = value(pe_before)
             objective.append(value(pe_after) * self.bs.noise_w)
