@@ -170,9 +170,9 @@ def test_real_transform_and_reduction_are_exact():
     ht = h * math.sqrt(red.scale)
     # Reduced real c_k reproduce every |h~_j^H h~_k| (the Gram matrix), to round-off.
     np.testing.assert_allclose(np.abs(red.c @ red.c.T), np.abs(ht.conj() @ ht.T), rtol=1e-10)
-    # The fixed-alpha SDP: the reduced real Clarabel problem without an energy block equals
-    # the full complex cvxpy problem with one (V), so dropping V loses nothing. Cases: loose and
-    # tighter SINR targets, and an EH floor that binds (the harvest-optimal beam alone misses it).
+    # The fixed-alpha SDP: reduced real Clarabel problem == full complex cvxpy problem. Cases:
+    # loose and tighter SINR targets, and an EH floor that binds (the harvest-optimal beam alone
+    # misses it).
     eta, n_p = np.full(3, 0.8), 1.0
     on = np.ones(3, bool)
     nrm = red.norms2  # cvxpy rows divided by |h~_k|^2, as ours are, so both solve accurately
@@ -182,7 +182,7 @@ def test_real_transform_and_reduction_are_exact():
                          (np.array([0.3, 0.5, 0.4]), np.array([3.0, 2.0, 4.0]), 0.0),
                          (np.array([0.2, 0.2, 0.2]), np.full(3, 2.0), 0.5 * np.min(red.c @ red.c.T))):
         res = conic.solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
-        assert res.ok and res.y.shape == (3, 3, 3)
+        assert res.ok and res.y.shape == (4, 3, 3)  # Y_1..Y_3, Y_V
         ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
         W = [cp.Variable((6, 6), hermitian=True) for _ in range(4)]  # W_1..W_3, V
         rec = [[cp.real(cp.trace(H[j] @ W[b])) / nrm[j] for b in range(4)] for j in range(3)]

@@ -1,17 +1,17 @@
 """The fixed-alpha beamforming problem as a conic program, solved by Clarabel directly.
 
 For fixed PS ratios the SINR constraint ``SINR_k >= g_min`` is linear in (W, V) (NOTES 5),
-so the beamforming step is a linear SDP (``psd`` blocks: one reduced real ``Y_k`` per UAS)
-or, with MRT directions fixed, an LP in the beam powers (``mrt``). The problem is built
-once per shape; each slot only rewrites the numbers (``DefaultSolver.update``).
+so the beamforming step is a linear SDP (``psd`` blocks: reduced real ``Y_k`` per UAS plus
+``Y_V``) or, with MRT directions fixed, an LP in the beam powers (``mrt``). The problem is
+built once per shape; each slot only rewrites the numbers (``DefaultSolver.update``).
 
-There is no energy block ``Y_V``: with power-splitting receivers a dedicated energy beam is
-never needed (Shi, Liu, Xu, Zhang, IEEE TSP 2014). Moving any ``V`` into a served UAS's
-``W_k`` leaves every harvest, the total power and every other UAS's interference unchanged
-and turns UAS k's interference from ``V`` into signal, so a solution without ``V`` is at
-least as good; an unserved UAS's block is energy anyway. The rank-one construction then
-sends what is not ``w_k`` of each ``W_k`` as energy (NOTES 5). One block fewer makes the
-solve ~20 % faster at K = 3 for the same optimum (1e-8 relative along the default flight).
+``Y_V`` stays although V = 0 loses nothing at fixed alpha (power-splitting receivers need no
+dedicated energy beam: move V into a served UAS's W_k and its interference becomes signal;
+Shi, Liu, Xu, Zhang, IEEE TSP 2014) and dropping it makes the solve ~20 % faster. Without
+it the SDP optimum makes every SINR row exactly tight, so the closed-form split returns the
+same alpha and a warm-started AO stops at once wherever it starts: on a sweep warm-started
+across 12 s strides one slot lost 9 % of its harvest. The interior-point solution with a V
+block leaves the slack the AO climbs on.
 
 Variables ``x`` stack the blocks (svec of each ``Y``, Clarabel's upper-triangle column-major
 order with off-diagonals scaled by sqrt 2, so ``svec(M) . svec(Y) = tr(MY)``), then the
@@ -77,8 +77,8 @@ class ConicResult:
 
     ok: bool
     status: str
-    y: np.ndarray          # (K, r, r) for psd, (K, 1, 1) powers for mrt
-    received: np.ndarray   # (K, K): a_k(Y_b), normalised SNR units
+    y: np.ndarray          # (n_blocks, r, r) for psd, (K, 1, 1) powers for mrt
+    received: np.ndarray   # (K, n_blocks): a_k(Y_b), normalised SNR units
     tau: float
     solve_time_s: float
     wall_time_s: float
@@ -89,7 +89,7 @@ class BeamConic:
 
     def __init__(self, kind: BlockKind, n_uas: int, r: int, fairness: bool) -> None:
         self.kind, self.k, self.r, self.fairness = kind, n_uas, r, fairness
-        self.n_blocks = n_uas
+        self.n_blocks = n_uas + 1 if kind == "psd" else n_uas
         self.m = r * (r + 1) // 2 if kind == "psd" else 1
         self.n = self.n_blocks * self.m + (1 if fairness else 0)
         self.n_top = 2 * n_uas + 1 + (n_uas if fairness else 0)

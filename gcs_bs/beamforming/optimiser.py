@@ -4,7 +4,7 @@
 Schemes (paper Section VI):
 
 * ``exact`` - for fixed alpha the beam problem with ``SINR_k >= g_min`` is a linear SDP
-  (Clarabel, built once per shape, no energy block: see :mod:`conic`); for fixed beams alpha has a closed form; alternated
+  (Clarabel, built once per shape); for fixed beams alpha has a closed form; alternated
   until the objective changes by less than ``tolerance`` (relative) or ``max_iterations``.
 * ``paper`` - Algorithm 2 as written: SDR + SCA problem ``p4`` and problem ``p6`` in cvxpy.
 * ``fairness`` - maximise ``min_k P^e_k / ell_k`` (same AO, epigraph SDP).
@@ -285,8 +285,7 @@ class SlotOptimiser:
             w_blocks[:k] = self.bs.pmax_w * y[:, 0, 0, None, None] * np.einsum(
                 "ki,kj->kij", basis_dirs, np.conj(basis_dirs))
         else:
-            w_blocks = np.zeros((k + 1,) + (red.basis.shape[0],) * 2, dtype=complex)
-            w_blocks[:k] = lift(y, red, self.bs.pmax_w)  # no energy block (see conic): V = 0
+            w_blocks = lift(y, red, self.bs.pmax_w)
         return _AoResult(True, w_blocks, alpha, len(objective), tuple(objective), tuple(harvest),
                          tuple(statuses), solver_time, probed, gained)
 

@@ -53,7 +53,7 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
              link: LinkSettings, max_iterations: int, tolerance: float, start_received: np.ndarray):
     """Run Algorithm 2's AO loop; returns the optimiser's internal ``_AoResult``.
 
-    ``start_received[k, b]`` (normalised ``h~_k^H W_b h~_k`` of a feasible start, beams b only)
+    ``start_received[k, b]`` (normalised ``h~_k^H W_b h~_k`` of a feasible start, b = K is V)
     gives the first SCA local points: ``delta^(0) = alpha (I + 1) + n_p`` and ``zeta^(0)``
     the SINR there.
     """
