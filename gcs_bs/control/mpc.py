@@ -152,8 +152,12 @@ class MpcController:
         self._n_var = 2 * nc + m
         p_mask = np.triu(np.pad(np.ones((2 * nc, 2 * nc), bool), ((0, m), (0, m))))
         p_mask[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = True
+        a_mask = self._constraint_mask()
         self._p_pattern = _Pattern(p_mask)
-        self._a_pattern = _Pattern(self._constraint_mask())
+        self._a_pattern = _Pattern(a_mask)
+        # the relaxed QP (see step) has neither keep-out rows nor slacks: 2 Nc variables and the
+        # 4 Nc input rows, which leave out most of A's nonzeros (the keep-out rows are dense)
+        self._relaxed_patterns = (_Pattern(p_mask[: 2 * nc, : 2 * nc]), _Pattern(a_mask[: 4 * nc, : 2 * nc]))
         self._ko_rows = np.zeros(self._a_pattern.shape[0], bool)  # the keep-out rows of A (see _dense)
         self._ko_rows[4 * nc: 4 * nc + m * nc] = True
         # the slot-independent parts of P and A (see _dense): the slacks' block, the increment
@@ -283,8 +287,10 @@ class MpcController:
         return bool(np.all(az >= lo - 1e-9) and np.all(az <= hi + 1e-9))
 
     def _solve(self, name: str, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               warm: np.ndarray, free_minimiser: np.ndarray) -> Any:
-        """Solve ``min 1/2 z'Pz + q'z, lo <= Az <= hi`` on the OSQP instance ``name``, warm-started."""
+               warm: np.ndarray, free_minimiser: np.ndarray, patterns: tuple[_Pattern, _Pattern] | None = None) -> Any:
+        """Solve ``min 1/2 z'Pz + q'z, lo <= Az <= hi`` on the OSQP instance ``name``, warm-started
+        (``patterns``: the sparsity of P and A, if not the full QP's)."""
+        p_pattern, a_pattern = patterns if patterns is not None else (self._p_pattern, self._a_pattern)
         entry = self._solvers.setdefault(name, _Osqp())
         # Polish only when some constraint binds. OSQP 1.x prints "Polishing not needed"
         # to stdout, even with verbose off, whenever the optimum has no active constraint
@@ -293,13 +299,13 @@ class MpcController:
         want_polish = self.options.polishing and not self._unconstrained_feasible(free_minimiser, a, lo, hi)
         if entry.solver is None:
             entry.solver = osqp.OSQP()
-            entry.solver.setup(self._p_pattern.csc(p), q, self._a_pattern.csc(a), lo, hi, verbose=False,
+            entry.solver.setup(p_pattern.csc(p), q, a_pattern.csc(a), lo, hi, verbose=False,
                                eps_abs=self.options.eps_abs, eps_rel=self.options.eps_rel,
                                max_iter=self.options.max_iter, polishing=want_polish, warm_starting=True,
                                adaptive_rho_interval=self.options.adaptive_rho_interval)
             entry.polishing = want_polish
         else:
-            entry.solver.update(q=q, l=lo, u=hi, Px=self._p_pattern.data(p), Ax=self._a_pattern.data(a))
+            entry.solver.update(q=q, l=lo, u=hi, Px=p_pattern.data(p), Ax=a_pattern.data(a))
         if want_polish != entry.polishing:
             entry.solver.update_settings(polishing=want_polish)
             entry.polishing = want_polish
@@ -325,27 +331,29 @@ class MpcController:
         u_prev = qp.u_ref[0] + qp.u_tilde_prev
         t0 = time.perf_counter()
         # The keep-out rows rarely bind, yet they slow ADMM several-fold (623 vs ~100 iterations
-        # on average along the default flight). So solve without them first: if that optimum
-        # (slacks 0) meets every keep-out row it is the optimum of the full QP too (a feasible
-        # point of a subset of its constraints, with the slack penalties at their minimum 0);
-        # otherwise solve the full QP.
+        # on average along the default flight). So solve without them first (and without the
+        # slacks, which are 0 at its optimum): if that optimum meets every keep-out row it is
+        # the optimum of the full QP too (a feasible point of a subset of its constraints, with
+        # the slack penalties at their minimum 0); otherwise solve the full QP.
+        nu, nr = 2 * self.horizon, 4 * self.horizon
         active_ko = self._ko_rows & np.isfinite(lo)
-        lo_relaxed = np.where(active_ko, -np.inf, lo)
-        res = self._solve("relaxed", p, q, a, lo_relaxed, hi, warm, free_minimiser)
+        res = self._solve("relaxed", p[:nu, :nu], q[:nu], a[:nr, :nu], lo[:nr], hi[:nr], warm[:nu],
+                          free_minimiser, self._relaxed_patterns)
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
+        x_relaxed = np.concatenate([res.x, np.zeros(self._n_var - nu)])
         if active_ko.any() and not (str(res.info.status) in ("solved", "solved inaccurate")
                                     and np.isfinite(res.x).all()
-                                    and (a[active_ko, : 2 * self.horizon] @ res.x[: 2 * self.horizon]
-                                         >= lo[active_ko] - 1e-9).all()):
+                                    and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()):
             res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
             iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
+            x_relaxed = None
         solve_time = time.perf_counter() - t0
         self.last_iterations = iterations
         self.last_osqp_run_time_s = run_time
         status = str(res.info.status)
         nc = self.horizon
         if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
-            z = np.array(res.x)
+            z = x_relaxed if x_relaxed is not None else np.array(res.x)
             du = z[:2]
             cost = float(0.5 * z[: 2 * nc] @ p[: 2 * nc, : 2 * nc] @ z[: 2 * nc] + q[: 2 * nc] @ z[: 2 * nc] + const)
         else:
