@@ -239,12 +239,15 @@ class Station:
                               target_eps=s.link.target_eps, blocklength=l)
             commands_out[k] = self.codec.encode_slot_command(cmd)
             self.result.commands_sent[k] += 1
-        # One datagram per vehicle: the side-channel transmit configuration, then its command;
-        # all sent before any is logged, so no vehicle waits for the log of another's datagram.
+        # One datagram per commanded vehicle: the side-channel transmit configuration, then its
+        # command (a vehicle uses the configuration only to receive its command: one that has
+        # arrived, or is outside this slot's window, would parse it for nothing); all sent
+        # before any is logged, so no vehicle waits for the log of another's datagram.
         sent = []
-        for k, track in self.fleet.tracks.items():
+        for k, command in commands_out.items():
+            track = self.fleet.tracks[k]
             if track.address is not None and not track.lost:
-                data = side_channel + commands_out.get(k, b"")
+                data = side_channel + command
                 self.transport.sendto(data, track.address)
                 sent.append((data, track.address))
         t3 = time.perf_counter()
