@@ -254,3 +254,24 @@ def test_warm_slots_probe_only_after_a_gain_or_every_interval():
     assert max(a10) <= 9 and max(a10) >= 1 and a1.count(0) >= a10.count(0)
     with pytest.raises(BeamformingError, match="probe_interval"):
         SlotOptimiser(BS, LINK, probe_interval=0)
+
+
+def test_probes_after_a_converged_ao_end_the_slot():
+    """When the AO has converged and every probe fails, it stops at the best split instead of
+    taking one more AO step there (a step the stopping rule had already declined). Along a
+    smooth flight probing every slot, a slot whose first iteration converged and whose probes
+    (halve, double) gained nothing costs exactly 1 + 2 conic solves, counted by its solver
+    statuses (the old rule took a fourth)."""
+    t = np.linspace(0.0, 3.0, 30)
+    tracks = [np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]), np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
+              np.column_stack([330.0 - 2 * t, 80.0 + 9 * t])]
+    opt = SlotOptimiser(BS, LINK, probe_interval=1)
+    previous, checked = None, 0
+    for n in range(t.size):
+        previous = opt.solve(SlotRequest.build(np.array([tr[n] for tr in tracks]), 20.0, 0.5, 1.0, 0.8), "exact",
+                             previous)
+        assert previous.all_feasible
+        if n > 0 and previous.iterations == 1 and not previous.probe_gained:
+            assert previous.probe_age == 0 and len(previous.solver_status) == 3, (n, previous.solver_status)
+            checked += 1
+    assert checked >= t.size // 2

@@ -213,7 +213,7 @@ class SlotOptimiser:
         best = None
         reference = None
         probing, may_probe = False, allow_probes
-        probed = gained = False
+        probed = gained = converged = False
         # Probes tried in turn when the AO stalls: halve the costliest split; for ``exact`` also
         # double every split (a warm start from the previous slot can leave alpha too small,
         # where the SINR rows bind and the AO cannot raise it by itself).
@@ -228,6 +228,8 @@ class SlotOptimiser:
                 if probing:  # the probed split was infeasible: next probe, else back to the plain AO
                     alpha, probing = self._next_probe(pending, best[1], served, p_best)
                     may_probe = probing
+                    if not probing and converged:
+                        break  # the AO had converged before the probes: nothing left to do
                     continue
                 break
             y, rec = res.y, res.received
@@ -248,9 +250,12 @@ class SlotOptimiser:
             if probing:
                 probing = False
                 if value(pe_after) <= reference * (1.0 + self.tolerance):
-                    # no gain: the next probe, else back to the plain AO
+                    # no gain: the next probe, else back to the plain AO (unless it had converged:
+                    # its next step would solve the best split's problem again, for nothing)
                     alpha, probing = self._next_probe(pending, best[1], served, p_best)
                     may_probe = probing
+                    if not probing and converged:
+                        break
                     continue
                 pending = []
                 gained = True
@@ -270,6 +275,7 @@ class SlotOptimiser:
                 # (``probe_kinds``): only an improvement is kept, so the sequence stays monotone.
                 pending = list(probe_kinds)
                 probed = True
+                converged = change <= tolerance
                 alpha, probing = self._next_probe(pending, alpha, served, p_best)
                 may_probe = probing
                 continue
