@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -30,17 +31,30 @@ __all__ = ["SlotOutcome", "SlotDecider"]
 
 @dataclass(frozen=True, eq=False)
 class SlotOutcome:
-    """One slot's decision: the commands, the beamforming decision and the record to log."""
+    """One slot's decision: the commands, the beamforming decision and the record to log.
+
+    ``eps_pred`` and ``record`` are built on first use, so the station sends the slot's
+    datagrams before it spends time on what only the log needs."""
 
     slot: int
     ids: tuple[int, ...]
     commands: dict[int, Command]
     rate_req: np.ndarray
     decision: BeamformingDecision
-    eps_pred: np.ndarray
-    record: dict[str, Any]
     mpc_s: float
     beamforming_s: float
+    _build_record: Callable[["SlotOutcome"], dict[str, Any]] = field(repr=False)
+    _eps: Callable[["SlotOutcome"], np.ndarray] = field(repr=False)
+
+    @cached_property
+    def eps_pred(self) -> np.ndarray:
+        """The block error probability the GCS predicts for each UAS's command frame."""
+        return self._eps(self)
+
+    @cached_property
+    def record(self) -> dict[str, Any]:
+        """The decision record for the log (``/gcs/decision``)."""
+        return self._build_record(self)
 
 
 def _complex_parts(a: np.ndarray) -> tuple[list, list]:
@@ -107,12 +121,18 @@ class SlotDecider:
             decision = replace(decision, mpc_cost=np.array([max(commands[k].cost, 1e-12) for k in ids], dtype=float))
         t3 = time.perf_counter()  # mpc_s: the time the controllers added to the slot, beside the beamforming
         self.previous = decision
-        eps_pred = block_error_probability(decision.sinr, self.frame_bits / l, l, s.link.fbl_formula)
         for k in ids:
             self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
-        record = self._record(n, t_s, ids, estimates, commands, rate_req, decision, eps_pred)
-        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, eps_pred, record, (t1 - t0) + (t3 - t2),
-                           t2 - t1)
+        frame_rate, formula = self.frame_bits / l, s.link.fbl_formula
+        snapshot = {k: np.array(estimates[k], dtype=float) for k in ids}  # the record is built later
+
+        def eps(out: SlotOutcome) -> np.ndarray:
+            return block_error_probability(out.decision.sinr, frame_rate, l, formula)
+
+        def build(out: SlotOutcome) -> dict[str, Any]:
+            return self._record(n, t_s, ids, snapshot, out.commands, out.rate_req, out.decision, out.eps_pred)
+
+        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1, build, eps)
 
     def close(self) -> None:
         """Stop the controller worker, if any."""

@@ -231,20 +231,19 @@ class Station:
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
         side_channel = side[0]
-        commands_out: dict[int, bytes] = {}
+        # One datagram per commanded vehicle: the side-channel transmit configuration, then its
+        # command (a vehicle uses the configuration only to receive its command: one that has
+        # arrived, or is outside this slot's window, would parse it for nothing); each sent as
+        # soon as it is encoded and all before any is logged, so no vehicle waits for another's
+        # encoding or log.
+        sent = []
         for i, k in enumerate(ids):
             u = self.decider.sent_u[k]
             cmd = SlotCommand(target_system=k, slot=n, time_usec=int(round(t_s * 1e6)), u1_mps2=float(u[0]),
                               u2_mps2=float(u[1]), alpha=float(decision.alpha[i]), rate_bits_per_use=coding_rate,
                               target_eps=s.link.target_eps, blocklength=l)
-            commands_out[k] = self.codec.encode_slot_command(cmd)
+            command = self.codec.encode_slot_command(cmd)
             self.result.commands_sent[k] += 1
-        # One datagram per commanded vehicle: the side-channel transmit configuration, then its
-        # command (a vehicle uses the configuration only to receive its command: one that has
-        # arrived, or is outside this slot's window, would parse it for nothing); all sent
-        # before any is logged, so no vehicle waits for the log of another's datagram.
-        sent = []
-        for k, command in commands_out.items():
             track = self.fleet.tracks[k]
             if track.address is not None and not track.lost:
                 data = side_channel + command
