@@ -203,7 +203,7 @@ class FoxgloveChannels:
         self.colors = {u.id: _PALETTE[i % len(_PALETTE)] for i, u in enumerate(scenario.uas)}
         self.trails: dict[int, list[tuple[float, float, float]]] = {u.id: [] for u in scenario.uas}
         self.nfz_height_m = 2.0 * max((u.altitude_m for u in scenario.uas), default=20.0)
-        #: NFZs that move are redrawn every slot; the static ones are part of the static scene
+        #: NFZs that move: a frame-locked marker each, moved by /tf every slot (the static ones sit in world)
         self.moving_nfz = tuple(z for z in scenario.nfz if z.is_mobile)
 
     def start(self, log: Any, t_ns: int = 0) -> None:

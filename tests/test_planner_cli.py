@@ -56,3 +56,15 @@ def test_installed_command(tmp_path: Path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count("arrived yes") == 3
     _check_payload(json.loads(out.read_text()))
+
+
+def test_slot_prints_every_conic_solve_by_status(capsys):
+    # A probed split may be infeasible while the decision is not: the text output counts every
+    # solve by status rather than showing the last one, and agrees with the JSON's list.
+    args = ["slot", "--positions", "260,230;140,300;330,80"]
+    assert main([*args, "--json"]) == 0
+    statuses = json.loads(capsys.readouterr().out)["solver_status"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    counts = ", ".join(f"{s} {statuses.count(s)}" for s in dict.fromkeys(statuses))
+    assert f"solves {len(statuses)} ({counts})" in text

@@ -142,6 +142,7 @@ class BeamConic:
         """Solve for fixed ``alpha``; all powers normalised (noise sigma_k^2 = ``noise``)."""
         t0 = time.perf_counter()
         k, nb, m = self.k, self.n_blocks, self.m
+        served, eh_active = np.asarray(served, dtype=bool), np.asarray(eh_active, dtype=bool)
         f = self._functionals(c, directions)  # (K, nb, m)
         ft = f.transpose(1, 2, 0)  # (nb, m, K): the layout of the CSC values
         norm2 = np.maximum(np.sum(c**2, axis=1), 1e-300)

@@ -251,7 +251,7 @@ class SlotOptimiser:
                 probing = False
                 if value(pe_after) <= reference * (1.0 + self.tolerance):
                     # no gain: the next probe, else back to the plain AO (unless it had converged:
-                    # its next step would solve the best split's problem again, for nothing)
+                    # the step from the best split is one its stopping rule already declined)
                     alpha, probing = self._next_probe(pending, best[1], served, p_best)
                     may_probe = probing
                     if not probing and converged:

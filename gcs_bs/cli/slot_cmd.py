@@ -12,6 +12,14 @@ __all__ = ["register", "parse_positions"]
 _SCHEMES = ("exact", "paper", "fairness", "mrt", "random-ps")
 
 
+def _solve_counts(statuses: tuple[str, ...]) -> str:
+    """Every conic solve of the slot by status (probed splits may be infeasible; the kept one is not)."""
+    if not statuses:
+        return "-"
+    counts = {status: statuses.count(status) for status in dict.fromkeys(statuses)}
+    return f"{len(statuses)} (" + ", ".join(f"{status} {n}" for status, n in counts.items()) + ")"
+
+
 def parse_positions(text: str) -> list[tuple[float, float]]:
     """``"x1,y1;x2,y2"`` -> ``[(x1, y1), (x2, y2)]`` (metres, paper plane)."""
     from gcs_bs.beamforming import BeamformingError
@@ -69,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"scheme {decision.scheme}  FBL formula {decision.fbl_formula}  D = {frame_bits} bit  "
           f"l = {link.blocklength}  R_req = {rate:.4f} bit/use  g_min = {decision.g_min[0]:.4f}")
     print(f"iterations {decision.iterations}  solver {decision.solver_time_s * 1e3:.2f} ms  "
-          f"wall {decision.wall_time_s * 1e3:.2f} ms  status {decision.solver_status[-1] if decision.solver_status else '-'}")
+          f"wall {decision.wall_time_s * 1e3:.2f} ms  solves {_solve_counts(decision.solver_status)}")
     print(f"total power {decision.total_power_w:.4f} W  sum P^e {decision.sum_harvested_w:.4e} W  "
           f"normalised objective {decision.normalised_objective:.4e} 1/W")
     header = f"{'id':>3} {'x_m':>7} {'y_m':>7} {'alpha':>10} {'SINR':>9} {'rate':>7} {'eps':>9} " \
