@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
-from functools import cached_property
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -31,30 +30,19 @@ __all__ = ["SlotOutcome", "SlotDecider"]
 
 @dataclass(frozen=True, eq=False)
 class SlotOutcome:
-    """One slot's decision: the commands, the beamforming decision and the record to log.
+    """One slot's decision: the estimates it used, the commands and the beamforming decision.
 
-    ``eps_pred`` and ``record`` are built on first use, so the station sends the slot's
+    Its log record comes from :meth:`SlotDecider.record`, so the station sends the slot's
     datagrams before it spends time on what only the log needs."""
 
     slot: int
     ids: tuple[int, ...]
+    estimates: dict[int, np.ndarray]
     commands: dict[int, Command]
     rate_req: np.ndarray
     decision: BeamformingDecision
     mpc_s: float
     beamforming_s: float
-    _build_record: Callable[["SlotOutcome"], dict[str, Any]] = field(repr=False)
-    _eps: Callable[["SlotOutcome"], np.ndarray] = field(repr=False)
-
-    @cached_property
-    def eps_pred(self) -> np.ndarray:
-        """The block error probability the GCS predicts for each UAS's command frame."""
-        return self._eps(self)
-
-    @cached_property
-    def record(self) -> dict[str, Any]:
-        """The decision record for the log (``/gcs/decision``)."""
-        return self._build_record(self)
 
 
 def _complex_parts(a: np.ndarray) -> tuple[list, list]:
@@ -91,7 +79,7 @@ class SlotDecider:
         ``on_beamforming`` is called with the beamforming decision as soon as it is known (its
         beams are final), before waiting for the controller worker: the station encodes the
         transmit configuration there, off the slot's critical path."""
-        s, t_s = self.scenario, n * self.scenario.control.dt_s
+        s = self.scenario
         ids = list(estimates)
         t0 = time.perf_counter()
         self.bank.submit(n, estimates)
@@ -123,16 +111,17 @@ class SlotDecider:
         self.previous = decision
         for k in ids:
             self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
-        frame_rate, formula = self.frame_bits / l, s.link.fbl_formula
-        snapshot = {k: np.array(estimates[k], dtype=float) for k in ids}  # the record is built later
+        estimates_used = {k: np.array(estimates[k], dtype=float) for k in ids}  # a copy: the record comes later
+        return SlotOutcome(n, tuple(ids), estimates_used, commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1)
 
-        def eps(out: SlotOutcome) -> np.ndarray:
-            return block_error_probability(out.decision.sinr, frame_rate, l, formula)
-
-        def build(out: SlotOutcome) -> dict[str, Any]:
-            return self._record(n, t_s, ids, snapshot, out.commands, out.rate_req, out.decision, out.eps_pred)
-
-        return SlotOutcome(n, tuple(ids), commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1, build, eps)
+    def record(self, out: SlotOutcome) -> dict[str, Any]:
+        """The decision record of ``out`` for the log (``/gcs/decision``), with the block error
+        probability the GCS predicts for each UAS's command frame."""
+        link = self.scenario.link
+        l = link.blocklength
+        eps_pred = block_error_probability(out.decision.sinr, self.frame_bits / l, l, link.fbl_formula)
+        return self._record(out.slot, out.slot * self.scenario.control.dt_s, list(out.ids), out.estimates,
+                            out.commands, out.rate_req, out.decision, eps_pred)
 
     def close(self) -> None:
         """Stop the controller worker, if any."""

@@ -253,7 +253,7 @@ class Station:
         if self.log is not None:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
-            self.log.write_decision(out.record, sim_time_ns(t_s))
+            self.log.write_decision(self.decider.record(out), sim_time_ns(t_s))
             self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": out.mpc_s, "beamforming_s": out.beamforming_s,
                                    "total_s": t3 - t0, "solver_s": decision.solver_time_s}, sim_time_ns(t_s))
         self.result.slot_times_s.append(t3 - t0)

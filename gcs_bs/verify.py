@@ -218,7 +218,7 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
                                            probe_age=int(bf.get("probe_age", decider.previous.probe_age)),
                                            probe_gained=bool(bf.get("probe_gained", decider.previous.probe_gained)))
             out = decider.decide(n, estimates)
-            diffs = _compare(logged, out.record, tolerances, worst)
+            diffs = _compare(logged, decider.record(out), tolerances, worst)
         except (KeyError, TypeError, ValueError) as exc:
             diffs = [f"decision record malformed: {type(exc).__name__}: {exc}"]
             out = None

@@ -340,20 +340,20 @@ class MpcController:
         res = self._solve("relaxed", p[:nu, :nu], q[:nu], a[:nr, :nu], lo[:nr], hi[:nr], warm[:nu],
                           free_minimiser, self._relaxed_patterns)
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
-        x_relaxed = np.concatenate([res.x, np.zeros(self._n_var - nu)])
+        relaxed = True
         if active_ko.any() and not (str(res.info.status) in ("solved", "solved inaccurate")
                                     and np.isfinite(res.x).all()
                                     and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()):
             res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
             iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
-            x_relaxed = None
+            relaxed = False
         solve_time = time.perf_counter() - t0
         self.last_iterations = iterations
         self.last_osqp_run_time_s = run_time
         status = str(res.info.status)
         nc = self.horizon
         if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
-            z = x_relaxed if x_relaxed is not None else np.array(res.x)
+            z = np.concatenate([res.x, np.zeros(self._n_var - nu)]) if relaxed else np.array(res.x)  # slacks 0
             du = z[:2]
             cost = float(0.5 * z[: 2 * nc] @ p[: 2 * nc, : 2 * nc] @ z[: 2 * nc] + q[: 2 * nc] @ z[: 2 * nc] + const)
         else:
