@@ -142,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     gx, gy = (float(v) for v in args.goal.split(","))
     if args.launch:
-        from gcs_bs.cli.sitl import launch_sitl
-        from gcs_bs.cli.sitl_ports import reserve_udp_port
+        from lawn_swipt.kit import launch_sitl
+        from lawn_swipt.ports import reserve_udp_port
 
         with reserve_udp_port() as port, launch_sitl(duration_s=args.seconds + 2.0,
                                                      mavlink_out=[port.endpoint("udpout")]) as sitl:

@@ -63,8 +63,8 @@ def stop_mavproxy(proc: subprocess.Popen) -> int:
 
 def run(vehicles: int, duration_s: float, seed: int | None, run_dir: Path) -> dict[str, Any]:
     """Fly one lockstep run with a MAVProxy between the GCS and each vehicle."""
-    from gcs_bs.cli.sitl import launch_sitl
-    from gcs_bs.cli.sitl_ports import reserve_udp_port
+    from lawn_swipt.kit import launch_sitl
+    from lawn_swipt.ports import reserve_udp_port
 
     with ExitStack() as stack:
         gcs_port = stack.enter_context(reserve_udp_port())

@@ -78,8 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     expect = {int(v) for v in args.expect.split(",") if v}
     if args.launch:
-        from gcs_bs.cli.sitl import launch_sitl
-        from gcs_bs.cli.sitl_ports import reserve_udp_port
+        from lawn_swipt.kit import launch_sitl
+        from lawn_swipt.ports import reserve_udp_port
 
         with reserve_udp_port() as port, launch_sitl(vehicles=max(expect), mavlink_out=[port.endpoint("udpout")]):
             report = watch(port.endpoint("udpin"), expect, args.positions, args.timeout)

@@ -3,7 +3,7 @@
 Not part of the test run (it takes the full wall time). It generates a 20-UAS scenario whose
 flights last longer than the soak (a 4 km x 4 km airspace, starts on a ring about 3.3 km from
 the destination, so no UAS arrives before the end), launches ``lawn-swipt run --realtime``
-through :class:`gcs_bs.cli.launch.SitlRun`, samples every process's CPU time
+through :class:`lawn_swipt.launch.SitlRun`, samples every process's CPU time
 (``/proc/<pid>/stat`` utime + stime) and resident memory (``/proc/<pid>/status`` VmRSS)
 every ``--sample-s`` seconds, and writes ``soak.csv`` (one row per process and sample),
 ``soak.png`` (memory over time, CPU per process) and ``soak.json`` (the figures: missed slot
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sample-s", type=float, default=5.0)
     args = p.parse_args(argv)
 
-    from gcs_bs.cli.launch import RunOptions, SitlRun
+    from lawn_swipt.launch import RunOptions, SitlRun
     from logs.reader import open_run
 
     scenario = soak_scenario(args.uas)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib.metadata
 import os
 
-_PLUGIN = "gcs_bs.cli.pytest_plugin"
+_PLUGIN = "lawn_swipt.pytest_plugin"
 _AUTOLOADED = not os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") and any(
     ep.value == _PLUGIN for ep in importlib.metadata.entry_points(group="pytest11"))
 pytest_plugins = [] if _AUTOLOADED else [_PLUGIN]

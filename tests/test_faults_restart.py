@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from gcs_bs.cli.launch import RunOptions, SitlRun
+from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run, read_mcap_file
 from logs.summary import summarise_run
 from protocol.scenario_load import load_scenario

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from flight_records import commanded_records
-from gcs_bs.cli.launch import RunOptions, SitlRun
+from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from logs.summary import summarise_run
 from protocol.keys import read_key_file

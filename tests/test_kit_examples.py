@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs_bs.cli.sitl import SitlHandle, launch_sitl
+from lawn_swipt.kit import SitlHandle, launch_sitl
 from logs.reader import open_run
 from protocol.frames import GeodeticOrigin
 

@@ -15,9 +15,9 @@ from typing import Iterator
 
 import pytest
 
-from gcs_bs.cli.launch import LaunchError
-from gcs_bs.cli.sitl import SitlHandle, launch_sitl
-from gcs_bs.cli.sitl_ports import ephemeral_port_range, reserve_udp_port
+from lawn_swipt.launch import LaunchError
+from lawn_swipt.kit import SitlHandle, launch_sitl
+from lawn_swipt.ports import ephemeral_port_range, reserve_udp_port
 from logs.reader import open_run
 
 pytestmark = pytest.mark.slow

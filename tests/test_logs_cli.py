@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_bs.cli import main
+from lawn_swipt.cli import main
 from logs import McapLog
 from protocol import load_scenario
 from protocol.mavlink import MavCodec, SlotCommand, command_frame_bits

@@ -20,7 +20,7 @@ from typing import Any, Iterator
 
 import pytest
 
-from gcs_bs.cli.sitl import launch_sitl
+from lawn_swipt.kit import launch_sitl
 from logs.reader import open_run
 from logs.summary import summarise_run
 
@@ -145,7 +145,7 @@ def test_cli_gcs_on_one_host_and_fleet_on_the_other(two_hosts: tuple[str, str], 
                                 "--run-dir", str(gcs_dir), "--key-file", str(key)],
                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
     try:
-        fleet = subprocess.run(["ip", "netns", "exec", veh_ns, sys.executable, "-m", "gcs_bs.cli", "fleet", str(scenario),
+        fleet = subprocess.run(["ip", "netns", "exec", veh_ns, sys.executable, "-m", "lawn_swipt.cli", "fleet", str(scenario),
                                 "--gcs", f"{GCS_IP}:{port}", "--bind", VEHICLE_IP, "--out", str(fleet_dir),
                                 "--seed", str(SEED), "--key-file", str(key), "--idle-exit", "2"],
                                capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)

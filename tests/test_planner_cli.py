@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_bs.cli import main
+from lawn_swipt.cli import main
 
 
 

@@ -27,7 +27,7 @@ from logs.tlog import read_tlog, split_frames, tlog_records
 from protocol.mavlink import MavCodec, load_dialect
 from protocol.scenario_load import dump_scenario, load_scenario, parse_scenario, with_overrides
 
-CLI = [sys.executable, "-m", "gcs_bs.cli"]
+CLI = [sys.executable, "-m", "lawn_swipt.cli"]
 VENV_BIN = Path(sys.executable).parent
 
 

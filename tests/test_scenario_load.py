@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs_bs.cli import main
+from lawn_swipt.cli import main
 from protocol.errors import ScenarioError
 from protocol.scenario_load import default_scenario_text, dump_scenario, load_scenario, parse_scenario
 
@@ -111,10 +111,10 @@ def test_cli_errors_for_missing_and_unparsable_files(tmp_path: Path, capsys):
 
 
 def test_installed_command_prints_resolved_scenario_and_no_traceback(tmp_path: Path):
-    ok = subprocess.run([sys.executable, "-m", "gcs_bs.cli", "scenario", "show"], capture_output=True, text=True)
+    ok = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "scenario", "show"], capture_output=True, text=True)
     assert ok.returncode == 0 and parse_scenario(yaml.safe_load(ok.stdout)) == load_scenario()
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(_mutate("nfz[2].radius_m", -3)))
-    res = subprocess.run([sys.executable, "-m", "gcs_bs.cli", "scenario", "show", str(bad)], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "scenario", "show", str(bad)], capture_output=True, text=True)
     assert res.returncode == 2
     assert res.stderr.strip() == "lawn-swipt scenario: error: nfz[2].radius_m: must be > 0, got -3"

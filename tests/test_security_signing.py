@@ -17,9 +17,9 @@ from typing import Any
 
 import pytest
 
-from gcs_bs.cli import main as cli_main
+from lawn_swipt.cli import main as cli_main
 from flight_records import commanded_records
-from gcs_bs.cli.launch import RunOptions, SitlRun
+from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from protocol.keys import (
     KEY_ENV,

@@ -31,8 +31,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavcommon
 
-from gcs_bs.cli import main as cli_main
-from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
+from lawn_swipt.cli import main as cli_main
+from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
 from logs.reader import open_run
 from logs.recorder import MAVLINK_ENCODING
 from logs.summary import summarise_run

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bs.cli import main
-from gcs_bs.cli.track_loop import ControllerSpec, fly
+from lawn_swipt.cli import main
+from lawn_swipt.loop import ControllerSpec, fly
 from gcs_bs.planner import plan_references
 from logs.reader import open_run
 from protocol.scenario_load import dump_scenario, load_scenario, with_overrides

@@ -9,7 +9,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from gcs_bs.cli.track_loop import PAPER_SPECS, ControllerSpec, fly, plan_for_seed, random_entry_points, run_seed
+from lawn_swipt.loop import PAPER_SPECS, ControllerSpec, fly, plan_for_seed, random_entry_points, run_seed
 from protocol.scenario_load import load_scenario
 
 N_SEEDS = 20
@@ -76,11 +76,11 @@ def test_entry_points_on_boundary_and_deterministic(scenario):
 
 
 def test_track_cli_reports_and_rejects(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "gcs_bs.cli", "track", "--controller", "pid", "--json",
+    out = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "track", "--controller", "pid", "--json",
                           str(tmp_path / "m.json"), "--plot", str(tmp_path / "p.png")],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "RMSE" in out.stdout and (tmp_path / "p.png").stat().st_size > 10_000
-    bad = subprocess.run([sys.executable, "-m", "gcs_bs.cli", "track", "--horizon", "0"],
+    bad = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "track", "--horizon", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -14,9 +14,9 @@ __all__ = ["BENCH_TARGETS", "register"]
 
 #: Target modules, in the order ``lawn-swipt bench --help`` lists them.
 BENCH_TARGETS: tuple[str, ...] = (
-    "gcs_bs.cli.bench_mpc",
-    "gcs_bs.beamforming.bench",
-    "gcs_bs.cli.bench_run",
+    "lawn_swipt.bench.mpc",
+    "lawn_swipt.bench.slot",
+    "lawn_swipt.bench.run",
 )
 
 

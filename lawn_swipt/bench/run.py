@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from gcs_bs.cli.common import add_scenario_argument
+from lawn_swipt.cli.common import add_scenario_argument
 
 __all__ = ["NAME", "HELP", "add_arguments", "run"]
 
@@ -69,8 +69,8 @@ def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs_bs.cli.common import scenario_from_args, write_json
-    from gcs_bs.cli.launch import RunOptions, SitlRun
+    from lawn_swipt.cli.common import scenario_from_args, write_json
+    from lawn_swipt.launch import RunOptions, SitlRun
     from logs.summary import summarise_run
 
     scenario = scenario_from_args(args)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_bs.cli.track_loop import TrackResult
+from lawn_swipt.loop import TrackResult
 from protocol.scenario import Scenario
 
 __all__ = ["plot_paths", "plot_cdf"]

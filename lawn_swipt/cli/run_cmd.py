@@ -7,7 +7,7 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 
 __all__ = ["register"]
 
@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
+    from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
     from logs.summary import format_summary, summarise_run
     from protocol.mavlink import parse_endpoint
 

@@ -15,7 +15,7 @@ import csv
 import sys
 from pathlib import Path
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args, write_json
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
 
 __all__ = ["register"]
 
@@ -56,7 +56,7 @@ def _track(args: argparse.Namespace) -> int:
 
 
 def _single(args: argparse.Namespace, scenario) -> int:
-    from gcs_bs.cli.track_loop import ControllerSpec, fly, plan_for_seed
+    from lawn_swipt.loop import ControllerSpec, fly, plan_for_seed
 
     keep_out = False if args.no_keep_out else None
     spec = ControllerSpec(args.controller, args.horizon if args.controller == "mpc" else None,
@@ -72,7 +72,7 @@ def _single(args: argparse.Namespace, scenario) -> int:
     if args.json:
         write_json(args.json, result.summary())
     if args.plot:
-        from gcs_bs.cli.track_plot import plot_paths
+        from lawn_swipt.loop_plot import plot_paths
 
         plot_paths(scenario, result, args.plot)
         print(f"wrote {args.plot}")
@@ -85,7 +85,7 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from gcs_bs.cli.track_loop import PAPER_SPECS, ControllerSpec, run_seed
+    from lawn_swipt.loop import PAPER_SPECS, ControllerSpec, run_seed
 
     specs = tuple(ControllerSpec(s.kind, s.horizon, False if (args.no_keep_out and s.kind == "mpc") else None)
                   for s in PAPER_SPECS)
@@ -116,7 +116,7 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
             vals = rmse[lab]
             for i, v in enumerate(vals):
                 w.writerow([lab, f"{v:.6f}", f"{(i + 1) / len(vals):.6f}"])
-    from gcs_bs.cli.track_plot import plot_cdf
+    from lawn_swipt.loop_plot import plot_cdf
 
     plot_cdf(rmse, plot, f"{args.seeds} seeds x {len(scenario.uas)} UAS, wind {scenario.wind.mean_mps} m/s "
                          f"+ OU gust {scenario.wind.gust_sigma_mps:g} m/s")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args, write_json
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
 
 __all__ = ["register", "plan_payload"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 from protocol.scenario_load import default_scenario_text, dump_scenario, scenario_to_dict
 
 __all__ = ["register"]

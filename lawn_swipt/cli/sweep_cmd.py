@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 
 __all__ = ["register"]
 

@@ -1,6 +1,6 @@
 """``lawn-swipt bench slot``: per-slot optimiser speed, warm-started along the default flight.
 
-A target of ``gcs_bs.cli.bench_cmd`` (``NAME``, ``HELP``, ``add_arguments``, ``run``); the
+A target of ``lawn_swipt.cli.bench_cmd`` (``NAME``, ``HELP``, ``add_arguments``, ``run``); the
 measurement itself is :func:`bench_slots`, callable on its own.
 """
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs_bs.control import Command, Controller, make_controller
-from gcs_bs.errors import GcsError
+from lawn_swipt.errors import LawnSwiptError
 from gcs_bs.planner import PlannerError, Reference, plan_reference
 from protocol.scenario import Scenario
 from uas_sim.dynamics import TruthModel, truth_model_for
@@ -209,7 +209,7 @@ def random_entry_points(scenario: Scenario, rng: np.random.Generator, clear_m: f
                 out[vehicle.id] = (float(p[0]), float(p[1]))
                 break
         else:
-            raise GcsError(f"no admissible boundary entry point for UAS {vehicle.id} in {max_draws} draws")
+            raise LawnSwiptError(f"no admissible boundary entry point for UAS {vehicle.id} in {max_draws} draws")
     return out
 
 
@@ -236,7 +236,7 @@ def plan_for_seed(scenario: Scenario, seed_index: int, max_attempts: int = 20
                 starts[vehicle.id], refs[vehicle.id] = p, ref
                 break
         else:
-            raise GcsError(f"no plannable entry point for UAS {vehicle.id} in {max_attempts} attempts")
+            raise LawnSwiptError(f"no plannable entry point for UAS {vehicle.id} in {max_attempts} attempts")
     return starts, refs
 
 

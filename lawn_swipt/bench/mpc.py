@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 
-from gcs_bs.cli.common import add_scenario_argument
+from lawn_swipt.cli.common import add_scenario_argument
 
 __all__ = ["NAME", "HELP", "add_arguments", "run"]
 
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from gcs_bs.cli.common import scenario_from_args, write_json
+    from lawn_swipt.cli.common import scenario_from_args, write_json
     from gcs_bs.control import ControlError, MpcController, MpcOptions
     from gcs_bs.control.cvx_qp import CvxpySlotQp
     from gcs_bs.planner import plan_reference

@@ -1,6 +1,6 @@
 """Launch a SITL run from Python: ``with launch_sitl(...) as sitl:`` for integration tests.
 
-    from gcs_bs.cli.sitl import launch_sitl
+    from lawn_swipt.kit import launch_sitl
 
     with launch_sitl(seed=3, duration_s=20, mavlink_out=["udpout:127.0.0.1:14550"]) as sitl:
         sitl.wait_for_slot(50)          # every vehicle has flown slot 50
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
+from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
 from protocol.scenario import Scenario
 
 __all__ = ["SitlEndpoints", "SitlHandle", "SitlTimeout", "VehicleView", "launch_sitl", "resolve_scenario",
@@ -412,7 +412,7 @@ def launch_sitl(
     environment's, else a fresh per-run key; :attr:`SitlHandle.key_file` says where it is, for
     tools that must send signed commands or setpoints. The address
     options and command prefixes place the processes elsewhere (see
-    :class:`gcs_bs.cli.launch.RunOptions`). ``spawns`` (UAS id -> x, y, theta, v) skips planning
+    :class:`lawn_swipt.launch.RunOptions`). ``spawns`` (UAS id -> x, y, theta, v) skips planning
     the entry states again (:attr:`SitlHandle.spawns` of an earlier run of the same scenario).
     Every process is stopped when the block is left.
     """

@@ -18,7 +18,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from gcs_bs.errors import GcsError
+from lawn_swipt.errors import LawnSwiptError
 
 __all__ = ["PortError", "PortReservation", "ephemeral_port_range", "reserve_udp_port"]
 
@@ -27,7 +27,7 @@ _DEFAULT_EPHEMERAL = (32768, 60999)
 _LOWEST_PORT = 20000
 
 
-class PortError(GcsError):
+class PortError(LawnSwiptError):
     """No free UDP port could be reserved."""
 
 

@@ -21,7 +21,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from gcs_bs.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 
 __all__ = ["register"]
 
@@ -46,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _fleet(args: argparse.Namespace) -> int:
-    from gcs_bs.cli.launch import LaunchError, RunOptions, SitlRun
+    from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
     from protocol.mavlink import parse_endpoint
     from protocol.process import host_port
 

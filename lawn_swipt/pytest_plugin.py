@@ -12,12 +12,12 @@ Registered through the ``pytest11`` entry point, so installing lawn-swipt is eno
 
 Options come from the ``lawn_sitl`` marker, or from ``request.param`` when the fixture is
 parametrised indirectly (``@pytest.mark.parametrize("lawn_sitl", [{"seed": 1}], indirect=True)``);
-both are the keyword arguments of :func:`gcs_bs.cli.sitl.launch_sitl`, with ``mavlink_out``
+both are the keyword arguments of :func:`lawn_swipt.kit.launch_sitl`, with ``mavlink_out``
 also accepting a count N (N free ports reserved for this test, released at teardown) and
 ``scenario`` a path or a Scenario. The run lives in the test's ``tmp_path``; every process is
 stopped and every log finished at teardown, also when the test failed.
 
-``lawn_udp_port`` returns a reserver of free UDP ports (:func:`gcs_bs.cli.sitl_ports.reserve_udp_port`):
+``lawn_udp_port`` returns a reserver of free UDP ports (:func:`lawn_swipt.ports.reserve_udp_port`):
 below the kernel's ephemeral range and locked per machine, so parallel pytest-xdist workers
 never get the same port and no process's ``bind(0)`` takes it meanwhile.
 """
@@ -39,7 +39,7 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers",
         f"{_MARKER}(**options): options of the lawn_sitl fixture: scenario, seed, vehicles, lockstep, "
-        "duration_s, mavlink_out (endpoints or a count of free ports), signing, ... (see gcs_bs.cli.sitl.launch_sitl)")
+        "duration_s, mavlink_out (endpoints or a count of free ports), signing, ... (see lawn_swipt.kit.launch_sitl)")
 
 
 def sitl_options(request: pytest.FixtureRequest) -> dict[str, Any]:
@@ -60,7 +60,7 @@ def sitl_options(request: pytest.FixtureRequest) -> dict[str, Any]:
 @pytest.fixture
 def lawn_udp_port() -> Iterator[Callable[..., int]]:
     """``lawn_udp_port(host="127.0.0.1") -> port``: a free UDP port, held until the test ends."""
-    from gcs_bs.cli.sitl_ports import reserve_udp_port
+    from lawn_swipt.ports import reserve_udp_port
 
     held = []
 
@@ -85,9 +85,9 @@ def lawn_sitl_spawns() -> dict[str, dict[int, tuple[float, ...]]]:
 @pytest.fixture
 def lawn_sitl(request: pytest.FixtureRequest, tmp_path: Path,
               lawn_sitl_spawns: dict[str, dict[int, tuple[float, ...]]]) -> Iterator[Any]:
-    """A running SITL (:class:`gcs_bs.cli.sitl.SitlHandle`), stopped at teardown."""
-    from gcs_bs.cli.sitl import launch_sitl, resolve_scenario
-    from gcs_bs.cli.sitl_ports import reserve_udp_port
+    """A running SITL (:class:`lawn_swipt.kit.SitlHandle`), stopped at teardown."""
+    from lawn_swipt.kit import launch_sitl, resolve_scenario
+    from lawn_swipt.ports import reserve_udp_port
     from protocol.scenario_load import dump_scenario
 
     options = sitl_options(request)

@@ -27,15 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from gcs_bs.errors import GcsError
+from lawn_swipt.errors import LaunchError
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
 __all__ = ["LaunchError", "RunOptions", "SitlRun"]
-
-
-class LaunchError(GcsError):
-    """A process of the run could not be started or failed."""
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The ``lawn-swipt`` command: where planner, controllers, vehicles and logs are composed.
 
-Each subcommand lives in its own module under ``gcs_bs.cli`` exposing
+Each subcommand lives in its own module under ``lawn_swipt.cli`` exposing
 ``register(subparsers)``; heavy imports happen inside the command, not at parser build.
-This subpackage is the composition root: the only part of ``gcs_bs`` that imports ``uas_sim``.
+
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import sys
 from typing import Sequence
 
 from gcs_bs.errors import GcsError
+from lawn_swipt.errors import LawnSwiptError
 from logs.errors import LogError
 from protocol.errors import ProtocolError
 from uas_sim.errors import UasSimError
@@ -21,25 +22,25 @@ __all__ = ["COMMAND_MODULES", "build_parser", "main"]
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
-    "gcs_bs.cli.scenario_cmd",
-    "gcs_bs.cli.plan_cmd",
-    "gcs_bs.cli.track_cmd",
-    "gcs_bs.cli.slot_cmd",
-    "gcs_bs.cli.sweep_cmd",
-    "gcs_bs.cli.run_cmd",
-    "gcs_bs.cli.fleet_cmd",
-    "gcs_bs.cli.keygen_cmd",
-    "gcs_bs.cli.summary_cmd",
-    "gcs_bs.cli.log_cmd",
-    "gcs_bs.cli.replay_cmd",
-    "gcs_bs.cli.verify_cmd",
-    "gcs_bs.cli.report_cmd",
-    "gcs_bs.cli.export_tlog_cmd",
-    "gcs_bs.cli.mavlink_cmd",
-    "gcs_bs.cli.bench_cmd",
+    "lawn_swipt.cli.scenario_cmd",
+    "lawn_swipt.cli.plan_cmd",
+    "lawn_swipt.cli.track_cmd",
+    "lawn_swipt.cli.slot_cmd",
+    "lawn_swipt.cli.sweep_cmd",
+    "lawn_swipt.cli.run_cmd",
+    "lawn_swipt.cli.fleet_cmd",
+    "lawn_swipt.cli.keygen_cmd",
+    "lawn_swipt.cli.summary_cmd",
+    "lawn_swipt.cli.log_cmd",
+    "lawn_swipt.cli.replay_cmd",
+    "lawn_swipt.cli.verify_cmd",
+    "lawn_swipt.cli.report_cmd",
+    "lawn_swipt.cli.export_tlog_cmd",
+    "lawn_swipt.cli.mavlink_cmd",
+    "lawn_swipt.cli.bench_cmd",
 )
 
-USER_ERRORS = (ProtocolError, GcsError, UasSimError, LogError)
+USER_ERRORS = (ProtocolError, GcsError, UasSimError, LogError, LawnSwiptError)
 
 
 def build_parser() -> argparse.ArgumentParser:
