@@ -52,8 +52,15 @@ def read_key(path: str | Path) -> bytes:
     return key
 
 
-def accel_command(pos_ne: tuple[float, float], vel_ne: tuple[float, float], goal_ne: tuple[float, float],
-                  speed_mps: float, slow_radius_m: float, gain_per_s: float, max_accel_mps2: float) -> tuple[float, float]:
+def accel_command(
+    pos_ne: tuple[float, float],
+    vel_ne: tuple[float, float],
+    goal_ne: tuple[float, float],
+    speed_mps: float,
+    slow_radius_m: float,
+    gain_per_s: float,
+    max_accel_mps2: float,
+) -> tuple[float, float]:
     """North/east acceleration (m/s^2) that steers the velocity toward the goal."""
     dn, de = goal_ne[0] - pos_ne[0], goal_ne[1] - pos_ne[1]
     dist = math.hypot(dn, de)
@@ -66,9 +73,18 @@ def accel_command(pos_ne: tuple[float, float], vel_ne: tuple[float, float], goal
     return an, ae
 
 
-def fly(listen: tuple[str, int], uas: int, goal_xy: tuple[float, float], key: bytes | None, seconds: float,
-        timeout_s: float, speed_mps: float = 10.0, slow_radius_m: float = 30.0, gain_per_s: float = 1.0,
-        max_accel_mps2: float = 3.0) -> dict[str, Any]:
+def fly(
+    listen: tuple[str, int],
+    uas: int,
+    goal_xy: tuple[float, float],
+    key: bytes | None,
+    seconds: float,
+    timeout_s: float,
+    speed_mps: float = 10.0,
+    slow_radius_m: float = 30.0,
+    gain_per_s: float = 1.0,
+    max_accel_mps2: float = 3.0,
+) -> dict[str, Any]:
     """Control UAS ``uas`` toward ``goal_xy`` (paper plane: x east, y north) for ``seconds`` of sim time
     from the first position seen."""
     goal_ne = (goal_xy[1], goal_xy[0])  # paper (x east, y north) -> NED (north, east)
@@ -90,7 +106,7 @@ def fly(listen: tuple[str, int], uas: int, goal_xy: tuple[float, float], key: by
         while time.monotonic() < deadline:
             try:
                 data, addr = sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             for msg in rx.parse_buffer(data) or []:
                 if msg.get_type() != "LOCAL_POSITION_NED" or msg.get_srcSystem() != uas:
@@ -101,11 +117,27 @@ def fly(listen: tuple[str, int], uas: int, goal_xy: tuple[float, float], key: by
                 last = {"t_s": t_s, "north_m": pos[0], "east_m": pos[1]}
                 if t_s - first["t_s"] >= seconds:
                     return _report(uas, goal_xy, sent, first, last, True)
-                an, ae = accel_command(pos, (float(msg.vx), float(msg.vy)), goal_ne, speed_mps, slow_radius_m,
-                                       gain_per_s, max_accel_mps2)
+                an, ae = accel_command(
+                    pos, (float(msg.vx), float(msg.vy)), goal_ne, speed_mps, slow_radius_m, gain_per_s, max_accel_mps2
+                )
                 sp = tx.set_position_target_local_ned_encode(
-                    msg.time_boot_ms, uas, 1, mavlink2.MAV_FRAME_LOCAL_NED, ACCEL_ONLY,
-                    0, 0, 0, 0, 0, 0, an, ae, 0, 0, 0)
+                    msg.time_boot_ms,
+                    uas,
+                    1,
+                    mavlink2.MAV_FRAME_LOCAL_NED,
+                    ACCEL_ONLY,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    an,
+                    ae,
+                    0,
+                    0,
+                    0,
+                )
                 sock.sendto(sp.pack(tx), addr)  # back to the address this vehicle streams from
                 sent.append({"time_boot_ms": msg.time_boot_ms, "afx": an, "afy": ae})
     finally:
@@ -113,13 +145,22 @@ def fly(listen: tuple[str, int], uas: int, goal_xy: tuple[float, float], key: by
     return _report(uas, goal_xy, sent, first, last, False)
 
 
-def _report(uas: int, goal_xy: tuple[float, float], sent: list[dict[str, Any]], first: Any, last: Any,
-            complete: bool) -> dict[str, Any]:
+def _report(
+    uas: int, goal_xy: tuple[float, float], sent: list[dict[str, Any]], first: Any, last: Any, complete: bool
+) -> dict[str, Any]:
     def dist(p: Any) -> float:
         return math.hypot(p["east_m"] - goal_xy[0], p["north_m"] - goal_xy[1]) if p else math.nan
 
-    return {"complete": complete, "uas": uas, "goal_xy_m": list(goal_xy), "setpoints": sent, "first": first,
-            "last": last, "first_distance_m": dist(first), "last_distance_m": dist(last)}
+    return {
+        "complete": complete,
+        "uas": uas,
+        "goal_xy_m": list(goal_xy),
+        "setpoints": sent,
+        "first": first,
+        "last": last,
+        "first_distance_m": dist(first),
+        "last_distance_m": dist(last),
+    }
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -145,16 +186,34 @@ def main(argv: list[str] | None = None) -> int:
         from lawn_swipt.kit import launch_sitl
         from lawn_swipt.ports import reserve_udp_port
 
-        with reserve_udp_port() as port, launch_sitl(duration_s=args.seconds + 2.0,
-                                                     mavlink_out=[port.endpoint("udpout")]) as sitl:
+        with (
+            reserve_udp_port() as port,
+            launch_sitl(duration_s=args.seconds + 2.0, mavlink_out=[port.endpoint("udpout")]) as sitl,
+        ):
             key = read_key(sitl.key_file) if sitl.key_file is not None else None
-            report = fly(("127.0.0.1", port.port), args.uas, (gx, gy), key, args.seconds, args.timeout,
-                         args.speed, max_accel_mps2=args.max_accel)
+            report = fly(
+                ("127.0.0.1", port.port),
+                args.uas,
+                (gx, gy),
+                key,
+                args.seconds,
+                args.timeout,
+                args.speed,
+                max_accel_mps2=args.max_accel,
+            )
         report["run_dir"] = str(sitl.run_dir)
     elif args.connect:
         key = read_key(args.key_file) if args.key_file else None
-        report = fly(_host_port(args.connect), args.uas, (gx, gy), key, args.seconds, args.timeout, args.speed,
-                     max_accel_mps2=args.max_accel)
+        report = fly(
+            _host_port(args.connect),
+            args.uas,
+            (gx, gy),
+            key,
+            args.seconds,
+            args.timeout,
+            args.speed,
+            max_accel_mps2=args.max_accel,
+        )
     else:
         p.error("give --connect HOST:PORT or --launch")
     if not args.setpoints:

@@ -42,11 +42,20 @@ def mavproxy_command() -> list[str]:
 def start_mavproxy(master_port: int, gcs_port: int, state_dir: Path) -> subprocess.Popen:
     """One headless MAVProxy: master = where a vehicle sends, out = the GCS."""
     state_dir.mkdir(parents=True, exist_ok=True)
-    argv = [*mavproxy_command(), f"--master=udpin:127.0.0.1:{master_port}", f"--out=udpout:127.0.0.1:{gcs_port}",
-            "--daemon", "--non-interactive", "--default-modules=", f"--state-basedir={state_dir}", "--mav20"]
+    argv = [
+        *mavproxy_command(),
+        f"--master=udpin:127.0.0.1:{master_port}",
+        f"--out=udpout:127.0.0.1:{gcs_port}",
+        "--daemon",
+        "--non-interactive",
+        "--default-modules=",
+        f"--state-basedir={state_dir}",
+        "--mav20",
+    ]
     with open(state_dir / "mavproxy.log", "w") as log:
-        return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+        return subprocess.Popen(
+            argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
 
 def stop_mavproxy(proc: subprocess.Popen) -> int:
@@ -71,19 +80,38 @@ def run(vehicles: int, duration_s: float, seed: int | None, run_dir: Path) -> di
         ports = {k: stack.enter_context(reserve_udp_port()) for k in range(1, vehicles + 1)}
         proxies = {k: start_mavproxy(p.port, gcs_port.port, run_dir / f"mavproxy{k}") for k, p in ports.items()}
         try:
-            with launch_sitl(vehicles=vehicles, seed=seed, duration_s=duration_s, run_dir=run_dir / "sitl",
-                             gcs_bind=f"127.0.0.1:{gcs_port.port}",
-                             vehicle_gcs={k: f"127.0.0.1:{p.port}" for k, p in ports.items()}) as sitl:
+            with launch_sitl(
+                vehicles=vehicles,
+                seed=seed,
+                duration_s=duration_s,
+                run_dir=run_dir / "sitl",
+                gcs_bind=f"127.0.0.1:{gcs_port.port}",
+                vehicle_gcs={k: f"127.0.0.1:{p.port}" for k, p in ports.items()},
+            ) as sitl:
                 status = sitl.wait_for_end(timeout_s=120 + 10 * duration_s)
                 alive = {k: p.poll() is None for k, p in proxies.items()}
         finally:
             codes = {k: stop_mavproxy(p) for k, p in proxies.items()}
     summary = sitl.summary()
-    return {"gcs_status": status, "end_reason": summary.end_reason, "slots": summary.slots,
-            "run_dir": str(sitl.run_dir), "mavproxy_alive_until_the_end": alive, "mavproxy_exit": codes,
-            "uas": [{"id": u.uas_id, "commands_sent": u.commands_sent,
-                     "commands_received": u.commands_decoded + u.decode_failures,  # one FBL draw per command received
-                     "commands_decoded": u.commands_decoded, "rmse_m": u.rmse_m, "lost": u.lost} for u in summary.uas]}
+    return {
+        "gcs_status": status,
+        "end_reason": summary.end_reason,
+        "slots": summary.slots,
+        "run_dir": str(sitl.run_dir),
+        "mavproxy_alive_until_the_end": alive,
+        "mavproxy_exit": codes,
+        "uas": [
+            {
+                "id": u.uas_id,
+                "commands_sent": u.commands_sent,
+                "commands_received": u.commands_decoded + u.decode_failures,  # one FBL draw per command received
+                "commands_decoded": u.commands_decoded,
+                "rmse_m": u.rmse_m,
+                "lost": u.lost,
+            }
+            for u in summary.uas
+        ],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     report = run(args.vehicles, args.duration, args.seed, run_dir)
     json.dump(report, sys.stdout, indent=2)
     print()
-    ok = report["gcs_status"] == 0 and all(not u["lost"] and u["commands_sent"] > 0
-                                           and u["commands_received"] == u["commands_sent"] for u in report["uas"])
+    ok = report["gcs_status"] == 0 and all(
+        not u["lost"] and u["commands_sent"] > 0 and u["commands_received"] == u["commands_sent"] for u in report["uas"]
+    )
     return 0 if ok else 1
 
 

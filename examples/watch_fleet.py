@@ -26,7 +26,7 @@ import time
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink's switch to MAVLink 2 framing, read at import
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
 
 def watch(connect: str, expect: set[int], positions: int, timeout_s: float) -> dict[str, Any]:

@@ -16,7 +16,7 @@ import numpy as np
 from protocol.frames import ned_to_plane
 from protocol.mavlink import LINK_REPORT, LinkReport
 
-__all__ = ["VehicleTrack", "FleetTracker"]
+__all__ = ["FleetTracker", "VehicleTrack"]
 
 Address = tuple[str, int]
 
@@ -94,7 +94,12 @@ class FleetTracker:
         done, which are no longer commanded and so fly no more slots); returns the newly lost ids."""
         newly = []
         for track in self.tracks.values():
-            if track.uas_id not in ignore and not track.lost and track.address is not None and wall_s - track.last_heard_wall_s > lost_after_s:
+            if (
+                track.uas_id not in ignore
+                and not track.lost
+                and track.address is not None
+                and wall_s - track.last_heard_wall_s > lost_after_s
+            ):
                 track.lost = True
                 track.lost_events += 1
                 newly.append(track.uas_id)
@@ -103,6 +108,9 @@ class FleetTracker:
     def next_free_slot(self, dt_s: float) -> int:
         """The first slot no vehicle has flown yet (0 for a fresh run; later for a GCS that
         joins a run whose vehicles kept flying, e.g. in failsafe hold)."""
-        slots = [max(t.last_report_slot + 1, int(math.ceil(t.vehicle_t_s / dt_s - 1e-9)))
-                 for t in self.tracks.values() if t.address is not None]
+        slots = [
+            max(t.last_report_slot + 1, int(math.ceil(t.vehicle_t_s / dt_s - 1e-9)))
+            for t in self.tracks.values()
+            if t.address is not None
+        ]
         return max(slots, default=0)

@@ -6,8 +6,8 @@ import argparse
 import os
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from gcs_bs.beamforming import SCHEMES
 from gcs_bs.errors import GcsError
@@ -26,23 +26,42 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m gcs_bs", description="The lawn-swipt base station / GCS process.")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
-    p.add_argument("--bind", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
-                   help="address the vehicles send to (port 0: ephemeral; default 127.0.0.1:0)")
+    p.add_argument(
+        "--bind",
+        type=host_port,
+        default=("127.0.0.1", 0),
+        metavar="HOST:PORT",
+        help="address the vehicles send to (port 0: ephemeral; default 127.0.0.1:0)",
+    )
     p.add_argument("--scheme", choices=SCHEMES, default="exact", help="beamforming scheme (default exact)")
     p.add_argument("--controller", choices=("mpc", "lqr", "pid"), default="mpc", help="controller (default mpc)")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="advance slot by slot as fast as the vehicles answer (default; deterministic)")
+    mode.add_argument(
+        "--lockstep",
+        dest="lockstep",
+        action="store_true",
+        default=True,
+        help="advance slot by slot as fast as the vehicles answer (default; deterministic)",
+    )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--run-dir", type=Path, default=None, help="write gcs.mcap here")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
     p.add_argument("--progress", action="store_true", help="print 'progress N TOTAL' lines on stdout")
-    p.add_argument("--lost-after-s", type=float, default=3.0, metavar="S",
-                   help="mark a vehicle lost after this long without hearing it (default 3 s)")
-    p.add_argument("--controller-worker", choices=("auto", "on", "off"), default="auto",
-                   help="run the UAS controllers in a worker process beside the beamforming (same commands; "
-                        "auto: on with 2 or more CPUs)")
+    p.add_argument(
+        "--lost-after-s",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="mark a vehicle lost after this long without hearing it (default 3 s)",
+    )
+    p.add_argument(
+        "--controller-worker",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="run the UAS controllers in a worker process beside the beamforming (same commands; "
+        "auto: on with 2 or more CPUs)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -57,16 +76,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.signing != "off":
             source = load_signing_key(args.key_file)
             if source is None:
-                raise SigningKeyError(f"signing {args.signing} needs a key: --key-file FILE, LAWN_SWIPT_KEY_FILE or "
-                                      "LAWN_SWIPT_KEY (make one with `lawn-swipt keygen`), or --signing off")
-            signing = signing_config(source.key, args.signing, link_id=0, dialect=load_dialect(),
-                                     base_ticks=args.signing_base_ticks)
+                raise SigningKeyError(
+                    f"signing {args.signing} needs a key: --key-file FILE, LAWN_SWIPT_KEY_FILE or "
+                    "LAWN_SWIPT_KEY (make one with `lawn-swipt keygen`), or --signing off"
+                )
+            signing = signing_config(
+                source.key, args.signing, link_id=0, dialect=load_dialect(), base_ticks=args.signing_base_ticks
+            )
         if not args.lost_after_s > 0:
             raise GcsError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
         worker = args.controller_worker == "on" or (args.controller_worker == "auto" and (os.cpu_count() or 1) >= 2)
-        config = StationConfig(scenario, seed, args.scheme, args.controller, args.lockstep, args.duration,
-                               lost_after_s=args.lost_after_s, signing=signing, controller_worker=worker)
+        config = StationConfig(
+            scenario,
+            seed,
+            args.scheme,
+            args.controller,
+            args.lockstep,
+            args.duration,
+            lost_after_s=args.lost_after_s,
+            signing=signing,
+            controller_worker=worker,
+        )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)
     except (ProtocolError, GcsError, LogError) as exc:
@@ -80,10 +111,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     if log is not None:
         for k, ref in station.refs.items():
-            log.write_json("/gcs/reference", {"uas_id": k, "dt_s": ref.dt_s, "arrived": ref.arrived,
-                                              "t_s": ref.t_s, "x_m": ref.state[:, 0], "y_m": ref.state[:, 1],
-                                              "theta_rad": ref.state[:, 2], "v_mps": ref.state[:, 3],
-                                              "u1_mps2": ref.u[:, 0], "u2_mps2": ref.u[:, 1]}, 0)
+            log.write_json(
+                "/gcs/reference",
+                {
+                    "uas_id": k,
+                    "dt_s": ref.dt_s,
+                    "arrived": ref.arrived,
+                    "t_s": ref.t_s,
+                    "x_m": ref.state[:, 0],
+                    "y_m": ref.state[:, 1],
+                    "theta_rad": ref.state[:, 2],
+                    "v_mps": ref.state[:, 3],
+                    "u1_mps2": ref.u[:, 0],
+                    "u2_mps2": ref.u[:, 1],
+                },
+                0,
+            )
     if args.ready_file is not None:
         write_ready_file(args.ready_file, transport.local_address)
 
@@ -100,7 +143,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     finally:
         if log is not None:
-            log.write_json("/gcs/summary", station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
+            log.write_json(
+                "/gcs/summary", station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9))
+            )
             log.close(status)
         station.decider.close()
         transport.close()

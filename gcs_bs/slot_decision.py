@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from gcs_bs.planner import Reference
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
 
-__all__ = ["SlotOutcome", "SlotDecider"]
+__all__ = ["SlotDecider", "SlotOutcome"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,8 +58,16 @@ class SlotDecider:
     the MPC or PID, whose rates come from the reference): the same numbers, on two cores.
     Call :meth:`close` to stop the worker."""
 
-    def __init__(self, scenario: Scenario, seed: int, scheme: str, controller: str, frame_bits: int,
-                 references: Mapping[int, Reference], controller_worker: bool = False) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int,
+        scheme: str,
+        controller: str,
+        frame_bits: int,
+        references: Mapping[int, Reference],
+        controller_worker: bool = False,
+    ) -> None:
         self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
         self.frame_bits = int(frame_bits)
         self.refs = dict(references)
@@ -72,8 +81,12 @@ class SlotDecider:
         self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
         self.sent_u: dict[int, np.ndarray] = {}
 
-    def decide(self, n: int, estimates: Mapping[int, np.ndarray],
-               on_beamforming: Callable[[BeamformingDecision], None] | None = None) -> SlotOutcome:
+    def decide(
+        self,
+        n: int,
+        estimates: Mapping[int, np.ndarray],
+        on_beamforming: Callable[[BeamformingDecision], None] | None = None,
+    ) -> SlotOutcome:
         """The decision of slot ``n`` for the UAS of ``estimates`` (in that order).
 
         ``on_beamforming`` is called with the beamforming decision as soon as it is known (its
@@ -95,8 +108,13 @@ class SlotDecider:
         uas = [s.uas_by_id(k) for k in ids]
         # the MPC costs weigh only the fairness scheme's objective: the others get them afterwards
         costs = [max(commands[k].cost, 1e-12) for k in ids] if commands is not None else 1.0
-        request = SlotRequest.build([np.asarray(estimates[k])[:2] for k in ids], [u.altitude_m for u in uas],
-                                    rate_req, costs, [u.eh_efficiency for u in uas])
+        request = SlotRequest.build(
+            [np.asarray(estimates[k])[:2] for k in ids],
+            [u.altitude_m for u in uas],
+            rate_req,
+            costs,
+            [u.eh_efficiency for u in uas],
+        )
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
         decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
         t2 = time.perf_counter()
@@ -120,8 +138,16 @@ class SlotDecider:
         link = self.scenario.link
         l = link.blocklength
         eps_pred = block_error_probability(out.decision.sinr, self.frame_bits / l, l, link.fbl_formula)
-        return self._record(out.slot, out.slot * self.scenario.control.dt_s, list(out.ids), out.estimates,
-                            out.commands, out.rate_req, out.decision, eps_pred)
+        return self._record(
+            out.slot,
+            out.slot * self.scenario.control.dt_s,
+            list(out.ids),
+            out.estimates,
+            out.commands,
+            out.rate_req,
+            out.decision,
+            eps_pred,
+        )
 
     def close(self) -> None:
         """Stop the controller worker, if any."""
@@ -137,31 +163,73 @@ class SlotDecider:
                 self.applied_u[k] = self.applied_u[k] if hold else np.zeros(2)
                 self.bank.reset(k, self.applied_u[k])
 
-    def _record(self, n: int, t_s: float, ids: list[int], estimates: Mapping[int, np.ndarray],
-                commands: dict[int, Command], rate_req: np.ndarray, d: BeamformingDecision,
-                eps_pred: np.ndarray) -> dict[str, Any]:
+    def _record(
+        self,
+        n: int,
+        t_s: float,
+        ids: list[int],
+        estimates: Mapping[int, np.ndarray],
+        commands: dict[int, Command],
+        rate_req: np.ndarray,
+        d: BeamformingDecision,
+        eps_pred: np.ndarray,
+    ) -> dict[str, Any]:
         w_re, w_im = _complex_parts(d.w)
         v_re, v_im = _complex_parts(d.cov_w)
         uas = []
         for i, k in enumerate(ids):
             est, c = np.asarray(estimates[k], dtype=float), commands[k]
-            uas.append({"id": k, "estimate": {"x_m": float(est[0]), "y_m": float(est[1]), "theta_rad": float(est[2]),
-                                              "v_mps": float(est[3])},
-                        "u_mps2": [float(c.u[0]), float(c.u[1])], "alpha": float(d.alpha[i]),
-                        "predicted_sinr": float(d.sinr[i]), "g_min": float(d.g_min[i]),
-                        "rate_bits_per_use": float(d.rate_bits[i]), "rate_req_bits_per_use": float(rate_req[i]),
-                        "eps": float(eps_pred[i]), "harvested_power_w": float(d.harvested_w[i]),
-                        "received_power_w": float(d.received_w[i]), "mpc_cost": float(c.cost),
-                        "r_st_bits": float(c.r_st_bits), "mpc_status": c.status, "served": bool(d.served[i]),
-                        "feasible": bool(d.feasible[i]), "reason": d.reason[i]})
+            uas.append(
+                {
+                    "id": k,
+                    "estimate": {
+                        "x_m": float(est[0]),
+                        "y_m": float(est[1]),
+                        "theta_rad": float(est[2]),
+                        "v_mps": float(est[3]),
+                    },
+                    "u_mps2": [float(c.u[0]), float(c.u[1])],
+                    "alpha": float(d.alpha[i]),
+                    "predicted_sinr": float(d.sinr[i]),
+                    "g_min": float(d.g_min[i]),
+                    "rate_bits_per_use": float(d.rate_bits[i]),
+                    "rate_req_bits_per_use": float(rate_req[i]),
+                    "eps": float(eps_pred[i]),
+                    "harvested_power_w": float(d.harvested_w[i]),
+                    "received_power_w": float(d.received_w[i]),
+                    "mpc_cost": float(c.cost),
+                    "r_st_bits": float(c.r_st_bits),
+                    "mpc_status": c.status,
+                    "served": bool(d.served[i]),
+                    "feasible": bool(d.feasible[i]),
+                    "reason": d.reason[i],
+                }
+            )
         objective = d.normalised_objective
-        return {"slot": n, "t_s": t_s, "fbl_formula": self.scenario.link.fbl_formula,
-                "r_req_bits_per_use": float(np.max(rate_req)), "g_min": float(np.max(d.g_min)),
-                "frame_bits": self.frame_bits, "scheme": d.scheme, "controller": self.controller_kind, "uas": uas,
-                "beamforming": {"status": ",".join(d.solver_status), "objective": d.sum_harvested_w,
-                                "total_power_w": d.total_power_w, "iterations": d.iterations,
-                                "objective_history": list(d.objective_history), "sdp_rank": d.sdp_rank.tolist(),
-                                "probe_age": d.probe_age, "probe_gained": d.probe_gained,
-                                "w_re": w_re, "w_im": w_im, "v_re": v_re, "v_im": v_im},
-                "objective": objective if math.isfinite(objective) else None,
-                "status": "ok" if d.all_feasible else "degraded"}
+        return {
+            "slot": n,
+            "t_s": t_s,
+            "fbl_formula": self.scenario.link.fbl_formula,
+            "r_req_bits_per_use": float(np.max(rate_req)),
+            "g_min": float(np.max(d.g_min)),
+            "frame_bits": self.frame_bits,
+            "scheme": d.scheme,
+            "controller": self.controller_kind,
+            "uas": uas,
+            "beamforming": {
+                "status": ",".join(d.solver_status),
+                "objective": d.sum_harvested_w,
+                "total_power_w": d.total_power_w,
+                "iterations": d.iterations,
+                "objective_history": list(d.objective_history),
+                "sdp_rank": d.sdp_rank.tolist(),
+                "probe_age": d.probe_age,
+                "probe_gained": d.probe_gained,
+                "w_re": w_re,
+                "w_im": w_im,
+                "v_re": v_re,
+                "v_im": v_im,
+            },
+            "objective": objective if math.isfinite(objective) else None,
+            "status": "ok" if d.all_feasible else "degraded",
+        }

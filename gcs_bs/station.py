@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +45,7 @@ from protocol.mavlink import LINK_REPORT, MavCodec, SigningConfig, SlotCommand, 
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
-__all__ = ["StationConfig", "StationResult", "Station", "GRACE_S"]
+__all__ = ["GRACE_S", "Station", "StationConfig", "StationResult"]
 
 Address = tuple[str, int]
 #: Flight time allowed beyond the longest reference (the in-process loop's grace).
@@ -97,9 +97,14 @@ class StationResult:
 class Station:
     """The BS: one controller per UAS, one beamforming optimiser, one MAVLink endpoint."""
 
-    def __init__(self, config: StationConfig, transport: Any, log: McapLog | None = None,
-                 references: dict[int, Reference] | None = None,
-                 wall_s: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: StationConfig,
+        transport: Any,
+        log: McapLog | None = None,
+        references: dict[int, Reference] | None = None,
+        wall_s: Callable[[], float] = time.monotonic,
+    ) -> None:
         s = config.scenario
         self.config = config
         self.transport = transport
@@ -117,8 +122,15 @@ class Station:
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
         # the slot decision (controllers, optimiser and their memory), shared with ``lawn-swipt verify``
-        self.decider = SlotDecider(s, config.seed, config.scheme, config.controller, self.frame_bits, self.refs,
-                                   controller_worker=config.controller_worker)
+        self.decider = SlotDecider(
+            s,
+            config.seed,
+            config.scheme,
+            config.controller,
+            self.frame_bits,
+            self.refs,
+            controller_worker=config.controller_worker,
+        )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
@@ -166,8 +178,15 @@ class Station:
 
     def _heartbeat(self, t_s: float) -> None:
         self._last_heartbeat_wall = self.wall_s()
-        frame = self.codec.encode("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID, base_mode=0,
-                                  custom_mode=0, system_status=4, mavlink_version=3)
+        frame = self.codec.encode(
+            "HEARTBEAT",
+            type=MAV_TYPE_GCS,
+            autopilot=MAV_AUTOPILOT_INVALID,
+            base_mode=0,
+            custom_mode=0,
+            system_status=4,
+            mavlink_version=3,
+        )
         for track in self.fleet.tracks.values():
             if track.address is not None:
                 self._send(frame, track.address, t_s)
@@ -216,7 +235,7 @@ class Station:
             return []
         if len(ids) > MAX_TX_UAS:  # the side channel describes at most 16 beams: serve a rotating window
             first = (n * MAX_TX_UAS) % len(ids)
-            ids = sorted((ids + ids)[first:first + MAX_TX_UAS])
+            ids = sorted((ids + ids)[first : first + MAX_TX_UAS])
         t0 = time.perf_counter()
         side: list[bytes] = []
 
@@ -239,9 +258,17 @@ class Station:
         sent = []
         for i, k in enumerate(ids):
             u = self.decider.sent_u[k]
-            cmd = SlotCommand(target_system=k, slot=n, time_usec=int(round(t_s * 1e6)), u1_mps2=float(u[0]),
-                              u2_mps2=float(u[1]), alpha=float(decision.alpha[i]), rate_bits_per_use=coding_rate,
-                              target_eps=s.link.target_eps, blocklength=l)
+            cmd = SlotCommand(
+                target_system=k,
+                slot=n,
+                time_usec=int(round(t_s * 1e6)),
+                u1_mps2=float(u[0]),
+                u2_mps2=float(u[1]),
+                alpha=float(decision.alpha[i]),
+                rate_bits_per_use=coding_rate,
+                target_eps=s.link.target_eps,
+                blocklength=l,
+            )
             command = self.codec.encode_slot_command(cmd)
             self.result.commands_sent[k] += 1
             track = self.fleet.tracks[k]
@@ -254,8 +281,17 @@ class Station:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
             self.log.write_decision(self.decider.record(out), sim_time_ns(t_s))
-            self.log.write_timing({"slot": n, "t_s": t_s, "mpc_s": out.mpc_s, "beamforming_s": out.beamforming_s,
-                                   "total_s": t3 - t0, "solver_s": decision.solver_time_s}, sim_time_ns(t_s))
+            self.log.write_timing(
+                {
+                    "slot": n,
+                    "t_s": t_s,
+                    "mpc_s": out.mpc_s,
+                    "beamforming_s": out.beamforming_s,
+                    "total_s": t3 - t0,
+                    "solver_s": decision.solver_time_s,
+                },
+                sim_time_ns(t_s),
+            )
         self.result.slot_times_s.append(t3 - t0)
         return ids
 
@@ -280,16 +316,20 @@ class Station:
                 self.result.end_reason = "stopped"
                 break
             t_s = n * self.dt_s
-            if (n % max(1, int(round(1.0 / self.dt_s))) == 0
-                    or self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s):
+            if (
+                n % max(1, int(round(1.0 / self.dt_s))) == 0
+                or self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s
+            ):
                 self._heartbeat(t_s)
             ids = self.step_slot(n)
             if self.foxglove is not None:  # the slot's Foxglove channels (sim time only)
-                self.foxglove.slot(self.log, n, t_s, {k: t.estimate for k, t in self.fleet.tracks.items()},
-                                   sim_time_ns(t_s))
+                self.foxglove.slot(
+                    self.log, n, t_s, {k: t.estimate for k, t in self.fleet.tracks.items()}, sim_time_ns(t_s)
+                )
             if not ids and all(k in self.result.done or self.fleet.tracks[k].lost for k in self.ids):
-                self.result.end_reason = "all arrived" if not any(t.lost for t in self.fleet.tracks.values()) \
-                    else "all arrived or lost"
+                self.result.end_reason = (
+                    "all arrived" if not any(t.lost for t in self.fleet.tracks.values()) else "all arrived or lost"
+                )
                 break
             if self.config.lockstep:
                 self._await_reports(n, ids)
@@ -333,14 +373,28 @@ class Station:
         """The run's outcome as the station saw it."""
         r = self.result
         times = np.array(r.slot_times_s) if r.slot_times_s else np.zeros(1)
-        return {"slots": r.slots, "end_reason": r.end_reason, "done_slot": {str(k): v for k, v in r.done.items()},
-                "first_arrival_slot": {str(k): v for k, v in r.first_arrival.items()},
-                "commands_sent": {str(k): v for k, v in r.commands_sent.items()},
-                "lost": sorted(set(r.lost)), "missed_deadlines": r.missed_deadlines,
-                "lockstep": self.config.lockstep, "scheme": self.config.scheme, "controller": self.config.controller,
-                "slot_time_s": {"p50": float(np.percentile(times, 50)), "p90": float(np.percentile(times, 90)),
-                                "p99": float(np.percentile(times, 99)), "max": float(times.max())},
-                "unknown_systems": self.fleet.unknown_systems, "parser": self.codec.stats.as_dict(),
-                "start_slot": r.start_slot, "reacquired": sorted(r.reacquired),
-                "signing": self.config.signing.policy if self.config.signing is not None else "off",
-                "frame_bits": self.frame_bits, "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams}
+        return {
+            "slots": r.slots,
+            "end_reason": r.end_reason,
+            "done_slot": {str(k): v for k, v in r.done.items()},
+            "first_arrival_slot": {str(k): v for k, v in r.first_arrival.items()},
+            "commands_sent": {str(k): v for k, v in r.commands_sent.items()},
+            "lost": sorted(set(r.lost)),
+            "missed_deadlines": r.missed_deadlines,
+            "lockstep": self.config.lockstep,
+            "scheme": self.config.scheme,
+            "controller": self.config.controller,
+            "slot_time_s": {
+                "p50": float(np.percentile(times, 50)),
+                "p90": float(np.percentile(times, 90)),
+                "p99": float(np.percentile(times, 99)),
+                "max": float(times.max()),
+            },
+            "unknown_systems": self.fleet.unknown_systems,
+            "parser": self.codec.stats.as_dict(),
+            "start_slot": r.start_slot,
+            "reacquired": sorted(r.reacquired),
+            "signing": self.config.signing.policy if self.config.signing is not None else "off",
+            "frame_bits": self.frame_bits,
+            "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
+        }

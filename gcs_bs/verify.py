@@ -18,9 +18,10 @@ It then compares the recomputed record to the logged one with :data:`DEFAULT_TOL
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -33,8 +34,15 @@ from protocol.mavlink import LINK_REPORT, LinkReport
 from protocol.scenario import Scenario
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["Tolerances", "DEFAULT_TOLERANCES", "SlotMismatch",
-           "VerifyResult", "VerifyError", "verify_run", "format_verify"]
+__all__ = [
+    "DEFAULT_TOLERANCES",
+    "SlotMismatch",
+    "Tolerances",
+    "VerifyError",
+    "VerifyResult",
+    "format_verify",
+    "verify_run",
+]
 
 
 class VerifyError(GcsError):
@@ -108,10 +116,21 @@ def _compare(logged: dict[str, Any], new: dict[str, Any], tol: Tolerances, worst
         du = max(abs(float(x) - float(y)) for x, y in zip(a["u_mps2"], b["u_mps2"]))
         worst[0] = max(worst[0], du)
         if not du <= tol.u_abs_mps2:
-            diffs.append(f"uas {k} u_mps2 logged {a['u_mps2']} recomputed {b['u_mps2']} (|diff| {du:.3g} > "
-                         f"{tol.u_abs_mps2:g} m/s^2)")
-        for key in ("alpha", "predicted_sinr", "g_min", "rate_bits_per_use", "rate_req_bits_per_use",
-                    "harvested_power_w", "received_power_w", "mpc_cost", "r_st_bits"):
+            diffs.append(
+                f"uas {k} u_mps2 logged {a['u_mps2']} recomputed {b['u_mps2']} (|diff| {du:.3g} > "
+                f"{tol.u_abs_mps2:g} m/s^2)"
+            )
+        for key in (
+            "alpha",
+            "predicted_sinr",
+            "g_min",
+            "rate_bits_per_use",
+            "rate_req_bits_per_use",
+            "harvested_power_w",
+            "received_power_w",
+            "mpc_cost",
+            "r_st_bits",
+        ):
             if key not in a:
                 continue
             floor = tol.power_abs_w if key.endswith("_w") else 1e-300
@@ -158,8 +177,9 @@ def _references(run: RunLog, scenario: Scenario) -> dict[int, Reference]:
             continue
         state = np.column_stack([v["x_m"], v["y_m"], v["theta_rad"], v["v_mps"]]).astype(float)
         u = np.column_stack([v["u1_mps2"], v["u2_mps2"]]).astype(float)
-        refs[int(v["uas_id"])] = Reference(int(v["uas_id"]), float(v["dt_s"]), np.asarray(v["t_s"], float),
-                                           state, u, bool(v["arrived"]))
+        refs[int(v["uas_id"])] = Reference(
+            int(v["uas_id"]), float(v["dt_s"]), np.asarray(v["t_s"], float), state, u, bool(v["arrived"])
+        )
     if set(refs) != {u.id for u in scenario.uas}:
         refs = plan_references(scenario)  # the planner is deterministic: the station planned the same
     return refs
@@ -177,8 +197,9 @@ def _reports(run: RunLog) -> dict[int, list[tuple[int, int, bool]]]:
     return out
 
 
-def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
-               progress: Callable[[int, int], None] | None = None) -> VerifyResult:
+def verify_run(
+    run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES, progress: Callable[[int, int], None] | None = None
+) -> VerifyResult:
     """Recompute every logged decision of ``run_dir`` and list the slots that differ."""
     run = open_run(run_dir)
     data = run.scenario
@@ -188,13 +209,15 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
         scenario = parse_scenario(data)
     except ProtocolError as exc:
         raise VerifyError(f"{run_dir}: recorded scenario does not load: {exc}") from None
-    decisions = sorted((r.value for r in run.messages(["/gcs/decision"]) if isinstance(r.value, dict)),
-                       key=lambda d: d["slot"])
+    decisions = sorted(
+        (r.value for r in run.messages(["/gcs/decision"]) if isinstance(r.value, dict)), key=lambda d: d["slot"]
+    )
     if not decisions:
         raise VerifyError(f"{run_dir}: no /gcs/decision records to verify")
     summary = next((r.value for r in run.messages(["/gcs/summary"]) if isinstance(r.value, dict)), {})
-    notes: list[str] = [f"{f.path.name}: read {f.messages_read} messages, stopped by {f.error}"
-                        for f in run.files if f.error]
+    notes: list[str] = [
+        f"{f.path.name}: read {f.messages_read} messages, stopped by {f.error}" for f in run.files if f.error
+    ]
     scheme = str(decisions[0].get("scheme", summary.get("scheme", "exact")))
     controller = str(decisions[0].get("controller", summary.get("controller", "mpc")))
     frame_bits = int(decisions[0].get("frame_bits", 384))
@@ -207,16 +230,25 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
     for i, logged in enumerate(decisions):
         n = int(logged["slot"])
         try:
-            estimates = {int(u["id"]): np.array([u["estimate"][key] for key in ("x_m", "y_m", "theta_rad", "v_mps")],
-                                                dtype=float) for u in logged["uas"]}
-            if previous_logged is not None and decider.previous is not None \
-                    and len(previous_logged["uas"]) == decider.previous.alpha.shape[0]:
+            estimates = {
+                int(u["id"]): np.array(
+                    [u["estimate"][key] for key in ("x_m", "y_m", "theta_rad", "v_mps")], dtype=float
+                )
+                for u in logged["uas"]
+            }
+            if (
+                previous_logged is not None
+                and decider.previous is not None
+                and len(previous_logged["uas"]) == decider.previous.alpha.shape[0]
+            ):
                 bf = previous_logged.get("beamforming", {})
-                decider.previous = replace(decider.previous,
-                                           alpha=np.array([u["alpha"] for u in previous_logged["uas"]], float),
-                                           served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]),
-                                           probe_age=int(bf.get("probe_age", decider.previous.probe_age)),
-                                           probe_gained=bool(bf.get("probe_gained", decider.previous.probe_gained)))
+                decider.previous = replace(
+                    decider.previous,
+                    alpha=np.array([u["alpha"] for u in previous_logged["uas"]], float),
+                    served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]),
+                    probe_age=int(bf.get("probe_age", decider.previous.probe_age)),
+                    probe_gained=bool(bf.get("probe_gained", decider.previous.probe_gained)),
+                )
             out = decider.decide(n, estimates)
             diffs = _compare(logged, decider.record(out), tolerances, worst)
         except (KeyError, TypeError, ValueError) as exc:
@@ -228,7 +260,7 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
         # the reports the station had received when it absorbed slot n (logged at t <= n dt)
         bound = dt_ns.setdefault(n, int(round(n * scenario.control.dt_s * 1e9)))
         decoded: dict[int, bool] = {}
-        for k in (estimates if out is not None else {}):
+        for k in estimates if out is not None else {}:
             for t_ns, slot, ok in reports.get(k, ()):
                 if t_ns > bound:
                     break
@@ -238,8 +270,17 @@ def verify_run(run_dir: str | Path, tolerances: Tolerances = DEFAULT_TOLERANCES,
             decider.absorb(decoded)
         if progress is not None:
             progress(i + 1, len(decisions))
-    return VerifyResult(str(run_dir), len(decisions), tuple(mismatches), worst[0], worst[1], tolerances,
-                        scheme, controller, tuple(notes))
+    return VerifyResult(
+        str(run_dir),
+        len(decisions),
+        tuple(mismatches),
+        worst[0],
+        worst[1],
+        tolerances,
+        scheme,
+        controller,
+        tuple(notes),
+    )
 
 
 def format_verify(result: VerifyResult, limit: int = 20) -> str:
@@ -247,14 +288,19 @@ def format_verify(result: VerifyResult, limit: int = 20) -> str:
     tol = result.tolerances
     lines = []
     for m in result.mismatches[:limit]:
-        lines.append(f"slot {m.slot} (t = {m.t_s:.2f} s): " + "; ".join(m.differences[:4])
-                     + (f"; ... {len(m.differences) - 4} more" if len(m.differences) > 4 else ""))
+        lines.append(
+            f"slot {m.slot} (t = {m.t_s:.2f} s): "
+            + "; ".join(m.differences[:4])
+            + (f"; ... {len(m.differences) - 4} more" if len(m.differences) > 4 else "")
+        )
     if len(result.mismatches) > limit:
         lines.append(f"... {len(result.mismatches) - limit} more slots differ")
     lines.extend(result.notes)
     verdict = "OK" if result.ok else f"{len(result.mismatches)} of {result.slots_checked} slots DIFFER"
-    lines.append(f"verify {result.run_dir}: {result.slots_checked} slots recomputed ({result.scheme}, "
-                 f"{result.controller}): {verdict}; max |du| {result.max_abs_u_diff_mps2:.3g} m/s^2, max rel "
-                 f"{result.max_rel_diff:.3g} (tolerances: u {tol.u_abs_mps2:g} m/s^2 abs, alpha/SINR/powers/beams "
-                 f"{tol.rel:g} rel, eps {tol.eps_rel:g} rel)")
+    lines.append(
+        f"verify {result.run_dir}: {result.slots_checked} slots recomputed ({result.scheme}, "
+        f"{result.controller}): {verdict}; max |du| {result.max_abs_u_diff_mps2:.3g} m/s^2, max rel "
+        f"{result.max_rel_diff:.3g} (tolerances: u {tol.u_abs_mps2:g} m/s^2 abs, alpha/SINR/powers/beams "
+        f"{tol.rel:g} rel, eps {tol.eps_rel:g} rel)"
+    )
     return "\n".join(lines)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["LawnSwiptError", "LaunchError"]
+__all__ = ["LaunchError", "LawnSwiptError"]
 
 
 class LawnSwiptError(Exception):

@@ -25,15 +25,23 @@ import socket
 import subprocess
 import threading
 import time
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any
 
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
 from protocol.scenario import Scenario
 
-__all__ = ["SitlEndpoints", "SitlHandle", "SitlTimeout", "VehicleView", "launch_sitl", "resolve_scenario",
-           "GCS_SYSTEM_ID"]
+__all__ = [
+    "GCS_SYSTEM_ID",
+    "SitlEndpoints",
+    "SitlHandle",
+    "SitlTimeout",
+    "VehicleView",
+    "launch_sitl",
+    "resolve_scenario",
+]
 
 Address = tuple[str, int]
 #: MAVLink system id of the base station (gcs_bs.station.GCS_SYSTEM_ID).
@@ -77,7 +85,9 @@ class _Monitor:
         self.sock.settimeout(0.05)
         bound_host, bound_port = self.sock.getsockname()[:2]
         #: the ``--mavlink-out`` endpoint the vehicles stream to
-        self.endpoint = f"udpout:[{bound_host}]:{bound_port}" if ":" in bound_host else f"udpout:{bound_host}:{bound_port}"
+        self.endpoint = (
+            f"udpout:[{bound_host}]:{bound_port}" if ":" in bound_host else f"udpout:{bound_host}:{bound_port}"
+        )
         self.codec = MavCodec(GCS_SYSTEM_ID, 191)
         self.cond = threading.Condition()
         self.views: dict[int, VehicleView] = {k: VehicleView(k, -1, math.nan, math.nan, -math.inf) for k in ids}
@@ -91,7 +101,7 @@ class _Monitor:
         while not self._stop.is_set():
             try:
                 data, _ = self.sock.recvfrom(65535)
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             now = time.monotonic()
             with self.cond:
@@ -212,8 +222,9 @@ class SitlHandle:
 
     # ---------------------------------------------------------------- waits
     def _start_follower(self) -> threading.Thread:
-        thread = threading.Thread(target=self._follow_gcs, args=(self._generation, self._run.gcs),
-                                  name="sitl-gcs", daemon=True)
+        thread = threading.Thread(
+            target=self._follow_gcs, args=(self._generation, self._run.gcs), name="sitl-gcs", daemon=True
+        )
         thread.start()
         return thread
 
@@ -438,13 +449,27 @@ def launch_sitl(
     tap = _Monitor(monitor_host, [u.id for u in s.uas]) if monitor else None
     outs = tuple(mavlink_out) + ((tap.endpoint,) if tap is not None else ())
     kwargs: dict[str, Any] = dict(
-        seed=seed, lockstep=lockstep, duration_s=duration_s, scheme=scheme, controller=controller,
-        mavlink_out=outs, gcs_bind=gcs_bind, vehicle_bind_host=vehicle_bind_host, start_timeout_s=start_timeout_s,
-        gcs_advertise_host=gcs_advertise_host, vehicle_gcs=tuple(sorted((vehicle_gcs or {}).items())),
-        gcs_command_prefix=tuple(gcs_command_prefix), vehicle_command_prefix=tuple(vehicle_command_prefix))
+        seed=seed,
+        lockstep=lockstep,
+        duration_s=duration_s,
+        scheme=scheme,
+        controller=controller,
+        mavlink_out=outs,
+        gcs_bind=gcs_bind,
+        vehicle_bind_host=vehicle_bind_host,
+        start_timeout_s=start_timeout_s,
+        gcs_advertise_host=gcs_advertise_host,
+        vehicle_gcs=tuple(sorted((vehicle_gcs or {}).items())),
+        gcs_command_prefix=tuple(gcs_command_prefix),
+        vehicle_command_prefix=tuple(vehicle_command_prefix),
+    )
     kwargs.update(signing=signing, key_file=None if key_file is None else str(key_file))
-    run = SitlRun(s, run_dir, RunOptions(**kwargs),
-                  spawns={int(k): tuple(float(v) for v in st) for k, st in (spawns or {}).items()})
+    run = SitlRun(
+        s,
+        run_dir,
+        RunOptions(**kwargs),
+        spawns={int(k): tuple(float(v) for v in st) for k, st in (spawns or {}).items()},
+    )
     try:
         run.start()
     except BaseException:

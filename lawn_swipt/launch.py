@@ -23,9 +23,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 from lawn_swipt.errors import LaunchError
 from protocol.scenario import Scenario
@@ -132,9 +132,17 @@ class SitlRun:
     def _spawn(self, args: Sequence[str], name: str) -> subprocess.Popen:
         err_path = self.run_dir / f"{name}.stderr"
         prefix = self.options.gcs_command_prefix if name == "gcs" else self.options.vehicle_command_prefix
-        with open(self.run_dir / f"{name}.stdout", "w") as out, open(err_path, "w") as err:  # the child keeps its copies
-            proc = subprocess.Popen([*prefix, sys.executable, *args], stdout=out if name != "gcs" else subprocess.PIPE,
-                                    stderr=err, stdin=subprocess.DEVNULL, text=True)
+        with (
+            open(self.run_dir / f"{name}.stdout", "w") as out,
+            open(err_path, "w") as err,
+        ):  # the child keeps its copies
+            proc = subprocess.Popen(
+                [*prefix, sys.executable, *args],
+                stdout=out if name != "gcs" else subprocess.PIPE,
+                stderr=err,
+                stdin=subprocess.DEVNULL,
+                text=True,
+            )
         proc._stderr_path = str(err_path)  # type: ignore[attr-defined]
         return proc
 
@@ -147,9 +155,21 @@ class SitlRun:
         common = ["--scenario", str(scenario_path), "--run-dir", str(self.run_dir)]
         if o.seed is not None:
             common += ["--seed", str(o.seed)]
-        gcs_args = ["-m", "gcs_bs", *common, "--bind", o.gcs_bind, "--ready-file", str(self.run_dir / "gcs.ready"),
-                    "--scheme", o.scheme, "--controller", o.controller, "--progress",
-                    "--lockstep" if o.lockstep else "--realtime"]
+        gcs_args = [
+            "-m",
+            "gcs_bs",
+            *common,
+            "--bind",
+            o.gcs_bind,
+            "--ready-file",
+            str(self.run_dir / "gcs.ready"),
+            "--scheme",
+            o.scheme,
+            "--controller",
+            o.controller,
+            "--progress",
+            "--lockstep" if o.lockstep else "--realtime",
+        ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
         self._gcs_argv = gcs_args
@@ -157,7 +177,9 @@ class SitlRun:
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
             from gcs_bs.planner import plan_references
 
-            self.spawns = {k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()}
+            self.spawns = {
+                k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()
+            }
         ready = _wait_file(self.run_dir / "gcs.ready", self.gcs, o.start_timeout_s, "the GCS")
         host = o.gcs_advertise_host or _WILDCARD_TO_LOOPBACK.get(ready["host"], ready["host"])
         self.gcs_address = (host, int(ready["port"]))
@@ -175,7 +197,9 @@ class SitlRun:
         if not self.spawns:
             from gcs_bs.planner import plan_references
 
-            self.spawns = {k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()}
+            self.spawns = {
+                k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()
+            }
         self.gcs_address = gcs_address
         for uas in self.scenario.uas:
             self.start_vehicle(uas.id, wait=False)
@@ -188,8 +212,12 @@ class SitlRun:
         return {k: proc.wait() for k, proc in self.vehicles.items()}
 
     def _await_vehicle(self, uas_id: int) -> tuple[str, int]:
-        ready = _wait_file(self.run_dir / f"uas{uas_id}.ready", self.vehicles[uas_id], self.options.start_timeout_s,
-                           f"the vehicle of UAS {uas_id}")
+        ready = _wait_file(
+            self.run_dir / f"uas{uas_id}.ready",
+            self.vehicles[uas_id],
+            self.options.start_timeout_s,
+            f"the vehicle of UAS {uas_id}",
+        )
         self.vehicle_addresses[uas_id] = (ready["host"], int(ready["port"]))
         return self.vehicle_addresses[uas_id]
 
@@ -200,9 +228,22 @@ class SitlRun:
         gcs = dict(o.vehicle_gcs).get(uas_id, _join_host_port(*self.gcs_address))
         ready = self.run_dir / f"uas{uas_id}.ready"
         ready.unlink(missing_ok=True)
-        args = ["-m", "uas_sim", "--scenario", str(self.run_dir / "scenario.yaml"), "--id", str(uas_id),
-                "--gcs", gcs, "--bind", f"{_join_host_port(o.vehicle_bind_host, 0)}",
-                "--run-dir", str(self.run_dir), "--ready-file", str(ready)]
+        args = [
+            "-m",
+            "uas_sim",
+            "--scenario",
+            str(self.run_dir / "scenario.yaml"),
+            "--id",
+            str(uas_id),
+            "--gcs",
+            gcs,
+            "--bind",
+            f"{_join_host_port(o.vehicle_bind_host, 0)}",
+            "--run-dir",
+            str(self.run_dir),
+            "--ready-file",
+            str(ready),
+        ]
         if o.seed is not None:
             args += ["--seed", str(o.seed)]
         if uas_id in self.spawns:
@@ -240,7 +281,7 @@ class SitlRun:
         keep.mkdir(exist_ok=True)
         for old in self.run_dir.glob(f"uas{uas_id}.*"):
             if old.name.endswith((".mcap", ".mcap.partial", ".stderr", ".stdout")):
-                old.rename(keep / f"uas{uas_id}-{n}{old.name[len(f'uas{uas_id}'):]}")
+                old.rename(keep / f"uas{uas_id}-{n}{old.name[len(f'uas{uas_id}') :]}")
         return self.start_vehicle(uas_id)
 
     def restart_gcs(self, sig: int = signal.SIGKILL, pause_s: float = 0.0) -> subprocess.Popen:
@@ -257,7 +298,7 @@ class SitlRun:
         keep.mkdir(exist_ok=True)
         for old in self.run_dir.glob("gcs.*"):
             if old.name.endswith((".mcap", ".mcap.partial", ".stderr", ".stdout")):
-                old.rename(keep / f"gcs-{self.gcs_restarts}{old.name[len('gcs'):]}")
+                old.rename(keep / f"gcs-{self.gcs_restarts}{old.name[len('gcs') :]}")
         (self.run_dir / "gcs.ready").unlink(missing_ok=True)
         time.sleep(pause_s)
         argv = list(self._gcs_argv)
@@ -317,7 +358,7 @@ class SitlRun:
             if proc.stdout is not None:
                 proc.stdout.close()
 
-    def __enter__(self) -> "SitlRun":
+    def __enter__(self) -> SitlRun:
         try:
             self.start()
         except BaseException:

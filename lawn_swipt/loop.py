@@ -23,21 +23,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs_bs.control import Command, Controller, make_controller
-from lawn_swipt.errors import LawnSwiptError
 from gcs_bs.planner import PlannerError, Reference, plan_reference
+from lawn_swipt.errors import LawnSwiptError
 from protocol.scenario import Scenario
 from uas_sim.dynamics import TruthModel, truth_model_for
 
 __all__ = [
-    "ControllerSpec",
     "PAPER_SPECS",
-    "UasTrack",
+    "ControllerSpec",
     "TrackResult",
-    "vehicle_step",
+    "UasTrack",
     "fly",
-    "random_entry_points",
     "plan_for_seed",
+    "random_entry_points",
     "run_seed",
+    "vehicle_step",
 ]
 
 GRACE_S = 20.0
@@ -63,8 +63,12 @@ class ControllerSpec:
 
 
 #: Fig. 4's controllers: MPC with Nc = 10 and 20, LQR and PID.
-PAPER_SPECS: tuple[ControllerSpec, ...] = (ControllerSpec("mpc", 10), ControllerSpec("mpc", 20),
-                                          ControllerSpec("lqr"), ControllerSpec("pid"))
+PAPER_SPECS: tuple[ControllerSpec, ...] = (
+    ControllerSpec("mpc", 10),
+    ControllerSpec("mpc", 20),
+    ControllerSpec("lqr"),
+    ControllerSpec("pid"),
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,12 +96,19 @@ class UasTrack:
 
     def summary(self) -> dict:
         """JSON-ready metrics."""
-        return {"uas_id": self.uas_id, "rmse_m": self.rmse_m, "max_error_m": self.max_error_m,
-                "min_clearance_m": self.min_clearance_m, "clearance_m": self.clearance_m,
-                "arrived": self.arrived, "arrival_time_s": self.arrival_time_s,
-                "slots": int(self.t_s.shape[0]), "failed_solves": self.failed_solves,
-                "median_solve_time_s": float(np.median(self.solve_time_s)) if self.solve_time_s.size else 0.0,
-                "max_r_st_bits": float(np.max(self.r_st_bits)) if self.r_st_bits.size else 0.0}
+        return {
+            "uas_id": self.uas_id,
+            "rmse_m": self.rmse_m,
+            "max_error_m": self.max_error_m,
+            "min_clearance_m": self.min_clearance_m,
+            "clearance_m": self.clearance_m,
+            "arrived": self.arrived,
+            "arrival_time_s": self.arrival_time_s,
+            "slots": int(self.t_s.shape[0]),
+            "failed_solves": self.failed_solves,
+            "median_solve_time_s": float(np.median(self.solve_time_s)) if self.solve_time_s.size else 0.0,
+            "max_r_st_bits": float(np.max(self.r_st_bits)) if self.r_st_bits.size else 0.0,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,9 +121,12 @@ class TrackResult:
     tracks: tuple[UasTrack, ...]
 
     def summary(self) -> dict:
-        return {"controller": self.label, "seed_index": self.seed_index,
-                "starts_m": {str(k): list(v) for k, v in self.starts_m.items()},
-                "uas": [t.summary() for t in self.tracks]}
+        return {
+            "controller": self.label,
+            "seed_index": self.seed_index,
+            "starts_m": {str(k): list(v) for k, v in self.starts_m.items()},
+            "uas": [t.summary() for t in self.tracks],
+        }
 
 
 def vehicle_step(vehicle: TruthModel, command: Command, dt_s: float) -> np.ndarray:
@@ -129,14 +143,22 @@ def _clearances(scenario: Scenario, t_s: np.ndarray, xy: np.ndarray) -> dict[str
     return out
 
 
-def fly(scenario: Scenario, references: dict[int, Reference], spec: ControllerSpec, seed_index: int = 0,
-        grace_s: float = GRACE_S, starts_m: dict[int, tuple[float, float]] | None = None) -> TrackResult:
+def fly(
+    scenario: Scenario,
+    references: dict[int, Reference],
+    spec: ControllerSpec,
+    seed_index: int = 0,
+    grace_s: float = GRACE_S,
+    starts_m: dict[int, tuple[float, float]] | None = None,
+) -> TrackResult:
     """Fly every UAS of ``references`` from its reference's first state; returns states and metrics."""
     dt = scenario.control.dt_s
     ids = sorted(references)
     ctrl = {k: spec.build(scenario) for k in ids}
-    veh = {k: truth_model_for(scenario, references[k].state[0],
-                              np.random.default_rng([scenario.seed, seed_index, k])) for k in ids}
+    veh = {
+        k: truth_model_for(scenario, references[k].state[0], np.random.default_rng([scenario.seed, seed_index, k]))
+        for k in ids
+    }
     dest = {k: np.asarray(scenario.uas_by_id(k).destination_m, float) for k in ids}
     arrive_r = scenario.stream.arrival_radius_m
     n_max = max(len(references[k]) for k in ids) + int(math.ceil(grace_s / dt))
@@ -174,16 +196,34 @@ def fly(scenario: Scenario, references: dict[int, Reference], spec: ControllerSp
         ref_state = np.array([ref.state_at(n) for n in range(n_slots)])
         err = np.hypot(x[:, 0] - ref_state[:, 0], x[:, 1] - ref_state[:, 1])
         fa = first_arrival[k]
-        tracks.append(UasTrack(k, t, x, ref_state, np.array(rec[k]["u"]), np.array(rec[k]["rst"]),
-                               np.array(rec[k]["ts"]), float(np.sqrt(np.mean(err**2))), float(err.max()),
-                               _clearances(scenario, t, x[:, :2]), fa is not None,
-                               math.nan if fa is None else fa * dt, failed[k]))
+        tracks.append(
+            UasTrack(
+                k,
+                t,
+                x,
+                ref_state,
+                np.array(rec[k]["u"]),
+                np.array(rec[k]["rst"]),
+                np.array(rec[k]["ts"]),
+                float(np.sqrt(np.mean(err**2))),
+                float(err.max()),
+                _clearances(scenario, t, x[:, :2]),
+                fa is not None,
+                math.nan if fa is None else fa * dt,
+                failed[k],
+            )
+        )
     starts = starts_m or {k: (float(references[k].state[0, 0]), float(references[k].state[0, 1])) for k in ids}
     return TrackResult(spec.label, seed_index, starts, tuple(tracks))
 
 
-def random_entry_points(scenario: Scenario, rng: np.random.Generator, clear_m: float = 20.0,
-                        min_distance_m: float = 150.0, max_draws: int = 10000) -> dict[int, tuple[float, float]]:
+def random_entry_points(
+    scenario: Scenario,
+    rng: np.random.Generator,
+    clear_m: float = 20.0,
+    min_distance_m: float = 150.0,
+    max_draws: int = 10000,
+) -> dict[int, tuple[float, float]]:
     """One entry point per UAS, uniform on the airspace boundary (as Section VI's random entries).
 
     A draw is kept when it lies more than ``clear_m`` outside every NFZ's radius + margin
@@ -203,8 +243,10 @@ def random_entry_points(scenario: Scenario, rng: np.random.Generator, clear_m: f
                 p = (a.x_max_m - (s - w - h), a.y_max_m)
             else:
                 p = (a.x_min_m, a.y_max_m - (s - 2 * w - h))
-            ok = all(math.hypot(p[0] - z.centre_m[0], p[1] - z.centre_m[1]) > z.radius_m + z.margin_m + clear_m
-                     for z in scenario.nfz)
+            ok = all(
+                math.hypot(p[0] - z.centre_m[0], p[1] - z.centre_m[1]) > z.radius_m + z.margin_m + clear_m
+                for z in scenario.nfz
+            )
             if ok and math.hypot(p[0] - vehicle.destination_m[0], p[1] - vehicle.destination_m[1]) >= min_distance_m:
                 out[vehicle.id] = (float(p[0]), float(p[1]))
                 break
@@ -213,8 +255,9 @@ def random_entry_points(scenario: Scenario, rng: np.random.Generator, clear_m: f
     return out
 
 
-def plan_for_seed(scenario: Scenario, seed_index: int, max_attempts: int = 20
-                  ) -> tuple[dict[int, tuple[float, float]], dict[int, Reference]]:
+def plan_for_seed(
+    scenario: Scenario, seed_index: int, max_attempts: int = 20
+) -> tuple[dict[int, tuple[float, float]], dict[int, Reference]]:
     """Entry points and references of run ``seed_index``: the scenario's starts for 0, random ones after.
 
     A random entry whose reference does not arrive (or cannot be planned) is redrawn from
@@ -240,17 +283,37 @@ def plan_for_seed(scenario: Scenario, seed_index: int, max_attempts: int = 20
     return starts, refs
 
 
-def run_seed(scenario: Scenario, seed_index: int, specs: tuple[ControllerSpec, ...],
-             keep_tracks: bool = False) -> list[TrackResult]:
+def run_seed(
+    scenario: Scenario, seed_index: int, specs: tuple[ControllerSpec, ...], keep_tracks: bool = False
+) -> list[TrackResult]:
     """Plan run ``seed_index`` once and fly it with every controller in ``specs`` (a pool task)."""
     starts, refs = plan_for_seed(scenario, seed_index)
     results = []
     for spec in specs:
         res = fly(scenario, refs, spec, seed_index, starts_m=starts)
         if not keep_tracks:
-            res = TrackResult(res.label, res.seed_index, res.starts_m, tuple(
-                UasTrack(t.uas_id, t.t_s[:0], t.state[:0], t.ref_state[:0], t.u[:0], t.r_st_bits, t.solve_time_s,
-                         t.rmse_m, t.max_error_m, t.clearance_m, t.arrived, t.arrival_time_s, t.failed_solves)
-                for t in res.tracks))
+            res = TrackResult(
+                res.label,
+                res.seed_index,
+                res.starts_m,
+                tuple(
+                    UasTrack(
+                        t.uas_id,
+                        t.t_s[:0],
+                        t.state[:0],
+                        t.ref_state[:0],
+                        t.u[:0],
+                        t.r_st_bits,
+                        t.solve_time_s,
+                        t.rmse_m,
+                        t.max_error_m,
+                        t.clearance_m,
+                        t.arrived,
+                        t.arrival_time_s,
+                        t.failed_solves,
+                    )
+                    for t in res.tracks
+                ),
+            )
         results.append(res)
     return results

@@ -9,7 +9,7 @@ import numpy as np
 from lawn_swipt.loop import TrackResult
 from protocol.scenario import Scenario
 
-__all__ = ["plot_paths", "plot_cdf"]
+__all__ = ["plot_cdf", "plot_paths"]
 
 
 def _figure(**kw):
@@ -35,16 +35,43 @@ def plot_paths(scenario: Scenario, result: TrackResult, path: str | Path) -> Non
             ax.annotate("", xy=tuple(c1), xytext=tuple(c0), arrowprops={"arrowstyle": "->", "color": "tab:red"})
         ax.text(c0[0], c0[1], zone.name, ha="center", va="center", fontsize=8)
         if zone.is_mobile:  # where the zone was when a UAS came closest to it
-            best = min(((float(np.min(np.hypot(t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
-                                                t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s))),
-                         float(t.t_s[np.argmin(np.hypot(t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
-                                                        t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s))]))
-                        for t in result.tracks), default=None)
+            best = min(
+                (
+                    (
+                        float(
+                            np.min(
+                                np.hypot(
+                                    t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
+                                    t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s,
+                                )
+                            )
+                        ),
+                        float(
+                            t.t_s[
+                                np.argmin(
+                                    np.hypot(
+                                        t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
+                                        t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s,
+                                    )
+                                )
+                            ]
+                        ),
+                    )
+                    for t in result.tracks
+                ),
+                default=None,
+            )
             if best is not None:
                 cb = c0 + np.array(zone.velocity_mps) * best[1]
                 ax.add_patch(plt.Circle(tuple(cb), zone.radius_m, color="tab:red", fill=False, lw=1.2))
-                ax.text(cb[0], cb[1] - zone.radius_m - 8, f"{zone.name} @ {best[1]:.0f} s", ha="center",
-                        fontsize=7, color="tab:red")
+                ax.text(
+                    cb[0],
+                    cb[1] - zone.radius_m - 8,
+                    f"{zone.name} @ {best[1]:.0f} s",
+                    ha="center",
+                    fontsize=7,
+                    color="tab:red",
+                )
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, t in enumerate(result.tracks):
         col = colours[i % len(colours)]
@@ -60,9 +87,11 @@ def plot_paths(scenario: Scenario, result: TrackResult, path: str | Path) -> Non
     ax.set_aspect("equal")
     ax.set_xlabel("x (east), m")
     ax.set_ylabel("y (north), m")
-    ax.set_title(f"{result.label}: flown (solid) vs reference (dashed); NFZs filled at t=0,\n"
-                 f"outlined at the closest approach (solid) and at t={t_end:.0f} s (dashed)",
-                 fontsize=9)
+    ax.set_title(
+        f"{result.label}: flown (solid) vs reference (dashed); NFZs filled at t=0,\n"
+        f"outlined at the closest approach (solid) and at t={t_end:.0f} s (dashed)",
+        fontsize=9,
+    )
     ax.legend(fontsize=8, loc="upper left")
     ax_err.set_xlabel("time, s")
     ax_err.set_ylabel("position error |q - q_ref|, m")

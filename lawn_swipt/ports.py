@@ -83,7 +83,7 @@ class PortReservation:
         """Give the port back (idempotent)."""
         self.lock_path.unlink(missing_ok=True)
 
-    def __enter__(self) -> "PortReservation":
+    def __enter__(self) -> PortReservation:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -136,4 +136,3 @@ def reserve_udp_port(host: str = "127.0.0.1", start: int | None = None) -> PortR
             return PortReservation(host, port, lock)
         lock.unlink(missing_ok=True)
     raise PortError(f"no free UDP port on {host} between {_LOWEST_PORT} and {top}")
-

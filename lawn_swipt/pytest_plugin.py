@@ -24,8 +24,9 @@ never get the same port and no process's ``bind(0)`` takes it meanwhile.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import pytest
 
@@ -39,7 +40,8 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers",
         f"{_MARKER}(**options): options of the lawn_sitl fixture: scenario, seed, vehicles, lockstep, "
-        "duration_s, mavlink_out (endpoints or a count of free ports), signing, ... (see lawn_swipt.kit.launch_sitl)")
+        "duration_s, mavlink_out (endpoints or a count of free ports), signing, ... (see lawn_swipt.kit.launch_sitl)",
+    )
 
 
 def sitl_options(request: pytest.FixtureRequest) -> dict[str, Any]:
@@ -83,8 +85,9 @@ def lawn_sitl_spawns() -> dict[str, dict[int, tuple[float, ...]]]:
 
 
 @pytest.fixture
-def lawn_sitl(request: pytest.FixtureRequest, tmp_path: Path,
-              lawn_sitl_spawns: dict[str, dict[int, tuple[float, ...]]]) -> Iterator[Any]:
+def lawn_sitl(
+    request: pytest.FixtureRequest, tmp_path: Path, lawn_sitl_spawns: dict[str, dict[int, tuple[float, ...]]]
+) -> Iterator[Any]:
     """A running SITL (:class:`lawn_swipt.kit.SitlHandle`), stopped at teardown."""
     from lawn_swipt.kit import launch_sitl, resolve_scenario
     from lawn_swipt.ports import reserve_udp_port

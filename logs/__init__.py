@@ -12,18 +12,18 @@ from logs.recorder import MAVLINK_ENCODING, McapLog, create_run_dir, sim_time_ns
 from logs.schemas import SCHEMAS, SchemaViolation, check_record
 
 __all__ = [
-    "LogError",
-    "McapLog",
-    "create_run_dir",
-    "sim_time_ns",
-    "to_jsonable",
     "MAVLINK_ENCODING",
-    "open_run",
-    "read_mcap_file",
-    "RunLog",
-    "FileSummary",
-    "LogRecord",
     "SCHEMAS",
+    "FileSummary",
+    "LogError",
+    "LogRecord",
+    "McapLog",
+    "RunLog",
     "SchemaViolation",
     "check_record",
+    "create_run_dir",
+    "open_run",
+    "read_mcap_file",
+    "sim_time_ns",
+    "to_jsonable",
 ]

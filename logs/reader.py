@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import heapq
 import json
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 import yaml
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
@@ -26,7 +27,7 @@ from logs.errors import LogError
 from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
 from protocol.mavlink import MavCodec, ParseStats
 
-__all__ = ["LogRecord", "FileSummary", "RunLog", "read_mcap_file", "open_run"]
+__all__ = ["FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,11 @@ def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:
     folder = Path(run_dir)
     if not folder.is_dir():
         raise LogError(f"no run directory {folder}")
-    paths = sorted(p for p in folder.iterdir() if p.is_file() and (p.name.endswith(".mcap") or p.name.endswith(".mcap" + PARTIAL_SUFFIX)))
+    paths = sorted(
+        p
+        for p in folder.iterdir()
+        if p.is_file() and (p.name.endswith(".mcap") or p.name.endswith(".mcap" + PARTIAL_SUFFIX))
+    )
     if not paths:
         raise LogError(f"run directory {folder} holds no MCAP files")
     codec = codec if codec is not None else MavCodec(0, 0)
@@ -254,4 +259,3 @@ def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:
         files.append(summary)
         per_file.append(records)
     return RunLog(folder, files, per_file)
-

@@ -33,9 +33,10 @@ import math
 import os
 import re
 import time
-from datetime import datetime, timezone
+from collections.abc import Callable, Mapping
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Callable, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 import orjson
@@ -56,11 +57,11 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
 __all__ = [
-    "MAVLINK_ENCODING",
-    "PROFILE",
-    "PARTIAL_SUFFIX",
-    "VEHICLE_TX_TOPIC",
     "GCS_TX_TOPIC",
+    "MAVLINK_ENCODING",
+    "PARTIAL_SUFFIX",
+    "PROFILE",
+    "VEHICLE_TX_TOPIC",
     "Direction",
     "McapLog",
     "create_run_dir",
@@ -88,7 +89,7 @@ def create_run_dir(root: str | Path, label: str, when: datetime | None = None) -
     """Make a new, unique ``root/<label>-<UTC time>[-n]`` directory and return it."""
     if not _NAME.match(label):
         raise LogError(f"run label {label!r}: use letters, digits, '.', '_' or '-'")
-    stamp = (when or datetime.now(timezone.utc)).strftime("%Y%m%dT%H%M%SZ")
+    stamp = (when or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
     base = Path(root)
     base.mkdir(parents=True, exist_ok=True)
     for n in range(1000):
@@ -168,8 +169,9 @@ class McapLog:
         # the summary is written, and with ~100 channels and a chunk closed at every flush
         # that grew a 20-vehicle GCS by ~3 MiB/min. Chunk indexes (time ranges) stay, so a
         # reader still seeks by time; within a chunk it scans, as our reader does anyway.
-        self._writer = Writer(self._stream, chunk_size=chunk_size_bytes, compression=comp,
-                              index_types=IndexType.ALL & ~IndexType.MESSAGE)
+        self._writer = Writer(
+            self._stream, chunk_size=chunk_size_bytes, compression=comp, index_types=IndexType.ALL & ~IndexType.MESSAGE
+        )
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
         self._check = RecordChecker()
@@ -272,8 +274,15 @@ class McapLog:
         cid = self._channel(topic, MAVLINK_ENCODING, 0, meta)
         self._add(cid, bytes(data), log_time_ns)
 
-    def write_json(self, topic: str, record: Mapping[str, Any], log_time_ns: int, schema: Mapping[str, Any] | None = None,
-                   *, check_every: bool = True) -> None:
+    def write_json(
+        self,
+        topic: str,
+        record: Mapping[str, Any],
+        log_time_ns: int,
+        schema: Mapping[str, Any] | None = None,
+        *,
+        check_every: bool = True,
+    ) -> None:
         """Record a JSON object on ``topic`` (checked against ``schema``; a generic object schema if None).
 
         ``check_every=False`` checks only the topic's first record: for records a fixed builder
@@ -346,7 +355,7 @@ class McapLog:
         if getattr(self, "_closed", False):
             raise LogError(f"log {self.final_path} is closed")
 
-    def __enter__(self) -> "McapLog":
+    def __enter__(self) -> McapLog:
         return self
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:

@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 from logs.errors import LogError
 from logs.reader import RunLog
 from logs.recorder import VEHICLE_TX_TOPIC
 
-__all__ = ["ReplayFrame", "ReplayResult", "vehicle_tx_topics", "select_frames", "replay"]
+__all__ = ["ReplayFrame", "ReplayResult", "replay", "select_frames", "vehicle_tx_topics"]
 
 
 @dataclass(frozen=True)
@@ -61,16 +61,16 @@ def vehicle_tx_topics(run: RunLog) -> dict[int, str]:
     return dict(sorted(out.items()))
 
 
-def select_frames(run: RunLog, vehicle: int | None = None, start_s: float | None = None,
-                  end_s: float | None = None) -> list[ReplayFrame]:
+def select_frames(
+    run: RunLog, vehicle: int | None = None, start_s: float | None = None, end_s: float | None = None
+) -> list[ReplayFrame]:
     """The vehicles' datagrams in time order, of one ``vehicle`` if given, with sim time in [start, end]."""
     topics = vehicle_tx_topics(run)
     if not topics:
         raise LogError(f"{run.run_dir}: no vehicle MAVLink channel (/uas<k>/mavlink/tx/gcs) in the log")
     if vehicle is not None:
         if vehicle not in topics:
-            raise LogError(f"{run.run_dir}: no vehicle {vehicle} in the log (vehicles: "
-                           f"{', '.join(map(str, topics))})")
+            raise LogError(f"{run.run_dir}: no vehicle {vehicle} in the log (vehicles: {', '.join(map(str, topics))})")
         topics = {vehicle: topics[vehicle]}
     if start_s is not None and end_s is not None and end_s < start_s:
         raise LogError(f"--end {end_s} is before --start {start_s}")
@@ -85,10 +85,16 @@ def select_frames(run: RunLog, vehicle: int | None = None, start_s: float | None
     return out
 
 
-def replay(frames: Sequence[ReplayFrame], send: Callable[[bytes], object], speed: float = 1.0, *,
-           clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-           progress: Callable[[int], None] | None = None,
-           should_stop: Callable[[], bool] | None = None) -> ReplayResult:
+def replay(
+    frames: Sequence[ReplayFrame],
+    send: Callable[[bytes], object],
+    speed: float = 1.0,
+    *,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+    progress: Callable[[int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> ReplayResult:
     """Send ``frames`` at their sim-time instants divided by ``speed`` (inf: as fast as possible).
 
     ``send`` returns False for a datagram the OS refused (counted). Ctrl-C (KeyboardInterrupt)
@@ -122,4 +128,3 @@ def replay(frames: Sequence[ReplayFrame], send: Callable[[bytes], object], speed
         interrupted = True
     span = (frames[-1].log_time_ns - base) * 1e-9 if frames else 0.0
     return ReplayResult(sent, frames_sent, len(frames), clock() - t0, span, max_late, interrupted, failures)
-

@@ -25,7 +25,7 @@ from logs.errors import LogError
 from logs.reader import RunLog, open_run
 from logs.summary import RunSummary, format_summary, summarise_run
 
-__all__ = ["ReportResult", "run_series", "build_report"]
+__all__ = ["ReportResult", "build_report", "run_series"]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
 FIGURES = ("trajectories", "objective", "link", "tracking")
@@ -63,11 +63,15 @@ def run_series(run: RunLog) -> dict[str, Any]:
         slots = np.array([int(r["slot"]) for r in truth], dtype=int)
         nan = math.nan
         series = {
-            "slot": slots, "t_s": np.array([r["t_s"] for r in truth], float),
-            "x_m": np.array([r["x_m"] for r in truth], float), "y_m": np.array([r["y_m"] for r in truth], float),
+            "slot": slots,
+            "t_s": np.array([r["t_s"] for r in truth], float),
+            "x_m": np.array([r["x_m"] for r in truth], float),
+            "y_m": np.array([r["y_m"] for r in truth], float),
             "soc": np.array([r.get("battery_soc", nan) for r in truth], float),
             "sinr": np.array([link[n]["sinr"] if n in link else nan for n in slots], float),
-            "harvested_w": np.array([link[n].get("harvested_power_w", nan) if n in link else nan for n in slots], float),
+            "harvested_w": np.array(
+                [link[n].get("harvested_power_w", nan) if n in link else nan for n in slots], float
+            ),
             "decoded": np.array([float(link[n]["decoded"]) if n in link else nan for n in slots], float),
             "predicted_sinr": np.array([_num(pred[n].get("predicted_sinr")) if n in pred else nan for n in slots]),
             "g_min": np.array([_num(pred[n].get("g_min")) if n in pred else nan for n in slots]),
@@ -117,9 +121,14 @@ def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
     for d in dests:
         ax.plot(d[0], d[1], "k*", ms=10)
     a = sc["airspace"]
-    ax.set(xlim=(a["x_min_m"], a["x_max_m"]), ylim=(a["y_min_m"], a["y_max_m"]), xlabel="x (east) [m]",
-           ylabel="y (north) [m]", aspect="equal",
-           title=f"Flown vs reference; NFZs at t = {', '.join(f'{t:g}' for t in times)} s (darker = later)")
+    ax.set(
+        xlim=(a["x_min_m"], a["x_max_m"]),
+        ylim=(a["y_min_m"], a["y_max_m"]),
+        xlabel="x (east) [m]",
+        ylabel="y (north) [m]",
+        aspect="equal",
+        title=f"Flown vs reference; NFZs at t = {', '.join(f'{t:g}' for t in times)} s (darker = later)",
+    )
     ax.title.set_fontsize(9)
     ax.legend(fontsize=7, loc="upper left")
     ax.grid(alpha=0.3)
@@ -185,8 +194,21 @@ def _fig_tracking(plt: Any, data: dict[str, Any], path: Path) -> None:
 
 
 def _write_csv(data: dict[str, Any], out: Path) -> int:
-    keys = ("slot", "t_s", "x_m", "y_m", "ref_x_m", "ref_y_m", "error_m", "sinr", "predicted_sinr", "g_min",
-            "harvested_w", "decoded", "soc")
+    keys = (
+        "slot",
+        "t_s",
+        "x_m",
+        "y_m",
+        "ref_x_m",
+        "ref_y_m",
+        "error_m",
+        "sinr",
+        "predicted_sinr",
+        "g_min",
+        "harvested_w",
+        "decoded",
+        "soc",
+    )
     rows = 0
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -205,9 +227,23 @@ def _fmt(v: Any) -> str:
 
 
 def _summary_csv(summary: RunSummary, out: Path) -> None:
-    cols = ("uas_id", "slots", "arrived", "arrival_time_s", "rmse_m", "max_error_m", "min_clearance_m",
-            "commands_sent", "commands_decoded", "decode_failures", "mean_eps", "mean_harvested_power_w",
-            "harvested_energy_j", "battery_soc", "lost")
+    cols = (
+        "uas_id",
+        "slots",
+        "arrived",
+        "arrival_time_s",
+        "rmse_m",
+        "max_error_m",
+        "min_clearance_m",
+        "commands_sent",
+        "commands_decoded",
+        "decode_failures",
+        "mean_eps",
+        "mean_harvested_power_w",
+        "harvested_energy_j",
+        "battery_soc",
+        "lost",
+    )
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -216,16 +252,35 @@ def _summary_csv(summary: RunSummary, out: Path) -> None:
 
 
 def _html(run_dir: str, summary: RunSummary, figures: dict[str, Path], notes: list[str]) -> str:
-    head = ("<!doctype html><html><head><meta charset='utf-8'><title>lawn-swipt run report</title><style>"
-            "body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse;font-size:12px}"
-            "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}</style></head><body>")
-    parts = [head, f"<h1>Run {html.escape(run_dir)}</h1>",
-             f"<p>{summary.slots} slots, {html.escape(summary.end_reason)}"
-             + ("" if summary.finished else " <b>(log cut short)</b>") + "</p>"]
+    head = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>lawn-swipt run report</title><style>"
+        "body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse;font-size:12px}"
+        "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}</style></head><body>"
+    )
+    parts = [
+        head,
+        f"<h1>Run {html.escape(run_dir)}</h1>",
+        f"<p>{summary.slots} slots, {html.escape(summary.end_reason)}"
+        + ("" if summary.finished else " <b>(log cut short)</b>")
+        + "</p>",
+    ]
     parts += [f"<p><b>note:</b> {html.escape(n)}</p>" for n in notes]
-    cols = ("uas_id", "arrived", "arrival_time_s", "rmse_m", "max_error_m", "min_clearance_m", "commands_sent",
-            "commands_decoded", "decode_failures", "mean_eps", "mean_harvested_power_w", "harvested_energy_j",
-            "battery_soc", "lost")
+    cols = (
+        "uas_id",
+        "arrived",
+        "arrival_time_s",
+        "rmse_m",
+        "max_error_m",
+        "min_clearance_m",
+        "commands_sent",
+        "commands_decoded",
+        "decode_failures",
+        "mean_eps",
+        "mean_harvested_power_w",
+        "harvested_energy_j",
+        "battery_soc",
+        "lost",
+    )
     parts.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>")
     for u in summary.uas:
         cells = []
@@ -249,8 +304,12 @@ def build_report(run_dir: str | Path, out_dir: str | Path | None = None) -> Repo
     import matplotlib.pyplot as plt
 
     run = open_run(run_dir)
-    notes = [f"{f.path.name} read partially: {f.messages_read} messages, {f.bytes_read}/{f.file_size_bytes} bytes "
-             f"({f.error})" for f in run.files if f.error]
+    notes = [
+        f"{f.path.name} read partially: {f.messages_read} messages, {f.bytes_read}/{f.file_size_bytes} bytes "
+        f"({f.error})"
+        for f in run.files
+        if f.error
+    ]
     data = run_series(run)
     if not any(len(s["slot"]) for s in data["uas"].values()):
         raise LogError(f"{run_dir}: no vehicle truth records: nothing to plot")

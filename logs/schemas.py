@@ -12,21 +12,22 @@ records. Solver wall-clock timings go to their own ``timing`` channel for that r
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from logs.errors import LogError
 
 __all__ = [
-    "SCHEMA_DIALECT",
     "DECISION_SCHEMA",
+    "GENERIC_SCHEMA",
+    "LINK_DRAW_SCHEMA",
+    "SCHEMAS",
+    "SCHEMA_DIALECT",
     "TIMING_SCHEMA",
     "TRUTH_SCHEMA",
-    "LINK_DRAW_SCHEMA",
-    "GENERIC_SCHEMA",
-    "SCHEMAS",
+    "RecordChecker",
     "SchemaViolation",
     "check_record",
-    "RecordChecker",
 ]
 
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
@@ -214,8 +215,13 @@ def check_record(record: Any, schema: Mapping[str, Any], path: str = "$") -> Non
 
 #: Exact Python types of decoded JSON per schema type (``bool`` is not a number here).
 _EXACT: dict[str, tuple[type, ...]] = {
-    "object": (dict,), "array": (list,), "string": (str,), "boolean": (bool,), "integer": (int,),
-    "number": (int, float), "null": (type(None),),
+    "object": (dict,),
+    "array": (list,),
+    "string": (str,),
+    "boolean": (bool,),
+    "integer": (int,),
+    "number": (int, float),
+    "null": (type(None),),
 }
 _MISSING = object()
 
@@ -223,8 +229,11 @@ _MISSING = object()
 def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
     """A predicate equivalent to :func:`check_record` passing, specialised to ``schema`` once."""
     kinds = schema.get("type")
-    allowed = None if kinds is None else frozenset(
-        t for k in ([kinds] if isinstance(kinds, str) else kinds) for t in _EXACT[k])
+    allowed = (
+        None
+        if kinds is None
+        else frozenset(t for k in ([kinds] if isinstance(kinds, str) else kinds) for t in _EXACT[k])
+    )
     enum = schema.get("enum")
     required = tuple(schema.get("required", ()))
     props = tuple((key, _compile(sub)) for key, sub in schema.get("properties", {}).items())
@@ -232,8 +241,9 @@ def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
     items = schema.get("items")
     leaf = None  # an items schema that only names types: checked on the set of element types
     if items is not None and set(items) <= {"type", "title", "description"} and "type" in items:
-        leaf = frozenset(t for k in ([items["type"]] if isinstance(items["type"], str) else items["type"])
-                         for t in _EXACT[k])
+        leaf = frozenset(
+            t for k in ([items["type"]] if isinstance(items["type"], str) else items["type"]) for t in _EXACT[k]
+        )
     item_check = _compile(items) if items is not None and leaf is None else None
 
     def check(value: Any) -> bool:

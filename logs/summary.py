@@ -19,7 +19,7 @@ import numpy as np
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
 
-__all__ = ["UasSummary", "RunSummary", "summarise_run", "format_summary"]
+__all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
 
 
 @dataclass(frozen=True)
@@ -61,10 +61,18 @@ class RunSummary:
     gcs_dropped: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"run_dir": self.run_dir, "finished": self.finished, "end_reason": self.end_reason,
-                "slots": self.slots, "slot_time_s": self.slot_time_s, "files": self.files,
-                "lockstep": self.lockstep, "missed_deadlines": self.missed_deadlines, "gcs_dropped": self.gcs_dropped,
-                "uas": [u.__dict__ for u in self.uas]}
+        return {
+            "run_dir": self.run_dir,
+            "finished": self.finished,
+            "end_reason": self.end_reason,
+            "slots": self.slots,
+            "slot_time_s": self.slot_time_s,
+            "files": self.files,
+            "lockstep": self.lockstep,
+            "missed_deadlines": self.missed_deadlines,
+            "gcs_dropped": self.gcs_dropped,
+            "uas": [u.__dict__ for u in self.uas],
+        }
 
 
 #: Parser counters that are totals, not rejections ("ignored": valid frames a process does not apply).
@@ -73,8 +81,11 @@ _PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames", "ig
 
 def _dropped(counters: dict[str, Any]) -> dict[str, int]:
     """Every non-zero count of dropped input, by kind: the process's own checks and its parser's."""
-    out = {key: int(v) for key, v in counters.items()
-           if isinstance(v, int) and not isinstance(v, bool) and v and key.endswith(("_commands", "_setpoints"))}
+    out = {
+        key: int(v)
+        for key, v in counters.items()
+        if isinstance(v, int) and not isinstance(v, bool) and v and key.endswith(("_commands", "_setpoints"))
+    }
     for key, v in (counters.get("unapplicable") or {}).items():
         if v:
             out[f"unapplicable_{key}"] = int(v)
@@ -119,8 +130,27 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         last = done.get(k)
         rows = [r for r in truth if last is None or r["slot"] <= last]
         if not rows:
-            out.append(UasSummary(k, 0, math.nan, math.nan, math.nan, {}, False, math.nan, k in lost,
-                                  sent.get(k, 0), 0, 0, math.nan, math.nan, 0.0, math.nan, {}))
+            out.append(
+                UasSummary(
+                    k,
+                    0,
+                    math.nan,
+                    math.nan,
+                    math.nan,
+                    {},
+                    False,
+                    math.nan,
+                    k in lost,
+                    sent.get(k, 0),
+                    0,
+                    0,
+                    math.nan,
+                    math.nan,
+                    0.0,
+                    math.nan,
+                    {},
+                )
+            )
             continue
         slot = np.array([r["slot"] for r in rows])
         xy = np.array([[r["x_m"], r["y_m"]] for r in rows])
@@ -139,40 +169,74 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
         decoded = sum(1 for d in draws if d["decoded"])
         dropped = _dropped(counters)
-        out.append(UasSummary(
-            uas_id=k, slots=len(rows), rmse_m=float(np.sqrt(np.mean(err**2))), max_error_m=float(np.max(err)),
-            min_clearance_m=min(clearance.values(), default=math.inf), clearance_m=clearance,
-            arrived=bool(near.size), arrival_time_s=float(t[near[0]]) if near.size else math.nan, lost=k in lost,
-            commands_sent=sent.get(k, len(draws)), commands_decoded=decoded, decode_failures=len(draws) - decoded,
-            mean_eps=float(np.mean([d["eps"] for d in draws])) if draws else math.nan,
-            mean_harvested_power_w=float(np.mean([d.get("harvested_power_w", 0.0) for d in draws])) if draws else 0.0,
-            harvested_energy_j=float(truth[-1].get("harvested_energy_j", 0.0)),
-            battery_soc=float(truth[-1].get("battery_soc", math.nan)), dropped=dropped))
-    pct = {"p50": float(np.nanpercentile(times, 50)), "p90": float(np.nanpercentile(times, 90)),
-           "p99": float(np.nanpercentile(times, 99)), "max": float(np.nanmax(times))}
+        out.append(
+            UasSummary(
+                uas_id=k,
+                slots=len(rows),
+                rmse_m=float(np.sqrt(np.mean(err**2))),
+                max_error_m=float(np.max(err)),
+                min_clearance_m=min(clearance.values(), default=math.inf),
+                clearance_m=clearance,
+                arrived=bool(near.size),
+                arrival_time_s=float(t[near[0]]) if near.size else math.nan,
+                lost=k in lost,
+                commands_sent=sent.get(k, len(draws)),
+                commands_decoded=decoded,
+                decode_failures=len(draws) - decoded,
+                mean_eps=float(np.mean([d["eps"] for d in draws])) if draws else math.nan,
+                mean_harvested_power_w=float(np.mean([d.get("harvested_power_w", 0.0) for d in draws]))
+                if draws
+                else 0.0,
+                harvested_energy_j=float(truth[-1].get("harvested_energy_j", 0.0)),
+                battery_soc=float(truth[-1].get("battery_soc", math.nan)),
+                dropped=dropped,
+            )
+        )
+    pct = {
+        "p50": float(np.nanpercentile(times, 50)),
+        "p90": float(np.nanpercentile(times, 90)),
+        "p99": float(np.nanpercentile(times, 99)),
+        "max": float(np.nanmax(times)),
+    }
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
-    return RunSummary(str(run_dir), run.finished, station.get("end_reason", "cut short (no GCS summary)"),
-                      int(station.get("slots", len(timing))), tuple(out), pct, files,
-                      int(station.get("missed_deadlines", 0)), bool(station.get("lockstep", True)),
-                      _gcs_dropped(station))
+    return RunSummary(
+        str(run_dir),
+        run.finished,
+        station.get("end_reason", "cut short (no GCS summary)"),
+        int(station.get("slots", len(timing))),
+        tuple(out),
+        pct,
+        files,
+        int(station.get("missed_deadlines", 0)),
+        bool(station.get("lockstep", True)),
+        _gcs_dropped(station),
+    )
 
 
 def format_summary(s: RunSummary) -> str:
     """A human-readable table of the summary."""
-    lines = [f"run {s.run_dir}: {s.slots} slots, {s.end_reason}" + ("" if s.finished else " (log cut short)"),
-             " id  arrived  t_arr_s  rmse_m  max_err_m  min_clear_m  sent  decoded  fail  mean_eps   P^e_mean_W  E_harv_J  soc  lost"]
+    lines = [
+        f"run {s.run_dir}: {s.slots} slots, {s.end_reason}" + ("" if s.finished else " (log cut short)"),
+        " id  arrived  t_arr_s  rmse_m  max_err_m  min_clear_m  sent  decoded  fail  mean_eps   P^e_mean_W  E_harv_J  soc  lost",
+    ]
     for u in s.uas:
-        lines.append(f"{u.uas_id:3d}  {'yes' if u.arrived else 'no ':7s} {u.arrival_time_s:8.1f} {u.rmse_m:7.2f} "
-                     f"{u.max_error_m:10.2f} {u.min_clearance_m:12.2f} {u.commands_sent:5d} {u.commands_decoded:8d} "
-                     f"{u.decode_failures:5d} {u.mean_eps:9.2e} {u.mean_harvested_power_w:11.3e} "
-                     f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}")
+        lines.append(
+            f"{u.uas_id:3d}  {'yes' if u.arrived else 'no ':7s} {u.arrival_time_s:8.1f} {u.rmse_m:7.2f} "
+            f"{u.max_error_m:10.2f} {u.min_clearance_m:12.2f} {u.commands_sent:5d} {u.commands_decoded:8d} "
+            f"{u.decode_failures:5d} {u.mean_eps:9.2e} {u.mean_harvested_power_w:11.3e} "
+            f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}"
+        )
     for u in s.uas:
         if u.dropped:
-            lines.append(f"UAS {u.uas_id} dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(u.dropped.items())))
+            lines.append(
+                f"UAS {u.uas_id} dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(u.dropped.items()))
+            )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
     st = s.slot_time_s
-    lines.append(f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
-                 f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"
-                 + ("" if s.lockstep else f"; missed slot deadlines: {s.missed_deadlines}"))
+    lines.append(
+        f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
+        f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"
+        + ("" if s.lockstep else f"; missed slot deadlines: {s.missed_deadlines}")
+    )
     return "\n".join(lines)

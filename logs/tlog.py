@@ -19,15 +19,15 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 from logs.errors import LogError
 from logs.reader import RunLog
 from logs.recorder import GCS_TX_TOPIC, VEHICLE_TX_TOPIC
 
-__all__ = ["TlogResult", "split_frames", "tlog_records", "write_tlog", "read_tlog"]
+__all__ = ["TlogResult", "read_tlog", "split_frames", "tlog_records", "write_tlog"]
 
 _V2, _V1 = 0xFD, 0xFE
 _STAMP = struct.Struct(">Q")
@@ -64,7 +64,7 @@ def split_frames(data: bytes) -> tuple[list[bytes], int]:
             skipped += 1 if n == 0 else len(data) - i
             i += 1 if n == 0 else len(data) - i
             continue
-        frames.append(bytes(data[i:i + n]))
+        frames.append(bytes(data[i : i + n]))
         i += n
     return frames, skipped
 
@@ -81,8 +81,13 @@ def _run_start_ns(run: RunLog) -> int:
     return first.publish_time_ns - first.log_time_ns if first is not None else 0
 
 
-def tlog_records(run: RunLog, vehicle: int | None = None, vehicles_only: bool = False,
-                 start_s: float | None = None, end_s: float | None = None) -> Iterator[tuple[int, bytes, int]]:
+def tlog_records(
+    run: RunLog,
+    vehicle: int | None = None,
+    vehicles_only: bool = False,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> Iterator[tuple[int, bytes, int]]:
     """(microseconds since the epoch, frame, skipped bytes) of the selected frames, in time order."""
     topics = []
     for topic in run.topics():
@@ -106,8 +111,14 @@ def tlog_records(run: RunLog, vehicle: int | None = None, vehicles_only: bool = 
             yield usec, b"", skipped
 
 
-def write_tlog(run: RunLog, path: str | Path, vehicle: int | None = None, vehicles_only: bool = False,
-               start_s: float | None = None, end_s: float | None = None) -> TlogResult:
+def write_tlog(
+    run: RunLog,
+    path: str | Path,
+    vehicle: int | None = None,
+    vehicles_only: bool = False,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> TlogResult:
     """Write the selected frames of ``run`` to ``path`` as a tlog (written to a temporary name, then renamed)."""
     target = Path(path)
     if target.is_dir():
@@ -149,6 +160,6 @@ def read_tlog(path: str | Path) -> list[tuple[int, bytes]]:
         n = _frame_length(data, i + _STAMP.size)
         if n == 0 or i + _STAMP.size + n > len(data):
             raise LogError(f"{path}: no whole MAVLink frame after the timestamp at byte {i}")
-        out.append((usec, data[i + _STAMP.size:i + _STAMP.size + n]))
+        out.append((usec, data[i + _STAMP.size : i + _STAMP.size + n]))
         i += _STAMP.size + n
     return out

@@ -9,12 +9,12 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario, load_scenario, parse_scenario, scenario_to_dict
 
 __all__ = [
-    "ProtocolError",
-    "ScenarioError",
     "GeodeticOrigin",
+    "ProtocolError",
     "Scenario",
+    "ScenarioError",
+    "dump_scenario",
     "load_scenario",
     "parse_scenario",
-    "dump_scenario",
     "scenario_to_dict",
 ]

@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 __all__ = [
     "GeodeticOrigin",
-    "wrap_angle_rad",
-    "plane_to_ned",
     "ned_to_plane",
-    "theta_to_yaw_rad",
-    "yaw_to_theta_rad",
+    "plane_to_ned",
     "plane_velocity_to_ned",
+    "theta_to_yaw_rad",
+    "wrap_angle_rad",
+    "yaw_to_theta_rad",
 ]
 
 _WGS84_A_M = 6378137.0

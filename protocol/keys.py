@@ -17,9 +17,9 @@ import argparse
 import os
 import secrets
 import stat
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 from protocol.errors import ProtocolError
 from protocol.mavlink.signing import NEW_STREAM_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
@@ -29,27 +29,38 @@ __all__ = [
     "KEY_FILE_ENV",
     "KEY_LEN_BYTES",
     "PROTECTED_MESSAGES",
-    "SigningKeyError",
     "KeySource",
+    "SigningKeyError",
+    "add_signing_arguments",
     "generate_key",
     "key_from_text",
-    "read_key_file",
-    "write_key_file",
     "load_signing_key",
-    "unsigned_allowed_ids",
-    "add_signing_arguments",
+    "read_key_file",
     "signing_config",
+    "unsigned_allowed_ids",
+    "write_key_file",
 ]
 
 KEY_ENV = "LAWN_SWIPT_KEY"
 KEY_FILE_ENV = "LAWN_SWIPT_KEY_FILE"
 KEY_LEN_BYTES = 32
 #: Messages a vehicle obeys only when signed under policy ``required``.
-PROTECTED_MESSAGES: frozenset[str] = frozenset({
-    "LAWN_SLOT_COMMAND", "LAWN_TX_CONFIG", "LAWN_TX_BEAM", "SET_POSITION_TARGET_LOCAL_NED",
-    "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "COMMAND_INT", "PARAM_SET",
-    "MISSION_ITEM_INT", "SET_MODE", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE",
-})
+PROTECTED_MESSAGES: frozenset[str] = frozenset(
+    {
+        "LAWN_SLOT_COMMAND",
+        "LAWN_TX_CONFIG",
+        "LAWN_TX_BEAM",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "SET_POSITION_TARGET_GLOBAL_INT",
+        "SET_ATTITUDE_TARGET",
+        "COMMAND_INT",
+        "PARAM_SET",
+        "MISSION_ITEM_INT",
+        "SET_MODE",
+        "MANUAL_CONTROL",
+        "RC_CHANNELS_OVERRIDE",
+    }
+)
 
 
 class SigningKeyError(ProtocolError):
@@ -139,25 +150,45 @@ def unsigned_allowed_ids(dialect: object, policy: SigningPolicy) -> frozenset[in
     ``required`` (so plain MAVLink tools can still read parameters and request streams)."""
     if policy != "required":
         return frozenset()
-    mavlink_map = getattr(dialect, "mavlink_map")
+    mavlink_map = dialect.mavlink_map
     return frozenset(i for i, cls in mavlink_map.items() if cls.msgname not in PROTECTED_MESSAGES)
 
 
 def add_signing_arguments(parser: argparse.ArgumentParser) -> None:
     """The signing options every process takes (``--key-file``, ``--signing``, ``--signing-base-ticks``)."""
-    parser.add_argument("--key-file", type=Path, default=None, metavar="FILE",
-                        help=f"32-byte signing key (default: ${KEY_FILE_ENV}, else ${KEY_ENV})")
-    parser.add_argument("--signing", choices=("required", "optional", "off"), default="required",
-                        help="MAVLink 2 signing policy for the GCS-vehicle link (default required)")
-    parser.add_argument("--signing-base-ticks", type=int, default=None, metavar="TICKS",
-                        help="sign with a counter from TICKS (10 us since 2015) instead of the wall clock: "
-                             "deterministic frames in lockstep")
+    parser.add_argument(
+        "--key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help=f"32-byte signing key (default: ${KEY_FILE_ENV}, else ${KEY_ENV})",
+    )
+    parser.add_argument(
+        "--signing",
+        choices=("required", "optional", "off"),
+        default="required",
+        help="MAVLink 2 signing policy for the GCS-vehicle link (default required)",
+    )
+    parser.add_argument(
+        "--signing-base-ticks",
+        type=int,
+        default=None,
+        metavar="TICKS",
+        help="sign with a counter from TICKS (10 us since 2015) instead of the wall clock: "
+        "deterministic frames in lockstep",
+    )
 
 
-def signing_config(key: bytes, policy: SigningPolicy, *, link_id: int, dialect: object,
-                   base_ticks: int | None = None) -> SigningConfig:
+def signing_config(
+    key: bytes, policy: SigningPolicy, *, link_id: int, dialect: object, base_ticks: int | None = None
+) -> SigningConfig:
     """A process's :class:`SigningConfig`: protected messages per :data:`PROTECTED_MESSAGES`, and
     timestamps more than a minute ahead of this clock rejected as replays."""
-    return SigningConfig(key, link_id=link_id, policy=policy, initial_timestamp_ticks=base_ticks,
-                         unsigned_allowed_ids=unsigned_allowed_ids(dialect, policy),
-                         max_future_ticks=NEW_STREAM_WINDOW_TICKS)
+    return SigningConfig(
+        key,
+        link_id=link_id,
+        policy=policy,
+        initial_timestamp_ticks=base_ticks,
+        unsigned_allowed_ids=unsigned_allowed_ids(dialect, policy),
+        max_future_ticks=NEW_STREAM_WINDOW_TICKS,
+    )

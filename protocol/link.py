@@ -29,24 +29,24 @@ from protocol.errors import ProtocolError
 from protocol.scenario import BaseStation
 
 __all__ = [
-    "FblFormula",
     "LOG2_E",
+    "FblFormula",
     "LinkState",
+    "SinrThresholds",
     "aod_rad",
-    "steering_vector",
-    "channel_vector",
+    "block_error_probability",
     "channel_matrix",
-    "signal_interference_w",
-    "received_power_w",
-    "sinr",
-    "harvested_power_w",
+    "channel_vector",
+    "evaluate_downlink",
     "fbl_dispersion",
     "fbl_rate",
-    "block_error_probability",
-    "sinr_threshold",
-    "SinrThresholds",
+    "harvested_power_w",
+    "received_power_w",
     "required_rate",
-    "evaluate_downlink",
+    "signal_interference_w",
+    "sinr",
+    "sinr_threshold",
+    "steering_vector",
 ]
 
 FblFormula = Literal["correct", "paper"]
@@ -124,8 +124,9 @@ def received_power_w(w: np.ndarray, cov: np.ndarray, h: np.ndarray, noise_w: flo
     return _gram(h, w).sum(axis=1) + _energy(h, cov) + noise_w
 
 
-def sinr(signal_w: ArrayLike, interference_w: ArrayLike, alpha: ArrayLike,
-         noise_w: float, processing_noise_w: float) -> np.ndarray:
+def sinr(
+    signal_w: ArrayLike, interference_w: ArrayLike, alpha: ArrayLike, noise_w: float, processing_noise_w: float
+) -> np.ndarray:
     """SINR after power splitting: ``alpha S / (alpha (I + sigma^2) + sigma_p^2)`` (Section II-B)."""
     a = np.asarray(alpha, dtype=float)
     return a * np.asarray(signal_w) / (a * (np.asarray(interference_w) + noise_w) + processing_noise_w)
@@ -156,8 +157,9 @@ def fbl_rate(g: ArrayLike, blocklength: int, eps: float, formula: FblFormula = "
     return np.log2(1.0 + gg) - np.sqrt(fbl_dispersion(gg) / blocklength) * ndtri(1.0 - eps) * factor
 
 
-def block_error_probability(g: ArrayLike, rate_bits: ArrayLike, blocklength: int,
-                            formula: FblFormula = "correct") -> np.ndarray:
+def block_error_probability(
+    g: ArrayLike, rate_bits: ArrayLike, blocklength: int, formula: FblFormula = "correct"
+) -> np.ndarray:
     """Block error probability at SINR ``g`` and rate ``rate_bits``: the FBL relation solved for eps.
 
     Correct form: ``eps = Q((ln(1+g) - R ln 2) sqrt(l / V))``; the paper's literal form is
@@ -195,8 +197,12 @@ class SinrThresholds:
         self.max_cached = max(0, int(max_cached))
         self._cache: dict[float, float] = {}
         # Minimum of the rate on a log-scale in g (unimodal there); every root lies above it.
-        res = minimize_scalar(lambda s: float(fbl_rate(math.exp(s), self.blocklength, self.eps, formula)),
-                              bounds=(-40.0, 10.0), method="bounded", options={"xatol": 1e-10})
+        res = minimize_scalar(
+            lambda s: float(fbl_rate(math.exp(s), self.blocklength, self.eps, formula)),
+            bounds=(-40.0, 10.0),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
         self.minimum_sinr = math.exp(float(res.x))
 
     def __call__(self, rate_req: float) -> float:
@@ -251,9 +257,19 @@ class LinkState:
     harvested_w: np.ndarray
 
 
-def evaluate_downlink(bs: BaseStation, position_m: ArrayLike, altitude_m: ArrayLike, w: np.ndarray,
-                      cov: np.ndarray, alpha: ArrayLike, eta: ArrayLike, blocklength: int, eps: float,
-                      rate_req: ArrayLike, formula: FblFormula = "correct") -> LinkState:
+def evaluate_downlink(
+    bs: BaseStation,
+    position_m: ArrayLike,
+    altitude_m: ArrayLike,
+    w: np.ndarray,
+    cov: np.ndarray,
+    alpha: ArrayLike,
+    eta: ArrayLike,
+    blocklength: int,
+    eps: float,
+    rate_req: ArrayLike,
+    formula: FblFormula = "correct",
+) -> LinkState:
     """Everything a receiver sees for a radiated ``(w, V)`` and split ``alpha`` at the given positions.
 
     ``rate_bits`` is the FBL rate at target ``eps``; ``block_error`` is the error
@@ -264,7 +280,10 @@ def evaluate_downlink(bs: BaseStation, position_m: ArrayLike, altitude_m: ArrayL
     g = sinr(s, i, alpha, bs.noise_w, bs.processing_noise_w)
     p_r = s + i + bs.noise_w
     return LinkState(
-        signal_w=s, interference_w=i, received_w=p_r, sinr=g,
+        signal_w=s,
+        interference_w=i,
+        received_w=p_r,
+        sinr=g,
         rate_bits=fbl_rate(g, blocklength, eps, formula),
         block_error=block_error_probability(g, np.broadcast_to(rate_req, g.shape), blocklength, formula),
         harvested_w=harvested_power_w(eta, alpha, p_r),

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import types
 import typing
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -25,10 +25,10 @@ from protocol.scenario import Scenario
 __all__ = [
     "DEFAULT_SCENARIO_RESOURCE",
     "default_scenario_text",
+    "dump_scenario",
     "load_scenario",
     "parse_scenario",
     "scenario_to_dict",
-    "dump_scenario",
     "with_overrides",
 ]
 
@@ -174,8 +174,12 @@ def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
 
 def _check_bounds(value: float, path: str, rules: Mapping[str, Any], shown: Any = None) -> None:
     """Apply the field's ``gt``/``ge``/``lt``/``le`` rules; the message shows the value as written."""
-    checks = (("gt", value > rules.get("gt", -math.inf), ">"), ("ge", value >= rules.get("ge", -math.inf), ">="),
-              ("lt", value < rules.get("lt", math.inf), "<"), ("le", value <= rules.get("le", math.inf), "<="))
+    checks = (
+        ("gt", value > rules.get("gt", -math.inf), ">"),
+        ("ge", value >= rules.get("ge", -math.inf), ">="),
+        ("lt", value < rules.get("lt", math.inf), "<"),
+        ("le", value <= rules.get("le", math.inf), "<="),
+    )
     for key, ok, sym in checks:
         if key in rules and not ok:
             bound = rules[key]
@@ -229,10 +233,14 @@ def _check_cross_field(s: Scenario) -> None:
         lo, hi = getattr(c, lo_name), getattr(c, hi_name)
         for axis in range(2):
             if lo[axis] > hi[axis]:
-                raise ScenarioError(f"control.{lo_name}[{axis}]",
-                                    f"must be <= control.{hi_name}[{axis}] ({hi[axis]:g}), got {lo[axis]:g}")
+                raise ScenarioError(
+                    f"control.{lo_name}[{axis}]",
+                    f"must be <= control.{hi_name}[{axis}] ({hi[axis]:g}), got {lo[axis]:g}",
+                )
     if c.max_speed_mps <= c.min_speed_mps:
-        raise ScenarioError("control.max_speed_mps", f"must be > min_speed_mps ({c.min_speed_mps:g}), got {c.max_speed_mps:g}")
+        raise ScenarioError(
+            "control.max_speed_mps", f"must be > min_speed_mps ({c.min_speed_mps:g}), got {c.max_speed_mps:g}"
+        )
     if c.dt_s * c.horizon > st.max_duration_s:
         raise ScenarioError("control.horizon", f"horizon x dt_s exceeds stream.max_duration_s, got {c.horizon}")
     seen: dict[int, int] = {}
@@ -248,10 +256,13 @@ def _check_cross_field(s: Scenario) -> None:
                 cx, cy = zone.centre_m
                 reach = zone.radius_m + zone.margin_m
                 if math.hypot(x - cx, y - cy) <= reach:
-                    raise ScenarioError(f"uas[{i}].{key}",
-                                        f"inside NFZ {zone.name!r} (radius + margin {reach:g} m), got [{x:g}, {y:g}]")
+                    raise ScenarioError(
+                        f"uas[{i}].{key}", f"inside NFZ {zone.name!r} (radius + margin {reach:g} m), got [{x:g}, {y:g}]"
+                    )
     names: dict[str, int] = {}
     for m, zone in enumerate(s.nfz):
         if zone.name in names:
-            raise ScenarioError(f"nfz[{m}].name", f"duplicate NFZ name (also nfz[{names[zone.name]}]), got {zone.name!r}")
+            raise ScenarioError(
+                f"nfz[{m}].name", f"duplicate NFZ name (also nfz[{names[zone.name]}]), got {zone.name!r}"
+            )
         names[zone.name] = m

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["db_to_linear", "linear_to_db", "dbm_to_w", "w_to_dbm"]
+__all__ = ["db_to_linear", "dbm_to_w", "linear_to_db", "w_to_dbm"]
 
 
 def db_to_linear(value_db: ArrayLike) -> np.ndarray | float:

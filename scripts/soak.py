@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-__all__ = ["soak_scenario", "read_proc", "main"]
+__all__ = ["main", "read_proc", "soak_scenario"]
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -64,7 +64,7 @@ def read_proc(pid: int) -> tuple[float, int] | None:
         status = Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return None
-    fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
     cpu_s = (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime (fields 14, 15)
     rss = next((int(line.split()[1]) * 1024 for line in status.splitlines() if line.startswith("VmRSS:")), 0)
     return cpu_s, rss
@@ -85,8 +85,16 @@ def _sampler(run: Any, period_s: float, rows: list[dict[str, Any]], stop: thread
             prev = last.get(name)
             pct = 100.0 * (cpu_s - prev[1]) / (now - prev[0]) if prev else math.nan
             last[name] = (now, cpu_s)
-            rows.append({"t_s": round(now - t0, 3), "process": name, "pid": proc.pid, "cpu_s": cpu_s,
-                         "cpu_percent": pct, "rss_mb": rss / 2**20})
+            rows.append(
+                {
+                    "t_s": round(now - t0, 3),
+                    "process": name,
+                    "pid": proc.pid,
+                    "cpu_s": cpu_s,
+                    "cpu_percent": pct,
+                    "rss_mb": rss / 2**20,
+                }
+            )
 
 
 def _growth_mb_per_min(t: np.ndarray, rss: np.ndarray, after_s: float) -> float:
@@ -109,10 +117,21 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
         rr = [r for r in rows if r["process"] == name]
         t = [r["t_s"] / 60 for r in rr]
         gcs = name == "gcs"
-        ax1.plot(t, [r["rss_mb"] for r in rr], lw=2.0 if gcs else 0.7, color="C3" if gcs else "C0",
-                 alpha=1.0 if gcs else 0.5, label="GCS" if gcs else ("vehicles" if name == "uas1" else None))
-        ax2.plot(t, [r["cpu_percent"] for r in rr], lw=2.0 if gcs else 0.7, color="C3" if gcs else "C0",
-                 alpha=1.0 if gcs else 0.4)
+        ax1.plot(
+            t,
+            [r["rss_mb"] for r in rr],
+            lw=2.0 if gcs else 0.7,
+            color="C3" if gcs else "C0",
+            alpha=1.0 if gcs else 0.5,
+            label="GCS" if gcs else ("vehicles" if name == "uas1" else None),
+        )
+        ax2.plot(
+            t,
+            [r["cpu_percent"] for r in rr],
+            lw=2.0 if gcs else 0.7,
+            color="C3" if gcs else "C0",
+            alpha=1.0 if gcs else 0.4,
+        )
     ax1.set_xlabel("wall time [min]")
     ax1.set_ylabel("resident memory [MiB]")
     ax1.set_title(title)
@@ -167,27 +186,44 @@ def main(argv: list[str] | None = None) -> int:
         rr = [r for r in rows if r["process"] == name]
         t = np.array([r["t_s"] for r in rr])
         rss = np.array([r["rss_mb"] for r in rr])
-        per[name] = {"mean_cpu_percent": float(np.nanmean([r["cpu_percent"] for r in rr])),
-                     "rss_first_min_mb": float(rss[t <= 60].mean()) if (t <= 60).any() else math.nan,
-                     "rss_last_min_mb": float(rss[t >= t.max() - 60].mean()),
-                     "rss_growth_mb_per_min": _growth_mb_per_min(t, rss, 60.0)}
+        per[name] = {
+            "mean_cpu_percent": float(np.nanmean([r["cpu_percent"] for r in rr])),
+            "rss_first_min_mb": float(rss[t <= 60].mean()) if (t <= 60).any() else math.nan,
+            "rss_last_min_mb": float(rss[t >= t.max() - 60].mean()),
+            "rss_growth_mb_per_min": _growth_mb_per_min(t, rss, 60.0),
+        }
     vehicles = [v for k, v in per.items() if k != "gcs"]
-    result = {"uas": args.uas, "duration_s": args.duration, "scheme": args.scheme, "gcs_status": status,
-              "startup_s": t_started, "wall_s": wall_s, "slots": station["slots"],
-              "missed_deadlines": station["missed_deadlines"], "slot_time_s": station["slot_time_s"],
-              "end_reason": station["end_reason"], "lost": station["lost"],
-              "gcs": per.get("gcs"),
-              "vehicles_mean_cpu_percent": float(np.mean([v["mean_cpu_percent"] for v in vehicles])),
-              "vehicles_max_rss_growth_mb_per_min": float(np.nanmax([v["rss_growth_mb_per_min"] for v in vehicles])),
-              "vehicle_failsafe_events": sum(int(r.value.get("failsafe_events", 0))
-                                             for k in range(1, args.uas + 1)
-                                             for r in log.messages([f"/uas{k}/counters"])),
-              "per_process": per}
+    result = {
+        "uas": args.uas,
+        "duration_s": args.duration,
+        "scheme": args.scheme,
+        "gcs_status": status,
+        "startup_s": t_started,
+        "wall_s": wall_s,
+        "slots": station["slots"],
+        "missed_deadlines": station["missed_deadlines"],
+        "slot_time_s": station["slot_time_s"],
+        "end_reason": station["end_reason"],
+        "lost": station["lost"],
+        "gcs": per.get("gcs"),
+        "vehicles_mean_cpu_percent": float(np.mean([v["mean_cpu_percent"] for v in vehicles])),
+        "vehicles_max_rss_growth_mb_per_min": float(np.nanmax([v["rss_growth_mb_per_min"] for v in vehicles])),
+        "vehicle_failsafe_events": sum(
+            int(r.value.get("failsafe_events", 0))
+            for k in range(1, args.uas + 1)
+            for r in log.messages([f"/uas{k}/counters"])
+        ),
+        "per_process": per,
+    }
     (out / "soak.json").write_text(json.dumps(result, indent=2))
     st = station["slot_time_s"]
-    _plot(rows, out / "soak.png", f"soak: {args.uas} UAS, real time, dt 0.1 s, {args.duration:.0f} s, "
-                                  f"{station['missed_deadlines']}/{station['slots']} deadlines missed, "
-                                  f"slot p50 {st['p50'] * 1e3:.0f} ms")
+    _plot(
+        rows,
+        out / "soak.png",
+        f"soak: {args.uas} UAS, real time, dt 0.1 s, {args.duration:.0f} s, "
+        f"{station['missed_deadlines']}/{station['slots']} deadlines missed, "
+        f"slot p50 {st['p50'] * 1e3:.0f} ms",
+    )
     print(json.dumps({k: v for k, v in result.items() if k != "per_process"}, indent=2))
     return 0 if status == 0 else 1
 

@@ -14,7 +14,10 @@ from scipy.special import ndtri
 from gcs_bs.beamforming import BeamformingError, SlotOptimiser, SlotRequest
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.geometry import (
-    closed_form_alpha, rank_one_construction, reduce_channels, unitary_real_transform,
+    closed_form_alpha,
+    rank_one_construction,
+    reduce_channels,
+    unitary_real_transform,
 )
 from protocol.scenario_load import load_scenario
 
@@ -127,8 +130,9 @@ def test_closed_form_alpha_equals_cvxpy_p6():
         a = cp.Variable()
         cons = [a >= 0, a <= 1, a * s >= g * (a * i + n_p), eta * (1 - a) * (s + i) >= pe]
         cp.Problem(cp.Maximize(eta * (1 - a) * (s + i)), cons).solve(solver=cp.CLARABEL)
-        alpha, ok = closed_form_alpha(np.array([s]), np.array([i]), np.array([g]), n_p,
-                                      np.array([1 - pe / (eta * (s + i))]))
+        alpha, ok = closed_form_alpha(
+            np.array([s]), np.array([i]), np.array([g]), n_p, np.array([1 - pe / (eta * (s + i))])
+        )
         assert ok[0]
         # Clarabel's interior point stops within 1e-8 of the optimum; 1e-6 absolute is the brief.
         assert float(a.value) == pytest.approx(float(alpha[0]), abs=1e-6)
@@ -178,9 +182,11 @@ def test_real_transform_and_reduction_are_exact():
     nrm = red.norms2  # cvxpy rows divided by |h~_k|^2, as ours are, so both solve accurately
     H = [np.outer(x, x.conj()) for x in ht]
     conic = BeamConic("psd", 3, 3, False)
-    for alpha, g, pe in ((np.array([0.01, 0.02, 0.05]), np.full(3, 1.2), LINK.pe_min_w / BS.noise_w),
-                         (np.array([0.3, 0.5, 0.4]), np.array([3.0, 2.0, 4.0]), 0.0),
-                         (np.array([0.2, 0.2, 0.2]), np.full(3, 2.0), 0.5 * np.min(red.c @ red.c.T))):
+    for alpha, g, pe in (
+        (np.array([0.01, 0.02, 0.05]), np.full(3, 1.2), LINK.pe_min_w / BS.noise_w),
+        (np.array([0.3, 0.5, 0.4]), np.array([3.0, 2.0, 4.0]), 0.0),
+        (np.array([0.2, 0.2, 0.2]), np.full(3, 2.0), 0.5 * np.min(red.c @ red.c.T)),
+    ):
         res = conic.solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
         assert res.ok and res.y.shape == (4, 3, 3)  # Y_1..Y_3, Y_V
         ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
@@ -193,8 +199,9 @@ def test_real_transform_and_reduction_are_exact():
             if pe > 0:
                 cons.append(sum(rec[j]) + 1 / nrm[j] >= pe / (eta[j] * (1 - alpha[j])) / nrm[j])
         weight = eta * (1 - alpha) * nrm
-        prob = cp.Problem(cp.Maximize(sum(weight[j] * (sum(rec[j]) + 1 / nrm[j]) for j in range(3)) / weight.sum()),
-                          cons)
+        prob = cp.Problem(
+            cp.Maximize(sum(weight[j] * (sum(rec[j]) + 1 / nrm[j]) for j in range(3)) / weight.sum()), cons
+        )
         prob.solve(solver=cp.CLARABEL)
         assert prob.status in ("optimal", "optimal_inaccurate")  # the reference solver's own status
         # Gaps stop at 1e-8 relative, and our SINR/EH rows carry a 1e-7 relative margin: 1e-6.
@@ -234,8 +241,11 @@ def test_warm_slots_probe_only_after_a_gain_or_every_interval():
     ``probe_interval`` slots. Tolerance: 1e-3 of the summed harvest (measured 1e-5 on the
     default flight); the solves are counted through each decision's solver statuses."""
     t = np.linspace(0.0, 6.0, 60)
-    tracks = [np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]), np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
-              np.column_stack([330.0 - 2 * t, 80.0 + 9 * t])]
+    tracks = [
+        np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]),
+        np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
+        np.column_stack([330.0 - 2 * t, 80.0 + 9 * t]),
+    ]
     totals = {}
     for interval in (1, 10):
         opt = SlotOptimiser(BS, LINK, probe_interval=interval)
@@ -263,13 +273,17 @@ def test_probes_after_a_converged_ao_end_the_slot():
     (halve, double) gained nothing costs exactly 1 + 2 conic solves, counted by its solver
     statuses (the old rule took a fourth)."""
     t = np.linspace(0.0, 3.0, 30)
-    tracks = [np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]), np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
-              np.column_stack([330.0 - 2 * t, 80.0 + 9 * t])]
+    tracks = [
+        np.column_stack([260.0 - 8 * t, 230.0 + 3 * t]),
+        np.column_stack([140.0 + 6 * t, 300.0 - 5 * t]),
+        np.column_stack([330.0 - 2 * t, 80.0 + 9 * t]),
+    ]
     opt = SlotOptimiser(BS, LINK, probe_interval=1)
     previous, checked = None, 0
     for n in range(t.size):
-        previous = opt.solve(SlotRequest.build(np.array([tr[n] for tr in tracks]), 20.0, 0.5, 1.0, 0.8), "exact",
-                             previous)
+        previous = opt.solve(
+            SlotRequest.build(np.array([tr[n] for tr in tracks]), 20.0, 0.5, 1.0, 0.8), "exact", previous
+        )
         assert previous.all_feasible
         if n > 0 and previous.iterations == 1 and not previous.probe_gained:
             assert previous.probe_age == 0 and len(previous.solver_status) == 3, (n, previous.solver_status)

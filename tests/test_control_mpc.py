@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs_bs.control import LqrController, MpcController, MpcOptions, PidController, make_controller
-from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
 from gcs_bs.control.horizon import BLOCK_SLOTS, HorizonModels
+from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate_bits
 from gcs_bs.control.prediction import augment, prediction_matrices, quadratic_cost, stacked_weights
 from gcs_bs.control.synthetic import arc_reference, concat_references
 from protocol.scenario_load import load_scenario, with_overrides
@@ -51,9 +51,9 @@ def test_time_invariant_prediction_matches_paper_s_and_t():
     s, t = prediction_matrices(np.repeat(ah[None], nc, 0), np.repeat(bh[None], nc, 0))
     d = np.hstack([np.eye(4), np.zeros((4, 2))])
     for j in range(nc + 1):
-        assert np.allclose(s[4 * j: 4 * j + 4], d @ np.linalg.matrix_power(ah, j))
+        assert np.allclose(s[4 * j : 4 * j + 4], d @ np.linalg.matrix_power(ah, j))
         for i in range(nc):
-            block = t[4 * j: 4 * j + 4, 2 * i: 2 * i + 2]
+            block = t[4 * j : 4 * j + 4, 2 * i : 2 * i + 2]
             want = d @ np.linalg.matrix_power(ah, j - 1 - i) @ bh if i < j else np.zeros((4, 2))
             assert np.allclose(block, want, atol=1e-14)
 
@@ -69,8 +69,8 @@ def test_time_varying_prediction_equals_recursion():
     y = s @ x_hat + t @ du
     x = x_hat.copy()
     for j in range(nc):
-        x = ah[j] @ x + bh[j] @ du[2 * j: 2 * j + 2]
-        assert np.allclose(y[4 * (j + 1): 4 * (j + 2)], x[:4], atol=1e-12)
+        x = ah[j] @ x + bh[j] @ du[2 * j : 2 * j + 2]
+        assert np.allclose(y[4 * (j + 1) : 4 * (j + 2)], x[:4], atol=1e-12)
 
 
 @pytest.mark.parametrize("time_varying", [True, False])
@@ -86,8 +86,9 @@ def test_block_horizon_models_equal_the_per_slot_construction(time_varying):
     for n in (0, 1, BLOCK_SLOTS - 1, BLOCK_SLOTS, len(ref) - nc, len(ref) - 2, len(ref) + 3, 2):
         m = models.model(ref, n)
         states, u_ref = ref.window(n, nc + 1)
-        lin_x, lin_u = (states[:nc], u_ref[:nc]) if time_varying else (np.repeat(states[:1], nc, 0),
-                                                                          np.repeat(u_ref[:1], nc, 0))
+        lin_x, lin_u = (
+            (states[:nc], u_ref[:nc]) if time_varying else (np.repeat(states[:1], nc, 0), np.repeat(u_ref[:1], nc, 0))
+        )
         s, t = prediction_matrices(*augment(*discretise(*jacobians(lin_x, lin_u, vmin), dt)))
         x_hat = rng.normal(size=6)
         p, q, const = quadratic_cost(s, t, x_hat, q_hat, r_hat)
@@ -142,8 +143,11 @@ def _check_against_cvxpy(sc, ctrl, ref, estimates):
         assert np.all(u_plan >= lim.u_min_mps2 - 1e-6) and np.all(u_plan <= lim.u_max_mps2 + 1e-6)
         assert np.all(cmd.delta_u >= lim.du_min_mps2 - 1e-12) and np.all(cmd.delta_u <= lim.du_max_mps2 + 1e-12)
         assert np.allclose(cmd.u, u_prev + cmd.delta_u)
-        bound_hits += int(np.any(np.isclose(du_applied, lim.du_min_mps2, atol=1e-6) |
-                                 np.isclose(du_applied, lim.du_max_mps2, atol=1e-6)))
+        bound_hits += int(
+            np.any(
+                np.isclose(du_applied, lim.du_min_mps2, atol=1e-6) | np.isclose(du_applied, lim.du_max_mps2, atol=1e-6)
+            )
+        )
     return bound_hits
 
 

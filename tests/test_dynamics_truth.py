@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.scenario_load import load_scenario
 from protocol.scenario import WindSettings
+from protocol.scenario_load import load_scenario
 from uas_sim.dynamics import DynamicsError, TruthModel, VehicleLimits, kinematics_rhs, rk4_step, truth_model_for
 from uas_sim.wind import WindProcess
 
@@ -15,6 +15,7 @@ V, OMEGA, T_END = 10.0, 0.5, 10.0
 
 def _turn_error(h_s: float) -> float:
     """Max position error of RK4 (step h) against the analytic constant turn over T_END."""
+
     def law(x: np.ndarray) -> np.ndarray:  # centripetal input: v' = 0, omega = OMEGA exactly
         return V * OMEGA * np.array([-np.sin(x[2]), np.cos(x[2])])
 

@@ -19,7 +19,6 @@ import signal
 import socket
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,14 +56,14 @@ class _Listener:
         while not self.stop.is_set():
             try:
                 data, _ = self.sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             now = time.monotonic()
             for m in self.parser.parse_buffer(data) or []:
                 if m.get_type() == "HEARTBEAT":
                     self.got.append((now, m))
 
-    def __enter__(self) -> "_Listener":
+    def __enter__(self) -> _Listener:
         self.thread.start()
         return self
 
@@ -128,8 +127,11 @@ def test_killed_and_restarted_vehicle_is_reacquired_and_every_uas_arrives(run_in
     # the first GCS kept serving UAS 2 at its new address (lost, or skipped for the report
     # timeout, while the new process imported): the new process flew slots it commanded
     assert truth[0]["slot"] < run_info["gcs_kill_slot"] - 20
-    first_gcs = [r.value for r in read_mcap_file(next((run_dir / "restarts").glob("gcs-1.mcap*")))[1]
-                 if r.topic == "/gcs/decision"]
+    first_gcs = [
+        r.value
+        for r in read_mcap_file(next((run_dir / "restarts").glob("gcs-1.mcap*")))[1]
+        if r.topic == "/gcs/decision"
+    ]
     served_after = [d for d in first_gcs if d["slot"] >= truth[0]["slot"]]
     assert served_after and all(2 in [u["id"] for u in d["uas"]] for d in served_after)
     # its first process's log (kept under restarts/) is readable up to ~1 s before the SIGKILL:
@@ -143,8 +145,14 @@ def test_killed_gcs_sends_every_vehicle_into_hold_within_the_failsafe_time(run_i
     kill = run_info["gcs_kill_mono"]
     beats = run_info["heartbeats"]
     for k in run_info["ids"]:
-        hold = [t for t, m in beats if m.get_srcSystem() == k and t > kill and m.custom_mode == CUSTOM_MODE_HOLD
-                and m.system_status == mavcommon.MAV_STATE_CRITICAL]
+        hold = [
+            t
+            for t, m in beats
+            if m.get_srcSystem() == k
+            and t > kill
+            and m.custom_mode == CUSTOM_MODE_HOLD
+            and m.system_status == mavcommon.MAV_STATE_CRITICAL
+        ]
         assert hold, k
         # the failsafe timer runs from the last valid command (at most one slot before the
         # kill) and the vehicle sends HEARTBEAT at once on entering hold; 0.5 s covers its 50 ms

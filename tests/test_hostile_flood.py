@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from flight_records import commanded_records
+
 from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from logs.summary import summarise_run
@@ -43,51 +43,102 @@ _NAN, _INF = float("nan"), float("inf")
 
 def _codecs(key: bytes) -> dict[str, MavCodec]:
     """The attacker's encoders: plain, and authentic ones (the run's key) on a stream of their own (link 9)."""
-    return {"plain": MavCodec(255, 190),
-            "signed": MavCodec(255, 190, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None)),
-            "stranger": MavCodec(42, 1, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None))}
+    return {
+        "plain": MavCodec(255, 190),
+        "signed": MavCodec(255, 190, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None)),
+        "stranger": MavCodec(42, 1, signing=SigningConfig(key, link_id=9, initial_timestamp_ticks=None)),
+    }
 
 
-def _garbage(rng: np.random.Generator, codecs: dict[str, MavCodec], target: int | None,
-             slot: int) -> list[tuple[str, bytes]]:
+def _garbage(
+    rng: np.random.Generator, codecs: dict[str, MavCodec], target: int | None, slot: int
+) -> list[tuple[str, bytes]]:
     """One round of every kind of bad datagram for a vehicle (``target``) or the GCS (None)."""
     plain = codecs["plain"]
-    good = plain.encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+    good = plain.encode(
+        "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+    )
     bad_crc = bytearray(good)
     bad_crc[-1] ^= 0xFF
     unknown = bytearray(good)
     unknown[7:10] = (9999).to_bytes(3, "little")  # not in the dialect
     spray = rng.integers(0, 256, int(rng.integers(20, 400)), dtype=np.uint8)
     spray[rng.integers(0, spray.size, spray.size // 8)] = 0xFD  # many frame candidates
-    out = [("random", rng.integers(0, 256, int(rng.integers(1, 600)), dtype=np.uint8).tobytes()),
-           ("spray", spray.tobytes()), ("truncated", good[: int(rng.integers(1, len(good)))]),
-           ("bad_crc", bytes(bad_crc)), ("unknown_id", bytes(unknown)), ("empty", b"")]
+    out = [
+        ("random", rng.integers(0, 256, int(rng.integers(1, 600)), dtype=np.uint8).tobytes()),
+        ("spray", spray.tobytes()),
+        ("truncated", good[: int(rng.integers(1, len(good)))]),
+        ("bad_crc", bytes(bad_crc)),
+        ("unknown_id", bytes(unknown)),
+        ("empty", b""),
+    ]
     # authentic frames (the run's key, a stream of their own: link 9) with values never to apply
     signed, stranger = codecs["signed"], codecs["stranger"]
     if target is None:
-        out.append(("stranger", stranger.encode("LOCAL_POSITION_NED", time_boot_ms=0, x=_NAN, y=0.0, z=0.0, vx=_INF,
-                                                vy=0.0, vz=0.0)))
+        out.append(
+            (
+                "stranger",
+                stranger.encode("LOCAL_POSITION_NED", time_boot_ms=0, x=_NAN, y=0.0, z=0.0, vx=_INF, vy=0.0, vz=0.0),
+            )
+        )
         return out
 
     def cmd(**kw: Any) -> bytes:
-        base = dict(target_system=target, slot=slot, time_usec=0, u1_mps2=0.0, u2_mps2=0.0, alpha=0.5,
-                    rate_bits_per_use=0.5, target_eps=1e-3, blocklength=1024)
+        base = dict(
+            target_system=target,
+            slot=slot,
+            time_usec=0,
+            u1_mps2=0.0,
+            u2_mps2=0.0,
+            alpha=0.5,
+            rate_bits_per_use=0.5,
+            target_eps=1e-3,
+            blocklength=1024,
+        )
         base.update(kw)
         return signed.encode_slot_command(SlotCommand(**base))
 
-    out += [("out_of_range", cmd(u1_mps2=_NAN)), ("out_of_range", cmd(u2_mps2=_INF)),
-            ("out_of_range", cmd(alpha=1.5)), ("out_of_range", cmd(alpha=-0.1)), ("out_of_range", cmd(blocklength=0)),
-            ("foreign", cmd(target_system=99)), ("stale", cmd(slot=0)),
-            ("setpoint", signed.encode("SET_POSITION_TARGET_LOCAL_NED", time_boot_ms=0, target_system=target,
-                                       target_component=1, coordinate_frame=1, type_mask=0b110000111111 & ~(0b111 << 6),
-                                       x=0, y=0, z=0, vx=0, vy=0, vz=0, afx=_NAN, afy=1.0, afz=0, yaw=0, yaw_rate=0))]
+    out += [
+        ("out_of_range", cmd(u1_mps2=_NAN)),
+        ("out_of_range", cmd(u2_mps2=_INF)),
+        ("out_of_range", cmd(alpha=1.5)),
+        ("out_of_range", cmd(alpha=-0.1)),
+        ("out_of_range", cmd(blocklength=0)),
+        ("foreign", cmd(target_system=99)),
+        ("stale", cmd(slot=0)),
+        (
+            "setpoint",
+            signed.encode(
+                "SET_POSITION_TARGET_LOCAL_NED",
+                time_boot_ms=0,
+                target_system=target,
+                target_component=1,
+                coordinate_frame=1,
+                type_mask=0b110000111111 & ~(0b111 << 6),
+                x=0,
+                y=0,
+                z=0,
+                vx=0,
+                vy=0,
+                vz=0,
+                afx=_NAN,
+                afy=1.0,
+                afz=0,
+                yaw=0,
+                yaw_rate=0,
+            ),
+        ),
+    ]
     return out
 
 
 def _flood(run: SitlRun, key: bytes, counts: dict[str, dict[str, int]], slot: list[int], done: threading.Event) -> None:
     rng = np.random.default_rng(2024)
     codecs = _codecs(key)
-    ports: dict[str, tuple[str, int]] = {"gcs": run.gcs_address, **{f"uas{k}": a for k, a in run.vehicle_addresses.items()}}
+    ports: dict[str, tuple[str, int]] = {
+        "gcs": run.gcs_address,
+        **{f"uas{k}": a for k, a in run.vehicle_addresses.items()},
+    }
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
         for name, addr in ports.items():  # a few datagrams of the largest size UDP carries
@@ -122,16 +173,21 @@ def _fly(run_dir: Path, flood: bool) -> dict[str, Any]:
                 done.wait(60)  # the flood has stopped: what remains in flight lands before the end
 
         assert run.wait(progress, timeout_s=180) == 0
-        alive = {name: p.poll() is None for name, p in {"gcs": run.gcs, **{f"uas{k}": v for k, v in run.vehicles.items()}}.items()
-                 if name != "gcs"}
+        alive = {
+            name: p.poll() is None
+            for name, p in {"gcs": run.gcs, **{f"uas{k}": v for k, v in run.vehicles.items()}}.items()
+            if name != "gcs"
+        }
     return {"counts": counts, "alive": alive, "done": done.is_set()}
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("flood")
-    return {"clean": (root / "clean", _fly(root / "clean", False)),
-            "flooded": (root / "flooded", _fly(root / "flooded", True))}
+    return {
+        "clean": (root / "clean", _fly(root / "clean", False)),
+        "flooded": (root / "flooded", _fly(root / "flooded", True)),
+    }
 
 
 def test_flood_leaves_every_process_alive_and_the_outcome_unchanged(runs: dict[str, Any]) -> None:

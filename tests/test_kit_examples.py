@@ -31,8 +31,13 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _example(name: str, *args: str, timeout_s: float = 120.0) -> dict[str, Any]:
-    proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True,
-                          timeout=timeout_s, stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / name), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        stdin=subprocess.DEVNULL,
+    )
     assert proc.returncode == 0, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
     return json.loads(proc.stdout)
 
@@ -50,8 +55,17 @@ def _truth(run_dir: Path, k: int) -> dict[int, dict[str, Any]]:
 @pytest.mark.lawn_sitl(vehicles=3, seed=2, duration_s=60.0, mavlink_out=1)
 def test_watch_fleet_sees_every_vehicle_where_it_is(lawn_sitl: SitlHandle) -> None:
     port = _port(lawn_sitl.mavlink_out[0])
-    report = _example("watch_fleet.py", "--connect", f"udpin:127.0.0.1:{port}", "--expect", "1,2,3",
-                      "--positions", "10", "--timeout", "60")
+    report = _example(
+        "watch_fleet.py",
+        "--connect",
+        f"udpin:127.0.0.1:{port}",
+        "--expect",
+        "1,2,3",
+        "--positions",
+        "10",
+        "--timeout",
+        "60",
+    )
     lawn_sitl.stop()
     assert report["complete"] and set(report["systems"]) == {"1", "2", "3"}
     assert report["unknown_frames"] > 0  # our LAWN_LINK_REPORT, opaque to common.xml, still arrives
@@ -76,9 +90,20 @@ def test_watch_fleet_sees_every_vehicle_where_it_is(lawn_sitl: SitlHandle) -> No
 def test_external_controller_flies_one_vehicle_while_the_bs_flies_the_others(lawn_sitl: SitlHandle) -> None:
     assert lawn_sitl.key_file is not None  # signing is on: setpoints must be signed with the run's key
     goal = (250.0, 300.0)
-    report = _example("external_controller.py", "--connect", f"127.0.0.1:{_port(lawn_sitl.mavlink_out[0])}",
-                      "--uas", "2", "--goal", f"{goal[0]},{goal[1]}", "--seconds", "12",
-                      "--key-file", str(lawn_sitl.key_file), "--setpoints")
+    report = _example(
+        "external_controller.py",
+        "--connect",
+        f"127.0.0.1:{_port(lawn_sitl.mavlink_out[0])}",
+        "--uas",
+        "2",
+        "--goal",
+        f"{goal[0]},{goal[1]}",
+        "--seconds",
+        "12",
+        "--key-file",
+        str(lawn_sitl.key_file),
+        "--setpoints",
+    )
     lawn_sitl.stop()
     sent = report["setpoints"]
     assert report["complete"] and len(sent) >= 100  # one per LOCAL_POSITION_NED: 10 Hz of sim time for 12 s
@@ -106,10 +131,13 @@ def test_external_controller_flies_one_vehicle_while_the_bs_flies_the_others(law
         assert not any(tuple(r["u_applied_mps2"]) in applied for r in _truth(lawn_sitl.run_dir, k).values())
 
 
-@pytest.mark.skipif(importlib.util.find_spec("MAVProxy") is None, reason="MAVProxy is not installed (pip install MAVProxy)")
+@pytest.mark.skipif(
+    importlib.util.find_spec("MAVProxy") is None, reason="MAVProxy is not installed (pip install MAVProxy)"
+)
 def test_mavproxy_between_gcs_and_vehicles_is_transparent(tmp_path: Path) -> None:
-    report = _example("mavproxy_router.py", "--vehicles", "2", "--duration", "3", "--seed", "4",
-                      "--run-dir", str(tmp_path / "via"))
+    report = _example(
+        "mavproxy_router.py", "--vehicles", "2", "--duration", "3", "--seed", "4", "--run-dir", str(tmp_path / "via")
+    )
     assert report["gcs_status"] == 0 and report["end_reason"] == "duration reached" and report["slots"] == 30
     assert all(report["mavproxy_alive_until_the_end"].values())
     for u in report["uas"]:

@@ -10,13 +10,13 @@ import math
 import os
 import signal
 import socket
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 
-from lawn_swipt.launch import LaunchError
 from lawn_swipt.kit import SitlHandle, launch_sitl
+from lawn_swipt.launch import LaunchError
 from lawn_swipt.ports import ephemeral_port_range, reserve_udp_port
 from logs.reader import open_run
 
@@ -74,7 +74,7 @@ def _our_children() -> list[tuple[int, str]]:
             cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2:].split()
+        fields = stat[stat.rindex(")") + 2 :].split()
         state, ppid = fields[0], int(fields[1])
         if ppid == me and state != "Z" and ("gcs_bs" in cmd or "uas_sim" in cmd):
             out.append((int(entry.name), cmd))
@@ -130,8 +130,11 @@ def test_fixture_starts_and_tears_down_cleanly(cycle: int, leak_check: list[Sitl
 
 
 @pytest.mark.lawn_sitl(vehicles=3, seed=1)  # overridden by the indirect parameter below
-@pytest.mark.parametrize("lawn_sitl", [{"vehicles": 2, "seed": 9, "duration_s": 1.5, "mavlink_out": 1,
-                                        "signing_key": bytes(range(32))}], indirect=True)
+@pytest.mark.parametrize(
+    "lawn_sitl",
+    [{"vehicles": 2, "seed": 9, "duration_s": 1.5, "mavlink_out": 1, "signing_key": bytes(range(32))}],
+    indirect=True,
+)
 def test_indirect_parameters_override_the_marker(leak_check: list[SitlHandle], lawn_sitl: SitlHandle) -> None:
     leak_check.append(lawn_sitl)
     assert lawn_sitl.system_ids == (1, 2) and lawn_sitl.seed == 9
@@ -201,12 +204,10 @@ def test_leaving_the_block_on_an_exception_stops_everything(tmp_path: Path) -> N
 
 
 def test_user_errors_are_launch_errors(tmp_path: Path) -> None:
-    with pytest.raises(LaunchError, match="vehicles=7"):
-        with launch_sitl(vehicles=7, run_dir=tmp_path / "a"):
-            pass
-    with pytest.raises(LaunchError, match="signing"):
-        with launch_sitl(signing="sometimes", run_dir=tmp_path / "b"):
-            pass
+    with pytest.raises(LaunchError, match="vehicles=7"), launch_sitl(vehicles=7, run_dir=tmp_path / "a"):
+        pass
+    with pytest.raises(LaunchError, match="signing"), launch_sitl(signing="sometimes", run_dir=tmp_path / "b"):
+        pass
     assert not _our_children()
 
 

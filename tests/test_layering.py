@@ -48,8 +48,13 @@ def _imports(path: Path, modules: set[str] | None = None) -> set[str]:
         elif isinstance(node, (ast.List, ast.Tuple, ast.Call)):
             items = node.args if isinstance(node, ast.Call) else node.elts
             for before, item in zip(items, items[1:]):
-                if (isinstance(before, ast.Constant) and before.value == "-m" and isinstance(item, ast.Constant)
-                        and isinstance(item.value, str) and item.value in modules):
+                if (
+                    isinstance(before, ast.Constant)
+                    and before.value == "-m"
+                    and isinstance(item, ast.Constant)
+                    and isinstance(item.value, str)
+                    and item.value in modules
+                ):
                     found.add(item.value.split(".")[0])
     return found & OURS
 
@@ -104,8 +109,11 @@ def test_package_imports_only_its_layers(package):
 def test_module_strings_are_seen(tmp_path):
     """The check itself: a subprocess module string or an importlib name is an import; a title is not."""
     probe = tmp_path / "probe.py"
-    probe.write_text('import subprocess\nsubprocess.run(["python", "-m", "uas_sim"])\n'
-                     'MODULES = ("gcs_bs.control.bank",)\nTITLE = "lawn_swipt.GcsDecision"\n', "utf-8")
+    probe.write_text(
+        'import subprocess\nsubprocess.run(["python", "-m", "uas_sim"])\n'
+        'MODULES = ("gcs_bs.control.bank",)\nTITLE = "lawn_swipt.GcsDecision"\n',
+        "utf-8",
+    )
     assert _imports(probe) == {"uas_sim", "gcs_bs"}
 
 
@@ -124,7 +132,7 @@ def test_no_import_cycles():
                 continue
             if state.get(dep) == 1:
                 if not node.startswith(dep + "."):
-                    cycles.append(stack[stack.index(dep):] + [dep])
+                    cycles.append(stack[stack.index(dep) :] + [dep])
             elif dep not in state:
                 visit(dep, stack)
         stack.pop()
@@ -145,8 +153,11 @@ def test_only_the_adapter_imports_pymavlink():
                 continue
             tree = ast.parse(path.read_text("utf-8"))
             for node in ast.walk(tree):
-                names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                    [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                names = (
+                    [a.name for a in node.names]
+                    if isinstance(node, ast.Import)
+                    else ([node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                )
                 if any(n.split(".")[0] == "pymavlink" for n in names):
                     offenders.append(str(rel))
     assert not offenders, f"pymavlink imported outside protocol.mavlink: {offenders}"

@@ -6,14 +6,26 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.special import ndtri
 
-from protocol.link import (
-    LOG2_E, block_error_probability, channel_matrix, channel_vector, fbl_rate, harvested_power_w,
-    received_power_w, required_rate, signal_interference_w, SinrThresholds, sinr, sinr_threshold, steering_vector,
-)
 from protocol.errors import ProtocolError
+from protocol.link import (
+    LOG2_E,
+    SinrThresholds,
+    block_error_probability,
+    channel_matrix,
+    channel_vector,
+    fbl_rate,
+    harvested_power_w,
+    received_power_w,
+    required_rate,
+    signal_interference_w,
+    sinr,
+    sinr_threshold,
+    steering_vector,
+)
 from protocol.scenario_load import load_scenario
 
 
@@ -25,7 +37,7 @@ def test_correct_and_paper_differ_by_log2e():
     penalty_paper = shannon - fbl_rate(g, l, eps, "paper")
     # Same expression up to the constant factor: exact to round-off (1e-12 relative).
     np.testing.assert_allclose(penalty_correct, LOG2_E * penalty_paper, rtol=1e-12)
-    assert LOG2_E == pytest.approx(1.4426950408889634, rel=1e-15)
+    assert pytest.approx(1.4426950408889634, rel=1e-15) == LOG2_E
 
 
 def test_notes_numbers():
@@ -39,8 +51,12 @@ def test_notes_numbers():
 
 
 @settings(max_examples=60, deadline=None)
-@given(g=st.floats(1e-3, 1e4), l=st.integers(16, 4096), eps=st.floats(1e-9, 0.3),
-       formula=st.sampled_from(["correct", "paper"]))
+@given(
+    g=st.floats(1e-3, 1e4),
+    l=st.integers(16, 4096),
+    eps=st.floats(1e-9, 0.3),
+    formula=st.sampled_from(["correct", "paper"]),
+)
 def test_block_error_inverts_rate(g, l, eps, formula):
     rate = fbl_rate(g, l, eps, formula)
     # Q(Qinv(eps)) round trip through ndtr/ndtri: relative 1e-9 is far above double round-off.
@@ -48,8 +64,12 @@ def test_block_error_inverts_rate(g, l, eps, formula):
 
 
 @settings(max_examples=40, deadline=None)
-@given(rate=st.floats(0.0, 6.0), l=st.integers(32, 2048), eps=st.floats(1e-8, 0.1),
-       formula=st.sampled_from(["correct", "paper"]))
+@given(
+    rate=st.floats(0.0, 6.0),
+    l=st.integers(32, 2048),
+    eps=st.floats(1e-8, 0.1),
+    formula=st.sampled_from(["correct", "paper"]),
+)
 def test_g_min_is_the_unique_threshold(rate, l, eps, formula):
     g_min = sinr_threshold(rate, l, eps, formula)
     lhs = lambda g: fbl_rate(g, l, eps, formula) - rate  # noqa: E731
@@ -112,8 +132,9 @@ def test_channel_and_powers_match_the_paper_formulas():
         ws = [np.outer(w[j], w[j].conj()) for j in range(2)]
         assert s[k] == pytest.approx(tr(ws[k]), rel=1e-12)
         assert i[k] == pytest.approx(tr(ws[1 - k]) + tr(cov), rel=1e-12)
-        assert received_power_w(w, cov, h, 1e-11)[k] == pytest.approx(tr(ws[0]) + tr(ws[1]) + tr(cov) + 1e-11,
-                                                                       rel=1e-12)
+        assert received_power_w(w, cov, h, 1e-11)[k] == pytest.approx(
+            tr(ws[0]) + tr(ws[1]) + tr(cov) + 1e-11, rel=1e-12
+        )
     g = sinr(s, i, 0.3, 1e-11, 2e-11)
     np.testing.assert_allclose(g, 0.3 * s / (0.3 * (i + 1e-11) + 2e-11), rtol=1e-14)
     assert float(harvested_power_w(0.8, 0.25, 2.0)) == pytest.approx(1.2)

@@ -17,7 +17,9 @@ def _run(tmp_path: Path) -> Path:
     codec = MavCodec(255, 190)
     with McapLog(tmp_path, "gcs", scenario=load_scenario()) as log:
         for k in range(5):
-            log.write_mavlink("tx", "uas1", codec.encode_slot_command(SlotCommand(1, k, k, 0.0, 0.0, 0.5, 1.7, 1e-3, 256)), k * 100)
+            log.write_mavlink(
+                "tx", "uas1", codec.encode_slot_command(SlotCommand(1, k, k, 0.0, 0.0, 0.5, 1.7, 1e-3, 256)), k * 100
+            )
             log.write_json("/gcs/note", {"k": k}, k * 100 + 1)
     # a second process that was killed: its file is cut in the middle
     with McapLog(tmp_path, "uas1") as log:
@@ -55,4 +57,9 @@ def test_mavlink_info(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["mavlink", "info", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["command_frame_bits"] == command_frame_bits(False) == 384
-    assert [m["name"] for m in out["messages"]] == ["LAWN_SLOT_COMMAND", "LAWN_TX_CONFIG", "LAWN_TX_BEAM", "LAWN_LINK_REPORT"]
+    assert [m["name"] for m in out["messages"]] == [
+        "LAWN_SLOT_COMMAND",
+        "LAWN_TX_CONFIG",
+        "LAWN_TX_BEAM",
+        "LAWN_LINK_REPORT",
+    ]

@@ -26,7 +26,9 @@ def _write(path_dir: Path, n: int) -> Path:
             if i % 2:
                 log.write_json("/gcs/x", {"i": i, "pad": "x" * (i % 50)}, i)
             else:
-                log.write_mavlink("tx", "uas1", codec.encode_slot_command(SlotCommand(1, i, i, 0.1, 0.2, 0.5, 1.7, 1e-3, 256)), i)
+                log.write_mavlink(
+                    "tx", "uas1", codec.encode_slot_command(SlotCommand(1, i, i, 0.1, 0.2, 0.5, 1.7, 1e-3, 256)), i
+                )
     return path_dir / "gcs.mcap"
 
 

@@ -36,7 +36,15 @@ def _decision(slot: int) -> dict:
                 "harvested_power_w": float("nan"),  # infeasible slots log null
             }
         ],
-        "beamforming": {"status": "optimal", "objective": 1.5, "total_power_w": 10.0, "w_re": [[1.0, 0.0]], "w_im": [[0.0, 1.0]], "v_re": [[0.1, 0.0], [0.0, 0.1]], "v_im": [[0.0, 0.0], [0.0, 0.0]]},
+        "beamforming": {
+            "status": "optimal",
+            "objective": 1.5,
+            "total_power_w": 10.0,
+            "w_re": [[1.0, 0.0]],
+            "w_im": [[0.0, 1.0]],
+            "v_re": [[0.1, 0.0], [0.0, 0.1]],
+            "v_im": [[0.0, 0.0], [0.0, 0.0]],
+        },
         "objective": 1.5,
         "status": "optimal",
     }
@@ -47,19 +55,47 @@ def _write_run(root: Path, wall_start: int) -> Path:
     run = create_run_dir(root, "unit")
     gcs_codec, uas_codec = MavCodec(255, 190), MavCodec(1, 1)
     wall = _clock(wall_start)  # one wall clock shared by both "processes": call order = real order
-    with McapLog(run, "gcs", scenario=scenario, wall_clock_ns=wall) as gcs, McapLog(
-        run, "uas1", scenario=scenario, wall_clock_ns=wall
-    ) as uas:
+    with (
+        McapLog(run, "gcs", scenario=scenario, wall_clock_ns=wall) as gcs,
+        McapLog(run, "uas1", scenario=scenario, wall_clock_ns=wall) as uas,
+    ):
         for slot in range(30):
             t = sim_time_ns(slot * 0.1)
-            frame = gcs_codec.encode_slot_command(SlotCommand(1, slot, t // 1000, 0.1 * slot, -0.2, 0.6, 1.7, 1e-3, 256))
+            frame = gcs_codec.encode_slot_command(
+                SlotCommand(1, slot, t // 1000, 0.1 * slot, -0.2, 0.6, 1.7, 1e-3, 256)
+            )
             gcs.write_decision(_decision(slot), t)
             gcs.write_timing({"slot": slot, "t_s": slot * 0.1, "total_s": 0.003}, t)
             gcs.write_mavlink("tx", "uas1", frame, t)
             uas.write_mavlink("rx", "gcs", frame, t)
-            uas.write_link_draw({"slot": slot, "t_s": slot * 0.1, "uas_id": 1, "decoded": slot % 7 != 3, "sinr": 25.0, "eps": 1e-3, "uniform": 0.5}, t)
-            uas.write_truth({"slot": slot, "t_s": slot * 0.1, "uas_id": 1, "x_m": 500.0 - slot, "y_m": 230.0, "theta_rad": 3.1, "v_mps": 10.0, "u_applied_mps2": [0.1 * slot, -0.2]}, t + 50_000_000)
-            report = uas_codec.encode_link_report(LinkReport(slot, t // 1000, slot, True, 25.0, 1e-3, 1e-6, 1e-6 * slot, 44000.0, 0.5))
+            uas.write_link_draw(
+                {
+                    "slot": slot,
+                    "t_s": slot * 0.1,
+                    "uas_id": 1,
+                    "decoded": slot % 7 != 3,
+                    "sinr": 25.0,
+                    "eps": 1e-3,
+                    "uniform": 0.5,
+                },
+                t,
+            )
+            uas.write_truth(
+                {
+                    "slot": slot,
+                    "t_s": slot * 0.1,
+                    "uas_id": 1,
+                    "x_m": 500.0 - slot,
+                    "y_m": 230.0,
+                    "theta_rad": 3.1,
+                    "v_mps": 10.0,
+                    "u_applied_mps2": [0.1 * slot, -0.2],
+                },
+                t + 50_000_000,
+            )
+            report = uas_codec.encode_link_report(
+                LinkReport(slot, t // 1000, slot, True, 25.0, 1e-3, 1e-6, 1e-6 * slot, 44000.0, 0.5)
+            )
             uas.write_mavlink("tx", "gcs", report, t + 50_000_000)
             gcs.write_mavlink("rx", "uas1", report, t + 50_000_000)
     return run
@@ -128,7 +164,11 @@ def test_content_is_deterministic_across_wall_clocks(tmp_path: Path) -> None:
     b = open_run(_write_run(tmp_path / "b", wall_start=10**18))
 
     def content(log):
-        return [(r.topic, r.log_time_ns, r.sequence, r.data) for r in log.messages() if r.message_encoding == "json" and "timing" not in r.topic]
+        return [
+            (r.topic, r.log_time_ns, r.sequence, r.data)
+            for r in log.messages()
+            if r.message_encoding == "json" and "timing" not in r.topic
+        ]
 
     assert content(a) == content(b) and len(content(a)) == 90
 
@@ -181,12 +221,25 @@ def test_compiled_checker_agrees_with_the_descriptive_walk() -> None:
         return rec
 
     cases = [
-        (("slot",), 4), (("slot",), 4.5), (("slot",), True), (("t_s",), 1), (("t_s",), "0.1"),
-        (("fbl_formula",), "paper"), (("fbl_formula",), "other"), (("uas", 0, "u_mps2"), [1.0]),
-        (("uas", 0, "u_mps2"), [1.0, 2.0, 3.0]), (("uas", 0, "u_mps2"), [1.0, None]), (("uas", 0, "alpha"), KeyError),
-        (("uas", 0, "eps"), None), (("uas", 0, "estimate", "v_mps"), [1.0]), (("beamforming", "w_re"), [[1.0], [False]]),
-        (("beamforming", "v_re"), [[1.0, 2]]), (("beamforming", "v_im"), [1.0]), (("objective",), None),
-        (("uas", 0, "extra"), {"anything": [1, "x"]}), (("status",), KeyError),
+        (("slot",), 4),
+        (("slot",), 4.5),
+        (("slot",), True),
+        (("t_s",), 1),
+        (("t_s",), "0.1"),
+        (("fbl_formula",), "paper"),
+        (("fbl_formula",), "other"),
+        (("uas", 0, "u_mps2"), [1.0]),
+        (("uas", 0, "u_mps2"), [1.0, 2.0, 3.0]),
+        (("uas", 0, "u_mps2"), [1.0, None]),
+        (("uas", 0, "alpha"), KeyError),
+        (("uas", 0, "eps"), None),
+        (("uas", 0, "estimate", "v_mps"), [1.0]),
+        (("beamforming", "w_re"), [[1.0], [False]]),
+        (("beamforming", "v_re"), [[1.0, 2]]),
+        (("beamforming", "v_im"), [1.0]),
+        (("objective",), None),
+        (("uas", 0, "extra"), {"anything": [1, "x"]}),
+        (("status",), KeyError),
     ]
     checker = RecordChecker()
     verdicts = []

@@ -54,12 +54,22 @@ def test_slot_command_round_trip(codec: MavCodec, ts, comp, slot, t, u1, u2, a, 
 
 
 @settings(max_examples=150, deadline=None)
-@given(slot=u32, t=u64, cs=u32, dec=st.booleans(), hold=st.booleans(), miss=st.booleans(), vals=st.lists(finite, min_size=6, max_size=6))
+@given(
+    slot=u32,
+    t=u64,
+    cs=u32,
+    dec=st.booleans(),
+    hold=st.booleans(),
+    miss=st.booleans(),
+    vals=st.lists(finite, min_size=6, max_size=6),
+)
 def test_link_report_round_trip(codec: MavCodec, slot, t, cs, dec, hold, miss, vals) -> None:
     rep = LinkReport(slot, t, cs, dec, *vals, holding=hold, tx_config_missing=miss)
     result = codec.parse_datagram(codec.encode_link_report(rep))
     assert result.stats.frames == 1
-    assert LinkReport.from_message(result.messages[0]) == LinkReport(slot, t, cs, dec, *map(f32, vals), holding=hold, tx_config_missing=miss)
+    assert LinkReport.from_message(result.messages[0]) == LinkReport(
+        slot, t, cs, dec, *map(f32, vals), holding=hold, tx_config_missing=miss
+    )
 
 
 def test_tx_messages_round_trip_field_by_field(codec: MavCodec) -> None:
@@ -71,7 +81,16 @@ def test_tx_messages_round_trip_field_by_field(codec: MavCodec) -> None:
     assert (m.slot, m.start, m.count) == (9, 60, 30)
     assert m.re == [f32(x) for x in re] and m.im == [f32(x) for x in im]
     ids = [7, 3, 250] + [0] * 13
-    frame = codec.encode("LAWN_TX_CONFIG", slot=9, time_usec=900000, total_power_w=9.5, n_uas=3, n_antennas=6, n_energy_beams=2, uas_sysid=ids)
+    frame = codec.encode(
+        "LAWN_TX_CONFIG",
+        slot=9,
+        time_usec=900000,
+        total_power_w=9.5,
+        n_uas=3,
+        n_antennas=6,
+        n_energy_beams=2,
+        uas_sysid=ids,
+    )
     m = codec.parse_datagram(frame).messages[0]
     assert (m.slot, m.time_usec, m.total_power_w, m.n_uas, m.n_antennas, m.n_energy_beams) == (9, 900000, 9.5, 3, 6, 2)
     assert list(m.uas_sysid) == ids
@@ -132,7 +151,14 @@ def test_unknown_message_and_bad_fields_are_errors(codec: MavCodec) -> None:
 
 def test_sequence_numbers_advance_and_wrap() -> None:
     c = MavCodec(1, 1)
-    seqs = [c.parse_datagram(c.encode("HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)).messages[0].get_seq() for _ in range(258)]
+    seqs = [
+        c.parse_datagram(
+            c.encode("HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+        )
+        .messages[0]
+        .get_seq()
+        for _ in range(258)
+    ]
     assert seqs[:3] == [0, 1, 2] and seqs[255:] == [255, 0, 1]
 
 
@@ -223,7 +249,9 @@ def test_apply_ids_skips_other_messages_undecoded_but_still_checks_their_crc() -
     """A receiver that applies only some messages (the station) gets those decoded; CRC-valid
     frames of other ids are counted as ignored with their sender, broken ones still as bad_crc."""
     tx, rx = MavCodec(7, 1), MavCodec(255, 190)
-    attitude = tx.encode("ATTITUDE", time_boot_ms=1, roll=0.1, pitch=0.2, yaw=0.3, rollspeed=0, pitchspeed=0, yawspeed=0)
+    attitude = tx.encode(
+        "ATTITUDE", time_boot_ms=1, roll=0.1, pitch=0.2, yaw=0.3, rollspeed=0, pitchspeed=0, yawspeed=0
+    )
     position = tx.encode("LOCAL_POSITION_NED", time_boot_ms=1, x=1.0, y=2.0, z=-3.0, vx=0, vy=0, vz=0)
     broken = bytearray(attitude)
     broken[-1] ^= 0xFF

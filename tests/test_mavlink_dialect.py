@@ -83,7 +83,9 @@ _GENERATE = textwrap.dedent(
 def test_parallel_first_use_generates_one_importable_module(tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     procs = [
-        subprocess.Popen([sys.executable, "-c", _GENERATE, str(cache)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        subprocess.Popen(
+            [sys.executable, "-c", _GENERATE, str(cache)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         for _ in range(2)
     ]
     outs = [p.communicate(timeout=120) for p in procs]

@@ -41,7 +41,9 @@ def test_required_policy_rejects_unsigned_optional_accepts() -> None:
     assert optional.parse_datagram(unsigned).stats.frames == 1
     hb_id = required.dialect.MAVLINK_MSG_ID_HEARTBEAT
     allow_hb = MavCodec(1, 1, signing=SigningConfig(KEY, unsigned_allowed_ids=frozenset({hb_id})))
-    hb = MavCodec(255, 190).encode("HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+    hb = MavCodec(255, 190).encode(
+        "HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+    )
     assert allow_hb.parse_datagram(hb).stats.frames == 1
     assert allow_hb.parse_datagram(unsigned).stats.unsigned_rejected == 1
 
@@ -78,7 +80,10 @@ def test_forged_future_timestamp_does_not_lock_out_the_stream() -> None:
     """The check order pymavlink gets wrong: a bad signature must not advance the stream."""
     rx = MavCodec(1, 1, signing=SigningConfig(KEY))
     forger = _sender(OTHER_KEY, ticks=10_000_000 + 10**9)  # same stream id, far future, wrong key
-    assert rx.verifier.check(forger.encode_slot_command(_cmd(1)), True, 61500, 255, 190) is SignatureVerdict.REJECT_BAD_SIGNATURE
+    assert (
+        rx.verifier.check(forger.encode_slot_command(_cmd(1)), True, 61500, 255, 190)
+        is SignatureVerdict.REJECT_BAD_SIGNATURE
+    )
     genuine = _sender().encode_slot_command(_cmd(2))
     assert rx.parse_datagram(genuine).stats.frames == 1
 

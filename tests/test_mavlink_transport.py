@@ -25,7 +25,16 @@ def test_parse_endpoint(text: str, expected: UdpEndpoint) -> None:
 
 @pytest.mark.parametrize(
     "text",
-    ["tcp:127.0.0.1:5760", "udpin:127.0.0.1", "udpin::14550", "udpout:127.0.0.1:0", "udpin:host:99999", "udpin:h:x", "udpout:::1:5", "udpin:[::1]5"],
+    [
+        "tcp:127.0.0.1:5760",
+        "udpin:127.0.0.1",
+        "udpin::14550",
+        "udpout:127.0.0.1:0",
+        "udpin:host:99999",
+        "udpin:h:x",
+        "udpout:::1:5",
+        "udpin:[::1]5",
+    ],
 )
 def test_bad_endpoints_are_user_errors(text: str) -> None:
     with pytest.raises(EndpointError):
@@ -47,7 +56,9 @@ def test_commands_and_reports_over_real_udp() -> None:
         port = uas.local_address[1]
         assert port != 0 and uas.recv_all() == []  # non-blocking: nothing waiting, no wait
         with UdpTransport.from_endpoint(f"udpout:127.0.0.1:{port}") as gcs:
-            frames = [gcs_codec.encode_slot_command(SlotCommand(1, k, 0, 0.1, 0.2, 0.5, 1.7, 1e-3, 256)) for k in range(50)]
+            frames = [
+                gcs_codec.encode_slot_command(SlotCommand(1, k, 0, 0.1, 0.2, 0.5, 1.7, 1e-3, 256)) for k in range(50)
+            ]
             for f in frames:
                 assert gcs.sendto(f)
             got = _recv_within(uas, len(frames))

@@ -14,7 +14,9 @@ def _crandn(rng: np.random.Generator, *shape: int) -> np.ndarray:
     return (rng.normal(size=shape) + 1j * rng.normal(size=shape)) / np.sqrt(2)
 
 
-def _random_config(rng: np.random.Generator, k: int, nt: int, rank_v: int, slot: int = 7) -> tuple[TxConfig, np.ndarray]:
+def _random_config(
+    rng: np.random.Generator, k: int, nt: int, rank_v: int, slot: int = 7
+) -> tuple[TxConfig, np.ndarray]:
     w = _crandn(rng, k, nt) * 0.8  # ~W^0.5 scale of a 10 W budget split over beams
     a = _crandn(rng, nt, rank_v)
     v = a @ a.conj().T * 0.3
@@ -46,8 +48,13 @@ def _power_bound(beams: np.ndarray, h: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize(("k", "nt", "rank_v"), [(3, 6, 2), (3, 6, 6), (16, 32, 5), (1, 1, 1), (2, 17, 0)])
 def test_chunked_config_reassembles_with_exact_received_powers(k: int, nt: int, rank_v: int) -> None:
     rng = np.random.default_rng(1000 * k + nt)
-    cfg, v = _random_config(rng, k, nt, rank_v) if rank_v else (
-        TxConfig.from_covariance(3, 300_000, tuple(range(1, k + 1)), _crandn(rng, k, nt), np.zeros((nt, nt))), np.zeros((nt, nt))
+    cfg, v = (
+        _random_config(rng, k, nt, rank_v)
+        if rank_v
+        else (
+            TxConfig.from_covariance(3, 300_000, tuple(range(1, k + 1)), _crandn(rng, k, nt), np.zeros((nt, nt))),
+            np.zeros((nt, nt)),
+        )
     )
     assert cfg.energy_beams.shape[0] == rank_v  # V's rank is found (round-off eigenvalues dropped)
     n_frames = 1 + -(-(k + rank_v) * nt // 30)  # the header, then the stacked beams 30 entries a chunk
@@ -98,7 +105,9 @@ def test_assembler_incomplete_duplicates_and_eviction() -> None:
             asm.add(rx.parse_datagram(f).messages[0])
     assert asm.dropped_slots == 1  # slot 0 was pushed out by slots 2 and 3
     assert asm.add(rx.parse_datagram(frames[0][-1]).messages[0]) is None  # slot 0 restarts incomplete
-    heartbeat = MavCodec(9, 1).encode("HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+    heartbeat = MavCodec(9, 1).encode(
+        "HEARTBEAT", type=2, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+    )
     assert asm.add(rx.parse_datagram(heartbeat).messages[0]) is None
 
 

@@ -15,8 +15,9 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 
@@ -47,8 +48,10 @@ def two_hosts() -> Iterator[tuple[str, str]]:
         for ns in (gcs_ns, veh_ns):
             r = _ip("netns", "add", ns)
             if r.returncode != 0:
-                pytest.skip(f"cannot create a network namespace here (`ip netns add` needs root or "
-                            f"CAP_SYS_ADMIN): {r.stderr.strip()}")
+                pytest.skip(
+                    f"cannot create a network namespace here (`ip netns add` needs root or "
+                    f"CAP_SYS_ADMIN): {r.stderr.strip()}"
+                )
             made.append(ns)
         steps = [
             ("link", "add", gcs_if, "type", "veth", "peer", "name", veh_if),
@@ -56,8 +59,10 @@ def two_hosts() -> Iterator[tuple[str, str]]:
             ("link", "set", veh_if, "netns", veh_ns),
             ("-n", gcs_ns, "addr", "add", f"{GCS_IP}/{PREFIX_LEN}", "dev", gcs_if),
             ("-n", veh_ns, "addr", "add", f"{VEHICLE_IP}/{PREFIX_LEN}", "dev", veh_if),
-            ("-n", gcs_ns, "link", "set", gcs_if, "up"), ("-n", veh_ns, "link", "set", veh_if, "up"),
-            ("-n", gcs_ns, "link", "set", "lo", "up"), ("-n", veh_ns, "link", "set", "lo", "up"),
+            ("-n", gcs_ns, "link", "set", gcs_if, "up"),
+            ("-n", veh_ns, "link", "set", veh_if, "up"),
+            ("-n", gcs_ns, "link", "set", "lo", "up"),
+            ("-n", veh_ns, "link", "set", "lo", "up"),
         ]
         for step in steps:
             r = _ip(*step)
@@ -105,13 +110,21 @@ def _same_flight(a_dir: Path, b_dir: Path) -> None:
         assert va and va == [r.value for r in rb.messages([topic])], topic
 
 
-def test_gcs_and_vehicles_in_two_namespaces_fly_the_loopback_flight(two_hosts: tuple[str, str], loopback_run: Path,
-                                                                    tmp_path: Path) -> None:
+def test_gcs_and_vehicles_in_two_namespaces_fly_the_loopback_flight(
+    two_hosts: tuple[str, str], loopback_run: Path, tmp_path: Path
+) -> None:
     gcs_ns, veh_ns = two_hosts
-    with launch_sitl(vehicles=3, seed=SEED, duration_s=DURATION_S, run_dir=tmp_path / "netns", monitor=False,
-                     gcs_bind=f"{GCS_IP}:0", vehicle_bind_host=VEHICLE_IP,
-                     gcs_command_prefix=("ip", "netns", "exec", gcs_ns),
-                     vehicle_command_prefix=("ip", "netns", "exec", veh_ns)) as split:
+    with launch_sitl(
+        vehicles=3,
+        seed=SEED,
+        duration_s=DURATION_S,
+        run_dir=tmp_path / "netns",
+        monitor=False,
+        gcs_bind=f"{GCS_IP}:0",
+        vehicle_bind_host=VEHICLE_IP,
+        gcs_command_prefix=("ip", "netns", "exec", gcs_ns),
+        vehicle_command_prefix=("ip", "netns", "exec", veh_ns),
+    ) as split:
         ep = split.endpoints
         assert ep.gcs[0] == GCS_IP and {a[0] for a in ep.vehicles.values()} == {VEHICLE_IP}
         procs = split.processes
@@ -124,8 +137,9 @@ def test_gcs_and_vehicles_in_two_namespaces_fly_the_loopback_flight(two_hosts: t
     _same_flight(tmp_path / "netns", loopback_run)
 
 
-def test_cli_gcs_on_one_host_and_fleet_on_the_other(two_hosts: tuple[str, str], loopback_run: Path,
-                                                    tmp_path: Path) -> None:
+def test_cli_gcs_on_one_host_and_fleet_on_the_other(
+    two_hosts: tuple[str, str], loopback_run: Path, tmp_path: Path
+) -> None:
     """As two machines would run it: ``python -m gcs_bs`` on one, ``lawn-swipt fleet`` on the
     other, each with its own run directory; the logs merged afterwards fly the loopback flight."""
     from protocol.keys import generate_key, write_key_file
@@ -140,15 +154,62 @@ def test_cli_gcs_on_one_host_and_fleet_on_the_other(two_hosts: tuple[str, str], 
     gcs_dir, fleet_dir, merged = tmp_path / "gcs-host", tmp_path / "fleet-host", tmp_path / "merged"
     gcs_dir.mkdir()
     with open(gcs_dir / "gcs.stderr", "w") as err:
-        gcs = subprocess.Popen(["ip", "netns", "exec", gcs_ns, sys.executable, "-m", "gcs_bs", "--scenario", str(scenario),
-                                "--seed", str(SEED), "--duration", str(DURATION_S), "--bind", f"{GCS_IP}:{port}",
-                                "--run-dir", str(gcs_dir), "--key-file", str(key)],
-                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+        gcs = subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                gcs_ns,
+                sys.executable,
+                "-m",
+                "gcs_bs",
+                "--scenario",
+                str(scenario),
+                "--seed",
+                str(SEED),
+                "--duration",
+                str(DURATION_S),
+                "--bind",
+                f"{GCS_IP}:{port}",
+                "--run-dir",
+                str(gcs_dir),
+                "--key-file",
+                str(key),
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+        )
     try:
-        fleet = subprocess.run(["ip", "netns", "exec", veh_ns, sys.executable, "-m", "lawn_swipt.cli", "fleet", str(scenario),
-                                "--gcs", f"{GCS_IP}:{port}", "--bind", VEHICLE_IP, "--out", str(fleet_dir),
-                                "--seed", str(SEED), "--key-file", str(key), "--idle-exit", "2"],
-                               capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        fleet = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                veh_ns,
+                sys.executable,
+                "-m",
+                "lawn_swipt.cli",
+                "fleet",
+                str(scenario),
+                "--gcs",
+                f"{GCS_IP}:{port}",
+                "--bind",
+                VEHICLE_IP,
+                "--out",
+                str(fleet_dir),
+                "--seed",
+                str(SEED),
+                "--key-file",
+                str(key),
+                "--idle-exit",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            stdin=subprocess.DEVNULL,
+        )
         assert gcs.wait(timeout=60) == 0, (gcs_dir / "gcs.stderr").read_text()
     finally:
         if gcs.poll() is None:

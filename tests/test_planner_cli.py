@@ -12,7 +12,6 @@ import numpy as np
 from lawn_swipt.cli import main
 
 
-
 def _check_payload(payload: dict) -> None:
     assert [u["id"] for u in payload["uas"]] == [1, 2, 3]
     for u in payload["uas"]:

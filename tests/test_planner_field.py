@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_bs.planner import FieldZone, GuidanceField
 from protocol.scenario_load import load_scenario
@@ -52,9 +53,18 @@ def test_psi_is_harmonic_away_from_singularities():
     base = _paper_field()
     for superposition in ("sink_once", "paper"):
         for vortex in ("relative", "paper"):
-            field = GuidanceField(base.destination_m, base.zones, c0=5.0, cv=1.2, theta1_rad=math.pi / 6,
-                                  theta2_rad=5 * math.pi / 6, superposition=superposition, vortex_scaling=vortex,
-                                  sign_blend_rad=0.1, cruise_speed_mps=10.0)
+            field = GuidanceField(
+                base.destination_m,
+                base.zones,
+                c0=5.0,
+                cv=1.2,
+                theta1_rad=math.pi / 6,
+                theta2_rad=5 * math.pi / 6,
+                superposition=superposition,
+                vortex_scaling=vortex,
+                sign_blend_rad=0.1,
+                cruise_speed_mps=10.0,
+            )
             t = 12.0
             z = _away_points(field, rng, 400, t)
             locs, k = _poles(field, z, t)
@@ -67,13 +77,23 @@ def test_psi_is_harmonic_away_from_singularities():
             z, h, k, dist = z[keep], h[keep], k[keep], dist[keep]
             assert len(z) > 150
             c = field.stream(z, t)
-            lap = (field.stream(z + h, t) + field.stream(z - h, t) + field.stream(z + 1j * h, t)
-                   + field.stream(z - 1j * h, t) - 4 * c) / h**2
+            lap = (
+                field.stream(z + h, t)
+                + field.stream(z - h, t)
+                + field.stream(z + 1j * h, t)
+                + field.stream(z - 1j * h, t)
+                - 4 * c
+            ) / h**2
             scale = np.sum(k / dist**2, axis=1)
             assert np.all(np.abs(lap) <= 1e-6 * scale), np.max(np.abs(lap) / scale)
             # and it is not trivially zero: a non-harmonic psi (|z|^2) is caught at this step
-            bad = (np.abs(z + h) ** 2 + np.abs(z - h) ** 2 + np.abs(z + 1j * h) ** 2
-                   + np.abs(z - 1j * h) ** 2 - 4 * np.abs(z) ** 2) / h**2
+            bad = (
+                np.abs(z + h) ** 2
+                + np.abs(z - h) ** 2
+                + np.abs(z + 1j * h) ** 2
+                + np.abs(z - 1j * h) ** 2
+                - 4 * np.abs(z) ** 2
+            ) / h**2
             assert np.all(np.abs(bad - 4.0) < 1e-2)
 
 
@@ -104,17 +124,29 @@ coords = st.floats(0.0, 500.0, allow_nan=False)
 
 
 @settings(max_examples=60, deadline=None)
-@given(zf=st.tuples(coords, coords), b=st.tuples(st.floats(60, 440), st.floats(60, 440)),
-       radius=st.floats(5.0, 60.0), vel=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
-       source=st.booleans(), paper=st.booleans())
+@given(
+    zf=st.tuples(coords, coords),
+    b=st.tuples(st.floats(60, 440), st.floats(60, 440)),
+    radius=st.floats(5.0, 60.0),
+    vel=st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+    source=st.booleans(),
+    paper=st.booleans(),
+)
 def test_one_nfz_circle_is_a_streamline(zf, b, radius, vel, source, paper):
     zf, b = complex(*zf), complex(*b)
     if abs(zf - b) < radius + 1.0:
         return
     zone = FieldZone(b, complex(*vel), radius)
-    field = GuidanceField(zf, [zone], c0=5.0, cv=1.2, theta1_rad=math.pi / 6, theta2_rad=5 * math.pi / 6,
-                          superposition="paper" if paper else "sink_once",
-                          source_m=(500 + 250j) if source and abs(500 + 250j - b) > radius + 1 else None)
+    field = GuidanceField(
+        zf,
+        [zone],
+        c0=5.0,
+        cv=1.2,
+        theta1_rad=math.pi / 6,
+        theta2_rad=5 * math.pi / 6,
+        superposition="paper" if paper else "sink_once",
+        source_m=(500 + 250j) if source and abs(500 + 250j - b) > radius + 1 else None,
+    )
     theta = np.linspace(0.0, 2 * np.pi, 721, endpoint=False)
     n = np.exp(1j * theta)
     vel_c = field.velocity(b + radius * n, 0.0)

@@ -6,7 +6,8 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_bs.planner import PlannerError, PlannerSettings, Reference, min_clearance, plan_reference, plan_references
 from protocol.scenario_load import load_scenario, parse_scenario, scenario_to_dict, with_overrides
@@ -54,8 +55,10 @@ def test_paper_scenario_references_arrive_and_keep_the_margin(capsys):
         ref = refs[vehicle.id]
         clear = min_clearance(ref, sc)
         with capsys.disabled():
-            print(f"[planner] UAS {vehicle.id}: {ref.duration_s:.1f} s, {ref.path_length_m():.0f} m, clearance "
-                  + ", ".join(f"{k}={c:.2f}" for k, c in clear.items()))
+            print(
+                f"[planner] UAS {vehicle.id}: {ref.duration_s:.1f} s, {ref.path_length_m():.0f} m, clearance "
+                + ", ".join(f"{k}={c:.2f}" for k, c in clear.items())
+            )
         assert ref.arrived
         assert abs(complex(*ref.state[-1, :2]) - complex(*vehicle.destination_m)) <= sc.stream.arrival_radius_m
         # clearance = distance to the NFZ centre at that time - physical radius; >= margin
@@ -63,7 +66,9 @@ def test_paper_scenario_references_arrive_and_keep_the_margin(capsys):
             assert value >= margins[name], (vehicle.id, name, value)
         _check_kinematics(ref, sc.control.min_speed_mps)
         assert np.allclose(ref.t_s, np.arange(len(ref)) * sc.control.dt_s)
-        assert np.all(np.abs(ref.state[:, 3]) <= sc.stream.cruise_speed_mps + sum(np.hypot(*z.velocity_mps) for z in sc.nfz))
+        assert np.all(
+            np.abs(ref.state[:, 3]) <= sc.stream.cruise_speed_mps + sum(np.hypot(*z.velocity_mps) for z in sc.nfz)
+        )
     # each mobile NFZ really meets a UAS (the scenario exercises the moving-zone safeguards)
     for zone in sc.nfz:
         if zone.is_mobile:
@@ -101,21 +106,30 @@ def test_start_inside_an_nfz_is_a_planner_error():
 
 def _one_static_nfz(dest, centre, radius):
     data = scenario_to_dict(load_scenario())
-    data["nfz"] = [{"name": "O", "centre_m": list(centre), "radius_m": radius, "velocity_mps": [0.0, 0.0],
-                    "margin_m": 5.0}]
+    data["nfz"] = [
+        {"name": "O", "centre_m": list(centre), "radius_m": radius, "velocity_mps": [0.0, 0.0], "margin_m": 5.0}
+    ]
     data["uas"] = [dict(data["uas"][0], destination_m=list(dest))]
     return parse_scenario(data)
 
 
 @settings(max_examples=12, deadline=None)
-@given(dest=st.tuples(st.floats(0, 500), st.floats(0, 500)), centre=st.tuples(st.floats(80, 420), st.floats(80, 420)),
-       radius=st.floats(10.0, 60.0), side=st.integers(0, 3), along=st.floats(0.0, 500.0))
+@given(
+    dest=st.tuples(st.floats(0, 500), st.floats(0, 500)),
+    centre=st.tuples(st.floats(80, 420), st.floats(80, 420)),
+    radius=st.floats(10.0, 60.0),
+    side=st.integers(0, 3),
+    along=st.floats(0.0, 500.0),
+)
 def test_boundary_starts_never_enter_a_static_nfz(dest, centre, radius, side, along):
     if np.hypot(dest[0] - centre[0], dest[1] - centre[1]) <= radius + 15.0:
         return
     sc = _one_static_nfz(dest, centre, radius)
     start = [(along, 0.0), (500.0, along), (along, 500.0), (0.0, along)][side]
-    if np.hypot(start[0] - centre[0], start[1] - centre[1]) <= radius + 5.0 or np.hypot(start[0] - dest[0], start[1] - dest[1]) < 1.0:
+    if (
+        np.hypot(start[0] - centre[0], start[1] - centre[1]) <= radius + 5.0
+        or np.hypot(start[0] - dest[0], start[1] - dest[1]) < 1.0
+    ):
         return
     # the bare field (no barrier safeguard): the enlarged circle is a streamline, so the path
     # cannot cross it; RK4 error along it is ~1e-5 m (measured against 8 sub-steps)

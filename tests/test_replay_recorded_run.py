@@ -68,7 +68,7 @@ def test_replay_delivers_every_frame_in_order_with_timing(run_dir: Path) -> None
         while not stop.is_set():
             try:
                 data, _ = sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             got.append((time.monotonic(), data))
 
@@ -122,8 +122,9 @@ def _rewrite_with_altered_decision(src: Path, dst: Path, slot: int) -> None:
             if schema is not None and schema.id not in schemas:
                 schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
             if channel.id not in channels:
-                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
-                                                               schemas.get(channel.schema_id, 0), channel.metadata)
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata
+                )
             data = message.data
             if channel.topic == "/gcs/decision":
                 record = json.loads(data)
@@ -140,8 +141,13 @@ def test_verify_passes_on_the_run_and_names_an_altered_slot(run_dir: Path, tmp_p
     out = json.loads(res.stdout)
     assert out["ok"] and out["slots_checked"] == 100 and out["mismatches"] == []
     summary = json.loads(_cli("log", "cat", run_dir, "--topic", "/gcs/summary").stdout.splitlines()[-1])
-    failures = sum(1 for line in _cli("log", "cat", run_dir, "--topic", "/uas1/link", "--topic", "/uas2/link",
-                                      "--topic", "/uas3/link").stdout.splitlines() if '"decoded": false' in line)
+    failures = sum(
+        1
+        for line in _cli(
+            "log", "cat", run_dir, "--topic", "/uas1/link", "--topic", "/uas2/link", "--topic", "/uas3/link"
+        ).stdout.splitlines()
+        if '"decoded": false' in line
+    )
     assert summary["value"]["slots"] == 100 and failures > 0  # resets were exercised and reproduced
     altered = tmp_path / "altered"
     shutil.copytree(run_dir, altered)
@@ -177,8 +183,12 @@ def test_tlog_round_trips_through_pymavlink_and_mavlogdump(run_dir: Path, tmp_pa
     # 1.8e9 s = 0.4 us of float64 resolution, so the round trip is exact to +-1 us.
     assert max(abs(a - b) for (a, _), (b, _) in zip(got, expected)) <= 1
     n_local = sum(1 for _, f in expected if f[0] == 0xFD and int.from_bytes(f[7:10], "little") == 32)
-    dump = subprocess.run([sys.executable, str(VENV_BIN / "mavlogdump.py"), "--types", "LOCAL_POSITION_NED", str(path)],
-                          capture_output=True, text=True, timeout=120)
+    dump = subprocess.run(
+        [sys.executable, str(VENV_BIN / "mavlogdump.py"), "--types", "LOCAL_POSITION_NED", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert dump.returncode == 0, dump.stderr
     lines = [line for line in dump.stdout.splitlines() if "LOCAL_POSITION_NED" in line]
     assert n_local > 0 and len(lines) == n_local
@@ -282,8 +292,12 @@ def test_missing_foreign_and_truncated_logs_give_clear_errors(run_dir: Path, tmp
     shutil.copytree(run_dir, cut)
     data = (cut / "gcs.mcap").read_bytes()
     (cut / "gcs.mcap").write_bytes(data[: len(data) // 2])  # mid-chunk
-    commands = [("verify",), ("report", "-o", tmp_path / "r"), ("export-tlog", "-o", tmp_path / "x.tlog"),
-                ("replay", "--to", "udpout:127.0.0.1:9", "--speed", "inf")]
+    commands = [
+        ("verify",),
+        ("report", "-o", tmp_path / "r"),
+        ("export-tlog", "-o", tmp_path / "x.tlog"),
+        ("replay", "--to", "udpout:127.0.0.1:9", "--speed", "inf"),
+    ]
     for target in (tmp_path / "missing", foreign):
         for cmd in commands:
             res = _cli(cmd[0], target, *cmd[1:])

@@ -26,8 +26,14 @@ def test_default_scenario_is_the_paper_section_vi():
     bs = s.base_station
     assert bs.position_m == (200.0, 200.0) and bs.height_m == 5.0 and bs.n_antennas == 6
     assert math.isclose(bs.pmax_w, 10.0) and math.isclose(bs.noise_w, 1e-11) and math.isclose(bs.beta0, 1e-3)
-    table_i = {"NFZ1": ((140, 200), 30, False), "NFZ2": ((250, 350), 26, True), "NFZ3": ((250, 110), 34, True),
-               "NFZ4": ((100, 400), 28, True), "NFZ5": ((400, 300), 30, False), "NFZ6": ((300, 200), 22, True)}
+    table_i = {
+        "NFZ1": ((140, 200), 30, False),
+        "NFZ2": ((250, 350), 26, True),
+        "NFZ3": ((250, 110), 34, True),
+        "NFZ4": ((100, 400), 28, True),
+        "NFZ5": ((400, 300), 30, False),
+        "NFZ6": ((300, 200), 22, True),
+    }
     assert {z.name: (z.centre_m, z.radius_m, z.is_mobile) for z in s.nfz} == table_i
     assert (s.stream.c0, s.stream.cv, s.control.horizon) == (5.0, 1.2, 10)
     assert math.isclose(s.stream.theta1_rad, math.pi / 6) and math.isclose(s.stream.theta2_rad, 5 * math.pi / 6)
@@ -67,14 +73,22 @@ BAD_CASES = [
     ("link.fbl_formula", "shannon", "link.fbl_formula: must be one of correct, paper, got 'shannon'"),
     ("uas[1].id", 1, "uas[1].id: duplicate UAS id (also uas[0]), got 1"),
     ("uas[0].start_m", [600.0, 230.0], "uas[0].start_m: outside the airspace, got [600, 230]"),
-    ("uas[2].destination_m", [140.0, 180.0], "uas[2].destination_m: inside NFZ 'NFZ1' (radius + margin 35 m), got [140, 180]"),
+    (
+        "uas[2].destination_m",
+        [140.0, 180.0],
+        "uas[2].destination_m: inside NFZ 'NFZ1' (radius + margin 35 m), got [140, 180]",
+    ),
     ("control.u_min_mps2", [5.0, -4.0], "control.u_min_mps2[0]: must be <= control.u_max_mps2[0] (4), got 5"),
     ("control.du_max_mps2", [1.0, -2.0], "control.du_min_mps2[1]: must be <= control.du_max_mps2[1] (-2), got -1"),
     ("control.q", [1.0, -1.0, 1.0, 1.0], "control.q: must be positive semidefinite, smallest eigenvalue -1"),
     ("control.r", [[1.0, 2.0], [0.0, 1.0]], "control.r: must be symmetric, got [[1.0, 2.0], [0.0, 1.0]]"),
     ("uas[0].eh_efficiency", 1.5, "uas[0].eh_efficiency: must be <= 1, got 1.5"),
-    ("stream.unknown_knob", 3, "stream.unknown_knob: unknown key (allowed: c0, cv, theta1_rad, theta2_rad, "
-     "cruise_speed_mps, arrival_radius_m, superposition, source_at_start, max_duration_s)"),
+    (
+        "stream.unknown_knob",
+        3,
+        "stream.unknown_knob: unknown key (allowed: c0, cv, theta1_rad, theta2_rad, "
+        "cruise_speed_mps, arrival_radius_m, superposition, source_at_start, max_duration_s)",
+    ),
     ("link.blocklength", _DELETE, "link.blocklength: missing required key"),
     ("uas[0].battery.initial_soc", True, "uas[0].battery.initial_soc: must be a number, got True"),
 ]
@@ -115,6 +129,8 @@ def test_installed_command_prints_resolved_scenario_and_no_traceback(tmp_path: P
     assert ok.returncode == 0 and parse_scenario(yaml.safe_load(ok.stdout)) == load_scenario()
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(_mutate("nfz[2].radius_m", -3)))
-    res = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "scenario", "show", str(bad)], capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "lawn_swipt.cli", "scenario", "show", str(bad)], capture_output=True, text=True
+    )
     assert res.returncode == 2
     assert res.stderr.strip() == "lawn-swipt scenario: error: nfz[2].radius_m: must be > 0, got -3"

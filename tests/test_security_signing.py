@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from flight_records import commanded_records
 
 from lawn_swipt.cli import main as cli_main
-from flight_records import commanded_records
 from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run
 from protocol.keys import (
@@ -94,28 +94,40 @@ def test_signed_command_frame_length_enters_r_req() -> None:
 def _attack_frames(key: bytes, target: int, slot: int, base: int) -> dict[str, list[bytes]]:
     """Frames an attacker sends to vehicle ``target`` around ``slot``; if obeyed, each would
     fly the vehicle at the acceleration bound."""
-    cmd = SlotCommand(target_system=target, slot=slot, time_usec=0, u1_mps2=4.0, u2_mps2=-4.0, alpha=0.5,
-                      rate_bits_per_use=0.5, target_eps=1e-3, blocklength=1024)
+    cmd = SlotCommand(
+        target_system=target,
+        slot=slot,
+        time_usec=0,
+        u1_mps2=4.0,
+        u2_mps2=-4.0,
+        alpha=0.5,
+        rate_bits_per_use=0.5,
+        target_eps=1e-3,
+        blocklength=1024,
+    )
     unsigned = MavCodec(255, 190)
     forged = MavCodec(255, 190, signing=SigningConfig(bytes(32), link_id=0, initial_timestamp_ticks=wall_clock_ticks()))
     stale = MavCodec(255, 190, signing=SigningConfig(key, link_id=0, initial_timestamp_ticks=base))
-    future = MavCodec(255, 190, signing=SigningConfig(key, link_id=0,
-                                                      initial_timestamp_ticks=wall_clock_ticks() + 86_400 * 100_000))
+    future = MavCodec(
+        255, 190, signing=SigningConfig(key, link_id=0, initial_timestamp_ticks=wall_clock_ticks() + 86_400 * 100_000)
+    )
     return {
         "unsigned": [unsigned.encode_slot_command(cmd) for _ in range(PER_KIND)],
         "forged": [forged.encode_slot_command(cmd) for _ in range(PER_KIND)],
         # the real GCS's stream (link 0, 255/190) with timestamps it has long passed, and one
         # a day ahead (accepting it would lock the genuine stream out as "replayed")
         "replayed": [stale.encode_slot_command(cmd) for _ in range(PER_KIND // 2)]
-                    + [future.encode_slot_command(cmd) for _ in range(PER_KIND - PER_KIND // 2)],
+        + [future.encode_slot_command(cmd) for _ in range(PER_KIND - PER_KIND // 2)],
     }
 
 
 def _fly(run_dir: Path, attack: bool) -> dict[str, Any]:
     sent = {"unsigned": 0, "forged": 0, "replayed": 0}
     options = RunOptions(duration_s=DURATION_S, seed=5)
-    with SitlRun(load_scenario(None), run_dir, options) as run, \
-            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+    with (
+        SitlRun(load_scenario(None), run_dir, options) as run,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock,
+    ):
         key = read_key_file(run_dir / "signing.key")
         base = wall_clock_ticks() - 30 * 100_000  # 30 s before now: before this run's first frame
 
@@ -134,8 +146,10 @@ def _fly(run_dir: Path, attack: bool) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("signed")
-    return {"clean": (root / "clean", _fly(root / "clean", False)),
-            "attacked": (root / "attacked", _fly(root / "attacked", True))}
+    return {
+        "clean": (root / "clean", _fly(root / "clean", False)),
+        "attacked": (root / "attacked", _fly(root / "attacked", True)),
+    }
 
 
 @pytest.mark.slow
@@ -182,6 +196,7 @@ def test_gcs_refuses_to_run_without_a_key_when_signing_is_required(tmp_path: Pat
     import sys
 
     env = {k: v for k, v in os.environ.items() if k not in (KEY_ENV, KEY_FILE_ENV)}
-    proc = subprocess.run([sys.executable, "-m", "gcs_bs", "--duration", "0.1"], env=env, capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_bs", "--duration", "0.1"], env=env, capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 2 and "needs a key" in proc.stderr and proc.stderr.count("\n") == 1

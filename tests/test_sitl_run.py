@@ -141,7 +141,7 @@ def test_default_run_mavlink_frames_decode_with_pymavlink(default_run: Path) -> 
         kinds.setdefault(rec.process, set()).update(m.get_type() for m in msgs)
         for m in _parse_common(rec.data, plain):  # common.xml: ours come out as UNKNOWN_<id>, the rest decode
             unknown = m.get_type().startswith("UNKNOWN_")
-            msg_id = int(m.get_type()[len("UNKNOWN_"):]) if unknown else m.get_msgId()
+            msg_id = int(m.get_type()[len("UNKNOWN_") :]) if unknown else m.get_msgId()
             assert unknown == (lo <= msg_id <= hi), m.get_type()
             standard += not unknown
     assert frames >= datagrams > 1000
@@ -243,7 +243,7 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
         while not stop.is_set():
             try:
                 data, _ = sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             now = time.time_ns()
             got.extend((now, m) for m in _parse_common(data, parser))
@@ -252,7 +252,9 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
     thread.start()
     launch_ns = time.time_ns()
     try:
-        with SitlRun(scenario, tmp_path / "run", RunOptions(duration_s=5.0, mavlink_out=(f"udpout:127.0.0.1:{port}",))) as run:
+        with SitlRun(
+            scenario, tmp_path / "run", RunOptions(duration_s=5.0, mavlink_out=(f"udpout:127.0.0.1:{port}",))
+        ) as run:
             spawns = dict(run.spawns)
             assert run.wait(timeout_s=60) == 0
     finally:
@@ -324,6 +326,7 @@ def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
     killed_at: list[int] = []
     kill_wall_ns: list[int] = []
     with SitlRun(scenario, run_dir, RunOptions()) as run:
+
         def progress(n: int, total: int) -> None:
             if n >= 150 and not killed_at:  # 15 s of flight, well before UAS 2 arrives (~53 s)
                 kill_wall_ns.append(time.time_ns())
@@ -353,8 +356,12 @@ def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
     # The GCS waits report_timeout_s = 2 s per slot for a silent vehicle and marks it lost after
     # lost_after_s = 3 s of silence: the second unanswered slot, so at most 2 slots are commanded
     # after the last report the GCS received from UAS 2.
-    reports = [m.slot for r in run_log.messages(["/gcs/mavlink/rx/uas2"]) for m in r.value
-               if m.get_type() == "LAWN_LINK_REPORT"]
+    reports = [
+        m.slot
+        for r in run_log.messages(["/gcs/mavlink/rx/uas2"])
+        for m in r.value
+        if m.get_type() == "LAWN_LINK_REPORT"
+    ]
     assert reports == list(range(len(reports))) and dropped - reports[-1] <= 3, (dropped, reports[-1])
     # UAS 2's own .partial file misses at most the last flush interval (0.5 s of wall time; the
     # vehicle polls every 50 ms); publish_time is the wall clock of the write
@@ -371,15 +378,16 @@ def _last(messages: list[Any], kind: str) -> Any:
     return [m for m in messages if m.get_type() == kind][-1]
 
 
-def _recv_until(sock: socket.socket, parser: Any, want: str, timeout_s: float = 5.0,
-                match: Any = lambda m: True) -> list[Any]:
+def _recv_until(
+    sock: socket.socket, parser: Any, want: str, timeout_s: float = 5.0, match: Any = lambda m: True
+) -> list[Any]:
     """Every message received until a datagram brings one of type ``want`` satisfying ``match``."""
     out: list[Any] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:
             data, _ = sock.recvfrom(65535)
-        except socket.timeout:
+        except TimeoutError:
             continue
         batch = _parse_common(data, parser)  # a datagram may carry several frames: keep them all
         out.extend(batch)
@@ -393,9 +401,25 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
     port = sock.getsockname()[1]
     ready, stderr = tmp_path / "uas1.ready", tmp_path / "uas1.stderr"
     with open(stderr, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "uas_sim", "--id", "1", "--gcs", f"127.0.0.1:{port}",
-                                 "--ready-file", str(ready), "--idle-exit-s", "30"], cwd=REPO,
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "uas_sim",
+                "--id",
+                "1",
+                "--gcs",
+                f"127.0.0.1:{port}",
+                "--ready-file",
+                str(ready),
+                "--idle-exit-s",
+                "30",
+            ],
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+        )
     try:
         deadline = time.monotonic() + 30
         while not ready.exists():
@@ -416,8 +440,11 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
         beat = _last(hello, "HEARTBEAT")
         assert beat.get_srcSystem() == 1 and beat.type == mavcommon.MAV_TYPE_QUADROTOR
 
-        send(gcs.command_long_encode(1, 1, mavcommon.MAV_CMD_REQUEST_MESSAGE, 0,
-                                     mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
+        send(
+            gcs.command_long_encode(
+                1, 1, mavcommon.MAV_CMD_REQUEST_MESSAGE, 0, mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+            )
+        )
         got = _recv_until(sock, rx, "AUTOPILOT_VERSION")
         acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == mavcommon.MAV_CMD_REQUEST_MESSAGE]
         assert [a.result for a in acks] == [mavcommon.MAV_RESULT_ACCEPTED]

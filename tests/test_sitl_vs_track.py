@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcs_bs.planner import plan_references
 from lawn_swipt.cli import main
 from lawn_swipt.loop import ControllerSpec, fly
-from gcs_bs.planner import plan_references
 from logs.reader import open_run
 from protocol.scenario_load import dump_scenario, load_scenario, with_overrides
 
@@ -51,7 +51,9 @@ def test_networked_run_and_in_process_track_fly_the_same_trajectories(networked)
         n = min(len(flown), len(track.state))
         assert n >= int(DURATION_S / scenario.control.dt_s) - 1
         diff = np.abs(flown[:n] - track.state[:n])
-        print(f"UAS {k}: {n} slots, max |position difference| {diff[:, :2].max():.2e} m, "
-              f"heading {diff[:, 2].max():.2e} rad, speed {diff[:, 3].max():.2e} m/s")
+        print(
+            f"UAS {k}: {n} slots, max |position difference| {diff[:, :2].max():.2e} m, "
+            f"heading {diff[:, 2].max():.2e} rad, speed {diff[:, 3].max():.2e} m/s"
+        )
         assert diff[:, :2].max() < 1e-4
         assert diff[:, 2].max() < 1e-4 and diff[:, 3].max() < 1e-4

@@ -52,7 +52,7 @@ def by_threshold(slots):
 
 
 def test_threshold_below_the_frame_floor_changes_nothing(slots):
-    assert FLOOR == pytest.approx(0.375)
+    assert pytest.approx(0.375) == FLOOR
     low = _at_threshold(0.1, "exact", slots)
     at = _at_threshold(FLOOR, "exact", slots)
     assert low["rate_req"] == at["rate_req"] == FLOOR
@@ -113,8 +113,7 @@ def test_ao_converges_within_ten_iterations_and_monotonically(slots):
     assert np.mean(warm["harvest_w"]) >= np.mean(cold["harvest_w"]) * (1 - 1e-3)
     # At a stricter SE threshold (0.5 bit/s/Hz) it does not hold from a cold start (mean ~14
     # iterations, the AO creeps where SINRs bind), but 10 iterations reach within 10 % (0.94).
-    strict = run_flight(with_overrides(SC, {"link.se_threshold_bps_hz": 0.5}), "exact", slots, D,
-                        warm_start=False)
+    strict = run_flight(with_overrides(SC, {"link.se_threshold_bps_hz": 0.5}), "exact", slots, D, warm_start=False)
     assert mean_history(strict["histories"], normalise=True)[9] >= 0.9
     for h in cold["histories"] + warm["histories"] + strict["histories"]:
         steps = np.diff(np.asarray(h)) / np.asarray(h)[1:]
@@ -137,8 +136,8 @@ def test_value_sweep_table_and_figure(tmp_path, by_threshold, slots):
         assert float(line["mean_served"]) == pytest.approx(np.mean(r["served"]), abs=1e-4)
         assert float(line["rate_req_bit_per_use"]) == pytest.approx(max(FLOOR, r["x"]), abs=1e-6)
         assert float(line["mean_energy_per_slot_j"]) == pytest.approx(
-            np.mean(r["harvest_w"]) * SC.control.dt_s, rel=1e-8)
+            np.mean(r["harvest_w"]) * SC.control.dt_s, rel=1e-8
+        )
     png = tmp_path / "t.png"
-    plot_sweep("threshold", rows, slots, png, SC.control.dt_s, SC.link.fbl_formula, fixed="test",
-               rate_floor=FLOOR)
+    plot_sweep("threshold", rows, slots, png, SC.control.dt_s, SC.link.fbl_formula, fixed="test", rate_floor=FLOOR)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size < 200_000

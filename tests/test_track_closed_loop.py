@@ -68,19 +68,38 @@ def test_entry_points_on_boundary_and_deterministic(scenario):
     b = random_entry_points(scenario, np.random.default_rng(1))
     assert a == b
     for uas_id, (x, y) in a.items():
-        on_edge = min(abs(x - scenario.airspace.x_min_m), abs(x - scenario.airspace.x_max_m),
-                      abs(y - scenario.airspace.y_min_m), abs(y - scenario.airspace.y_max_m))
+        on_edge = min(
+            abs(x - scenario.airspace.x_min_m),
+            abs(x - scenario.airspace.x_max_m),
+            abs(y - scenario.airspace.y_min_m),
+            abs(y - scenario.airspace.y_max_m),
+        )
         assert on_edge < 1e-9
         for zone in scenario.nfz:
             assert np.hypot(x - zone.centre_m[0], y - zone.centre_m[1]) > zone.radius_m + zone.margin_m
 
 
 def test_track_cli_reports_and_rejects(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "track", "--controller", "pid", "--json",
-                          str(tmp_path / "m.json"), "--plot", str(tmp_path / "p.png")],
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lawn_swipt.cli",
+            "track",
+            "--controller",
+            "pid",
+            "--json",
+            str(tmp_path / "m.json"),
+            "--plot",
+            str(tmp_path / "p.png"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     assert "RMSE" in out.stdout and (tmp_path / "p.png").stat().st_size > 10_000
-    bad = subprocess.run([sys.executable, "-m", "lawn_swipt.cli", "track", "--horizon", "0"],
-                         capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [sys.executable, "-m", "lawn_swipt.cli", "track", "--horizon", "0"], capture_output=True, text=True, timeout=120
+    )
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from protocol.scenario import Battery as BatterySettings
 from uas_sim.errors import UasSimError
 
-__all__ = ["BatteryError", "BatteryState", "BatteryModel"]
+__all__ = ["BatteryError", "BatteryModel", "BatteryState"]
 
 
 class BatteryError(UasSimError):

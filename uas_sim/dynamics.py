@@ -13,8 +13,8 @@ call of :meth:`TruthModel.step` (zero-order hold; the gust correlation time is ~
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -25,10 +25,10 @@ from uas_sim.wind import WindProcess
 
 __all__ = [
     "DynamicsError",
+    "TruthModel",
     "VehicleLimits",
     "kinematics_rhs",
     "rk4_step",
-    "TruthModel",
     "truth_model_for",
 ]
 
@@ -47,18 +47,23 @@ class VehicleLimits:
     max_speed_mps: float
 
     @classmethod
-    def from_control(cls, control: ControlSettings) -> "VehicleLimits":
+    def from_control(cls, control: ControlSettings) -> VehicleLimits:
         """The limits a scenario's ``control`` section sets."""
-        return cls(tuple(control.u_min_mps2), tuple(control.u_max_mps2),
-                   float(control.min_speed_mps), float(control.max_speed_mps))
+        return cls(
+            tuple(control.u_min_mps2),
+            tuple(control.u_max_mps2),
+            float(control.min_speed_mps),
+            float(control.max_speed_mps),
+        )
 
     def clip_input(self, u: ArrayLike) -> np.ndarray:
         """``u`` clipped to the actuator box."""
         return np.clip(np.asarray(u, dtype=float), self.u_min_mps2, self.u_max_mps2)
 
 
-def kinematics_rhs(state: ArrayLike, u: ArrayLike, limits: VehicleLimits | None = None,
-                   wind_mps: ArrayLike | None = None) -> np.ndarray:
+def kinematics_rhs(
+    state: ArrayLike, u: ArrayLike, limits: VehicleLimits | None = None, wind_mps: ArrayLike | None = None
+) -> np.ndarray:
     """Time derivative of the state (eq. nonlinear_model), vectorised over leading axes.
 
     Without ``limits`` it is the paper's model exactly (``v`` must be non-zero); with them,
@@ -89,8 +94,14 @@ def kinematics_rhs(state: ArrayLike, u: ArrayLike, limits: VehicleLimits | None 
     return out
 
 
-def rk4_step(state: ArrayLike, u: ArrayLike | Callable[[np.ndarray], np.ndarray], dt_s: float, substeps: int = 10,
-             limits: VehicleLimits | None = None, wind_mps: ArrayLike | None = None) -> np.ndarray:
+def rk4_step(
+    state: ArrayLike,
+    u: ArrayLike | Callable[[np.ndarray], np.ndarray],
+    dt_s: float,
+    substeps: int = 10,
+    limits: VehicleLimits | None = None,
+    wind_mps: ArrayLike | None = None,
+) -> np.ndarray:
     """Integrate ``dt_s`` with ``substeps`` classical RK4 steps, ``u`` and wind held constant.
 
     ``u`` may also be a function of the state (a feedback law evaluated at every stage),
@@ -104,8 +115,14 @@ def rk4_step(state: ArrayLike, u: ArrayLike | Callable[[np.ndarray], np.ndarray]
     x = np.array(state, dtype=float)
     h = dt_s / substeps
     if limits is not None and not callable(u) and x.shape == (4,):
-        return _rk4_scalar(x, np.asarray(u, dtype=float), h, substeps, limits,
-                           np.zeros(2) if wind_mps is None else np.asarray(wind_mps, dtype=float))
+        return _rk4_scalar(
+            x,
+            np.asarray(u, dtype=float),
+            h,
+            substeps,
+            limits,
+            np.zeros(2) if wind_mps is None else np.asarray(wind_mps, dtype=float),
+        )
     law = u if callable(u) else (lambda _x: u)
     for _ in range(substeps):
         k1 = kinematics_rhs(x, law(x), limits, wind_mps)
@@ -121,8 +138,9 @@ def rk4_step(state: ArrayLike, u: ArrayLike | Callable[[np.ndarray], np.ndarray]
     return x
 
 
-def _rk4_scalar(x: np.ndarray, u: np.ndarray, h: float, substeps: int, limits: VehicleLimits,
-                wind: np.ndarray) -> np.ndarray:
+def _rk4_scalar(
+    x: np.ndarray, u: np.ndarray, h: float, substeps: int, limits: VehicleLimits, wind: np.ndarray
+) -> np.ndarray:
     """:func:`rk4_step` for one vehicle in plain floats (numpy's per-call overhead dominates at size 4).
 
     The same arithmetic as the vectorised path (same stages, limits and clipping).
@@ -161,8 +179,9 @@ class TruthModel:
     inputs -> the same trajectory, bit for bit.
     """
 
-    def __init__(self, initial_state: ArrayLike, limits: VehicleLimits, wind: WindProcess | None,
-                 substeps: int = 10) -> None:
+    def __init__(
+        self, initial_state: ArrayLike, limits: VehicleLimits, wind: WindProcess | None, substeps: int = 10
+    ) -> None:
         x0 = np.array(initial_state, dtype=float)
         if x0.shape != (4,) or not np.all(np.isfinite(x0)):
             raise DynamicsError(f"initial state must be 4 finite numbers [x, y, theta, v], got {x0!r}")
@@ -215,7 +234,9 @@ class TruthModel:
         vg = self.ground_velocity_mps()
         speed = float(np.hypot(vg[0], vg[1]))
         heading = self._state[2]
-        course = heading if speed < 1e-9 else heading + float(np.angle(np.exp(1j * (np.arctan2(vg[1], vg[0]) - heading))))
+        course = (
+            heading if speed < 1e-9 else heading + float(np.angle(np.exp(1j * (np.arctan2(vg[1], vg[0]) - heading))))
+        )
         return np.array([self._state[0], self._state[1], course, speed])
 
     def step(self, u: ArrayLike, dt_s: float) -> np.ndarray:
@@ -234,8 +255,10 @@ class TruthModel:
         return self._state.copy()
 
 
-def truth_model_for(scenario: Scenario, initial_state: ArrayLike, rng: np.random.Generator,
-                    substeps: int = 10) -> TruthModel:
+def truth_model_for(
+    scenario: Scenario, initial_state: ArrayLike, rng: np.random.Generator, substeps: int = 10
+) -> TruthModel:
     """The truth model a scenario defines: its actuator box, speed envelope and wind (drawn from ``rng``)."""
-    return TruthModel(initial_state, VehicleLimits.from_control(scenario.control), WindProcess(scenario.wind, rng),
-                      substeps)
+    return TruthModel(
+        initial_state, VehicleLimits.from_control(scenario.control), WindProcess(scenario.wind, rng), substeps
+    )

@@ -6,8 +6,8 @@ import argparse
 import math
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from logs.errors import LogError
 from logs.recorder import McapLog
@@ -32,23 +32,45 @@ def _spawn(text: str) -> tuple[float, float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m uas_sim", description="One simulated lawn-swipt UAS (MAVLink over UDP).")
+    p = argparse.ArgumentParser(
+        prog="python -m uas_sim", description="One simulated lawn-swipt UAS (MAVLink over UDP)."
+    )
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
     p.add_argument("--id", type=int, required=True, help="UAS id in the scenario = MAVLink system id")
     p.add_argument("--gcs", type=host_port, required=True, metavar="HOST:PORT", help="the ground station's UDP address")
-    p.add_argument("--bind", type=host_port, default=("127.0.0.1", 0), metavar="HOST:PORT",
-                   help="local address to bind (port 0: ephemeral; default 127.0.0.1:0)")
-    p.add_argument("--out", action="append", default=[], metavar="udpout:HOST:PORT",
-                   help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)")
+    p.add_argument(
+        "--bind",
+        type=host_port,
+        default=("127.0.0.1", 0),
+        metavar="HOST:PORT",
+        help="local address to bind (port 0: ephemeral; default 127.0.0.1:0)",
+    )
+    p.add_argument(
+        "--out",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)",
+    )
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     p.add_argument("--run-dir", type=Path, default=None, help="write uas<ID>.mcap here")
     p.add_argument("--idle-exit-s", type=float, default=60.0, help="exit after this long without the GCS")
-    p.add_argument("--spawn", type=_spawn, default=None, metavar="X,Y,THETA,V",
-                   help="entry state: position (m), heading (rad, CCW from east), speed (m/s); "
-                        "default: the start, heading at the destination, at cruise speed")
+    p.add_argument(
+        "--spawn",
+        type=_spawn,
+        default=None,
+        metavar="X,Y,THETA,V",
+        help="entry state: position (m), heading (rad, CCW from east), speed (m/s); "
+        "default: the start, heading at the destination, at cruise speed",
+    )
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
-    p.add_argument("--failsafe-s", type=float, default=1.0, metavar="S",
-                   help="enter hold after this long without a valid command (default 1 s)")
+    p.add_argument(
+        "--failsafe-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="enter hold after this long without a valid command (default 1 s)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -72,14 +94,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             if source is None and args.signing == "required":
                 # no key: nobody can command this vehicle (protected frames need a signature it
                 # would accept); it still streams and answers plain MAVLink tools, unsigned
-                print("uas_sim: no signing key: commands, setpoints and the side channel will be refused",
-                      file=sys.stderr)
+                print(
+                    "uas_sim: no signing key: commands, setpoints and the side channel will be refused", file=sys.stderr
+                )
             key = source.key if source is not None else generate_key()
-            signing = signing_config(key, args.signing, link_id=1, dialect=load_dialect(),
-                                     base_ticks=args.signing_base_ticks)
+            signing = signing_config(
+                key, args.signing, link_id=1, dialect=load_dialect(), base_ticks=args.signing_base_ticks
+            )
             sign_gcs = source is not None
-        config = VehicleConfig(scenario, args.id, seed, args.gcs, args.bind, tuple(outputs), args.run_dir, args.idle_exit_s,
-                               args.spawn, signing, sign_gcs, args.failsafe_s)
+        config = VehicleConfig(
+            scenario,
+            args.id,
+            seed,
+            args.gcs,
+            args.bind,
+            tuple(outputs),
+            args.run_dir,
+            args.idle_exit_s,
+            args.spawn,
+            signing,
+            sign_gcs,
+            args.failsafe_s,
+        )
         transport = UdpTransport(bind=args.bind)
     except KeyError:
         print(f"uas_sim: error: --id {args.id}: no such UAS in the scenario", file=sys.stderr)

@@ -23,7 +23,7 @@ from protocol.mavlink import SlotCommand, TxConfig
 from protocol.scenario import BaseStation, LinkSettings, Uas
 from uas_sim.seeding import decode_uniform
 
-__all__ = ["Reception", "Receiver"]
+__all__ = ["Receiver", "Reception"]
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,20 @@ class Receiver:
         """The outcome of the slot's block at the true ``position_m`` (paper plane, m)."""
         uniform = decode_uniform(self._seed, self._uas.id, command.slot)
         if tx is None:
-            return Reception(command.slot, False, 0.0, 1.0, uniform, command.rate_bits_per_use,
-                             command.blocklength, 0.0, 0.0, self._bs.noise_w, 0.0, True)
+            return Reception(
+                command.slot,
+                False,
+                0.0,
+                1.0,
+                uniform,
+                command.rate_bits_per_use,
+                command.blocklength,
+                0.0,
+                0.0,
+                self._bs.noise_w,
+                0.0,
+                True,
+            )
         h = channel_vector(self._bs, np.asarray(position_m, dtype=float), self._uas.altitude_m)
         info, energy = tx.received_powers_w(h)
         try:
@@ -70,9 +82,24 @@ class Receiver:
         alpha = float(np.clip(command.alpha, 0.0, 1.0))
         noise, proc = self._bs.noise_w, self._bs.processing_noise_w
         g = float(sinr(signal, interference, alpha, noise, proc))
-        eps = float(block_error_probability(g, command.rate_bits_per_use, command.blocklength,
-                                            self._link.fbl_formula)) if g > 0.0 else 1.0
+        eps = (
+            float(block_error_probability(g, command.rate_bits_per_use, command.blocklength, self._link.fbl_formula))
+            if g > 0.0
+            else 1.0
+        )
         received = signal + interference + noise
         harvested = float(harvested_power_w(self._uas.eh_efficiency, alpha, received))
-        return Reception(command.slot, uniform >= eps, g, eps, uniform, command.rate_bits_per_use,
-                         command.blocklength, signal, interference, received, harvested, False)
+        return Reception(
+            command.slot,
+            uniform >= eps,
+            g,
+            eps,
+            uniform,
+            command.rate_bits_per_use,
+            command.blocklength,
+            signal,
+            interference,
+            received,
+            harvested,
+            False,
+        )

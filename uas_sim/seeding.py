@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["wind_rng", "decode_uniform"]
+__all__ = ["decode_uniform", "wind_rng"]
 
 _DECODE_STREAM = 1
 

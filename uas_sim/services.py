@@ -8,8 +8,9 @@ parameters no reply, non-finite setpoints are ignored and counted).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -63,9 +64,13 @@ class VehicleServices:
 
     def _param_value(self, name: str) -> tuple[str, dict]:
         names = sorted(self.params)
-        return "PARAM_VALUE", {"param_id": name, "param_value": float(self.params[name]),
-                               "param_type": MAV_PARAM_TYPE_REAL32, "param_count": len(names),
-                               "param_index": names.index(name)}
+        return "PARAM_VALUE", {
+            "param_id": name,
+            "param_value": float(self.params[name]),
+            "param_type": MAV_PARAM_TYPE_REAL32,
+            "param_count": len(names),
+            "param_index": names.index(name),
+        }
 
     def _ack(self, command: int, result: int) -> tuple[str, dict]:
         return "COMMAND_ACK", {"command": command, "result": result}
@@ -93,8 +98,17 @@ class VehicleServices:
                 return [self._param_value(pid)]
             return []
         if kind == "MISSION_REQUEST_LIST" and self._for_us(msg):
-            return [("MISSION_COUNT", {"target_system": msg.get_srcSystem(), "target_component": msg.get_srcComponent(),
-                                       "count": 0, "mission_type": getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)})]
+            return [
+                (
+                    "MISSION_COUNT",
+                    {
+                        "target_system": msg.get_srcSystem(),
+                        "target_component": msg.get_srcComponent(),
+                        "count": 0,
+                        "mission_type": getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION),
+                    },
+                )
+            ]
         if kind == "SET_POSITION_TARGET_LOCAL_NED" and self._for_us(msg):
             self._setpoint(msg, now_s)
         return []

@@ -16,19 +16,19 @@ from protocol.frames import GeodeticOrigin, theta_to_yaw_rad
 from uas_sim.battery import BatteryState
 
 __all__ = [
-    "VehicleSnapshot",
-    "STREAM_INTERVALS_S",
     "MESSAGE_IDS",
-    "heartbeat",
-    "sys_status",
-    "battery_status",
+    "STREAM_INTERVALS_S",
+    "VehicleSnapshot",
     "attitude",
-    "local_position_ned",
+    "autopilot_version",
+    "battery_status",
+    "extended_sys_state",
     "global_position_int",
     "gps_raw_int",
+    "heartbeat",
     "home_position",
-    "extended_sys_state",
-    "autopilot_version",
+    "local_position_ned",
+    "sys_status",
 ]
 
 # MAVLink enum values used here (common.xml / minimal.xml).
@@ -65,9 +65,18 @@ STREAM_INTERVALS_S: dict[str, float] = {
     "LOCAL_POSITION_NED": 0.1,
     "GLOBAL_POSITION_INT": 0.1,
 }
-MESSAGE_IDS: dict[int, str] = {0: "HEARTBEAT", 1: "SYS_STATUS", 147: "BATTERY_STATUS", 24: "GPS_RAW_INT",
-                               245: "EXTENDED_SYS_STATE", 242: "HOME_POSITION", 30: "ATTITUDE",
-                               32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT", 148: "AUTOPILOT_VERSION"}
+MESSAGE_IDS: dict[int, str] = {
+    0: "HEARTBEAT",
+    1: "SYS_STATUS",
+    147: "BATTERY_STATUS",
+    24: "GPS_RAW_INT",
+    245: "EXTENDED_SYS_STATE",
+    242: "HOME_POSITION",
+    30: "ATTITUDE",
+    32: "LOCAL_POSITION_NED",
+    33: "GLOBAL_POSITION_INT",
+    148: "AUTOPILOT_VERSION",
+}
 
 _CELLS = 3
 _CELL_FULL_V, _CELL_EMPTY_V = 4.2, 3.3
@@ -105,43 +114,74 @@ def _voltage_v(soc: float) -> float:
 def heartbeat(s: VehicleSnapshot) -> tuple[str, dict]:
     mode = CUSTOM_MODE_HOLD if s.hold else (CUSTOM_MODE_OFFBOARD if s.offboard else CUSTOM_MODE_BS_CONTROL)
     base = MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    return "HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": MAV_AUTOPILOT_GENERIC, "base_mode": base,
-                         "custom_mode": mode, "system_status": MAV_STATE_CRITICAL if s.hold else MAV_STATE_ACTIVE,
-                         "mavlink_version": 3}
+    return "HEARTBEAT", {
+        "type": MAV_TYPE_QUADROTOR,
+        "autopilot": MAV_AUTOPILOT_GENERIC,
+        "base_mode": base,
+        "custom_mode": mode,
+        "system_status": MAV_STATE_CRITICAL if s.hold else MAV_STATE_ACTIVE,
+        "mavlink_version": 3,
+    }
 
 
 def sys_status(s: VehicleSnapshot) -> tuple[str, dict]:
     present = SENSORS_PRESENT | MAV_SYS_STATUS_SENSOR_RC_RECEIVER
     health = present if s.command_link_ok else present & ~MAV_SYS_STATUS_SENSOR_RC_RECEIVER
     return "SYS_STATUS", {
-        "onboard_control_sensors_present": present, "onboard_control_sensors_enabled": present,
-        "onboard_control_sensors_health": health, "load": 0,
-        "voltage_battery": int(round(_voltage_v(s.battery.soc) * 1000)), "current_battery": -1,
-        "battery_remaining": int(round(100 * s.battery.soc)), "drop_rate_comm": 0, "errors_comm": 0,
-        "errors_count1": 0, "errors_count2": 0, "errors_count3": 0, "errors_count4": 0,
+        "onboard_control_sensors_present": present,
+        "onboard_control_sensors_enabled": present,
+        "onboard_control_sensors_health": health,
+        "load": 0,
+        "voltage_battery": int(round(_voltage_v(s.battery.soc) * 1000)),
+        "current_battery": -1,
+        "battery_remaining": int(round(100 * s.battery.soc)),
+        "drop_rate_comm": 0,
+        "errors_comm": 0,
+        "errors_count1": 0,
+        "errors_count2": 0,
+        "errors_count3": 0,
+        "errors_count4": 0,
     }
 
 
 def battery_status(s: VehicleSnapshot) -> tuple[str, dict]:
     cell_mv = int(round(_voltage_v(s.battery.soc) / _CELLS * 1000))
     return "BATTERY_STATUS", {
-        "id": 0, "battery_function": MAV_BATTERY_FUNCTION_ALL, "type": MAV_BATTERY_TYPE_LIPO,
-        "temperature": 32767, "voltages": [cell_mv] * _CELLS + [65535] * 7, "current_battery": -1,
-        "current_consumed": -1, "energy_consumed": int(round((s.battery.consumed_j - s.battery.harvested_j) / 100.0)),
+        "id": 0,
+        "battery_function": MAV_BATTERY_FUNCTION_ALL,
+        "type": MAV_BATTERY_TYPE_LIPO,
+        "temperature": 32767,
+        "voltages": [cell_mv] * _CELLS + [65535] * 7,
+        "current_battery": -1,
+        "current_consumed": -1,
+        "energy_consumed": int(round((s.battery.consumed_j - s.battery.harvested_j) / 100.0)),
         "battery_remaining": int(round(100 * s.battery.soc)),
     }
 
 
 def attitude(s: VehicleSnapshot) -> tuple[str, dict]:
-    return "ATTITUDE", {"time_boot_ms": s.time_boot_ms, "roll": 0.0, "pitch": 0.0,
-                        "yaw": theta_to_yaw_rad(s.heading_rad), "rollspeed": 0.0, "pitchspeed": 0.0,
-                        "yawspeed": -s.yaw_rate_rad_s}
+    return "ATTITUDE", {
+        "time_boot_ms": s.time_boot_ms,
+        "roll": 0.0,
+        "pitch": 0.0,
+        "yaw": theta_to_yaw_rad(s.heading_rad),
+        "rollspeed": 0.0,
+        "pitchspeed": 0.0,
+        "yawspeed": -s.yaw_rate_rad_s,
+    }
 
 
 def local_position_ned(s: VehicleSnapshot) -> tuple[str, dict]:
     vx, vy = s.ground_velocity_mps
-    return "LOCAL_POSITION_NED", {"time_boot_ms": s.time_boot_ms, "x": s.y_m, "y": s.x_m, "z": -s.altitude_m,
-                                  "vx": vy, "vy": vx, "vz": 0.0}
+    return "LOCAL_POSITION_NED", {
+        "time_boot_ms": s.time_boot_ms,
+        "x": s.y_m,
+        "y": s.x_m,
+        "z": -s.altitude_m,
+        "vx": vy,
+        "vy": vx,
+        "vz": 0.0,
+    }
 
 
 def _course_cdeg(s: VehicleSnapshot) -> int:
@@ -153,25 +193,50 @@ def global_position_int(s: VehicleSnapshot, origin: GeodeticOrigin) -> tuple[str
     lat, lon, alt = origin.to_geodetic(s.x_m, s.y_m, s.altitude_m)
     vx, vy = s.ground_velocity_mps
     hdg = int(round(math.degrees(theta_to_yaw_rad(s.heading_rad)) * 100)) % 36000
-    return "GLOBAL_POSITION_INT", {"time_boot_ms": s.time_boot_ms, "lat": int(round(lat * 1e7)),
-                                   "lon": int(round(lon * 1e7)), "alt": int(round(alt * 1000)),
-                                   "relative_alt": int(round(s.altitude_m * 1000)), "vx": int(round(vy * 100)),
-                                   "vy": int(round(vx * 100)), "vz": 0, "hdg": hdg}
+    return "GLOBAL_POSITION_INT", {
+        "time_boot_ms": s.time_boot_ms,
+        "lat": int(round(lat * 1e7)),
+        "lon": int(round(lon * 1e7)),
+        "alt": int(round(alt * 1000)),
+        "relative_alt": int(round(s.altitude_m * 1000)),
+        "vx": int(round(vy * 100)),
+        "vy": int(round(vx * 100)),
+        "vz": 0,
+        "hdg": hdg,
+    }
 
 
 def gps_raw_int(s: VehicleSnapshot, origin: GeodeticOrigin) -> tuple[str, dict]:
     lat, lon, alt = origin.to_geodetic(s.x_m, s.y_m, s.altitude_m)
     speed = float(np.hypot(*s.ground_velocity_mps))
-    return "GPS_RAW_INT", {"time_usec": s.time_usec, "fix_type": GPS_FIX_TYPE_3D_FIX, "lat": int(round(lat * 1e7)),
-                           "lon": int(round(lon * 1e7)), "alt": int(round(alt * 1000)), "eph": 80, "epv": 120,
-                           "vel": int(round(speed * 100)), "cog": _course_cdeg(s), "satellites_visible": 14}
+    return "GPS_RAW_INT", {
+        "time_usec": s.time_usec,
+        "fix_type": GPS_FIX_TYPE_3D_FIX,
+        "lat": int(round(lat * 1e7)),
+        "lon": int(round(lon * 1e7)),
+        "alt": int(round(alt * 1000)),
+        "eph": 80,
+        "epv": 120,
+        "vel": int(round(speed * 100)),
+        "cog": _course_cdeg(s),
+        "satellites_visible": 14,
+    }
 
 
 def home_position(origin: GeodeticOrigin, start_m: tuple[float, float]) -> tuple[str, dict]:
     lat, lon, alt = origin.to_geodetic(start_m[0], start_m[1], 0.0)
-    return "HOME_POSITION", {"latitude": int(round(lat * 1e7)), "longitude": int(round(lon * 1e7)),
-                             "altitude": int(round(alt * 1000)), "x": start_m[1], "y": start_m[0], "z": 0.0,
-                             "q": [1.0, 0.0, 0.0, 0.0], "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0}
+    return "HOME_POSITION", {
+        "latitude": int(round(lat * 1e7)),
+        "longitude": int(round(lon * 1e7)),
+        "altitude": int(round(alt * 1000)),
+        "x": start_m[1],
+        "y": start_m[0],
+        "z": 0.0,
+        "q": [1.0, 0.0, 0.0, 0.0],
+        "approach_x": 0.0,
+        "approach_y": 0.0,
+        "approach_z": 0.0,
+    }
 
 
 def extended_sys_state() -> tuple[str, dict]:
@@ -183,7 +248,16 @@ def autopilot_version(system_id: int, version: tuple[int, int, int]) -> tuple[st
     caps = 8192 | 2 | 128 | 256 | 4
     major, minor, patch = version
     sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
-    return "AUTOPILOT_VERSION", {"capabilities": caps, "flight_sw_version": sw, "middleware_sw_version": sw,
-                                 "os_sw_version": 0, "board_version": 0, "flight_custom_version": [0] * 8,
-                                 "middleware_custom_version": [0] * 8, "os_custom_version": [0] * 8,
-                                 "vendor_id": 0, "product_id": 0, "uid": 0x4C41574E00000000 | system_id}
+    return "AUTOPILOT_VERSION", {
+        "capabilities": caps,
+        "flight_sw_version": sw,
+        "middleware_sw_version": sw,
+        "os_sw_version": 0,
+        "board_version": 0,
+        "flight_custom_version": [0] * 8,
+        "middleware_custom_version": [0] * 8,
+        "os_custom_version": [0] * 8,
+        "vendor_id": 0,
+        "product_id": 0,
+        "uid": 0x4C41574E00000000 | system_id,
+    }

@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -51,11 +52,11 @@ from protocol.scenario import Scenario
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, truth_model_for
-from uas_sim.receiver import Reception, Receiver
+from uas_sim.receiver import Receiver, Reception
 from uas_sim.seeding import wind_rng
 from uas_sim.services import VehicleServices
 
-__all__ = ["VehicleConfig", "VehicleCounters", "VehicleSim", "HoldSettings", "hold_input", "spawn_state"]
+__all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "hold_input", "spawn_state"]
 
 Address = tuple[str, int]
 _HELLO_INTERVAL_S = 0.2
@@ -82,7 +83,7 @@ class HoldSettings:
     course_gain_per_s: float = 1.0
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario) -> "HoldSettings":
+    def for_scenario(cls, scenario: Scenario) -> HoldSettings:
         c, w = scenario.control, scenario.wind
         speed = min(c.max_speed_mps, c.min_speed_mps + math.hypot(*w.mean_mps) + 3.0 * w.gust_sigma_mps)
         a_lat = 0.5 * min(abs(c.u_min_mps2[0]), abs(c.u_max_mps2[0]), abs(c.u_min_mps2[1]), abs(c.u_max_mps2[1]))
@@ -175,8 +176,14 @@ def _finite(*values: float) -> bool:
 class VehicleSim:
     """One simulated UAS: its truth model, receiver, battery, services and MAVLink endpoint."""
 
-    def __init__(self, config: VehicleConfig, transport: Any, log: McapLog | None = None,
-                 codec: MavCodec | None = None, wall_s: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: VehicleConfig,
+        transport: Any,
+        log: McapLog | None = None,
+        codec: MavCodec | None = None,
+        wall_s: Callable[[], float] = time.monotonic,
+    ) -> None:
         s = config.scenario
         self.config = config
         self.uas = s.uas_by_id(config.uas_id)
@@ -216,9 +223,13 @@ class VehicleSim:
 
     # ------------------------------------------------------------------ helpers
     def _params(self) -> dict[str, float]:
-        return {"SYSID_THISMAV": float(self.config.uas_id), "LAWN_ALT_M": self.uas.altitude_m,
-                "LAWN_EH_ETA": self.uas.eh_efficiency, "LAWN_DT_S": self.dt_s,
-                "LAWN_FAIL_POLICY": 0.0 if self.config.scenario.link.decode_failure_policy == "hold" else 1.0}
+        return {
+            "SYSID_THISMAV": float(self.config.uas_id),
+            "LAWN_ALT_M": self.uas.altitude_m,
+            "LAWN_EH_ETA": self.uas.eh_efficiency,
+            "LAWN_DT_S": self.dt_s,
+            "LAWN_FAIL_POLICY": 0.0 if self.config.scenario.link.decode_failure_policy == "hold" else 1.0,
+        }
 
     @property
     def t_s(self) -> float:
@@ -228,10 +239,19 @@ class VehicleSim:
     def snapshot(self) -> tm.VehicleSnapshot:
         st = self.truth.state
         vg = self.truth.ground_velocity_mps()
-        return tm.VehicleSnapshot(self.t_s, float(st[0]), float(st[1]), self.uas.altitude_m, float(st[2]),
-                                  (float(vg[0]), float(vg[1])), self._yaw_rate, self.battery.state(),
-                                  self.holding or self.failsafe,
-                                  self.services.active_setpoint(self.t_s) is not None, not self.failsafe)
+        return tm.VehicleSnapshot(
+            self.t_s,
+            float(st[0]),
+            float(st[1]),
+            self.uas.altitude_m,
+            float(st[2]),
+            (float(vg[0]), float(vg[1])),
+            self._yaw_rate,
+            self.battery.state(),
+            self.holding or self.failsafe,
+            self.services.active_setpoint(self.t_s) is not None,
+            not self.failsafe,
+        )
 
     def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
         """``(name, fields)`` of message ``name`` now (from ``snap`` if given), None if we do not send it."""
@@ -258,7 +278,7 @@ class VehicleSim:
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
         signed = plain = None
-        for addr in ([to] if to is not None else [self.config.gcs, *self.config.outputs]):
+        for addr in [to] if to is not None else [self.config.gcs, *self.config.outputs]:
             if addr == self.config.gcs and self.config.sign_gcs_link:
                 signed = signed if signed is not None else self.codec.encode(name, **fields)
                 frame = signed
@@ -309,8 +329,9 @@ class VehicleSim:
         if self.log is not None:
             if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
                 self.counters.logged_rejected_datagrams += not result.messages
-                self._deferred.append((self.log.write_mavlink,
-                                       ("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns)))
+                self._deferred.append(
+                    (self.log.write_mavlink, ("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns))
+                )
             else:
                 self.counters.unlogged_rejected_datagrams += 1
         for msg in result.messages:
@@ -325,8 +346,13 @@ class VehicleSim:
         kind = msg.get_type()
         if addr == self.config.gcs or msg.get_srcSystem() == _GCS_SYSTEM_ID:
             self._last_gcs_wall = self._wall()
-        if (kind == "HEARTBEAT" and msg.get_srcSystem() == _GCS_SYSTEM_ID and self.started and not self.failsafe
-                and (getattr(msg, "_signed", False) or not self._signing_on)):
+        if (
+            kind == "HEARTBEAT"
+            and msg.get_srcSystem() == _GCS_SYSTEM_ID
+            and self.started
+            and not self.failsafe
+            and (getattr(msg, "_signed", False) or not self._signing_on)
+        ):
             self._last_valid_wall = self._wall()  # an authentic GCS heartbeat keeps the link alive
         cfg = self.assembler.add(msg)
         if cfg is not None:
@@ -347,9 +373,13 @@ class VehicleSim:
         if cmd.slot < self.next_slot:
             self.counters.stale_commands += 1
             return
-        if not (_finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
-                and 0.0 <= cmd.alpha <= 1.0 and cmd.blocklength > 0 and cmd.rate_bits_per_use >= 0.0
-                and 0.0 < cmd.target_eps < 1.0):
+        if not (
+            _finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
+            and 0.0 <= cmd.alpha <= 1.0
+            and cmd.blocklength > 0
+            and cmd.rate_bits_per_use >= 0.0
+            and 0.0 < cmd.target_eps < 1.0
+        ):
             self.counters.out_of_range_commands += 1
             return
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
@@ -394,25 +424,66 @@ class VehicleSim:
         self.next_slot += 1
         if self.log is not None:
             t_ns = sim_time_ns(t0)
-            self._deferred.append((self.log.write_truth, ({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "x_m": float(start[0]),
-                                  "y_m": float(start[1]), "theta_rad": float(start[2]), "v_mps": float(start[3]),
-                                  "u_applied_mps2": [float(u[0]), float(u[1])],
-                                  "wind_mps": [float(wind[0]), float(wind[1])],
-                                  "battery_energy_j": battery.energy_j, "battery_soc": battery.soc,
-                                  "harvested_energy_j": battery.harvested_j}, t_ns)))
+            self._deferred.append(
+                (
+                    self.log.write_truth,
+                    (
+                        {
+                            "slot": slot,
+                            "t_s": t0,
+                            "uas_id": self.uas.id,
+                            "x_m": float(start[0]),
+                            "y_m": float(start[1]),
+                            "theta_rad": float(start[2]),
+                            "v_mps": float(start[3]),
+                            "u_applied_mps2": [float(u[0]), float(u[1])],
+                            "wind_mps": [float(wind[0]), float(wind[1])],
+                            "battery_energy_j": battery.energy_j,
+                            "battery_soc": battery.soc,
+                            "harvested_energy_j": battery.harvested_j,
+                        },
+                        t_ns,
+                    ),
+                )
+            )
             if rec is not None:
-                self._deferred.append((self.log.write_link_draw, ({"slot": slot, "t_s": t0, "uas_id": self.uas.id, "decoded": rec.decoded,
-                                          "sinr": rec.sinr, "eps": rec.eps, "uniform": rec.uniform,
-                                          "rate_bits_per_use": rec.rate_bits_per_use, "blocklength": rec.blocklength,
-                                          "signal_power_w": rec.signal_power_w,
-                                          "interference_power_w": rec.interference_power_w,
-                                          "harvested_power_w": rec.harvested_power_w,
-                                          "tx_config_missing": rec.tx_config_missing}, t_ns)))
-        report = LinkReport(slot=slot, time_usec=int(round(t0 * 1e6)), command_slot=self.last_decoded_slot,
-                            decoded=decoded, sinr=rec.sinr if rec else 0.0, eps=rec.eps if rec else 1.0,
-                            harvested_power_w=harvested, harvested_energy_j=battery.harvested_j,
-                            battery_energy_j=battery.energy_j, battery_soc=battery.soc, holding=self.holding,
-                            tx_config_missing=bool(rec and rec.tx_config_missing))
+                self._deferred.append(
+                    (
+                        self.log.write_link_draw,
+                        (
+                            {
+                                "slot": slot,
+                                "t_s": t0,
+                                "uas_id": self.uas.id,
+                                "decoded": rec.decoded,
+                                "sinr": rec.sinr,
+                                "eps": rec.eps,
+                                "uniform": rec.uniform,
+                                "rate_bits_per_use": rec.rate_bits_per_use,
+                                "blocklength": rec.blocklength,
+                                "signal_power_w": rec.signal_power_w,
+                                "interference_power_w": rec.interference_power_w,
+                                "harvested_power_w": rec.harvested_power_w,
+                                "tx_config_missing": rec.tx_config_missing,
+                            },
+                            t_ns,
+                        ),
+                    )
+                )
+        report = LinkReport(
+            slot=slot,
+            time_usec=int(round(t0 * 1e6)),
+            command_slot=self.last_decoded_slot,
+            decoded=decoded,
+            sinr=rec.sinr if rec else 0.0,
+            eps=rec.eps if rec else 1.0,
+            harvested_power_w=harvested,
+            harvested_energy_j=battery.harvested_j,
+            battery_energy_j=battery.energy_j,
+            battery_soc=battery.soc,
+            holding=self.holding,
+            tx_config_missing=bool(rec and rec.tx_config_missing),
+        )
         # One datagram a slot: the due streams, then the report. (The position and the report
         # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
         # extra wake-up cost more than the two or three encodes they would skip.)
@@ -446,9 +517,16 @@ class VehicleSim:
             self.hold_centre_m = (float(st[0]), float(st[1]))
             self._next_hold_wall = now
             if self.log is not None:
-                self.log.write_json(f"/uas{self.uas.id}/failsafe",
-                                    {"event": "hold", "slot": self.next_slot, "centre_m": list(self.hold_centre_m),
-                                     "silence_s": now - self._last_valid_wall}, sim_time_ns(self.t_s))
+                self.log.write_json(
+                    f"/uas{self.uas.id}/failsafe",
+                    {
+                        "event": "hold",
+                        "slot": self.next_slot,
+                        "centre_m": list(self.hold_centre_m),
+                        "silence_s": now - self._last_valid_wall,
+                    },
+                    sim_time_ns(self.t_s),
+                )
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
         while self.failsafe and now >= self._next_hold_wall:
@@ -472,20 +550,44 @@ class VehicleSim:
         if self.log is None:
             return
         st, b = self.truth.state, self.battery.state()
-        self.log.write_truth({"slot": self.next_slot, "t_s": self.t_s, "uas_id": self.uas.id, "x_m": float(st[0]),
-                              "y_m": float(st[1]), "theta_rad": float(st[2]), "v_mps": float(st[3]),
-                              "u_applied_mps2": [0.0, 0.0], "final": True, "battery_energy_j": b.energy_j,
-                              "battery_soc": b.soc, "harvested_energy_j": b.harvested_j}, sim_time_ns(self.t_s))
+        self.log.write_truth(
+            {
+                "slot": self.next_slot,
+                "t_s": self.t_s,
+                "uas_id": self.uas.id,
+                "x_m": float(st[0]),
+                "y_m": float(st[1]),
+                "theta_rad": float(st[2]),
+                "v_mps": float(st[3]),
+                "u_applied_mps2": [0.0, 0.0],
+                "final": True,
+                "battery_energy_j": b.energy_j,
+                "battery_soc": b.soc,
+                "harvested_energy_j": b.harvested_j,
+            },
+            sim_time_ns(self.t_s),
+        )
 
     def counters_record(self) -> dict[str, Any]:
         """Drop and decode counters plus the parser's totals, for the log and the summary."""
         c = self.counters
-        return {"uas_id": self.uas.id, "slots": self.next_slot, "decoded": c.decoded,
-                "failed_decodes": c.failed_decodes, "stale_commands": c.stale_commands,
-                "out_of_range_commands": c.out_of_range_commands, "foreign_commands": c.foreign_commands,
-                "skipped_slots": c.skipped_slots, "rejected_setpoints": self.services.rejected_setpoints,
-                "failsafe_events": c.failsafe_events, "failsafe_resumes": c.failsafe_resumes,
-                "hold_slots": c.hold_slots, "unlogged_rejected_datagrams": c.unlogged_rejected_datagrams,
-                "unapplicable": dict(c.extra), "signing": self.config.signing.policy if self._signing_on else "off",
-                "tx_chunks_bad": self.assembler.bad_chunks, "tx_slots_dropped": self.assembler.dropped_slots,
-                "parser": self.codec.stats.as_dict()}
+        return {
+            "uas_id": self.uas.id,
+            "slots": self.next_slot,
+            "decoded": c.decoded,
+            "failed_decodes": c.failed_decodes,
+            "stale_commands": c.stale_commands,
+            "out_of_range_commands": c.out_of_range_commands,
+            "foreign_commands": c.foreign_commands,
+            "skipped_slots": c.skipped_slots,
+            "rejected_setpoints": self.services.rejected_setpoints,
+            "failsafe_events": c.failsafe_events,
+            "failsafe_resumes": c.failsafe_resumes,
+            "hold_slots": c.hold_slots,
+            "unlogged_rejected_datagrams": c.unlogged_rejected_datagrams,
+            "unapplicable": dict(c.extra),
+            "signing": self.config.signing.policy if self._signing_on else "off",
+            "tx_chunks_bad": self.assembler.bad_chunks,
+            "tx_slots_dropped": self.assembler.dropped_slots,
+            "parser": self.codec.stats.as_dict(),
+        }

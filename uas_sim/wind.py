@@ -51,7 +51,9 @@ class WindProcess:
         if not dt_s >= 0.0:
             raise WindError(f"wind step must be >= 0 s, got {dt_s!r}")
         a = math.exp(-dt_s / self._tau_s)
-        self._gust_mps = a * self._gust_mps + self._sigma_mps * math.sqrt(max(0.0, 1.0 - a * a)) * self._rng.standard_normal(2)
+        self._gust_mps = a * self._gust_mps + self._sigma_mps * math.sqrt(
+            max(0.0, 1.0 - a * a)
+        ) * self._rng.standard_normal(2)
         return self.velocity_mps()
 
     def sample_path(self, dt_s: float, n_steps: int) -> np.ndarray:

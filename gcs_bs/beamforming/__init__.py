@@ -5,10 +5,10 @@ from gcs_bs.beamforming.optimiser import SlotOptimiser, solve_slot
 
 __all__ = [
     "SCHEMES",
-    "Scheme",
     "BeamformingDecision",
     "BeamformingError",
-    "SlotRequest",
+    "Scheme",
     "SlotOptimiser",
+    "SlotRequest",
     "solve_slot",
 ]

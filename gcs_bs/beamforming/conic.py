@@ -38,7 +38,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["BlockKind", "ConicResult", "BeamConic", "svec_index", "svec", "smat"]
+__all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
 BlockKind = Literal["psd", "mrt"]
 
@@ -77,8 +77,8 @@ class ConicResult:
 
     ok: bool
     status: str
-    y: np.ndarray          # (n_blocks, r, r) for psd, (K, 1, 1) powers for mrt
-    received: np.ndarray   # (K, n_blocks): a_k(Y_b), normalised SNR units
+    y: np.ndarray  # (n_blocks, r, r) for psd, (K, 1, 1) powers for mrt
+    received: np.ndarray  # (K, n_blocks): a_k(Y_b), normalised SNR units
     tau: float
     solve_time_s: float
     wall_time_s: float
@@ -124,7 +124,7 @@ class BeamConic:
         self._cols = self._data[: self.n_cone * n_col].reshape(self.n_blocks, self.m, n_col)  # a view
         self._cols[:, :, n_uas] = self._trace.reshape(self.n_blocks, self.m)
         self._cols[:, :, self.n_top] = -1.0
-        self._tau = self._data[self.n_cone * n_col:]  # the tau column's top rows (fairness), a view
+        self._tau = self._data[self.n_cone * n_col :]  # the tau column's top rows (fairness), a view
         self._b = np.zeros(n_rows)
         self._b[n_uas] = 1.0
 
@@ -136,9 +136,20 @@ class BeamConic:
         proj = (c @ directions.T) ** 2  # (K users, K beams)
         return proj[:, :, None]
 
-    def solve(self, c: np.ndarray, alpha: np.ndarray, g_min: np.ndarray, eta: np.ndarray, noise: float,
-              processing_noise: float, pe_min: float, served: np.ndarray, eh_active: np.ndarray,
-              mpc_cost: np.ndarray | None = None, directions: np.ndarray | None = None) -> ConicResult:
+    def solve(
+        self,
+        c: np.ndarray,
+        alpha: np.ndarray,
+        g_min: np.ndarray,
+        eta: np.ndarray,
+        noise: float,
+        processing_noise: float,
+        pe_min: float,
+        served: np.ndarray,
+        eh_active: np.ndarray,
+        mpc_cost: np.ndarray | None = None,
+        directions: np.ndarray | None = None,
+    ) -> ConicResult:
         """Solve for fixed ``alpha``; all powers normalised (noise sigma_k^2 = ``noise``)."""
         t0 = time.perf_counter()
         k, nb, m = self.k, self.n_blocks, self.m
@@ -161,17 +172,17 @@ class BeamConic:
         sinr[:, :, ~served] = 0.0
         b_top[:k] = np.where(served, -1.0, 1.0)
         eh_scale = np.where(eh_active, 1.0 / np.maximum(np.abs(b_eh), 1.0), 0.0)
-        np.negative(ft * eh_scale, out=cols[:, :, k + 1: 2 * k + 1])
-        b_top[k + 1: 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
+        np.negative(ft * eh_scale, out=cols[:, :, k + 1 : 2 * k + 1])
+        b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
         if self.fairness:
             ell = mpc_cost / np.mean(mpc_cost)
             # tau is min_k P^e_k / ell_k in units of t_scale (normalised SNR units).
             t_scale = float(np.mean(weights * norm2))
-            np.negative(ft / norm2, out=cols[:, :, 2 * k + 1: 3 * k + 1])
-            self._tau[2 * k + 1: 3 * k + 1] = ell * t_scale / (weights * norm2)
-            b_top[2 * k + 1: 3 * k + 1] = noise / norm2
+            np.negative(ft / norm2, out=cols[:, :, 2 * k + 1 : 3 * k + 1])
+            self._tau[2 * k + 1 : 3 * k + 1] = ell * t_scale / (weights * norm2)
+            b_top[2 * k + 1 : 3 * k + 1] = noise / norm2
             q[self.n_cone] = -1.0
         else:
             t_scale = 0.0
@@ -198,5 +209,12 @@ class BeamConic:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
         received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((k, nb))
         tau = float(x[self.n_cone] * t_scale) if self.fairness and ok else 0.0
-        return ConicResult(ok=ok, status=status, y=y, received=received, tau=tau,
-                           solve_time_s=float(sol.solve_time), wall_time_s=t_end - t0)
+        return ConicResult(
+            ok=ok,
+            status=status,
+            y=y,
+            received=received,
+            tau=tau,
+            solve_time_s=float(sol.solve_time),
+            wall_time_s=t_end - t0,
+        )

@@ -9,7 +9,7 @@ import numpy as np
 
 from gcs_bs.errors import GcsError
 
-__all__ = ["Scheme", "SCHEMES", "BeamformingError", "SlotRequest", "BeamformingDecision"]
+__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotRequest"]
 
 Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
 SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
@@ -34,8 +34,9 @@ class SlotRequest:
     eh_efficiency: np.ndarray
 
     @classmethod
-    def build(cls, position_m: Any, altitude_m: Any, rate_req: Any, mpc_cost: Any = 1.0,
-              eh_efficiency: Any = 0.8) -> SlotRequest:
+    def build(
+        cls, position_m: Any, altitude_m: Any, rate_req: Any, mpc_cost: Any = 1.0, eh_efficiency: Any = 0.8
+    ) -> SlotRequest:
         """Broadcast and check the per-UAS inputs."""
         pos = np.array(position_m, dtype=float, ndmin=2)  # a copy: the request is a value
         if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
@@ -125,21 +126,37 @@ class BeamformingDecision:
     def to_json(self) -> dict[str, Any]:
         """Plain JSON-ready data; complex numbers as ``[re, im]``."""
         return {
-            "scheme": self.scheme, "fbl_formula": self.fbl_formula,
-            "w": _complex_json(self.w), "cov_w": _complex_json(self.cov_w),
-            "alpha": self.alpha.tolist(), "sum_harvested_w": self.sum_harvested_w,
-            "normalised_objective": self.normalised_objective, "total_power_w": self.total_power_w,
-            "iterations": self.iterations, "objective_history": list(self.objective_history),
-            "harvest_history_w": list(self.harvest_history_w), "solver_time_s": self.solver_time_s,
-            "wall_time_s": self.wall_time_s, "solver_status": list(self.solver_status),
+            "scheme": self.scheme,
+            "fbl_formula": self.fbl_formula,
+            "w": _complex_json(self.w),
+            "cov_w": _complex_json(self.cov_w),
+            "alpha": self.alpha.tolist(),
+            "sum_harvested_w": self.sum_harvested_w,
+            "normalised_objective": self.normalised_objective,
+            "total_power_w": self.total_power_w,
+            "iterations": self.iterations,
+            "objective_history": list(self.objective_history),
+            "harvest_history_w": list(self.harvest_history_w),
+            "solver_time_s": self.solver_time_s,
+            "wall_time_s": self.wall_time_s,
+            "solver_status": list(self.solver_status),
             "sdp_rank": self.sdp_rank.tolist(),
             "uas": [
-                {"index": k, "sinr": float(self.sinr[k]), "g_min": float(self.g_min[k]),
-                 "rate_bits": float(self.rate_bits[k]), "rate_req": float(self.rate_req[k]),
-                 "block_error": float(self.block_error[k]), "received_w": float(self.received_w[k]),
-                 "harvested_w": float(self.harvested_w[k]), "alpha": float(self.alpha[k]),
-                 "served": bool(self.served[k]), "feasible": bool(self.feasible[k]),
-                 "reason": self.reason[k], "mpc_cost": float(self.mpc_cost[k])}
+                {
+                    "index": k,
+                    "sinr": float(self.sinr[k]),
+                    "g_min": float(self.g_min[k]),
+                    "rate_bits": float(self.rate_bits[k]),
+                    "rate_req": float(self.rate_req[k]),
+                    "block_error": float(self.block_error[k]),
+                    "received_w": float(self.received_w[k]),
+                    "harvested_w": float(self.harvested_w[k]),
+                    "alpha": float(self.alpha[k]),
+                    "served": bool(self.served[k]),
+                    "feasible": bool(self.feasible[k]),
+                    "reason": self.reason[k],
+                    "mpc_cost": float(self.mpc_cost[k]),
+                }
                 for k in range(self.alpha.shape[0])
             ],
         }

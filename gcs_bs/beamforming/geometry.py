@@ -24,12 +24,12 @@ from gcs_bs.beamforming.decision import BeamformingError
 
 __all__ = [
     "ReducedChannels",
-    "unitary_real_transform",
-    "reduce_channels",
-    "lift",
-    "rank_one_construction",
     "closed_form_alpha",
+    "lift",
     "numerical_rank",
+    "rank_one_construction",
+    "reduce_channels",
+    "unitary_real_transform",
 ]
 
 
@@ -40,9 +40,9 @@ def unitary_real_transform(n: int) -> np.ndarray:
     eye = np.eye(m)
     flip = eye[::-1]
     q[:m, :m] = eye
-    q[:m, n - m:] = 1j * eye
-    q[n - m:, :m] = flip
-    q[n - m:, n - m:] = -1j * flip
+    q[:m, n - m :] = 1j * eye
+    q[n - m :, :m] = flip
+    q[n - m :, n - m :] = -1j * flip
     if n % 2:
         q[m, m] = math.sqrt(2.0)
     return q / math.sqrt(2.0)
@@ -91,8 +91,9 @@ def lift(y: np.ndarray, red: ReducedChannels, pmax_w: float) -> np.ndarray:
     return pmax_w * (b @ y @ np.conj(b).T)
 
 
-def rank_one_construction(w_mat: np.ndarray, cov: np.ndarray, h: np.ndarray,
-                          served: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def rank_one_construction(
+    w_mat: np.ndarray, cov: np.ndarray, h: np.ndarray, served: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact rank-one beams from SDP matrices (NOTES 5): ``w_k = W_k h_k / sqrt(h_k^H W_k h_k)``.
 
     The remainder ``W_k - w_k w_k^H`` (PSD) moves into the energy covariance, so every
@@ -115,8 +116,13 @@ def rank_one_construction(w_mat: np.ndarray, cov: np.ndarray, h: np.ndarray,
     return w, (vecs * vals) @ np.conj(vecs).T
 
 
-def closed_form_alpha(signal: np.ndarray, interference_noise: np.ndarray, g_min: np.ndarray,
-                      processing_noise: float, alpha_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def closed_form_alpha(
+    signal: np.ndarray,
+    interference_noise: np.ndarray,
+    g_min: np.ndarray,
+    processing_noise: float,
+    alpha_max: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """PS ratios of problem ``p6`` in closed form (NOTES 5) and whether each meets ``g_min``.
 
     ``SINR(alpha) = alpha S / (alpha I + sigma_p^2)`` rises with alpha and the harvest falls,

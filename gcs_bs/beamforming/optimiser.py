@@ -28,11 +28,22 @@ import numpy as np
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import SCHEMES, BeamformingDecision, BeamformingError, SlotRequest
 from gcs_bs.beamforming.geometry import (
-    ReducedChannels, closed_form_alpha, lift, numerical_rank, rank_one_construction, reduce_channels,
+    ReducedChannels,
+    closed_form_alpha,
+    lift,
+    numerical_rank,
+    rank_one_construction,
+    reduce_channels,
     unitary_real_transform,
 )
 from protocol.link import (
-    SinrThresholds, block_error_probability, channel_matrix, fbl_rate, harvested_power_w, signal_interference_w, sinr,
+    SinrThresholds,
+    block_error_probability,
+    channel_matrix,
+    fbl_rate,
+    harvested_power_w,
+    signal_interference_w,
+    sinr,
 )
 from protocol.scenario import BaseStation, LinkSettings
 
@@ -47,22 +58,30 @@ class _AoResult:
     """Outcome of one AO run in normalised units (blocks: W_1..W_K then V, fractions of Pmax)."""
 
     ok: bool
-    w_blocks: np.ndarray       # (K+1, Nt, Nt) complex, physical watts
+    w_blocks: np.ndarray  # (K+1, Nt, Nt) complex, physical watts
     alpha: np.ndarray
     iterations: int
     objective: tuple[float, ...]
     harvest: tuple[float, ...]
     statuses: tuple[str, ...]
     solver_time_s: float
-    probed: bool = False       # some split probe was tried
+    probed: bool = False  # some split probe was tried
     probe_gained: bool = False  # and one improved the objective
 
 
 class SlotOptimiser:
     """Solves slots for one BS and link configuration, caching solver structures per shape."""
 
-    def __init__(self, bs: BaseStation, link: LinkSettings, *, max_iterations: int = 20,
-                 tolerance: float = 1e-6, warm_tolerance: float = 1e-4, probe_interval: int = 10) -> None:
+    def __init__(
+        self,
+        bs: BaseStation,
+        link: LinkSettings,
+        *,
+        max_iterations: int = 20,
+        tolerance: float = 1e-6,
+        warm_tolerance: float = 1e-4,
+        probe_interval: int = 10,
+    ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
         self.bs, self.link = bs, link
@@ -94,8 +113,13 @@ class SlotOptimiser:
         return self._conics[key]
 
     # ---------------------------------------------------------------------------------
-    def solve(self, request: SlotRequest, scheme: str = "exact", previous: BeamformingDecision | None = None,
-              rng: np.random.Generator | None = None) -> BeamformingDecision:
+    def solve(
+        self,
+        request: SlotRequest,
+        scheme: str = "exact",
+        previous: BeamformingDecision | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> BeamformingDecision:
         """One slot: beams, energy covariance and PS ratios for the estimated positions."""
         if scheme not in SCHEMES:
             raise BeamformingError(f"unknown scheme {scheme!r} (choose from {', '.join(SCHEMES)})")
@@ -124,9 +148,21 @@ class SlotOptimiser:
                 if start is not None:
                     alpha0 = np.where(np.isfinite(start) & served, start, alpha0)
                 warm_start = start is not None and random_alpha is None
-                attempt = self._run(scheme, h, red, alpha0, g, eta, n_p, pe, served, eh_active, request,
-                                    allow_probes or start is None,
-                                    self.warm_tolerance if warm_start else self.tolerance)
+                attempt = self._run(
+                    scheme,
+                    h,
+                    red,
+                    alpha0,
+                    g,
+                    eta,
+                    n_p,
+                    pe,
+                    served,
+                    eh_active,
+                    request,
+                    allow_probes or start is None,
+                    self.warm_tolerance if warm_start else self.tolerance,
+                )
                 if attempt.ok:
                     result = attempt
                     break
@@ -142,12 +178,24 @@ class SlotOptimiser:
                 else:  # cannot happen: harvest maximisation under the power budget is always feasible
                     raise RuntimeError(f"beamforming problem infeasible without constraints: {attempt.statuses}")
         age = 0 if result.probed or previous is None else previous.probe_age + 1
-        return self._finish(scheme, h, result, g, served, eh_active, reasons, request, t0,
-                            closed_form=scheme not in ("paper", "random-ps"), probe_age=age)
+        return self._finish(
+            scheme,
+            h,
+            result,
+            g,
+            served,
+            eh_active,
+            reasons,
+            request,
+            t0,
+            closed_form=scheme not in ("paper", "random-ps"),
+            probe_age=age,
+        )
 
     # ---------------------------------------------------------------------------------
-    def _precheck(self, red: ReducedChannels, g: np.ndarray, eta: np.ndarray, n_p: float,
-                  pe: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    def _precheck(
+        self, red: ReducedChannels, g: np.ndarray, eta: np.ndarray, n_p: float, pe: float
+    ) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """Single-UAS bounds at Pmax: can UAS k alone reach ``P^e_min`` and ``g_min``?"""
         s_max = red.norms2  # MRT at full power, normalised by sigma_k^2
         p_r = s_max + 1.0
@@ -160,12 +208,21 @@ class SlotOptimiser:
             if not eh_active[i]:
                 reasons[i] = "P^e_min out of reach even with all of Pmax: EH floor dropped"
             if not served[i]:
-                reasons[i] = (f"too far for R_req at Pmax (best SINR {best[i]:.3g} < g_min {g[i]:.3g}):"
-                              " no data stream this slot")
+                reasons[i] = (
+                    f"too far for R_req at Pmax (best SINR {best[i]:.3g} < g_min {g[i]:.3g}): no data stream this slot"
+                )
         return served, eh_active, reasons
 
-    def _default_alpha(self, red: ReducedChannels, g: np.ndarray, eta: np.ndarray, n_p: float, pe: float,
-                       served: np.ndarray, eh_active: np.ndarray) -> np.ndarray:
+    def _default_alpha(
+        self,
+        red: ReducedChannels,
+        g: np.ndarray,
+        eta: np.ndarray,
+        n_p: float,
+        pe: float,
+        served: np.ndarray,
+        eh_active: np.ndarray,
+    ) -> np.ndarray:
         """A feasible start: the closed-form alpha of MRT beams sharing Pmax equally."""
         n_s = max(int(np.sum(served)), 1)
         dirs = red.c / np.sqrt(red.norms2)[:, None]
@@ -179,26 +236,67 @@ class SlotOptimiser:
         alpha = np.where(ok, np.minimum(alpha * 1.001, alpha_max), np.minimum(0.5, np.maximum(alpha_max, 1e-3)))
         return np.where(served, alpha, 0.0)
 
-    def _run(self, scheme: str, h: np.ndarray, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray,
-             eta: np.ndarray, n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-             request: SlotRequest, allow_probes: bool, tolerance: float) -> _AoResult:
+    def _run(
+        self,
+        scheme: str,
+        h: np.ndarray,
+        red: ReducedChannels,
+        alpha0: np.ndarray,
+        g: np.ndarray,
+        eta: np.ndarray,
+        n_p: float,
+        pe: float,
+        served: np.ndarray,
+        eh_active: np.ndarray,
+        request: SlotRequest,
+        allow_probes: bool,
+        tolerance: float,
+    ) -> _AoResult:
         if scheme == "paper":
             from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
             # SCA needs a feasible point to linearise at: the fixed-alpha SDP solution at alpha0.
             k, r = red.c.shape
-            start = self._conic("psd", k, r, False).solve(red.c, np.where(served, alpha0, 0.0), g, eta, 1.0, n_p,
-                                                         pe, served, eh_active)
+            start = self._conic("psd", k, r, False).solve(
+                red.c, np.where(served, alpha0, 0.0), g, eta, 1.0, n_p, pe, served, eh_active
+            )
             if not start.ok:
                 return _AoResult(False, np.zeros(0), alpha0, 0, (), (), (f"start:{start.status}",), 0.0)
-            return paper_ao(h, self.bs, alpha0, g, eta, n_p, pe, served, eh_active, request.rate_req,
-                            self.link, self.max_iterations, self.tolerance, start.received)
-        return self._conic_ao(scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost,
-                              allow_probes, tolerance)
+            return paper_ao(
+                h,
+                self.bs,
+                alpha0,
+                g,
+                eta,
+                n_p,
+                pe,
+                served,
+                eh_active,
+                request.rate_req,
+                self.link,
+                self.max_iterations,
+                self.tolerance,
+                start.received,
+            )
+        return self._conic_ao(
+            scheme, red, alpha0, g, eta, n_p, pe, served, eh_active, request.mpc_cost, allow_probes, tolerance
+        )
 
-    def _conic_ao(self, scheme: str, red: ReducedChannels, alpha0: np.ndarray, g: np.ndarray, eta: np.ndarray,
-                  n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray,
-                  ell: np.ndarray, allow_probes: bool, tolerance: float) -> _AoResult:
+    def _conic_ao(
+        self,
+        scheme: str,
+        red: ReducedChannels,
+        alpha0: np.ndarray,
+        g: np.ndarray,
+        eta: np.ndarray,
+        n_p: float,
+        pe: float,
+        served: np.ndarray,
+        eh_active: np.ndarray,
+        ell: np.ndarray,
+        allow_probes: bool,
+        tolerance: float,
+    ) -> _AoResult:
         """Alternate the fixed-alpha conic beam problem and the closed-form alpha."""
         k, r = red.c.shape
         kind = "mrt" if scheme == "mrt" else "psd"
@@ -220,8 +318,7 @@ class SlotOptimiser:
         probe_kinds = ("halve", "double") if scheme == "exact" else ("halve",)
         pending: list[str] = []
         for it in range(1, self.max_iterations + 1):
-            res = conic.solve(red.c, np.where(served, alpha, 0.0), g, eta, 1.0, n_p, pe, served, eh_active,
-                              ell, dirs)
+            res = conic.solve(red.c, np.where(served, alpha, 0.0), g, eta, 1.0, n_p, pe, served, eh_active, ell, dirs)
             statuses.append(res.status)
             solver_time += res.solve_time_s
             if not res.ok:
@@ -288,16 +385,28 @@ class SlotOptimiser:
         if kind == "mrt":
             basis_dirs = dirs @ red.basis.T  # (K, Nt): physical unit directions
             w_blocks = np.zeros((k + 1,) + (red.basis.shape[0],) * 2, dtype=complex)
-            w_blocks[:k] = self.bs.pmax_w * y[:, 0, 0, None, None] * np.einsum(
-                "ki,kj->kij", basis_dirs, np.conj(basis_dirs))
+            w_blocks[:k] = (
+                self.bs.pmax_w * y[:, 0, 0, None, None] * np.einsum("ki,kj->kij", basis_dirs, np.conj(basis_dirs))
+            )
         else:
             w_blocks = lift(y, red, self.bs.pmax_w)
-        return _AoResult(True, w_blocks, alpha, len(objective), tuple(objective), tuple(harvest),
-                         tuple(statuses), solver_time, probed, gained)
+        return _AoResult(
+            True,
+            w_blocks,
+            alpha,
+            len(objective),
+            tuple(objective),
+            tuple(harvest),
+            tuple(statuses),
+            solver_time,
+            probed,
+            gained,
+        )
 
     @staticmethod
-    def _next_probe(pending: list[str], alpha: np.ndarray, served: np.ndarray,
-                    p_best: np.ndarray) -> tuple[np.ndarray, bool]:
+    def _next_probe(
+        pending: list[str], alpha: np.ndarray, served: np.ndarray, p_best: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
         """The next probed split from the best one so far, or (best, False) when none is left."""
         if not pending:
             return alpha, False
@@ -311,9 +420,20 @@ class SlotOptimiser:
         return out, True
 
     # ---------------------------------------------------------------------------------
-    def _finish(self, scheme: str, h: np.ndarray, res: _AoResult, g: np.ndarray, served: np.ndarray,
-                eh_active: np.ndarray, reasons: list[str], request: SlotRequest, t0: float,
-                closed_form: bool, probe_age: int = 0) -> BeamformingDecision:
+    def _finish(
+        self,
+        scheme: str,
+        h: np.ndarray,
+        res: _AoResult,
+        g: np.ndarray,
+        served: np.ndarray,
+        eh_active: np.ndarray,
+        reasons: list[str],
+        request: SlotRequest,
+        t0: float,
+        closed_form: bool,
+        probe_age: int = 0,
+    ) -> BeamformingDecision:
         """Rank-one construction, final split and the predicted per-UAS link."""
         bs, link = self.bs, self.link
         k = h.shape[0]
@@ -345,16 +465,41 @@ class SlotOptimiser:
             if eh_active[idx] and not eh_ok[idx] and not reasons[idx]:
                 reasons[idx] = f"harvested {p_e[idx]:.3g} W below P^e_min"
         return BeamformingDecision(
-            scheme=scheme, fbl_formula=link.fbl_formula, w=w, cov_w=cov, alpha=alpha, sinr=gamma, g_min=g,
-            rate_bits=rate, rate_req=request.rate_req.copy(), block_error=err, received_w=p_r, harvested_w=p_e,
-            served=served.copy(), feasible=feasible, reason=tuple(reasons), mpc_cost=request.mpc_cost.copy(),
-            iterations=res.iterations, objective_history=res.objective, harvest_history_w=res.harvest,
-            solver_time_s=res.solver_time_s, wall_time_s=time.perf_counter() - t0, solver_status=res.statuses,
-            sdp_rank=ranks, probe_age=probe_age, probe_gained=res.probe_gained)
+            scheme=scheme,
+            fbl_formula=link.fbl_formula,
+            w=w,
+            cov_w=cov,
+            alpha=alpha,
+            sinr=gamma,
+            g_min=g,
+            rate_bits=rate,
+            rate_req=request.rate_req.copy(),
+            block_error=err,
+            received_w=p_r,
+            harvested_w=p_e,
+            served=served.copy(),
+            feasible=feasible,
+            reason=tuple(reasons),
+            mpc_cost=request.mpc_cost.copy(),
+            iterations=res.iterations,
+            objective_history=res.objective,
+            harvest_history_w=res.harvest,
+            solver_time_s=res.solver_time_s,
+            wall_time_s=time.perf_counter() - t0,
+            solver_status=res.statuses,
+            sdp_rank=ranks,
+            probe_age=probe_age,
+            probe_gained=res.probe_gained,
+        )
 
 
-def solve_slot(bs: BaseStation, link: LinkSettings, request: SlotRequest, scheme: str = "exact",
-               previous: BeamformingDecision | None = None,
-               rng: np.random.Generator | None = None) -> BeamformingDecision:
+def solve_slot(
+    bs: BaseStation,
+    link: LinkSettings,
+    request: SlotRequest,
+    scheme: str = "exact",
+    previous: BeamformingDecision | None = None,
+    rng: np.random.Generator | None = None,
+) -> BeamformingDecision:
     """One-off convenience: a fresh :class:`SlotOptimiser` solving one slot."""
     return SlotOptimiser(bs, link).solve(request, scheme, previous, rng)

@@ -48,9 +48,22 @@ def _sca_product(zeta, delta_hat, zeta_l):
     return 0.5 * (cp.multiply(zeta_l, cp.square(delta_hat)) + cp.multiply(1.0 / zeta_l, cp.square(zeta)))
 
 
-def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarray, eta: np.ndarray,
-             n_p: float, pe: float, served: np.ndarray, eh_active: np.ndarray, rate_req: np.ndarray,
-             link: LinkSettings, max_iterations: int, tolerance: float, start_received: np.ndarray):
+def paper_ao(
+    h: np.ndarray,
+    bs: BaseStation,
+    alpha0: np.ndarray,
+    g_min: np.ndarray,
+    eta: np.ndarray,
+    n_p: float,
+    pe: float,
+    served: np.ndarray,
+    eh_active: np.ndarray,
+    rate_req: np.ndarray,
+    link: LinkSettings,
+    max_iterations: int,
+    tolerance: float,
+    start_received: np.ndarray,
+):
     """Run Algorithm 2's AO loop; returns the optimiser's internal ``_AoResult``.
 
     ``start_received[k, b]`` (normalised ``h~_k^H W_b h~_k`` of a feasible start, b = K is V)
@@ -120,9 +133,13 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
         if len(srv):
             a = cp.Variable(len(srv))
             zeta, delta = cp.Variable(len(srv)), cp.Variable(len(srv))
-            cons = [a >= 0, a <= 1, _rate_constraint(zeta, zeta_l[srv], rate_req[srv], link),
-                    cp.multiply(a, (p_rv[srv] - own[srv]) / delta_l[srv]) + n_p / delta_l[srv] <= delta,
-                    cp.multiply(a, own[srv] / delta_l[srv]) >= _sca_product(zeta, delta, zeta_l[srv])]
+            cons = [
+                a >= 0,
+                a <= 1,
+                _rate_constraint(zeta, zeta_l[srv], rate_req[srv], link),
+                cp.multiply(a, (p_rv[srv] - own[srv]) / delta_l[srv]) + n_p / delta_l[srv] <= delta,
+                cp.multiply(a, own[srv] / delta_l[srv]) >= _sca_product(zeta, delta, zeta_l[srv]),
+            ]
             cons += [eta[j] * (1.0 - a[n]) * p_rv[j] >= pe for n, j in enumerate(srv) if eh_active[j]]
             prob6 = cp.Problem(cp.Maximize(cp.sum(cp.multiply(eta[srv] * p_rv[srv], 1.0 - a)) / scale), cons)
             t = time.perf_counter()
@@ -149,5 +166,6 @@ def paper_ao(h: np.ndarray, bs: BaseStation, alpha0: np.ndarray, g_min: np.ndarr
         return _AoResult(False, np.zeros(0), alpha0, 0, (), (), tuple(statuses), solver_time)
     wv, alpha = best
     wv = 0.5 * (wv + np.conj(np.transpose(wv, (0, 2, 1))))
-    return _AoResult(True, bs.pmax_w * wv, alpha, len(objective), tuple(objective), tuple(harvest),
-                     tuple(statuses), solver_time)
+    return _AoResult(
+        True, bs.pmax_w * wv, alpha, len(objective), tuple(objective), tuple(harvest), tuple(statuses), solver_time
+    )

@@ -27,8 +27,18 @@ import numpy as np
 from gcs_bs.beamforming.sweep_plot import plot_sweep
 from protocol.scenario import Scenario
 
-__all__ = ["SWEEPS", "FlightSlots", "flight_slots", "run_flight", "sweep_settings", "run_sweep",
-           "write_sweep_csv", "plot_sweep", "mean_history", "iterations_to_within"]
+__all__ = [
+    "SWEEPS",
+    "FlightSlots",
+    "flight_slots",
+    "iterations_to_within",
+    "mean_history",
+    "plot_sweep",
+    "run_flight",
+    "run_sweep",
+    "sweep_settings",
+    "write_sweep_csv",
+]
 
 SWEEPS: tuple[str, ...] = ("pmax", "antennas", "threshold", "convergence", "objective")
 
@@ -51,9 +61,9 @@ class FlightSlots:
 
     index: np.ndarray
     t_s: np.ndarray
-    position_m: np.ndarray   # (N, K, 2)
-    altitude_m: np.ndarray   # (K,)
-    eta: np.ndarray          # (K,)
+    position_m: np.ndarray  # (N, K, 2)
+    altitude_m: np.ndarray  # (K,)
+    eta: np.ndarray  # (K,)
 
 
 def flight_slots(scenario: Scenario, stride: int) -> FlightSlots:
@@ -65,13 +75,18 @@ def flight_slots(scenario: Scenario, stride: int) -> FlightSlots:
     n_total = max(len(refs[i]) for i in ids)
     index = np.arange(0, n_total, max(int(stride), 1))
     pos = np.stack([[refs[i].state_at(int(n))[:2] for i in ids] for n in index])
-    return FlightSlots(index=index, t_s=index * scenario.control.dt_s, position_m=pos,
-                       altitude_m=np.array([u.altitude_m for u in scenario.uas]),
-                       eta=np.array([u.eh_efficiency for u in scenario.uas]))
+    return FlightSlots(
+        index=index,
+        t_s=index * scenario.control.dt_s,
+        position_m=pos,
+        altitude_m=np.array([u.altitude_m for u in scenario.uas]),
+        eta=np.array([u.eh_efficiency for u in scenario.uas]),
+    )
 
 
-def run_flight(scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: int,
-               warm_start: bool = True) -> dict[str, Any]:
+def run_flight(
+    scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: int, warm_start: bool = True
+) -> dict[str, Any]:
     """Solve every slot in order (warm-started from the previous one unless told not to).
 
     Returns per-slot arrays: ``harvest_w`` (sum P^e), ``objective`` (sum ell / sum P^e, 1/W),
@@ -105,11 +120,21 @@ def run_flight(scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: 
         per_uas.append(d.harvested_w.copy())
         feasible.append(int(np.sum(d.feasible)))
         histories.append(d.harvest_history_w)
-    return {"harvest_w": np.array(harvest), "objective": np.array(objective), "iterations": np.array(iters),
-            "served": np.array(served), "served_mask": np.array(masks),
-            "harvest_uas_w": np.array(per_uas), "feasible": np.array(feasible), "wall_s": np.array(wall),
-            "index": slots.index.copy(), "t_s": slots.t_s.copy(), "histories": histories,
-            "rate_req": rate, "n_uas": int(slots.position_m.shape[1])}
+    return {
+        "harvest_w": np.array(harvest),
+        "objective": np.array(objective),
+        "iterations": np.array(iters),
+        "served": np.array(served),
+        "served_mask": np.array(masks),
+        "harvest_uas_w": np.array(per_uas),
+        "feasible": np.array(feasible),
+        "wall_s": np.array(wall),
+        "index": slots.index.copy(),
+        "t_s": slots.t_s.copy(),
+        "histories": histories,
+        "rate_req": rate,
+        "n_uas": int(slots.position_m.shape[1]),
+    }
 
 
 def sweep_settings(kind: str) -> list[tuple[float, dict[str, Any]]]:
@@ -131,9 +156,16 @@ def _task(args: tuple[Scenario, dict[str, Any], str, int, int, bool]) -> dict[st
     return out
 
 
-def run_sweep(kind: str, scenario: Scenario, schemes: tuple[str, ...], stride: int, frame_bits: int,
-              workers: int = 2, progress: bool = True,
-              paper_stride: int | None = None) -> tuple[list[dict[str, Any]], FlightSlots]:
+def run_sweep(
+    kind: str,
+    scenario: Scenario,
+    schemes: tuple[str, ...],
+    stride: int,
+    frame_bits: int,
+    workers: int = 2,
+    progress: bool = True,
+    paper_stride: int | None = None,
+) -> tuple[list[dict[str, Any]], FlightSlots]:
     """Run a sweep; one result row per (x value, scheme) with the per-slot arrays.
 
     ``paper_stride`` subsamples the ``paper`` scheme more coarsely (it rebuilds cvxpy problems
@@ -146,9 +178,17 @@ def run_sweep(kind: str, scenario: Scenario, schemes: tuple[str, ...], stride: i
     warm = kind != "convergence"
     # Slow schemes first so the workers finish together.
     order = sorted(range(len(jobs)), key=lambda j: jobs[j][2] != "paper")
-    args = [(scenario, jobs[j][1], jobs[j][2],
-             paper_stride if (paper_stride and jobs[j][2] == "paper") else stride, frame_bits, warm)
-            for j in order]
+    args = [
+        (
+            scenario,
+            jobs[j][1],
+            jobs[j][2],
+            paper_stride if (paper_stride and jobs[j][2] == "paper") else stride,
+            frame_bits,
+            warm,
+        )
+        for j in order
+    ]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(_task, a): j for a, j in zip(args, order)}
@@ -187,39 +227,103 @@ def iterations_to_within(history: tuple[float, ...], rel: float = CONVERGED_WITH
     return int(np.argmax(close)) + 1
 
 
-def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path,
-                    dt_s: float) -> None:
+def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path, dt_s: float) -> None:
     """The sweep's table: one line per point (or per slot / iteration for the flight sweeps)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
         out = csv.writer(fh)
         if kind == "convergence":
-            out.writerow(["scheme", "iteration", "mean_sum_harvest_w", "mean_fraction_of_final", "n_slots",
-                          "mean_iterations", "max_iterations", f"mean_iterations_to_{CONVERGED_WITHIN:g}"])
+            out.writerow(
+                [
+                    "scheme",
+                    "iteration",
+                    "mean_sum_harvest_w",
+                    "mean_fraction_of_final",
+                    "n_slots",
+                    "mean_iterations",
+                    "max_iterations",
+                    f"mean_iterations_to_{CONVERGED_WITHIN:g}",
+                ]
+            )
             for r in rows:
                 absolute = mean_history(r["histories"])
                 frac = mean_history(r["histories"], normalise=True)
                 within = np.mean([iterations_to_within(h) for h in r["histories"]])
                 for it in range(absolute.shape[0]):
-                    out.writerow([r["scheme"], it + 1, f"{absolute[it]:.9e}", f"{frac[it]:.9f}",
-                                  len(r["histories"]), f"{np.mean(r['iterations']):.3f}",
-                                  int(np.max(r["iterations"])), f"{within:.3f}"])
+                    out.writerow(
+                        [
+                            r["scheme"],
+                            it + 1,
+                            f"{absolute[it]:.9e}",
+                            f"{frac[it]:.9f}",
+                            len(r["histories"]),
+                            f"{np.mean(r['iterations']):.3f}",
+                            int(np.max(r["iterations"])),
+                            f"{within:.3f}",
+                        ]
+                    )
         elif kind == "objective":
-            out.writerow(["scheme", "slot", "t_s", "normalised_objective_per_w", "sum_harvest_w", "served",
-                          "feasible", "iterations", "wall_s"])
+            out.writerow(
+                [
+                    "scheme",
+                    "slot",
+                    "t_s",
+                    "normalised_objective_per_w",
+                    "sum_harvest_w",
+                    "served",
+                    "feasible",
+                    "iterations",
+                    "wall_s",
+                ]
+            )
             for r in rows:
                 for n in range(r["index"].shape[0]):
-                    out.writerow([r["scheme"], int(r["index"][n]), f"{r['t_s'][n]:.2f}",
-                                  f"{r['objective'][n]:.9e}", f"{r['harvest_w'][n]:.9e}", int(r["served"][n]),
-                                  int(r["feasible"][n]), int(r["iterations"][n]), f"{r['wall_s'][n]:.6f}"])
+                    out.writerow(
+                        [
+                            r["scheme"],
+                            int(r["index"][n]),
+                            f"{r['t_s'][n]:.2f}",
+                            f"{r['objective'][n]:.9e}",
+                            f"{r['harvest_w'][n]:.9e}",
+                            int(r["served"][n]),
+                            int(r["feasible"][n]),
+                            int(r["iterations"][n]),
+                            f"{r['wall_s'][n]:.6f}",
+                        ]
+                    )
         else:
-            out.writerow([kind, "scheme", "rate_req_bit_per_use", "mean_sum_harvest_w", "mean_energy_per_slot_j",
-                          "mean_served", "min_served", "fraction_all_served", "mean_feasible",
-                          "mean_iterations", "max_iterations", "median_wall_s", "n_slots"])
+            out.writerow(
+                [
+                    kind,
+                    "scheme",
+                    "rate_req_bit_per_use",
+                    "mean_sum_harvest_w",
+                    "mean_energy_per_slot_j",
+                    "mean_served",
+                    "min_served",
+                    "fraction_all_served",
+                    "mean_feasible",
+                    "mean_iterations",
+                    "max_iterations",
+                    "median_wall_s",
+                    "n_slots",
+                ]
+            )
             for r in rows:
-                out.writerow([r["x"], r["scheme"], f"{r['rate_req']:.6f}", f"{np.mean(r['harvest_w']):.9e}",
-                              f"{np.mean(r['harvest_w']) * dt_s:.9e}", f"{np.mean(r['served']):.4f}",
-                              int(np.min(r["served"])), f"{np.mean(r['served'] == r['n_uas']):.4f}",
-                              f"{np.mean(r['feasible']):.4f}", f"{np.mean(r['iterations']):.3f}",
-                              int(np.max(r["iterations"])), f"{np.median(r['wall_s']):.6f}",
-                              len(r["harvest_w"])])
+                out.writerow(
+                    [
+                        r["x"],
+                        r["scheme"],
+                        f"{r['rate_req']:.6f}",
+                        f"{np.mean(r['harvest_w']):.9e}",
+                        f"{np.mean(r['harvest_w']) * dt_s:.9e}",
+                        f"{np.mean(r['served']):.4f}",
+                        int(np.min(r["served"])),
+                        f"{np.mean(r['served'] == r['n_uas']):.4f}",
+                        f"{np.mean(r['feasible']):.4f}",
+                        f"{np.mean(r['iterations']):.3f}",
+                        int(np.max(r["iterations"])),
+                        f"{np.median(r['wall_s']):.6f}",
+                        len(r["harvest_w"]),
+                    ]
+                )

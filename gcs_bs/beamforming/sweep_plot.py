@@ -15,25 +15,37 @@ import numpy as np
 
 from protocol.scenario import Scenario
 
-__all__ = ["plot_sweep", "fixed_settings_text"]
+__all__ = ["fixed_settings_text", "plot_sweep"]
 
-_COLOURS = {"exact": "tab:blue", "paper": "tab:orange", "fairness": "tab:green", "mrt": "tab:red",
-            "random-ps": "tab:purple"}
+_COLOURS = {
+    "exact": "tab:blue",
+    "paper": "tab:orange",
+    "fairness": "tab:green",
+    "mrt": "tab:red",
+    "random-ps": "tab:purple",
+}
 _MARKERS = {"exact": "o", "paper": "s", "fairness": "d", "mrt": "^", "random-ps": "v"}
-_LABELS = {"pmax": "$P_{max}$ (dBm)", "antennas": "transmit antennas $N_t$",
-           "threshold": "SE threshold (bit/s/Hz)"}
+_LABELS = {"pmax": "$P_{max}$ (dBm)", "antennas": "transmit antennas $N_t$", "threshold": "SE threshold (bit/s/Hz)"}
 _FIG = {"pmax": "Fig. 7", "antennas": "Fig. 8", "threshold": "Fig. 9"}
 
 
 def fixed_settings_text(kind: str, scenario: Scenario, frame_bits: int) -> str:
     """One line naming what a sweep holds fixed (everything but its own x)."""
     bs, link = scenario.base_station, scenario.link
-    parts = {"pmax": f"$P_{{max}}$ = {bs.pmax_dbm:g} dBm", "antennas": f"$N_t$ = {bs.n_antennas}",
-             "threshold": f"SE thr = {link.se_threshold_bps_hz:g} (R_req = "
-                          f"{max(link.se_threshold_bps_hz, frame_bits / link.blocklength):.3g} bit/use)"}
+    parts = {
+        "pmax": f"$P_{{max}}$ = {bs.pmax_dbm:g} dBm",
+        "antennas": f"$N_t$ = {bs.n_antennas}",
+        "threshold": f"SE thr = {link.se_threshold_bps_hz:g} (R_req = "
+        f"{max(link.se_threshold_bps_hz, frame_bits / link.blocklength):.3g} bit/use)",
+    }
     fixed = [v for k, v in parts.items() if k != kind]
-    fixed += [f"K = {len(scenario.uas)}", f"l = {link.blocklength}", f"D = {frame_bits} bit",
-              f"eps = {link.target_eps:g}", r"$\ell_k$ = 1"]
+    fixed += [
+        f"K = {len(scenario.uas)}",
+        f"l = {link.blocklength}",
+        f"D = {frame_bits} bit",
+        f"eps = {link.target_eps:g}",
+        r"$\ell_k$ = 1",
+    ]
     # No-break spaces inside each item, so a wrapped title breaks only between items.
     return ", ".join(part.replace(" ", "\u00a0") for part in fixed)
 
@@ -49,8 +61,7 @@ def _log_if_wide(ax: Any, values: np.ndarray) -> None:
         ax.set_yscale("log")
 
 
-def _value_sweep(kind: str, rows: list[dict[str, Any]], axes: Any, dt_s: float,
-                 rate_floor: float | None) -> None:
+def _value_sweep(kind: str, rows: list[dict[str, Any]], axes: Any, dt_s: float, rate_floor: float | None) -> None:
     top, bottom = axes
     schemes = list(dict.fromkeys(r["scheme"] for r in rows))
     k = max(int(r["n_uas"]) for r in rows)
@@ -76,8 +87,15 @@ def _value_sweep(kind: str, rows: list[dict[str, Any]], axes: Any, dt_s: float,
     if kind == "threshold" and rate_floor is not None:
         for ax in axes:
             ax.axvline(rate_floor, color="grey", linestyle=":", linewidth=1)
-        top.annotate(f"D/l = {rate_floor:.3g}", (rate_floor, 0.02), xycoords=("data", "axes fraction"),
-                     xytext=(4, 0), textcoords="offset points", fontsize=7, color="grey")
+        top.annotate(
+            f"D/l = {rate_floor:.3g}",
+            (rate_floor, 0.02),
+            xycoords=("data", "axes fraction"),
+            xytext=(4, 0),
+            textcoords="offset points",
+            fontsize=7,
+            color="grey",
+        )
 
 
 def _objective(rows: list[dict[str, Any]], axes: Any) -> None:
@@ -86,8 +104,9 @@ def _objective(rows: list[dict[str, Any]], axes: Any) -> None:
     for i, r in enumerate(rows):
         st = _style(r["scheme"])
         top.plot(r["t_s"], r["objective"], markersize=3, linewidth=1, **st)
-        bottom.step(r["t_s"], r["served"] + 0.06 * (i - (len(rows) - 1) / 2), where="mid",
-                    color=st["color"], linewidth=1)
+        bottom.step(
+            r["t_s"], r["served"] + 0.06 * (i - (len(rows) - 1) / 2), where="mid", color=st["color"], linewidth=1
+        )
     top.set_yscale("log")
     top.set_ylabel(r"$\sum \ell_k / \sum P^e_k$ (1/W)")
     bottom.set_ylabel("UAS served")
@@ -108,8 +127,14 @@ def _convergence(rows: list[dict[str, Any]], axes: Any) -> str:
         its = r["iterations"]
         longest = max(longest, absolute.shape[0])
         left.plot(np.arange(1, absolute.shape[0] + 1), absolute, markersize=4, **st)
-        right.plot(np.arange(1, frac.shape[0] + 1), frac, markersize=4, color=st["color"],
-                   marker=st["marker"], label=f"{r['scheme']} (mean {np.mean(its):.1f}, max {int(np.max(its))} it)")
+        right.plot(
+            np.arange(1, frac.shape[0] + 1),
+            frac,
+            markersize=4,
+            color=st["color"],
+            marker=st["marker"],
+            label=f"{r['scheme']} (mean {np.mean(its):.1f}, max {int(np.max(its))} it)",
+        )
     left.set_title("average over slots (the paper's Fig. 5)", fontsize=9)
     left.set_ylabel(r"avg $\sum_k P^e_k$ (µW)")
     right.set_title("average over slots of each slot's fraction of its final value", fontsize=9)
@@ -121,8 +146,16 @@ def _convergence(rows: list[dict[str, Any]], axes: Any) -> str:
     return "cold start every slot, stop at 1e-6 relative change or 20 iterations; a finished slot holds its value"
 
 
-def plot_sweep(kind: str, rows: list[dict[str, Any]], slots: Any, path: Path, dt_s: float,
-               fbl_formula: str, fixed: str = "", rate_floor: float | None = None) -> None:
+def plot_sweep(
+    kind: str,
+    rows: list[dict[str, Any]],
+    slots: Any,
+    path: Path,
+    dt_s: float,
+    fbl_formula: str,
+    fixed: str = "",
+    rate_floor: float | None = None,
+) -> None:
     """The sweep's figure as PNG: ``fixed`` names the settings held fixed (title line)."""
     import matplotlib
 
@@ -137,8 +170,9 @@ def plot_sweep(kind: str, rows: list[dict[str, Any]], slots: Any, path: Path, dt
         title = "Fig. 5: AO convergence, sum of harvested power after each iteration"
         axes[1].legend(fontsize=7, loc="lower right")
     else:
-        fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.6), dpi=100, sharex=True,
-                                 gridspec_kw={"height_ratios": [2.6, 1.0]})
+        fig, axes = plt.subplots(
+            2, 1, figsize=(7.0, 5.6), dpi=100, sharex=True, gridspec_kw={"height_ratios": [2.6, 1.0]}
+        )
         if kind == "objective":
             _objective(rows, axes)
             title = "Fig. 6: normalised objective along the flight (lower is better)"

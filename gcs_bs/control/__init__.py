@@ -7,18 +7,18 @@ from gcs_bs.control.mpc import MpcController, MpcOptions, SlotQp
 from gcs_bs.control.pid import PidController, PidGains
 
 __all__ = [
+    "CONTROLLER_KINDS",
     "Command",
     "ControlError",
     "Controller",
     "InputLimits",
-    "state_error",
-    "wrap_pi",
-    "CONTROLLER_KINDS",
-    "make_controller",
     "LqrController",
     "MpcController",
     "MpcOptions",
-    "SlotQp",
     "PidController",
     "PidGains",
+    "SlotQp",
+    "make_controller",
+    "state_error",
+    "wrap_pi",
 ]

@@ -18,9 +18,10 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -62,8 +63,17 @@ class LocalControllers:
 
 def _command_to_wire(c: Command) -> tuple:
     """A Command as plain Python numbers (pickled several times faster than its numpy arrays)."""
-    return (c.slot_index, float(c.u[0]), float(c.u[1]), float(c.delta_u[0]), float(c.delta_u[1]), c.r_st_bits,
-            c.cost, c.solve_time_s, c.status)
+    return (
+        c.slot_index,
+        float(c.u[0]),
+        float(c.u[1]),
+        float(c.delta_u[0]),
+        float(c.delta_u[1]),
+        c.r_st_bits,
+        c.cost,
+        c.solve_time_s,
+        c.status,
+    )
 
 
 def _command_from_wire(t: tuple) -> Command:
@@ -103,13 +113,18 @@ class WorkerControllers:
     Resets are queued and travel with the next ``submit``, so the worker sees them in the
     order :class:`LocalControllers` would apply them."""
 
-    def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference],
-                 start_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self, scenario: Scenario, kind: str, references: Mapping[int, Reference], start_timeout_s: float = 60.0
+    ) -> None:
         ours, theirs = socket.socketpair()
         root = str(Path(__file__).resolve().parents[2])  # where gcs_bs is importable from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
-        self._proc = subprocess.Popen([sys.executable, "-m", "gcs_bs.control.bank", str(theirs.fileno())],
-                                      pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "gcs_bs.control.bank", str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),),
+            stdin=subprocess.DEVNULL,
+            env=env,
+        )
         theirs.close()
         self._conn = Connection(ours.detach())
         self._conn.send(("setup", scenario, kind, dict(references)))
@@ -124,8 +139,14 @@ class WorkerControllers:
         if self._waiting:
             raise ControlError("submit() before the previous slot was collected")
         # plain floats on the wire: they round-trip exactly and pickle faster than arrays
-        self._conn.send(("step", int(slot), {k: [float(v) for v in np.asarray(x, dtype=float)]
-                                             for k, x in estimates.items()}, self._resets))
+        self._conn.send(
+            (
+                "step",
+                int(slot),
+                {k: [float(v) for v in np.asarray(x, dtype=float)] for k, x in estimates.items()},
+                self._resets,
+            )
+        )
         self._resets = []
         self._waiting = True
 
@@ -157,8 +178,9 @@ class WorkerControllers:
         self._conn.close()
 
 
-def make_controller_bank(scenario: Scenario, kind: str, references: Mapping[int, Reference],
-                         worker: bool) -> LocalControllers | WorkerControllers:
+def make_controller_bank(
+    scenario: Scenario, kind: str, references: Mapping[int, Reference], worker: bool
+) -> LocalControllers | WorkerControllers:
     """Controllers for every UAS: in a worker process if ``worker``, else here."""
     return WorkerControllers(scenario, kind, references) if worker else LocalControllers(scenario, kind, references)
 

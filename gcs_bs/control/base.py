@@ -19,13 +19,13 @@ from gcs_bs.planner.reference import Reference
 from protocol.scenario import ControlSettings
 
 __all__ = [
-    "ControlError",
     "Command",
+    "ControlError",
     "Controller",
     "InputLimits",
-    "wrap_pi",
-    "state_error",
     "check_estimate",
+    "state_error",
+    "wrap_pi",
 ]
 
 
@@ -77,11 +77,16 @@ class InputLimits:
     max_speed_mps: float
 
     @classmethod
-    def from_control(cls, control: ControlSettings) -> "InputLimits":
+    def from_control(cls, control: ControlSettings) -> InputLimits:
         """The limits a scenario's ``control`` section sets."""
-        return cls(np.asarray(control.u_min_mps2, float), np.asarray(control.u_max_mps2, float),
-                   np.asarray(control.du_min_mps2, float), np.asarray(control.du_max_mps2, float),
-                   float(control.min_speed_mps), float(control.max_speed_mps))
+        return cls(
+            np.asarray(control.u_min_mps2, float),
+            np.asarray(control.u_max_mps2, float),
+            np.asarray(control.du_min_mps2, float),
+            np.asarray(control.du_max_mps2, float),
+            float(control.min_speed_mps),
+            float(control.max_speed_mps),
+        )
 
     def saturate(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """``u`` limited to the increment box around ``u_prev``, then to the actuator box."""

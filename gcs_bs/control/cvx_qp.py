@@ -43,14 +43,22 @@ class CvxpySlotQp:
         self.cu_lo, self.cu_hi = cp.Parameter(nd), cp.Parameter(nd)
         wq, wr = _sqrtm_psd(template.q_hat), _sqrtm_psd(template.r_hat)
         objective = cp.sum_squares(wq @ (self.e + self.t @ self.du)) + cp.sum_squares(wr @ self.du)
-        cons = [self.du >= self.du_lo, self.du <= self.du_hi,
-                template.c @ self.du >= self.cu_lo, template.c @ self.du <= self.cu_hi]
+        cons = [
+            self.du >= self.du_lo,
+            self.du <= self.du_hi,
+            template.c @ self.du >= self.cu_lo,
+            template.c @ self.du <= self.cu_hi,
+        ]
         if nk:
             self.ko_a, self.ko_lo = cp.Parameter((nk, nd)), cp.Parameter(nk)
             pick = np.zeros((nk, template.n_slack))
             pick[np.arange(nk), template.ko_slack] = 1.0
             cons += [self.ko_a @ self.du + pick @ self.slack >= self.ko_lo, self.slack >= 0]
-            objective = objective + template.slack_penalty * cp.sum(self.slack) + template.slack_quadratic * cp.sum_squares(self.slack)
+            objective = (
+                objective
+                + template.slack_penalty * cp.sum(self.slack)
+                + template.slack_quadratic * cp.sum_squares(self.slack)
+            )
         self.problem = cp.Problem(cp.Minimize(objective), cons)
 
     def solve(self, qp: SlotQp) -> tuple[np.ndarray, float, str]:

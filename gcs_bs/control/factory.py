@@ -13,13 +13,16 @@ __all__ = ["CONTROLLER_KINDS", "make_controller"]
 CONTROLLER_KINDS: tuple[str, ...] = ("mpc", "lqr", "pid")
 
 
-def make_controller(kind: str, scenario: Scenario, *, horizon: int | None = None,
-                    keep_out: bool | None = None) -> Controller:
+def make_controller(
+    kind: str, scenario: Scenario, *, horizon: int | None = None, keep_out: bool | None = None
+) -> Controller:
     """A fresh controller of ``kind`` (mpc, lqr, pid); horizon and keep-out default to the scenario's."""
     if kind == "mpc":
         c = scenario.control
-        options = MpcOptions(horizon=c.horizon if horizon is None else int(horizon),
-                             keep_out=c.keep_out if keep_out is None else bool(keep_out))
+        options = MpcOptions(
+            horizon=c.horizon if horizon is None else int(horizon),
+            keep_out=c.keep_out if keep_out is None else bool(keep_out),
+        )
         return MpcController(scenario, options)
     if kind == "lqr":
         return LqrController(scenario)

@@ -50,8 +50,16 @@ class _Block:
 class HorizonModels:
     """``model(reference, n)``: slot ``n``'s :class:`HorizonModel`, from a cached block."""
 
-    def __init__(self, horizon: int, dt_s: float, min_speed_mps: float, q_hat: np.ndarray, r_hat: np.ndarray,
-                 time_varying: bool = True, keep_blocks: int = 2) -> None:
+    def __init__(
+        self,
+        horizon: int,
+        dt_s: float,
+        min_speed_mps: float,
+        q_hat: np.ndarray,
+        r_hat: np.ndarray,
+        time_varying: bool = True,
+        keep_blocks: int = 2,
+    ) -> None:
         self.horizon, self.dt_s, self.min_speed_mps = int(horizon), float(dt_s), float(min_speed_mps)
         self.q_hat, self.r_hat = q_hat, r_hat
         self.time_varying = bool(time_varying)

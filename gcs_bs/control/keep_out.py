@@ -23,7 +23,7 @@ import numpy as np
 
 from protocol.scenario import Nfz
 
-__all__ = ["KeepOutZones", "HalfPlanes"]
+__all__ = ["HalfPlanes", "KeepOutZones"]
 
 _FALLBACK_NORMAL = np.array([1.0, 0.0])
 _FALLBACK_NORMAL.setflags(write=False)
@@ -51,7 +51,7 @@ class KeepOutZones:
     radius_eff_m: np.ndarray
 
     @classmethod
-    def from_nfz(cls, zones: tuple[Nfz, ...]) -> "KeepOutZones":
+    def from_nfz(cls, zones: tuple[Nfz, ...]) -> KeepOutZones:
         """Arrays for ``zones`` with ``r_eff = radius + margin / 2``."""
         centre = np.array([z.centre_m for z in zones], dtype=float).reshape(-1, 2)
         velocity = np.array([z.velocity_mps for z in zones], dtype=float).reshape(-1, 2)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["jacobians", "discretise", "stabilizability_rate_bits", "ReferenceRates"]
+__all__ = ["ReferenceRates", "discretise", "jacobians", "stabilizability_rate_bits"]
 
 
 def jacobians(x_bar: ArrayLike, u_bar: ArrayLike, min_speed_mps: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -77,7 +77,7 @@ class ReferenceRates:
         if entry is None or entry[0] is not reference:
             n = len(reference)
             u = np.array(reference.u[:n], dtype=float)
-            u[n - 1:] = 0.0  # as ``Reference.input_at``: zero from the last sample on
+            u[n - 1 :] = 0.0  # as ``Reference.input_at``: zero from the last sample on
             a, b = jacobians(reference.state[:n], u, self.min_speed_mps)
             entry = self._tables[id(reference)] = (reference, stabilizability_rate_bits(discretise(a, b, self.dt_s)[0]))
         return entry[1]

@@ -21,7 +21,7 @@ from gcs_bs.control.linearise import discretise, jacobians, stabilizability_rate
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
-__all__ = ["lqr_gain", "LqrController"]
+__all__ = ["LqrController", "lqr_gain"]
 
 
 def lqr_gain(a_tilde: np.ndarray, b_tilde: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -76,7 +76,9 @@ class LqrController:
             self._r_st = stabilizability_rate_bits(ad)
             self._point = point
         err = state_error(x, x_ref)
-        u_prev = np.clip(u_ref, self.limits.u_min_mps2, self.limits.u_max_mps2) if self._u_prev is None else self._u_prev
+        u_prev = (
+            np.clip(u_ref, self.limits.u_min_mps2, self.limits.u_max_mps2) if self._u_prev is None else self._u_prev
+        )
         u = self.limits.saturate(u_ref - self._gain @ err, u_prev)
         elapsed = time.perf_counter() - t0
         self._u_prev = u

@@ -36,7 +36,7 @@ from gcs_bs.control.prediction import cumulative_sum_matrix, stacked_weights
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
-__all__ = ["MpcOptions", "SlotQp", "MpcController"]
+__all__ = ["MpcController", "MpcOptions", "SlotQp"]
 
 
 @dataclass(frozen=True)
@@ -145,8 +145,9 @@ class MpcController:
         self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
         self._c = cumulative_sum_matrix(self.horizon)
         self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
-        self._models = HorizonModels(self.horizon, self.dt_s, self.limits.min_speed_mps, self._q_hat, self._r_hat,
-                                     opts.time_varying)
+        self._models = HorizonModels(
+            self.horizon, self.dt_s, self.limits.min_speed_mps, self._q_hat, self._r_hat, opts.time_varying
+        )
         nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
         self._n_ko = m
         self._n_var = 2 * nc + m
@@ -159,14 +160,14 @@ class MpcController:
         # 4 Nc input rows, which leave out most of A's nonzeros (the keep-out rows are dense)
         self._relaxed_patterns = (_Pattern(p_mask[: 2 * nc, : 2 * nc]), _Pattern(a_mask[: 4 * nc, : 2 * nc]))
         self._ko_rows = np.zeros(self._a_pattern.shape[0], bool)  # the keep-out rows of A (see _dense)
-        self._ko_rows[4 * nc: 4 * nc + m * nc] = True
+        self._ko_rows[4 * nc : 4 * nc + m * nc] = True
         # the slot-independent parts of P and A (see _dense): the slacks' block, the increment
         # identity, the cumulative sums and each keep-out row's slack column
         self._p_fixed = np.zeros((self._n_var, self._n_var))
         self._p_fixed[2 * nc + np.arange(m), 2 * nc + np.arange(m)] = 2.0 * opts.slack_quadratic
         self._a_fixed = np.zeros(self._a_pattern.shape)
         self._a_fixed[: 2 * nc, : 2 * nc] = np.eye(2 * nc)
-        self._a_fixed[2 * nc: 4 * nc, : 2 * nc] = self._c
+        self._a_fixed[2 * nc : 4 * nc, : 2 * nc] = self._c
         self._a_fixed[4 * nc + np.arange(m * nc), 2 * nc + np.repeat(np.arange(m), nc)] = 1.0
         self._a_fixed[4 * nc + m * nc + np.arange(m), 2 * nc + np.arange(m)] = 1.0
         self._hi_fixed = np.full(m * nc + m, np.inf)
@@ -183,8 +184,11 @@ class MpcController:
 
     def reset(self, u_prev: ArrayLike | None = None) -> None:
         """Forget the previous input and warm start; seed ``u_prev`` (None: the reference input)."""
-        self._u_prev = None if u_prev is None else np.clip(np.asarray(u_prev, float), self.limits.u_min_mps2,
-                                                          self.limits.u_max_mps2)
+        self._u_prev = (
+            None
+            if u_prev is None
+            else np.clip(np.asarray(u_prev, float), self.limits.u_min_mps2, self.limits.u_max_mps2)
+        )
         self._z_prev = None
         for solver in self._solvers.values():
             solver.y_prev = None
@@ -201,7 +205,7 @@ class MpcController:
         rows = 4 * nc + m * nc + m
         mask = np.zeros((rows, self._n_var), bool)
         mask[: 2 * nc, : 2 * nc] = np.eye(2 * nc, dtype=bool)
-        mask[2 * nc: 4 * nc, : 2 * nc] = self._c != 0.0
+        mask[2 * nc : 4 * nc, : 2 * nc] = self._c != 0.0
         for mi in range(m):
             for j in range(1, nc + 1):
                 r = 4 * nc + mi * nc + (j - 1)
@@ -214,15 +218,19 @@ class MpcController:
 
     def build(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> SlotQp:
         """This slot's QP for the given estimate (uses, but does not change, the memory)."""
-        return self._build(estimate_state, slot_index, self._models.model(reference, slot_index),
-                           self._shifted_warm_start())
+        return self._build(
+            estimate_state, slot_index, self._models.model(reference, slot_index), self._shifted_warm_start()
+        )
 
     def _build(self, estimate_state: ArrayLike, slot_index: int, model: HorizonModel, warm: np.ndarray) -> SlotQp:
         x = check_estimate(estimate_state)
         nc, dt = self.horizon, self.dt_s
         states, u_ref = model.states, model.u_ref
-        u_prev = self._u_prev if self._u_prev is not None else np.clip(u_ref[0], self.limits.u_min_mps2,
-                                                                       self.limits.u_max_mps2)
+        u_prev = (
+            self._u_prev
+            if self._u_prev is not None
+            else np.clip(u_ref[0], self.limits.u_min_mps2, self.limits.u_max_mps2)
+        )
         s, t = model.s, model.t
         u_tilde_prev = u_prev - u_ref[0]
         x_hat = np.concatenate([state_error(x, states[0]), u_tilde_prev])
@@ -253,20 +261,38 @@ class MpcController:
             ko_slack = np.repeat(np.arange(m), nc)
         else:
             ko_a, ko_lo, ko_slack = np.zeros((0, 2 * nc)), np.zeros(0), np.zeros(0, int)
-        return SlotQp(x_hat, s, t, self._q_hat, self._r_hat, self._c, du_lo, du_hi, cu_lo, cu_hi,
-                      ko_a, ko_lo, ko_slack, ko_zone, m, self.options.slack_penalty,
-                      self.options.slack_quadratic, u_ref[:nc].copy(),
-                      u_tilde_prev)
+        return SlotQp(
+            x_hat,
+            s,
+            t,
+            self._q_hat,
+            self._r_hat,
+            self._c,
+            du_lo,
+            du_hi,
+            cu_lo,
+            cu_hi,
+            ko_a,
+            ko_lo,
+            ko_slack,
+            ko_zone,
+            m,
+            self.options.slack_penalty,
+            self.options.slack_quadratic,
+            u_ref[:nc].copy(),
+            u_tilde_prev,
+        )
 
     def _shifted_warm_start(self) -> np.ndarray:
         nc, z = self.horizon, np.zeros(self._n_var)
         if self._z_prev is not None:
-            z[: 2 * nc - 2] = self._z_prev[2: 2 * nc]
-            z[2 * nc:] = self._z_prev[2 * nc:]
+            z[: 2 * nc - 2] = self._z_prev[2 : 2 * nc]
+            z[2 * nc :] = self._z_prev[2 * nc :]
         return z
 
-    def _dense(self, qp: SlotQp, model: HorizonModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                                np.ndarray, float]:
+    def _dense(
+        self, qp: SlotQp, model: HorizonModel
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """``P, q, A, lo, hi`` and the cost constant (the quadratic_cost of ``qp``, from ``model``)."""
         nc, m = self.horizon, qp.n_slack
         q_du, const = model.g @ qp.x_hat, float(qp.x_hat @ model.h @ qp.x_hat)
@@ -275,19 +301,30 @@ class MpcController:
         q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
         a = self._a_fixed.copy()
         if m:
-            a[4 * nc: 4 * nc + m * nc, : 2 * nc] = qp.ko_a
+            a[4 * nc : 4 * nc + m * nc, : 2 * nc] = qp.ko_a
         lo = np.concatenate([qp.du_lo, qp.cu_lo, qp.ko_lo, np.zeros(m)])
         hi = np.concatenate([qp.du_hi, qp.cu_hi, self._hi_fixed])
         return p, q, a, lo, hi, const
 
-    def _unconstrained_feasible(self, free_minimiser: np.ndarray, a: np.ndarray, lo: np.ndarray,
-                                hi: np.ndarray) -> bool:
+    def _unconstrained_feasible(
+        self, free_minimiser: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> bool:
         """Whether the unconstrained minimiser (``dU``; slacks at 0) meets every row (to 1e-9)."""
         az = a[:, : 2 * self.horizon] @ free_minimiser
         return bool(np.all(az >= lo - 1e-9) and np.all(az <= hi + 1e-9))
 
-    def _solve(self, name: str, p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               warm: np.ndarray, free_minimiser: np.ndarray, patterns: tuple[_Pattern, _Pattern] | None = None) -> Any:
+    def _solve(
+        self,
+        name: str,
+        p: np.ndarray,
+        q: np.ndarray,
+        a: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        warm: np.ndarray,
+        free_minimiser: np.ndarray,
+        patterns: tuple[_Pattern, _Pattern] | None = None,
+    ) -> Any:
         """Solve ``min 1/2 z'Pz + q'z, lo <= Az <= hi`` on the OSQP instance ``name``, warm-started
         (``patterns``: the sparsity of P and A, if not the full QP's)."""
         p_pattern, a_pattern = patterns if patterns is not None else (self._p_pattern, self._a_pattern)
@@ -299,10 +336,20 @@ class MpcController:
         want_polish = self.options.polishing and not self._unconstrained_feasible(free_minimiser, a, lo, hi)
         if entry.solver is None:
             entry.solver = osqp.OSQP()
-            entry.solver.setup(p_pattern.csc(p), q, a_pattern.csc(a), lo, hi, verbose=False,
-                               eps_abs=self.options.eps_abs, eps_rel=self.options.eps_rel,
-                               max_iter=self.options.max_iter, polishing=want_polish, warm_starting=True,
-                               adaptive_rho_interval=self.options.adaptive_rho_interval)
+            entry.solver.setup(
+                p_pattern.csc(p),
+                q,
+                a_pattern.csc(a),
+                lo,
+                hi,
+                verbose=False,
+                eps_abs=self.options.eps_abs,
+                eps_rel=self.options.eps_rel,
+                max_iter=self.options.max_iter,
+                polishing=want_polish,
+                warm_starting=True,
+                adaptive_rho_interval=self.options.adaptive_rho_interval,
+            )
             entry.polishing = want_polish
         else:
             entry.solver.update(q=q, l=lo, u=hi, Px=p_pattern.data(p), Ax=a_pattern.data(a))
@@ -337,13 +384,24 @@ class MpcController:
         # the slack penalties at their minimum 0); otherwise solve the full QP.
         nu, nr = 2 * self.horizon, 4 * self.horizon
         active_ko = self._ko_rows & np.isfinite(lo)
-        res = self._solve("relaxed", p[:nu, :nu], q[:nu], a[:nr, :nu], lo[:nr], hi[:nr], warm[:nu],
-                          free_minimiser, self._relaxed_patterns)
+        res = self._solve(
+            "relaxed",
+            p[:nu, :nu],
+            q[:nu],
+            a[:nr, :nu],
+            lo[:nr],
+            hi[:nr],
+            warm[:nu],
+            free_minimiser,
+            self._relaxed_patterns,
+        )
         iterations, run_time = int(res.info.iter), float(res.info.run_time)
         relaxed = True
-        if active_ko.any() and not (str(res.info.status) in ("solved", "solved inaccurate")
-                                    and np.isfinite(res.x).all()
-                                    and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()):
+        if active_ko.any() and not (
+            str(res.info.status) in ("solved", "solved inaccurate")
+            and np.isfinite(res.x).all()
+            and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()
+        ):
             res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
             iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
             relaxed = False

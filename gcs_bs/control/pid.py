@@ -24,7 +24,7 @@ from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
-__all__ = ["PidGains", "PidController"]
+__all__ = ["PidController", "PidGains"]
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,10 @@ class PidGains:
     integral_limit_ms: float = 5.0
 
     @classmethod
-    def triple_pole(cls, omega_rad_s: float = 1.0) -> "PidGains":
+    def triple_pole(cls, omega_rad_s: float = 1.0) -> PidGains:
         """Gains placing the closed-loop poles of the double integrator at ``-omega`` (x3)."""
         w = float(omega_rad_s)
-        return cls(kp=3.0 * w * w, kd=3.0 * w, ki=w ** 3)
+        return cls(kp=3.0 * w * w, kd=3.0 * w, ki=w**3)
 
 
 class PidController:
@@ -71,7 +71,9 @@ class PidController:
         v_ref = x_ref[3] * np.array([np.cos(x_ref[2]), np.sin(x_ref[2])])
         v_est = x[3] * np.array([np.cos(x[2]), np.sin(x[2])])
         e_v = v_ref - v_est
-        u_prev = np.clip(u_ref, self.limits.u_min_mps2, self.limits.u_max_mps2) if self._u_prev is None else self._u_prev
+        u_prev = (
+            np.clip(u_ref, self.limits.u_min_mps2, self.limits.u_max_mps2) if self._u_prev is None else self._u_prev
+        )
         candidate = np.clip(self._integral + e_p * self.dt_s, -g.integral_limit_ms, g.integral_limit_ms)
         raw = u_ref + g.kp * e_p + g.kd * e_v + g.ki * candidate
         u = self.limits.saturate(raw, u_prev)

@@ -19,11 +19,11 @@ import numpy as np
 
 __all__ = [
     "augment",
-    "prediction_matrices",
-    "cumulative_sum_matrix",
-    "stacked_weights",
     "cost_maps",
+    "cumulative_sum_matrix",
+    "prediction_matrices",
     "quadratic_cost",
+    "stacked_weights",
 ]
 
 
@@ -58,9 +58,9 @@ def prediction_matrices(a_hat: np.ndarray, b_hat: np.ndarray) -> tuple[np.ndarra
     for j in range(nc):
         phi = a_hat[..., j, :, :] @ phi
         gain[..., :, : 2 * j] = a_hat[..., j, :, :] @ gain[..., :, : 2 * j]
-        gain[..., :, 2 * j: 2 * j + 2] = b_hat[..., j, :, :]
-        s[..., 4 * (j + 1): 4 * (j + 2), :] = phi[..., :4, :]
-        t[..., 4 * (j + 1): 4 * (j + 2), :] = gain[..., :4, :]
+        gain[..., :, 2 * j : 2 * j + 2] = b_hat[..., j, :, :]
+        s[..., 4 * (j + 1) : 4 * (j + 2), :] = phi[..., :4, :]
+        t[..., 4 * (j + 1) : 4 * (j + 2), :] = gain[..., :4, :]
     return s, t
 
 
@@ -73,13 +73,14 @@ def stacked_weights(q: np.ndarray, r: np.ndarray, qf: np.ndarray, nc: int) -> tu
     """``Q^ = blkdiag(Q x Nc, Qf)`` (4 Nc + 4 square) and ``R^ = kron(I_Nc, R)`` (2 Nc square)."""
     q_hat = np.zeros((4 * nc + 4, 4 * nc + 4))
     for j in range(nc):
-        q_hat[4 * j: 4 * j + 4, 4 * j: 4 * j + 4] = q
-    q_hat[4 * nc:, 4 * nc:] = qf
+        q_hat[4 * j : 4 * j + 4, 4 * j : 4 * j + 4] = q
+    q_hat[4 * nc :, 4 * nc :] = qf
     return q_hat, np.kron(np.eye(nc), r)
 
 
-def cost_maps(s: np.ndarray, t: np.ndarray, q_hat: np.ndarray,
-              r_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cost_maps(
+    s: np.ndarray, t: np.ndarray, q_hat: np.ndarray, r_hat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(P, G, H)`` with ``ell(dU) = 1/2 dU'P dU + (G x^)'dU + x^'H x^`` (eq. finallqr), for
     ``S``/``T`` of one slot or a batch of slots (leading axes): the cost as maps of ``x^``."""
     qt = q_hat @ t
@@ -88,8 +89,9 @@ def cost_maps(s: np.ndarray, t: np.ndarray, q_hat: np.ndarray,
     return p, 2.0 * (np.swapaxes(qt, -1, -2) @ s), np.swapaxes(s, -1, -2) @ q_hat @ s
 
 
-def quadratic_cost(s: np.ndarray, t: np.ndarray, x_hat: np.ndarray, q_hat: np.ndarray,
-                   r_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def quadratic_cost(
+    s: np.ndarray, t: np.ndarray, x_hat: np.ndarray, q_hat: np.ndarray, r_hat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``(P, q, c)`` with ``ell(dU) = 1/2 dU'P dU + q'dU + c`` exactly (eq. finallqr)."""
     p, g, h = cost_maps(s, t, q_hat, r_hat)
     return p, g @ x_hat, float(x_hat @ h @ x_hat)

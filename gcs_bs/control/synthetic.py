@@ -15,8 +15,15 @@ from gcs_bs.planner.reference import Reference
 __all__ = ["arc_reference", "concat_references"]
 
 
-def arc_reference(start_m: tuple[float, float], heading_rad: float, speed_mps: float, turn_rate_rad_s: float,
-                  n_slots: int, dt_s: float, uas_id: int = 1) -> Reference:
+def arc_reference(
+    start_m: tuple[float, float],
+    heading_rad: float,
+    speed_mps: float,
+    turn_rate_rad_s: float,
+    n_slots: int,
+    dt_s: float,
+    uas_id: int = 1,
+) -> Reference:
     """A constant-speed, constant-turn reference of ``n_slots`` samples (a line when the rate is 0)."""
     t = np.arange(n_slots) * dt_s
     theta = heading_rad + turn_rate_rad_s * t

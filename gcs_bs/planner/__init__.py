@@ -13,10 +13,10 @@ from gcs_bs.planner.plan import (
 from gcs_bs.planner.reference import Reference
 
 __all__ = [
-    "PlannerError",
     "FieldZone",
     "GuidanceField",
     "NfzTrack",
+    "PlannerError",
     "PlannerSettings",
     "Reference",
     "min_clearance",

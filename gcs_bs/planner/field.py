@@ -36,8 +36,9 @@ Points are complex numbers ``x + i y`` in metres, any array shape.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -118,9 +119,16 @@ class GuidanceField:
         self._n_sink = float(max(len(self.zones), 1)) if superposition == "paper" else 1.0
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, uas: Uas | Sequence[Uas], *,
-                      start_m: complex | ArrayLike | None = None, extra_radius_m: float = 0.0,
-                      vortex_scaling: VortexScaling = "relative", sign_blend_rad: float = 0.0) -> GuidanceField:
+    def from_scenario(
+        cls,
+        scenario: Scenario,
+        uas: Uas | Sequence[Uas],
+        *,
+        start_m: complex | ArrayLike | None = None,
+        extra_radius_m: float = 0.0,
+        vortex_scaling: VortexScaling = "relative",
+        sign_blend_rad: float = 0.0,
+    ) -> GuidanceField:
         """The field of ``uas`` (or of several, as an array field) in ``scenario``."""
         st = scenario.stream
         fleet = [uas] if isinstance(uas, Uas) else list(uas)
@@ -135,19 +143,36 @@ class GuidanceField:
         centre = complex(0.5 * (a.x_min_m + a.x_max_m), 0.5 * (a.y_min_m + a.y_max_m))
         away = np.mean(dest) - centre
         return cls(
-            dest, [FieldZone.from_nfz(zone, extra_radius_m) for zone in scenario.nfz],
-            c0=st.c0, cv=st.cv, theta1_rad=st.theta1_rad, theta2_rad=st.theta2_rad,
-            superposition=st.superposition, source_m=source, vortex_scaling=vortex_scaling,
-            cruise_speed_mps=st.cruise_speed_mps, sign_blend_rad=sign_blend_rad,
+            dest,
+            [FieldZone.from_nfz(zone, extra_radius_m) for zone in scenario.nfz],
+            c0=st.c0,
+            cv=st.cv,
+            theta1_rad=st.theta1_rad,
+            theta2_rad=st.theta2_rad,
+            superposition=st.superposition,
+            source_m=source,
+            vortex_scaling=vortex_scaling,
+            cruise_speed_mps=st.cruise_speed_mps,
+            sign_blend_rad=sign_blend_rad,
             branch_angle_rad=float(np.angle(away)) if abs(away) > 0 else math.pi,
         )
 
     def without_source(self) -> GuidanceField:
         """The same field with no source term (the direction a UAS leaves a source at its start)."""
-        return GuidanceField(self.destination_m, self.zones, c0=self.c0, cv=self.cv, theta1_rad=self.theta1_rad,
-                             theta2_rad=self.theta2_rad, superposition=self.superposition, source_m=None,
-                             vortex_scaling=self.vortex_scaling, cruise_speed_mps=self.cruise_speed_mps,
-                             sign_blend_rad=self.sign_blend_rad, branch_angle_rad=self.branch_angle_rad)
+        return GuidanceField(
+            self.destination_m,
+            self.zones,
+            c0=self.c0,
+            cv=self.cv,
+            theta1_rad=self.theta1_rad,
+            theta2_rad=self.theta2_rad,
+            superposition=self.superposition,
+            source_m=None,
+            vortex_scaling=self.vortex_scaling,
+            cruise_speed_mps=self.cruise_speed_mps,
+            sign_blend_rad=self.sign_blend_rad,
+            branch_angle_rad=self.branch_angle_rad,
+        )
 
     # ----------------------------------------------------------------------------------
     def centres_at(self, t_s: float) -> np.ndarray:
@@ -159,8 +184,9 @@ class GuidanceField:
         z = np.asarray(z, dtype=complex)
         theta = np.angle(self._vel * np.conj(self.destination_m - z)[..., None])  # from to-destination to v_m
         if self.sign_blend_rad > 0.0:
-            inside = (_smoothstep((theta - self.theta1_rad) / self.sign_blend_rad + 0.5)
-                      * _smoothstep((self.theta2_rad - theta) / self.sign_blend_rad + 0.5))
+            inside = _smoothstep((theta - self.theta1_rad) / self.sign_blend_rad + 0.5) * _smoothstep(
+                (self.theta2_rad - theta) / self.sign_blend_rad + 0.5
+            )
         else:
             inside = ((theta > self.theta1_rad) & (theta < self.theta2_rad)).astype(float)
         return (1.0 - 2.0 * inside) * self._is_mobile

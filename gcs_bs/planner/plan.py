@@ -25,8 +25,8 @@ the flow, a central difference over +-1 ms at each sample.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -35,23 +35,30 @@ from gcs_bs.planner.field import GuidanceField, VortexScaling, _smoothstep
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario, Uas
 
-__all__ = ["PlannerSettings", "NfzTrack", "plan_references", "plan_reference", "nfz_tracks", "min_clearance",
-           "fleet_field"]
+__all__ = [
+    "NfzTrack",
+    "PlannerSettings",
+    "fleet_field",
+    "min_clearance",
+    "nfz_tracks",
+    "plan_reference",
+    "plan_references",
+]
 
 
 @dataclass(frozen=True)
 class PlannerSettings:
     """How the field is flown (defaults are the planner's; the scenario holds the rest)."""
 
-    n_substeps: int = 2                   # RK4 sub-steps per control slot (0.05 s, 0.5 m at 10 m/s)
+    n_substeps: int = 2  # RK4 sub-steps per control slot (0.05 s, 0.5 m at 10 m/s)
     vortex_scaling: VortexScaling = "relative"
-    sign_blend_rad: float = 0.1           # smooth S(Theta) across the band edges (heading never jumps)
-    moving_frame: bool = True             # the translating-cylinder term
-    barrier: bool = True                  # the safeguard (off only to test the bare field)
-    barrier_offset_m: float = 0.25        # the barrier holds this far outside radius + margin
-    barrier_width_m: float = 5.0          # and fades out over this distance
-    start_nudge_m: float = 0.01           # off the start when a source sits there
-    derivative_step_s: float = 1e-3       # central-difference step of u = d vel / dt
+    sign_blend_rad: float = 0.1  # smooth S(Theta) across the band edges (heading never jumps)
+    moving_frame: bool = True  # the translating-cylinder term
+    barrier: bool = True  # the safeguard (off only to test the bare field)
+    barrier_offset_m: float = 0.25  # the barrier holds this far outside radius + margin
+    barrier_width_m: float = 5.0  # and fades out over this distance
+    start_nudge_m: float = 0.01  # off the start when a source sits there
+    derivative_step_s: float = 1e-3  # central-difference step of u = d vel / dt
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,11 +73,20 @@ class NfzTrack:
     margin_m: float
 
 
-def fleet_field(scenario: Scenario, fleet: Sequence[Uas], starts: np.ndarray | None = None,
-                settings: PlannerSettings = PlannerSettings()) -> GuidanceField:
+def fleet_field(
+    scenario: Scenario,
+    fleet: Sequence[Uas],
+    starts: np.ndarray | None = None,
+    settings: PlannerSettings = PlannerSettings(),
+) -> GuidanceField:
     """One array field for several UAS (destination and optional source per UAS)."""
-    return GuidanceField.from_scenario(scenario, list(fleet), start_m=starts, vortex_scaling=settings.vortex_scaling,
-                                       sign_blend_rad=settings.sign_blend_rad)
+    return GuidanceField.from_scenario(
+        scenario,
+        list(fleet),
+        start_m=starts,
+        vortex_scaling=settings.vortex_scaling,
+        sign_blend_rad=settings.sign_blend_rad,
+    )
 
 
 class _FlightLaw:
@@ -118,12 +134,15 @@ def _check_start(scenario: Scenario, z0: complex, label: str) -> None:
     for zone in scenario.nfz:
         gap = abs(z0 - complex(*zone.centre_m)) - zone.radius_m - zone.margin_m
         if gap < 0.0:
-            raise PlannerError(f"{label}: start [{z0.real:g}, {z0.imag:g}] is inside NFZ {zone.name!r} "
-                               f"(radius + margin {zone.radius_m + zone.margin_m:g} m)")
+            raise PlannerError(
+                f"{label}: start [{z0.real:g}, {z0.imag:g}] is inside NFZ {zone.name!r} "
+                f"(radius + margin {zone.radius_m + zone.margin_m:g} m)"
+            )
 
 
-def _integrate(scenario: Scenario, fleet: Sequence[Uas], starts: np.ndarray,
-               settings: PlannerSettings) -> list[Reference]:
+def _integrate(
+    scenario: Scenario, fleet: Sequence[Uas], starts: np.ndarray, settings: PlannerSettings
+) -> list[Reference]:
     dt, n_sub = scenario.control.dt_s, settings.n_substeps
     h = dt / n_sub
     field = fleet_field(scenario, fleet, starts, settings)
@@ -176,8 +195,16 @@ def _integrate(scenario: Scenario, fleet: Sequence[Uas], starts: np.ndarray,
         zs, vi, ai = fz[:m, i], vs[:m, i], acc[:m, i]
         state = np.column_stack([zs.real, zs.imag, np.unwrap(np.angle(vi)), np.abs(vi)])
         arrived = bool(abs(zs[-1] - law.dest[i]) <= scenario.stream.arrival_radius_m)
-        refs.append(Reference(uas_id=vehicle.id, dt_s=dt, t_s=np.arange(m) * dt, state=state,
-                              u=np.column_stack([ai.real, ai.imag]), arrived=arrived))
+        refs.append(
+            Reference(
+                uas_id=vehicle.id,
+                dt_s=dt,
+                t_s=np.arange(m) * dt,
+                state=state,
+                u=np.column_stack([ai.real, ai.imag]),
+                arrived=arrived,
+            )
+        )
     return refs
 
 
@@ -189,8 +216,12 @@ def plan_references(scenario: Scenario, settings: PlannerSettings = PlannerSetti
     return {ref.uas_id: ref for ref in _integrate(scenario, scenario.uas, starts, settings)}
 
 
-def plan_reference(scenario: Scenario, uas: Uas, start_override: tuple[float, float] | None = None,
-                   settings: PlannerSettings = PlannerSettings()) -> Reference:
+def plan_reference(
+    scenario: Scenario,
+    uas: Uas,
+    start_override: tuple[float, float] | None = None,
+    settings: PlannerSettings = PlannerSettings(),
+) -> Reference:
     """The reference of one UAS, from ``start_override`` (e.g. a boundary entry point) if given."""
     z0 = complex(*(uas.start_m if start_override is None else start_override))
     _check_start(scenario, z0, f"UAS {uas.id}")
@@ -200,8 +231,17 @@ def plan_reference(scenario: Scenario, uas: Uas, start_override: tuple[float, fl
 def nfz_tracks(scenario: Scenario, t_s: np.ndarray) -> list[NfzTrack]:
     """Every NFZ's centre at the times ``t_s`` (file order)."""
     t = np.asarray(t_s, dtype=float)
-    return [NfzTrack(zone.name, t, zone.centre_m[0] + zone.velocity_mps[0] * t, zone.centre_m[1] + zone.velocity_mps[1] * t,
-                     zone.radius_m, zone.margin_m) for zone in scenario.nfz]
+    return [
+        NfzTrack(
+            zone.name,
+            t,
+            zone.centre_m[0] + zone.velocity_mps[0] * t,
+            zone.centre_m[1] + zone.velocity_mps[1] * t,
+            zone.radius_m,
+            zone.margin_m,
+        )
+        for zone in scenario.nfz
+    ]
 
 
 def min_clearance(ref: Reference, scenario: Scenario) -> dict[str, float]:

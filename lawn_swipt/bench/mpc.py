@@ -16,7 +16,7 @@ import sys
 
 from lawn_swipt.cli.common import add_scenario_argument
 
-__all__ = ["NAME", "HELP", "add_arguments", "run"]
+__all__ = ["HELP", "NAME", "add_arguments", "run"]
 
 NAME = "mpc"
 HELP = "median MPC solve per UAS per slot: OSQP called directly vs the same QP in cvxpy"
@@ -26,8 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_argument(parser)
     parser.add_argument("--horizon", type=int, default=10, metavar="N", help="MPC horizon Nc (default 10)")
     parser.add_argument("--slots", type=int, default=300, metavar="N", help="slots to fly (default 300)")
-    parser.add_argument("--cvxpy-solver", default="CLARABEL", choices=("CLARABEL", "OSQP"),
-                        help="solver behind cvxpy (default CLARABEL)")
+    parser.add_argument(
+        "--cvxpy-solver",
+        default="CLARABEL",
+        choices=("CLARABEL", "OSQP"),
+        help="solver behind cvxpy (default CLARABEL)",
+    )
     parser.add_argument("--no-keep-out", action="store_true", help="drop the keep-out rows")
     parser.add_argument("--json", default=None, metavar="OUT", help="write the numbers as JSON")
 
@@ -36,10 +40,10 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from lawn_swipt.cli.common import scenario_from_args, write_json
     from gcs_bs.control import ControlError, MpcController, MpcOptions
     from gcs_bs.control.cvx_qp import CvxpySlotQp
     from gcs_bs.planner import plan_reference
+    from lawn_swipt.cli.common import scenario_from_args, write_json
     from uas_sim.dynamics import truth_model_for
 
     scenario = scenario_from_args(args)
@@ -65,18 +69,29 @@ def run(args: argparse.Namespace) -> int:
         z, elapsed, _status = cvx.solve(qp)
         cvx_t.append(elapsed)
         diff.append(float(np.max(np.abs(z[: 2 * args.horizon] - sol[: 2 * args.horizon]))))
-    out = {"horizon": args.horizon, "slots": n_slots, "keep_out": not args.no_keep_out,
-           "osqp_median_s": float(np.median(osqp_t)), "osqp_p90_s": float(np.quantile(osqp_t, 0.9)),
-           "osqp_internal_median_s": float(np.median(osqp_run)),
-           "osqp_median_iterations": float(np.median(osqp_it)),
-           "cvxpy_solver": args.cvxpy_solver, "cvxpy_median_s": float(np.median(cvx_t)),
-           "cvxpy_p90_s": float(np.quantile(cvx_t, 0.9)), "max_solution_difference": float(np.max(diff))}
+    out = {
+        "horizon": args.horizon,
+        "slots": n_slots,
+        "keep_out": not args.no_keep_out,
+        "osqp_median_s": float(np.median(osqp_t)),
+        "osqp_p90_s": float(np.quantile(osqp_t, 0.9)),
+        "osqp_internal_median_s": float(np.median(osqp_run)),
+        "osqp_median_iterations": float(np.median(osqp_it)),
+        "cvxpy_solver": args.cvxpy_solver,
+        "cvxpy_median_s": float(np.median(cvx_t)),
+        "cvxpy_p90_s": float(np.quantile(cvx_t, 0.9)),
+        "max_solution_difference": float(np.max(diff)),
+    }
     print(f"MPC Nc={args.horizon}, UAS {vehicle.id}, {n_slots} slots, keep-out {'on' if out['keep_out'] else 'off'}")
-    print(f"  OSQP direct     : median {out['osqp_median_s'] * 1e3:.3f} ms  p90 {out['osqp_p90_s'] * 1e3:.3f} ms  "
-          f"(median {out['osqp_median_iterations']:.0f} ADMM iterations; target < 0.1 ms)")
+    print(
+        f"  OSQP direct     : median {out['osqp_median_s'] * 1e3:.3f} ms  p90 {out['osqp_p90_s'] * 1e3:.3f} ms  "
+        f"(median {out['osqp_median_iterations']:.0f} ADMM iterations; target < 0.1 ms)"
+    )
     print(f"    of which OSQP's own update + solve time: median {out['osqp_internal_median_s'] * 1e3:.3f} ms")
-    print(f"  cvxpy+{args.cvxpy_solver:<9}: median {out['cvxpy_median_s'] * 1e3:.3f} ms  "
-          f"p90 {out['cvxpy_p90_s'] * 1e3:.3f} ms")
+    print(
+        f"  cvxpy+{args.cvxpy_solver:<9}: median {out['cvxpy_median_s'] * 1e3:.3f} ms  "
+        f"p90 {out['cvxpy_p90_s'] * 1e3:.3f} ms"
+    )
     print(f"  max |dU_osqp - dU_cvxpy| = {out['max_solution_difference']:.2e}")
     if args.json:
         write_json(args.json, out)

@@ -12,14 +12,13 @@ reported instead.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 from lawn_swipt.cli.common import add_scenario_argument
 
-__all__ = ["NAME", "HELP", "add_arguments", "run"]
+__all__ = ["HELP", "NAME", "add_arguments", "run"]
 
 NAME = "run"
 HELP = "lockstep SITL speed (simulated s per wall s) vs the in-process loop; --realtime: missed deadlines"
@@ -34,7 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
     """Wall seconds and slots of the same flight with no networking (controllers + optimiser + truth)."""
-    import numpy as np
 
     from gcs_bs.beamforming import SlotOptimiser, SlotRequest
     from gcs_bs.control import make_controller
@@ -58,11 +56,16 @@ def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
     for n in range(n_max):
         cmds = {k: ctrl[k].step(veh[k].observed_state(), n, refs[k]) for k in ids}
         rates = [required_rate(cmds[k].r_st_bits, d_bits, link.blocklength, link.se_threshold_bps_hz) for k in ids]
-        req = SlotRequest.build([veh[k].state[:2] for k in ids], [scenario.uas_by_id(k).altitude_m for k in ids],
-                                rates, [max(cmds[k].cost, 1e-12) for k in ids],
-                                [scenario.uas_by_id(k).eh_efficiency for k in ids])
-        previous = opt.solve(req, "exact", previous if previous is not None and previous.alpha.shape == (len(ids),)
-                             else None)
+        req = SlotRequest.build(
+            [veh[k].state[:2] for k in ids],
+            [scenario.uas_by_id(k).altitude_m for k in ids],
+            rates,
+            [max(cmds[k].cost, 1e-12) for k in ids],
+            [scenario.uas_by_id(k).eh_efficiency for k in ids],
+        )
+        previous = opt.solve(
+            req, "exact", previous if previous is not None and previous.alpha.shape == (len(ids),) else None
+        )
         for k in ids:
             veh[k].step(cmds[k].u, dt)
     return time.perf_counter() - t0, n_max
@@ -84,18 +87,27 @@ def run(args: argparse.Namespace) -> int:
         summary = summarise_run(run_dir)
     flown = marks[-1][1] - marks[0][1] if len(marks) > 1 else 0
     wall = marks[-1][0] - marks[0][0] if len(marks) > 1 else float("nan")
-    out = {"in_process": {"slots": base_slots, "wall_s": base_wall, "speedup": base_slots * dt / base_wall},
-           "sitl": {"slots": summary.slots, "wall_s_measured": wall, "slots_measured": flown,
-                    "speedup": flown * dt / wall if flown else float("nan"), "gcs_exit": status,
-                    "slot_time_s": summary.slot_time_s, "end_reason": summary.end_reason,
-                    "missed_deadlines": summary.missed_deadlines},
-           "mode": "realtime" if args.realtime else "lockstep"}
+    out = {
+        "in_process": {"slots": base_slots, "wall_s": base_wall, "speedup": base_slots * dt / base_wall},
+        "sitl": {
+            "slots": summary.slots,
+            "wall_s_measured": wall,
+            "slots_measured": flown,
+            "speedup": flown * dt / wall if flown else float("nan"),
+            "gcs_exit": status,
+            "slot_time_s": summary.slot_time_s,
+            "end_reason": summary.end_reason,
+            "missed_deadlines": summary.missed_deadlines,
+        },
+        "mode": "realtime" if args.realtime else "lockstep",
+    }
     print(f"in-process loop: {base_slots} slots in {base_wall:.2f} s = {out['in_process']['speedup']:.1f}x real time")
-    print(f"networked SITL ({out['mode']}): {flown} slots in {wall:.2f} s = {out['sitl']['speedup']:.1f}x real time; "
-          f"GCS slot time p50 {summary.slot_time_s['p50'] * 1e3:.2f} ms, p99 {summary.slot_time_s['p99'] * 1e3:.2f} ms")
+    print(
+        f"networked SITL ({out['mode']}): {flown} slots in {wall:.2f} s = {out['sitl']['speedup']:.1f}x real time; "
+        f"GCS slot time p50 {summary.slot_time_s['p50'] * 1e3:.2f} ms, p99 {summary.slot_time_s['p99'] * 1e3:.2f} ms"
+    )
     if args.realtime:
         print(f"missed slot deadlines: {summary.missed_deadlines} of {summary.slots}")
     if args.json:
         write_json(args.json, out)
     return 0
-

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-__all__ = ["NAME", "HELP", "add_arguments", "run", "bench_slots"]
+__all__ = ["HELP", "NAME", "add_arguments", "bench_slots", "run"]
 
 NAME = "slot"
 HELP = "per-slot beamforming/PS solve: exact (warm, to convergence) beside the paper's Algorithm 2"
@@ -59,10 +59,14 @@ def run(args: argparse.Namespace) -> int:
     for k, nt in cases:
         t = bench_slots(k, nt, args.slots)[1:]  # the first slot builds the solver
         goal = "5 ms" if k == 3 else "100 ms"
-        print(f"{f'K={k} Nt={nt}':>14} {'exact':>7} {t.size:>5} {np.median(t) * 1e3:>10.2f} "
-              f"{np.percentile(t, 90) * 1e3:>8.2f}  {goal}")
+        print(
+            f"{f'K={k} Nt={nt}':>14} {'exact':>7} {t.size:>5} {np.median(t) * 1e3:>10.2f} "
+            f"{np.percentile(t, 90) * 1e3:>8.2f}  {goal}"
+        )
         if k == 3:
             p = bench_slots(k, nt, args.paper_slots, scheme="paper")
-            print(f"{f'K={k} Nt={nt}':>14} {'paper':>7} {p.size:>5} {np.median(p) * 1e3:>10.2f} "
-                  f"{np.percentile(p, 90) * 1e3:>8.2f}  (cvxpy rebuilt each iteration)")
+            print(
+                f"{f'K={k} Nt={nt}':>14} {'paper':>7} {p.size:>5} {np.median(p) * 1e3:>10.2f} "
+                f"{np.percentile(p, 90) * 1e3:>8.2f}  (cvxpy rebuilt each iteration)"
+            )
     return 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from gcs_bs.errors import GcsError
 from lawn_swipt.errors import LawnSwiptError

@@ -21,8 +21,9 @@ BENCH_TARGETS: tuple[str, ...] = (
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("bench", help="speed benchmarks (MPC solve, ...)",
-                                   description="Measure the speed targets of the project.")
+    parser = subparsers.add_parser(
+        "bench", help="speed benchmarks (MPC solve, ...)", description="Measure the speed targets of the project."
+    )
     targets = parser.add_subparsers(dest="bench_target", metavar="TARGET", required=True)
     for name in BENCH_TARGETS:
         module = importlib.import_module(name)

@@ -27,21 +27,38 @@ __all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("fleet", help="start only the vehicles, for a GCS on another host",
-                              description="Start one vehicle process per UAS pointed at a GCS elsewhere "
-                                          "(python -m gcs_bs --bind HOST:PORT on that host); wait until they end.")
+    p = subparsers.add_parser(
+        "fleet",
+        help="start only the vehicles, for a GCS on another host",
+        description="Start one vehicle process per UAS pointed at a GCS elsewhere "
+        "(python -m gcs_bs --bind HOST:PORT on that host); wait until they end.",
+    )
     add_scenario_argument(p)
     p.add_argument("--gcs", required=True, metavar="HOST:PORT", help="the GCS's UDP address")
     p.add_argument("--bind", default="127.0.0.1", metavar="HOST", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--out", type=Path, required=True, metavar="RUNDIR", help="where the vehicles' logs go")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's); as the GCS's")
-    p.add_argument("--mavlink-out", action="append", default=[], metavar="udpout:HOST:PORT",
-                   help="forward every vehicle's telemetry there too (repeatable)")
-    p.add_argument("--idle-exit", type=float, default=60.0, metavar="S",
-                   help="a vehicle ends after this long without its GCS (default 60 s)")
+    p.add_argument(
+        "--mavlink-out",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="forward every vehicle's telemetry there too (repeatable)",
+    )
+    p.add_argument(
+        "--idle-exit",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="a vehicle ends after this long without its GCS (default 60 s)",
+    )
     p.add_argument("--key-file", default=None, metavar="FILE", help="the GCS's signing key (32 bytes)")
-    p.add_argument("--signing", choices=("required", "optional", "off"), default="required",
-                   help="MAVLink 2 signing policy, as the GCS's (default required)")
+    p.add_argument(
+        "--signing",
+        choices=("required", "optional", "off"),
+        default="required",
+        help="MAVLink 2 signing policy, as the GCS's (default required)",
+    )
     p.set_defaults(func=_fleet)
 
 
@@ -63,12 +80,20 @@ def _fleet(args: argparse.Namespace) -> int:
         from protocol.keys import load_signing_key
 
         if load_signing_key(None) is None:  # a per-run key made here would not be the GCS's
-            raise LaunchError("signing needs the GCS's key: --key-file FILE, LAWN_SWIPT_KEY_FILE or LAWN_SWIPT_KEY, "
-                              "or --signing off (as the GCS)")
+            raise LaunchError(
+                "signing needs the GCS's key: --key-file FILE, LAWN_SWIPT_KEY_FILE or LAWN_SWIPT_KEY, "
+                "or --signing off (as the GCS)"
+            )
     if args.out.exists() and any(args.out.glob("uas*.mcap*")):
         raise LaunchError(f"{args.out} already holds vehicle logs: choose another --out")
-    options = RunOptions(seed=args.seed, mavlink_out=tuple(args.mavlink_out), vehicle_bind_host=args.bind,
-                         vehicle_idle_exit_s=args.idle_exit, signing=args.signing, key_file=args.key_file)
+    options = RunOptions(
+        seed=args.seed,
+        mavlink_out=tuple(args.mavlink_out),
+        vehicle_bind_host=args.bind,
+        vehicle_idle_exit_s=args.idle_exit,
+        signing=args.signing,
+        key_file=args.key_file,
+    )
     run = SitlRun(scenario, args.out, options)
 
     def _terminate(signum: int, frame: Any) -> None:

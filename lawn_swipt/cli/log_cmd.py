@@ -10,15 +10,23 @@ __all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("log", help="inspect MCAP run logs", description="Inspect the MCAP files of a run directory.")
+    parser = subparsers.add_parser(
+        "log", help="inspect MCAP run logs", description="Inspect the MCAP files of a run directory."
+    )
     sub = parser.add_subparsers(dest="log_command", metavar="ACTION", required=True)
-    info = sub.add_parser("info", help="files, finished or not, messages and topics of a run",
-                          description="Summarise a run: per file whether it was closed cleanly, how much was read, topics.")
+    info = sub.add_parser(
+        "info",
+        help="files, finished or not, messages and topics of a run",
+        description="Summarise a run: per file whether it was closed cleanly, how much was read, topics.",
+    )
     info.add_argument("run_dir", metavar="RUN_DIR")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
-    cat = sub.add_parser("cat", help="print the merged records as JSON lines",
-                         description="Print every record of the run in time order, one JSON object a line.")
+    cat = sub.add_parser(
+        "cat",
+        help="print the merged records as JSON lines",
+        description="Print every record of the run in time order, one JSON object a line.",
+    )
     cat.add_argument("run_dir", metavar="RUN_DIR")
     cat.add_argument("--topic", action="append", default=None, help="only this topic (repeatable)")
     cat.add_argument("--limit", type=int, default=None, help="stop after N records")
@@ -46,15 +54,27 @@ def _info(args: argparse.Namespace) -> int:
         for f in log.files
     ]
     scenario = log.scenario or {}
-    summary = {"run_dir": str(log.run_dir), "finished": log.finished, "messages": log.message_count,
-               "scenario": scenario.get("name"), "seed": scenario.get("seed"), "files": files}
+    summary = {
+        "run_dir": str(log.run_dir),
+        "finished": log.finished,
+        "messages": log.message_count,
+        "scenario": scenario.get("name"),
+        "seed": scenario.get("seed"),
+        "files": files,
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f"{summary['run_dir']}: {log.message_count} messages, scenario {summary['scenario']} seed {summary['seed']}, "
-          f"{'finished' if log.finished else 'NOT finished'}")
+    print(
+        f"{summary['run_dir']}: {log.message_count} messages, scenario {summary['scenario']} seed {summary['seed']}, "
+        f"{'finished' if log.finished else 'NOT finished'}"
+    )
     for f in files:
-        state = "finished" if f["finished"] else f"partial, read {f['bytes_read']}/{f['file_bytes']} bytes ({f['stopped_by']})"
+        state = (
+            "finished"
+            if f["finished"]
+            else f"partial, read {f['bytes_read']}/{f['file_bytes']} bytes ({f['stopped_by']})"
+        )
         print(f"  {f['file']}: {f['messages']} messages, {state}; fbl {f['fbl_formula']}")
         for topic in f["topics"]:
             print(f"    {topic}")

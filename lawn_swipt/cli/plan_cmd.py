@@ -7,14 +7,16 @@ import time
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
 
-__all__ = ["register", "plan_payload"]
+__all__ = ["plan_payload", "register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "plan", help="plan the stream-function reference of every UAS",
+        "plan",
+        help="plan the stream-function reference of every UAS",
         description="Integrate each UAS's guidance field (NFZs moving) into a sampled reference; print a "
-                    "summary per UAS, optionally write the references and NFZ tracks as JSON and a figure.")
+        "summary per UAS, optionally write the references and NFZ tracks as JSON and a figure.",
+    )
     add_scenario_argument(parser)
     parser.add_argument("--json", metavar="OUT", default=None, help="write references and NFZ tracks as JSON")
     parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the streamline/reference figure")
@@ -33,16 +35,39 @@ def plan_payload(scenario, refs) -> dict:
         "scenario": scenario.name,
         "superposition": scenario.stream.superposition,
         "dt_s": scenario.control.dt_s,
-        "uas": [{
-            "id": ref.uas_id, "arrived": ref.arrived, "duration_s": ref.duration_s,
-            "path_length_m": ref.path_length_m(), "min_clearance_m": min_clearance(ref, scenario),
-            "reference": {"t_s": ref.t_s.tolist(), "x_m": ref.state[:, 0].tolist(), "y_m": ref.state[:, 1].tolist(),
-                          "theta_rad": ref.state[:, 2].tolist(), "v_mps": ref.state[:, 3].tolist(),
-                          "u1_mps2": ref.u[:, 0].tolist(), "u2_mps2": ref.u[:, 1].tolist()},
-        } for ref in refs.values()],
-        "nfz": [{"name": tr.name, "radius_m": tr.radius_m, "margin_m": tr.margin_m,
-                 "track": {"t_s": tr.t_s.tolist(), "x_m": tr.x_m.tolist(), "y_m": tr.y_m.tolist(),
-                           "radius_m": [tr.radius_m] * len(tr.t_s)}} for tr in nfz_tracks(scenario, times)],
+        "uas": [
+            {
+                "id": ref.uas_id,
+                "arrived": ref.arrived,
+                "duration_s": ref.duration_s,
+                "path_length_m": ref.path_length_m(),
+                "min_clearance_m": min_clearance(ref, scenario),
+                "reference": {
+                    "t_s": ref.t_s.tolist(),
+                    "x_m": ref.state[:, 0].tolist(),
+                    "y_m": ref.state[:, 1].tolist(),
+                    "theta_rad": ref.state[:, 2].tolist(),
+                    "v_mps": ref.state[:, 3].tolist(),
+                    "u1_mps2": ref.u[:, 0].tolist(),
+                    "u2_mps2": ref.u[:, 1].tolist(),
+                },
+            }
+            for ref in refs.values()
+        ],
+        "nfz": [
+            {
+                "name": tr.name,
+                "radius_m": tr.radius_m,
+                "margin_m": tr.margin_m,
+                "track": {
+                    "t_s": tr.t_s.tolist(),
+                    "x_m": tr.x_m.tolist(),
+                    "y_m": tr.y_m.tolist(),
+                    "radius_m": [tr.radius_m] * len(tr.t_s),
+                },
+            }
+            for tr in nfz_tracks(scenario, times)
+        ],
     }
 
 
@@ -53,12 +78,16 @@ def _plan(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     refs = plan_references(scenario)
     elapsed = time.perf_counter() - start
-    print(f"scenario {scenario.name}: {len(refs)} UAS, {len(scenario.nfz)} NFZs, superposition "
-          f"{scenario.stream.superposition}, planned in {elapsed * 1e3:.0f} ms")
+    print(
+        f"scenario {scenario.name}: {len(refs)} UAS, {len(scenario.nfz)} NFZs, superposition "
+        f"{scenario.stream.superposition}, planned in {elapsed * 1e3:.0f} ms"
+    )
     for ref in refs.values():
         clear = " ".join(f"{name}={value:.1f}" for name, value in min_clearance(ref, scenario).items())
-        print(f"UAS {ref.uas_id}: duration {ref.duration_s:.1f} s, path {ref.path_length_m():.1f} m, "
-              f"arrived {'yes' if ref.arrived else 'NO'}, min clearance [m] {clear}")
+        print(
+            f"UAS {ref.uas_id}: duration {ref.duration_s:.1f} s, path {ref.path_length_m():.1f} m, "
+            f"arrived {'yes' if ref.arrived else 'NO'}, min clearance [m] {clear}"
+        )
     if args.json:
         write_json(args.json, plan_payload(scenario, refs))
         print(f"wrote {args.json}")

@@ -10,10 +10,12 @@ __all__ = ["register"]
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "report", help="PNG figures, CSV and an HTML page of one recorded run",
+        "report",
+        help="PNG figures, CSV and an HTML page of one recorded run",
         description="Plot a run: flown vs reference paths with the NFZs and the BS (Fig. 3), the normalised "
-                    "objective over time (Fig. 6), per-UAS harvested power, SINR and decode outcomes, tracking "
-                    "error and battery; write the per-slot CSV, the summary CSV and report.html (images embedded).")
+        "objective over time (Fig. 6), per-UAS harvested power, SINR and decode outcomes, tracking "
+        "error and battery; write the per-slot CSV, the summary CSV and report.html (images embedded).",
+    )
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR", help="output folder (default RUN_DIR/report)")
     p.set_defaults(func=_report)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
@@ -13,28 +13,55 @@ __all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("run", help="fly a SITL run: GCS + one process per UAS over real UDP, logged to MCAP",
-                              description="Launch the base station and one simulated vehicle per UAS on localhost "
-                                          "(real processes, MAVLink 2 over UDP), wait until every UAS arrives or the "
-                                          "duration ends, stop them cleanly and print the run directory and summary.")
+    p = subparsers.add_parser(
+        "run",
+        help="fly a SITL run: GCS + one process per UAS over real UDP, logged to MCAP",
+        description="Launch the base station and one simulated vehicle per UAS on localhost "
+        "(real processes, MAVLink 2 over UDP), wait until every UAS arrives or the "
+        "duration ends, stop them cleanly and print the run directory and summary.",
+    )
     add_scenario_argument(p)
-    p.add_argument("--out", type=Path, default=None, metavar="RUNDIR",
-                   help="run directory (default: runs/<UTC time>-<scenario name>)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="RUNDIR",
+        help="run directory (default: runs/<UTC time>-<scenario name>)",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="slot by slot as fast as possible, deterministic (default)")
+    mode.add_argument(
+        "--lockstep",
+        dest="lockstep",
+        action="store_true",
+        default=True,
+        help="slot by slot as fast as possible, deterministic (default)",
+    )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
     p.add_argument("--scheme", default="exact", help="beamforming scheme: exact, paper, fairness, mrt, random-ps")
     p.add_argument("--controller", default="mpc", choices=("mpc", "lqr", "pid"))
-    p.add_argument("--mavlink-out", action="append", default=[], metavar="udpout:HOST:PORT",
-                   help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC")
-    p.add_argument("--signing", choices=("required", "optional", "off"), default="required",
-                   help="MAVLink 2 signing of the GCS-vehicle links (default required; --mavlink-out stays unsigned)")
-    p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
-                   help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
-                        "else a fresh per-run key in RUNDIR/signing.key (0600)")
+    p.add_argument(
+        "--mavlink-out",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC",
+    )
+    p.add_argument(
+        "--signing",
+        choices=("required", "optional", "off"),
+        default="required",
+        help="MAVLink 2 signing of the GCS-vehicle links (default required; --mavlink-out stays unsigned)",
+    )
+    p.add_argument(
+        "--key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
+        "else a fresh per-run key in RUNDIR/signing.key (0600)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -49,17 +76,27 @@ def _run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     for endpoint in args.mavlink_out:
         parse_endpoint(endpoint)
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out if args.out is not None else Path("runs") / f"{stamp}-{scenario.name}"
     if run_dir.exists() and not run_dir.is_dir():
         raise LaunchError(f"--out {run_dir} is a file, not a run directory: choose another --out")
     if run_dir.exists() and any(run_dir.glob("*.mcap*")):
         raise LaunchError(f"{run_dir} already holds a run: choose another --out")
-    options = RunOptions(seed=args.seed, lockstep=args.lockstep, duration_s=args.duration, scheme=args.scheme,
-                         controller=args.controller, mavlink_out=tuple(args.mavlink_out),
-                         signing=args.signing, key_file=str(args.key_file) if args.key_file is not None else None)
-    with SitlRun(scenario, run_dir, options) as run, tqdm(total=0, unit="slot", desc="flying", leave=False,
-                                                           disable=None) as bar:
+    options = RunOptions(
+        seed=args.seed,
+        lockstep=args.lockstep,
+        duration_s=args.duration,
+        scheme=args.scheme,
+        controller=args.controller,
+        mavlink_out=tuple(args.mavlink_out),
+        signing=args.signing,
+        key_file=str(args.key_file) if args.key_file is not None else None,
+    )
+    with (
+        SitlRun(scenario, run_dir, options) as run,
+        tqdm(total=0, unit="slot", desc="flying", leave=False, disable=None) as bar,
+    ):
+
         def progress(n: int, total: int) -> None:
             bar.total = total
             bar.update(n - bar.n)

@@ -14,13 +14,19 @@ __all__ = ["register"]
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("scenario", help="inspect scenarios", description="Inspect scenarios.")
     sub = parser.add_subparsers(dest="scenario_command", metavar="ACTION", required=True)
-    show = sub.add_parser("show", help="print the fully resolved scenario (checked)",
-                          description="Load, check and print the fully resolved scenario.")
+    show = sub.add_parser(
+        "show",
+        help="print the fully resolved scenario (checked)",
+        description="Load, check and print the fully resolved scenario.",
+    )
     add_scenario_argument(show)
     show.add_argument("--json", action="store_true", help="print JSON instead of YAML")
     show.set_defaults(func=_show)
-    default = sub.add_parser("default", help="print the packaged default scenario with its comments",
-                             description="Print the paper's Section VI scenario file, a starting point for your own.")
+    default = sub.add_parser(
+        "default",
+        help="print the packaged default scenario with its comments",
+        description="Print the paper's Section VI scenario file, a starting point for your own.",
+    )
     default.set_defaults(func=_default)
 
 

@@ -10,9 +10,12 @@ __all__ = ["register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("summary", help="summarise a recorded run",
-                              description="Per UAS: RMSE to reference, min NFZ clearance, arrival, commands sent and "
-                                          "decoded, mean harvested power and energy; the GCS's slot-time percentiles.")
+    p = subparsers.add_parser(
+        "summary",
+        help="summarise a recorded run",
+        description="Per UAS: RMSE to reference, min NFZ clearance, arrival, commands sent and "
+        "decoded, mean harvested power and energy; the GCS's slot-time percentiles.",
+    )
     p.add_argument("run_dir", type=Path, metavar="RUNDIR")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_summary)

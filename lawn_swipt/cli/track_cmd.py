@@ -22,23 +22,37 @@ __all__ = ["register"]
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "track", help="closed-loop tracking of the planned references (MPC, LQR or PID)",
+        "track",
+        help="closed-loop tracking of the planned references (MPC, LQR or PID)",
         description="Fly every UAS with the chosen controller on the truth model with wind; report tracking "
-                    "error, NFZ clearance and arrival. With --seeds, compare MPC (Nc=10, 20), LQR and PID over "
-                    "random wind seeds and boundary entry points (the paper's Fig. 4).")
+        "error, NFZ clearance and arrival. With --seeds, compare MPC (Nc=10, 20), LQR and PID over "
+        "random wind seeds and boundary entry points (the paper's Fig. 4).",
+    )
     add_scenario_argument(parser)
     parser.add_argument("--controller", choices=("mpc", "lqr", "pid"), default="mpc", help="controller (default mpc)")
     parser.add_argument("--horizon", type=int, default=None, metavar="N", help="MPC horizon Nc (default: scenario)")
-    parser.add_argument("--seeds", type=int, default=0, metavar="N",
-                        help="compare all four controllers over N seeds and write the RMSE CDF")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=0,
+        metavar="N",
+        help="compare all four controllers over N seeds and write the RMSE CDF",
+    )
     parser.add_argument("--no-keep-out", action="store_true", help="drop the MPC's NFZ keep-out rows")
     parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes for --seeds (default 2)")
     parser.add_argument("--json", default=None, metavar="OUT", help="write the metrics as JSON")
-    parser.add_argument("--plot", default=None, metavar="OUT.png",
-                        help="write a figure: the flown paths (one run) or the RMSE CDF (--seeds; default "
-                             "track_rmse_cdf.png)")
-    parser.add_argument("--csv", default=None, metavar="OUT.csv",
-                        help="with --seeds: the RMSE CDF per controller (default: the plot's name with .csv)")
+    parser.add_argument(
+        "--plot",
+        default=None,
+        metavar="OUT.png",
+        help="write a figure: the flown paths (one run) or the RMSE CDF (--seeds; default track_rmse_cdf.png)",
+    )
+    parser.add_argument(
+        "--csv",
+        default=None,
+        metavar="OUT.csv",
+        help="with --seeds: the RMSE CDF per controller (default: the plot's name with .csv)",
+    )
     parser.set_defaults(func=_track)
 
 
@@ -59,16 +73,21 @@ def _single(args: argparse.Namespace, scenario) -> int:
     from lawn_swipt.loop import ControllerSpec, fly, plan_for_seed
 
     keep_out = False if args.no_keep_out else None
-    spec = ControllerSpec(args.controller, args.horizon if args.controller == "mpc" else None,
-                          keep_out if args.controller == "mpc" else None)
+    spec = ControllerSpec(
+        args.controller,
+        args.horizon if args.controller == "mpc" else None,
+        keep_out if args.controller == "mpc" else None,
+    )
     _, refs = plan_for_seed(scenario, 0)
     result = fly(scenario, refs, spec, 0)
     print(f"controller {result.label}, scenario {scenario.name}, dt {scenario.control.dt_s:g} s")
     print(f"{'UAS':>4} {'RMSE m':>8} {'max m':>7} {'clear m':>8} {'nearest':>8} {'arrived':>8} {'t s':>6}")
     for t in result.tracks:
         nearest = min(t.clearance_m, key=t.clearance_m.get) if t.clearance_m else "-"
-        print(f"{t.uas_id:>4} {t.rmse_m:8.3f} {t.max_error_m:7.2f} {t.min_clearance_m:8.2f} {nearest:>8} "
-              f"{'yes' if t.arrived else 'no':>8} {t.t_s[-1]:6.1f}")
+        print(
+            f"{t.uas_id:>4} {t.rmse_m:8.3f} {t.max_error_m:7.2f} {t.min_clearance_m:8.2f} {nearest:>8} "
+            f"{'yes' if t.arrived else 'no':>8} {t.t_s[-1]:6.1f}"
+        )
     if args.json:
         write_json(args.json, result.summary())
     if args.plot:
@@ -87,8 +106,10 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
 
     from lawn_swipt.loop import PAPER_SPECS, ControllerSpec, run_seed
 
-    specs = tuple(ControllerSpec(s.kind, s.horizon, False if (args.no_keep_out and s.kind == "mpc") else None)
-                  for s in PAPER_SPECS)
+    specs = tuple(
+        ControllerSpec(s.kind, s.horizon, False if (args.no_keep_out and s.kind == "mpc") else None)
+        for s in PAPER_SPECS
+    )
     results = []
     workers = max(1, int(args.workers))
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -104,8 +125,10 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
         tracks = [t for r in results if r.label == lab for t in r.tracks]
         clear = min(t.min_clearance_m for t in tracks)
         arrived = sum(t.arrived for t in tracks)
-        print(f"{lab:<20} {np.median(rmse[lab]):14.3f} {np.mean(rmse[lab]):7.3f} {np.quantile(rmse[lab], 0.9):7.3f} "
-              f"{clear:12.2f} {arrived:>4}/{len(tracks)}")
+        print(
+            f"{lab:<20} {np.median(rmse[lab]):14.3f} {np.mean(rmse[lab]):7.3f} {np.quantile(rmse[lab], 0.9):7.3f} "
+            f"{clear:12.2f} {arrived:>4}/{len(tracks)}"
+        )
     plot = Path(args.plot or "track_rmse_cdf.png")
     table = Path(args.csv) if args.csv else plot.with_suffix(".csv")
     table.parent.mkdir(parents=True, exist_ok=True)
@@ -118,8 +141,12 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
                 w.writerow([lab, f"{v:.6f}", f"{(i + 1) / len(vals):.6f}"])
     from lawn_swipt.loop_plot import plot_cdf
 
-    plot_cdf(rmse, plot, f"{args.seeds} seeds x {len(scenario.uas)} UAS, wind {scenario.wind.mean_mps} m/s "
-                         f"+ OU gust {scenario.wind.gust_sigma_mps:g} m/s")
+    plot_cdf(
+        rmse,
+        plot,
+        f"{args.seeds} seeds x {len(scenario.uas)} UAS, wind {scenario.wind.mean_mps} m/s "
+        f"+ OU gust {scenario.wind.gust_sigma_mps:g} m/s",
+    )
     print(f"wrote {table} and {plot}")
     if args.json:
         write_json(args.json, {"seeds": args.seeds, "runs": [r.summary() for r in results]})

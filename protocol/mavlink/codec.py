@@ -37,13 +37,13 @@ from protocol.mavlink.signing import (
 from protocol.mavlink.txconfig import TxConfig, tx_config_message_fields
 
 __all__ = [
-    "MAVLINK2_MAGIC",
-    "HEADER_LEN_BYTES",
     "CRC_LEN_BYTES",
+    "HEADER_LEN_BYTES",
+    "MAVLINK2_MAGIC",
     "MAX_DATAGRAM_BYTES",
-    "ParseStats",
-    "ParseResult",
     "MavCodec",
+    "ParseResult",
+    "ParseStats",
     "command_frame_bits",
     "frame_bits",
     "message_to_dict",
@@ -78,15 +78,22 @@ class ParseStats:
     bad_signature: int = 0
     replayed: int = 0
 
-    def __add__(self, other: "ParseStats") -> "ParseStats":
+    def __add__(self, other: ParseStats) -> ParseStats:
         return ParseStats(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
 
     @property
     def rejected(self) -> int:
         """Frame candidates rejected for any reason (garbage bytes not included)."""
         return (
-            self.truncated + self.bad_header + self.bad_crc + self.unknown_id + self.oversized
-            + self.malformed + self.unsigned_rejected + self.bad_signature + self.replayed
+            self.truncated
+            + self.bad_header
+            + self.bad_crc
+            + self.unknown_id
+            + self.oversized
+            + self.malformed
+            + self.unsigned_rejected
+            + self.bad_signature
+            + self.replayed
         )
 
     def as_dict(self) -> dict[str, int]:
@@ -128,8 +135,10 @@ class MavCodec:
         self._rx = self._d.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._by_name = {cls.msgname: cls for cls in self._d.mavlink_map.values()}
         #: the char[] fields of each message, which take text (encoded to bytes here)
-        self._text_fields = {cls.msgname: tuple(f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char")
-                             for cls in self._d.mavlink_map.values()}
+        self._text_fields = {
+            cls.msgname: tuple(f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char")
+            for cls in self._d.mavlink_map.values()
+        }
         self._signing = signing
         self._verifier = SignatureVerifier(signing)
         self._stat_names = tuple(f.name for f in fields(ParseStats))
@@ -223,8 +232,9 @@ class MavCodec:
 
     # ------------------------------------------------------------------ parsing
 
-    def parse_datagram(self, data: bytes | bytearray | memoryview,
-                       apply_ids: frozenset[int] | None = None) -> ParseResult:
+    def parse_datagram(
+        self, data: bytes | bytearray | memoryview, apply_ids: frozenset[int] | None = None
+    ) -> ParseResult:
         """Accepted messages of one datagram and counts of everything rejected; never raises.
 
         With ``apply_ids``, CRC-valid frames of other message ids are counted as ``ignored``

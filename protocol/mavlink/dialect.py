@@ -37,11 +37,11 @@ __all__ = [
     "DIALECT_NAME",
     "MESSAGE_ID_RANGE",
     "DialectInfo",
-    "dialect_xml_path",
-    "pymavlink_definitions_dir",
     "default_cache_dir",
     "dialect_info",
+    "dialect_xml_path",
     "load_dialect",
+    "pymavlink_definitions_dir",
 ]
 
 #: Name of our dialect (MCAP channel metadata ``dialect``).

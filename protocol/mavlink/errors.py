@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from protocol.errors import ProtocolError
 
-__all__ = ["MavlinkError", "EndpointError"]
+__all__ = ["EndpointError", "MavlinkError"]
 
 
 class MavlinkError(ProtocolError):

@@ -12,16 +12,16 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = [
-    "SLOT_COMMAND",
-    "TX_CONFIG",
-    "TX_BEAM",
-    "LINK_REPORT",
     "LINK_FLAG_DECODED",
     "LINK_FLAG_HOLDING",
     "LINK_FLAG_TX_CONFIG_MISSING",
+    "LINK_REPORT",
     "MAV_COMP_ID_AUTOPILOT1",
-    "SlotCommand",
+    "SLOT_COMMAND",
+    "TX_BEAM",
+    "TX_CONFIG",
     "LinkReport",
+    "SlotCommand",
 ]
 
 SLOT_COMMAND = "LAWN_SLOT_COMMAND"
@@ -66,7 +66,7 @@ class SlotCommand:
         }
 
     @classmethod
-    def from_message(cls, msg: Any) -> "SlotCommand":
+    def from_message(cls, msg: Any) -> SlotCommand:
         """From a decoded LAWN_SLOT_COMMAND."""
         return cls(
             target_system=int(msg.target_system),
@@ -123,7 +123,7 @@ class LinkReport:
         }
 
     @classmethod
-    def from_message(cls, msg: Any) -> "LinkReport":
+    def from_message(cls, msg: Any) -> LinkReport:
         """From a decoded LAWN_LINK_REPORT."""
         flags = int(msg.flags)
         return cls(

@@ -33,13 +33,13 @@ from typing import Literal
 from protocol.mavlink.errors import MavlinkError
 
 __all__ = [
-    "SigningPolicy",
+    "NEW_STREAM_WINDOW_TICKS",
     "SIGNATURE_LEN_BYTES",
     "SIGNING_EPOCH_UNIX_S",
-    "NEW_STREAM_WINDOW_TICKS",
-    "SigningConfig",
     "SignatureVerdict",
     "SignatureVerifier",
+    "SigningConfig",
+    "SigningPolicy",
     "signing_key_from_passphrase",
     "unix_s_to_signing_ticks",
     "wall_clock_ticks",

@@ -15,7 +15,7 @@ from typing import Literal
 
 from protocol.mavlink.errors import EndpointError
 
-__all__ = ["EndpointMode", "UdpEndpoint", "parse_endpoint", "UdpTransport", "Address"]
+__all__ = ["Address", "EndpointMode", "UdpEndpoint", "UdpTransport", "parse_endpoint"]
 
 EndpointMode = Literal["udpin", "udpout"]
 Address = tuple[str, int]
@@ -80,7 +80,7 @@ class UdpTransport:
         self.send_errors = 0
 
     @classmethod
-    def from_endpoint(cls, endpoint: UdpEndpoint | str) -> "UdpTransport":
+    def from_endpoint(cls, endpoint: UdpEndpoint | str) -> UdpTransport:
         """Open the socket an endpoint string describes."""
         ep = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         if ep.mode == "udpin":
@@ -141,7 +141,7 @@ class UdpTransport:
     def close(self) -> None:
         self._sock.close()
 
-    def __enter__(self) -> "UdpTransport":
+    def __enter__(self) -> UdpTransport:
         return self
 
     def __exit__(self, *exc: object) -> None:

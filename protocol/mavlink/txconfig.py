@@ -21,8 +21,9 @@ at most 1 + 3 = 4 for J = Nt. Entries are float32, so each received power is exa
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -31,12 +32,12 @@ from protocol.mavlink.messages import TX_BEAM, TX_CONFIG
 
 __all__ = [
     "BEAM_CHUNK_ENTRIES",
-    "MAX_TX_UAS",
     "MAX_TX_ANTENNAS",
+    "MAX_TX_UAS",
     "TxConfig",
+    "TxConfigAssembler",
     "energy_beams_from_covariance",
     "tx_config_message_fields",
-    "TxConfigAssembler",
 ]
 
 BEAM_CHUNK_ENTRIES = 30  # complex entries per LAWN_TX_BEAM (2 x 30 float32: the payload's 255 bytes allow no more)
@@ -75,9 +76,13 @@ class TxConfig:
             raise MavlinkError(f"beams must be (K, Nt) and (J, Nt) arrays, got {w.shape} and {e.shape}")
         k, nt = w.shape
         if not 1 <= k <= MAX_TX_UAS or len(self.uas_sysids) != k:
-            raise MavlinkError(f"need 1..{MAX_TX_UAS} information beams with one system id each, got {k} and {len(self.uas_sysids)}")
+            raise MavlinkError(
+                f"need 1..{MAX_TX_UAS} information beams with one system id each, got {k} and {len(self.uas_sysids)}"
+            )
         if not 1 <= nt <= MAX_TX_ANTENNAS or e.shape[0] > nt:
-            raise MavlinkError(f"need 1..{MAX_TX_ANTENNAS} antennas and at most Nt energy beams, got Nt={nt}, J={e.shape[0]}")
+            raise MavlinkError(
+                f"need 1..{MAX_TX_ANTENNAS} antennas and at most Nt energy beams, got Nt={nt}, J={e.shape[0]}"
+            )
         if not all(1 <= s <= 255 for s in self.uas_sysids):
             raise MavlinkError(f"system ids must be 1..255, got {self.uas_sysids}")
         object.__setattr__(self, "info_beams", w)
@@ -92,7 +97,7 @@ class TxConfig:
         info_beams: np.ndarray,
         v: np.ndarray,
         rank_rtol: float = 1e-12,
-    ) -> "TxConfig":
+    ) -> TxConfig:
         """From the beams w_k and the energy covariance V; total power = sum ||w_k||^2 + tr V."""
         w = np.asarray(info_beams, dtype=np.complex128)
         e = energy_beams_from_covariance(v, rank_rtol)
@@ -129,22 +134,33 @@ def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, Any
     k = cfg.info_beams.shape[0]
     j = cfg.energy_beams.shape[0]
     sysids = list(cfg.uas_sysids) + [0] * (MAX_TX_UAS - k)
-    yield TX_CONFIG, {
-        "slot": cfg.slot,
-        "time_usec": cfg.time_usec,
-        "total_power_w": cfg.total_power_w,
-        "n_uas": k,
-        "n_antennas": nt,
-        "n_energy_beams": j,
-        "uas_sysid": sysids,
-    }
+    yield (
+        TX_CONFIG,
+        {
+            "slot": cfg.slot,
+            "time_usec": cfg.time_usec,
+            "total_power_w": cfg.total_power_w,
+            "n_uas": k,
+            "n_antennas": nt,
+            "n_energy_beams": j,
+            "uas_sysid": sysids,
+        },
+    )
     stacked = np.concatenate([cfg.info_beams, cfg.energy_beams]).reshape(-1)
     re, im = stacked.real.tolist(), stacked.imag.tolist()
     for start in range(0, stacked.size, BEAM_CHUNK_ENTRIES):
         count = min(BEAM_CHUNK_ENTRIES, stacked.size - start)
         pad = [0.0] * (BEAM_CHUNK_ENTRIES - count)
-        yield TX_BEAM, {"slot": cfg.slot, "start": start, "count": count,
-                        "re": re[start : start + count] + pad, "im": im[start : start + count] + pad}
+        yield (
+            TX_BEAM,
+            {
+                "slot": cfg.slot,
+                "start": start,
+                "count": count,
+                "re": re[start : start + count] + pad,
+                "im": im[start : start + count] + pad,
+            },
+        )
 
 
 class _Pending:
