@@ -49,15 +49,16 @@ class CvxpySlotQp:
             template.c @ self.du >= self.cu_lo,
             template.c @ self.du <= self.cu_hi,
         ]
-        if nk:
+        if nk and self.slack is not None:
+            slack = self.slack
             self.ko_a, self.ko_lo = cp.Parameter((nk, nd)), cp.Parameter(nk)
             pick = np.zeros((nk, template.n_slack))
             pick[np.arange(nk), template.ko_slack] = 1.0
-            cons += [self.ko_a @ self.du + pick @ self.slack >= self.ko_lo, self.slack >= 0]
+            cons += [self.ko_a @ self.du + pick @ slack >= self.ko_lo, slack >= 0]
             objective = (
                 objective
-                + template.slack_penalty * cp.sum(self.slack)
-                + template.slack_quadratic * cp.sum_squares(self.slack)
+                + template.slack_penalty * cp.sum(slack)
+                + template.slack_quadratic * cp.sum_squares(slack)
             )
         self.problem = cp.Problem(cp.Minimize(objective), cons)
 
