@@ -9,17 +9,24 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from gcs_bs.beamforming import SCHEMES
 from gcs_bs.errors import GcsError
 from gcs_bs.station import Station, StationConfig
 from logs.errors import LogError
 from logs.recorder import McapLog
+from logs.records import ReferenceRecord
 from protocol.errors import ProtocolError
 from protocol.keys import SigningKeyError, add_signing_arguments, load_signing_key, signing_config
 from protocol.mavlink import UdpTransport, load_dialect
 from protocol.process import host_port, load_run_scenario, write_ready_file
 
 __all__ = ["build_parser", "main"]
+
+
+def _floats(a: np.ndarray) -> tuple[float, ...]:
+    return tuple(np.asarray(a, dtype=float).tolist())
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,20 +118,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     if log is not None:
         for k, ref in station.refs.items():
-            log.write_json(
-                "/gcs/reference",
-                {
-                    "uas_id": k,
-                    "dt_s": ref.dt_s,
-                    "arrived": ref.arrived,
-                    "t_s": ref.t_s,
-                    "x_m": ref.state[:, 0],
-                    "y_m": ref.state[:, 1],
-                    "theta_rad": ref.state[:, 2],
-                    "v_mps": ref.state[:, 3],
-                    "u1_mps2": ref.u[:, 0],
-                    "u2_mps2": ref.u[:, 1],
-                },
+            st, u = ref.state, ref.u
+            log.write_record(
+                ReferenceRecord(
+                    uas_id=k,
+                    dt_s=float(ref.dt_s),
+                    arrived=bool(ref.arrived),
+                    t_s=_floats(ref.t_s),
+                    x_m=_floats(st[:, 0]),
+                    y_m=_floats(st[:, 1]),
+                    theta_rad=_floats(st[:, 2]),
+                    v_mps=_floats(st[:, 3]),
+                    u1_mps2=_floats(u[:, 0]),
+                    u2_mps2=_floats(u[:, 1]),
+                ),
                 0,
             )
     if args.ready_file is not None:
@@ -143,9 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
     finally:
         if log is not None:
-            log.write_json(
-                "/gcs/summary", station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9))
-            )
+            log.write_record(station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
             log.close(status)
         station.decider.close()
         transport.close()

@@ -13,7 +13,6 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
@@ -23,6 +22,7 @@ from gcs_bs.control.bank import make_controller_bank
 from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
+from logs.records import BeamformingRecord, DecisionRecord, EstimateRecord, UasDecisionRecord
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
 
@@ -46,8 +46,8 @@ class SlotOutcome:
     beamforming_s: float
 
 
-def _complex_parts(a: np.ndarray) -> tuple[list, list]:
-    return np.real(a).tolist(), np.imag(a).tolist()
+def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(map(tuple, a.tolist()))
 
 
 class SlotDecider:
@@ -132,7 +132,7 @@ class SlotDecider:
         estimates_used = {k: np.array(estimates[k], dtype=float) for k in ids}  # a copy: the record comes later
         return SlotOutcome(n, tuple(ids), estimates_used, commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1)
 
-    def record(self, out: SlotOutcome) -> dict[str, Any]:
+    def record(self, out: SlotOutcome) -> DecisionRecord:
         """The decision record of ``out`` for the log (``/gcs/decision``), with the block error
         probability the GCS predicts for each UAS's command frame."""
         link = self.scenario.link
@@ -173,63 +173,56 @@ class SlotDecider:
         rate_req: np.ndarray,
         d: BeamformingDecision,
         eps_pred: np.ndarray,
-    ) -> dict[str, Any]:
-        w_re, w_im = _complex_parts(d.w)
-        v_re, v_im = _complex_parts(d.cov_w)
+    ) -> DecisionRecord:
         uas = []
         for i, k in enumerate(ids):
             est, c = np.asarray(estimates[k], dtype=float), commands[k]
             uas.append(
-                {
-                    "id": k,
-                    "estimate": {
-                        "x_m": float(est[0]),
-                        "y_m": float(est[1]),
-                        "theta_rad": float(est[2]),
-                        "v_mps": float(est[3]),
-                    },
-                    "u_mps2": [float(c.u[0]), float(c.u[1])],
-                    "alpha": float(d.alpha[i]),
-                    "predicted_sinr": float(d.sinr[i]),
-                    "g_min": float(d.g_min[i]),
-                    "rate_bits_per_use": float(d.rate_bits[i]),
-                    "rate_req_bits_per_use": float(rate_req[i]),
-                    "eps": float(eps_pred[i]),
-                    "harvested_power_w": float(d.harvested_w[i]),
-                    "received_power_w": float(d.received_w[i]),
-                    "mpc_cost": float(c.cost),
-                    "r_st_bits": float(c.r_st_bits),
-                    "mpc_status": c.status,
-                    "served": bool(d.served[i]),
-                    "feasible": bool(d.feasible[i]),
-                    "reason": d.reason[i],
-                }
+                UasDecisionRecord(
+                    id=k,
+                    estimate=EstimateRecord(float(est[0]), float(est[1]), float(est[2]), float(est[3])),
+                    u_mps2=(float(c.u[0]), float(c.u[1])),
+                    alpha=float(d.alpha[i]),
+                    sinr=float(d.sinr[i]),
+                    g_min=float(d.g_min[i]),
+                    rate_bits_per_use=float(d.rate_bits[i]),
+                    rate_req_bits_per_use=float(rate_req[i]),
+                    eps=float(eps_pred[i]),
+                    harvested_power_w=float(d.harvested_w[i]),
+                    received_power_w=float(d.received_w[i]),
+                    mpc_cost=float(c.cost),
+                    r_st_bits=float(c.r_st_bits),
+                    mpc_status=c.status,
+                    served=bool(d.served[i]),
+                    feasible=bool(d.feasible[i]),
+                    reason=d.reason[i],
+                )
             )
         objective = d.normalised_objective
-        return {
-            "slot": n,
-            "t_s": t_s,
-            "fbl_formula": self.scenario.link.fbl_formula,
-            "r_req_bits_per_use": float(np.max(rate_req)),
-            "g_min": float(np.max(d.g_min)),
-            "frame_bits": self.frame_bits,
-            "scheme": d.scheme,
-            "controller": self.controller_kind,
-            "uas": uas,
-            "beamforming": {
-                "status": ",".join(d.solver_status),
-                "objective": d.sum_harvested_w,
-                "total_power_w": d.total_power_w,
-                "iterations": d.iterations,
-                "objective_history": list(d.objective_history),
-                "sdp_rank": d.sdp_rank.tolist(),
-                "probe_age": d.probe_age,
-                "probe_gained": d.probe_gained,
-                "w_re": w_re,
-                "w_im": w_im,
-                "v_re": v_re,
-                "v_im": v_im,
-            },
-            "objective": objective if math.isfinite(objective) else None,
-            "status": "ok" if d.all_feasible else "degraded",
-        }
+        return DecisionRecord(
+            slot=n,
+            t_s=t_s,
+            fbl_formula=self.scenario.link.fbl_formula,
+            rate_req_bits_per_use=float(np.max(rate_req)),
+            g_min=float(np.max(d.g_min)),
+            frame_bits=self.frame_bits,
+            scheme=d.scheme,
+            controller=self.controller_kind,
+            uas=tuple(uas),
+            beamforming=BeamformingRecord(
+                status=",".join(d.solver_status),
+                objective=d.sum_harvested_w,
+                total_power_w=d.total_power_w,
+                iterations=d.iterations,
+                objective_history=tuple(d.objective_history),
+                sdp_rank=tuple(d.sdp_rank.tolist()),
+                probe_age=d.probe_age,
+                probe_gained=d.probe_gained,
+                w_re=_matrix(np.real(d.w)),
+                w_im=_matrix(np.imag(d.w)),
+                v_re=_matrix(np.real(d.cov_w)),
+                v_im=_matrix(np.imag(d.cov_w)),
+            ),
+            objective=objective if math.isfinite(objective) else None,
+            status="ok" if d.all_feasible else "degraded",
+        )

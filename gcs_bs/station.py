@@ -41,6 +41,7 @@ from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
+from logs.records import ResumeRecord, SummaryRecord, TimingRecord
 from protocol.mavlink import LINK_REPORT, MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
@@ -280,17 +281,9 @@ class Station:
         if self.log is not None:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
-            self.log.write_decision(self.decider.record(out), sim_time_ns(t_s))
-            self.log.write_timing(
-                {
-                    "slot": n,
-                    "t_s": t_s,
-                    "mpc_s": out.mpc_s,
-                    "beamforming_s": out.beamforming_s,
-                    "total_s": t3 - t0,
-                    "solver_s": decision.solver_time_s,
-                },
-                sim_time_ns(t_s),
+            self.log.write_record(self.decider.record(out), sim_time_ns(t_s))
+            self.log.write_record(
+                TimingRecord(n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s), sim_time_ns(t_s)
             )
         self.result.slot_times_s.append(t3 - t0)
         return ids
@@ -307,7 +300,7 @@ class Station:
         if first > 0:  # joining a run in progress (a restarted GCS): vehicles fly hold meanwhile
             first += int(math.ceil(self.config.resume_margin_s / self.dt_s))
             if self.log is not None:
-                self.log.write_json("/gcs/resume", {"start_slot": first}, sim_time_ns(first * self.dt_s))
+                self.log.write_record(ResumeRecord(first), sim_time_ns(first * self.dt_s))
         self.result.start_slot = first
         start_wall = self.wall_s() - first * self.dt_s
         n = first
@@ -369,32 +362,32 @@ class Station:
                 return
             self.pump(min(0.05, deadline - now), t_s)
 
-    def summary_record(self) -> dict[str, Any]:
+    def summary_record(self) -> SummaryRecord:
         """The run's outcome as the station saw it."""
         r = self.result
         times = np.array(r.slot_times_s) if r.slot_times_s else np.zeros(1)
-        return {
-            "slots": r.slots,
-            "end_reason": r.end_reason,
-            "done_slot": {str(k): v for k, v in r.done.items()},
-            "first_arrival_slot": {str(k): v for k, v in r.first_arrival.items()},
-            "commands_sent": {str(k): v for k, v in r.commands_sent.items()},
-            "lost": sorted(set(r.lost)),
-            "missed_deadlines": r.missed_deadlines,
-            "lockstep": self.config.lockstep,
-            "scheme": self.config.scheme,
-            "controller": self.config.controller,
-            "slot_time_s": {
+        return SummaryRecord(
+            slots=r.slots,
+            end_reason=r.end_reason,
+            done_slot=dict(r.done),
+            first_arrival_slot=dict(r.first_arrival),
+            commands_sent=dict(r.commands_sent),
+            lost=tuple(sorted(set(r.lost))),
+            missed_deadlines=r.missed_deadlines,
+            lockstep=self.config.lockstep,
+            scheme=self.config.scheme,
+            controller=self.config.controller,
+            slot_time_s={
                 "p50": float(np.percentile(times, 50)),
                 "p90": float(np.percentile(times, 90)),
                 "p99": float(np.percentile(times, 99)),
                 "max": float(times.max()),
             },
-            "unknown_systems": self.fleet.unknown_systems,
-            "parser": self.codec.stats.as_dict(),
-            "start_slot": r.start_slot,
-            "reacquired": sorted(r.reacquired),
-            "signing": self.config.signing.policy if self.config.signing is not None else "off",
-            "frame_bits": self.frame_bits,
-            "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
-        }
+            unknown_systems=self.fleet.unknown_systems,
+            parser=self.codec.stats.as_dict(),
+            start_slot=r.start_slot,
+            reacquired=tuple(sorted(r.reacquired)),
+            signing=self.config.signing.policy if self.config.signing is not None else "off",
+            frame_bits=self.frame_bits,
+            unlogged_rejected_datagrams=self.unlogged_rejected_datagrams,
+        )

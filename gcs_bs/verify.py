@@ -21,14 +21,15 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
+from logs.errors import LogError
 from logs.reader import RunLog, open_run
+from logs.records import DecisionRecord, ReferenceRecord
 from protocol.errors import ProtocolError
 from protocol.mavlink import LINK_REPORT, LinkReport
 from protocol.scenario import Scenario
@@ -106,63 +107,69 @@ def _rel(a: float | None, b: float | None, floor: float = 1e-300) -> float:
     return abs(a - b) / max(abs(a), abs(b), floor)
 
 
-def _compare(logged: dict[str, Any], new: dict[str, Any], tol: Tolerances, worst: list[float]) -> list[str]:
+#: The per-UAS decision fields compared relatively (powers with an absolute floor).
+_REL_FIELDS = (
+    "alpha",
+    "sinr",
+    "g_min",
+    "rate_bits_per_use",
+    "rate_req_bits_per_use",
+    "harvested_power_w",
+    "received_power_w",
+    "mpc_cost",
+    "r_st_bits",
+)
+
+
+def _compare(logged: DecisionRecord, new: DecisionRecord, tol: Tolerances, worst: list[float]) -> list[str]:
     diffs: list[str] = []
-    lu, nu = logged.get("uas", []), new["uas"]
-    if [u["id"] for u in lu] != [u["id"] for u in nu]:
-        return [f"UAS commanded: logged {[u['id'] for u in lu]}, recomputed {[u['id'] for u in nu]}"]
+    lu, nu = logged.uas, new.uas
+    if [u.id for u in lu] != [u.id for u in nu]:
+        return [f"UAS commanded: logged {[u.id for u in lu]}, recomputed {[u.id for u in nu]}"]
     for a, b in zip(lu, nu):
-        k = a["id"]
-        du = max(abs(float(x) - float(y)) for x, y in zip(a["u_mps2"], b["u_mps2"]))
+        k = a.id
+        du = max(abs(float(x) - float(y)) for x, y in zip(a.u_mps2, b.u_mps2))
         worst[0] = max(worst[0], du)
         if not du <= tol.u_abs_mps2:
             diffs.append(
-                f"uas {k} u_mps2 logged {a['u_mps2']} recomputed {b['u_mps2']} (|diff| {du:.3g} > "
+                f"uas {k} u_mps2 logged {list(a.u_mps2)} recomputed {list(b.u_mps2)} (|diff| {du:.3g} > "
                 f"{tol.u_abs_mps2:g} m/s^2)"
             )
-        for key in (
-            "alpha",
-            "predicted_sinr",
-            "g_min",
-            "rate_bits_per_use",
-            "rate_req_bits_per_use",
-            "harvested_power_w",
-            "received_power_w",
-            "mpc_cost",
-            "r_st_bits",
-        ):
-            if key not in a:
-                continue
+        for key in _REL_FIELDS:
+            va, vb = getattr(a, key), getattr(b, key)
             floor = tol.power_abs_w if key.endswith("_w") else 1e-300
-            r = _rel(a[key], b[key], floor)
+            r = _rel(va, vb, floor)
             worst[1] = max(worst[1], r)
             if not r <= tol.rel:
-                diffs.append(f"uas {k} {key} logged {a[key]!r} recomputed {b[key]!r} (rel {r:.3g} > {tol.rel:g})")
-        if "eps" in a and not _rel(a["eps"], b["eps"]) <= tol.eps_rel:
-            diffs.append(f"uas {k} eps logged {a['eps']!r} recomputed {b['eps']!r}")
+                diffs.append(f"uas {k} {key} logged {va!r} recomputed {vb!r} (rel {r:.3g} > {tol.rel:g})")
+        if not _rel(a.eps, b.eps) <= tol.eps_rel:
+            diffs.append(f"uas {k} eps logged {a.eps!r} recomputed {b.eps!r}")
         for key in ("served", "feasible", "mpc_status"):
-            if key in a and a[key] != b[key]:
-                diffs.append(f"uas {k} {key} logged {a[key]!r} recomputed {b[key]!r}")
+            if getattr(a, key) != getattr(b, key):
+                diffs.append(f"uas {k} {key} logged {getattr(a, key)!r} recomputed {getattr(b, key)!r}")
     for key in ("scheme", "status", "fbl_formula"):
-        if key in logged and logged[key] != new[key]:
-            diffs.append(f"{key} logged {logged[key]!r} recomputed {new[key]!r}")
-    lb, nb = logged.get("beamforming", {}), new["beamforming"]
-    r = _rel(lb.get("total_power_w"), nb["total_power_w"])
+        if getattr(logged, key) != getattr(new, key):
+            diffs.append(f"{key} logged {getattr(logged, key)!r} recomputed {getattr(new, key)!r}")
+    lb, nb = logged.beamforming, new.beamforming
+    r = _rel(lb.total_power_w, nb.total_power_w)
     worst[1] = max(worst[1], r)
     if not r <= tol.rel:
-        diffs.append(f"total_power_w logged {lb.get('total_power_w')!r} recomputed {nb['total_power_w']!r}")
-    for name, parts in (("w", ("w_re", "w_im")), ("V", ("v_re", "v_im"))):
+        diffs.append(f"total_power_w logged {lb.total_power_w!r} recomputed {nb.total_power_w!r}")
+    for name, (la_re, la_im, nb_re, nb_im) in (
+        ("w", (lb.w_re, lb.w_im, nb.w_re, nb.w_im)),
+        ("V", (lb.v_re, lb.v_im, nb.v_re, nb.v_im)),
+    ):
         try:
-            a = np.asarray(lb[parts[0]], float) + 1j * np.asarray(lb[parts[1]], float)
-        except (KeyError, ValueError, TypeError):
-            diffs.append(f"beamforming {name} missing or malformed in the log")
+            la = np.asarray(la_re, float) + 1j * np.asarray(la_im, float)
+        except ValueError:
+            diffs.append(f"beamforming {name} malformed in the log")
             continue
-        b = np.asarray(nb[parts[0]], float) + 1j * np.asarray(nb[parts[1]], float)
-        if a.shape != b.shape:
-            diffs.append(f"beamforming {name} shape logged {a.shape} recomputed {b.shape}")
+        nw = np.asarray(nb_re, float) + 1j * np.asarray(nb_im, float)
+        if la.shape != nw.shape:
+            diffs.append(f"beamforming {name} shape logged {la.shape} recomputed {nw.shape}")
             continue
-        scale = max(float(np.linalg.norm(a)), float(np.linalg.norm(b)), 1e-300)
-        r = float(np.linalg.norm(a - b)) / scale
+        scale = max(float(np.linalg.norm(la)), float(np.linalg.norm(nw)), 1e-300)
+        r = float(np.linalg.norm(la - nw)) / scale
         worst[1] = max(worst[1], r)
         if not r <= tol.rel:
             diffs.append(f"beamforming {name} differs (relative Frobenius {r:.3g} > {tol.rel:g})")
@@ -171,15 +178,10 @@ def _compare(logged: dict[str, Any], new: dict[str, Any], tol: Tolerances, worst
 
 def _references(run: RunLog, scenario: Scenario) -> dict[int, Reference]:
     refs: dict[int, Reference] = {}
-    for rec in run.messages(["/gcs/reference"]):
-        v = rec.value
-        if not isinstance(v, dict):
-            continue
-        state = np.column_stack([v["x_m"], v["y_m"], v["theta_rad"], v["v_mps"]]).astype(float)
-        u = np.column_stack([v["u1_mps2"], v["u2_mps2"]]).astype(float)
-        refs[int(v["uas_id"])] = Reference(
-            int(v["uas_id"]), float(v["dt_s"]), np.asarray(v["t_s"], float), state, u, bool(v["arrived"])
-        )
+    for v in run.records(ReferenceRecord, "gcs"):
+        state = np.column_stack([v.x_m, v.y_m, v.theta_rad, v.v_mps]).astype(float)
+        u = np.column_stack([v.u1_mps2, v.u2_mps2]).astype(float)
+        refs[v.uas_id] = Reference(v.uas_id, float(v.dt_s), np.asarray(v.t_s, float), state, u, bool(v.arrived))
     if set(refs) != {u.id for u in scenario.uas}:
         refs = plan_references(scenario)  # the planner is deterministic: the station planned the same
     return refs
@@ -209,65 +211,57 @@ def verify_run(
         scenario = parse_scenario(data)
     except ProtocolError as exc:
         raise VerifyError(f"{run_dir}: recorded scenario does not load: {exc}") from None
-    decisions = sorted(
-        (r.value for r in run.messages(["/gcs/decision"]) if isinstance(r.value, dict)), key=lambda d: d["slot"]
-    )
+    try:
+        decisions = sorted(run.records(DecisionRecord, "gcs"), key=lambda d: d.slot)
+    except LogError as exc:
+        raise VerifyError(str(exc)) from None
     if not decisions:
         raise VerifyError(f"{run_dir}: no /gcs/decision records to verify")
-    summary = next((r.value for r in run.messages(["/gcs/summary"]) if isinstance(r.value, dict)), {})
     notes: list[str] = [
         f"{f.path.name}: read {f.messages_read} messages, stopped by {f.error}" for f in run.files if f.error
     ]
-    scheme = str(decisions[0].get("scheme", summary.get("scheme", "exact")))
-    controller = str(decisions[0].get("controller", summary.get("controller", "mpc")))
-    frame_bits = int(decisions[0].get("frame_bits", 384))
+    first = decisions[0]
+    scheme, controller, frame_bits = first.scheme, first.controller, first.frame_bits
     decider = SlotDecider(scenario, scenario.seed, scheme, controller, frame_bits, _references(run, scenario))
     reports = _reports(run)
     dt_ns = {}
     mismatches: list[SlotMismatch] = []
     worst = [0.0, 0.0]
-    previous_logged: dict[str, Any] | None = None
+    previous_logged: DecisionRecord | None = None
     for i, logged in enumerate(decisions):
-        n = int(logged["slot"])
-        try:
-            estimates = {
-                int(u["id"]): np.array(
-                    [u["estimate"][key] for key in ("x_m", "y_m", "theta_rad", "v_mps")], dtype=float
-                )
-                for u in logged["uas"]
-            }
-            if (
-                previous_logged is not None
-                and decider.previous is not None
-                and len(previous_logged["uas"]) == decider.previous.alpha.shape[0]
-            ):
-                bf = previous_logged.get("beamforming", {})
-                decider.previous = replace(
-                    decider.previous,
-                    alpha=np.array([u["alpha"] for u in previous_logged["uas"]], float),
-                    served=np.array([bool(u.get("served", True)) for u in previous_logged["uas"]]),
-                    probe_age=int(bf.get("probe_age", decider.previous.probe_age)),
-                    probe_gained=bool(bf.get("probe_gained", decider.previous.probe_gained)),
-                )
-            out = decider.decide(n, estimates)
-            diffs = _compare(logged, decider.record(out), tolerances, worst)
-        except (KeyError, TypeError, ValueError) as exc:
-            diffs = [f"decision record malformed: {type(exc).__name__}: {exc}"]
-            out = None
+        n = logged.slot
+        estimates = {
+            u.id: np.array([u.estimate.x_m, u.estimate.y_m, u.estimate.theta_rad, u.estimate.v_mps], dtype=float)
+            for u in logged.uas
+        }
+        if (
+            previous_logged is not None
+            and decider.previous is not None
+            and len(previous_logged.uas) == decider.previous.alpha.shape[0]
+        ):
+            bf = previous_logged.beamforming
+            decider.previous = replace(
+                decider.previous,
+                alpha=np.array([u.alpha for u in previous_logged.uas], float),
+                served=np.array([u.served for u in previous_logged.uas]),
+                probe_age=bf.probe_age,
+                probe_gained=bf.probe_gained,
+            )
+        out = decider.decide(n, estimates)
+        diffs = _compare(logged, decider.record(out), tolerances, worst)
         if diffs:
-            mismatches.append(SlotMismatch(n, float(logged.get("t_s", math.nan)), tuple(diffs)))
+            mismatches.append(SlotMismatch(n, logged.t_s, tuple(diffs)))
         previous_logged = logged
         # the reports the station had received when it absorbed slot n (logged at t <= n dt)
         bound = dt_ns.setdefault(n, int(round(n * scenario.control.dt_s * 1e9)))
         decoded: dict[int, bool] = {}
-        for k in estimates if out is not None else {}:
+        for k in estimates:
             for t_ns, slot, ok in reports.get(k, ()):
                 if t_ns > bound:
                     break
                 if slot == n:
                     decoded[k] = ok
-        if out is not None:
-            decider.absorb(decoded)
+        decider.absorb(decoded)
         if progress is not None:
             progress(i + 1, len(decisions))
     return VerifyResult(

@@ -7,17 +7,19 @@ read, whether the file was finished, and what stopped the reading. Messages are 
 across files by (log_time, publish_time, file, position in file): simulation time first,
 the wall clock breaking ties so a frame's send precedes its receive in lockstep runs.
 JSON channels decode to dicts, ``mavlink2`` channels to pymavlink messages via
-:class:`protocol.mavlink.MavCodec` (signatures are not checked when reading).
+:class:`protocol.mavlink.MavCodec` (signatures are not checked when reading);
+:meth:`RunLog.records` reads a channel as its typed record kind (:mod:`logs.records`), the
+names of older records versions mapped to this release's.
 """
 
 from __future__ import annotations
 
 import heapq
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import yaml
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
@@ -25,9 +27,22 @@ from mcap.stream_reader import StreamReader
 
 from logs.errors import LogError
 from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
+from logs.records import file_records_version
 from protocol.mavlink import MavCodec, ParseStats
 
 __all__ = ["FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
+
+
+_R = TypeVar("_R", covariant=True)
+
+
+class _RecordKind(Protocol[_R]):
+    """A record class of :mod:`logs.records`, as an object: its topic suffix and its reader."""
+
+    @property
+    def TOPIC(self) -> str: ...  # the class constant
+
+    def from_record(self, d: Mapping[str, Any], version: int = ...) -> _R: ...
 
 
 @dataclass(frozen=True)
@@ -237,6 +252,29 @@ class RunLog:
         streams = [keyed(i, recs) for i, recs in enumerate(self._per_file)]
         for _, rec in heapq.merge(*streams, key=lambda item: item[0]):
             yield rec
+
+    def records(self, kind: _RecordKind[_R], process: str) -> list[_R]:
+        """Every ``kind`` record of ``process`` (topic ``/<process>/<kind.TOPIC>``) in time order.
+
+        Records of an older records version are read with their old field names mapped; a file
+        of a newer version, or a record missing a field, is a :class:`LogError` (one line)."""
+        topic = f"/{process}/{kind.TOPIC}"
+        versions: dict[str, int] = {}
+        out: list[_R] = []
+        for rec in self.messages([topic]):
+            version = versions.get(rec.process)
+            if version is None:
+                f = self.file(rec.process)
+                version = versions[rec.process] = file_records_version(f.metadata.get("run", {}), str(f.path))
+            if not isinstance(rec.value, dict):
+                continue  # undecodable JSON: not a record
+            try:
+                out.append(kind.from_record(rec.value, version))
+            except (KeyError, TypeError, ValueError, IndexError) as exc:
+                raise LogError(
+                    f"{self.run_dir}: {topic} record at t = {rec.t_s:.3f} s is malformed ({type(exc).__name__}: {exc})"
+                ) from None
+        return out
 
 
 def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:

@@ -15,8 +15,10 @@ Channels (topics carry the process name so a merged run has unique topics):
   as on the wire (one or more MAVLink 2 frames), message encoding ``mavlink2``, no schema;
   channel metadata names the dialect, its XML hash and cache key, pymavlink's version,
   the direction, the process and the peer, so a reader decodes with pymavlink.
-* ``/gcs/decision``, ``/gcs/timing``, ``/uas<id>/truth``, ``/uas<id>/link``: JSON with the
-  JSON Schemas of :mod:`logs.schemas` (checked at write); ``write_json`` for anything else.
+* ``/<process>/<kind>`` (``/gcs/decision``, ``/uas1/truth``, ...): the typed records of
+  :mod:`logs.records`, JSON with the JSON Schema derived from each record kind (checked at
+  write, :meth:`McapLog.write_record`); ``write_json`` for anything else. The ``run``
+  metadata names the records version (``records_version``).
 
 Crash safety: the file is written as ``<process>.mcap.partial`` with small chunks (64 KiB)
 and the open chunk is written out and the stream flushed at least every ``flush_interval_s``
@@ -44,14 +46,8 @@ import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
 from logs.errors import LogError
-from logs.schemas import (
-    DECISION_SCHEMA,
-    GENERIC_SCHEMA,
-    LINK_DRAW_SCHEMA,
-    TIMING_SCHEMA,
-    TRUTH_SCHEMA,
-    RecordChecker,
-)
+from logs.records import RECORDS_VERSION, RECORDS_VERSION_KEY, JsonRecord
+from logs.schemas import GENERIC_SCHEMA, RecordChecker, schema_of
 from protocol.mavlink import DIALECT_NAME, DialectInfo, dialect_info
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
@@ -175,6 +171,7 @@ class McapLog:
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
         self._check = RecordChecker()
+        self._kind_schemas: dict[type, dict[str, Any]] = {}
         self._checked_topics: set[str] = set()
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -201,6 +198,7 @@ class McapLog:
             "dialect_cache_key": self._dialect.cache_key,
             "pymavlink_version": self._dialect.pymavlink_version,
             "lawn_swipt_version": _package_version(),
+            RECORDS_VERSION_KEY: str(RECORDS_VERSION),
         }
         if isinstance(scenario, Scenario):
             meta["fbl_formula"] = scenario.link.fbl_formula
@@ -309,21 +307,14 @@ class McapLog:
         cid = self._channel(topic, "json", self._schema_id(schema), {"process": self.process})
         self._add(cid, text, log_time_ns)
 
-    def write_decision(self, record: Mapping[str, Any], log_time_ns: int) -> None:
-        """The GCS's decision of one slot (:data:`logs.schemas.DECISION_SCHEMA`)."""
-        self.write_json(f"/{self.process}/decision", record, log_time_ns, DECISION_SCHEMA)
-
-    def write_timing(self, record: Mapping[str, Any], log_time_ns: int) -> None:
-        """Wall-clock solver timings of one slot (:data:`logs.schemas.TIMING_SCHEMA`)."""
-        self.write_json(f"/{self.process}/timing", record, log_time_ns, TIMING_SCHEMA)
-
-    def write_truth(self, record: Mapping[str, Any], log_time_ns: int) -> None:
-        """A vehicle's true state (:data:`logs.schemas.TRUTH_SCHEMA`)."""
-        self.write_json(f"/{self.process}/truth", record, log_time_ns, TRUTH_SCHEMA)
-
-    def write_link_draw(self, record: Mapping[str, Any], log_time_ns: int) -> None:
-        """A vehicle's link draw (:data:`logs.schemas.LINK_DRAW_SCHEMA`)."""
-        self.write_json(f"/{self.process}/link", record, log_time_ns, LINK_DRAW_SCHEMA)
+    def write_record(self, record: JsonRecord, log_time_ns: int) -> None:
+        """A typed record (:mod:`logs.records`) on ``/<process>/<its TOPIC>``, checked against the
+        schema derived from its kind."""
+        kind = type(record)
+        schema = self._kind_schemas.get(kind)
+        if schema is None:
+            schema = self._kind_schemas[kind] = schema_of(kind)
+        self.write_json(f"/{self.process}/{kind.TOPIC}", record.to_record(), log_time_ns, schema)
 
     # ------------------------------------------------------------------ lifecycle
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
+from logs.records import DecisionRecord, LinkDrawRecord, ReferenceRecord, TruthRecord
 from logs.summary import RunSummary, format_summary, summarise_run
 
 __all__ = ["ReportResult", "build_report", "run_series"]
@@ -43,56 +44,50 @@ class ReportResult:
     notes: tuple[str, ...]
 
 
-def _values(run: RunLog, topic: str) -> list[dict[str, Any]]:
-    return [r.value for r in run.messages([topic]) if isinstance(r.value, dict)]
-
-
 def run_series(run: RunLog) -> dict[str, Any]:
     """The per-slot series of a run: per UAS truth, link, decisions, reference; the objective."""
     scenario = run.scenario
     if scenario is None:
         raise LogError(f"{run.run_dir}: no scenario metadata: not a lawn-swipt run")
-    refs = {int(r["uas_id"]): r for r in _values(run, "/gcs/reference")}
-    decisions = sorted(_values(run, "/gcs/decision"), key=lambda d: d["slot"])
+    refs = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
+    decisions = sorted(run.records(DecisionRecord, "gcs"), key=lambda d: d.slot)
     uas: dict[int, dict[str, np.ndarray]] = {}
     for u in scenario["uas"]:
         k = int(u["id"])
-        truth = sorted(_values(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
-        link = {int(r["slot"]): r for r in _values(run, f"/uas{k}/link")}
-        pred = {int(d["slot"]): e for d in decisions for e in d["uas"] if int(e["id"]) == k}
-        slots = np.array([int(r["slot"]) for r in truth], dtype=int)
+        truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
+        link = {r.slot: r for r in run.records(LinkDrawRecord, f"uas{k}")}
+        pred = {d.slot: e for d in decisions for e in d.uas if e.id == k}
+        slots = np.array([r.slot for r in truth], dtype=int)
         nan = math.nan
         series = {
             "slot": slots,
-            "t_s": np.array([r["t_s"] for r in truth], float),
-            "x_m": np.array([r["x_m"] for r in truth], float),
-            "y_m": np.array([r["y_m"] for r in truth], float),
-            "soc": np.array([r.get("battery_soc", nan) for r in truth], float),
-            "sinr": np.array([link[n]["sinr"] if n in link else nan for n in slots], float),
-            "harvested_w": np.array(
-                [link[n].get("harvested_power_w", nan) if n in link else nan for n in slots], float
-            ),
-            "decoded": np.array([float(link[n]["decoded"]) if n in link else nan for n in slots], float),
-            "predicted_sinr": np.array([_num(pred[n].get("predicted_sinr")) if n in pred else nan for n in slots]),
-            "g_min": np.array([_num(pred[n].get("g_min")) if n in pred else nan for n in slots]),
+            "t_s": np.array([r.t_s for r in truth], float),
+            "x_m": np.array([r.x_m for r in truth], float),
+            "y_m": np.array([r.y_m for r in truth], float),
+            "soc": np.array([r.battery_soc for r in truth], float),
+            "sinr": np.array([link[n].sinr if n in link else nan for n in slots], float),
+            "harvested_w": np.array([link[n].harvested_power_w if n in link else nan for n in slots], float),
+            "decoded": np.array([float(link[n].decoded) if n in link else nan for n in slots], float),
+            "predicted_sinr": np.array([_num(pred[n].sinr) if n in pred else nan for n in slots]),
+            "g_min": np.array([_num(pred[n].g_min) if n in pred else nan for n in slots]),
         }
         ref = refs.get(k)
-        if ref is not None and len(ref["x_m"]):
-            idx = np.minimum(slots, len(ref["x_m"]) - 1)
-            series["ref_x_m"] = np.asarray(ref["x_m"], float)[idx]
-            series["ref_y_m"] = np.asarray(ref["y_m"], float)[idx]
-            series["ref_path"] = np.column_stack([ref["x_m"], ref["y_m"]]).astype(float)
+        if ref is not None and len(ref.x_m):
+            idx = np.minimum(slots, len(ref.x_m) - 1)
+            series["ref_x_m"] = np.asarray(ref.x_m, float)[idx]
+            series["ref_y_m"] = np.asarray(ref.y_m, float)[idx]
+            series["ref_path"] = np.column_stack([ref.x_m, ref.y_m]).astype(float)
         else:
             series["ref_x_m"] = series["ref_y_m"] = np.full(len(slots), nan)
             series["ref_path"] = np.zeros((0, 2))
         series["error_m"] = np.hypot(series["x_m"] - series["ref_x_m"], series["y_m"] - series["ref_y_m"])
         uas[k] = series
-    objective = np.array([[d["t_s"], _num(d.get("objective"))] for d in decisions], float).reshape(-1, 2)
+    objective = np.array([[d.t_s, _num(d.objective)] for d in decisions], float).reshape(-1, 2)
     return {"scenario": scenario, "uas": uas, "objective": objective}
 
 
-def _num(v: Any) -> float:
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+def _num(v: float | None) -> float:
+    return math.nan if v is None else float(v)
 
 
 def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:

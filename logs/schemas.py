@@ -1,9 +1,13 @@
-"""JSON Schemas of the JSON channels of a run, and the small checker the recorder applies.
+"""JSON Schemas of the JSON channels of a run: derived from the record dataclasses, and the one checker.
 
-The schemas (draft 2020-12) list the keys every record must have; extra keys are allowed so
-later issues can add fields without a schema break. The checker implements the subset the
-schemas use (``type``, ``properties``, ``required``, ``items``, ``enum``, ``minItems``,
-``maxItems``) so records are checked at write time without a jsonschema dependency.
+:func:`schema_of` derives a record kind's schema (draft 2020-12) from its dataclass
+(:mod:`logs.records`): one property per field, ``required`` the fields without a default, the
+type from the field's annotation. Extra keys are allowed so later issues can add fields
+without a schema break. The checker (:class:`RecordChecker`, :func:`check_record`) implements
+the subset the schemas use (``type``, ``properties``, ``required``, ``additionalProperties``,
+``items``, ``enum``, ``minItems``, ``maxItems``) so records are checked at write time without a
+jsonschema dependency: each schema is compiled once into a function that returns ``None`` for
+a good record and the key path and reason for a bad one.
 
 Content rule: records carry simulation time and simulated values only, never wall-clock
 readings, so a lockstep run with the same seed writes identical decision, truth and link
@@ -12,207 +16,93 @@ records. Solver wall-clock timings go to their own ``timing`` channel for that r
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import types
+import typing
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from logs.errors import LogError
+from logs.records import RECORD_KINDS
 
 __all__ = [
-    "DECISION_SCHEMA",
     "GENERIC_SCHEMA",
-    "LINK_DRAW_SCHEMA",
-    "SCHEMAS",
     "SCHEMA_DIALECT",
-    "TIMING_SCHEMA",
-    "TRUTH_SCHEMA",
     "RecordChecker",
     "SchemaViolation",
     "check_record",
+    "record_schemas",
+    "schema_of",
 ]
 
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
-
-_NUM = {"type": "number"}
-_NUM_OR_NULL = {"type": ["number", "null"]}
-_INT = {"type": "integer"}
-_VEC2 = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
-_MATRIX = {"type": "array", "items": {"type": "array", "items": _NUM}}
-
-
-def _obj(title: str, props: Mapping[str, Any], required: list[str], description: str) -> dict[str, Any]:
-    return {
-        "$schema": SCHEMA_DIALECT,
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": dict(props),
-        "required": required,
-    }
-
-
-_ESTIMATE = _obj(
-    "StateEstimate",
-    {"x_m": _NUM, "y_m": _NUM, "theta_rad": _NUM, "v_mps": _NUM},
-    ["x_m", "y_m", "theta_rad", "v_mps"],
-    "The BS's estimate of a UAS state (paper plane, theta from x counter-clockwise).",
-)
-_UAS_DECISION = _obj(
-    "UasDecision",
-    {
-        "id": _INT,
-        "estimate": _ESTIMATE,
-        "u_mps2": _VEC2,
-        "alpha": _NUM,
-        "predicted_sinr": _NUM_OR_NULL,
-        "rate_bits_per_use": _NUM,
-        "eps": _NUM_OR_NULL,
-        "harvested_power_w": _NUM_OR_NULL,
-        "mpc_status": {"type": "string"},
-    },
-    ["id", "estimate", "u_mps2", "alpha", "predicted_sinr", "rate_bits_per_use", "eps", "harvested_power_w"],
-    "The decision for one UAS in one slot.",
-)
-_BEAMFORMING = _obj(
-    "Beamforming",
-    {
-        "status": {"type": "string"},
-        "objective": _NUM_OR_NULL,
-        "total_power_w": _NUM,
-        "w_re": _MATRIX,
-        "w_im": _MATRIX,
-        "v_re": _MATRIX,
-        "v_im": _MATRIX,
-    },
-    ["status", "objective", "total_power_w", "w_re", "w_im", "v_re", "v_im"],
-    "Beams w_k (rows, K x Nt) and energy covariance V (Nt x Nt), real and imaginary parts.",
-)
-
-DECISION_SCHEMA = _obj(
-    "lawn_swipt.GcsDecision",
-    {
-        "slot": _INT,
-        "t_s": _NUM,
-        "fbl_formula": {"type": "string", "enum": ["correct", "paper"]},
-        "r_req_bits_per_use": _NUM,
-        "g_min": _NUM_OR_NULL,
-        "uas": {"type": "array", "items": _UAS_DECISION},
-        "beamforming": _BEAMFORMING,
-        "objective": _NUM_OR_NULL,
-        "status": {"type": "string"},
-    },
-    ["slot", "t_s", "fbl_formula", "uas", "beamforming", "objective", "status"],
-    "The GCS's per-slot decision: estimates, MPC inputs, PS ratios, beams and predictions.",
-)
-
-TIMING_SCHEMA = _obj(
-    "lawn_swipt.GcsTiming",
-    {"slot": _INT, "t_s": _NUM, "mpc_s": _NUM, "beamforming_s": _NUM, "total_s": _NUM},
-    ["slot", "t_s", "total_s"],
-    "Wall-clock solver timings of one slot (kept apart so decisions stay deterministic).",
-)
-
-TRUTH_SCHEMA = _obj(
-    "lawn_swipt.UasTruth",
-    {
-        "slot": _INT,
-        "t_s": _NUM,
-        "uas_id": _INT,
-        "x_m": _NUM,
-        "y_m": _NUM,
-        "theta_rad": _NUM,
-        "v_mps": _NUM,
-        "u_applied_mps2": _VEC2,
-        "wind_mps": _VEC2,
-        "battery_energy_j": _NUM,
-        "battery_soc": _NUM,
-        "harvested_energy_j": _NUM,
-    },
-    ["slot", "t_s", "uas_id", "x_m", "y_m", "theta_rad", "v_mps", "u_applied_mps2"],
-    "A vehicle's true state at the end of a slot (paper plane).",
-)
-
-LINK_DRAW_SCHEMA = _obj(
-    "lawn_swipt.LinkDraw",
-    {
-        "slot": _INT,
-        "t_s": _NUM,
-        "uas_id": _INT,
-        "decoded": {"type": "boolean"},
-        "sinr": _NUM,
-        "eps": _NUM,
-        "uniform": _NUM,
-        "rate_bits_per_use": _NUM,
-        "blocklength": _INT,
-        "signal_power_w": _NUM,
-        "interference_power_w": _NUM,
-        "harvested_power_w": _NUM,
-    },
-    ["slot", "t_s", "uas_id", "decoded", "sinr", "eps"],
-    "A vehicle's link draw for one slot: true SINR, eps at it, the uniform drawn, the outcome.",
-)
-
-GENERIC_SCHEMA = {"$schema": SCHEMA_DIALECT, "title": "lawn_swipt.Generic", "type": "object"}
-
-#: Schema name -> schema, as registered in MCAP files.
-SCHEMAS: dict[str, dict[str, Any]] = {
-    s["title"]: s for s in (DECISION_SCHEMA, TIMING_SCHEMA, TRUTH_SCHEMA, LINK_DRAW_SCHEMA, GENERIC_SCHEMA)
-}
+GENERIC_SCHEMA: Mapping[str, Any] = {"$schema": SCHEMA_DIALECT, "title": "lawn_swipt.Generic", "type": "object"}
 
 
 class SchemaViolation(LogError):
     """A record does not match its channel's schema."""
 
 
-_TYPES: dict[str, tuple[type, ...]] = {
-    "object": (dict,),
-    "array": (list,),
-    "string": (str,),
-    "boolean": (bool,),
-    "integer": (int,),
-    "number": (int, float),
-    "null": (type(None),),
-}
+# ---------------------------------------------------------------------------------- derivation
+_SCALARS: dict[Any, str] = {bool: "boolean", int: "integer", float: "number", str: "string"}
 
 
-def _type_ok(value: Any, kind: str) -> bool:
-    if kind in ("integer", "number") and isinstance(value, bool):
-        return False
-    return isinstance(value, _TYPES[kind])
+def _type_schema(hint: Any) -> dict[str, Any]:
+    """The JSON schema of one field annotation (scalars, ``X | None``, tuples, ``dict[str|int, X]``,
+    ``Literal`` strings and nested record dataclasses)."""
+    if hint in _SCALARS:
+        return {"type": _SCALARS[hint]}
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        return _object_schema(hint)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        return {"type": "string", "enum": list(args)}
+    if origin in (types.UnionType, typing.Union):
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1 and len(args) == 2:
+            inner = _type_schema(rest[0])
+            return {**inner, "type": [inner["type"], "null"]}
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _type_schema(args[0])}
+        if args and all(a == args[0] for a in args):
+            return {"type": "array", "items": _type_schema(args[0]), "minItems": len(args), "maxItems": len(args)}
+    if origin is dict and args and args[0] in (str, int):
+        return {"type": "object", "additionalProperties": _type_schema(args[1])}
+    raise TypeError(f"no JSON schema for annotation {hint!r}")
 
 
-def check_record(record: Any, schema: Mapping[str, Any], path: str = "$") -> None:
-    """Raise :class:`SchemaViolation` naming the first key path where ``record`` breaks ``schema``."""
-    kinds = schema.get("type")
-    if kinds is not None:
-        kinds = [kinds] if isinstance(kinds, str) else list(kinds)
-        if not any(_type_ok(record, k) for k in kinds):
-            raise SchemaViolation(f"{path}: expected {' or '.join(kinds)}, got {type(record).__name__}")
-    if "enum" in schema and record not in schema["enum"]:
-        raise SchemaViolation(f"{path}: {record!r} not one of {schema['enum']}")
-    if isinstance(record, dict):
-        for key in schema.get("required", ()):
-            if key not in record:
-                raise SchemaViolation(f"{path}: missing required key {key!r}")
-        for key, sub in schema.get("properties", {}).items():
-            if key in record:
-                check_record(record[key], sub, f"{path}.{key}")
-    elif isinstance(record, list):
-        if "minItems" in schema and len(record) < schema["minItems"]:
-            raise SchemaViolation(f"{path}: at least {schema['minItems']} items, got {len(record)}")
-        if "maxItems" in schema and len(record) > schema["maxItems"]:
-            raise SchemaViolation(f"{path}: at most {schema['maxItems']} items, got {len(record)}")
-        items = schema.get("items")
-        if items is not None and items.keys() == {"type"} and items["type"] in ("number", "integer"):
-            # Fast path for the long numeric arrays of decisions and references (hot in the GCS loop).
-            kind = items["type"]
-            for i, item in enumerate(record):
-                if not _type_ok(item, kind):
-                    raise SchemaViolation(f"{path}[{i}]: expected {kind}, got {type(item).__name__}")
-        elif items is not None:
-            for i, item in enumerate(record):
-                check_record(item, items, f"{path}[{i}]")
+def _object_schema(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    fields = dataclasses.fields(cls)
+    doc = inspect.getdoc(cls) or ""
+    return {
+        "title": str(getattr(cls, "TITLE", cls.__name__)),
+        "description": doc.split("\n\n", 1)[0].replace("\n", " "),
+        "type": "object",
+        "properties": {f.name: _type_schema(hints[f.name]) for f in fields},
+        "required": [
+            f.name for f in fields if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        ],
+    }
 
 
+def schema_of(cls: type) -> dict[str, Any]:
+    """The JSON schema of record kind ``cls`` (a dataclass of :mod:`logs.records`), derived from its fields."""
+    if not (dataclasses.is_dataclass(cls) and isinstance(cls, type)):
+        raise TypeError(f"{cls!r} is not a record dataclass")
+    return {"$schema": SCHEMA_DIALECT, **_object_schema(cls)}
+
+
+def record_schemas() -> dict[str, dict[str, Any]]:
+    """Schema title -> schema of every record kind (as registered in MCAP files), plus the generic one."""
+    out = {title: schema_of(kind) for title, kind in RECORD_KINDS.items()}
+    out[str(GENERIC_SCHEMA["title"])] = dict(GENERIC_SCHEMA)
+    return out
+
+
+# ---------------------------------------------------------------------------------- checking
 #: Exact Python types of decoded JSON per schema type (``bool`` is not a number here).
 _EXACT: dict[str, tuple[type, ...]] = {
     "object": (dict,),
@@ -224,74 +114,102 @@ _EXACT: dict[str, tuple[type, ...]] = {
     "null": (type(None),),
 }
 _MISSING = object()
+#: A compiled check: None when the value matches, else ``"<key path suffix>: <reason>"``.
+_Check = Callable[[Any], "str | None"]
 
 
-def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
-    """A predicate equivalent to :func:`check_record` passing, specialised to ``schema`` once."""
+def _kinds(spec: Any) -> list[str]:
+    return [spec] if isinstance(spec, str) else list(spec)
+
+
+def _compile(schema: Mapping[str, Any]) -> _Check:
+    """``schema`` compiled once into a check of decoded-JSON values (exact types only)."""
     kinds = schema.get("type")
-    allowed = (
-        None
-        if kinds is None
-        else frozenset(t for k in ([kinds] if isinstance(kinds, str) else kinds) for t in _EXACT[k])
-    )
+    names = None if kinds is None else _kinds(kinds)
+    allowed = None if names is None else frozenset(t for k in names for t in _EXACT[k])
     enum = schema.get("enum")
     required = tuple(schema.get("required", ()))
     props = tuple((key, _compile(sub)) for key, sub in schema.get("properties", {}).items())
+    known = frozenset(schema.get("properties", {}))
+    extra_schema = schema.get("additionalProperties")
+    extra = _compile(extra_schema) if isinstance(extra_schema, Mapping) else None
     lo, hi = schema.get("minItems"), schema.get("maxItems")
     items = schema.get("items")
     leaf = None  # an items schema that only names types: checked on the set of element types
     if items is not None and set(items) <= {"type", "title", "description"} and "type" in items:
-        leaf = frozenset(
-            t for k in ([items["type"]] if isinstance(items["type"], str) else items["type"]) for t in _EXACT[k]
-        )
+        leaf_kinds = _kinds(items["type"])
+        leaf = frozenset(t for k in leaf_kinds for t in _EXACT[k])
     item_check = _compile(items) if items is not None and leaf is None else None
 
-    def check(value: Any) -> bool:
+    def check(value: Any) -> str | None:
         t = type(value)
         if allowed is not None and t not in allowed:
-            return False
+            return f": expected {' or '.join(names or ())}, got {t.__name__}"
         if enum is not None and value not in enum:
-            return False
+            return f": {value!r} not one of {list(enum)}"
         if t is dict:
             for key in required:
                 if key not in value:
-                    return False
+                    return f": missing required key {key!r}"
             for key, sub in props:
                 item = value.get(key, _MISSING)
-                if item is not _MISSING and not sub(item):
-                    return False
+                if item is not _MISSING:
+                    bad = sub(item)
+                    if bad is not None:
+                        return f".{key}{bad}"
+            if extra is not None:
+                for key, item in value.items():
+                    if key not in known:
+                        bad = extra(item)
+                        if bad is not None:
+                            return f".{key}{bad}"
         elif t is list:
-            if (lo is not None and len(value) < lo) or (hi is not None and len(value) > hi):
-                return False
+            if lo is not None and len(value) < lo:
+                return f": at least {lo} items, got {len(value)}"
+            if hi is not None and len(value) > hi:
+                return f": at most {hi} items, got {len(value)}"
             if leaf is not None:
-                return set(map(type, value)) <= leaf
+                if set(map(type, value)) <= leaf:
+                    return None
+                i = next(i for i, v in enumerate(value) if type(v) not in leaf)
+                return f"[{i}]: expected {' or '.join(leaf_kinds)}, got {type(value[i]).__name__}"
             if item_check is not None:
-                return all(map(item_check, value))
-        return True
+                for i, item in enumerate(value):
+                    bad = item_check(item)
+                    if bad is not None:
+                        return f"[{i}]{bad}"
+        return None
 
     return check
 
 
 class RecordChecker:
-    """:func:`check_record` for many records: each schema is compiled once into a predicate and
-    the descriptive walk runs only on a failing record, to name its key path.
+    """The schema check of many records: each schema is compiled once (by identity).
 
-    The predicate accepts exact decoded-JSON types only (``dict``/``list``/``int``/``float``/
-    ``str``/``bool``/``None``): a tuple or numpy value fails it, so the recorder converts
-    such a record (:func:`logs.recorder.to_jsonable`) and checks again."""
+    It accepts exact decoded-JSON types only (``dict``/``list``/``int``/``float``/``str``/
+    ``bool``/``None``): a tuple or numpy value fails it, so the recorder converts such a
+    record (:func:`logs.recorder.to_jsonable`) and checks again."""
 
     def __init__(self) -> None:
-        self._compiled: dict[int, tuple[Mapping[str, Any], Callable[[Any], bool]]] = {}
+        self._compiled: dict[int, tuple[Mapping[str, Any], _Check]] = {}
 
-    def matches(self, record: Any, schema: Mapping[str, Any]) -> bool:
-        """Whether ``record`` (plain decoded-JSON types only) satisfies ``schema``."""
+    def _get(self, schema: Mapping[str, Any]) -> _Check:
         entry = self._compiled.get(id(schema))
         if entry is None or entry[0] is not schema:
             entry = self._compiled[id(schema)] = (schema, _compile(schema))
-        return entry[1](record)
+        return entry[1]
+
+    def matches(self, record: Any, schema: Mapping[str, Any]) -> bool:
+        """Whether ``record`` (plain decoded-JSON types only) satisfies ``schema``."""
+        return self._get(schema)(record) is None
 
     def __call__(self, record: Any, schema: Mapping[str, Any]) -> None:
         """Raise :class:`SchemaViolation` naming the key path where ``record`` breaks ``schema``."""
-        if not self.matches(record, schema):
-            check_record(record, schema)  # raises with the key path
-            raise SchemaViolation("$: does not match its schema")  # the two checkers disagree: a bug
+        bad = self._get(schema)(record)
+        if bad is not None:
+            raise SchemaViolation(f"${bad}")
+
+
+def check_record(record: Any, schema: Mapping[str, Any]) -> None:
+    """Raise :class:`SchemaViolation` naming the first key path where ``record`` breaks ``schema``."""
+    RecordChecker()(record, schema)

@@ -17,7 +17,16 @@ from typing import Any
 import numpy as np
 
 from logs.errors import LogError
-from logs.reader import RunLog, open_run
+from logs.reader import open_run
+from logs.records import (
+    CountersRecord,
+    LinkDrawRecord,
+    ReferenceRecord,
+    SummaryRecord,
+    TimingRecord,
+    TruthRecord,
+    parser_dropped,
+)
 
 __all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
 
@@ -75,36 +84,14 @@ class RunSummary:
         }
 
 
-#: Parser counters that are totals, not rejections ("ignored": valid frames a process does not apply).
-_PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames", "ignored"})
-
-
-def _dropped(counters: dict[str, Any]) -> dict[str, int]:
-    """Every non-zero count of dropped input, by kind: the process's own checks and its parser's."""
-    out = {
-        key: int(v)
-        for key, v in counters.items()
-        if isinstance(v, int) and not isinstance(v, bool) and v and key.endswith(("_commands", "_setpoints"))
-    }
-    for key, v in (counters.get("unapplicable") or {}).items():
-        if v:
-            out[f"unapplicable_{key}"] = int(v)
-    for key, v in (counters.get("parser") or {}).items():
-        if v and key not in _PARSER_TOTALS:
-            out[f"parser_{key}"] = int(v)
-    return out
-
-
-def _gcs_dropped(station: dict[str, Any]) -> dict[str, int]:
+def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
     """The GCS's dropped input: its parser's rejections and frames from systems outside the scenario."""
-    out = _dropped(station)
-    if station.get("unknown_systems"):
-        out["unknown_systems"] = int(station["unknown_systems"])
+    if station is None:
+        return {}
+    out = parser_dropped(station.parser)
+    if station.unknown_systems:
+        out["unknown_systems"] = station.unknown_systems
     return out
-
-
-def _by_topic(run: RunLog, topic: str) -> list[dict[str, Any]]:
-    return [r.value for r in run.messages([topic]) if isinstance(r.value, dict)]
 
 
 def summarise_run(run_dir: str | Path) -> RunSummary:
@@ -113,22 +100,22 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     scenario = run.scenario
     if scenario is None:
         raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
-    refs = {int(r["uas_id"]): r for r in _by_topic(run, "/gcs/reference")}
-    station = (_by_topic(run, "/gcs/summary") or [{}])[-1]
-    done = {int(k): int(v) for k, v in station.get("done_slot", {}).items()}
-    lost = set(station.get("lost", []))
-    sent = {int(k): int(v) for k, v in station.get("commands_sent", {}).items()}
-    timing = _by_topic(run, "/gcs/timing")
-    times = np.array([t["total_s"] for t in timing]) if timing else np.array([math.nan])
+    refs: dict[int, ReferenceRecord] = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
+    station: SummaryRecord | None = next(reversed(run.records(SummaryRecord, "gcs")), None)
+    done = dict(station.done_slot) if station is not None else {}
+    lost = set(station.lost) if station is not None else set()
+    sent = dict(station.commands_sent) if station is not None else {}
+    timing = run.records(TimingRecord, "gcs")
+    times = np.array([t.total_s for t in timing]) if timing else np.array([math.nan])
     arrive_r = float(scenario["stream"]["arrival_radius_m"])
     out = []
     for uas in scenario["uas"]:
         k = int(uas["id"])
-        truth = sorted(_by_topic(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
-        draws = _by_topic(run, f"/uas{k}/link")
-        counters = (_by_topic(run, f"/uas{k}/counters") or [{}])[-1]
+        truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
+        draws = run.records(LinkDrawRecord, f"uas{k}")
+        counters: CountersRecord | None = next(reversed(run.records(CountersRecord, f"uas{k}")), None)
         last = done.get(k)
-        rows = [r for r in truth if last is None or r["slot"] <= last]
+        rows = [r for r in truth if last is None or r.slot <= last]
         if not rows:
             out.append(
                 UasSummary(
@@ -152,14 +139,14 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 )
             )
             continue
-        slot = np.array([r["slot"] for r in rows])
-        xy = np.array([[r["x_m"], r["y_m"]] for r in rows])
-        t = np.array([r["t_s"] for r in rows])
+        slot = np.array([r.slot for r in rows])
+        xy = np.array([[r.x_m, r.y_m] for r in rows])
+        t = np.array([r.t_s for r in rows])
         err = np.full(len(rows), math.nan)
         if k in refs:
             ref = refs[k]
-            idx = np.minimum(slot, len(ref["x_m"]) - 1)
-            err = np.hypot(xy[:, 0] - np.asarray(ref["x_m"])[idx], xy[:, 1] - np.asarray(ref["y_m"])[idx])
+            idx = np.minimum(slot, len(ref.x_m) - 1)
+            err = np.hypot(xy[:, 0] - np.asarray(ref.x_m)[idx], xy[:, 1] - np.asarray(ref.y_m)[idx])
         clearance = {}
         for zone in scenario["nfz"]:
             cx = zone["centre_m"][0] + zone["velocity_mps"][0] * t
@@ -167,8 +154,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
             clearance[zone["name"]] = float(np.min(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)) - zone["radius_m"])
         dest = np.asarray(uas["destination_m"])
         near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
-        decoded = sum(1 for d in draws if d["decoded"])
-        dropped = _dropped(counters)
+        decoded = sum(1 for d in draws if d.decoded)
+        dropped = counters.dropped() if counters is not None else {}
         out.append(
             UasSummary(
                 uas_id=k,
@@ -183,12 +170,10 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 commands_sent=sent.get(k, len(draws)),
                 commands_decoded=decoded,
                 decode_failures=len(draws) - decoded,
-                mean_eps=float(np.mean([d["eps"] for d in draws])) if draws else math.nan,
-                mean_harvested_power_w=float(np.mean([d.get("harvested_power_w", 0.0) for d in draws]))
-                if draws
-                else 0.0,
-                harvested_energy_j=float(truth[-1].get("harvested_energy_j", 0.0)),
-                battery_soc=float(truth[-1].get("battery_soc", math.nan)),
+                mean_eps=float(np.mean([d.eps for d in draws])) if draws else math.nan,
+                mean_harvested_power_w=float(np.mean([d.harvested_power_w for d in draws])) if draws else 0.0,
+                harvested_energy_j=float(truth[-1].harvested_energy_j),
+                battery_soc=float(truth[-1].battery_soc),
                 dropped=dropped,
             )
         )
@@ -202,13 +187,13 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     return RunSummary(
         str(run_dir),
         run.finished,
-        station.get("end_reason", "cut short (no GCS summary)"),
-        int(station.get("slots", len(timing))),
+        station.end_reason if station is not None else "cut short (no GCS summary)",
+        station.slots if station is not None else len(timing),
         tuple(out),
         pct,
         files,
-        int(station.get("missed_deadlines", 0)),
-        bool(station.get("lockstep", True)),
+        station.missed_deadlines if station is not None else 0,
+        station.lockstep if station is not None else True,
         _gcs_dropped(station),
     )
 

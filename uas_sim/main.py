@@ -142,6 +142,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if log is not None:
             sim.write_final_state()
-            log.write_json(f"/uas{args.id}/counters", sim.counters_record(), log_time_ns=int(round(sim.t_s * 1e9)))
+            log.write_record(sim.counters_record(), int(round(sim.t_s * 1e9)))
             log.close(status)
         transport.close()

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from logs.recorder import McapLog, sim_time_ns
+from logs.records import CountersRecord, FailsafeRecord, LinkDrawRecord, TruthRecord
 from protocol.frames import wrap_angle_rad
 from protocol.mavlink import (
     LINK_REPORT,
@@ -426,22 +427,22 @@ class VehicleSim:
             t_ns = sim_time_ns(t0)
             self._deferred.append(
                 (
-                    self.log.write_truth,
+                    self.log.write_record,
                     (
-                        {
-                            "slot": slot,
-                            "t_s": t0,
-                            "uas_id": self.uas.id,
-                            "x_m": float(start[0]),
-                            "y_m": float(start[1]),
-                            "theta_rad": float(start[2]),
-                            "v_mps": float(start[3]),
-                            "u_applied_mps2": [float(u[0]), float(u[1])],
-                            "wind_mps": [float(wind[0]), float(wind[1])],
-                            "battery_energy_j": battery.energy_j,
-                            "battery_soc": battery.soc,
-                            "harvested_energy_j": battery.harvested_j,
-                        },
+                        TruthRecord(
+                            slot=slot,
+                            t_s=t0,
+                            uas_id=self.uas.id,
+                            x_m=float(start[0]),
+                            y_m=float(start[1]),
+                            theta_rad=float(start[2]),
+                            v_mps=float(start[3]),
+                            u_applied_mps2=(float(u[0]), float(u[1])),
+                            battery_energy_j=battery.energy_j,
+                            battery_soc=battery.soc,
+                            harvested_energy_j=battery.harvested_j,
+                            wind_mps=(float(wind[0]), float(wind[1])),
+                        ),
                         t_ns,
                     ),
                 )
@@ -449,23 +450,23 @@ class VehicleSim:
             if rec is not None:
                 self._deferred.append(
                     (
-                        self.log.write_link_draw,
+                        self.log.write_record,
                         (
-                            {
-                                "slot": slot,
-                                "t_s": t0,
-                                "uas_id": self.uas.id,
-                                "decoded": rec.decoded,
-                                "sinr": rec.sinr,
-                                "eps": rec.eps,
-                                "uniform": rec.uniform,
-                                "rate_bits_per_use": rec.rate_bits_per_use,
-                                "blocklength": rec.blocklength,
-                                "signal_power_w": rec.signal_power_w,
-                                "interference_power_w": rec.interference_power_w,
-                                "harvested_power_w": rec.harvested_power_w,
-                                "tx_config_missing": rec.tx_config_missing,
-                            },
+                            LinkDrawRecord(
+                                slot=slot,
+                                t_s=t0,
+                                uas_id=self.uas.id,
+                                decoded=rec.decoded,
+                                sinr=rec.sinr,
+                                eps=rec.eps,
+                                uniform=rec.uniform,
+                                rate_bits_per_use=rec.rate_bits_per_use,
+                                blocklength=rec.blocklength,
+                                signal_power_w=rec.signal_power_w,
+                                interference_power_w=rec.interference_power_w,
+                                harvested_power_w=rec.harvested_power_w,
+                                tx_config_missing=rec.tx_config_missing,
+                            ),
                             t_ns,
                         ),
                     )
@@ -517,14 +518,8 @@ class VehicleSim:
             self.hold_centre_m = (float(st[0]), float(st[1]))
             self._next_hold_wall = now
             if self.log is not None:
-                self.log.write_json(
-                    f"/uas{self.uas.id}/failsafe",
-                    {
-                        "event": "hold",
-                        "slot": self.next_slot,
-                        "centre_m": list(self.hold_centre_m),
-                        "silence_s": now - self._last_valid_wall,
-                    },
+                self.log.write_record(
+                    FailsafeRecord("hold", self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
                     sim_time_ns(self.t_s),
                 )
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
@@ -550,44 +545,44 @@ class VehicleSim:
         if self.log is None:
             return
         st, b = self.truth.state, self.battery.state()
-        self.log.write_truth(
-            {
-                "slot": self.next_slot,
-                "t_s": self.t_s,
-                "uas_id": self.uas.id,
-                "x_m": float(st[0]),
-                "y_m": float(st[1]),
-                "theta_rad": float(st[2]),
-                "v_mps": float(st[3]),
-                "u_applied_mps2": [0.0, 0.0],
-                "final": True,
-                "battery_energy_j": b.energy_j,
-                "battery_soc": b.soc,
-                "harvested_energy_j": b.harvested_j,
-            },
+        self.log.write_record(
+            TruthRecord(
+                slot=self.next_slot,
+                t_s=self.t_s,
+                uas_id=self.uas.id,
+                x_m=float(st[0]),
+                y_m=float(st[1]),
+                theta_rad=float(st[2]),
+                v_mps=float(st[3]),
+                u_applied_mps2=(0.0, 0.0),
+                battery_energy_j=b.energy_j,
+                battery_soc=b.soc,
+                harvested_energy_j=b.harvested_j,
+                final=True,
+            ),
             sim_time_ns(self.t_s),
         )
 
-    def counters_record(self) -> dict[str, Any]:
+    def counters_record(self) -> CountersRecord:
         """Drop and decode counters plus the parser's totals, for the log and the summary."""
         c = self.counters
-        return {
-            "uas_id": self.uas.id,
-            "slots": self.next_slot,
-            "decoded": c.decoded,
-            "failed_decodes": c.failed_decodes,
-            "stale_commands": c.stale_commands,
-            "out_of_range_commands": c.out_of_range_commands,
-            "foreign_commands": c.foreign_commands,
-            "skipped_slots": c.skipped_slots,
-            "rejected_setpoints": self.services.rejected_setpoints,
-            "failsafe_events": c.failsafe_events,
-            "failsafe_resumes": c.failsafe_resumes,
-            "hold_slots": c.hold_slots,
-            "unlogged_rejected_datagrams": c.unlogged_rejected_datagrams,
-            "unapplicable": dict(c.extra),
-            "signing": self.config.signing.policy if self._signing_on else "off",
-            "tx_chunks_bad": self.assembler.bad_chunks,
-            "tx_slots_dropped": self.assembler.dropped_slots,
-            "parser": self.codec.stats.as_dict(),
-        }
+        return CountersRecord(
+            uas_id=self.uas.id,
+            slots=self.next_slot,
+            decoded=c.decoded,
+            failed_decodes=c.failed_decodes,
+            stale_commands=c.stale_commands,
+            out_of_range_commands=c.out_of_range_commands,
+            foreign_commands=c.foreign_commands,
+            skipped_slots=c.skipped_slots,
+            rejected_setpoints=self.services.rejected_setpoints,
+            failsafe_events=c.failsafe_events,
+            failsafe_resumes=c.failsafe_resumes,
+            hold_slots=c.hold_slots,
+            unlogged_rejected_datagrams=c.unlogged_rejected_datagrams,
+            unapplicable=dict(c.extra),
+            signing=self.config.signing.policy if self._signing_on else "off",
+            tx_chunks_bad=self.assembler.bad_chunks,
+            tx_slots_dropped=self.assembler.dropped_slots,
+            parser=self.codec.stats.as_dict(),
+        )
