@@ -9,7 +9,17 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from logs import LogError, McapLog, SchemaViolation, create_run_dir, open_run, sim_time_ns
+from logs import LogError, McapLog, SchemaViolation, create_run_dir, open_run, schema_of, sim_time_ns
+from logs.records import (
+    BeamformingRecord,
+    DecisionRecord,
+    EstimateRecord,
+    LinkDrawRecord,
+    ResumeRecord,
+    TimingRecord,
+    TruthRecord,
+    UasDecisionRecord,
+)
 from protocol import load_scenario, parse_scenario
 from protocol.mavlink import LinkReport, MavCodec, SlotCommand, load_dialect
 
@@ -19,35 +29,54 @@ def _clock(start: int):
     return lambda: next(counter)
 
 
-def _decision(slot: int) -> dict:
-    return {
-        "slot": slot,
-        "t_s": slot * 0.1,
-        "fbl_formula": "correct",
-        "uas": [
-            {
-                "id": 1,
-                "estimate": {"x_m": 500.0 - slot, "y_m": 230.0, "theta_rad": 3.1, "v_mps": 10.0},
-                "u_mps2": [0.1 * slot, -0.2],
-                "alpha": 0.6,
-                "predicted_sinr": 25.0,
-                "rate_bits_per_use": 1.7,
-                "eps": 1e-3,
-                "harvested_power_w": float("nan"),  # infeasible slots log null
-            }
-        ],
-        "beamforming": {
-            "status": "optimal",
-            "objective": 1.5,
-            "total_power_w": 10.0,
-            "w_re": [[1.0, 0.0]],
-            "w_im": [[0.0, 1.0]],
-            "v_re": [[0.1, 0.0], [0.0, 0.1]],
-            "v_im": [[0.0, 0.0], [0.0, 0.0]],
-        },
-        "objective": 1.5,
-        "status": "optimal",
-    }
+def _decision(slot: int) -> DecisionRecord:
+    return DecisionRecord(
+        slot=slot,
+        t_s=slot * 0.1,
+        fbl_formula="correct",
+        rate_req_bits_per_use=1.7,
+        g_min=24.0,
+        frame_bits=256,
+        scheme="exact",
+        controller="mpc",
+        uas=(
+            UasDecisionRecord(
+                id=1,
+                estimate=EstimateRecord(500.0 - slot, 230.0, 3.1, 10.0),
+                u_mps2=(0.1 * slot, -0.2),
+                alpha=0.6,
+                sinr=25.0,
+                g_min=24.0,
+                rate_bits_per_use=1.7,
+                rate_req_bits_per_use=1.7,
+                eps=1e-3,
+                harvested_power_w=float("nan"),  # infeasible slots log null
+                received_power_w=1e-6,
+                mpc_cost=1.0,
+                r_st_bits=0.0,
+                mpc_status="solved",
+                served=True,
+                feasible=True,
+                reason="",
+            ),
+        ),
+        beamforming=BeamformingRecord(
+            status="optimal",
+            objective=1.5,
+            total_power_w=10.0,
+            iterations=1,
+            objective_history=(1.5,),
+            sdp_rank=(1,),
+            probe_age=0,
+            probe_gained=False,
+            w_re=((1.0, 0.0),),
+            w_im=((0.0, 1.0),),
+            v_re=((0.1, 0.0), (0.0, 0.1)),
+            v_im=((0.0, 0.0), (0.0, 0.0)),
+        ),
+        objective=1.5,
+        status="ok",
+    )
 
 
 def _write_run(root: Path, wall_start: int) -> Path:
@@ -64,33 +93,16 @@ def _write_run(root: Path, wall_start: int) -> Path:
             frame = gcs_codec.encode_slot_command(
                 SlotCommand(1, slot, t // 1000, 0.1 * slot, -0.2, 0.6, 1.7, 1e-3, 256)
             )
-            gcs.write_decision(_decision(slot), t)
-            gcs.write_timing({"slot": slot, "t_s": slot * 0.1, "total_s": 0.003}, t)
+            gcs.write_record(_decision(slot), t)
+            gcs.write_record(TimingRecord(slot, slot * 0.1, 0.001, 0.001, 0.003, 0.001), t)
             gcs.write_mavlink("tx", "uas1", frame, t)
             uas.write_mavlink("rx", "gcs", frame, t)
-            uas.write_link_draw(
-                {
-                    "slot": slot,
-                    "t_s": slot * 0.1,
-                    "uas_id": 1,
-                    "decoded": slot % 7 != 3,
-                    "sinr": 25.0,
-                    "eps": 1e-3,
-                    "uniform": 0.5,
-                },
+            uas.write_record(
+                LinkDrawRecord(slot, slot * 0.1, 1, slot % 7 != 3, 25.0, 1e-3, 0.5, 1.7, 256, 1e-7, 1e-9, 1e-6, False),
                 t,
             )
-            uas.write_truth(
-                {
-                    "slot": slot,
-                    "t_s": slot * 0.1,
-                    "uas_id": 1,
-                    "x_m": 500.0 - slot,
-                    "y_m": 230.0,
-                    "theta_rad": 3.1,
-                    "v_mps": 10.0,
-                    "u_applied_mps2": [0.1 * slot, -0.2],
-                },
+            uas.write_record(
+                TruthRecord(slot, slot * 0.1, 1, 500.0 - slot, 230.0, 3.1, 10.0, (0.1 * slot, -0.2), 44000.0, 0.5, 0.0),
                 t + 50_000_000,
             )
             report = uas_codec.encode_link_report(
@@ -175,16 +187,18 @@ def test_content_is_deterministic_across_wall_clocks(tmp_path: Path) -> None:
 
 def test_schema_violations_and_misuse_are_log_errors(tmp_path: Path) -> None:
     with McapLog(tmp_path, "gcs") as log:
-        bad = _decision(0)
+        bad = _decision(0).to_record()
         del bad["uas"][0]["alpha"]
         with pytest.raises(SchemaViolation, match=r"uas\[0\]: missing required key 'alpha'"):
-            log.write_decision(bad, 0)
+            log.write_json("/gcs/decision", bad, 0, schema_of(DecisionRecord))
         with pytest.raises(SchemaViolation):
-            log.write_truth({"slot": "one"}, 0)
+            log.write_json("/gcs/truth", {"slot": "one"}, 0, schema_of(TruthRecord))
+        with pytest.raises(SchemaViolation, match=r"\$\.start_slot: expected integer, got str"):
+            log.write_record(ResumeRecord("one"), 0)  # type: ignore[arg-type]
         # a NaN where the schema wants a number: nulled, then refused with its key path (the
         # encoder would write it as null silently; the recorder must not)
         with pytest.raises(SchemaViolation, match=r"\$\.t_s: expected number"):
-            log.write_timing({"slot": 1, "t_s": float("nan"), "mpc_s": 0.0, "beamforming_s": 0.0, "total_s": 0.0}, 0)
+            log.write_record(TimingRecord(1, float("nan"), 0.0, 0.0, 0.0, 0.0), 0)
         with pytest.raises(LogError):
             log.write_mavlink("sideways", "uas1", b"", 0)  # type: ignore[arg-type]
         with pytest.raises(LogError):
@@ -200,16 +214,15 @@ def test_schema_violations_and_misuse_are_log_errors(tmp_path: Path) -> None:
         open_run(tmp_path / "nothing")
 
 
-def test_compiled_checker_agrees_with_the_descriptive_walk() -> None:
-    """The recorder's compiled predicate accepts exactly what ``check_record`` accepts, and a
-    failing record still gets the descriptive key-path error."""
+def test_the_checker_names_the_key_path_of_what_breaks_the_schema() -> None:
+    """The one checker, on a decision record changed one key at a time: its verdict, and the
+    key path and reason it gives."""
     import copy
 
-    from logs import check_record
-    from logs.schemas import DECISION_SCHEMA, RecordChecker
+    from logs.schemas import RecordChecker
 
     def mutate(path: tuple, value: object) -> dict:
-        rec = copy.deepcopy(_decision(3))
+        rec = copy.deepcopy(_decision(3).to_record())
         rec["uas"][0]["harvested_power_w"] = None  # plain JSON: NaN is nulled before the check
         node = rec
         for key in path[:-1]:
@@ -221,38 +234,34 @@ def test_compiled_checker_agrees_with_the_descriptive_walk() -> None:
         return rec
 
     cases = [
-        (("slot",), 4),
-        (("slot",), 4.5),
-        (("slot",), True),
-        (("t_s",), 1),
-        (("t_s",), "0.1"),
-        (("fbl_formula",), "paper"),
-        (("fbl_formula",), "other"),
-        (("uas", 0, "u_mps2"), [1.0]),
-        (("uas", 0, "u_mps2"), [1.0, 2.0, 3.0]),
-        (("uas", 0, "u_mps2"), [1.0, None]),
-        (("uas", 0, "alpha"), KeyError),
-        (("uas", 0, "eps"), None),
-        (("uas", 0, "estimate", "v_mps"), [1.0]),
-        (("beamforming", "w_re"), [[1.0], [False]]),
-        (("beamforming", "v_re"), [[1.0, 2]]),
-        (("beamforming", "v_im"), [1.0]),
-        (("objective",), None),
-        (("uas", 0, "extra"), {"anything": [1, "x"]}),
-        (("status",), KeyError),
+        (("slot",), 4, None),
+        (("slot",), 4.5, "$.slot: expected integer, got float"),
+        (("slot",), True, "$.slot: expected integer, got bool"),
+        (("t_s",), 1, None),
+        (("t_s",), "0.1", "$.t_s: expected number, got str"),
+        (("fbl_formula",), "paper", None),
+        (("fbl_formula",), "other", "$.fbl_formula: 'other' not one of ['correct', 'paper']"),
+        (("uas", 0, "u_mps2"), [1.0], "$.uas[0].u_mps2: at least 2 items, got 1"),
+        (("uas", 0, "u_mps2"), [1.0, 2.0, 3.0], "$.uas[0].u_mps2: at most 2 items, got 3"),
+        (("uas", 0, "u_mps2"), [1.0, None], "$.uas[0].u_mps2[1]: expected number, got NoneType"),
+        (("uas", 0, "alpha"), KeyError, "$.uas[0]: missing required key 'alpha'"),
+        (("uas", 0, "eps"), None, None),
+        (("uas", 0, "estimate", "v_mps"), [1.0], "$.uas[0].estimate.v_mps: expected number, got list"),
+        (("beamforming", "w_re"), [[1.0], [False]], "$.beamforming.w_re[1][0]: expected number, got bool"),
+        (("beamforming", "v_re"), [[1.0, 2]], None),
+        (("beamforming", "v_im"), [1.0], "$.beamforming.v_im[0]: expected array, got float"),
+        (("objective",), None, None),
+        (("uas", 0, "extra"), {"anything": [1, "x"]}, None),
+        (("status",), KeyError, "$: missing required key 'status'"),
     ]
     checker = RecordChecker()
-    verdicts = []
-    for path, value in cases:
+    schema = schema_of(DecisionRecord)
+    for path, value, expected in cases:
         rec = mutate(path, value)
-        try:
-            check_record(rec, DECISION_SCHEMA)
-            expected = True
-        except SchemaViolation:
-            expected = False
-        assert checker.matches(rec, DECISION_SCHEMA) is expected, (path, value)
-        if not expected:
-            with pytest.raises(SchemaViolation, match=r"^\$"):
-                checker(rec, DECISION_SCHEMA)
-        verdicts.append(expected)
-    assert 5 <= sum(verdicts) <= len(cases) - 5  # both outcomes well represented
+        assert checker.matches(rec, schema) is (expected is None), (path, value)
+        if expected is None:
+            checker(rec, schema)
+        else:
+            with pytest.raises(SchemaViolation) as err:
+                checker(rec, schema)
+            assert str(err.value) == expected

@@ -283,6 +283,42 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
     assert counts["foxglove.SceneUpdate"] == 1 + 9  # the scene, then a trail segment at slots 10, 20, ... 90
 
 
+# ---------------------------------------------------------------------------------- records
+def test_every_json_record_matches_its_derived_schema_and_reads_back(run_dir: Path) -> None:
+    """What the writers wrote: each JSON channel but the Foxglove ones carries a record kind's
+    schema (derived from the dataclass, registered as is), every message passes that schema in
+    the recorder's checker and in jsonschema, and reads back as its kind to the same JSON."""
+    from jsonschema import Draft202012Validator
+    from mcap.reader import make_reader
+
+    from logs import check_record, schema_of
+    from logs.records import RECORD_KINDS, RECORDS_VERSION
+
+    kinds: dict[str, int] = {}
+    for path in sorted(run_dir.glob("*.mcap")):
+        with open(path, "rb") as fh:
+            reader = make_reader(fh)
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+            assert meta["run"]["records_version"] == str(RECORDS_VERSION)
+            for schema, channel, message in reader.iter_messages():
+                if channel.message_encoding != "json" or schema.name.startswith("foxglove."):
+                    continue
+                kind = RECORD_KINDS[schema.name]  # no generic JSON channel left
+                assert channel.topic == f"/{path.stem}/{kind.TOPIC}"
+                derived = schema_of(kind)
+                assert json.loads(schema.data) == derived
+                value = json.loads(message.data)
+                check_record(value, derived)
+                Draft202012Validator(derived).validate(value)
+                assert kind.from_record(value).to_record() == value
+                kinds[schema.name] = kinds.get(schema.name, 0) + 1
+    assert kinds["lawn_swipt.GcsDecision"] == kinds["lawn_swipt.GcsTiming"] == 100
+    assert kinds["lawn_swipt.UasTruth"] == 3 * 101  # each slot flown, then the final state
+    assert {"lawn_swipt.GcsReference", "lawn_swipt.GcsSummary", "lawn_swipt.UasCounters", "lawn_swipt.LinkDraw"} <= set(
+        kinds
+    )
+
+
 # ---------------------------------------------------------------------------------- bad input
 def test_missing_foreign_and_truncated_logs_give_clear_errors(run_dir: Path, tmp_path: Path) -> None:
     foreign = tmp_path / "foreign"

@@ -35,6 +35,7 @@ from lawn_swipt.cli import main as cli_main
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
 from logs.reader import open_run
 from logs.recorder import MAVLINK_ENCODING
+from logs.records import DecisionRecord, LinkDrawRecord
 from logs.summary import summarise_run
 from protocol.frames import GeodeticOrigin
 from protocol.mavlink import MESSAGE_ID_RANGE, load_dialect
@@ -177,15 +178,11 @@ def test_decode_failures_match_the_true_error_probability(lossy_run: Path) -> No
 
 def test_gcs_predicted_eps_agrees_with_the_vehicles_true_eps(lossy_run: Path) -> None:
     run = open_run(lossy_run)
-    predicted: dict[tuple[int, int], dict] = {}
-    for rec in run.messages(["/gcs/decision"]):
-        for u in rec.value["uas"]:
-            predicted[(rec.value["slot"], u["id"])] = u
+    predicted = {(d.slot, u.id): u for d in run.records(DecisionRecord, "gcs") for u in d.uas}
     n = 0
     for k in (1, 2, 3):
-        for rec in run.messages([f"/uas{k}/link"]):
-            d = rec.value
-            p = predicted[(d["slot"], k)]
+        for d in run.records(LinkDrawRecord, f"uas{k}"):
+            p = predicted[(d.slot, k)]
             # Same formulas on both ends; the vehicle evaluates them at its true position and
             # with the beams as sent, the GCS at LOCAL_POSITION_NED's float32 position and its
             # float64 beams: inputs agree to float32 rounding (2^-24 ~ 6e-8 relative). The SINR
@@ -193,9 +190,9 @@ def test_gcs_predicted_eps_agrees_with_the_vehicles_true_eps(lossy_run: Path) ->
             # cancellation in the interference sums). eps = Q(x), x = (ln(1+g) - R ln 2) sqrt(l/V):
             # d ln eps / d ln g = (phi/Q)(x) * g sqrt(l/V)/(1+g) ~ 2.1 * 12 ~ 25 at eps 5 %, l 1024,
             # so 1e-5 on g is <= 2.5e-4 on eps; allow 1e-3.
-            assert d["sinr"] == pytest.approx(p["predicted_sinr"], rel=1e-5), (k, d["slot"])
-            assert d["eps"] == pytest.approx(p["eps"], rel=1e-3), (k, d["slot"])
-            assert d["eps"] == pytest.approx(LOSSY_EPS, rel=0.05)  # the optimiser meets the target, g = g_min
+            assert d.sinr == pytest.approx(p.sinr, rel=1e-5), (k, d.slot)
+            assert d.eps == pytest.approx(p.eps, rel=1e-3), (k, d.slot)
+            assert d.eps == pytest.approx(LOSSY_EPS, rel=0.05)  # the optimiser meets the target, g = g_min
             n += 1
     assert n == 600
 
