@@ -21,6 +21,7 @@ import inspect
 import types
 import typing
 from collections.abc import Callable, Mapping
+from itertools import repeat
 from typing import Any
 
 from logs.errors import LogError
@@ -122,24 +123,54 @@ def _kinds(spec: Any) -> list[str]:
     return [spec] if isinstance(spec, str) else list(spec)
 
 
+def _type_only(schema: Mapping[str, Any]) -> bool:
+    """Whether ``schema`` only names types (its check is a type lookup)."""
+    return "type" in schema and set(schema) <= {"type", "title", "description"}
+
+
+def _types(spec: Any) -> frozenset[type]:
+    return frozenset(t for k in _kinds(spec) for t in _EXACT[k])
+
+
 def _compile(schema: Mapping[str, Any]) -> _Check:
-    """``schema`` compiled once into a check of decoded-JSON values (exact types only)."""
+    """``schema`` compiled once into a check of decoded-JSON values (exact types only).
+
+    The properties that only name types are checked in one pass of C-level ``map`` calls
+    (type of each value, or of the missing marker, in that key's allowed set); the key path
+    and reason are looked up only when that pass fails."""
     kinds = schema.get("type")
     names = None if kinds is None else _kinds(kinds)
-    allowed = None if names is None else frozenset(t for k in names for t in _EXACT[k])
+    allowed = None if kinds is None else _types(kinds)
     enum = schema.get("enum")
     required = tuple(schema.get("required", ()))
-    props = tuple((key, _compile(sub)) for key, sub in schema.get("properties", {}).items())
-    known = frozenset(schema.get("properties", {}))
+    properties = schema.get("properties", {})
+    simple = tuple(
+        (key, _types(sub["type"]), _kinds(sub["type"])) for key, sub in properties.items() if _type_only(sub)
+    )
+    simple_keys = tuple(key for key, _, _ in simple)
+    # a missing key passes its set unless required (the marker's type is ``object``)
+    simple_sets = tuple(key_types | ({object} if key not in required else set()) for key, key_types, _ in simple)
+    props = tuple((key, _compile(sub)) for key, sub in properties.items() if not _type_only(sub))
+    required_rest = tuple(key for key in required if key not in simple_keys)
+    known = frozenset(properties)
     extra_schema = schema.get("additionalProperties")
     extra = _compile(extra_schema) if isinstance(extra_schema, Mapping) else None
     lo, hi = schema.get("minItems"), schema.get("maxItems")
     items = schema.get("items")
     leaf = None  # an items schema that only names types: checked on the set of element types
-    if items is not None and set(items) <= {"type", "title", "description"} and "type" in items:
+    if items is not None and _type_only(items):
         leaf_kinds = _kinds(items["type"])
-        leaf = frozenset(t for k in leaf_kinds for t in _EXACT[k])
+        leaf = _types(items["type"])
     item_check = _compile(items) if items is not None and leaf is None else None
+
+    def simple_error(value: dict[str, Any]) -> str:
+        for key in required:
+            if key not in value:
+                return f": missing required key {key!r}"
+        for key, key_types, kinds_ in simple:
+            if key in value and type(value[key]) not in key_types:
+                return f".{key}: expected {' or '.join(kinds_)}, got {type(value[key]).__name__}"
+        raise AssertionError("unreachable: the fast pass failed on no key")
 
     def check(value: Any) -> str | None:
         t = type(value)
@@ -148,7 +179,11 @@ def _compile(schema: Mapping[str, Any]) -> _Check:
         if enum is not None and value not in enum:
             return f": {value!r} not one of {list(enum)}"
         if t is dict:
-            for key in required:
+            if simple and not all(
+                map(frozenset.__contains__, simple_sets, map(type, map(value.get, simple_keys, repeat(_MISSING))))
+            ):
+                return simple_error(value)
+            for key in required_rest:
                 if key not in value:
                     return f": missing required key {key!r}"
             for key, sub in props:
