@@ -174,33 +174,27 @@ class SlotDecider:
         d: BeamformingDecision,
         eps_pred: np.ndarray,
     ) -> DecisionRecord:
-        # Python floats and bools of every per-UAS array at once (tolist: the same values as float(a[i]))
-        alpha, sinr, g_min, rate, rate_req_l = (a.tolist() for a in (d.alpha, d.sinr, d.g_min, d.rate_bits, rate_req))
-        eps, harvested, received = (a.tolist() for a in (eps_pred, d.harvested_w, d.received_w))
-        served, feasible = d.served.tolist(), d.feasible.tolist()
         uas = []
         for i, k in enumerate(ids):
-            c = commands[k]
-            x, y, theta, v = np.asarray(estimates[k], dtype=float).tolist()[:4]
-            u = np.asarray(c.u, dtype=float).tolist()
+            est, c = np.asarray(estimates[k], dtype=float), commands[k]
             uas.append(
                 UasDecisionRecord(
                     id=k,
-                    estimate=EstimateRecord(x, y, theta, v),
-                    u_mps2=(u[0], u[1]),
-                    alpha=alpha[i],
-                    sinr=sinr[i],
-                    g_min=g_min[i],
-                    rate_bits_per_use=rate[i],
-                    rate_req_bits_per_use=rate_req_l[i],
-                    eps=eps[i],
-                    harvested_power_w=harvested[i],
-                    received_power_w=received[i],
+                    estimate=EstimateRecord(float(est[0]), float(est[1]), float(est[2]), float(est[3])),
+                    u_mps2=(float(c.u[0]), float(c.u[1])),
+                    alpha=float(d.alpha[i]),
+                    sinr=float(d.sinr[i]),
+                    g_min=float(d.g_min[i]),
+                    rate_bits_per_use=float(d.rate_bits[i]),
+                    rate_req_bits_per_use=float(rate_req[i]),
+                    eps=float(eps_pred[i]),
+                    harvested_power_w=float(d.harvested_w[i]),
+                    received_power_w=float(d.received_w[i]),
                     mpc_cost=float(c.cost),
                     r_st_bits=float(c.r_st_bits),
                     mpc_status=c.status,
-                    served=bool(served[i]),
-                    feasible=bool(feasible[i]),
+                    served=bool(d.served[i]),
+                    feasible=bool(d.feasible[i]),
                     reason=d.reason[i],
                 )
             )
