@@ -319,6 +319,62 @@ def test_every_json_record_matches_its_derived_schema_and_reads_back(run_dir: Pa
     )
 
 
+def _rewrite_as_records_version_1(src: Path, dst: Path) -> None:
+    """Copy a run's file as the release before the records version wrote it: no
+    ``records_version`` in the run metadata, the decision's ``predicted_sinr`` and
+    ``r_req_bits_per_use`` under their old names."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        writer = Writer(fout)
+        header = reader.get_header()
+        writer.start(profile=header.profile, library=header.library)
+        for meta in reader.iter_metadata():
+            data = {k: v for k, v in meta.metadata.items() if not (meta.name == "run" and k == "records_version")}
+            writer.add_metadata(meta.name, data)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata
+                )
+            data = message.data
+            if channel.topic == "/gcs/decision":
+                record = json.loads(data)
+                record["r_req_bits_per_use"] = record.pop("rate_req_bits_per_use")
+                for u in record["uas"]:
+                    u["predicted_sinr"] = u.pop("sinr")
+                data = json.dumps(record).encode()
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
+        writer.finish()
+
+
+def test_a_records_version_1_run_reads_as_this_one(run_dir: Path, tmp_path: Path) -> None:
+    from logs.records import DecisionRecord
+    from logs.report import run_series
+    from logs.summary import summarise_run
+
+    old = tmp_path / "v1"
+    shutil.copytree(run_dir, old)
+    for path in run_dir.glob("*.mcap"):
+        _rewrite_as_records_version_1(path, old / path.name)
+    a, b = open_run(run_dir), open_run(old)
+    assert "records_version" not in b.file("gcs").metadata["run"]
+    assert b.records(DecisionRecord, "gcs") == a.records(DecisionRecord, "gcs")
+    sa, sb = run_series(a), run_series(b)
+    for k, series in sa["uas"].items():
+        for name, values in series.items():
+            np.testing.assert_array_equal(sb["uas"][k][name], values, err_msg=f"uas {k} {name}")
+    assert summarise_run(old).uas == summarise_run(run_dir).uas
+    res = _cli("verify", old, "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["ok"], res.stdout + res.stderr
+
+
 # ---------------------------------------------------------------------------------- bad input
 def test_missing_foreign_and_truncated_logs_give_clear_errors(run_dir: Path, tmp_path: Path) -> None:
     foreign = tmp_path / "foreign"
