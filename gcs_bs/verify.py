@@ -126,9 +126,9 @@ def _compare(logged: DecisionRecord, new: DecisionRecord, tol: Tolerances, worst
     lu, nu = logged.uas, new.uas
     if [u.id for u in lu] != [u.id for u in nu]:
         return [f"UAS commanded: logged {[u.id for u in lu]}, recomputed {[u.id for u in nu]}"]
-    for a, b in zip(lu, nu):
+    for a, b in zip(lu, nu, strict=True):
         k = a.id
-        du = max(abs(float(x) - float(y)) for x, y in zip(a.u_mps2, b.u_mps2))
+        du = max(abs(float(x) - float(y)) for x, y in zip(a.u_mps2, b.u_mps2, strict=True))
         worst[0] = max(worst[0], du)
         if not du <= tol.u_abs_mps2:
             diffs.append(
@@ -144,12 +144,16 @@ def _compare(logged: DecisionRecord, new: DecisionRecord, tol: Tolerances, worst
                 diffs.append(f"uas {k} {key} logged {va!r} recomputed {vb!r} (rel {r:.3g} > {tol.rel:g})")
         if not _rel(a.eps, b.eps) <= tol.eps_rel:
             diffs.append(f"uas {k} eps logged {a.eps!r} recomputed {b.eps!r}")
-        for key in ("served", "feasible", "mpc_status"):
-            if getattr(a, key) != getattr(b, key):
-                diffs.append(f"uas {k} {key} logged {getattr(a, key)!r} recomputed {getattr(b, key)!r}")
-    for key in ("scheme", "status", "fbl_formula"):
-        if getattr(logged, key) != getattr(new, key):
-            diffs.append(f"{key} logged {getattr(logged, key)!r} recomputed {getattr(new, key)!r}")
+        diffs.extend(
+            f"uas {k} {key} logged {getattr(a, key)!r} recomputed {getattr(b, key)!r}"
+            for key in ("served", "feasible", "mpc_status")
+            if getattr(a, key) != getattr(b, key)
+        )
+    diffs.extend(
+        f"{key} logged {getattr(logged, key)!r} recomputed {getattr(new, key)!r}"
+        for key in ("scheme", "status", "fbl_formula")
+        if getattr(logged, key) != getattr(new, key)
+    )
     lb, nb = logged.beamforming, new.beamforming
     r = _rel(lb.total_power_w, nb.total_power_w)
     worst[1] = max(worst[1], r)

@@ -312,7 +312,7 @@ def build_report(run_dir: str | Path, out_dir: str | Path | None = None) -> Repo
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)
     figures = {name: out / f"{name}.png" for name in FIGURES}
-    for name, draw in zip(FIGURES, (_fig_trajectories, _fig_objective, _fig_link, _fig_tracking)):
+    for name, draw in zip(FIGURES, (_fig_trajectories, _fig_objective, _fig_link, _fig_tracking), strict=True):
         draw(plt, data, figures[name])
     rows = _write_csv(data, out / "timeseries.csv")
     _summary_csv(summary, out / "summary.csv")
