@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from protocol.frames import ned_to_plane
-from protocol.mavlink import LINK_REPORT, LinkReport
+from protocol.mavlink import LINK_REPORT, LinkReport, MavMessage
 
 __all__ = ["FleetTracker", "VehicleTrack"]
 
@@ -37,7 +36,7 @@ class VehicleTrack:
     vehicle_t_s: float = 0.0  # the vehicle's own simulation time (LOCAL_POSITION_NED.time_boot_ms)
     last_report_slot: int = -1
 
-    def update_position(self, msg: Any) -> None:
+    def update_position(self, msg: MavMessage) -> None:
         self.vehicle_t_s = max(self.vehicle_t_s, float(msg.time_boot_ms) * 1e-3)
         x, y, _ = ned_to_plane(float(msg.x), float(msg.y), float(msg.z))
         vx, vy = float(msg.vy), float(msg.vx)  # NED (north, east) velocity -> plane (east, north)
@@ -60,7 +59,7 @@ class FleetTracker:
         self.tracks = {k: VehicleTrack(k) for k in uas_ids}
         self.unknown_systems = 0
 
-    def on_message(self, msg: Any, addr: Address, wall_s: float) -> VehicleTrack | None:
+    def on_message(self, msg: MavMessage, addr: Address, wall_s: float) -> VehicleTrack | None:
         """Update the sender's track; None for systems outside the scenario (counted)."""
         track = self.tracks.get(msg.get_srcSystem())
         if track is None:

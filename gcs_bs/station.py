@@ -31,7 +31,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -40,8 +39,17 @@ from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
-from logs.recorder import McapLog, sim_time_ns
-from protocol.mavlink import LINK_REPORT, MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
+from logs.recorder import sim_time_ns
+from logs.sink import JsonValue, RecordSink
+from protocol.mavlink import (
+    LINK_REPORT,
+    MavCodec,
+    SigningConfig,
+    SlotCommand,
+    Transport,
+    TxConfig,
+    command_frame_bits,
+)
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
@@ -100,8 +108,8 @@ class Station:
     def __init__(
         self,
         config: StationConfig,
-        transport: Any,
-        log: McapLog | None = None,
+        transport: Transport,
+        log: RecordSink | None = None,
         references: dict[int, Reference] | None = None,
         wall_s: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -299,7 +307,7 @@ class Station:
     def run(self, progress: Callable[[int, int], None] | None = None) -> StationResult:
         """Fly the whole run; returns what happened (also written to the log)."""
         self.wait_for_vehicles()
-        if self.foxglove is not None:
+        if self.foxglove is not None and self.log is not None:
             self.foxglove.start(self.log)
         n_max = int(math.ceil(self.duration_s / self.dt_s))
         self.pump(0.0, 0.0)  # the freshest telemetry: where the vehicles' clocks are now
@@ -322,7 +330,7 @@ class Station:
             ):
                 self._heartbeat(t_s)
             ids = self.step_slot(n)
-            if self.foxglove is not None:  # the slot's Foxglove channels (sim time only)
+            if self.foxglove is not None and self.log is not None:  # the slot's Foxglove channels (sim time only)
                 self.foxglove.slot(
                     self.log, n, t_s, {k: t.estimate for k, t in self.fleet.tracks.items()}, sim_time_ns(t_s)
                 )
@@ -369,7 +377,7 @@ class Station:
                 return
             self.pump(min(0.05, deadline - now), t_s)
 
-    def summary_record(self) -> dict[str, Any]:
+    def summary_record(self) -> dict[str, JsonValue]:
         """The run's outcome as the station saw it."""
         r = self.result
         times = np.array(r.slot_times_s) if r.slot_times_s else np.zeros(1)

@@ -25,13 +25,16 @@ import socket
 import subprocess
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
 from protocol.scenario import Scenario
+
+if TYPE_CHECKING:
+    from logs.summary import RunSummary
 
 __all__ = [
     "GCS_SYSTEM_ID",
@@ -105,8 +108,8 @@ class _Monitor:
                 continue
             now = time.monotonic()
             with self.cond:
-                for msg in self.codec.parse_datagram(data).messages:
-                    k, kind = msg.get_srcSystem(), msg.get_type()
+                for rx in self.codec.parse_datagram(data).received:
+                    msg, k, kind = rx.message, rx.system_id, rx.name
                     view = self.views.get(k)
                     if view is None:
                         continue
@@ -249,7 +252,7 @@ class SitlHandle:
             with self._monitor.cond:
                 self._monitor.cond.notify_all()
 
-    def _wait(self, cond: threading.Condition, ready: Any, timeout_s: float, what: str) -> None:
+    def _wait(self, cond: threading.Condition, ready: Callable[[], bool], timeout_s: float, what: str) -> None:
         deadline = time.monotonic() + timeout_s
         with cond:
             while not ready():
@@ -310,13 +313,14 @@ class SitlHandle:
         return self._status
 
     def _gcs_end_reason(self) -> str:
+        from logs.errors import LogError
         from logs.reader import open_run
 
-        try:
+        try:  # a cut log reads up to its last chunk; only a missing one raises
             run = open_run(self.run_dir)
-            records = [r.value for r in run.messages(["/gcs/summary"])]
-        except Exception:  # noqa: BLE001 - a missing or cut log says "unknown"
+        except LogError:
             return "unknown"
+        records = [r.value for r in run.messages(["/gcs/summary"])]
         return str(records[-1].get("end_reason", "unknown")) if records else "unknown"
 
     # ---------------------------------------------------------------- vehicles
@@ -367,7 +371,7 @@ class SitlHandle:
                 self._monitor.close()
         return self._status
 
-    def summary(self) -> Any:
+    def summary(self) -> RunSummary:
         """The run's :class:`logs.summary.RunSummary` (after :meth:`stop` for finished logs)."""
         from logs.summary import summarise_run
 

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from logs.sink import RecordSink
 from protocol.scenario import Scenario
 
 __all__ = [
@@ -292,7 +293,7 @@ def _text(x: float, y: float, z: float, text: str) -> dict[str, Any]:
     }
 
 
-def _write_scene(log: Any, topic: str, entities: list[dict[str, Any]], t_ns: int) -> None:
+def _write_scene(log: RecordSink, topic: str, entities: list[dict[str, Any]], t_ns: int) -> None:
     """One SceneUpdate adding or replacing ``entities`` (first record of the topic checked)."""
     log.write_json(topic, {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA, check_every=False)
 
@@ -333,7 +334,7 @@ class FoxgloveChannels:
         #: NFZs that move: a frame-locked marker each, moved by /tf every slot (the static ones sit in world)
         self.moving_nfz = tuple(z for z in scenario.nfz if z.is_mobile)
 
-    def start(self, log: Any, t_ns: int = 0) -> None:
+    def start(self, log: RecordSink, t_ns: int = 0) -> None:
         """The scene: the BS, each reference path and destination, the static NFZs, and the
         frame-locked markers of each UAS and moving NFZ (placed by ``/tf`` every slot)."""
         s = self.scenario
@@ -396,7 +397,7 @@ class FoxgloveChannels:
         ]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
-    def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
+    def slot(self, log: RecordSink, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
         """One slot: each UAS's fix, the transforms of every UAS and moving NFZ; the trails every ``trail_every``."""
         s = self.scenario
         transforms = []

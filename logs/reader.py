@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import heapq
 import json
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -27,7 +29,32 @@ from logs.errors import LogError
 from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
 from protocol.mavlink import MavCodec, ParseStats
 
-__all__ = ["FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
+__all__ = ["DAMAGED_FILE_ERRORS", "FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
+
+
+def _decompression_errors() -> tuple[type[Exception], ...]:
+    try:
+        import zstandard
+    except ImportError:  # mcap then refuses zstd chunks with an McapError
+        return ()
+    return (zstandard.ZstdError,)
+
+
+#: What reading a cut or damaged MCAP file raises: mcap's own errors (bad magic, end of file,
+#: record too long), a failed CRC or undecodable text (ValueError), a short record (struct.error),
+#: a corrupt compressed chunk (zstandard.ZstdError; lz4 raises RuntimeError), an I/O error, a
+#: message on a channel never defined (LogError). Anything else is a bug and propagates.
+DAMAGED_FILE_ERRORS: tuple[type[Exception], ...] = (
+    McapError,
+    ValueError,
+    struct.error,
+    EOFError,
+    MemoryError,
+    OSError,
+    RuntimeError,
+    LogError,
+    *_decompression_errors(),
+)
 
 
 @dataclass(frozen=True)
@@ -109,7 +136,7 @@ def _scan(path: Path) -> tuple[list[_Raw], dict[str, Any]]:
                     info["finished_footer"] = True
                 info["bytes_read"] = stream.tell()
             info["bytes_read"] = stream.tell()  # the closing magic after the footer
-        except Exception as exc:  # truncated or corrupt input: keep what was read, say why it stopped
+        except DAMAGED_FILE_ERRORS as exc:  # truncated or corrupt input: keep what was read, say why it stopped
             info["error"] = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     info.update(metadata=metadata, attachments=attachments, schemas=schemas)
     return raws, info

@@ -28,8 +28,16 @@ def test_signed_round_trip_and_frame_length() -> None:
     assert 8 * len(frame) == command_frame_bits(True) == command_frame_bits(False) + 13 * 8
     result = rx.parse_datagram(frame)
     assert result.stats.frames == 1 and result.stats.signed_frames == 1
-    msg = result.messages[0]
-    assert SlotCommand.from_message(msg).slot == 4 and msg._signed and msg._link_id == 3
+    rx_frame = result.received[0]
+    assert SlotCommand.from_message(rx_frame.message).slot == 4
+    assert rx_frame.signed and rx_frame.link_id == 3 and rx_frame.signature_timestamp_ticks == 10_000_000
+    assert (rx_frame.name, rx_frame.msg_id, rx_frame.system_id, rx_frame.component_id) == (
+        "LAWN_SLOT_COMMAND",
+        rx_frame.message.get_msgId(),
+        255,
+        190,
+    )
+    assert rx_frame.seq == 0
     assert rx.verifier.stream_timestamps == {(3, 255, 190): 10_000_000}
 
 

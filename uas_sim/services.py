@@ -2,7 +2,9 @@
 
 ``VehicleServices.handle(msg, now_s)`` returns the replies as ``(message name, fields)``;
 it never raises on odd input (unknown commands get COMMAND_ACK UNSUPPORTED, unknown
-parameters no reply, non-finite setpoints are ignored and counted).
+parameters no reply, non-finite setpoints are ignored and counted). A field value that does
+not convert (:data:`FIELD_VALUE_ERRORS`) is the one exception the vehicle counts per frame
+instead of crashing; any other exception out of a handler is a bug and surfaces.
 """
 
 from __future__ import annotations
@@ -10,13 +12,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from protocol.mavlink import MavMessage
 from uas_sim.telemetry import MESSAGE_IDS, STREAM_INTERVALS_S
 
-__all__ = ["ExternalSetpoint", "VehicleServices"]
+__all__ = ["FIELD_VALUE_ERRORS", "ExternalSetpoint", "VehicleServices"]
+
+#: What converting a hostile but well-formed frame's field values may raise (NaN or inf to int,
+#: bytes that are not text): the vehicle counts such a frame as unapplicable and drops it.
+FIELD_VALUE_ERRORS: tuple[type[Exception], ...] = (ValueError, OverflowError)
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -58,7 +64,7 @@ class VehicleServices:
             return self.setpoint
         return None
 
-    def _for_us(self, msg: Any) -> bool:
+    def _for_us(self, msg: MavMessage) -> bool:
         target = getattr(msg, "target_system", 0)
         return target in (0, self.system_id)
 
@@ -75,7 +81,7 @@ class VehicleServices:
     def _ack(self, command: int, result: int) -> tuple[str, dict]:
         return "COMMAND_ACK", {"command": command, "result": result}
 
-    def handle(self, msg: Any, now_s: float) -> list[tuple[str, dict]]:
+    def handle(self, msg: MavMessage, now_s: float) -> list[tuple[str, dict]]:
         """Replies to one message (empty for messages this service does not own)."""
         kind = msg.get_type()
         if kind == "COMMAND_LONG" and self._for_us(msg):
@@ -113,7 +119,7 @@ class VehicleServices:
             self._setpoint(msg, now_s)
         return []
 
-    def _setpoint(self, msg: Any, now_s: float) -> None:
+    def _setpoint(self, msg: MavMessage, now_s: float) -> None:
         afx, afy = float(msg.afx), float(msg.afy)
         if msg.type_mask & _ACCEL_IGNORE_BITS or not (math.isfinite(afx) and math.isfinite(afy)):
             self.rejected_setpoints += 1
@@ -121,7 +127,7 @@ class VehicleServices:
         # NED acceleration (north, east) -> paper plane (x east, y north).
         self.setpoint = ExternalSetpoint((afy, afx), now_s)
 
-    def _command(self, msg: Any) -> list[tuple[str, dict]]:
+    def _command(self, msg: MavMessage) -> list[tuple[str, dict]]:
         cmd = int(msg.command)
         if cmd == MAV_CMD_REQUEST_MESSAGE or cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             msg_id = 148 if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(msg.param1)

@@ -31,18 +31,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from logs.recorder import McapLog, sim_time_ns
-from protocol.frames import wrap_angle_rad
+from logs.recorder import sim_time_ns
+from logs.sink import JsonValue, RecordSink
+from protocol.frames import GeodeticOrigin, wrap_angle_rad
 from protocol.mavlink import (
     LINK_REPORT,
     SLOT_COMMAND,
     LinkReport,
     MavCodec,
+    Received,
     SlotCommand,
+    Transport,
     TxConfig,
     TxConfigAssembler,
 )
@@ -54,7 +56,7 @@ from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, truth_model_for
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.seeding import wind_rng
-from uas_sim.services import VehicleServices
+from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
 __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "hold_input", "spawn_state"]
 
@@ -158,7 +160,7 @@ class VehicleCounters:
 
 
 #: the stream messages built from a :class:`uas_sim.telemetry.VehicleSnapshot` (and the origin)
-_SNAPSHOT_BUILDERS: dict[str, Callable[[tm.VehicleSnapshot, Any], tuple[str, dict]]] = {
+_SNAPSHOT_BUILDERS: dict[str, Callable[[tm.VehicleSnapshot, GeodeticOrigin], tuple[str, dict]]] = {
     "HEARTBEAT": lambda snap, origin: tm.heartbeat(snap),
     "SYS_STATUS": lambda snap, origin: tm.sys_status(snap),
     "BATTERY_STATUS": lambda snap, origin: tm.battery_status(snap),
@@ -179,8 +181,8 @@ class VehicleSim:
     def __init__(
         self,
         config: VehicleConfig,
-        transport: Any,
-        log: McapLog | None = None,
+        transport: Transport,
+        log: RecordSink | None = None,
         codec: MavCodec | None = None,
         wall_s: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -334,24 +336,24 @@ class VehicleSim:
                 )
             else:
                 self.counters.unlogged_rejected_datagrams += 1
-        for msg in result.messages:
+        for rx in result.received:
             try:
-                self._dispatch(msg, addr)
-            except Exception as exc:  # a well-formed frame we cannot apply: count it, never crash
+                self._dispatch(rx, addr)
+            except FIELD_VALUE_ERRORS as exc:  # a well-formed frame whose field values do not convert
                 key = f"unapplicable_{type(exc).__name__}"
                 self.counters.extra[key] = self.counters.extra.get(key, 0) + 1
         self.flush_outbox()
 
-    def _dispatch(self, msg: Any, addr: Address) -> None:
-        kind = msg.get_type()
-        if addr == self.config.gcs or msg.get_srcSystem() == _GCS_SYSTEM_ID:
+    def _dispatch(self, rx: Received, addr: Address) -> None:
+        msg, kind = rx.message, rx.name
+        if addr == self.config.gcs or rx.system_id == _GCS_SYSTEM_ID:
             self._last_gcs_wall = self._wall()
         if (
             kind == "HEARTBEAT"
-            and msg.get_srcSystem() == _GCS_SYSTEM_ID
+            and rx.system_id == _GCS_SYSTEM_ID
             and self.started
             and not self.failsafe
-            and (getattr(msg, "_signed", False) or not self._signing_on)
+            and (rx.signed or not self._signing_on)
         ):
             self._last_valid_wall = self._wall()  # an authentic GCS heartbeat keeps the link alive
         cfg = self.assembler.add(msg)
@@ -568,7 +570,7 @@ class VehicleSim:
             sim_time_ns(self.t_s),
         )
 
-    def counters_record(self) -> dict[str, Any]:
+    def counters_record(self) -> dict[str, JsonValue]:
         """Drop and decode counters plus the parser's totals, for the log and the summary."""
         c = self.counters
         return {

@@ -17,6 +17,7 @@ from protocol.mavlink.codec import (
 from protocol.mavlink.dialect import DIALECT_NAME, MESSAGE_ID_RANGE, DialectInfo, dialect_info, load_dialect
 from protocol.mavlink.errors import EndpointError, MavlinkError
 from protocol.mavlink.messages import LINK_REPORT, SLOT_COMMAND, TX_BEAM, TX_CONFIG, LinkReport, SlotCommand
+from protocol.mavlink.received import MavMessage, Received
 from protocol.mavlink.signing import (
     SignatureVerdict,
     SignatureVerifier,
@@ -24,7 +25,7 @@ from protocol.mavlink.signing import (
     SigningPolicy,
     signing_key_from_passphrase,
 )
-from protocol.mavlink.transport import UdpEndpoint, UdpTransport, parse_endpoint
+from protocol.mavlink.transport import Transport, UdpEndpoint, UdpTransport, parse_endpoint
 from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_from_covariance
 
 __all__ = [
@@ -38,14 +39,17 @@ __all__ = [
     "EndpointError",
     "LinkReport",
     "MavCodec",
+    "MavMessage",
     "MavlinkError",
     "ParseResult",
     "ParseStats",
+    "Received",
     "SignatureVerdict",
     "SignatureVerifier",
     "SigningConfig",
     "SigningPolicy",
     "SlotCommand",
+    "Transport",
     "TxConfig",
     "TxConfigAssembler",
     "UdpEndpoint",

@@ -27,6 +27,7 @@ from typing import Any
 from protocol.mavlink.dialect import DialectInfo, load_dialect
 from protocol.mavlink.errors import MavlinkError
 from protocol.mavlink.messages import LINK_REPORT, SLOT_COMMAND, LinkReport, SlotCommand
+from protocol.mavlink.received import MavMessage, Received
 from protocol.mavlink.signing import (
     SIGNATURE_LEN_BYTES,
     SignatureVerdict,
@@ -102,12 +103,17 @@ class ParseStats:
 
 @dataclass(frozen=True)
 class ParseResult:
-    """Accepted messages of one datagram, in wire order, with what was rejected."""
+    """Accepted frames of one datagram, in wire order, with what was rejected."""
 
-    messages: list[Any]
+    received: tuple[Received, ...]
     stats: ParseStats
     #: the source system id of each ignored frame (see ``parse_datagram(apply_ids=...)``)
     ignored_systems: tuple[int, ...] = ()
+
+    @property
+    def messages(self) -> list[MavMessage]:
+        """The accepted messages alone, for callers that need nothing of their frames."""
+        return [r.message for r in self.received]
 
 
 _REJECT_FIELD = {
@@ -189,7 +195,7 @@ class MavCodec:
             raise MavlinkError(f"no message {', '.join(missing)} in dialect {self.dialect_info.name}")
         return frozenset(int(self._by_name[n.upper()].id) for n in names)
 
-    def message(self, name: str, **values: Any) -> Any:
+    def message(self, name: str, **values: Any) -> MavMessage:
         """A pymavlink message object of type ``name`` (e.g. "HEARTBEAT") from its fields."""
         cls = self._by_name.get(name.upper())
         if cls is None:
@@ -198,11 +204,12 @@ class MavCodec:
             if isinstance(values.get(fname), str):
                 values[fname] = values[fname].encode("utf-8")
         try:
-            return cls(**values)
+            msg: MavMessage = cls(**values)
         except TypeError as exc:
             raise MavlinkError(f"{name}: {exc}; fields are {', '.join(cls.fieldnames)}") from None
+        return msg
 
-    def encode(self, msg: Any | str, **values: Any) -> bytes:
+    def encode(self, msg: MavMessage | str, **values: Any) -> bytes:
         """One MAVLink 2 frame of ``msg`` (a message object, or a name plus its fields)."""
         if isinstance(msg, str):
             msg = self.message(msg, **values)
@@ -243,7 +250,7 @@ class MavCodec:
         n = len(data)
         c = dict.fromkeys(self._stat_names, 0)
         c["datagrams"], c["bytes"] = 1, n
-        messages: list[Any] = []
+        received: list[Received] = []
         ignored: list[int] = []
         if n > MAX_DATAGRAM_BYTES:
             c["oversized_datagrams"] = 1
@@ -290,7 +297,7 @@ class MavCodec:
                 continue
             try:
                 msg = self._rx.decode(bytearray(frame))
-            except Exception:  # pymavlink raises MAVError (and, on odd input, others)
+            except Exception:  # noqa: BLE001 - generated code on untrusted bytes: MAVError, struct.error, and others
                 c["bad_crc" if not self._crc_ok(frame, plen, cls) else "malformed"] += 1
                 i += 1
                 continue
@@ -303,16 +310,26 @@ class MavCodec:
                 c[_REJECT_FIELD[verdict]] += 1
                 i += flen
                 continue
-            msg._signed = verdict is SignatureVerdict.ACCEPT_SIGNED
-            msg._link_id = frame[-13] if signed else None
+            received.append(
+                Received(
+                    msg,
+                    msg_id,
+                    cls.msgname,
+                    frame[5],
+                    frame[6],
+                    frame[4],
+                    verdict is SignatureVerdict.ACCEPT_SIGNED,
+                    frame[-13] if signed else None,
+                    int.from_bytes(frame[-12:-6], "little") if signed else None,
+                )
+            )
             c["frames"] += 1
             c["signed_frames"] += int(signed)
-            messages.append(msg)
             i += flen
         totals = self._totals
         for name, value in c.items():
             totals[name] += value
-        return ParseResult(messages, ParseStats(**c), tuple(ignored))
+        return ParseResult(tuple(received), ParseStats(**c), tuple(ignored))
 
     def _crc_ok(self, frame: bytes, plen: int, cls: Any) -> bool:
         end = HEADER_LEN_BYTES + plen
@@ -333,7 +350,7 @@ def frame_bits(frame: bytes) -> int:
     return 8 * len(frame)
 
 
-def message_to_dict(msg: Any) -> dict[str, Any]:
+def message_to_dict(msg: MavMessage) -> dict[str, Any]:
     """A decoded message as JSON-ready data: type, header and fields (char arrays as text)."""
     out: dict[str, Any] = {
         "type": msg.get_type(),

@@ -9,7 +9,8 @@ the wire, so a decoded value equals the sent one to float32 rounding (relative 2
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+
+from protocol.mavlink.received import MavMessage
 
 __all__ = [
     "LINK_FLAG_DECODED",
@@ -50,7 +51,7 @@ class SlotCommand:
     blocklength: int
     target_component: int = MAV_COMP_ID_AUTOPILOT1
 
-    def fields(self) -> dict[str, Any]:
+    def fields(self) -> dict[str, int | float]:
         """Keyword arguments of the generated LAWN_SLOT_COMMAND message class."""
         return {
             "target_system": self.target_system,
@@ -66,7 +67,7 @@ class SlotCommand:
         }
 
     @classmethod
-    def from_message(cls, msg: Any) -> SlotCommand:
+    def from_message(cls, msg: MavMessage) -> SlotCommand:
         """From a decoded LAWN_SLOT_COMMAND."""
         return cls(
             target_system=int(msg.target_system),
@@ -107,7 +108,7 @@ class LinkReport:
             | (LINK_FLAG_TX_CONFIG_MISSING if self.tx_config_missing else 0)
         )
 
-    def fields(self) -> dict[str, Any]:
+    def fields(self) -> dict[str, int | float]:
         """Keyword arguments of the generated LAWN_LINK_REPORT message class."""
         return {
             "slot": self.slot,
@@ -123,7 +124,7 @@ class LinkReport:
         }
 
     @classmethod
-    def from_message(cls, msg: Any) -> LinkReport:
+    def from_message(cls, msg: MavMessage) -> LinkReport:
         """From a decoded LAWN_LINK_REPORT."""
         flags = int(msg.flags)
         return cls(

@@ -4,6 +4,9 @@ Endpoint strings follow MAVProxy/pymavlink: ``udpin:HOST:PORT`` binds and listen
 HOST:PORT (port 0 picks an ephemeral port; replies go to whoever sent last), and
 ``udpout:HOST:PORT`` binds an ephemeral local port and sends to HOST:PORT by default.
 IPv6 hosts are written in brackets: ``udpin:[::1]:14550``.
+
+:class:`Transport` is what the station and the vehicle need of a datagram link (a
+``typing.Protocol``): :class:`UdpTransport` is the one the processes use.
 """
 
 from __future__ import annotations
@@ -11,15 +14,37 @@ from __future__ import annotations
 import select
 import socket
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
 from protocol.mavlink.errors import EndpointError
 
-__all__ = ["Address", "EndpointMode", "UdpEndpoint", "UdpTransport", "parse_endpoint"]
+__all__ = ["Address", "EndpointMode", "Transport", "UdpEndpoint", "UdpTransport", "parse_endpoint"]
 
 EndpointMode = Literal["udpin", "udpout"]
 Address = tuple[str, int]
 _RECV_BYTES = 65535
+
+
+class Transport(Protocol):
+    """A non-blocking datagram link: what the station and the vehicle loops call."""
+
+    def sendto(self, data: bytes, address: Address | None = None) -> bool:
+        """Send one datagram (to the default peer when ``address`` is None); False if refused."""
+        ...
+
+    def recv_all(self, max_datagrams: int = 10_000) -> list[tuple[bytes, Address]]:
+        """Every datagram waiting now, with its sender, without blocking."""
+        ...
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` until a datagram is waiting; True if one is."""
+        ...
+
+    def fileno(self) -> int:
+        """The descriptor to select on."""
+        ...
+
+    def close(self) -> None: ...
 
 
 @dataclass(frozen=True)

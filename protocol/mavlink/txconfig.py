@@ -21,14 +21,14 @@ at most 1 + 3 = 4 for J = Nt. Entries are float32, so each received power is exa
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from protocol.mavlink.errors import MavlinkError
 from protocol.mavlink.messages import TX_BEAM, TX_CONFIG
+from protocol.mavlink.received import MavMessage
 
 __all__ = [
     "BEAM_CHUNK_ENTRIES",
@@ -128,7 +128,7 @@ class TxConfig:
             raise KeyError(sysid) from None
 
 
-def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, Any]]]:
+def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, int | float | Sequence[float]]]]:
     """(message name, keyword fields) of the header then every beam chunk of ``cfg``."""
     nt = cfg.n_antennas
     k = cfg.info_beams.shape[0]
@@ -165,8 +165,8 @@ def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, Any
 
 class _Pending:
     def __init__(self) -> None:
-        self.header: Any = None
-        self.chunks: dict[int, Any] = {}  # by first entry
+        self.header: MavMessage | None = None
+        self.chunks: dict[int, MavMessage] = {}  # by first entry
 
 
 class TxConfigAssembler:
@@ -183,7 +183,7 @@ class TxConfigAssembler:
         self.dropped_slots = 0
         self.bad_chunks = 0
 
-    def add(self, msg: Any) -> TxConfig | None:
+    def add(self, msg: MavMessage) -> TxConfig | None:
         """Feed one decoded message (others are ignored); the completed TxConfig or None."""
         name = msg.get_type()
         if name not in (TX_CONFIG, TX_BEAM):
