@@ -1,4 +1,11 @@
-"""``python -m gcs_bs``: the base-station (GCS) process."""
+"""``python -m gcs_bs``: the base-station (GCS) process.
+
+Exit statuses: 0 the run ended; 2 a user error (bad options, scenario, key or log directory),
+one line on stderr; anything else is a bug and ends the process with its traceback (status 1).
+SIGINT and SIGTERM stop the run at the next slot with the log finished. An exception that
+ends the run is also written to the log (``/gcs/error``: type, message, traceback; for a
+controller that failed in the worker process, the worker's traceback too).
+"""
 
 from __future__ import annotations
 
@@ -6,15 +13,16 @@ import argparse
 import os
 import signal
 import sys
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
 from gcs_bs.beamforming import SCHEMES
-from gcs_bs.errors import GcsError
+from gcs_bs.errors import GcsUserError
 from gcs_bs.station import Station, StationConfig
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.recorder import McapLog
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolUserError
 from protocol.keys import SigningKeyError, add_signing_arguments, load_signing_key, signing_config
 from protocol.mavlink import UdpTransport, load_dialect
 from protocol.process import host_port, load_run_scenario, write_ready_file
@@ -84,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 source.key, args.signing, link_id=0, dialect=load_dialect(), base_ticks=args.signing_base_ticks
             )
         if not args.lost_after_s > 0:
-            raise GcsError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
+            raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
         worker = args.controller_worker == "on" or (args.controller_worker == "auto" and (os.cpu_count() or 1) >= 2)
         config = StationConfig(
@@ -100,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)
-    except (ProtocolError, GcsError, LogError) as exc:
+    except (ProtocolUserError, GcsUserError, LogUserError) as exc:
         print(f"gcs_bs: error: {exc}", file=sys.stderr)
         return 2
 
@@ -138,8 +146,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         station.run(_progress)
         return 0
-    except BaseException:
+    except BaseException as exc:
         status = "error"
+        if log is not None and not isinstance(exc, KeyboardInterrupt):  # the bug's traceback in the log too
+            log.write_json(
+                "/gcs/error",
+                {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()},
+                int(round(station.result.slots * station.dt_s * 1e9)),
+            )
         raise
     finally:
         if log is not None:

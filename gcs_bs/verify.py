@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from gcs_bs.errors import GcsError
+from gcs_bs.errors import GcsUserError
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.reader import RunLog, open_run
-from protocol.errors import ProtocolError
+from protocol.errors import ScenarioError
 from protocol.mavlink import LINK_REPORT, LinkReport
 from protocol.scenario import Scenario
 from protocol.scenario_load import parse_scenario
@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 
-class VerifyError(GcsError):
+class VerifyError(GcsUserError):
     """The run cannot be verified (no decisions, no scenario, unreadable log)."""
 
 
@@ -207,7 +207,7 @@ def verify_run(
         raise VerifyError(f"{run_dir}: no scenario metadata: not a lawn-swipt run")
     try:
         scenario = parse_scenario(data)
-    except ProtocolError as exc:
+    except ScenarioError as exc:
         raise VerifyError(f"{run_dir}: recorded scenario does not load: {exc}") from None
     decisions = sorted(
         (r.value for r in run.messages(["/gcs/decision"]) if isinstance(r.value, dict)), key=lambda d: d["slot"]

@@ -1,8 +1,6 @@
 """``python -m lawn_swipt`` is ``lawn-swipt``."""
 
-import sys
-
-from lawn_swipt.cli import main
+from lawn_swipt.cli import console_main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -24,7 +24,7 @@ import numpy as np
 
 from gcs_bs.control import Command, Controller, make_controller
 from gcs_bs.planner import PlannerError, Reference, plan_reference
-from lawn_swipt.errors import LawnSwiptError
+from lawn_swipt.errors import UsageError
 from protocol.scenario import Scenario
 from uas_sim.dynamics import TruthModel, truth_model_for
 
@@ -251,7 +251,7 @@ def random_entry_points(
                 out[vehicle.id] = (float(p[0]), float(p[1]))
                 break
         else:
-            raise LawnSwiptError(f"no admissible boundary entry point for UAS {vehicle.id} in {max_draws} draws")
+            raise UsageError(f"no admissible boundary entry point for UAS {vehicle.id} in {max_draws} draws")
     return out
 
 
@@ -279,7 +279,7 @@ def plan_for_seed(
                 starts[vehicle.id], refs[vehicle.id] = p, ref
                 break
         else:
-            raise LawnSwiptError(f"no plannable entry point for UAS {vehicle.id} in {max_attempts} attempts")
+            raise UsageError(f"no plannable entry point for UAS {vehicle.id} in {max_attempts} attempts")
     return starts, refs
 
 

@@ -18,7 +18,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from lawn_swipt.errors import LawnSwiptError
+from lawn_swipt.errors import LawnSwiptUserError
 
 __all__ = ["PortError", "PortReservation", "ephemeral_port_range", "reserve_udp_port"]
 
@@ -27,8 +27,8 @@ _DEFAULT_EPHEMERAL = (32768, 60999)
 _LOWEST_PORT = 20000
 
 
-class PortError(LawnSwiptError):
-    """No free UDP port could be reserved."""
+class PortError(LawnSwiptUserError):
+    """No free UDP port could be reserved (the machine's ports, not a bug: one line)."""
 
 
 def ephemeral_port_range() -> tuple[int, int]:

@@ -6,7 +6,7 @@ JSON channels with JSON Schemas, the scenario as metadata; crash-safe), and
 Imports only ``protocol``.
 """
 
-from logs.errors import LogError
+from logs.errors import LogError, LogUserError
 from logs.reader import FileSummary, LogRecord, RunLog, open_run, read_mcap_file
 from logs.recorder import MAVLINK_ENCODING, McapLog, create_run_dir, sim_time_ns, to_jsonable
 from logs.schemas import SCHEMAS, SchemaViolation, check_record
@@ -17,6 +17,7 @@ __all__ = [
     "FileSummary",
     "LogError",
     "LogRecord",
+    "LogUserError",
     "McapLog",
     "RunLog",
     "SchemaViolation",

@@ -25,7 +25,7 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from logs.errors import LogError
+from logs.errors import LogError, LogUserError
 from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
 from protocol.mavlink import MavCodec, ParseStats
 
@@ -174,7 +174,7 @@ def read_mcap_file(path: str | Path, codec: MavCodec | None = None) -> tuple[Fil
     """One file's summary and its records sorted by (log_time, publish_time, file order)."""
     path = Path(path)
     if not path.is_file():
-        raise LogError(f"no log file {path}")
+        raise LogUserError(f"no log file {path}")
     codec = codec if codec is not None else MavCodec(0, 0)
     process = _process_name(path)
     raws, info = _scan(path)
@@ -244,7 +244,7 @@ class RunLog:
         for f in self.files:
             if f.process == process:
                 return f
-        raise LogError(f"run {self.run_dir} has no file of process {process!r}")
+        raise LogUserError(f"run {self.run_dir} has no file of process {process!r}")
 
     def topics(self) -> dict[str, str]:
         out: dict[str, str] = {}
@@ -270,14 +270,14 @@ def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:
     """Read every ``*.mcap`` and ``*.mcap.partial`` of ``run_dir`` (sorted by name)."""
     folder = Path(run_dir)
     if not folder.is_dir():
-        raise LogError(f"no run directory {folder}")
+        raise LogUserError(f"no run directory {folder}")
     paths = sorted(
         p
         for p in folder.iterdir()
         if p.is_file() and (p.name.endswith(".mcap") or p.name.endswith(".mcap" + PARTIAL_SUFFIX))
     )
     if not paths:
-        raise LogError(f"run directory {folder} holds no MCAP files")
+        raise LogUserError(f"run directory {folder} holds no MCAP files")
     codec = codec if codec is not None else MavCodec(0, 0)
     files: list[FileSummary] = []
     per_file: list[list[LogRecord]] = []

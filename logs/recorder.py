@@ -43,7 +43,7 @@ import orjson
 import yaml
 from mcap.writer import CompressionType, IndexType, Writer
 
-from logs.errors import LogError
+from logs.errors import LogError, LogUserError
 from logs.schemas import (
     DECISION_SCHEMA,
     GENERIC_SCHEMA,
@@ -88,7 +88,7 @@ def sim_time_ns(t_s: float) -> int:
 def create_run_dir(root: str | Path, label: str, when: datetime | None = None) -> Path:
     """Make a new, unique ``root/<label>-<UTC time>[-n]`` directory and return it."""
     if not _NAME.match(label):
-        raise LogError(f"run label {label!r}: use letters, digits, '.', '_' or '-'")
+        raise LogUserError(f"run label {label!r}: use letters, digits, '.', '_' or '-'")
     stamp = (when or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
     base = Path(root)
     base.mkdir(parents=True, exist_ok=True)
@@ -99,7 +99,7 @@ def create_run_dir(root: str | Path, label: str, when: datetime | None = None) -
         except FileExistsError:
             continue
         return candidate
-    raise LogError(f"cannot create a new run directory under {base}")
+    raise LogUserError(f"cannot create a new run directory under {base}")
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -154,13 +154,13 @@ class McapLog:
         self.final_path = self.run_dir / f"{process}.mcap"
         self.partial_path = self.run_dir / f"{process}.mcap{PARTIAL_SUFFIX}"
         if self.final_path.exists():
-            raise LogError(f"{self.final_path} already exists: one file per process and run")
+            raise LogUserError(f"{self.final_path} already exists: one file per process and run")
         self._dialect = dialect if dialect is not None else dialect_info()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         try:
             self._stream = open(self.partial_path, "xb")
         except FileExistsError:
-            raise LogError(f"{self.partial_path} exists: another {process} is writing this run") from None
+            raise LogUserError(f"{self.partial_path} exists: another {process} is writing this run") from None
         self._wall = wall_clock_ns
         self._mono = monotonic_s
         self._flush_interval_s = float(flush_interval_s)

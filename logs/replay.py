@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.reader import RunLog
 from logs.recorder import VEHICLE_TX_TOPIC
 
@@ -67,13 +67,15 @@ def select_frames(
     """The vehicles' datagrams in time order, of one ``vehicle`` if given, with sim time in [start, end]."""
     topics = vehicle_tx_topics(run)
     if not topics:
-        raise LogError(f"{run.run_dir}: no vehicle MAVLink channel (/uas<k>/mavlink/tx/gcs) in the log")
+        raise LogUserError(f"{run.run_dir}: no vehicle MAVLink channel (/uas<k>/mavlink/tx/gcs) in the log")
     if vehicle is not None:
         if vehicle not in topics:
-            raise LogError(f"{run.run_dir}: no vehicle {vehicle} in the log (vehicles: {', '.join(map(str, topics))})")
+            raise LogUserError(
+                f"{run.run_dir}: no vehicle {vehicle} in the log (vehicles: {', '.join(map(str, topics))})"
+            )
         topics = {vehicle: topics[vehicle]}
     if start_s is not None and end_s is not None and end_s < start_s:
-        raise LogError(f"--end {end_s} is before --start {start_s}")
+        raise LogUserError(f"--end {end_s} is before --start {start_s}")
     lo = -math.inf if start_s is None else start_s * 1e9
     hi = math.inf if end_s is None else end_s * 1e9
     by_topic = {t: k for k, t in topics.items()}
@@ -101,7 +103,7 @@ def replay(
     or ``should_stop()`` ends the replay cleanly; the result says how far it got.
     """
     if not speed > 0:
-        raise LogError(f"speed must be > 0 (inf for as fast as possible), got {speed}")
+        raise LogUserError(f"speed must be > 0 (inf for as fast as possible), got {speed}")
     sent = frames_sent = failures = 0
     max_late = 0.0
     interrupted = False

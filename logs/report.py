@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.reader import RunLog, open_run
 from logs.summary import RunSummary, format_summary, summarise_run
 
@@ -51,7 +51,7 @@ def run_series(run: RunLog) -> dict[str, Any]:
     """The per-slot series of a run: per UAS truth, link, decisions, reference; the objective."""
     scenario = run.scenario
     if scenario is None:
-        raise LogError(f"{run.run_dir}: no scenario metadata: not a lawn-swipt run")
+        raise LogUserError(f"{run.run_dir}: no scenario metadata: not a lawn-swipt run")
     refs = {int(r["uas_id"]): r for r in _values(run, "/gcs/reference")}
     decisions = sorted(_values(run, "/gcs/decision"), key=lambda d: d["slot"])
     uas: dict[int, dict[str, np.ndarray]] = {}
@@ -312,7 +312,7 @@ def build_report(run_dir: str | Path, out_dir: str | Path | None = None) -> Repo
     ]
     data = run_series(run)
     if not any(len(s["slot"]) for s in data["uas"].values()):
-        raise LogError(f"{run_dir}: no vehicle truth records: nothing to plot")
+        raise LogUserError(f"{run_dir}: no vehicle truth records: nothing to plot")
     summary = summarise_run(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "report"
     out.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.reader import RunLog, open_run
 
 __all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
@@ -112,7 +112,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     run = open_run(run_dir)
     scenario = run.scenario
     if scenario is None:
-        raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
+        raise LogUserError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
     refs = {int(r["uas_id"]): r for r in _by_topic(run, "/gcs/reference")}
     station = (_by_topic(run, "/gcs/summary") or [{}])[-1]
     done = {int(k): int(v) for k, v in station.get("done_slot", {}).items()}

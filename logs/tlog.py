@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.reader import RunLog
 from logs.recorder import GCS_TX_TOPIC, VEHICLE_TX_TOPIC
 
@@ -96,7 +96,7 @@ def tlog_records(
             topics.append(topic)
     if not topics:
         which = f"vehicle {vehicle}" if vehicle is not None else "any vehicle"
-        raise LogError(f"{run.run_dir}: no MAVLink channel of {which} in the log")
+        raise LogUserError(f"{run.run_dir}: no MAVLink channel of {which} in the log")
     start_ns = _run_start_ns(run)
     lo = -math.inf if start_s is None else start_s * 1e9
     hi = math.inf if end_s is None else end_s * 1e9
@@ -122,7 +122,7 @@ def write_tlog(
     """Write the selected frames of ``run`` to ``path`` as a tlog (written to a temporary name, then renamed)."""
     target = Path(path)
     if target.is_dir():
-        raise LogError(f"{target} is a directory: give the .tlog file name")
+        raise LogUserError(f"{target} is a directory: give the .tlog file name")
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(target.name + ".part")
     frames = written = skipped = 0
@@ -142,7 +142,7 @@ def write_tlog(
         tmp.replace(target)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        raise LogError(f"cannot write {target}: {exc.strerror or exc}") from None
+        raise LogUserError(f"cannot write {target}: {exc.strerror or exc}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -150,16 +150,16 @@ def write_tlog(
 
 
 def read_tlog(path: str | Path) -> list[tuple[int, bytes]]:
-    """(microseconds, frame) of every record of a tlog; a LogError naming the offset of a bad record."""
+    """(microseconds, frame) of every record of a tlog; a LogUserError naming the offset of a bad record."""
     data = Path(path).read_bytes()
     out, i = [], 0
     while i < len(data):
         if i + _STAMP.size >= len(data):
-            raise LogError(f"{path}: truncated record at byte {i}")
+            raise LogUserError(f"{path}: truncated record at byte {i}")
         (usec,) = _STAMP.unpack_from(data, i)
         n = _frame_length(data, i + _STAMP.size)
         if n == 0 or i + _STAMP.size + n > len(data):
-            raise LogError(f"{path}: no whole MAVLink frame after the timestamp at byte {i}")
+            raise LogUserError(f"{path}: no whole MAVLink frame after the timestamp at byte {i}")
         out.append((usec, data[i + _STAMP.size : i + _STAMP.size + n]))
         i += _STAMP.size + n
     return out

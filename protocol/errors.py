@@ -1,15 +1,24 @@
-"""The one exception base of the ``protocol`` package and its user-facing subclasses."""
+"""The one exception base of the ``protocol`` package and its user-facing subclasses.
+
+:class:`ProtocolUserError` (and its subclasses) says the user's input is at fault (a scenario
+file, an endpoint string, a key file): a command shows it as one line and exits 2. A plain
+:class:`ProtocolError` is a broken invariant of the code: a bug, shown with its traceback.
+"""
 
 from __future__ import annotations
 
-__all__ = ["ProtocolError", "ScenarioError"]
+__all__ = ["ProtocolError", "ProtocolUserError", "ScenarioError"]
 
 
 class ProtocolError(Exception):
     """Base of every error raised by ``protocol``."""
 
 
-class ScenarioError(ProtocolError):
+class ProtocolUserError(ProtocolError):
+    """Bad input to ``protocol`` (a file, a string or an option the user gave)."""
+
+
+class ScenarioError(ProtocolUserError):
     """A scenario file or mapping is invalid.
 
     ``path`` is the dotted key path (``nfz[2].radius_m``) and ``str(err)`` is the one line

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolUserError
 from protocol.mavlink.signing import NEW_STREAM_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
 
 __all__ = [
@@ -63,8 +63,8 @@ PROTECTED_MESSAGES: frozenset[str] = frozenset(
 )
 
 
-class SigningKeyError(ProtocolError):
-    """The signing key cannot be read, or is not 32 bytes."""
+class SigningKeyError(ProtocolUserError):
+    """The signing key cannot be read, or is not 32 bytes (a user error)."""
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gcs_bs.control import ControlError
-from gcs_bs.control.bank import LocalControllers, WorkerControllers
+from gcs_bs.control.bank import ControllerWorkerError, LocalControllers, WorkerControllers
 from gcs_bs.control.linearise import ReferenceRates, discretise, jacobians, stabilizability_rate_bits
 from gcs_bs.planner import plan_references
 from protocol import load_scenario
@@ -43,8 +43,13 @@ def test_worker_commands_are_identical_to_local_ones() -> None:
                 assert a[k].r_st_bits == _rate_at(refs[k], n, scenario.control.dt_s, scenario.control.min_speed_mps)
                 truth[k].step(a[k].u, scenario.control.dt_s)
         worker.submit(40, {ids[0]: np.array([np.nan, 0.0, 0.0, 10.0])})
-        with pytest.raises(ControlError, match="controller worker: .*"):
+        with pytest.raises(ControlError, match="controller worker: .*") as failed:
             worker.collect()  # a bad estimate is reported from the worker, which keeps serving
+        # the worker's traceback travels with the error: where in the worker it was raised
+        assert isinstance(failed.value, ControllerWorkerError)
+        assert failed.value.worker_traceback.startswith("Traceback (most recent call last):")
+        assert "gcs_bs/control/" in failed.value.worker_traceback and "ControlError" in failed.value.worker_traceback
+        assert failed.value.worker_traceback.rstrip() in str(failed.value)
         worker.submit(41, {ids[0]: truth[ids[0]].observed_state()})
         assert worker.collect()[ids[0]].status.startswith("solved")
     finally:

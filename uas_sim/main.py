@@ -1,4 +1,9 @@
-"""``python -m uas_sim``: one simulated vehicle process."""
+"""``python -m uas_sim``: one simulated vehicle process.
+
+Exit statuses: 0 stopped (SIGINT/SIGTERM, or the GCS went silent); 2 a user error (bad options,
+scenario, key, or a UAS id the scenario does not have), one line on stderr; anything else is a
+bug and ends the process with its traceback (status 1).
+"""
 
 from __future__ import annotations
 
@@ -9,13 +14,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.recorder import McapLog
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolUserError
 from protocol.keys import add_signing_arguments, generate_key, load_signing_key, signing_config
 from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
 from protocol.process import host_port, load_run_scenario, write_ready_file
-from uas_sim.errors import UasSimError
+from uas_sim.errors import UasSimUserError
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
 __all__ = ["build_parser", "main"]
@@ -81,13 +86,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         scenario = load_run_scenario(args.scenario, args.seed)
         seed = scenario.seed
-        scenario.uas_by_id(args.id)
+        if args.id not in {u.id for u in scenario.uas}:
+            raise UasSimUserError(f"--id {args.id}: no such UAS in the scenario")
         outputs = []
         for text in args.out:
             ep = parse_endpoint(text)
             outputs.append((ep.host, ep.port))
         if not (math.isfinite(args.failsafe_s) and args.failsafe_s > 0):
-            raise UasSimError(f"--failsafe-s must be > 0, got {args.failsafe_s}")
+            raise UasSimUserError(f"--failsafe-s must be > 0, got {args.failsafe_s}")
         signing, sign_gcs = None, False
         if args.signing != "off":
             source = load_signing_key(args.key_file)
@@ -117,13 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.failsafe_s,
         )
         transport = UdpTransport(bind=args.bind)
-    except KeyError:
-        print(f"uas_sim: error: --id {args.id}: no such UAS in the scenario", file=sys.stderr)
-        return 2
-    except (ProtocolError, UasSimError, LogError) as exc:
+        log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None
+    except (ProtocolUserError, UasSimUserError, LogUserError) as exc:
         print(f"uas_sim: error: {exc}", file=sys.stderr)
         return 2
-    log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None
     sim = VehicleSim(config, transport, log)
 
     def _stop(signum: int, frame: object) -> None:

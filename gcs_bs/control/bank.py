@@ -18,10 +18,10 @@ import signal
 import socket
 import subprocess
 import sys
+import traceback
 from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -30,7 +30,18 @@ from gcs_bs.control.factory import make_controller
 from gcs_bs.planner.reference import Reference
 from protocol.scenario import Scenario
 
-__all__ = ["LocalControllers", "WorkerControllers", "make_controller_bank"]
+__all__ = ["ControllerWorkerError", "LocalControllers", "WorkerControllers", "make_controller_bank"]
+
+
+class ControllerWorkerError(ControlError):
+    """A controller raised in the worker process; the message carries the worker's traceback,
+    so the station's traceback (on its stderr, and in its log's ``/gcs/error`` record) shows
+    where in the worker it failed."""
+
+    def __init__(self, summary: str, worker_traceback: str) -> None:
+        self.summary = summary
+        self.worker_traceback = worker_traceback
+        super().__init__(f"controller worker: {summary}\n--- the worker's traceback ---\n{worker_traceback.rstrip()}")
 
 
 class LocalControllers:
@@ -81,7 +92,7 @@ def _command_from_wire(t: tuple) -> Command:
     return Command(slot, np.array([u0, u1]), np.array([du0, du1]), r_st, cost, solve_s, status)
 
 
-def _serve(conn: Any) -> None:
+def _serve(conn: Connection) -> None:
     """The worker's loop: the set-up request, then resets and one slot per request, until
     ``close`` or the station's end of the socket closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the station's to handle
@@ -103,8 +114,8 @@ def _serve(conn: Any) -> None:
                 local.reset(uas_id, u_prev)
             local.submit(slot, estimates)
             conn.send(("ok", [(k, _command_to_wire(c)) for k, c in local.collect().items()]))
-        except Exception as exc:  # reported to the station, which raises it there
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        except Exception as exc:  # noqa: BLE001 - every controller failure goes to the station, which raises it there
+            conn.send(("error", (f"{type(exc).__name__}: {exc}", traceback.format_exc())))
 
 
 class WorkerControllers:
@@ -161,7 +172,7 @@ class WorkerControllers:
         except (EOFError, OSError):
             raise ControlError(f"the controller worker ended (exit code {self._proc.poll()})") from None
         if status != "ok":
-            raise ControlError(f"controller worker: {value}")
+            raise ControllerWorkerError(*value)
         return {k: _command_from_wire(c) for k, c in value}
 
     def close(self) -> None:

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from gcs_bs.errors import GcsError
+from gcs_bs.errors import GcsUserError
 
 __all__ = ["PlannerError"]
 
 
-class PlannerError(GcsError):
-    """A reference cannot be planned (start inside an NFZ, no field direction, ...)."""
+class PlannerError(GcsUserError):
+    """A reference cannot be planned (start inside an NFZ, no field direction, ...): the scenario's fault."""

@@ -40,15 +40,16 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from gcs_bs.control import ControlError, MpcController, MpcOptions
+    from gcs_bs.control import MpcController, MpcOptions
     from gcs_bs.control.cvx_qp import CvxpySlotQp
     from gcs_bs.planner import plan_reference
     from lawn_swipt.cli.common import scenario_from_args, write_json
+    from lawn_swipt.errors import UsageError
     from uas_sim.dynamics import truth_model_for
 
     scenario = scenario_from_args(args)
     if args.horizon < 1 or args.slots < 1:
-        raise ControlError("--horizon and --slots must be >= 1")
+        raise UsageError("--horizon and --slots must be >= 1")
     vehicle = scenario.uas[0]
     ref = plan_reference(scenario, vehicle)
     ctrl = MpcController(scenario, MpcOptions(horizon=args.horizon, keep_out=not args.no_keep_out))

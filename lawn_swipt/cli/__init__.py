@@ -3,6 +3,12 @@
 Each subcommand lives in its own module under ``lawn_swipt.cli`` exposing
 ``register(subparsers)``; heavy imports happen inside the command, not at parser build.
 
+Exit statuses of :func:`main`: 0 done; 2 a user error (:data:`USER_ERRORS`: bad options, a
+scenario or log at fault), shown as one line on stderr; 1 anything else, which is a bug and
+is shown with its traceback. Ctrl-C (KeyboardInterrupt) is not turned into a status by
+:func:`main`: it propagates after the command's own clean-up (a SITL run stops its processes,
+which finish their logs), so an in-process caller stops too. :func:`console_main`, the
+``lawn-swipt`` script, prints one line for it and exits 130, as a shell expects.
 """
 
 from __future__ import annotations
@@ -10,15 +16,17 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
 from collections.abc import Sequence
+from typing import NoReturn
 
-from gcs_bs.errors import GcsError
-from lawn_swipt.errors import LawnSwiptError
-from logs.errors import LogError
-from protocol.errors import ProtocolError
-from uas_sim.errors import UasSimError
+from gcs_bs.errors import GcsUserError
+from lawn_swipt.errors import LawnSwiptUserError
+from logs.errors import LogUserError
+from protocol.errors import ProtocolUserError
+from uas_sim.errors import UasSimUserError
 
-__all__ = ["COMMAND_MODULES", "build_parser", "main"]
+__all__ = ["COMMAND_MODULES", "USER_ERRORS", "build_parser", "console_main", "main"]
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -40,7 +48,14 @@ COMMAND_MODULES: tuple[str, ...] = (
     "lawn_swipt.cli.bench_cmd",
 )
 
-USER_ERRORS = (ProtocolError, GcsError, UasSimError, LogError, LawnSwiptError)
+#: The user-error class of each package: one line and exit 2; every other exception is a bug.
+USER_ERRORS: tuple[type[Exception], ...] = (
+    ProtocolUserError,
+    GcsUserError,
+    UasSimUserError,
+    LogUserError,
+    LawnSwiptUserError,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``lawn-swipt``; returns the exit status (2 for user errors, with one line on stderr)."""
+    """Run ``lawn-swipt``; the exit status: 2 for a user error (one line on stderr), 1 for a bug
+    (its traceback on stderr). KeyboardInterrupt propagates (see the module doc)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -64,6 +80,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"lawn-swipt {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Exception:  # noqa: BLE001 - not a user error: a bug, shown with its traceback
+        print(
+            f"lawn-swipt {args.command}: internal error (a bug; please report it with this traceback):", file=sys.stderr
+        )
+        traceback.print_exc()
+        return 1
+
+
+def console_main() -> NoReturn:
+    """The ``lawn-swipt`` script: :func:`main`, with Ctrl-C reported in one line and exit status 130."""
+    try:
+        status = main()
     except KeyboardInterrupt:
-        print(f"lawn-swipt {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print("lawn-swipt: interrupted", file=sys.stderr)
+        sys.exit(130)
+    sys.exit(status)

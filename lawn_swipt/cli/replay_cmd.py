@@ -40,13 +40,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _replay(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from logs import LogError, open_run
+    from logs import open_run
+    from logs.errors import LogUserError
     from logs.replay import replay, select_frames
     from protocol.mavlink import UdpTransport, parse_endpoint
 
     endpoint = parse_endpoint(args.to)
     if endpoint.mode != "udpout":
-        raise LogError(f"--to {args.to}: replay sends, give udpout:HOST:PORT (the tool listens with udpin)")
+        raise LogUserError(f"--to {args.to}: replay sends, give udpout:HOST:PORT (the tool listens with udpin)")
     run = open_run(args.run_dir)
     for f in run.files:
         if f.error:
@@ -57,7 +58,7 @@ def _replay(args: argparse.Namespace) -> int:
             )
     frames = select_frames(run, args.vehicle, args.start, args.end)
     if not frames:
-        raise LogError(f"{args.run_dir}: no frames in the chosen window")
+        raise LogUserError(f"{args.run_dir}: no frames in the chosen window")
     with (
         UdpTransport.from_endpoint(endpoint) as transport,
         tqdm(total=len(frames), unit="dgram", desc="replaying", leave=False, disable=None) as bar,

@@ -22,7 +22,7 @@ def _solve_counts(statuses: tuple[str, ...]) -> str:
 
 def parse_positions(text: str) -> list[tuple[float, float]]:
     """``"x1,y1;x2,y2"`` -> ``[(x1, y1), (x2, y2)]`` (metres, paper plane)."""
-    from gcs_bs.beamforming import BeamformingError
+    from lawn_swipt.errors import UsageError
 
     out = []
     for item in text.split(";"):
@@ -32,7 +32,7 @@ def parse_positions(text: str) -> list[tuple[float, float]]:
                 raise ValueError
             out.append((float(parts[0]), float(parts[1])))
         except ValueError:
-            raise BeamformingError(f"--positions: expected 'x,y;x,y;...', got {item.strip()!r}") from None
+            raise UsageError(f"--positions: expected 'x,y;x,y;...', got {item.strip()!r}") from None
     return out
 
 
@@ -59,14 +59,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from gcs_bs.beamforming import BeamformingError, SlotOptimiser, SlotRequest
+    from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+    from lawn_swipt.errors import UsageError
     from protocol.link import required_rate
     from protocol.mavlink import command_frame_bits
 
     scenario = scenario_from_args(args)
     positions = parse_positions(args.positions)
     if len(positions) != len(scenario.uas):
-        raise BeamformingError(f"--positions: the scenario has {len(scenario.uas)} UAS, got {len(positions)} positions")
+        raise UsageError(f"--positions: the scenario has {len(scenario.uas)} UAS, got {len(positions)} positions")
     link = scenario.link
     frame_bits = command_frame_bits(args.signed)
     rate = required_rate(0.0, frame_bits, link.blocklength, link.se_threshold_bps_hz)

@@ -22,11 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _summary(args: argparse.Namespace) -> int:
-    from logs.errors import LogError
+    from logs.errors import LogUserError
     from logs.summary import format_summary, summarise_run
 
     if not args.run_dir.is_dir():
-        raise LogError(f"{args.run_dir}: no such run directory")
+        raise LogUserError(f"{args.run_dir}: no such run directory")
     summary = summarise_run(args.run_dir)
     print(json.dumps(summary.as_dict(), indent=2, default=str) if args.json else format_summary(summary))
     return 0

@@ -44,20 +44,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from gcs_bs.beamforming import BeamformingError
     from gcs_bs.beamforming.sweep import plot_sweep, run_sweep, write_sweep_csv
     from gcs_bs.beamforming.sweep_plot import fixed_settings_text
+    from lawn_swipt.errors import UsageError
     from protocol.mavlink import command_frame_bits
 
     scenario = scenario_from_args(args)
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     bad = [s for s in schemes if s not in _SCHEMES]
     if bad or not schemes:
-        raise BeamformingError(
-            f"--schemes: unknown {', '.join(bad) or '(none given)'} (choose from {', '.join(_SCHEMES)})"
-        )
+        raise UsageError(f"--schemes: unknown {', '.join(bad) or '(none given)'} (choose from {', '.join(_SCHEMES)})")
     if args.stride < 1 or args.workers < 1 or (args.paper_stride is not None and args.paper_stride < 1):
-        raise BeamformingError("--stride, --paper-stride and --workers must be >= 1")
+        raise UsageError("--stride, --paper-stride and --workers must be >= 1")
     frame_bits = command_frame_bits(False)
     t0 = time.perf_counter()
     rows, slots = run_sweep(

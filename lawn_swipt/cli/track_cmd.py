@@ -57,13 +57,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _track(args: argparse.Namespace) -> int:
-    from gcs_bs.control import ControlError
+    from lawn_swipt.errors import UsageError
 
     scenario = scenario_from_args(args)
     if args.horizon is not None and args.horizon < 1:
-        raise ControlError(f"--horizon must be >= 1, got {args.horizon}")
+        raise UsageError(f"--horizon must be >= 1, got {args.horizon}")
     if args.seeds < 0:
-        raise ControlError(f"--seeds must be >= 0, got {args.seeds}")
+        raise UsageError(f"--seeds must be >= 0, got {args.seeds}")
     if args.seeds:
         return _sweep(args, scenario)
     return _single(args, scenario)

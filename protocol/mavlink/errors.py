@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolError, ProtocolUserError
 
 __all__ = ["EndpointError", "MavlinkError"]
 
@@ -11,5 +11,5 @@ class MavlinkError(ProtocolError):
     """The dialect cannot be generated or loaded, or a message cannot be encoded."""
 
 
-class EndpointError(MavlinkError):
-    """A ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` string is malformed or cannot be bound."""
+class EndpointError(MavlinkError, ProtocolUserError):
+    """A ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` string is malformed or cannot be bound (a user error)."""

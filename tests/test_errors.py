@@ -1,0 +1,174 @@
+"""User errors are one line and exit 2; anything else is a bug with its traceback (exit 1);
+Ctrl-C stops a run with every log finished; a vehicle counts hostile field values but a
+handler bug surfaces."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import gcs_bs.main as gcs_main
+import lawn_swipt.cli as cli
+import logs.summary
+import uas_sim.main as uas_main
+from logs import read_mcap_file
+from protocol import load_scenario
+from protocol.mavlink import MavCodec, UdpTransport
+from uas_sim.vehicle import VehicleConfig, VehicleSim
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _one_error_line(err: str, prefix: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(prefix) and "Traceback" not in err, err
+    return lines[0]
+
+
+# ---------------------------------------------------------------- user errors: exit 2, one line
+
+
+def test_user_error_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["summary", str(tmp_path / "missing")]) == 2
+    line = _one_error_line(capsys.readouterr().err, "lawn-swipt summary: error: ")
+    assert "no such run directory" in line
+    (tmp_path / "empty").mkdir()  # a directory that is no run: the reader's user error
+    assert cli.main(["summary", str(tmp_path / "empty")]) == 2
+    assert "holds no MCAP files" in _one_error_line(capsys.readouterr().err, "lawn-swipt summary: error: ")
+
+
+def test_process_mains_exit_2_on_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    assert uas_main.main(["--id", "99", "--gcs", "127.0.0.1:9"]) == 2
+    assert "--id 99: no such UAS" in _one_error_line(capsys.readouterr().err, "uas_sim: error: ")
+    assert uas_main.main(["--id", "1", "--gcs", "127.0.0.1:9", "--failsafe-s", "0"]) == 2
+    assert "--failsafe-s" in _one_error_line(capsys.readouterr().err, "uas_sim: error: ")
+    assert gcs_main.main(["--lost-after-s", "0", "--signing", "off"]) == 2
+    assert "--lost-after-s" in _one_error_line(capsys.readouterr().err, "gcs_bs: error: ")
+
+
+# ---------------------------------------------------------------- bugs: traceback, exit 1
+
+
+def test_internal_bug_shows_its_traceback_and_exit_1(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def broken(run_dir: object) -> None:
+        raise RuntimeError("a broken invariant")
+
+    monkeypatch.setattr(logs.summary, "summarise_run", broken)
+    assert cli.main(["summary", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("lawn-swipt summary: internal error (a bug")
+    assert "Traceback (most recent call last):" in err and "RuntimeError: a broken invariant" in err
+    assert "in broken" in err  # the frame that raised is shown
+
+
+def test_a_package_base_error_that_is_not_a_user_error_is_a_bug(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from logs.errors import LogError
+
+    def broken(run_dir: object) -> None:
+        raise LogError("log x is closed")  # an internal misuse, not the user's input
+
+    monkeypatch.setattr(logs.summary, "summarise_run", broken)
+    assert cli.main(["summary", str(tmp_path)]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- Ctrl-C
+
+
+def test_keyboard_interrupt_propagates_in_process_and_is_130_from_the_script(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def interrupted(run_dir: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(logs.summary, "summarise_run", interrupted)
+    with pytest.raises(KeyboardInterrupt):  # an in-process caller is stopped too, not handed a status
+        cli.main(["summary", str(tmp_path)])
+    monkeypatch.setattr(sys, "argv", ["lawn-swipt", "summary", str(tmp_path)])
+    with pytest.raises(SystemExit) as done:
+        cli.console_main()
+    assert done.value.code == 130
+    assert capsys.readouterr().err.strip() == "lawn-swipt: interrupted"
+
+
+def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: the launcher tears the run
+    down (each process finishes its log) and exits 130."""
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lawn_swipt", "run", "--out", str(out), "--signing", "off", "--realtime"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        # flying: the vehicles have logged their first slot (each vehicle file exists)
+        while time.monotonic() < deadline and len(list(out.glob("uas*.mcap.partial"))) < 3:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.2)
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "lawn-swipt: interrupted", err
+    files = sorted(out.glob("*.mcap*"))
+    assert [f.name for f in files] == ["gcs.mcap", "uas1.mcap", "uas2.mcap", "uas3.mcap"]
+    for f in files:
+        summary, records = read_mcap_file(f)
+        assert summary.finished and summary.error is None and records, f
+
+
+# ---------------------------------------------------------------- the vehicle's handlers
+
+
+def _vehicle(tmp_path: Path) -> tuple[VehicleSim, UdpTransport]:
+    transport = UdpTransport()
+    config = VehicleConfig(load_scenario(), 1, 7, ("127.0.0.1", 9))
+    return VehicleSim(config, transport), transport
+
+
+def test_hostile_field_values_are_counted_but_a_handler_bug_surfaces(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sim, transport = _vehicle(tmp_path)
+    try:
+        tool = MavCodec(255, 190)
+        # MAV_CMD_REQUEST_MESSAGE for message id NaN: well formed, but the id does not convert
+        frame = tool.encode(
+            "COMMAND_LONG", target_system=1, target_component=1, command=512, confirmation=0,
+            param1=math.nan, param2=0, param3=0, param4=0, param5=0, param6=0, param7=0,
+        )  # fmt: skip
+        sim.handle_datagram(frame, ("127.0.0.1", 40000))
+        assert sim.counters_record()["unapplicable"] == {"unapplicable_ValueError": 1}
+
+        def buggy(msg: object, now_s: float) -> list[tuple[str, dict]]:
+            raise AttributeError("a typo in a handler")
+
+        monkeypatch.setattr(sim.services, "handle", buggy)
+        heartbeat = tool.encode(
+            "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+        )
+        with pytest.raises(AttributeError, match="a typo in a handler"):
+            sim.handle_datagram(heartbeat, ("127.0.0.1", 40000))
+    finally:
+        transport.close()
