@@ -70,20 +70,22 @@ def _join_host_port(host: str, port: int) -> str:
 
 
 def _wait_file(path: Path, proc: subprocess.Popen, timeout_s: float, what: str) -> dict:
+    """The ready file ``<run>/<name>.ready`` of ``proc``, once written; the process's stderr
+    (``<run>/<name>.stderr``, see ``SitlRun._spawn``) is quoted if it ends first."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if path.exists():
             return json.loads(path.read_text())
         if proc.poll() is not None:
-            raise LaunchError(f"{what} exited with status {proc.returncode} before listening: {_tail(proc)}")
+            err = path.with_suffix(".stderr")
+            raise LaunchError(f"{what} exited with status {proc.returncode} before listening: {_tail(err)} (see {err})")
         time.sleep(0.02)
     raise LaunchError(f"{what} did not start listening within {timeout_s:g} s")
 
 
-def _tail(proc: subprocess.Popen) -> str:
-    err = getattr(proc, "_stderr_path", None)
-    if err and Path(err).exists():
-        return " | ".join(Path(err).read_text().strip().splitlines()[-3:])
+def _tail(stderr_path: Path) -> str:
+    if stderr_path.exists():
+        return " | ".join(stderr_path.read_text().strip().splitlines()[-3:])
     return ""
 
 
@@ -143,7 +145,6 @@ class SitlRun:
                 stdin=subprocess.DEVNULL,
                 text=True,
             )
-        proc._stderr_path = str(err_path)  # type: ignore[attr-defined]
         return proc
 
     def start(self) -> None:

@@ -26,9 +26,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:
+    from lawn_swipt.kit import SitlHandle
 
 __all__ = ["lawn_sitl", "lawn_sitl_spawns", "lawn_udp_port", "pytest_configure", "sitl_options"]
 
@@ -87,7 +90,7 @@ def lawn_sitl_spawns() -> dict[str, dict[int, tuple[float, ...]]]:
 @pytest.fixture
 def lawn_sitl(
     request: pytest.FixtureRequest, tmp_path: Path, lawn_sitl_spawns: dict[str, dict[int, tuple[float, ...]]]
-) -> Iterator[Any]:
+) -> Iterator[SitlHandle]:
     """A running SITL (:class:`lawn_swipt.kit.SitlHandle`), stopped at teardown."""
     from lawn_swipt.kit import launch_sitl, resolve_scenario
     from lawn_swipt.ports import reserve_udp_port

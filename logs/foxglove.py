@@ -397,7 +397,7 @@ class FoxgloveChannels:
         ]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
-    def slot(self, log: RecordSink, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
+    def slot(self, log: RecordSink, n: int, t_s: float, estimates: Mapping[int, np.ndarray | None], t_ns: int) -> None:
         """One slot: each UAS's fix, the transforms of every UAS and moving NFZ; the trails every ``trail_every``."""
         s = self.scenario
         transforms = []

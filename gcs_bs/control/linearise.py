@@ -7,10 +7,13 @@ rate of Theorem 1 is ``R_st = sum_i max(0, log2 |lambda_i(A~)|)``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from gcs_bs.planner.reference import Reference
 
 __all__ = ["ReferenceRates", "discretise", "jacobians", "stabilizability_rate_bits"]
 
@@ -69,9 +72,9 @@ class ReferenceRates:
 
     def __init__(self, dt_s: float, min_speed_mps: float) -> None:
         self.dt_s, self.min_speed_mps = float(dt_s), float(min_speed_mps)
-        self._tables: dict[int, tuple[Any, np.ndarray]] = {}
+        self._tables: dict[int, tuple[Reference, np.ndarray]] = {}
 
-    def table(self, reference: Any) -> np.ndarray:
+    def table(self, reference: Reference) -> np.ndarray:
         """``R_st`` of slots ``0 .. len-1`` (beyond, the last entry holds)."""
         entry = self._tables.get(id(reference))
         if entry is None or entry[0] is not reference:
@@ -82,6 +85,6 @@ class ReferenceRates:
             entry = self._tables[id(reference)] = (reference, stabilizability_rate_bits(discretise(a, b, self.dt_s)[0]))
         return entry[1]
 
-    def __call__(self, reference: Any, slot_index: int) -> float:
+    def __call__(self, reference: Reference, slot_index: int) -> float:
         table = self.table(reference)
         return float(table[min(int(slot_index), table.shape[0] - 1)])

@@ -8,7 +8,8 @@ scenario or log at fault), shown as one line on stderr; 1 anything else, which i
 is shown with its traceback. Ctrl-C (KeyboardInterrupt) is not turned into a status by
 :func:`main`: it propagates after the command's own clean-up (a SITL run stops its processes,
 which finish their logs), so an in-process caller stops too. :func:`console_main`, the
-``lawn-swipt`` script, prints one line for it and exits 130, as a shell expects.
+``lawn-swipt`` script, prints one line for it and exits 130, as a shell expects. (``replay``
+is the one command that reports how far it got and returns 130 itself.)
 """
 
 from __future__ import annotations

@@ -11,19 +11,25 @@ On the vehicle host::
 Every vehicle of the scenario binds ``--bind``:0, sends to ``--gcs``, enters on its
 reference's first state (as under ``lawn-swipt run``) and logs to ``--out``. The command
 prints each vehicle's address and returns when every vehicle has ended: after
-``--idle-exit`` seconds without the GCS, or on Ctrl-C / SIGTERM (then every log is finished).
+``--idle-exit`` seconds without the GCS, or on SIGTERM (exit 0) or Ctrl-C (exit 130); every log is
+finished either way.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 from pathlib import Path
-from typing import Any
+from types import FrameType
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 
 __all__ = ["register"]
+
+
+class _Terminated(Exception):
+    """SIGTERM arrived: the fleet's normal end."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -96,18 +102,18 @@ def _fleet(args: argparse.Namespace) -> int:
     )
     run = SitlRun(scenario, args.out, options)
 
-    def _terminate(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+    def _terminate(signum: int, frame: FrameType | None) -> None:
+        raise _Terminated
 
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         run.start_fleet(gcs)
         for k, (host, port) in sorted(run.vehicle_addresses.items()):
             print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}", flush=True)
-        try:
+        # SIGTERM, the fleet's normal end: stop it below (every log finished), exit 0; Ctrl-C
+        # (KeyboardInterrupt) stops the fleet below as well, then propagates (exit 130)
+        with contextlib.suppress(_Terminated):
             run.wait_fleet()
-        except KeyboardInterrupt:
-            pass  # Ctrl-C or SIGTERM: stop the fleet below (SIGTERM: every log finished)
     finally:
         run.stop()
         signal.signal(signal.SIGTERM, previous)

@@ -195,21 +195,22 @@ class MavCodec:
             raise MavlinkError(f"no message {', '.join(missing)} in dialect {self.dialect_info.name}")
         return frozenset(int(self._by_name[n.upper()].id) for n in names)
 
-    def message(self, name: str, **values: Any) -> MavMessage:
+    def message(self, name: str, **values: object) -> MavMessage:
         """A pymavlink message object of type ``name`` (e.g. "HEARTBEAT") from its fields."""
         cls = self._by_name.get(name.upper())
         if cls is None:
             raise MavlinkError(f"no message {name!r} in dialect {self.dialect_info.name}")
         for fname in self._text_fields[cls.msgname]:
-            if isinstance(values.get(fname), str):
-                values[fname] = values[fname].encode("utf-8")
+            text = values.get(fname)
+            if isinstance(text, str):
+                values[fname] = text.encode("utf-8")
         try:
             msg: MavMessage = cls(**values)
         except TypeError as exc:
             raise MavlinkError(f"{name}: {exc}; fields are {', '.join(cls.fieldnames)}") from None
         return msg
 
-    def encode(self, msg: MavMessage | str, **values: Any) -> bytes:
+    def encode(self, msg: MavMessage | str, **values: object) -> bytes:
         """One MAVLink 2 frame of ``msg`` (a message object, or a name plus its fields)."""
         if isinstance(msg, str):
             msg = self.message(msg, **values)
