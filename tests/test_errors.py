@@ -172,3 +172,36 @@ def test_hostile_field_values_are_counted_but_a_handler_bug_surfaces(
             sim.handle_datagram(heartbeat, ("127.0.0.1", 40000))
     finally:
         transport.close()
+
+
+# ---------------------------------------------------------------- the controller worker's traceback
+
+
+def test_a_controller_failing_in_the_worker_reaches_the_station_log_with_its_traceback(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The station's run fails in a real worker process (a non-finite estimate); the error it
+    raises carries the worker's traceback, and ``python -m gcs_bs`` writes it to its log."""
+    import numpy as np
+
+    from gcs_bs.control.bank import ControllerWorkerError, WorkerControllers
+    from gcs_bs.station import Station
+
+    def run(self: Station, progress: object = None) -> None:
+        bank = WorkerControllers(self.config.scenario, "mpc", self.refs)
+        try:
+            bank.submit(0, {self.ids[0]: np.array([np.nan, 0.0, 0.0, 10.0])})
+            bank.collect()
+        finally:
+            bank.close()
+
+    monkeypatch.setattr(Station, "run", run)
+    with pytest.raises(ControllerWorkerError) as failed:
+        gcs_main.main(["--run-dir", str(tmp_path), "--signing", "off", "--controller-worker", "off"])
+    worker_tb = failed.value.worker_traceback
+    assert worker_tb.startswith("Traceback") and "gcs_bs/control/" in worker_tb
+    summary, records = read_mcap_file(tmp_path / "gcs.mcap")
+    assert summary.finished and summary.metadata["end"]["status"] == "error"
+    (error,) = [r.value for r in records if r.topic == "/gcs/error"]
+    assert error["type"] == "ControllerWorkerError"
+    assert worker_tb.rstrip() in error["traceback"] and "in run" in error["traceback"]

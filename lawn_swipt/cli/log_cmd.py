@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from logs.reader import LogRecord
 
 __all__ = ["register"]
 
@@ -81,7 +84,7 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _record_json(rec: Any) -> dict[str, Any]:
+def _record_json(rec: LogRecord) -> dict[str, Any]:
     from protocol.mavlink import message_to_dict
 
     if rec.message_encoding == "mavlink2":
