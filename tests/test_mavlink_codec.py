@@ -267,3 +267,20 @@ def test_apply_ids_skips_other_messages_undecoded_but_still_checks_their_crc() -
     assert rx.stats.ignored == 1 and rx.stats.frames == 3  # the totals add up every datagram
     with pytest.raises(MavlinkError, match="NO_SUCH_MESSAGE"):
         rx.message_ids("NO_SUCH_MESSAGE")
+
+
+def test_each_accepted_frame_is_a_received_value_with_its_header() -> None:
+    """The codec hands out what a frame's header said, beside the message: ids, sequence, and
+    (unsigned here) no signature; nothing is attached to the pymavlink object."""
+    tx, rx = MavCodec(7, 42), MavCodec(255, 190)
+    frames = [tx.encode_link_report(LinkReport(n, n, n, True, 1.0, 1e-3, 0.0, 0.0, 1.0, 1.0)) for n in range(3)]
+    hb = tx.encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+    result = rx.parse_datagram(b"".join(frames) + hb)
+    got = [(r.name, r.msg_id, r.system_id, r.component_id, r.seq) for r in result.received]
+    (report_id,) = rx.message_ids("LAWN_LINK_REPORT")
+    assert got == [("LAWN_LINK_REPORT", report_id, 7, 42, n) for n in range(3)] + [("HEARTBEAT", 0, 7, 42, 3)]
+    assert all(not r.signed and r.link_id is None and r.signature_timestamp_ticks is None for r in result.received)
+    assert [LinkReport.from_message(r.message).slot for r in result.received[:3]] == [0, 1, 2]
+    assert result.messages == [r.message for r in result.received]
+    with pytest.raises(AttributeError):  # a value: frozen
+        result.received[0].signed = True  # type: ignore[misc]
