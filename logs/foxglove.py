@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -42,6 +42,7 @@ __all__ = [
     "SCENE_UPDATE_SCHEMA",
     "WORLD_FRAME",
     "FoxgloveChannels",
+    "ReferencePath",
     "frame_transform",
     "location_fix",
     "scene_entity",
@@ -320,11 +321,21 @@ def _nfz_entity(
     )
 
 
+class ReferencePath(Protocol):
+    """What the channels draw of a planned reference (``gcs_bs.planner.Reference``, which
+    ``logs`` may not import): its states ``(N, 4)``, x and y in metres first."""
+
+    @property
+    def state(self) -> np.ndarray: ...
+
+    def __len__(self) -> int: ...
+
+
 class FoxgloveChannels:
     """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
     check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
 
-    def __init__(self, scenario: Scenario, references: Mapping[int, Any], trail_every: int = 10) -> None:
+    def __init__(self, scenario: Scenario, references: Mapping[int, ReferencePath], trail_every: int = 10) -> None:
         self.scenario = scenario
         self.refs = references
         self.trail_every = max(1, int(trail_every))
