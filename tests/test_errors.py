@@ -103,9 +103,10 @@ def test_keyboard_interrupt_propagates_in_process_and_is_130_from_the_script(
     assert capsys.readouterr().err.strip() == "lawn-swipt: interrupted"
 
 
-def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path) -> None:
-    """SIGINT to the whole process group, as a terminal's Ctrl-C: the launcher tears the run
-    down (each process finishes its log) and exits 130."""
+@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int"])
+def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path, to_group: bool) -> None:
+    """SIGINT to the whole process group (a terminal's Ctrl-C) or to ``lawn-swipt`` alone
+    (``kill -INT``): the launcher tears the run down (each process finishes its log) and exits 130."""
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
     proc = subprocess.Popen(
@@ -123,7 +124,10 @@ def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path) -> None
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.2)
         time.sleep(1.0)
-        os.killpg(proc.pid, signal.SIGINT)
+        if to_group:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
