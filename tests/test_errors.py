@@ -209,3 +209,57 @@ def test_a_controller_failing_in_the_worker_reaches_the_station_log_with_its_tra
     (error,) = [r.value for r in records if r.topic == "/gcs/error"]
     assert error["type"] == "ControllerWorkerError"
     assert worker_tb.rstrip() in error["traceback"] and "in run" in error["traceback"]
+
+
+_CRASH_THE_GCS = '''
+import importlib.abc, importlib.util, sys
+
+
+def run(self, progress=None):
+    raise RuntimeError("a bug in the station loop")
+
+
+class _Patch(importlib.abc.MetaPathFinder):
+    """When gcs_bs.station loads (only the GCS process loads it), its Station.run raises."""
+
+    def find_spec(self, name, path, target=None):
+        if name != "gcs_bs.station":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        real_exec = spec.loader.exec_module
+
+        def exec_module(module):
+            real_exec(module)
+            module.Station.run = run
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+sys.meta_path.insert(0, _Patch())
+'''
+
+
+def test_a_bug_in_the_gcs_process_shows_its_traceback_and_exit_1(tmp_path: Path) -> None:
+    """``lawn-swipt run`` whose GCS process hits a bug: the GCS's traceback on stderr, exit 1."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(_CRASH_THE_GCS)
+    paths = (str(site), str(ROOT), os.environ.get("PYTHONPATH"))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in paths if p)}
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "lawn_swipt", "run", "--out", str(out), "--signing", "off"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert done.returncode == 1, done.stderr
+    assert "Traceback (most recent call last):" in done.stderr
+    assert "RuntimeError: a bug in the station loop" in done.stderr
+    assert done.stderr.strip().splitlines()[-1].startswith("lawn-swipt run: the GCS failed (a bug;")
+    summary, records = read_mcap_file(out / "gcs.mcap")
+    assert summary.metadata["end"]["status"] == "error"
+    assert [r.value["type"] for r in records if r.topic == "/gcs/error"] == ["RuntimeError"]

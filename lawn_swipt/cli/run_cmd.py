@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -102,6 +103,13 @@ def _run(args: argparse.Namespace) -> int:
             bar.update(n - bar.n)
 
         status = run.wait(progress)
+    if status == 1 and (run_dir / "gcs.stderr").is_file():  # a bug in the GCS: show its traceback, exit 1
+        sys.stderr.write((run_dir / "gcs.stderr").read_text())
+        print(
+            f"lawn-swipt run: the GCS failed (a bug; its stderr above is also in {run_dir / 'gcs.stderr'})",
+            file=sys.stderr,
+        )
+        return 1
     if status != 0:
         raise LaunchError(f"the GCS exited with status {status}; see {run_dir / 'gcs.stderr'}")
     summary = summarise_run(run_dir)
