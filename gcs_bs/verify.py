@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_bs.errors import GcsError
+from gcs_bs.errors import GcsUserError
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
 from logs.records import DecisionRecord, ReferenceRecord
-from protocol.errors import ProtocolError
+from protocol.errors import ScenarioError
 from protocol.mavlink import LINK_REPORT, LinkReport
 from protocol.scenario import Scenario
 from protocol.scenario_load import parse_scenario
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 
-class VerifyError(GcsError):
+class VerifyError(GcsUserError):
     """The run cannot be verified (no decisions, no scenario, unreadable log)."""
 
 
@@ -213,7 +213,7 @@ def verify_run(
         raise VerifyError(f"{run_dir}: no scenario metadata: not a lawn-swipt run")
     try:
         scenario = parse_scenario(data)
-    except ProtocolError as exc:
+    except ScenarioError as exc:
         raise VerifyError(f"{run_dir}: recorded scenario does not load: {exc}") from None
     try:
         decisions = sorted(run.records(DecisionRecord, "gcs"), key=lambda d: d.slot)

@@ -6,7 +6,7 @@ typed JSON records (:mod:`logs.records`) with the JSON Schemas derived from them
 Imports only ``protocol``.
 """
 
-from logs.errors import LogError
+from logs.errors import LogError, LogUserError
 from logs.reader import FileSummary, LogRecord, RunLog, open_run, read_mcap_file
 from logs.recorder import MAVLINK_ENCODING, McapLog, create_run_dir, sim_time_ns, to_jsonable
 from logs.schemas import SchemaViolation, check_record, record_schemas, schema_of
@@ -16,6 +16,7 @@ __all__ = [
     "FileSummary",
     "LogError",
     "LogRecord",
+    "LogUserError",
     "McapLog",
     "RunLog",
     "SchemaViolation",

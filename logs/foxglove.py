@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from logs.sink import RecordSink
 from protocol.scenario import Scenario
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "SCENE_UPDATE_SCHEMA",
     "WORLD_FRAME",
     "FoxgloveChannels",
+    "ReferencePath",
     "frame_transform",
     "location_fix",
     "scene_entity",
@@ -292,7 +294,7 @@ def _text(x: float, y: float, z: float, text: str) -> dict[str, Any]:
     }
 
 
-def _write_scene(log: Any, topic: str, entities: list[dict[str, Any]], t_ns: int) -> None:
+def _write_scene(log: RecordSink, topic: str, entities: list[dict[str, Any]], t_ns: int) -> None:
     """One SceneUpdate adding or replacing ``entities`` (first record of the topic checked)."""
     log.write_json(topic, {"deletions": [], "entities": entities}, t_ns, SCENE_UPDATE_SCHEMA, check_every=False)
 
@@ -319,11 +321,21 @@ def _nfz_entity(
     )
 
 
+class ReferencePath(Protocol):
+    """What the channels draw of a planned reference (``gcs_bs.planner.Reference``, which
+    ``logs`` may not import): its states ``(N, 4)``, x and y in metres first."""
+
+    @property
+    def state(self) -> np.ndarray: ...
+
+    def __len__(self) -> int: ...
+
+
 class FoxgloveChannels:
     """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
     check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
 
-    def __init__(self, scenario: Scenario, references: Mapping[int, Any], trail_every: int = 10) -> None:
+    def __init__(self, scenario: Scenario, references: Mapping[int, ReferencePath], trail_every: int = 10) -> None:
         self.scenario = scenario
         self.refs = references
         self.trail_every = max(1, int(trail_every))
@@ -333,7 +345,7 @@ class FoxgloveChannels:
         #: NFZs that move: a frame-locked marker each, moved by /tf every slot (the static ones sit in world)
         self.moving_nfz = tuple(z for z in scenario.nfz if z.is_mobile)
 
-    def start(self, log: Any, t_ns: int = 0) -> None:
+    def start(self, log: RecordSink, t_ns: int = 0) -> None:
         """The scene: the BS, each reference path and destination, the static NFZs, and the
         frame-locked markers of each UAS and moving NFZ (placed by ``/tf`` every slot)."""
         s = self.scenario
@@ -396,7 +408,7 @@ class FoxgloveChannels:
         ]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
 
-    def slot(self, log: Any, n: int, t_s: float, estimates: Mapping[int, Any], t_ns: int) -> None:
+    def slot(self, log: RecordSink, n: int, t_s: float, estimates: Mapping[int, np.ndarray | None], t_ns: int) -> None:
         """One slot: each UAS's fix, the transforms of every UAS and moving NFZ; the trails every ``trail_every``."""
         s = self.scenario
         transforms = []

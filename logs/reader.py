@@ -16,21 +16,48 @@ from __future__ import annotations
 
 import heapq
 import json
+import struct
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 import yaml
+from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from logs.errors import LogError
+from logs.errors import LogError, LogUserError
 from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
 from logs.records import file_records_version
 from protocol.mavlink import MavCodec, ParseStats
 
-__all__ = ["FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
+__all__ = ["DAMAGED_FILE_ERRORS", "FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
+
+
+def _decompression_errors() -> tuple[type[Exception], ...]:
+    try:
+        import zstandard
+    except ImportError:  # mcap then refuses zstd chunks with an McapError
+        return ()
+    return (zstandard.ZstdError,)
+
+
+#: What reading a cut or damaged MCAP file raises: mcap's own errors (bad magic, end of file,
+#: record too long), a failed CRC or undecodable text (ValueError), a short record (struct.error),
+#: a corrupt compressed chunk (zstandard.ZstdError; lz4 raises RuntimeError), an I/O error, a
+#: message on a channel never defined (LogError). Anything else is a bug and propagates.
+DAMAGED_FILE_ERRORS: tuple[type[Exception], ...] = (
+    McapError,
+    ValueError,
+    struct.error,
+    EOFError,
+    MemoryError,
+    OSError,
+    RuntimeError,
+    LogError,
+    *_decompression_errors(),
+)
 
 
 _R = TypeVar("_R", covariant=True)
@@ -124,7 +151,7 @@ def _scan(path: Path) -> tuple[list[_Raw], dict[str, Any]]:
                     info["finished_footer"] = True
                 info["bytes_read"] = stream.tell()
             info["bytes_read"] = stream.tell()  # the closing magic after the footer
-        except Exception as exc:  # truncated or corrupt input: keep what was read, say why it stopped
+        except DAMAGED_FILE_ERRORS as exc:  # truncated or corrupt input: keep what was read, say why it stopped
             info["error"] = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     info.update(metadata=metadata, attachments=attachments, schemas=schemas)
     return raws, info
@@ -162,7 +189,7 @@ def read_mcap_file(path: str | Path, codec: MavCodec | None = None) -> tuple[Fil
     """One file's summary and its records sorted by (log_time, publish_time, file order)."""
     path = Path(path)
     if not path.is_file():
-        raise LogError(f"no log file {path}")
+        raise LogUserError(f"no log file {path}")
     codec = codec if codec is not None else MavCodec(0, 0)
     process = _process_name(path)
     raws, info = _scan(path)
@@ -232,7 +259,7 @@ class RunLog:
         for f in self.files:
             if f.process == process:
                 return f
-        raise LogError(f"run {self.run_dir} has no file of process {process!r}")
+        raise LogUserError(f"run {self.run_dir} has no file of process {process!r}")
 
     def topics(self) -> dict[str, str]:
         out: dict[str, str] = {}
@@ -281,14 +308,14 @@ def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:
     """Read every ``*.mcap`` and ``*.mcap.partial`` of ``run_dir`` (sorted by name)."""
     folder = Path(run_dir)
     if not folder.is_dir():
-        raise LogError(f"no run directory {folder}")
+        raise LogUserError(f"no run directory {folder}")
     paths = sorted(
         p
         for p in folder.iterdir()
         if p.is_file() and (p.name.endswith(".mcap") or p.name.endswith(".mcap" + PARTIAL_SUFFIX))
     )
     if not paths:
-        raise LogError(f"run directory {folder} holds no MCAP files")
+        raise LogUserError(f"run directory {folder} holds no MCAP files")
     codec = codec if codec is not None else MavCodec(0, 0)
     files: list[FileSummary] = []
     per_file: list[list[LogRecord]] = []

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from logs.errors import LogError
+from logs.errors import LogUserError
 from logs.reader import open_run
 from logs.records import (
     CountersRecord,
@@ -99,7 +99,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     run = open_run(run_dir)
     scenario = run.scenario
     if scenario is None:
-        raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
+        raise LogUserError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
     refs: dict[int, ReferenceRecord] = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
     station: SummaryRecord | None = next(reversed(run.records(SummaryRecord, "gcs")), None)
     done = dict(station.done_slot) if station is not None else {}
