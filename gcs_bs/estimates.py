@@ -14,11 +14,9 @@ from typing import Any
 import numpy as np
 
 from protocol.frames import ned_to_plane
-from protocol.mavlink import LINK_REPORT, LinkReport
+from protocol.mavlink import LINK_REPORT, Address, LinkReport
 
 __all__ = ["FleetTracker", "VehicleTrack"]
-
-Address = tuple[str, int]
 
 
 @dataclass
@@ -36,6 +34,11 @@ class VehicleTrack:
     heartbeats: int = 0
     vehicle_t_s: float = 0.0  # the vehicle's own simulation time (LOCAL_POSITION_NED.time_boot_ms)
     last_report_slot: int = -1
+
+    def mark_lost(self) -> None:
+        """The vehicle fell silent: lost (no longer waited for) until it is heard again; counted."""
+        self.lost = True
+        self.lost_events += 1
 
     def update_position(self, msg: Any) -> None:
         self.vehicle_t_s = max(self.vehicle_t_s, float(msg.time_boot_ms) * 1e-3)
@@ -100,8 +103,7 @@ class FleetTracker:
                 and track.address is not None
                 and wall_s - track.last_heard_wall_s > lost_after_s
             ):
-                track.lost = True
-                track.lost_events += 1
+                track.mark_lost()
                 newly.append(track.uas_id)
         return newly
 

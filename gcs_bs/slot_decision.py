@@ -25,6 +25,7 @@ from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
+from protocol.seeding import random_ps_rng
 
 __all__ = ["SlotDecider", "SlotOutcome"]
 
@@ -76,7 +77,7 @@ class SlotDecider:
         self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
         self._rates = ReferenceRates(scenario.control.dt_s, scenario.control.min_speed_mps)
         self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
-        self.rng = np.random.default_rng([seed, 0, 0, 2])  # the random-ps scheme's draws
+        self.rng = random_ps_rng(seed)  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
         self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
         self.sent_u: dict[int, np.ndarray] = {}
@@ -105,16 +106,9 @@ class SlotDecider:
         t1 = time.perf_counter()
         l = s.link.blocklength
         rate_req = np.array([required_rate(r, self.frame_bits, l, s.link.se_threshold_bps_hz) for r in r_st])
-        uas = [s.uas_by_id(k) for k in ids]
         # the MPC costs weigh only the fairness scheme's objective: the others get them afterwards
         costs = [max(commands[k].cost, 1e-12) for k in ids] if commands is not None else 1.0
-        request = SlotRequest.build(
-            [np.asarray(estimates[k])[:2] for k in ids],
-            [u.altitude_m for u in uas],
-            rate_req,
-            costs,
-            [u.eh_efficiency for u in uas],
-        )
+        request = SlotRequest.for_scenario(s, [np.asarray(estimates[k])[:2] for k in ids], rate_req, costs, ids)
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
         decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
         t2 = time.perf_counter()

@@ -41,19 +41,26 @@ from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import McapLog, sim_time_ns
-from protocol.mavlink import LINK_REPORT, MavCodec, SigningConfig, SlotCommand, TxConfig, command_frame_bits
+from protocol.mavlink import (
+    GCS_COMPONENT_ID,
+    GCS_SYSTEM_ID,
+    LINK_REPORT,
+    Address,
+    MavCodec,
+    SigningConfig,
+    SlotCommand,
+    TxConfig,
+    command_frame_bits,
+)
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
 __all__ = ["GRACE_S", "Station", "StationConfig", "StationResult"]
 
-Address = tuple[str, int]
 #: Flight time allowed beyond the longest reference (the in-process loop's grace).
 GRACE_S = 20.0
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-GCS_SYSTEM_ID = 255
-GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 #: Datagrams with no accepted frame are logged raw up to this many, then only counted.
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
 
@@ -207,13 +214,12 @@ class Station:
     # ------------------------------------------------------------------ one slot
     def _active(self, n: int) -> list[int]:
         out = []
-        arrive_r = self.config.scenario.stream.arrival_radius_m
+        s = self.config.scenario
         for k in self.ids:
             track = self.fleet.tracks[k]
             if k in self.result.done or track.lost or track.estimate is None:
                 continue
-            dest = np.asarray(self.config.scenario.uas_by_id(k).destination_m)
-            near = float(np.hypot(*(track.estimate[:2] - dest))) <= arrive_r
+            near = bool(s.has_arrived(s.uas_by_id(k), track.estimate[:2]))
             if near and k not in self.result.first_arrival:
                 self.result.first_arrival[k] = n
             if near and n >= len(self.refs[k]) - 1:
@@ -363,8 +369,7 @@ class Station:
             if now >= deadline:
                 for k in pending:  # no report in time: a silent vehicle, soon marked lost
                     if now - self.fleet.tracks[k].last_heard_wall_s > self.config.lost_after_s:
-                        self.fleet.tracks[k].lost = True
-                        self.fleet.tracks[k].lost_events += 1
+                        self.fleet.tracks[k].mark_lost()
                         self.result.lost.append(k)
                 return
             self.pump(min(0.05, deadline - now), t_s)

@@ -31,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
+from protocol.mavlink.messages import GCS_SYSTEM_ID
+from protocol.mavlink.transport import Address
 from protocol.scenario import Scenario
 
 __all__ = [
@@ -42,10 +44,6 @@ __all__ = [
     "launch_sitl",
     "resolve_scenario",
 ]
-
-Address = tuple[str, int]
-#: MAVLink system id of the base station (gcs_bs.station.GCS_SYSTEM_ID).
-GCS_SYSTEM_ID = 255
 
 
 class SitlTimeout(LaunchError):
@@ -291,13 +289,12 @@ class SitlHandle:
             return
         if self._monitor is None:
             raise LaunchError("waiting for one UAS's arrival needs the telemetry monitor (monitor=False)")
-        uas = self._run.scenario.uas_by_id(uas_id)
-        radius = self._run.scenario.stream.arrival_radius_m
-        dest = uas.destination_m
+        scenario = self._run.scenario
+        uas = scenario.uas_by_id(uas_id)
 
         def ready() -> bool:
             v = self._monitor.views[uas_id]  # type: ignore[union-attr]
-            return math.hypot(v.x_m - dest[0], v.y_m - dest[1]) <= radius
+            return bool(scenario.has_arrived(uas, (v.x_m, v.y_m)))
 
         self._wait(self._monitor.cond, ready, timeout_s, f"arrival of UAS {uas_id}")
 

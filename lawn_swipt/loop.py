@@ -9,10 +9,9 @@ Time alignment: the flown position at slot n (before the slot's command acts) is
 with the reference at slot n. A UAS is done at the first slot at which its reference has
 ended and it lies within the arrival radius of its destination; its metrics cover slots
 0..done. The run ends when every UAS is done, or ``grace_s`` after the longest reference.
-Random draws: the wind of UAS k in run ``seed_index`` comes from
-``default_rng([scenario.seed, seed_index, k])`` and entry points from
-``default_rng([scenario.seed, seed_index, 0])``, so every controller of one seed sees the
-same wind and entries (common random numbers) and each task is reproducible on its own.
+Random draws: the wind of UAS k in run ``seed_index`` and the run's entry points come from
+:mod:`protocol.seeding` (``wind_rng``, ``entry_point_rng``), so every controller of one seed
+sees the same wind and entries (common random numbers) and each task is reproducible on its own.
 """
 
 from __future__ import annotations
@@ -26,6 +25,7 @@ from gcs_bs.control import Command, Controller, make_controller
 from gcs_bs.planner import PlannerError, Reference, plan_reference
 from lawn_swipt.errors import LawnSwiptError
 from protocol.scenario import Scenario
+from protocol.seeding import entry_point_rng, wind_rng
 from uas_sim.dynamics import TruthModel, truth_model_for
 
 __all__ = [
@@ -134,15 +134,6 @@ def vehicle_step(vehicle: TruthModel, command: Command, dt_s: float) -> np.ndarr
     return vehicle.step(command.u, dt_s)
 
 
-def _clearances(scenario: Scenario, t_s: np.ndarray, xy: np.ndarray) -> dict[str, float]:
-    out = {}
-    for zone in scenario.nfz:
-        cx = zone.centre_m[0] + zone.velocity_mps[0] * t_s
-        cy = zone.centre_m[1] + zone.velocity_mps[1] * t_s
-        out[zone.name] = float(np.min(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)) - zone.radius_m)
-    return out
-
-
 def fly(
     scenario: Scenario,
     references: dict[int, Reference],
@@ -155,12 +146,8 @@ def fly(
     dt = scenario.control.dt_s
     ids = sorted(references)
     ctrl = {k: spec.build(scenario) for k in ids}
-    veh = {
-        k: truth_model_for(scenario, references[k].state[0], np.random.default_rng([scenario.seed, seed_index, k]))
-        for k in ids
-    }
-    dest = {k: np.asarray(scenario.uas_by_id(k).destination_m, float) for k in ids}
-    arrive_r = scenario.stream.arrival_radius_m
+    veh = {k: truth_model_for(scenario, references[k].state[0], wind_rng(scenario.seed, k, seed_index)) for k in ids}
+    fleet = {k: scenario.uas_by_id(k) for k in ids}
     n_max = max(len(references[k]) for k in ids) + int(math.ceil(grace_s / dt))
     rec: dict[int, dict[str, list]] = {k: {"x": [], "u": [], "rst": [], "ts": []} for k in ids}
     first_arrival: dict[int, int | None] = {k: None for k in ids}
@@ -170,7 +157,7 @@ def fly(
         for k in sorted(active):
             state = veh[k].state
             rec[k]["x"].append(state)
-            near = float(np.hypot(*(state[:2] - dest[k]))) <= arrive_r
+            near = bool(scenario.has_arrived(fleet[k], state[:2]))
             if near and first_arrival[k] is None:
                 first_arrival[k] = n
             if near and n >= len(references[k]) - 1:
@@ -207,7 +194,7 @@ def fly(
                 np.array(rec[k]["ts"]),
                 float(np.sqrt(np.mean(err**2))),
                 float(err.max()),
-                _clearances(scenario, t, x[:, :2]),
+                scenario.nfz_set.min_clearance_m(x[:, :2], t),
                 fa is not None,
                 math.nan if fa is None else fa * dt,
                 failed[k],
@@ -231,6 +218,7 @@ def random_entry_points(
     """
     a = scenario.airspace
     w, h = a.x_max_m - a.x_min_m, a.y_max_m - a.y_min_m
+    zones = scenario.nfz_set
     out: dict[int, tuple[float, float]] = {}
     for vehicle in scenario.uas:
         for _ in range(max_draws):
@@ -243,10 +231,7 @@ def random_entry_points(
                 p = (a.x_max_m - (s - w - h), a.y_max_m)
             else:
                 p = (a.x_min_m, a.y_max_m - (s - 2 * w - h))
-            ok = all(
-                math.hypot(p[0] - z.centre_m[0], p[1] - z.centre_m[1]) > z.radius_m + z.margin_m + clear_m
-                for z in scenario.nfz
-            )
+            ok = bool(np.all(zones.clearance_m(p, 0.0) > zones.margin_m + clear_m))
             if ok and math.hypot(p[0] - vehicle.destination_m[0], p[1] - vehicle.destination_m[1]) >= min_distance_m:
                 out[vehicle.id] = (float(p[0]), float(p[1]))
                 break
@@ -266,7 +251,7 @@ def plan_for_seed(
     if seed_index == 0:
         starts = {u.id: (float(u.start_m[0]), float(u.start_m[1])) for u in scenario.uas}
         return starts, {u.id: plan_reference(scenario, u) for u in scenario.uas}
-    rng = np.random.default_rng([scenario.seed, seed_index, 0])
+    rng = entry_point_rng(scenario.seed, seed_index)
     starts, refs = {}, {}
     for vehicle in scenario.uas:
         for _ in range(max_attempts):

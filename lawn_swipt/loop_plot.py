@@ -26,43 +26,26 @@ def plot_paths(scenario: Scenario, result: TrackResult, path: str | Path) -> Non
     plt, (fig, (ax, ax_err)) = _figure(ncols=2, figsize=(12, 5.6), gridspec_kw={"width_ratios": [1.1, 1]})
     a = scenario.airspace
     t_end = max(float(t.t_s[-1]) for t in result.tracks)
-    for zone in scenario.nfz:
-        c0 = np.array(zone.centre_m)
-        c1 = c0 + np.array(zone.velocity_mps) * t_end
+    zones = scenario.nfz_set
+    for m, zone in enumerate(scenario.nfz):
+        c0 = zone.centre_at(0.0)
+        c1 = zone.centre_at(t_end)
         ax.add_patch(plt.Circle(tuple(c0), zone.radius_m, color="tab:red", alpha=0.25 if zone.is_mobile else 0.4))
         if zone.is_mobile:
             ax.add_patch(plt.Circle(tuple(c1), zone.radius_m, color="tab:red", alpha=0.12, ls="--", fill=False))
             ax.annotate("", xy=tuple(c1), xytext=tuple(c0), arrowprops={"arrowstyle": "->", "color": "tab:red"})
         ax.text(c0[0], c0[1], zone.name, ha="center", va="center", fontsize=8)
-        if zone.is_mobile:  # where the zone was when a UAS came closest to it
+        if zone.is_mobile:  # where the zone was when a UAS came closest to it: (clearance, time)
             best = min(
                 (
-                    (
-                        float(
-                            np.min(
-                                np.hypot(
-                                    t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
-                                    t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s,
-                                )
-                            )
-                        ),
-                        float(
-                            t.t_s[
-                                np.argmin(
-                                    np.hypot(
-                                        t.state[:, 0] - c0[0] - zone.velocity_mps[0] * t.t_s,
-                                        t.state[:, 1] - c0[1] - zone.velocity_mps[1] * t.t_s,
-                                    )
-                                )
-                            ]
-                        ),
-                    )
+                    (float(np.min(gap)), float(t.t_s[np.argmin(gap)]))
                     for t in result.tracks
+                    for gap in [zones.clearance_m(t.state[:, :2], t.t_s)[:, m]]
                 ),
                 default=None,
             )
             if best is not None:
-                cb = c0 + np.array(zone.velocity_mps) * best[1]
+                cb = zone.centre_at(best[1])
                 ax.add_patch(plt.Circle(tuple(cb), zone.radius_m, color="tab:red", fill=False, lw=1.2))
                 ax.text(
                     cb[0],

@@ -415,9 +415,11 @@ class FoxgloveChannels:
             )
             transforms.append(frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
-        for z in self.moving_nfz:
-            cx, cy = z.centre_at(t_s)
-            transforms.append(frame_transform(t_ns, WORLD_FRAME, f"nfz/{z.name}", (cx, cy, 0.0), 0.0))
+        if self.moving_nfz:
+            centres = s.nfz_set.centres_at(t_s)  # (M, 2): every NFZ at once
+            for z, (cx, cy) in zip(s.nfz, centres, strict=True):
+                if z.is_mobile:
+                    transforms.append(frame_transform(t_ns, WORLD_FRAME, f"nfz/{z.name}", (cx, cy, 0.0), 0.0))
         if transforms:
             log.write_json("/tf", {"transforms": transforms}, t_ns, FRAME_TRANSFORMS_SCHEMA, check_every=False)
         if n % self.trail_every == 0:

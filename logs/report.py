@@ -24,6 +24,7 @@ import numpy as np
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
 from logs.summary import RunSummary, format_summary, summarise_run
+from protocol.scenario_load import parse_scenario
 
 __all__ = ["ReportResult", "build_report", "run_series"]
 
@@ -100,14 +101,14 @@ def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     t_end = max((float(s["t_s"][-1]) for s in data["uas"].values() if len(s["t_s"])), default=0.0)
     times = sorted({0.0, round(t_end / 2, 1), round(t_end, 1)})
+    zones = parse_scenario(sc).nfz  # the NFZs' motion is protocol's (Nfz.centre_at)
     for j, t in enumerate(times):
         shade = 0.15 + 0.25 * j / max(len(times) - 1, 1)
-        for z in sc["nfz"]:
-            cx = z["centre_m"][0] + z["velocity_mps"][0] * t
-            cy = z["centre_m"][1] + z["velocity_mps"][1] * t
-            ax.add_patch(plt.Circle((cx, cy), z["radius_m"], color="tab:red", alpha=shade, lw=0))
-            if j == len(times) - 1 or not any(z["velocity_mps"]):
-                ax.annotate(z["name"], (cx, cy), ha="center", va="center", fontsize=7)
+        for z in zones:
+            cx, cy = z.centre_at(t)
+            ax.add_patch(plt.Circle((cx, cy), z.radius_m, color="tab:red", alpha=shade, lw=0))
+            if j == len(times) - 1 or not z.is_mobile:
+                ax.annotate(z.name, (cx, cy), ha="center", va="center", fontsize=7)
     for i, (k, s) in enumerate(sorted(data["uas"].items())):
         c = _COLORS[i % len(_COLORS)]
         if len(s["ref_path"]):

@@ -18,6 +18,7 @@ import numpy as np
 
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
+from protocol.scenario_load import parse_scenario
 
 __all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
 
@@ -110,9 +111,9 @@ def _by_topic(run: RunLog, topic: str) -> list[dict[str, Any]]:
 def summarise_run(run_dir: str | Path) -> RunSummary:
     """Read a run directory and compute its summary (works on runs cut short; says so)."""
     run = open_run(run_dir)
-    scenario = run.scenario
-    if scenario is None:
+    if run.scenario is None:
         raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
+    scenario = parse_scenario(run.scenario)
     refs = {int(r["uas_id"]): r for r in _by_topic(run, "/gcs/reference")}
     station = (_by_topic(run, "/gcs/summary") or [{}])[-1]
     done = {int(k): int(v) for k, v in station.get("done_slot", {}).items()}
@@ -120,10 +121,9 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     sent = {int(k): int(v) for k, v in station.get("commands_sent", {}).items()}
     timing = _by_topic(run, "/gcs/timing")
     times = np.array([t["total_s"] for t in timing]) if timing else np.array([math.nan])
-    arrive_r = float(scenario["stream"]["arrival_radius_m"])
     out = []
-    for uas in scenario["uas"]:
-        k = int(uas["id"])
+    for uas in scenario.uas:
+        k = uas.id
         truth = sorted(_by_topic(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
         draws = _by_topic(run, f"/uas{k}/link")
         counters = (_by_topic(run, f"/uas{k}/counters") or [{}])[-1]
@@ -160,13 +160,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
             ref = refs[k]
             idx = np.minimum(slot, len(ref["x_m"]) - 1)
             err = np.hypot(xy[:, 0] - np.asarray(ref["x_m"])[idx], xy[:, 1] - np.asarray(ref["y_m"])[idx])
-        clearance = {}
-        for zone in scenario["nfz"]:
-            cx = zone["centre_m"][0] + zone["velocity_mps"][0] * t
-            cy = zone["centre_m"][1] + zone["velocity_mps"][1] * t
-            clearance[zone["name"]] = float(np.min(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)) - zone["radius_m"])
-        dest = np.asarray(uas["destination_m"])
-        near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
+        clearance = scenario.nfz_set.min_clearance_m(xy, t)
+        near = np.flatnonzero(scenario.has_arrived(uas, xy))
         decoded = sum(1 for d in draws if d["decoded"])
         dropped = _dropped(counters)
         out.append(

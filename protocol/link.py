@@ -34,6 +34,8 @@ __all__ = [
     "LinkState",
     "SinrThresholds",
     "aod_rad",
+    "beam_powers_w",
+    "beam_signal_interference_w",
     "block_error_probability",
     "channel_matrix",
     "channel_vector",
@@ -115,8 +117,37 @@ def signal_interference_w(w: np.ndarray, cov: np.ndarray, h: np.ndarray) -> tupl
     """Per UAS ``S_k = |h_k^H w_k|^2`` and ``I_k = sum_{j!=k} |h_k^H w_j|^2 + h_k^H V h_k`` (no noise), W."""
     gram = _gram(h, w)
     signal = np.diag(gram).copy()
-    interference = gram.sum(axis=1) - signal + _energy(h, cov)
-    return signal, interference
+    return signal, _interference(gram.sum(axis=1), signal, _energy(h, cov))
+
+
+def _interference(
+    beams_w: np.ndarray | float, signal_w: np.ndarray | float, energy_w: np.ndarray | float
+) -> np.ndarray:
+    """Everything received but the own stream: all beams, less the signal, plus the energy signal."""
+    return np.asarray(beams_w) - signal_w + energy_w
+
+
+def beam_powers_w(h: np.ndarray, beams: np.ndarray) -> np.ndarray:
+    """``|h_k^H b_j|^2`` for every channel row k and beam row j: ``(K_h, J)``, W.
+
+    For energy beams ``e_j`` with ``V = sum_j e_j e_j^H`` a row's sum is ``h_k^H V h_k``
+    (how the side channel carries V, :mod:`protocol.mavlink.txconfig`)."""
+    return _gram(h, np.asarray(beams).reshape(-1, np.shape(h)[-1]))
+
+
+def beam_signal_interference_w(
+    h: np.ndarray, info_beams: np.ndarray, energy_beams: np.ndarray, beam: int | None
+) -> tuple[float, float]:
+    """One receiver with channel ``h`` (Nt,) under information beams ``w_j`` and energy beams ``e_j``:
+    ``S = |h^H w_beam|^2`` and ``I = sum_{j != beam} |h^H w_j|^2 + sum_j |h^H e_j|^2`` (no noise), W.
+
+    ``beam`` None: no stream for this receiver, everything radiated is interference (S = 0).
+    What a vehicle computes from the side channel's beams at its true channel; the same
+    quantities as :func:`signal_interference_w` at the BS."""
+    info = beam_powers_w(h, info_beams)[0]
+    energy = float(np.sum(beam_powers_w(h, energy_beams)))
+    signal = 0.0 if beam is None else float(info[beam])
+    return signal, float(_interference(np.sum(info), signal, energy))
 
 
 def received_power_w(w: np.ndarray, cov: np.ndarray, h: np.ndarray, noise_w: float = 0.0) -> np.ndarray:

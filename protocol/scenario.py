@@ -8,9 +8,13 @@ SI and sit in the names; powers given in dBm say so in the name and have watt pr
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
 
 from protocol.frames import GeodeticOrigin
 from protocol.units import db_to_linear, dbm_to_w
@@ -24,6 +28,7 @@ __all__ = [
     "FblFormula",
     "LinkSettings",
     "Nfz",
+    "NfzSet",
     "Scenario",
     "StreamSettings",
     "Superposition",
@@ -119,12 +124,58 @@ class Nfz:
     def is_mobile(self) -> bool:
         return self.velocity_mps[0] != 0.0 or self.velocity_mps[1] != 0.0
 
-    def centre_at(self, t_s: float) -> tuple[float, float]:
-        """Centre at time ``t_s`` after the start of the run."""
-        return (
-            self.centre_m[0] + self.velocity_mps[0] * t_s,
-            self.centre_m[1] + self.velocity_mps[1] * t_s,
+    def centre_at(self, t_s: ArrayLike) -> np.ndarray:
+        """Centre ``(..., 2)`` (m) at times ``t_s`` (shape ``(...)``, s after the start of the run)."""
+        return NfzSet.of((self,)).centres_at(t_s)[..., 0, :]
+
+
+@dataclass(frozen=True, eq=False)
+class NfzSet:
+    """Several NFZs as arrays (in the given order): where they are and how far a point is from them.
+
+    The one definition of an NFZ's motion, ``c(t) = centre + velocity t`` (:meth:`centres_at`),
+    and of the clearance to it, the distance to its centre at that time minus its physical
+    radius (:meth:`clearance_m`). ``Nfz.centre_at`` and every planner, controller, loop and
+    log summary use these.
+    """
+
+    names: tuple[str, ...]
+    centre_m: np.ndarray  # (M, 2)
+    velocity_mps: np.ndarray  # (M, 2)
+    radius_m: np.ndarray  # (M,)
+    margin_m: np.ndarray  # (M,)
+
+    @classmethod
+    def of(cls, zones: Sequence[Nfz]) -> NfzSet:
+        """The arrays of ``zones`` (none: M = 0)."""
+        return cls(
+            tuple(z.name for z in zones),
+            np.array([z.centre_m for z in zones], dtype=float).reshape(-1, 2),
+            np.array([z.velocity_mps for z in zones], dtype=float).reshape(-1, 2),
+            np.array([z.radius_m for z in zones], dtype=float),
+            np.array([z.margin_m for z in zones], dtype=float),
         )
+
+    def __len__(self) -> int:
+        return int(self.radius_m.shape[0])
+
+    def centres_at(self, t_s: ArrayLike) -> np.ndarray:
+        """Centres ``(..., M, 2)`` (m) at times ``t_s`` of shape ``(...)`` (s)."""
+        return self.centre_m + self.velocity_mps * np.asarray(t_s, dtype=float)[..., None, None]
+
+    def clearance_m(self, position_m: ArrayLike, t_s: ArrayLike = 0.0) -> np.ndarray:
+        """Distance of ``position_m`` ``(..., 2)`` to every NFZ's centre at ``t_s`` (broadcast against
+        ``(...)``) minus its physical radius: ``(..., M)``, m, negative inside."""
+        p = np.asarray(position_m, dtype=float)[..., None, :]
+        d = p - self.centres_at(t_s)
+        return np.hypot(d[..., 0], d[..., 1]) - self.radius_m
+
+    def min_clearance_m(self, position_m: ArrayLike, t_s: ArrayLike) -> dict[str, float]:
+        """Per NFZ name, the smallest :meth:`clearance_m` over the samples ``(N, 2)`` at ``t_s`` ``(N,)``."""
+        if not len(self):
+            return {}
+        c = self.clearance_m(position_m, t_s).reshape(-1, len(self))
+        return {name: float(np.min(c[:, m])) for m, name in enumerate(self.names)}
 
 
 @dataclass(frozen=True)
@@ -200,6 +251,18 @@ class Scenario:
     control: ControlSettings
     link: LinkSettings
     wind: WindSettings
+
+    @cached_property  # derived once: a frozen value, read by the planner, the loops and the summary
+    def nfz_set(self) -> NfzSet:
+        """The NFZs as arrays, file order."""
+        return NfzSet.of(self.nfz)
+
+    def has_arrived(self, uas: Uas, position_m: ArrayLike) -> np.ndarray:
+        """Whether ``position_m`` ``(..., 2)`` lies within the arrival radius of ``uas``'s destination:
+        bool ``(...)`` (the one arrival test of the planner, the station, the loops and the summary)."""
+        p = np.asarray(position_m, dtype=float)
+        d = np.hypot(p[..., 0] - uas.destination_m[0], p[..., 1] - uas.destination_m[1])
+        return d <= self.stream.arrival_radius_m
 
     def uas_by_id(self, uas_id: int) -> Uas:
         """The UAS with MAVLink system id ``uas_id``; KeyError if none."""

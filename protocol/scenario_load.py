@@ -252,10 +252,10 @@ def _check_cross_field(s: Scenario) -> None:
             x, y = getattr(vehicle, key)
             if not a.contains(x, y):
                 raise ScenarioError(f"uas[{i}].{key}", f"outside the airspace, got [{x:g}, {y:g}]")
-            for zone in s.nfz:
-                cx, cy = zone.centre_m
+            gaps = s.nfz_set.clearance_m((x, y), 0.0) - s.nfz_set.margin_m  # to radius + margin at t = 0
+            for zone, gap in zip(s.nfz, gaps, strict=True):
                 reach = zone.radius_m + zone.margin_m
-                if math.hypot(x - cx, y - cy) <= reach:
+                if gap <= 0.0:
                     raise ScenarioError(
                         f"uas[{i}].{key}", f"inside NFZ {zone.name!r} (radius + margin {reach:g} m), got [{x:g}, {y:g}]"
                     )

@@ -10,8 +10,8 @@ from gcs_bs.control.bank import LocalControllers, WorkerControllers
 from gcs_bs.control.linearise import ReferenceRates, discretise, jacobians, stabilizability_rate_bits
 from gcs_bs.planner import plan_references
 from protocol import load_scenario
+from protocol.seeding import wind_rng
 from uas_sim.dynamics import truth_model_for
-from uas_sim.seeding import wind_rng
 
 
 def _rate_at(ref, n: int, dt_s: float, min_speed_mps: float) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from protocol.link import beam_powers_w
 from protocol.mavlink import MavCodec, MavlinkError, TxConfig, TxConfigAssembler, energy_beams_from_covariance
 
 U32 = 2.0**-24  # unit round-off of float32 (round to nearest)
@@ -70,7 +71,7 @@ def test_chunked_config_reassembles_with_exact_received_powers(k: int, nt: int, 
         h = _crandn(rng, nt) * 1e-4 * rng.uniform(0.1, 10)  # beta0-scale channel gains
         info_true = np.abs(cfg.info_beams.conj() @ h) ** 2
         energy_true = float(np.real(h.conj() @ v @ h))
-        info, energy = got.received_powers_w(h)
+        info, energy = beam_powers_w(h, got.info_beams)[0], float(np.sum(beam_powers_w(h, got.energy_beams)))
         assert np.all(np.abs(info - info_true) <= _power_bound(cfg.info_beams, h))
         assert abs(energy - energy_true) <= float(np.sum(_power_bound(cfg.energy_beams, h))) + 1e-12 * abs(energy_true)
 
@@ -84,7 +85,7 @@ def test_aligned_beam_signal_power_relative_error_below_1e6() -> None:
     got = _send_and_reassemble(cfg, rng)
     for k in range(3):
         p_true = np.abs(w[k].conj() @ h[k]) ** 2
-        p = got.received_powers_w(h[k])[0][k]
+        p = beam_powers_w(h[k], got.info_beams)[0, k]
         assert abs(p - p_true) <= 1e-6 * p_true
         assert got.beam_of(k + 1) == k
 

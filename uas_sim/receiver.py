@@ -18,10 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.link import block_error_probability, channel_vector, harvested_power_w, sinr
+from protocol.link import (
+    beam_signal_interference_w,
+    block_error_probability,
+    channel_vector,
+    harvested_power_w,
+    sinr,
+)
 from protocol.mavlink import SlotCommand, TxConfig
 from protocol.scenario import BaseStation, LinkSettings, Uas
-from uas_sim.seeding import decode_uniform
+from protocol.seeding import decode_uniform
 
 __all__ = ["Receiver", "Reception"]
 
@@ -72,13 +78,8 @@ class Receiver:
                 True,
             )
         h = channel_vector(self._bs, np.asarray(position_m, dtype=float), self._uas.altitude_m)
-        info, energy = tx.received_powers_w(h)
-        try:
-            k = tx.beam_of(self._uas.id)
-            signal = float(info[k])
-            interference = float(np.sum(info) - info[k] + energy)
-        except KeyError:  # no beam for us this slot: everything radiated is interference
-            signal, interference = 0.0, float(np.sum(info) + energy)
+        beam = tx.uas_sysids.index(self._uas.id) if self._uas.id in tx.uas_sysids else None  # None: all interference
+        signal, interference = beam_signal_interference_w(h, tx.info_beams, tx.energy_beams, beam)
         alpha = float(np.clip(command.alpha, 0.0, 1.0))
         noise, proc = self._bs.noise_w, self._bs.processing_noise_w
         g = float(sinr(signal, interference, alpha, noise, proc))

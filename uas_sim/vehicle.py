@@ -38,8 +38,10 @@ import numpy as np
 from logs.recorder import McapLog, sim_time_ns
 from protocol.frames import wrap_angle_rad
 from protocol.mavlink import (
+    GCS_SYSTEM_ID,
     LINK_REPORT,
     SLOT_COMMAND,
+    Address,
     LinkReport,
     MavCodec,
     SlotCommand,
@@ -49,22 +51,20 @@ from protocol.mavlink import (
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
+from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, truth_model_for
 from uas_sim.receiver import Receiver, Reception
-from uas_sim.seeding import wind_rng
 from uas_sim.services import VehicleServices
 
 __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "hold_input", "spawn_state"]
 
-Address = tuple[str, int]
 _HELLO_INTERVAL_S = 0.2
 _VERSION = (0, 1, 0)
 #: Datagrams holding no accepted frame are logged raw up to this many, then only counted
 #: (a flood of garbage must not fill the disk).
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
-_GCS_SYSTEM_ID = 255
 
 
 @dataclass(frozen=True)
@@ -344,11 +344,11 @@ class VehicleSim:
 
     def _dispatch(self, msg: Any, addr: Address) -> None:
         kind = msg.get_type()
-        if addr == self.config.gcs or msg.get_srcSystem() == _GCS_SYSTEM_ID:
+        if addr == self.config.gcs or msg.get_srcSystem() == GCS_SYSTEM_ID:
             self._last_gcs_wall = self._wall()
         if (
             kind == "HEARTBEAT"
-            and msg.get_srcSystem() == _GCS_SYSTEM_ID
+            and msg.get_srcSystem() == GCS_SYSTEM_ID
             and self.started
             and not self.failsafe
             and (getattr(msg, "_signed", False) or not self._signing_on)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
 from gcs_bs.errors import GcsError
+from protocol.scenario import Scenario
 
 __all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotRequest"]
 
@@ -54,6 +56,23 @@ class SlotRequest:
         if (rate < 0).any() or (cost <= 0).any() or ((eta <= 0) | (eta > 1)).any():
             raise BeamformingError("need rate_req >= 0, mpc_cost > 0 and 0 < eh_efficiency <= 1")
         return cls(pos, alt, rate, cost, eta)
+
+    @classmethod
+    def for_scenario(
+        cls,
+        scenario: Scenario,
+        position_m: Any,
+        rate_req: Any,
+        mpc_cost: Any = 1.0,
+        uas_ids: Sequence[int] | None = None,
+    ) -> SlotRequest:
+        """The request of ``scenario``'s UAS ``uas_ids`` (all, in file order, by default; an id
+        may repeat, e.g. for a bench's larger fleet of copies) at ``position_m``: each UAS's
+        altitude and EH efficiency from the scenario."""
+        fleet = scenario.uas if uas_ids is None else tuple(scenario.uas_by_id(k) for k in uas_ids)
+        return cls.build(
+            position_m, [u.altitude_m for u in fleet], rate_req, mpc_cost, [u.eh_efficiency for u in fleet]
+        )
 
     @property
     def n_uas(self) -> int:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.scenario import Nfz
+from protocol.scenario import Nfz, NfzSet
 
 __all__ = ["HalfPlanes", "KeepOutZones"]
 
@@ -44,26 +44,23 @@ class HalfPlanes:
 
 @dataclass(frozen=True, eq=False)
 class KeepOutZones:
-    """The scenario's NFZs as arrays: centres at t = 0, velocities and effective radii."""
+    """The scenario's NFZs (their motion is protocol's :class:`NfzSet`) and effective radii."""
 
-    centre_m: np.ndarray
-    velocity_mps: np.ndarray
+    zones: NfzSet
     radius_eff_m: np.ndarray
 
     @classmethod
     def from_nfz(cls, zones: tuple[Nfz, ...]) -> KeepOutZones:
         """Arrays for ``zones`` with ``r_eff = radius + margin / 2``."""
-        centre = np.array([z.centre_m for z in zones], dtype=float).reshape(-1, 2)
-        velocity = np.array([z.velocity_mps for z in zones], dtype=float).reshape(-1, 2)
         radius = np.array([z.radius_m + 0.5 * z.margin_m for z in zones], dtype=float)
-        return cls(centre, velocity, radius)
+        return cls(NfzSet.of(zones), radius)
 
     def __len__(self) -> int:
         return int(self.radius_eff_m.shape[0])
 
     def centres_at(self, t_s: np.ndarray) -> np.ndarray:
         """Centres (M, len(t), 2) at times ``t_s``."""
-        return self.centre_m[:, None, :] + self.velocity_mps[:, None, :] * np.asarray(t_s, float)[None, :, None]
+        return np.swapaxes(self.zones.centres_at(np.asarray(t_s, float)), 0, 1)
 
     def half_planes(self, predicted_xy_m: np.ndarray, t_s: np.ndarray, reach_m: float) -> HalfPlanes:
         """Tangent half-planes at the points closest to ``predicted_xy_m`` (Nc, 2) at ``t_s`` (Nc)."""

@@ -43,7 +43,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from protocol.scenario import Nfz, Scenario, Uas
+from protocol.scenario import Nfz, NfzSet, Scenario, Uas
 
 __all__ = ["FieldZone", "GuidanceField", "VortexScaling"]
 
@@ -107,9 +107,17 @@ class GuidanceField:
         self.cruise_speed_mps = float(cruise_speed_mps)
         self.sign_blend_rad = float(sign_blend_rad)
         self.branch_angle_rad = float(branch_angle_rad)
-        self._b0 = np.array([zone.centre_m for zone in self.zones], dtype=complex)
         self._vel = np.array([zone.velocity_mps for zone in self.zones], dtype=complex)
-        self._r2 = np.array([zone.radius_m for zone in self.zones], dtype=float) ** 2
+        radius = np.array([zone.radius_m for zone in self.zones], dtype=float)
+        # the zones move as protocol says (NfzSet.centres_at): each an NFZ of the field radius, no margin
+        self._motion = NfzSet(
+            ("",) * radius.size,
+            np.array([(z.centre_m.real, z.centre_m.imag) for z in self.zones], dtype=float).reshape(-1, 2),
+            np.column_stack([self._vel.real, self._vel.imag]).reshape(-1, 2),
+            radius,
+            np.zeros(radius.size),
+        )
+        self._r2 = radius**2
         self._speed = np.abs(self._vel)
         self._mobile = bool(np.any(self._speed > 0.0))
         self._is_mobile = (self._speed > 0.0).astype(float)
@@ -177,7 +185,8 @@ class GuidanceField:
     # ----------------------------------------------------------------------------------
     def centres_at(self, t_s: float) -> np.ndarray:
         """NFZ centres (complex, metres) at time ``t_s``."""
-        return self._b0 + self._vel * float(t_s)
+        c = self._motion.centres_at(float(t_s))
+        return c[:, 0] + 1j * c[:, 1]
 
     def vortex_signs(self, z: ArrayLike, t_s: float = 0.0) -> np.ndarray:
         """S(Theta_m) per point and NFZ, shape ``z.shape + (M,)``; 0 for a static NFZ."""

@@ -131,8 +131,9 @@ class _FlightLaw:
 def _check_start(scenario: Scenario, z0: complex, label: str) -> None:
     if not scenario.airspace.contains(z0.real, z0.imag):
         raise PlannerError(f"{label}: start [{z0.real:g}, {z0.imag:g}] is outside the airspace")
-    for zone in scenario.nfz:
-        gap = abs(z0 - complex(*zone.centre_m)) - zone.radius_m - zone.margin_m
+    zones = scenario.nfz_set
+    gaps = zones.clearance_m((z0.real, z0.imag), 0.0) - zones.margin_m
+    for zone, gap in zip(scenario.nfz, gaps, strict=True):
         if gap < 0.0:
             raise PlannerError(
                 f"{label}: start [{z0.real:g}, {z0.imag:g}] is inside NFZ {zone.name!r} "
@@ -194,7 +195,7 @@ def _integrate(
         m = min(end[i] + 1, n_samples)
         zs, vi, ai = fz[:m, i], vs[:m, i], acc[:m, i]
         state = np.column_stack([zs.real, zs.imag, np.unwrap(np.angle(vi)), np.abs(vi)])
-        arrived = bool(abs(zs[-1] - law.dest[i]) <= scenario.stream.arrival_radius_m)
+        arrived = bool(scenario.has_arrived(vehicle, (zs[-1].real, zs[-1].imag)))
         refs.append(
             Reference(
                 uas_id=vehicle.id,
@@ -231,16 +232,10 @@ def plan_reference(
 def nfz_tracks(scenario: Scenario, t_s: np.ndarray) -> list[NfzTrack]:
     """Every NFZ's centre at the times ``t_s`` (file order)."""
     t = np.asarray(t_s, dtype=float)
+    centres = scenario.nfz_set.centres_at(t)  # (len(t), M, 2)
     return [
-        NfzTrack(
-            zone.name,
-            t,
-            zone.centre_m[0] + zone.velocity_mps[0] * t,
-            zone.centre_m[1] + zone.velocity_mps[1] * t,
-            zone.radius_m,
-            zone.margin_m,
-        )
-        for zone in scenario.nfz
+        NfzTrack(zone.name, t, centres[..., m, 0], centres[..., m, 1], zone.radius_m, zone.margin_m)
+        for m, zone in enumerate(scenario.nfz)
     ]
 
 
@@ -250,8 +245,4 @@ def min_clearance(ref: Reference, scenario: Scenario) -> dict[str, float]:
     Between samples (<= v dt apart) a path bending round a circle of radius R sags at most
     (v dt)^2 / (8 R) inside the chord: 3.6 mm at 1 m and 35 m.
     """
-    out = {}
-    for track in nfz_tracks(scenario, ref.t_s):
-        dist = np.hypot(ref.state[:, 0] - track.x_m, ref.state[:, 1] - track.y_m)
-        out[track.name] = float(np.min(dist) - track.radius_m)
-    return out
+    return scenario.nfz_set.min_clearance_m(ref.state[:, :2], ref.t_s)

@@ -108,10 +108,9 @@ def plot_plan(
                 )
             if mobile:
                 zone = next(z for z in scenario.nfz if z.name == track.name)
-                vx, vy = zone.velocity_mps
                 axis.annotate(
                     "",
-                    xy=(track.x_m[0] + 20 * vx, track.y_m[0] + 20 * vy),
+                    xy=tuple(zone.centre_at(track.t_s[0] + 20.0)),  # 20 s of the zone's motion
                     xytext=(track.x_m[0], track.y_m[0]),
                     arrowprops=dict(arrowstyle="->", color="crimson", lw=1.5),
                 )

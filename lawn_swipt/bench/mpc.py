@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs_bs.control.cvx_qp import CvxpySlotQp
     from gcs_bs.planner import plan_reference
     from lawn_swipt.cli.common import scenario_from_args, write_json
+    from protocol.seeding import wind_rng
     from uas_sim.dynamics import truth_model_for
 
     scenario = scenario_from_args(args)
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     vehicle = scenario.uas[0]
     ref = plan_reference(scenario, vehicle)
     ctrl = MpcController(scenario, MpcOptions(horizon=args.horizon, keep_out=not args.no_keep_out))
-    truth = truth_model_for(scenario, ref.state[0], np.random.default_rng([scenario.seed, 0, vehicle.id]))
+    truth = truth_model_for(scenario, ref.state[0], wind_rng(scenario.seed, vehicle.id))
     n_slots = min(args.slots, len(ref))
     osqp_t, osqp_run, osqp_it, qps, sols = [], [], [], [], []
     for n in tqdm(range(n_slots), desc="OSQP", unit="slot", file=sys.stderr):

@@ -1,11 +1,11 @@
 """``lawn-swipt bench run``: how fast the networked SITL flies, against the same flight in one process.
 
-Flies the scenario twice in the same invocation: first the in-process loop of ``track``
-(controllers, the per-slot beamforming optimiser, the truth model; no processes, sockets or
-logs) as the baseline, then a real ``lawn-swipt run`` (GCS + one process per UAS over UDP,
-MCAP logs) in lockstep. Reports simulated seconds per wall second for both (start-up
-excluded for the run: from the GCS's first slot to its last) and the GCS's slot-time
-percentiles. With ``--realtime`` the run is paced at dt and the missed slot deadlines are
+Flies the scenario twice in the same invocation: first in one process (the station's slot
+decision, ``SlotDecider``: controllers and the per-slot beamforming optimiser; the truth
+model; no processes, sockets or logs) as the baseline, then a real ``lawn-swipt run`` (GCS +
+one process per UAS over UDP, MCAP logs) in lockstep. Reports simulated seconds per wall
+second for both (start-up excluded for the run: from the GCS's first slot to its last) and
+the GCS's slot-time percentiles. With ``--realtime`` the run is paced at dt and the missed slot deadlines are
 reported instead.
 """
 
@@ -32,42 +32,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
-    """Wall seconds and slots of the same flight with no networking (controllers + optimiser + truth)."""
+    """Wall seconds and slots of the same flight with no networking: the station's slot decision
+    (:class:`gcs_bs.slot_decision.SlotDecider`: controllers + optimiser) and the truth models,
+    every command delivered."""
 
-    from gcs_bs.beamforming import SlotOptimiser, SlotRequest
-    from gcs_bs.control import make_controller
     from gcs_bs.planner import plan_references
-    from protocol.link import required_rate
+    from gcs_bs.slot_decision import SlotDecider
     from protocol.mavlink import command_frame_bits
+    from protocol.seeding import wind_rng
     from uas_sim.dynamics import truth_model_for
-    from uas_sim.seeding import wind_rng
 
     refs = plan_references(scenario)
     ids = sorted(refs)
-    ctrl = {k: make_controller("mpc", scenario) for k in ids}
     veh = {k: truth_model_for(scenario, refs[k].state[0], wind_rng(scenario.seed, k)) for k in ids}
-    opt = SlotOptimiser(scenario.base_station, scenario.link)
-    d_bits, link, dt = command_frame_bits(True), scenario.link, scenario.control.dt_s  # signed, as `run`
+    dt = scenario.control.dt_s
+    # signed frames and one process, as `run` with its default controller and scheme
+    decider = SlotDecider(scenario, scenario.seed, "exact", "mpc", command_frame_bits(True), refs)
     n_max = max(len(r) for r in refs.values())
     if duration_s is not None:
         n_max = min(n_max, int(duration_s / dt))
-    previous = None
     t0 = time.perf_counter()
-    for n in range(n_max):
-        cmds = {k: ctrl[k].step(veh[k].observed_state(), n, refs[k]) for k in ids}
-        rates = [required_rate(cmds[k].r_st_bits, d_bits, link.blocklength, link.se_threshold_bps_hz) for k in ids]
-        req = SlotRequest.build(
-            [veh[k].state[:2] for k in ids],
-            [scenario.uas_by_id(k).altitude_m for k in ids],
-            rates,
-            [max(cmds[k].cost, 1e-12) for k in ids],
-            [scenario.uas_by_id(k).eh_efficiency for k in ids],
-        )
-        previous = opt.solve(
-            req, "exact", previous if previous is not None and previous.alpha.shape == (len(ids),) else None
-        )
-        for k in ids:
-            veh[k].step(cmds[k].u, dt)
+    try:
+        for n in range(n_max):
+            out = decider.decide(n, {k: veh[k].observed_state() for k in ids})
+            decider.absorb({k: True for k in ids})
+            for k in ids:
+                veh[k].step(out.commands[k].u, dt)
+    finally:
+        decider.close()
     return time.perf_counter() - t0, n_max
 
 

@@ -23,9 +23,10 @@ def bench_slots(n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact"
     from protocol.link import required_rate
     from protocol.mavlink import command_frame_bits
     from protocol.scenario_load import load_scenario, with_overrides
+    from protocol.seeding import tool_rng
 
     sc = with_overrides(load_scenario(), {"base_station.n_antennas": n_antennas})
-    rng = np.random.default_rng(seed)
+    rng = tool_rng(seed)
     start = rng.uniform(0, 500, size=(n_uas, 2))
     heading = rng.uniform(0, 2 * np.pi, size=n_uas)
     vel = 10.0 * np.column_stack([np.cos(heading), np.sin(heading)])
@@ -34,10 +35,11 @@ def bench_slots(n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact"
     frame = command_frame_bits(False) if n_uas <= 3 else 0
     rate = required_rate(0.0, frame, sc.link.blocklength, 0.2 if n_uas > 3 else sc.link.se_threshold_bps_hz)
     opt = SlotOptimiser(sc.base_station, sc.link)
+    fleet = [sc.uas[i % len(sc.uas)].id for i in range(n_uas)]  # beyond the scenario's UAS: copies of them
     prev, times = None, []
     for n in range(n_slots):
         pos = np.clip(start + vel * n * sc.control.dt_s, 0, 500)
-        req = SlotRequest.build(pos, 20.0, rate, 1.0, 0.8)
+        req = SlotRequest.for_scenario(sc, pos, rate, uas_ids=fleet)
         t0 = time.perf_counter()
         prev = opt.solve(req, scheme, previous=prev, rng=rng)
         times.append(time.perf_counter() - t0)

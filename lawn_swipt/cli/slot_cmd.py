@@ -62,6 +62,7 @@ def _run(args: argparse.Namespace) -> int:
     from gcs_bs.beamforming import BeamformingError, SlotOptimiser, SlotRequest
     from protocol.link import required_rate
     from protocol.mavlink import command_frame_bits
+    from protocol.seeding import tool_rng
 
     scenario = scenario_from_args(args)
     positions = parse_positions(args.positions)
@@ -70,10 +71,8 @@ def _run(args: argparse.Namespace) -> int:
     link = scenario.link
     frame_bits = command_frame_bits(args.signed)
     rate = required_rate(0.0, frame_bits, link.blocklength, link.se_threshold_bps_hz)
-    request = SlotRequest.build(
-        positions, [u.altitude_m for u in scenario.uas], rate, 1.0, [u.eh_efficiency for u in scenario.uas]
-    )
-    rng = np.random.default_rng(scenario.seed)
+    request = SlotRequest.for_scenario(scenario, positions, rate)
+    rng = tool_rng(scenario.seed)
     decision = SlotOptimiser(scenario.base_station, link).solve(request, args.scheme, rng=rng)
     if args.json:
         payload = decision.to_json()

@@ -16,7 +16,16 @@ from protocol.mavlink.codec import (
 )
 from protocol.mavlink.dialect import DIALECT_NAME, MESSAGE_ID_RANGE, DialectInfo, dialect_info, load_dialect
 from protocol.mavlink.errors import EndpointError, MavlinkError
-from protocol.mavlink.messages import LINK_REPORT, SLOT_COMMAND, TX_BEAM, TX_CONFIG, LinkReport, SlotCommand
+from protocol.mavlink.messages import (
+    GCS_COMPONENT_ID,
+    GCS_SYSTEM_ID,
+    LINK_REPORT,
+    SLOT_COMMAND,
+    TX_BEAM,
+    TX_CONFIG,
+    LinkReport,
+    SlotCommand,
+)
 from protocol.mavlink.signing import (
     SignatureVerdict,
     SignatureVerifier,
@@ -24,16 +33,19 @@ from protocol.mavlink.signing import (
     SigningPolicy,
     signing_key_from_passphrase,
 )
-from protocol.mavlink.transport import UdpEndpoint, UdpTransport, parse_endpoint
+from protocol.mavlink.transport import Address, UdpEndpoint, UdpTransport, parse_endpoint
 from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_from_covariance
 
 __all__ = [
     "DIALECT_NAME",
+    "GCS_COMPONENT_ID",
+    "GCS_SYSTEM_ID",
     "LINK_REPORT",
     "MESSAGE_ID_RANGE",
     "SLOT_COMMAND",
     "TX_BEAM",
     "TX_CONFIG",
+    "Address",
     "DialectInfo",
     "EndpointError",
     "LinkReport",

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = [
+    "GCS_COMPONENT_ID",
+    "GCS_SYSTEM_ID",
     "LINK_FLAG_DECODED",
     "LINK_FLAG_HOLDING",
     "LINK_FLAG_TX_CONFIG_MISSING",
@@ -33,6 +35,10 @@ LINK_FLAG_DECODED = 1
 LINK_FLAG_HOLDING = 2
 LINK_FLAG_TX_CONFIG_MISSING = 4
 MAV_COMP_ID_AUTOPILOT1 = 1
+#: The base station's MAVLink system id: the GCS sends as it, the vehicles know their GCS by it.
+GCS_SYSTEM_ID = 255
+#: The base station's component id (MAV_COMP_ID_MISSIONPLANNER).
+GCS_COMPONENT_ID = 190
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 This is NOT a message a real BS sends: the simulated air interface of each vehicle needs
 what the BS radiated in a slot to compute, for its true channel h, the received powers
 ``|w_k^H h|^2`` (signal and interference) and ``h^H V h`` (energy beams). Any exact
-representation of (W, V) giving those numbers works; we send
+representation of (W, V) giving those numbers works (the vehicle computes them with
+``protocol.link.beam_signal_interference_w``; this module only carries the beams); we send
 
 * the information beams w_k (W_k = w_k w_k^H is rank one: NOTES.md section 5), and
 * V as energy beams e_j = sqrt(lambda_j) u_j from its eigen-decomposition, so that
@@ -112,13 +113,6 @@ class TxConfig:
         """V rebuilt from the energy beams."""
         e = self.energy_beams
         return e.T @ e.conj()
-
-    def received_powers_w(self, h: np.ndarray) -> tuple[np.ndarray, float]:
-        """For channel h (Nt,): ``|w_k^H h|^2`` per beam k, and ``h^H V h``."""
-        h = np.asarray(h, dtype=np.complex128).reshape(-1)
-        info = np.abs(self.info_beams.conj() @ h) ** 2
-        energy = float(np.sum(np.abs(self.energy_beams.conj() @ h) ** 2))
-        return info, energy
 
     def beam_of(self, sysid: int) -> int:
         """Index k of the information beam serving system ``sysid``; KeyError if none."""
