@@ -124,6 +124,11 @@ class Nfz:
     def is_mobile(self) -> bool:
         return self.velocity_mps[0] != 0.0 or self.velocity_mps[1] != 0.0
 
+    @property
+    def enlarged_radius_m(self) -> float:
+        """Radius + margin: the paper's enlarged NFZ, which the planner's references go round."""
+        return self.radius_m + self.margin_m
+
     def centre_at(self, t_s: ArrayLike) -> np.ndarray:
         """Centre ``(..., 2)`` (m) at times ``t_s`` (shape ``(...)``, s after the start of the run)."""
         return NfzSet.of((self,)).centres_at(t_s)[..., 0, :]

@@ -254,7 +254,7 @@ def _check_cross_field(s: Scenario) -> None:
                 raise ScenarioError(f"uas[{i}].{key}", f"outside the airspace, got [{x:g}, {y:g}]")
             gaps = s.nfz_set.clearance_m((x, y), 0.0) - s.nfz_set.margin_m  # to radius + margin at t = 0
             for zone, gap in zip(s.nfz, gaps, strict=True):
-                reach = zone.radius_m + zone.margin_m
+                reach = zone.enlarged_radius_m
                 if gap <= 0.0:
                     raise ScenarioError(
                         f"uas[{i}].{key}", f"inside NFZ {zone.name!r} (radius + margin {reach:g} m), got [{x:g}, {y:g}]"

@@ -51,6 +51,7 @@ def test_clearance_is_distance_to_the_centre_at_that_time_minus_the_radius() -> 
     assert c[0] == pytest.approx(10.0, abs=1e-12)
     assert c[1] == pytest.approx(math.hypot(155.0 - 400.0, 195.0 - 50.0) - 20.0, rel=1e-15)
     assert zones.clearance_m((115.0, 195.0), 10.0)[0] == -30.0  # on the centre: minus the radius
+    assert MOVING.enlarged_radius_m == 40.0  # radius + margin, what the planner goes round
     xy = np.array([[155.0, 195.0], [115.0, 205.0], [0.0, 0.0]])
     t = np.array([10.0, 10.0, 0.0])
     assert zones.clearance_m(xy, t).shape == (3, 2)

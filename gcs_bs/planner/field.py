@@ -61,7 +61,7 @@ class FieldZone:
     @classmethod
     def from_nfz(cls, zone: Nfz, extra_m: float = 0.0) -> FieldZone:
         """The enlarged NFZ: physical radius + margin (+ ``extra_m``)."""
-        return cls(complex(*zone.centre_m), complex(*zone.velocity_mps), zone.radius_m + zone.margin_m + extra_m)
+        return cls(complex(*zone.centre_m), complex(*zone.velocity_mps), zone.enlarged_radius_m + extra_m)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:

@@ -100,7 +100,7 @@ class _FlightLaw:
         self.floor = min(c.min_speed_mps / st.cruise_speed_mps, 1.0)
         self.settings = settings
         self.vel = np.array([complex(*z.velocity_mps) for z in scenario.nfz])
-        self.r_field = np.array([z.radius_m + z.margin_m for z in scenario.nfz])
+        self.r_field = np.array([z.enlarged_radius_m for z in scenario.nfz])
         self.dest = np.asarray(field.destination_m, dtype=complex)
         self.doublet = np.conj(self.vel) * self.r_field**2  # conj(U R^2 / d^2) = conj(U) R^2 / conj(d)^2
         self.reach = settings.barrier_offset_m + settings.barrier_width_m
@@ -137,7 +137,7 @@ def _check_start(scenario: Scenario, z0: complex, label: str) -> None:
         if gap < 0.0:
             raise PlannerError(
                 f"{label}: start [{z0.real:g}, {z0.imag:g}] is inside NFZ {zone.name!r} "
-                f"(radius + margin {zone.radius_m + zone.margin_m:g} m)"
+                f"(radius + margin {zone.enlarged_radius_m:g} m)"
             )
 
 
