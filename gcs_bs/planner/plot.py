@@ -107,10 +107,10 @@ def plot_plan(
                     track.name,
                 )
             if mobile:
-                zone = next(z for z in scenario.nfz if z.name == track.name)
+                nfz = next(z for z in scenario.nfz if z.name == track.name)
                 axis.annotate(
                     "",
-                    xy=tuple(zone.centre_at(track.t_s[0] + 20.0)),  # 20 s of the zone's motion
+                    xy=tuple(nfz.centre_at(track.t_s[0] + 20.0)),  # 20 s of the zone's motion
                     xytext=(track.x_m[0], track.y_m[0]),
                     arrowprops=dict(arrowstyle="->", color="crimson", lw=1.5),
                 )
