@@ -43,7 +43,10 @@ from logs.recorder import sim_time_ns
 from logs.records import ResumeRecord, SummaryRecord, TimingRecord
 from logs.sink import RecordSink
 from protocol.mavlink import (
+    GCS_COMPONENT_ID,
+    GCS_SYSTEM_ID,
     LINK_REPORT,
+    Address,
     MavCodec,
     SigningConfig,
     SlotCommand,
@@ -56,13 +59,10 @@ from protocol.scenario import Scenario
 
 __all__ = ["GRACE_S", "Station", "StationConfig", "StationResult"]
 
-Address = tuple[str, int]
 #: Flight time allowed beyond the longest reference (the in-process loop's grace).
 GRACE_S = 20.0
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-GCS_SYSTEM_ID = 255
-GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 #: Datagrams with no accepted frame are logged raw up to this many, then only counted.
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
 
@@ -216,13 +216,12 @@ class Station:
     # ------------------------------------------------------------------ one slot
     def _active(self, n: int) -> list[int]:
         out = []
-        arrive_r = self.config.scenario.stream.arrival_radius_m
+        s = self.config.scenario
         for k in self.ids:
             track = self.fleet.tracks[k]
             if k in self.result.done or track.lost or track.estimate is None:
                 continue
-            dest = np.asarray(self.config.scenario.uas_by_id(k).destination_m)
-            near = float(np.hypot(*(track.estimate[:2] - dest))) <= arrive_r
+            near = bool(s.has_arrived(s.uas_by_id(k), track.estimate[:2]))
             if near and k not in self.result.first_arrival:
                 self.result.first_arrival[k] = n
             if near and n >= len(self.refs[k]) - 1:
@@ -364,8 +363,7 @@ class Station:
             if now >= deadline:
                 for k in pending:  # no report in time: a silent vehicle, soon marked lost
                     if now - self.fleet.tracks[k].last_heard_wall_s > self.config.lost_after_s:
-                        self.fleet.tracks[k].lost = True
-                        self.fleet.tracks[k].lost_events += 1
+                        self.fleet.tracks[k].mark_lost()
                         self.result.lost.append(k)
                 return
             self.pump(min(0.05, deadline - now), t_s)

@@ -25,6 +25,8 @@ from logs.errors import LogUserError
 from logs.reader import RunLog, open_run
 from logs.records import DecisionRecord, LinkDrawRecord, ReferenceRecord, TruthRecord
 from logs.summary import RunSummary, format_summary, summarise_run
+from protocol.scenario import Scenario
+from protocol.scenario_load import parse_scenario
 
 __all__ = ["ReportResult", "build_report", "run_series"]
 
@@ -46,14 +48,14 @@ class ReportResult:
 
 def run_series(run: RunLog) -> dict[str, Any]:
     """The per-slot series of a run: per UAS truth, link, decisions, reference; the objective."""
-    scenario = run.scenario
-    if scenario is None:
+    if run.scenario is None:
         raise LogUserError(f"{run.run_dir}: no scenario metadata: not a lawn-swipt run")
+    scenario = parse_scenario(run.scenario)
     refs = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
     decisions = sorted(run.records(DecisionRecord, "gcs"), key=lambda d: d.slot)
     uas: dict[int, dict[str, np.ndarray]] = {}
-    for u in scenario["uas"]:
-        k = int(u["id"])
+    for u in scenario.uas:
+        k = u.id
         truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
         link = {r.slot: r for r in run.records(LinkDrawRecord, f"uas{k}")}
         pred = {d.slot: e for d in decisions for e in d.uas if e.id == k}
@@ -91,18 +93,18 @@ def _num(v: float | None) -> float:
 
 
 def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
-    sc = data["scenario"]
+    sc: Scenario = data["scenario"]
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     t_end = max((float(s["t_s"][-1]) for s in data["uas"].values() if len(s["t_s"])), default=0.0)
     times = sorted({0.0, round(t_end / 2, 1), round(t_end, 1)})
+    zones = sc.nfz  # the NFZs' motion is protocol's (Nfz.centre_at)
     for j, t in enumerate(times):
         shade = 0.15 + 0.25 * j / max(len(times) - 1, 1)
-        for z in sc["nfz"]:
-            cx = z["centre_m"][0] + z["velocity_mps"][0] * t
-            cy = z["centre_m"][1] + z["velocity_mps"][1] * t
-            ax.add_patch(plt.Circle((cx, cy), z["radius_m"], color="tab:red", alpha=shade, lw=0))
-            if j == len(times) - 1 or not any(z["velocity_mps"]):
-                ax.annotate(z["name"], (cx, cy), ha="center", va="center", fontsize=7)
+        for z in zones:
+            cx, cy = z.centre_at(t)
+            ax.add_patch(plt.Circle((cx, cy), z.radius_m, color="tab:red", alpha=shade, lw=0))
+            if j == len(times) - 1 or not z.is_mobile:
+                ax.annotate(z.name, (cx, cy), ha="center", va="center", fontsize=7)
     for i, (k, s) in enumerate(sorted(data["uas"].items())):
         c = _COLORS[i % len(_COLORS)]
         if len(s["ref_path"]):
@@ -110,15 +112,15 @@ def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
         ax.plot(s["x_m"], s["y_m"], "-", color=c, lw=2.0, label=f"UAS {k} flown")
         if len(s["x_m"]):
             ax.plot(s["x_m"][0], s["y_m"][0], "o", color=c)
-    bs = sc["base_station"]["position_m"]
+    bs = sc.base_station.position_m
     ax.plot(bs[0], bs[1], "k^", ms=10, label="BS")
-    dests = {tuple(u["destination_m"]) for u in sc["uas"]}
+    dests = {u.destination_m for u in sc.uas}
     for d in dests:
         ax.plot(d[0], d[1], "k*", ms=10)
-    a = sc["airspace"]
+    a = sc.airspace
     ax.set(
-        xlim=(a["x_min_m"], a["x_max_m"]),
-        ylim=(a["y_min_m"], a["y_max_m"]),
+        xlim=(a.x_min_m, a.x_max_m),
+        ylim=(a.y_min_m, a.y_max_m),
         xlabel="x (east) [m]",
         ylabel="y (north) [m]",
         aspect="equal",

@@ -27,6 +27,7 @@ from logs.records import (
     TruthRecord,
     parser_dropped,
 )
+from protocol.scenario_load import parse_scenario
 
 __all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
 
@@ -97,9 +98,9 @@ def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
 def summarise_run(run_dir: str | Path) -> RunSummary:
     """Read a run directory and compute its summary (works on runs cut short; says so)."""
     run = open_run(run_dir)
-    scenario = run.scenario
-    if scenario is None:
+    if run.scenario is None:
         raise LogUserError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
+    scenario = parse_scenario(run.scenario)
     refs: dict[int, ReferenceRecord] = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
     station: SummaryRecord | None = next(reversed(run.records(SummaryRecord, "gcs")), None)
     done = dict(station.done_slot) if station is not None else {}
@@ -107,10 +108,9 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
     times = np.array([t.total_s for t in timing]) if timing else np.array([math.nan])
-    arrive_r = float(scenario["stream"]["arrival_radius_m"])
     out = []
-    for uas in scenario["uas"]:
-        k = int(uas["id"])
+    for uas in scenario.uas:
+        k = uas.id
         truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
         draws = run.records(LinkDrawRecord, f"uas{k}")
         counters: CountersRecord | None = next(reversed(run.records(CountersRecord, f"uas{k}")), None)
@@ -147,13 +147,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
             ref = refs[k]
             idx = np.minimum(slot, len(ref.x_m) - 1)
             err = np.hypot(xy[:, 0] - np.asarray(ref.x_m)[idx], xy[:, 1] - np.asarray(ref.y_m)[idx])
-        clearance = {}
-        for zone in scenario["nfz"]:
-            cx = zone["centre_m"][0] + zone["velocity_mps"][0] * t
-            cy = zone["centre_m"][1] + zone["velocity_mps"][1] * t
-            clearance[zone["name"]] = float(np.min(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)) - zone["radius_m"])
-        dest = np.asarray(uas["destination_m"])
-        near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
+        clearance = scenario.nfz_set.min_clearance_m(xy, t)
+        near = np.flatnonzero(scenario.has_arrived(uas, xy))
         decoded = sum(1 for d in draws if d.decoded)
         dropped = counters.dropped() if counters is not None else {}
         out.append(

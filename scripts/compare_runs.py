@@ -19,8 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mcap.stream_reader import StreamReader
 from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
 
 TOPIC_SUFFIXES = ("/gcs/decision", "/truth", "/link")
 

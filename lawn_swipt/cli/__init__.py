@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -81,12 +82,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as exc:
         print(f"lawn-swipt {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of our output left (``lawn-swipt log cat RUN | head``): quietly
+        _silence_stdout()
+        return 141  # as a process killed by SIGPIPE
     except Exception:  # noqa: BLE001 - not a user error: a bug, shown with its traceback
         print(
             f"lawn-swipt {args.command}: internal error (a bug; please report it with this traceback):", file=sys.stderr
         )
         traceback.print_exc()
         return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again on the closed pipe."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real stdout (in-process callers with a captured stream)
+        pass
+    finally:
+        os.close(devnull)
 
 
 def console_main() -> NoReturn:
