@@ -29,6 +29,7 @@ from protocol.errors import ProtocolError
 from protocol.scenario import BaseStation
 
 __all__ = [
+    "FBL_FORMULAS",
     "LOG2_E",
     "FblFormula",
     "LinkState",
@@ -39,6 +40,7 @@ __all__ = [
     "channel_vector",
     "evaluate_downlink",
     "fbl_dispersion",
+    "fbl_factor",
     "fbl_rate",
     "harvested_power_w",
     "received_power_w",
@@ -50,6 +52,8 @@ __all__ = [
 ]
 
 FblFormula = Literal["correct", "paper"]
+#: The FBL formulas :func:`fbl_factor` knows.
+FBL_FORMULAS: tuple[str, ...] = ("correct", "paper")
 
 #: log2(e): converts nats to bits; the factor the paper's eq. ``fblca`` leaves out.
 LOG2_E: float = 1.0 / math.log(2.0)
@@ -142,7 +146,8 @@ def fbl_dispersion(g: ArrayLike) -> np.ndarray:
     return 1.0 - (1.0 + np.asarray(g, dtype=float)) ** -2
 
 
-def _check_formula(formula: str) -> float:
+def fbl_factor(formula: str) -> float:
+    """The factor on the dispersion term of ``formula``: ``log2(e)`` (``"correct"``) or 1 (``"paper"``)."""
     if formula == "correct":
         return LOG2_E
     if formula == "paper":
@@ -152,7 +157,7 @@ def _check_formula(formula: str) -> float:
 
 def fbl_rate(g: ArrayLike, blocklength: int, eps: float, formula: FblFormula = "correct") -> np.ndarray:
     """FBL rate in bits per channel use at SINR ``g`` (may be negative at small ``g``)."""
-    factor = _check_formula(formula)
+    factor = fbl_factor(formula)
     gg = np.asarray(g, dtype=float)
     return np.log2(1.0 + gg) - np.sqrt(fbl_dispersion(gg) / blocklength) * ndtri(1.0 - eps) * factor
 
@@ -165,7 +170,7 @@ def block_error_probability(
     Correct form: ``eps = Q((ln(1+g) - R ln 2) sqrt(l / V))``; the paper's literal form is
     ``eps = Q((log2(1+g) - R) sqrt(l / V))``. At ``g = 0`` the error probability is 1.
     """
-    factor = _check_formula(formula)
+    factor = fbl_factor(formula)
     gg = np.asarray(g, dtype=float)
     disp = fbl_dispersion(gg)
     margin_bits = np.log2(1.0 + gg) - np.asarray(rate_bits, dtype=float)
@@ -192,7 +197,7 @@ class SinrThresholds:
     ``max_cached`` thresholds are kept (rates repeat: ``D / l`` sets most slots' ``R_req``)."""
 
     def __init__(self, blocklength: int, eps: float, formula: FblFormula = "correct", max_cached: int = 1024) -> None:
-        _check_formula(formula)
+        fbl_factor(formula)
         self.blocklength, self.eps, self.formula = int(blocklength), float(eps), formula
         self.max_cached = max(0, int(max_cached))
         self._cache: dict[float, float] = {}
@@ -221,10 +226,10 @@ class SinrThresholds:
         return g
 
     def _root(self, rate_req: float) -> float:
-        l, eps, formula = self.blocklength, self.eps, self.formula
+        n, eps, formula = self.blocklength, self.eps, self.formula
 
         def lhs(g: float) -> float:
-            return float(fbl_rate(g, l, eps, formula)) - rate_req
+            return float(fbl_rate(g, n, eps, formula)) - rate_req
 
         lo = self.minimum_sinr
         hi = max(2.0 * lo, 1.0)

@@ -19,6 +19,7 @@ from gcs_bs.beamforming.geometry import (
     reduce_channels,
     unitary_real_transform,
 )
+from gcs_bs.beamforming.problem import SlotProblem
 from protocol.scenario_load import load_scenario
 
 pytestmark = pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
@@ -44,7 +45,7 @@ def _paper_check(d, pos, alt, eta, rate_req):
     assert total <= BS.pmax_w * (1 + 1e-9)  # p1e, after the solver's round-off is scaled away
     for j in range(k):
         H = np.outer(h[j], h[j].conj())
-        tr = lambda m: float(np.real(np.trace(m @ H)))  # noqa: E731
+        tr = lambda m, H=H: float(np.real(np.trace(m @ H)))  # noqa: E731
         sig = tr(W[j])
         inter = sum(tr(W[i]) for i in range(k) if i != j) + tr(V)
         a = d.alpha[j]
@@ -149,7 +150,7 @@ def test_rank_one_construction_keeps_every_power():
     w, v = rank_one_construction(np.array(mats[:k]), mats[k], h, np.ones(k, bool))
     for j in range(k):
         H = np.outer(h[j], h[j].conj())
-        tr = lambda m: np.real(np.trace(m @ H))  # noqa: E731
+        tr = lambda m, H=H: np.real(np.trace(m @ H))  # noqa: E731
         sig0, sig1 = tr(mats[j]), tr(np.outer(w[j], w[j].conj()))
         int0 = sum(tr(mats[i]) for i in range(k + 1) if i != j)
         int1 = sum(tr(np.outer(w[i], w[i].conj())) for i in range(k) if i != j) + tr(v)
@@ -187,7 +188,8 @@ def test_real_transform_and_reduction_are_exact():
         (np.array([0.3, 0.5, 0.4]), np.array([3.0, 2.0, 4.0]), 0.0),
         (np.array([0.2, 0.2, 0.2]), np.full(3, 2.0), 0.5 * np.min(red.c @ red.c.T)),
     ):
-        res = conic.solve(red.c, alpha, g, eta, 1.0, n_p, pe, on, on)
+        problem = SlotProblem(h, red, g, eta, np.ones(3), np.zeros(3), n_p, pe, BS.pmax_w, BS.noise_w, on, on)
+        res = conic.solve(problem, alpha)
         assert res.ok and res.y.shape == (4, 3, 3)  # Y_1..Y_3, Y_V
         ours = float(np.sum(eta * (1 - alpha) * (res.received.sum(axis=1) + 1)))
         W = [cp.Variable((6, 6), hermitian=True) for _ in range(4)]  # W_1..W_3, V

@@ -2,13 +2,18 @@
 
 from gcs_bs.beamforming.decision import SCHEMES, BeamformingDecision, BeamformingError, Scheme, SlotRequest
 from gcs_bs.beamforming.optimiser import SlotOptimiser, solve_slot
+from gcs_bs.beamforming.probe import ProbePolicy
+from gcs_bs.beamforming.problem import FblFormulaError, SlotProblem
 
 __all__ = [
     "SCHEMES",
     "BeamformingDecision",
     "BeamformingError",
+    "FblFormulaError",
+    "ProbePolicy",
     "Scheme",
     "SlotOptimiser",
+    "SlotProblem",
     "SlotRequest",
     "solve_slot",
 ]

@@ -32,11 +32,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
+
+from gcs_bs.beamforming.decision import BeamformingError
+from gcs_bs.beamforming.problem import SlotProblem
 
 __all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
@@ -133,39 +136,50 @@ class BeamConic:
         if self.kind == "psd":
             f = c[:, self._si] * c[:, self._sj] * self._sw  # svec(c_k c_k^T), (K, m)
             return np.broadcast_to(f[:, None, :], (self.k, self.n_blocks, self.m))
+        if directions is None:
+            raise BeamformingError("the mrt problem needs the beam directions")
         proj = (c @ directions.T) ** 2  # (K users, K beams)
         return proj[:, :, None]
 
-    def solve(
-        self,
-        c: np.ndarray,
-        alpha: np.ndarray,
-        g_min: np.ndarray,
-        eta: np.ndarray,
-        noise: float,
-        processing_noise: float,
-        pe_min: float,
-        served: np.ndarray,
-        eh_active: np.ndarray,
-        mpc_cost: np.ndarray | None = None,
-        directions: np.ndarray | None = None,
-    ) -> ConicResult:
-        """Solve for fixed ``alpha``; all powers normalised (noise sigma_k^2 = ``noise``)."""
+    def solve(self, problem: SlotProblem, alpha: np.ndarray, directions: np.ndarray | None = None) -> ConicResult:
+        """Solve ``problem`` (normalised units: sigma_k^2 = 1) for fixed ``alpha``;
+        ``directions``: the unit MRT beam directions ``(K, r)`` of an ``mrt`` problem."""
         t0 = time.perf_counter()
-        k, nb, m = self.k, self.n_blocks, self.m
-        served, eh_active = np.asarray(served, dtype=bool), np.asarray(eh_active, dtype=bool)
+        c = problem.red.c
         f = self._functionals(c, directions)  # (K, nb, m)
+        q, t_scale = self._write(problem, np.asarray(alpha), f)
+        if self._solver is None:
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            settings.presolve_enable = False
+            settings.input_sparse_dropzeros = False
+            a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
+            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
+        else:
+            self._solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
+        sol = self._solver.solve()
+        t_end = time.perf_counter()
+        return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)
+
+    def _write(self, problem: SlotProblem, alpha: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float]:
+        """Rewrite the constraint values and ``b`` in place for this slot; returns the cost ``q``
+        and the fairness epigraph's scale (0 without fairness)."""
+        k = self.k
+        noise = 1.0  # normalised units
+        served = np.asarray(problem.served, dtype=bool)
+        eh_active = np.asarray(problem.eh_active, dtype=bool)
+        eta, c = problem.eta, problem.red.c
         ft = f.transpose(1, 2, 0)  # (nb, m, K): the layout of the CSC values
         norm2 = np.maximum(np.sum(c**2, axis=1), 1e-300)
         cols, b_top = self._cols, self._b
         owner = np.arange(k)
         # SINR rows scaled so that b = -1 (solver tolerances then act relative to the target);
         # the target carries a 1e-7 relative margin against that tolerance.
-        g_eff = g_min * (1.0 + 1e-7)
+        g_eff = problem.g_min * (1.0 + 1e-7)
         one_minus = 1.0 - alpha
         with np.errstate(divide="ignore", invalid="ignore"):
-            need = np.where(served, g_eff * (noise + processing_noise / alpha), 1.0)
-            b_eh = noise - pe_min * (1.0 + 1e-7) / (eta * one_minus)
+            need = np.where(served, g_eff * (noise + problem.n_p / alpha), 1.0)
+            b_eh = noise - problem.pe * (1.0 + 1e-7) / (eta * one_minus)
         sinr = cols[:, :, :k]
         np.multiply(g_eff / need, ft, out=sinr)
         sinr[owner, :, owner] = -f[owner, owner] / need[:, None]
@@ -176,30 +190,22 @@ class BeamConic:
         b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
-        if self.fairness:
-            ell = mpc_cost / np.mean(mpc_cost)
-            # tau is min_k P^e_k / ell_k in units of t_scale (normalised SNR units).
-            t_scale = float(np.mean(weights * norm2))
-            np.negative(ft / norm2, out=cols[:, :, 2 * k + 1 : 3 * k + 1])
-            self._tau[2 * k + 1 : 3 * k + 1] = ell * t_scale / (weights * norm2)
-            b_top[2 * k + 1 : 3 * k + 1] = noise / norm2
-            q[self.n_cone] = -1.0
-        else:
-            t_scale = 0.0
+        if not self.fairness:
             obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
             q[: self.n_cone] = -obj.reshape(-1)
-        data, b = self._data, self._b
-        if self._solver is None:
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            settings.presolve_enable = False
-            settings.input_sparse_dropzeros = False
-            a_mat = sp.csc_matrix((data.copy(), self._indices, self._indptr), shape=self._shape)
-            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, b.copy(), self._cones, settings)
-        else:
-            self._solver.update(q=q, A=data, b=b)  # same pattern: the values only
-        sol = self._solver.solve()
-        t_end = time.perf_counter()
+            return q, 0.0
+        ell = problem.ell / np.mean(problem.ell)
+        # tau is min_k P^e_k / ell_k in units of t_scale (normalised SNR units).
+        t_scale = float(np.mean(weights * norm2))
+        np.negative(ft / norm2, out=cols[:, :, 2 * k + 1 : 3 * k + 1])
+        self._tau[2 * k + 1 : 3 * k + 1] = ell * t_scale / (weights * norm2)
+        b_top[2 * k + 1 : 3 * k + 1] = noise / norm2
+        q[self.n_cone] = -1.0
+        return q, t_scale
+
+    def _result(self, sol: Any, f: np.ndarray, t_scale: float, solve_s: float, wall_s: float) -> ConicResult:
+        """The blocks ``Y`` and received powers of Clarabel's solution."""
+        nb, m = self.n_blocks, self.m
         status = str(sol.status)
         ok = status in ("Solved", "AlmostSolved")
         x = np.asarray(sol.x)
@@ -207,14 +213,8 @@ class BeamConic:
             y = smat(x[: self.n_cone].reshape(nb, m), self.r, (self._si, self._sj))
         else:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
-        received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((k, nb))
+        received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((self.k, nb))
         tau = float(x[self.n_cone] * t_scale) if self.fairness and ok else 0.0
         return ConicResult(
-            ok=ok,
-            status=status,
-            y=y,
-            received=received,
-            tau=tau,
-            solve_time_s=float(sol.solve_time),
-            wall_time_s=t_end - t0,
+            ok=ok, status=status, y=y, received=received, tau=tau, solve_time_s=solve_s, wall_time_s=wall_s
         )

@@ -25,9 +25,11 @@ from typing import Any
 import numpy as np
 
 from gcs_bs.beamforming.sweep_plot import plot_sweep
+from gcs_bs.beamforming.sweep_stats import CONVERGED_WITHIN, iterations_to_within, mean_history
 from protocol.scenario import Scenario
 
 __all__ = [
+    "CONVERGED_WITHIN",
     "SWEEPS",
     "FlightSlots",
     "flight_slots",
@@ -50,9 +52,6 @@ _VALUES: dict[str, tuple[str, tuple[float, ...]]] = {
     "antennas": ("base_station.n_antennas", (2, 4, 6, 8, 10)),
     "threshold": ("link.se_threshold_bps_hz", (0.25, 0.375, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
 }
-
-#: Relative distance to the final value that counts as "converged" in Fig. 5's summary.
-CONVERGED_WITHIN: float = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +190,7 @@ def run_sweep(
     ]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_task, a): j for a, j in zip(args, order)}
+        futures = {pool.submit(_task, a): j for a, j in zip(args, order, strict=True)}
         bar = tqdm(total=len(futures), desc=f"sweep {kind}", disable=not progress, unit="run")
         for fut in as_completed(futures):
             j = futures[fut]
@@ -200,31 +199,6 @@ def run_sweep(
             bar.update(1)
         bar.close()
     return [r for r in results if r is not None], flight_slots(scenario, stride)
-
-
-def mean_history(histories: list[tuple[float, ...]], normalise: bool = False) -> np.ndarray:
-    """Average over slots of the per-iteration harvest, each padded with its final value.
-
-    With ``normalise`` each slot's history is divided by its final value first, so slots of
-    very different harvest (microwatts near the BS, tenths far away) weigh the same.
-    """
-    kept = [np.asarray(h, dtype=float) for h in histories if len(h)]
-    if not kept:
-        return np.zeros(0)
-    longest = max(h.shape[0] for h in kept)
-    padded = np.array([np.concatenate([h, np.full(longest - h.shape[0], h[-1])]) for h in kept])
-    if normalise:
-        padded = padded / np.where(padded[:, -1:] > 0, padded[:, -1:], 1.0)
-    return padded.mean(axis=0)
-
-
-def iterations_to_within(history: tuple[float, ...], rel: float = CONVERGED_WITHIN) -> int:
-    """First AO iteration (1-based) whose sum P^e is within ``rel`` of the final one (0 if none)."""
-    h = np.asarray(history, dtype=float)
-    if h.size == 0:
-        return 0
-    close = np.abs(h - h[-1]) <= rel * abs(h[-1])
-    return int(np.argmax(close)) + 1
 
 
 def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path, dt_s: float) -> None:

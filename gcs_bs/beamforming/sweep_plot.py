@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs_bs.beamforming.sweep_stats import mean_history
 from protocol.scenario import Scenario
 
 __all__ = ["fixed_settings_text", "plot_sweep"]
@@ -116,8 +117,6 @@ def _objective(rows: list[dict[str, Any]], axes: Any) -> None:
 
 
 def _convergence(rows: list[dict[str, Any]], axes: Any) -> str:
-    from gcs_bs.beamforming.sweep import mean_history
-
     left, right = axes
     longest = 1
     for r in rows:

@@ -1,0 +1,146 @@
+"""The conic AO of Section V-B: the fixed-alpha beam problem alternated with the closed-form split.
+
+This module does the numbers of each iteration (a :class:`~gcs_bs.beamforming.conic.BeamConic`
+solve, the split, the harvest); what to do next (go on, probe another split, stop) is the
+:class:`~gcs_bs.beamforming.probe.ProbePolicy`'s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs_bs.beamforming.conic import BeamConic, ConicResult
+from gcs_bs.beamforming.geometry import closed_form_alpha, lift
+from gcs_bs.beamforming.probe import AoState, Outcome, ProbePolicy, probe_split
+from gcs_bs.beamforming.problem import AoResult, SlotProblem
+from protocol.link import harvested_power_w
+
+__all__ = ["conic_ao"]
+
+
+@dataclass(frozen=True, eq=False)
+class _Point:
+    """An iterate: reduced blocks ``y``, the split, its per-UAS harvest and objective (normalised)."""
+
+    y: np.ndarray
+    alpha: np.ndarray
+    harvest: np.ndarray
+    value: float
+
+
+@dataclass(eq=False)
+class _Trace:
+    """What one AO run accumulates: every solve's status and time, the accepted iterates."""
+
+    noise_w: float
+    objective: list[float] = field(default_factory=list)
+    harvest: list[float] = field(default_factory=list)
+    statuses: list[str] = field(default_factory=list)
+    solver_time_s: float = 0.0
+    best: _Point | None = None
+
+    def solved(self, res: ConicResult) -> None:
+        self.statuses.append(res.status)
+        self.solver_time_s += res.solve_time_s
+
+    def accept(self, point: _Point) -> None:
+        self.objective.append(point.value * self.noise_w)
+        self.harvest.append(float(np.sum(point.harvest)) * self.noise_w)
+        self.best = point
+
+
+def _objective(fairness: bool, ell: np.ndarray) -> Callable[[np.ndarray], float]:
+    """The scheme's objective of per-UAS harvests: min_k P^e_k / ell_k (fairness) or the sum."""
+    if fairness:
+        return lambda p: float(np.min(p / ell))
+    return lambda p: float(np.sum(p))
+
+
+def _evaluate(
+    problem: SlotProblem, res: ConicResult, alpha: np.ndarray, fixed_split: bool, value: Callable[[np.ndarray], float]
+) -> tuple[_Point, Outcome]:
+    """The closed-form split for the solved beams (kept as is for a fixed split) and the outcome."""
+    y, rec = res.y, res.received
+    trace = float(np.sum(np.trace(y, axis1=1, axis2=2)))
+    if trace > 1.0:  # solver round-off beyond the budget: scale back onto it
+        y, rec = y / trace, rec / trace
+    k, served = problem.n_uas, problem.served
+    own = rec[np.arange(k), np.arange(k)]
+    p_r = rec.sum(axis=1) + 1.0
+    if fixed_split:
+        new_alpha = alpha
+    else:
+        cf, _ = closed_form_alpha(own, p_r - own, problem.g_min, problem.n_p, problem.alpha_max(p_r))
+        new_alpha = np.where(served, cf, 0.0)
+    pe_before = harvested_power_w(problem.eta, np.where(served, alpha, 0.0), p_r)
+    pe_after = harvested_power_w(problem.eta, new_alpha, p_r)
+    point = _Point(y, new_alpha, pe_after, value(pe_after))
+    can_probe = bool(np.any(served & (new_alpha > 1e-9)))
+    return point, Outcome(True, point.value, value(pe_before), can_probe)
+
+
+def conic_ao(
+    problem: SlotProblem,
+    conic: BeamConic,
+    alpha0: np.ndarray,
+    state: AoState,
+    policy: ProbePolicy,
+    max_iterations: int,
+) -> AoResult:
+    """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``."""
+    red, served = problem.red, problem.served
+    directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
+    value = _objective(conic.fairness, problem.ell)
+    trace = _Trace(problem.noise_w)
+    alpha = alpha0.copy()
+    for _ in range(max_iterations):
+        res = conic.solve(problem, np.where(served, alpha, 0.0), directions)
+        trace.solved(res)
+        point, outcome = _evaluate(problem, res, alpha, state.fixed_split, value) if res.ok else (None, Outcome(False))
+        decision = policy.next(state, outcome)
+        state = decision.state
+        if decision.accept and point is not None:
+            trace.accept(point)
+        if decision.action == "stop" or trace.best is None:
+            break
+        best = trace.best
+        alpha = best.alpha if decision.probe is None else probe_split(decision.probe, best.alpha, served, best.harvest)
+    return _result(problem, conic, directions, trace, alpha0, state)
+
+
+def _result(
+    problem: SlotProblem,
+    conic: BeamConic,
+    directions: np.ndarray | None,
+    trace: _Trace,
+    alpha0: np.ndarray,
+    state: AoState,
+) -> AoResult:
+    """The best iterate as physical blocks ``W_1..W_K, V`` (V = 0 for MRT)."""
+    best = trace.best
+    if best is None:
+        return AoResult.failed(alpha0, tuple(trace.statuses), trace.solver_time_s)
+    red, k = problem.red, problem.n_uas
+    if directions is not None:
+        basis_dirs = directions @ red.basis.T  # (K, Nt): physical unit directions
+        w_blocks = np.zeros((k + 1,) + (red.basis.shape[0],) * 2, dtype=complex)
+        w_blocks[:k] = (
+            problem.pmax_w * best.y[:, 0, 0, None, None] * np.einsum("ki,kj->kij", basis_dirs, np.conj(basis_dirs))
+        )
+    else:
+        w_blocks = lift(best.y, red, problem.pmax_w)
+    return AoResult(
+        True,
+        w_blocks,
+        best.alpha,
+        len(trace.objective),
+        tuple(trace.objective),
+        tuple(trace.harvest),
+        tuple(trace.statuses),
+        trace.solver_time_s,
+        state.probed,
+        state.gained,
+    )
