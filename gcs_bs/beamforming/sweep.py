@@ -207,97 +207,112 @@ def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, p
     with path.open("w", newline="") as fh:
         out = csv.writer(fh)
         if kind == "convergence":
-            out.writerow(
-                [
-                    "scheme",
-                    "iteration",
-                    "mean_sum_harvest_w",
-                    "mean_fraction_of_final",
-                    "n_slots",
-                    "mean_iterations",
-                    "max_iterations",
-                    f"mean_iterations_to_{CONVERGED_WITHIN:g}",
-                ]
-            )
-            for r in rows:
-                absolute = mean_history(r["histories"])
-                frac = mean_history(r["histories"], normalise=True)
-                within = np.mean([iterations_to_within(h) for h in r["histories"]])
-                for it in range(absolute.shape[0]):
-                    out.writerow(
-                        [
-                            r["scheme"],
-                            it + 1,
-                            f"{absolute[it]:.9e}",
-                            f"{frac[it]:.9f}",
-                            len(r["histories"]),
-                            f"{np.mean(r['iterations']):.3f}",
-                            int(np.max(r["iterations"])),
-                            f"{within:.3f}",
-                        ]
-                    )
+            _convergence_rows(out, rows)
         elif kind == "objective":
-            out.writerow(
-                [
-                    "scheme",
-                    "slot",
-                    "t_s",
-                    "normalised_objective_per_w",
-                    "sum_harvest_w",
-                    "served",
-                    "feasible",
-                    "iterations",
-                    "wall_s",
-                ]
-            )
-            for r in rows:
-                for n in range(r["index"].shape[0]):
-                    out.writerow(
-                        [
-                            r["scheme"],
-                            int(r["index"][n]),
-                            f"{r['t_s'][n]:.2f}",
-                            f"{r['objective'][n]:.9e}",
-                            f"{r['harvest_w'][n]:.9e}",
-                            int(r["served"][n]),
-                            int(r["feasible"][n]),
-                            int(r["iterations"][n]),
-                            f"{r['wall_s'][n]:.6f}",
-                        ]
-                    )
+            _objective_rows(out, rows)
         else:
+            _value_rows(out, kind, rows, dt_s)
+
+
+def _convergence_rows(out: Any, rows: list[dict[str, Any]]) -> None:
+    """Fig. 5: the mean harvest after every AO iteration, per scheme."""
+    out.writerow(
+        [
+            "scheme",
+            "iteration",
+            "mean_sum_harvest_w",
+            "mean_fraction_of_final",
+            "n_slots",
+            "mean_iterations",
+            "max_iterations",
+            f"mean_iterations_to_{CONVERGED_WITHIN:g}",
+        ]
+    )
+    for r in rows:
+        absolute = mean_history(r["histories"])
+        frac = mean_history(r["histories"], normalise=True)
+        within = np.mean([iterations_to_within(h) for h in r["histories"]])
+        for it in range(absolute.shape[0]):
             out.writerow(
                 [
-                    kind,
-                    "scheme",
-                    "rate_req_bit_per_use",
-                    "mean_sum_harvest_w",
-                    "mean_energy_per_slot_j",
-                    "mean_served",
-                    "min_served",
-                    "fraction_all_served",
-                    "mean_feasible",
-                    "mean_iterations",
-                    "max_iterations",
-                    "median_wall_s",
-                    "n_slots",
+                    r["scheme"],
+                    it + 1,
+                    f"{absolute[it]:.9e}",
+                    f"{frac[it]:.9f}",
+                    len(r["histories"]),
+                    f"{np.mean(r['iterations']):.3f}",
+                    int(np.max(r["iterations"])),
+                    f"{within:.3f}",
                 ]
             )
-            for r in rows:
-                out.writerow(
-                    [
-                        r["x"],
-                        r["scheme"],
-                        f"{r['rate_req']:.6f}",
-                        f"{np.mean(r['harvest_w']):.9e}",
-                        f"{np.mean(r['harvest_w']) * dt_s:.9e}",
-                        f"{np.mean(r['served']):.4f}",
-                        int(np.min(r["served"])),
-                        f"{np.mean(r['served'] == r['n_uas']):.4f}",
-                        f"{np.mean(r['feasible']):.4f}",
-                        f"{np.mean(r['iterations']):.3f}",
-                        int(np.max(r["iterations"])),
-                        f"{np.median(r['wall_s']):.6f}",
-                        len(r["harvest_w"]),
-                    ]
-                )
+
+
+def _objective_rows(out: Any, rows: list[dict[str, Any]]) -> None:
+    """Fig. 6: the normalised objective of every slot, per scheme."""
+    out.writerow(
+        [
+            "scheme",
+            "slot",
+            "t_s",
+            "normalised_objective_per_w",
+            "sum_harvest_w",
+            "served",
+            "feasible",
+            "iterations",
+            "wall_s",
+        ]
+    )
+    for r in rows:
+        for n in range(r["index"].shape[0]):
+            out.writerow(
+                [
+                    r["scheme"],
+                    int(r["index"][n]),
+                    f"{r['t_s'][n]:.2f}",
+                    f"{r['objective'][n]:.9e}",
+                    f"{r['harvest_w'][n]:.9e}",
+                    int(r["served"][n]),
+                    int(r["feasible"][n]),
+                    int(r["iterations"][n]),
+                    f"{r['wall_s'][n]:.6f}",
+                ]
+            )
+
+
+def _value_rows(out: Any, kind: str, rows: list[dict[str, Any]], dt_s: float) -> None:
+    """Figs. 7-9: one line per (x value, scheme)."""
+    out.writerow(
+        [
+            kind,
+            "scheme",
+            "rate_req_bit_per_use",
+            "mean_sum_harvest_w",
+            "mean_energy_per_slot_j",
+            "mean_served",
+            "min_served",
+            "fraction_all_served",
+            "mean_feasible",
+            "mean_iterations",
+            "max_iterations",
+            "median_wall_s",
+            "n_slots",
+        ]
+    )
+    for r in rows:
+        out.writerow(
+            [
+                r["x"],
+                r["scheme"],
+                f"{r['rate_req']:.6f}",
+                f"{np.mean(r['harvest_w']):.9e}",
+                f"{np.mean(r['harvest_w']) * dt_s:.9e}",
+                f"{np.mean(r['served']):.4f}",
+                int(np.min(r["served"])),
+                f"{np.mean(r['served'] == r['n_uas']):.4f}",
+                f"{np.mean(r['feasible']):.4f}",
+                f"{np.mean(r['iterations']):.3f}",
+                int(np.max(r["iterations"])),
+                f"{np.median(r['wall_s']):.6f}",
+                len(r["harvest_w"]),
+            ]
+        )
