@@ -25,9 +25,11 @@ from typing import Any
 import numpy as np
 
 from gcs_bs.beamforming.sweep_plot import plot_sweep
+from gcs_bs.beamforming.sweep_stats import CONVERGED_WITHIN, iterations_to_within, mean_history
 from protocol.scenario import Scenario
 
 __all__ = [
+    "CONVERGED_WITHIN",
     "SWEEPS",
     "FlightSlots",
     "flight_slots",
@@ -50,9 +52,6 @@ _VALUES: dict[str, tuple[str, tuple[float, ...]]] = {
     "antennas": ("base_station.n_antennas", (2, 4, 6, 8, 10)),
     "threshold": ("link.se_threshold_bps_hz", (0.25, 0.375, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)),
 }
-
-#: Relative distance to the final value that counts as "converged" in Fig. 5's summary.
-CONVERGED_WITHIN: float = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,7 +190,7 @@ def run_sweep(
     ]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_task, a): j for a, j in zip(args, order)}
+        futures = {pool.submit(_task, a): j for a, j in zip(args, order, strict=True)}
         bar = tqdm(total=len(futures), desc=f"sweep {kind}", disable=not progress, unit="run")
         for fut in as_completed(futures):
             j = futures[fut]
@@ -202,128 +201,118 @@ def run_sweep(
     return [r for r in results if r is not None], flight_slots(scenario, stride)
 
 
-def mean_history(histories: list[tuple[float, ...]], normalise: bool = False) -> np.ndarray:
-    """Average over slots of the per-iteration harvest, each padded with its final value.
-
-    With ``normalise`` each slot's history is divided by its final value first, so slots of
-    very different harvest (microwatts near the BS, tenths far away) weigh the same.
-    """
-    kept = [np.asarray(h, dtype=float) for h in histories if len(h)]
-    if not kept:
-        return np.zeros(0)
-    longest = max(h.shape[0] for h in kept)
-    padded = np.array([np.concatenate([h, np.full(longest - h.shape[0], h[-1])]) for h in kept])
-    if normalise:
-        padded = padded / np.where(padded[:, -1:] > 0, padded[:, -1:], 1.0)
-    return padded.mean(axis=0)
-
-
-def iterations_to_within(history: tuple[float, ...], rel: float = CONVERGED_WITHIN) -> int:
-    """First AO iteration (1-based) whose sum P^e is within ``rel`` of the final one (0 if none)."""
-    h = np.asarray(history, dtype=float)
-    if h.size == 0:
-        return 0
-    close = np.abs(h - h[-1]) <= rel * abs(h[-1])
-    return int(np.argmax(close)) + 1
-
-
 def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path, dt_s: float) -> None:
     """The sweep's table: one line per point (or per slot / iteration for the flight sweeps)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
         out = csv.writer(fh)
         if kind == "convergence":
-            out.writerow(
-                [
-                    "scheme",
-                    "iteration",
-                    "mean_sum_harvest_w",
-                    "mean_fraction_of_final",
-                    "n_slots",
-                    "mean_iterations",
-                    "max_iterations",
-                    f"mean_iterations_to_{CONVERGED_WITHIN:g}",
-                ]
-            )
-            for r in rows:
-                absolute = mean_history(r["histories"])
-                frac = mean_history(r["histories"], normalise=True)
-                within = np.mean([iterations_to_within(h) for h in r["histories"]])
-                for it in range(absolute.shape[0]):
-                    out.writerow(
-                        [
-                            r["scheme"],
-                            it + 1,
-                            f"{absolute[it]:.9e}",
-                            f"{frac[it]:.9f}",
-                            len(r["histories"]),
-                            f"{np.mean(r['iterations']):.3f}",
-                            int(np.max(r["iterations"])),
-                            f"{within:.3f}",
-                        ]
-                    )
+            _convergence_rows(out, rows)
         elif kind == "objective":
-            out.writerow(
-                [
-                    "scheme",
-                    "slot",
-                    "t_s",
-                    "normalised_objective_per_w",
-                    "sum_harvest_w",
-                    "served",
-                    "feasible",
-                    "iterations",
-                    "wall_s",
-                ]
-            )
-            for r in rows:
-                for n in range(r["index"].shape[0]):
-                    out.writerow(
-                        [
-                            r["scheme"],
-                            int(r["index"][n]),
-                            f"{r['t_s'][n]:.2f}",
-                            f"{r['objective'][n]:.9e}",
-                            f"{r['harvest_w'][n]:.9e}",
-                            int(r["served"][n]),
-                            int(r["feasible"][n]),
-                            int(r["iterations"][n]),
-                            f"{r['wall_s'][n]:.6f}",
-                        ]
-                    )
+            _objective_rows(out, rows)
         else:
+            _value_rows(out, kind, rows, dt_s)
+
+
+def _convergence_rows(out: Any, rows: list[dict[str, Any]]) -> None:
+    """Fig. 5: the mean harvest after every AO iteration, per scheme."""
+    out.writerow(
+        [
+            "scheme",
+            "iteration",
+            "mean_sum_harvest_w",
+            "mean_fraction_of_final",
+            "n_slots",
+            "mean_iterations",
+            "max_iterations",
+            f"mean_iterations_to_{CONVERGED_WITHIN:g}",
+        ]
+    )
+    for r in rows:
+        absolute = mean_history(r["histories"])
+        frac = mean_history(r["histories"], normalise=True)
+        within = np.mean([iterations_to_within(h) for h in r["histories"]])
+        for it in range(absolute.shape[0]):
             out.writerow(
                 [
-                    kind,
-                    "scheme",
-                    "rate_req_bit_per_use",
-                    "mean_sum_harvest_w",
-                    "mean_energy_per_slot_j",
-                    "mean_served",
-                    "min_served",
-                    "fraction_all_served",
-                    "mean_feasible",
-                    "mean_iterations",
-                    "max_iterations",
-                    "median_wall_s",
-                    "n_slots",
+                    r["scheme"],
+                    it + 1,
+                    f"{absolute[it]:.9e}",
+                    f"{frac[it]:.9f}",
+                    len(r["histories"]),
+                    f"{np.mean(r['iterations']):.3f}",
+                    int(np.max(r["iterations"])),
+                    f"{within:.3f}",
                 ]
             )
-            for r in rows:
-                out.writerow(
-                    [
-                        r["x"],
-                        r["scheme"],
-                        f"{r['rate_req']:.6f}",
-                        f"{np.mean(r['harvest_w']):.9e}",
-                        f"{np.mean(r['harvest_w']) * dt_s:.9e}",
-                        f"{np.mean(r['served']):.4f}",
-                        int(np.min(r["served"])),
-                        f"{np.mean(r['served'] == r['n_uas']):.4f}",
-                        f"{np.mean(r['feasible']):.4f}",
-                        f"{np.mean(r['iterations']):.3f}",
-                        int(np.max(r["iterations"])),
-                        f"{np.median(r['wall_s']):.6f}",
-                        len(r["harvest_w"]),
-                    ]
-                )
+
+
+def _objective_rows(out: Any, rows: list[dict[str, Any]]) -> None:
+    """Fig. 6: the normalised objective of every slot, per scheme."""
+    out.writerow(
+        [
+            "scheme",
+            "slot",
+            "t_s",
+            "normalised_objective_per_w",
+            "sum_harvest_w",
+            "served",
+            "feasible",
+            "iterations",
+            "wall_s",
+        ]
+    )
+    for r in rows:
+        for n in range(r["index"].shape[0]):
+            out.writerow(
+                [
+                    r["scheme"],
+                    int(r["index"][n]),
+                    f"{r['t_s'][n]:.2f}",
+                    f"{r['objective'][n]:.9e}",
+                    f"{r['harvest_w'][n]:.9e}",
+                    int(r["served"][n]),
+                    int(r["feasible"][n]),
+                    int(r["iterations"][n]),
+                    f"{r['wall_s'][n]:.6f}",
+                ]
+            )
+
+
+def _value_rows(out: Any, kind: str, rows: list[dict[str, Any]], dt_s: float) -> None:
+    """Figs. 7-9: one line per (x value, scheme)."""
+    out.writerow(
+        [
+            kind,
+            "scheme",
+            "rate_req_bit_per_use",
+            "mean_sum_harvest_w",
+            "mean_energy_per_slot_j",
+            "mean_served",
+            "min_served",
+            "fraction_all_served",
+            "mean_feasible",
+            "mean_iterations",
+            "max_iterations",
+            "median_wall_s",
+            "n_slots",
+        ]
+    )
+    for r in rows:
+        out.writerow(
+            [
+                r["x"],
+                r["scheme"],
+                f"{r['rate_req']:.6f}",
+                f"{np.mean(r['harvest_w']):.9e}",
+                f"{np.mean(r['harvest_w']) * dt_s:.9e}",
+                f"{np.mean(r['served']):.4f}",
+                int(np.min(r["served"])),
+                f"{np.mean(r['served'] == r['n_uas']):.4f}",
+                f"{np.mean(r['feasible']):.4f}",
+                f"{np.mean(r['iterations']):.3f}",
+                int(np.max(r["iterations"])),
+                f"{np.median(r['wall_s']):.6f}",
+                len(r["harvest_w"]),
+            ]
+        )
