@@ -96,12 +96,13 @@ def run_flight(
 
     from gcs_bs.beamforming import SlotOptimiser, SlotRequest
     from protocol.link import required_rate
+    from protocol.seeding import tool_rng
 
     warnings.filterwarnings("ignore", module="cvxpy")
     link = scenario.link
     rate = required_rate(0.0, frame_bits, link.blocklength, link.se_threshold_bps_hz)
     opt = SlotOptimiser(scenario.base_station, link)
-    rng = np.random.default_rng(scenario.seed)
+    rng = tool_rng(scenario.seed)
     prev = None
     harvest, objective, iters, served, feasible, wall, masks = [], [], [], [], [], [], []
     histories, per_uas = [], []
