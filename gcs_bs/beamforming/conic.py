@@ -7,10 +7,10 @@ built once per shape; each slot only rewrites the numbers (``DefaultSolver.updat
 
 ``Y_V`` stays although V = 0 loses nothing at fixed alpha (power-splitting receivers need no
 dedicated energy beam: move V into a served UAS's W_k and its interference becomes signal;
-Shi, Liu, Xu, Zhang, IEEE TSP 2014) and dropping it makes the solve ~20 % faster. Without
+Shi, Liu, Xu, Zhang, IEEE TSP 2014) and dropping it makes the solve faster. Without
 it the SDP optimum makes every SINR row exactly tight, so the closed-form split returns the
-same alpha and a warm-started AO stops at once wherever it starts: on a sweep warm-started
-across 12 s strides one slot lost 9 % of its harvest. The interior-point solution with a V
+same alpha and a warm-started AO stops at once wherever it starts (``test_sweep_trends``
+catches the harvest a strided warm sweep then loses). The interior-point solution with a V
 block leaves the slack the AO climbs on.
 
 Variables ``x`` stack the blocks (svec of each ``Y``, Clarabel's upper-triangle column-major

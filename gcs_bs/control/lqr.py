@@ -38,7 +38,7 @@ class LqrController:
 
     #: Re-solve the Riccati equation when the linearisation point moves by more than this
     #: (rad, m/s, m/s^2 in the max-norm). K is smooth in the point; 0.02 rad of heading is
-    #: ~1 deg, and re-solving every slot (scipy's DARE ~1-5 ms) would dominate the loop.
+    #: ~1 deg, and re-solving scipy's DARE every slot would dominate the loop.
     relinearise_tol = 2e-2
 
     def __init__(self, scenario: Scenario) -> None:

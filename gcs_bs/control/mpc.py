@@ -55,8 +55,8 @@ class MpcOptions:
     #: OSQP's rho adaptation interval in iterations. 0 (OSQP's default) adapts on a share of
     #: the setup *time*, which makes the iterates depend on machine load (closed loops then
     #: agree only to ~1e-8); a fixed interval keeps lockstep runs bit-for-bit reproducible,
-    #: as the SITL promises. 25 measured as fast along the default flight (median 0.15 ms
-    #: per solve vs 0.17 ms time-based, Nc = 10 with keep-out rows)
+    #: as the SITL promises. 25 is at least as fast as the time-based default along the
+    #: default flight (``lawn-swipt bench mpc`` measures it)
     adaptive_rho_interval: int = 25
     #: 1e-8, not 1e-7: when a shared keep-out slack is active, OSQP's polish can fail (the
     #: active set is degenerate) and 1e-7 then leaves ~2e-5 in the plan; 1e-8 keeps it ~1e-6
