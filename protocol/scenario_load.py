@@ -21,6 +21,7 @@ import yaml
 
 from protocol.errors import ScenarioError
 from protocol.scenario import Scenario
+from protocol.scenario_checks import check_geometry
 
 __all__ = [
     "DEFAULT_SCENARIO_RESOURCE",
@@ -63,6 +64,7 @@ def parse_scenario(data: Any) -> Scenario:
     """Check a plain mapping (as from YAML) and build the :class:`Scenario`."""
     scenario = _build(Scenario, data, "")
     _check_cross_field(scenario)
+    check_geometry(scenario)  # starts, destinations and zones over time: protocol.scenario_checks
     return scenario
 
 
@@ -248,17 +250,6 @@ def _check_cross_field(s: Scenario) -> None:
         if vehicle.id in seen:
             raise ScenarioError(f"uas[{i}].id", f"duplicate UAS id (also uas[{seen[vehicle.id]}]), got {vehicle.id}")
         seen[vehicle.id] = i
-        for key in ("start_m", "destination_m"):
-            x, y = getattr(vehicle, key)
-            if not a.contains(x, y):
-                raise ScenarioError(f"uas[{i}].{key}", f"outside the airspace, got [{x:g}, {y:g}]")
-            gaps = s.nfz_set.clearance_m((x, y), 0.0) - s.nfz_set.margin_m  # to radius + margin at t = 0
-            for zone, gap in zip(s.nfz, gaps, strict=True):
-                reach = zone.enlarged_radius_m
-                if gap <= 0.0:
-                    raise ScenarioError(
-                        f"uas[{i}].{key}", f"inside NFZ {zone.name!r} (radius + margin {reach:g} m), got [{x:g}, {y:g}]"
-                    )
     names: dict[str, int] = {}
     for m, zone in enumerate(s.nfz):
         if zone.name in names:

@@ -76,7 +76,7 @@ BAD_CASES = [
     (
         "uas[2].destination_m",
         [140.0, 180.0],
-        "uas[2].destination_m: inside NFZ 'NFZ1' (radius + margin 35 m), got [140, 180]",
+        "uas[2].destination_m: inside NFZ 'NFZ1' (radius + margin 35 m, static) at t = 0 s, got [140, 180]",
     ),
     ("control.u_min_mps2", [5.0, -4.0], "control.u_min_mps2[0]: must be <= control.u_max_mps2[0] (4), got 5"),
     ("control.du_max_mps2", [1.0, -2.0], "control.du_min_mps2[1]: must be <= control.du_max_mps2[1] (-2), got -1"),
