@@ -14,10 +14,12 @@ entry points of run ``run`` ``[seed, run, 0]``       ``lawn_swipt.loop.plan_for_
 decode draw of UAS k, n     ``[seed, run, k, n, 1]`` the vehicle's receiver, one Generator a slot
 random-ps scheme's splits   ``[seed, 0, 0, 2]``      the station's ``SlotDecider``
 one-slot tools              ``seed``                 ``lawn-swipt slot``, ``bench slot``, sweeps
+random scenario ``seed``    ``[seed, 0, 0, 3]``      ``protocol.scenario_random`` (its retries too)
 ==========================  =======================  ==============================================
 
 The words never collide: a wind stream has three words with ``k >= 1``, the entry points
-three with 0 last, the decode draws five and the random-ps stream four. The in-process
+three with 0 last, the decode draws five and the random-ps and random-scenario streams four
+(last word 2 and 3). The in-process
 ``track`` loop and the networked vehicle use the same wind stream, so both fly the same
 wind; each decode draw has its own stream so a lost or reordered datagram never shifts the
 draws of later slots; every controller of one Monte Carlo run sees the same wind and entry
@@ -28,10 +30,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["decode_uniform", "entry_point_rng", "random_ps_rng", "tool_rng", "wind_rng"]
+__all__ = ["decode_uniform", "entry_point_rng", "random_ps_rng", "scenario_rng", "tool_rng", "wind_rng"]
 
 _DECODE_STREAM = 1
 _RANDOM_PS_STREAM = 2
+_SCENARIO_STREAM = 3
 
 
 def wind_rng(seed: int, uas_id: int, seed_index: int = 0) -> np.random.Generator:
@@ -52,6 +55,12 @@ def decode_uniform(seed: int, uas_id: int, slot: int, seed_index: int = 0) -> fl
 def random_ps_rng(seed: int) -> np.random.Generator:
     """The Generator of the random-ps scheme's splits at the station (one per run)."""
     return np.random.default_rng([seed, 0, 0, _RANDOM_PS_STREAM])
+
+
+def scenario_rng(seed: int) -> np.random.Generator:
+    """The Generator of ``lawn-swipt scenario random --seed seed``: every draw of the generated
+    scenario, its retries included (so one seed gives one file)."""
+    return np.random.default_rng([seed, 0, 0, _SCENARIO_STREAM])
 
 
 def tool_rng(seed: int) -> np.random.Generator:
