@@ -143,6 +143,7 @@ def test_options_fix_counts_classes_and_airspace():
         (["--uas", "0"], "--uas must be >= 1, got 0"),
         (["--airspace-m", "500", "--class", "large_airspace"], "class large_airspace needs --airspace-m > 500"),
         (["--airspace-m", "100", "--static", "30", "--uas", "3"], "no valid scenario in 200 draws"),
+        (["-o", "/nonexistent-dir/x.yaml"], "cannot write /nonexistent-dir/x.yaml"),
     ],
 )
 def test_bad_options_give_one_line_and_status_2(capsys, argv, message):

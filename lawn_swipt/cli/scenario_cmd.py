@@ -73,6 +73,7 @@ def _classes() -> tuple[str, ...]:
 def _random(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from lawn_swipt.errors import UsageError
     from protocol.scenario_random import RandomScenarioOptions, random_scenario_yaml
 
     options = RandomScenarioOptions(
@@ -87,7 +88,10 @@ def _random(args: argparse.Namespace) -> int:
     if args.output is None:
         print(text, end="")
     else:
-        Path(args.output).write_text(text, "utf-8")
+        try:
+            Path(args.output).write_text(text, "utf-8")
+        except OSError as exc:
+            raise UsageError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     return 0
 
 
