@@ -150,3 +150,14 @@ def test_bad_options_give_one_line_and_status_2(capsys, argv, message):
     assert main(["scenario", "random", "--seed", "1", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("lawn-swipt scenario: error: ") and message in err[0]
+
+
+def test_a_generated_file_of_every_geometry_class_plans_without_a_traceback(tmp_path: Path, capsys):
+    """`plan` runs on it to the end (whether each reference is safe is the planner's issue-15 work)."""
+    path = tmp_path / "all.yaml"
+    argv = ["scenario", "random", "--seed", "2", "--uas", "2", "--static", "0", "--moving", "0", "-o", str(path)]
+    assert main([*argv, "--class", "overlap", "behind", "on_line", "symmetric", "fast_mover"]) == 0
+    capsys.readouterr()
+    assert main(["plan", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("scenario random-2: 2 UAS, ") and [line[:6] for line in out[1:]] == ["UAS 1:", "UAS 2:"]
