@@ -23,7 +23,7 @@ import numpy as np
 
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
-from logs.summary import RunSummary, format_summary, summarise_run
+from logs.summary import RunSummary, flight_records, format_summary, summarise_run
 
 __all__ = ["ReportResult", "build_report", "run_series"]
 
@@ -57,8 +57,9 @@ def run_series(run: RunLog) -> dict[str, Any]:
     uas: dict[int, dict[str, np.ndarray]] = {}
     for u in scenario["uas"]:
         k = int(u["id"])
-        truth = sorted(_values(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
-        link = {int(r["slot"]): r for r in _values(run, f"/uas{k}/link")}
+        draws = _values(run, f"/uas{k}/link")
+        truth = flight_records(_values(run, f"/uas{k}/truth"), draws)  # not the hold flown after the run
+        link = {int(r["slot"]): r for r in draws}
         pred = {int(d["slot"]): e for d in decisions for e in d["uas"] if int(e["id"]) == k}
         slots = np.array([int(r["slot"]) for r in truth], dtype=int)
         nan = math.nan

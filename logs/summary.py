@@ -1,7 +1,8 @@
 """The summary of a recorded run, computed from its MCAP files alone.
 
 Per UAS: RMSE and maximum of the position error to the reference (flown position at the
-start of slot n against the reference at slot n, slots 0..done, the in-process ``track``
+start of slot n against the reference at slot n, over the slots of its flight
+(:func:`flight_records`: up to the end of its last commanded slot, the in-process ``track``
 rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
 radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
 final state of charge; and the GCS's slot-time percentiles.
@@ -10,6 +11,7 @@ final state of charge; and the GCS's slot-time percentiles.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +21,7 @@ import numpy as np
 from logs.errors import LogError
 from logs.reader import RunLog, open_run
 
-__all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
+__all__ = ["RunSummary", "UasSummary", "flight_records", "format_summary", "summarise_run"]
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,23 @@ def _gcs_dropped(station: dict[str, Any]) -> dict[str, int]:
     return out
 
 
+def flight_records(truth: Sequence[dict[str, Any]], draws: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A UAS's truth records of the run's flight, by slot: up to the state its last commanded slot ended in.
+
+    ``draws`` are its ``/uas<k>/link`` records, one per command it received. After the GCS stops
+    commanding a vehicle (it arrived, or the run ended) the vehicle flies on: after
+    ``failsafe_s`` of wall clock it holds, one slot per dt of wall clock, until it is stopped.
+    How many such slots it logs depends on how fast the machine stops it, not on the run, so
+    they are not part of the flight. Uncommanded slots before its last command (skipped slots,
+    a hold while a restarted GCS came up) are. Without any command received: every record.
+    """
+    rows = sorted(truth, key=lambda r: r["slot"])
+    if not draws:
+        return rows
+    end = max(int(d["slot"]) for d in draws) + 1  # the truth record of slot n is the state at its start
+    return [r for r in rows if r["slot"] <= end]
+
+
 def _by_topic(run: RunLog, topic: str) -> list[dict[str, Any]]:
     return [r.value for r in run.messages([topic]) if isinstance(r.value, dict)]
 
@@ -115,7 +134,6 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         raise LogError(f"{run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
     refs = {int(r["uas_id"]): r for r in _by_topic(run, "/gcs/reference")}
     station = (_by_topic(run, "/gcs/summary") or [{}])[-1]
-    done = {int(k): int(v) for k, v in station.get("done_slot", {}).items()}
     lost = set(station.get("lost", []))
     sent = {int(k): int(v) for k, v in station.get("commands_sent", {}).items()}
     timing = _by_topic(run, "/gcs/timing")
@@ -124,11 +142,9 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     out = []
     for uas in scenario["uas"]:
         k = int(uas["id"])
-        truth = sorted(_by_topic(run, f"/uas{k}/truth"), key=lambda r: r["slot"])
         draws = _by_topic(run, f"/uas{k}/link")
+        rows = flight_records(_by_topic(run, f"/uas{k}/truth"), draws)
         counters = (_by_topic(run, f"/uas{k}/counters") or [{}])[-1]
-        last = done.get(k)
-        rows = [r for r in truth if last is None or r["slot"] <= last]
         if not rows:
             out.append(
                 UasSummary(
@@ -168,6 +184,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         dest = np.asarray(uas["destination_m"])
         near = np.flatnonzero(np.hypot(xy[:, 0] - dest[0], xy[:, 1] - dest[1]) <= arrive_r)
         decoded = sum(1 for d in draws if d["decoded"])
+        last_commanded = max((int(d["slot"]) for d in draws), default=None)  # its record's battery: after it
+        end = next((r for r in rows if r["slot"] == last_commanded), rows[-1])
         dropped = _dropped(counters)
         out.append(
             UasSummary(
@@ -187,8 +205,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 mean_harvested_power_w=float(np.mean([d.get("harvested_power_w", 0.0) for d in draws]))
                 if draws
                 else 0.0,
-                harvested_energy_j=float(truth[-1].get("harvested_energy_j", 0.0)),
-                battery_soc=float(truth[-1].get("battery_soc", math.nan)),
+                harvested_energy_j=float(end.get("harvested_energy_j", 0.0)),
+                battery_soc=float(end.get("battery_soc", math.nan)),
                 dropped=dropped,
             )
         )
