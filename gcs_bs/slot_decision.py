@@ -149,6 +149,10 @@ class SlotDecider:
             eps_pred,
         )
 
+    def wait_ready(self) -> None:
+        """Block until the controllers are set up (a worker process has imported)."""
+        self.bank.wait_ready()
+
     def close(self) -> None:
         """Stop the controller worker, if any."""
         self.bank.close()

@@ -299,6 +299,7 @@ class Station:
     def run(self, progress: Callable[[int, int], None] | None = None) -> StationResult:
         """Fly the whole run; returns what happened (also written to the log)."""
         self.wait_for_vehicles()
+        self.decider.wait_ready()  # not inside the first slot: the clocks read below would be stale by then
         if self.foxglove is not None:
             self.foxglove.start(self.log)
         n_max = int(math.ceil(self.duration_s / self.dt_s))

@@ -45,6 +45,9 @@ class LocalControllers:
         """Forget UAS ``uas_id``'s warm start; its previous input becomes ``u_prev``."""
         self.controllers[uas_id].reset(u_prev=u_prev)
 
+    def wait_ready(self) -> None:
+        """Nothing to wait for here (the worker's variant waits for its process)."""
+
     def submit(self, slot: int, estimates: Mapping[int, np.ndarray]) -> None:
         """Start slot ``slot`` for the UAS of ``estimates``."""
         self._pending = (int(slot), {k: np.asarray(v, dtype=float) for k, v in estimates.items()})
@@ -90,6 +93,7 @@ def _serve(conn: Any) -> None:
     except (EOFError, OSError):
         return
     local = LocalControllers(scenario, kind, references)
+    conn.send(("ready", None))  # imported and set up: the station may start its clock now
     while True:
         try:
             request = conn.recv()
@@ -130,7 +134,24 @@ class WorkerControllers:
         self._conn.send(("setup", scenario, kind, dict(references)))
         self._resets: list[tuple[int, list[float] | None]] = []  # plain floats, sent with the next submit
         self._waiting = False
+        self._ready = False
         self._timeout_s = float(start_timeout_s)
+
+    def wait_ready(self) -> None:
+        """Block until the worker has imported and set up its controllers (seconds on a loaded
+        machine), so that time is not spent inside the first slot (a restarted station reads
+        its vehicles' clocks after this, and its first commands must not be stale)."""
+        if self._ready:
+            return
+        if not self._conn.poll(self._timeout_s):
+            raise ControlError(f"the controller worker did not start within {self._timeout_s:.0f} s")
+        try:
+            status, value = self._conn.recv()
+        except (EOFError, OSError):
+            raise ControlError(f"the controller worker ended (exit code {self._proc.poll()})") from None
+        if status != "ready":
+            raise ControlError(f"controller worker: {value}")
+        self._ready = True
 
     def reset(self, uas_id: int, u_prev: np.ndarray | None) -> None:
         self._resets.append((int(uas_id), None if u_prev is None else [float(v) for v in np.asarray(u_prev, float)]))
@@ -154,7 +175,8 @@ class WorkerControllers:
         if not self._waiting:
             raise ControlError("collect() without a submitted slot")
         self._waiting = False
-        if not self._conn.poll(self._timeout_s):  # the first slot also waits for the worker's imports
+        self.wait_ready()
+        if not self._conn.poll(self._timeout_s):
             raise ControlError(f"the controller worker did not answer within {self._timeout_s:.0f} s")
         try:
             status, value = self._conn.recv()
