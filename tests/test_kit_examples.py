@@ -146,8 +146,16 @@ def test_mavproxy_between_gcs_and_vehicles_is_transparent(tmp_path: Path) -> Non
     # the bytes delivered, so a router that delivers every frame in order changes nothing.
     with launch_sitl(vehicles=2, seed=4, duration_s=3.0, run_dir=tmp_path / "direct") as direct:
         assert direct.wait_for_end(120) == 0
+    # The flight is the 30 commanded slots and the state the last one ended in (slot 30's
+    # record). After the GCS ends, a vehicle the launcher has not stopped yet enters failsafe
+    # hold after 1 s of wall clock and flies more slots on its own clock: how many depends on
+    # how fast the machine stops it, so they are not compared. Slot 30's record is such a hold
+    # slot or the final state; only its state (not its input, wind or battery after the slot)
+    # is the flight's.
+    state = ("slot", "x_m", "y_m", "theta_rad", "v_mps")
     for k in (1, 2):
         via, ref = _truth(Path(report["run_dir"]), k), _truth(tmp_path / "direct", k)
-        assert via.keys() == ref.keys() and len(via) == 31
-        assert all(via[n] == ref[n] for n in ref), k
+        assert set(range(31)) <= via.keys() and set(range(31)) <= ref.keys(), k
+        assert all(via[n] == ref[n] for n in range(30)), k
+        assert [via[30][f] for f in state] == [ref[30][f] for f in state], k
         assert math.isfinite(via[30]["x_m"])

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from waits import scaled_s
 
 from lawn_swipt.kit import SitlHandle, launch_sitl
 from lawn_swipt.launch import LaunchError
@@ -144,7 +145,7 @@ def test_indirect_parameters_override_the_marker(leak_check: list[SitlHandle], l
     assert out.startswith("udpout:127.0.0.1:") and port < ephemeral_port_range()[0]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:  # the reserved port is ours to bind
         sock.bind(("127.0.0.1", port))
-        sock.settimeout(10)
+        sock.settimeout(scaled_s(30))  # bounds the wait only
         data, _ = sock.recvfrom(65535)  # the vehicles stream there
         assert data[0] == 0xFD  # MAVLink 2 magic
     assert lawn_sitl.wait_for_end(60) == 0

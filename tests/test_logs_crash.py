@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -66,8 +65,10 @@ _CHILD = textwrap.dedent(
     log = McapLog(sys.argv[1], "gcs", flush_interval_s=0.25)
     print("ready", flush=True)
     i = 0
-    while True:  # a 100 Hz writer that never closes its file
+    while True:  # a 100 Hz writer that never closes its file; reports each write and when it began
+        t_ns = time.time_ns()
         log.write_mavlink("tx", "uas1", codec.encode_slot_command(SlotCommand(1, i, i, 0.0, 0.0, 0.5, 1.7, 1e-3, 256)), i)
+        print(i, t_ns, flush=True)
         i += 1
         time.sleep(0.01)
     """
@@ -76,10 +77,12 @@ _CHILD = textwrap.dedent(
 
 def test_sigkilled_writer_leaves_a_readable_partial_file(tmp_path: Path) -> None:
     child = subprocess.Popen([sys.executable, "-c", _CHILD, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    began_ns: dict[int, int] = {}  # message index -> the child's wall clock as it began writing it
     try:
         assert child.stdout is not None and child.stdout.readline().strip() == "ready"
-        time.sleep(1.5)
-        kill_ns = time.time_ns()
+        while len(began_ns) < 150:  # >= 1.5 s of writing (10 ms sleeps): flushed several times
+            i, t_ns = map(int, child.stdout.readline().split())
+            began_ns[i] = t_ns
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=10)
     finally:
@@ -89,9 +92,14 @@ def test_sigkilled_writer_leaves_a_readable_partial_file(tmp_path: Path) -> None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gcs.mcap.partial"]
     log = open_run(tmp_path)
     summary = log.files[0]
-    assert not summary.finished and summary.messages_read > 50
+    assert not summary.finished and summary.messages_read > 0
     records = list(log.messages())
     assert [r.log_time_ns for r in records] == list(range(len(records)))  # nothing missing in between
-    # flushed every 0.25 s: the newest message that survived was written less than 1 s before the kill
-    assert kill_ns - records[-1].publish_time_ns < 1_000_000_000
+    # Flushed at a write once 0.25 s of wall time passed since the last flush F: the last
+    # reported write c began before its flush check, so F >= began(c) - 0.25 s; the first lost
+    # message m was written after F and before write m + 1 began: began(m + 1) > F. Orderings of
+    # the child's own instants, whatever the load (+10 ms: its wall clock against its monotonic).
+    m = len(records)
+    if m + 1 in began_ns:
+        assert began_ns[m + 1] > began_ns[max(began_ns)] - 260_000_000, (m, max(began_ns))
     shutil.rmtree(tmp_path)

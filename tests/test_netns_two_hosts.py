@@ -29,6 +29,8 @@ pytestmark = pytest.mark.slow
 
 GCS_IP, VEHICLE_IP, PREFIX_LEN = "10.254.213.1", "10.254.213.2", 30
 SEED, DURATION_S = 6, 4.0
+#: a truth record's state at the start of its slot (its input, wind and battery are of the slot)
+_STATE = ("slot", "x_m", "y_m", "theta_rad", "v_mps")
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -105,9 +107,16 @@ def _same_flight(a_dir: Path, b_dir: Path) -> None:
     assert a.finished and a.end_reason == "duration reached" and a.slots == round(DURATION_S / 0.1)
     assert _comparable(a) == _comparable(b)
     ra, rb = open_run(a_dir), open_run(b_dir)
-    for topic in ("/gcs/decision", "/uas1/truth", "/uas2/truth", "/uas3/truth", "/uas1/link"):
+    for topic in ("/gcs/decision", "/uas1/link"):
         va = [r.value for r in ra.messages([topic])]
         assert va and va == [r.value for r in rb.messages([topic])], topic
+    # the truth while the GCS flew it and the state its last slot ended in: after the run a
+    # vehicle the launcher has not stopped yet may fly failsafe hold slots (wall-clock timing)
+    n = round(DURATION_S / 0.1)
+    for k in (1, 2, 3):
+        ta, tb = ([r.value for r in run.messages([f"/uas{k}/truth"]) if r.value["slot"] <= n] for run in (ra, rb))
+        assert len(ta) == len(tb) == n + 1, k
+        assert ta[:n] == tb[:n] and [ta[n][f] for f in _STATE] == [tb[n][f] for f in _STATE], k
 
 
 def test_gcs_and_vehicles_in_two_namespaces_fly_the_loopback_flight(
@@ -233,11 +242,9 @@ def test_cli_gcs_on_one_host_and_fleet_on_the_other(
     sa, sb = ([r.value for r in run.messages(["/gcs/summary"])][-1] for run in (ra, rb))
     timing = ("slot_time_s", "parser")
     assert {k: v for k, v in sa.items() if k not in timing} == {k: v for k, v in sb.items() if k not in timing}
-    state = ("slot", "x_m", "y_m", "theta_rad", "v_mps")  # a record's battery fields are after its slot
     for k in (1, 2, 3):
-        ta = [r.value for r in ra.messages([f"/uas{k}/truth"]) if r.value["slot"] <= n]
-        tb = [r.value for r in rb.messages([f"/uas{k}/truth"])]
+        ta, tb = ([r.value for r in run.messages([f"/uas{k}/truth"]) if r.value["slot"] <= n] for run in (ra, rb))
         assert len(ta) == len(tb) == n + 1
-        assert ta[:n] == tb[:n] and [ta[n][f] for f in state] == [tb[n][f] for f in state], k
+        assert ta[:n] == tb[:n] and [ta[n][f] for f in _STATE] == [tb[n][f] for f in _STATE], k
         la = [r.value for r in ra.messages([f"/uas{k}/link"]) if r.value["slot"] < n]
         assert la == [r.value for r in rb.messages([f"/uas{k}/link"])], k

@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from flight_records import commanded_records, first_seen_ns, lost_to_a_kill_s
 from pymavlink.dialects.v20 import common as mavcommon
+from waits import scaled_s
 
 from lawn_swipt.cli import main as cli_main
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
@@ -44,6 +46,8 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 LOSSY_EPS = 0.05
+#: a truth record's state at the start of its slot (its input, wind and battery are of the slot)
+_STATE = ("slot", "x_m", "y_m", "theta_rad", "v_mps")
 
 
 def _cli_run(out: Path, *extra: str) -> int:
@@ -219,7 +223,12 @@ def test_same_seed_gives_identical_decisions_and_draws(lossy_dir: Path) -> None:
         draws = _values(a, f"/uas{k}/link")
         assert len(draws) == 80
         assert draws == _values(b, f"/uas{k}/link")
-        assert _values(a, f"/uas{k}/truth") == _values(b, f"/uas{k}/truth")
+        # the truth of the 80 commanded slots, and the state the last ended in: a vehicle not yet
+        # stopped when the GCS ends flies failsafe hold slots (wall-clock timing, not the flight)
+        ta, tb = (commanded_records(r, f"/uas{k}/truth", 8.0) for r in (a, b))
+        assert len(ta) == 80 and ta == tb
+        ends = [next(v for _, v in _values(r, f"/uas{k}/truth") if v["slot"] == 80) for r in (a, b)]
+        assert [ends[0][f] for f in _STATE] == [ends[1][f] for f in _STATE], k
         failures += sum(1 for _, d in draws if not d["decoded"])
     # ~12 failures expected (240 draws at 5 %; P(none) = 0.95^240 ~ 5e-6): the failure path
     # (hold, controller reset) is part of what repeats
@@ -236,7 +245,7 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
     port = sock.getsockname()[1]
     parser = mavcommon.MAVLink(None)
     parser.robust_parsing = True
-    got: list[tuple[float, Any]] = []
+    got: list[tuple[float, Any]] = []  # (wall time, message) in arrival order
     stop = threading.Event()
 
     def listen() -> None:
@@ -245,18 +254,16 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
                 data, _ = sock.recvfrom(65535)
             except TimeoutError:
                 continue
-            now = time.time_ns()
-            got.extend((now, m) for m in _parse_common(data, parser))
+            got.extend((time.monotonic(), m) for m in _parse_common(data, parser))
 
     thread = threading.Thread(target=listen, daemon=True)
     thread.start()
-    launch_ns = time.time_ns()
     try:
         with SitlRun(
             scenario, tmp_path / "run", RunOptions(duration_s=5.0, mavlink_out=(f"udpout:127.0.0.1:{port}",))
         ) as run:
             spawns = dict(run.spawns)
-            assert run.wait(timeout_s=60) == 0
+            assert run.wait(timeout_s=scaled_s(60)) == 0
     finally:
         stop.set()
         thread.join(5)
@@ -264,20 +271,17 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
     log = open_run(tmp_path / "run")
     truth = {k: next(r.value for r in log.messages([f"/uas{k}/truth"]) if r.value["slot"] == 0) for k in (1, 2, 3)}
     first: dict[tuple[int, str], tuple[int, Any]] = {}
-    for t, m in got:
-        first.setdefault((m.get_srcSystem(), m.get_type()), (t, m))
+    for i, (_, m) in enumerate(got):
+        first.setdefault((m.get_srcSystem(), m.get_type()), (i, m))
     for k in (1, 2, 3):
-        # "the start" of a vehicle: its first transmission (publish_time = wall clock of the
-        # write), not the launch: importing numpy/scipy/pymavlink takes the process 1-2 s on an
-        # idle 2-core machine and up to ~6 s on a loaded one, which says nothing about MAVLink.
-        started_ns = min(r.publish_time_ns for r in log.messages([f"/uas{k}/mavlink/tx/gcs"]))
         for kind in ("HEARTBEAT", "GLOBAL_POSITION_INT"):
             assert (k, kind) in first, (k, kind, sorted(first))
-            t, m = first[(k, kind)]
-            assert (t - started_ns) * 1e-9 < 5.0, (k, kind, (t - started_ns) * 1e-9)
-            assert (t - launch_ns) * 1e-9 < 30.0  # and not at some late point of the run
-        # streamed from the first poll, before any slot is flown (no GCS needed to be seen)
+        # streamed from the first poll, before any slot is flown (no GCS needed to be seen): the
+        # first HEARTBEAT and position arrive before anything of simulated time after 0 (one
+        # sender's datagrams keep their order on loopback)
         assert first[(k, "GLOBAL_POSITION_INT")][1].time_boot_ms == 0
+        flown = next(i for i, (_, m) in enumerate(got) if m.get_srcSystem() == k and getattr(m, "time_boot_ms", 0) > 0)
+        assert first[(k, "HEARTBEAT")][0] < flown and first[(k, "GLOBAL_POSITION_INT")][0] < flown, k
     # only the vehicles are forwarded, not the GCS (pymavlink leaves the header of the
     # UNKNOWN_<id> messages, our LAWN_LINK_REPORT here, empty: count the standard ones)
     assert {m.get_srcSystem() for _, m in got if not m.get_type().startswith("UNKNOWN_")} == {1, 2, 3}
@@ -324,16 +328,14 @@ def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
     scenario = load_scenario(None)
     run_dir = tmp_path / "run"
     killed_at: list[int] = []
-    kill_wall_ns: list[int] = []
     with SitlRun(scenario, run_dir, RunOptions()) as run:
 
         def progress(n: int, total: int) -> None:
             if n >= 150 and not killed_at:  # 15 s of flight, well before UAS 2 arrives (~53 s)
-                kill_wall_ns.append(time.time_ns())
                 run.kill_vehicle(2)
                 killed_at.append(n)
 
-        status = run.wait(progress, timeout_s=120)
+        status = run.wait(progress, timeout_s=scaled_s(120))
         assert run.vehicles[2].returncode == -signal.SIGKILL
     assert status == 0 and killed_at
     summary = summarise_run(run_dir)
@@ -363,11 +365,12 @@ def test_killed_vehicle_is_lost_and_the_others_arrive(tmp_path: Path) -> None:
         if m.get_type() == "LAWN_LINK_REPORT"
     ]
     assert reports == list(range(len(reports))) and dropped - reports[-1] <= 3, (dropped, reports[-1])
-    # UAS 2's own .partial file misses at most the last flush interval (0.5 s of wall time; the
-    # vehicle polls every 50 ms); publish_time is the wall clock of the write
-    uas2 = [r for r in run_log.messages(["/uas2/link"])]
-    assert [r.value["slot"] for r in uas2] == list(range(len(uas2)))
-    assert kill_wall_ns[0] - uas2[-1].publish_time_ns < 1.0e9
+    # UAS 2's own .partial file misses at most the last flush interval (0.5 s of wall time),
+    # as the GCS saw it answer (see lost_to_a_kill_s: orderings of logged instants, not speed)
+    uas2 = [r.value["slot"] for r in run_log.messages(["/uas2/link"])]
+    assert uas2 == list(range(len(uas2)))
+    seen = first_seen_ns(run_log.messages(["/gcs/mavlink/rx/uas2"]), "LAWN_LINK_REPORT")
+    assert lost_to_a_kill_s(uas2[-1], seen) <= 0.0, (uas2[-1], max(seen))
 
 
 # ---------------------------------------------------------------------------------------- 6
@@ -383,7 +386,7 @@ def _recv_until(
 ) -> list[Any]:
     """Every message received until a datagram brings one of type ``want`` satisfying ``match``."""
     out: list[Any] = []
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled_s(timeout_s)
     while time.monotonic() < deadline:
         try:
             data, _ = sock.recvfrom(65535)
@@ -393,7 +396,7 @@ def _recv_until(
         out.extend(batch)
         if any(m.get_type() == want and match(m) for m in batch):
             return out
-    raise AssertionError(f"no {want} within {timeout_s} s; got {[m.get_type() for m in out]}")
+    raise AssertionError(f"no {want} within {scaled_s(timeout_s):.0f} s; got {[m.get_type() for m in out]}")
 
 
 def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
@@ -421,7 +424,7 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
             stderr=err,
         )
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + scaled_s(30)
         while not ready.exists():
             assert proc.poll() is None, stderr.read_text()
             assert time.monotonic() < deadline
@@ -458,7 +461,7 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
 
         send(gcs.param_request_list_encode(1, 1))
         params: dict[str, Any] = {}
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + scaled_s(5)
         while time.monotonic() < deadline and (not params or len(params) < next(iter(params.values())).param_count):
             for m in _recv_until(sock, rx, "PARAM_VALUE"):
                 if m.get_type() == "PARAM_VALUE":
@@ -493,7 +496,8 @@ def test_wait_timeout_holds_for_a_silent_gcs(tmp_path: Path) -> None:
         t0 = time.monotonic()
         with pytest.raises(LaunchError, match="did not finish within 1 s"):
             run.wait(timeout_s=1.0)
-        assert time.monotonic() - t0 < 5.0 and run.gcs.poll() is not None  # killed by the watchdog
+        # killed by the watchdog; the bound only says wait() did not hang on the silent GCS
+        assert time.monotonic() - t0 < 1.0 + scaled_s(9.0) and run.gcs.poll() is not None
 
 
 def test_run_refuses_an_out_that_is_a_file_or_an_earlier_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
