@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from flight_records import commanded_records
+from waits import scaled_s
 
 from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run
@@ -170,9 +171,9 @@ def _fly(run_dir: Path, flood: bool) -> dict[str, Any]:
             if flood and not thread.is_alive() and not done.is_set():
                 thread.start()
             if flood and n == int(DURATION_S / 0.1) - STOP_BEFORE_END_SLOTS // 2:
-                done.wait(60)  # the flood has stopped: what remains in flight lands before the end
+                done.wait(scaled_s(60))  # the flood has stopped: what remains in flight lands before the end
 
-        assert run.wait(progress, timeout_s=180) == 0
+        assert run.wait(progress, timeout_s=scaled_s(180)) == 0
         alive = {
             name: p.poll() is None
             for name, p in {"gcs": run.gcs, **{f"uas{k}": v for k, v in run.vehicles.items()}}.items()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
+from waits import scaled_s
 
 from protocol.mavlink import EndpointError, LinkReport, MavCodec, SlotCommand, UdpEndpoint, UdpTransport, parse_endpoint
 
@@ -43,7 +44,7 @@ def test_bad_endpoints_are_user_errors(text: str) -> None:
 
 def _recv_within(transport: UdpTransport, n: int, timeout_s: float = 2.0) -> list[tuple[bytes, tuple[str, int]]]:
     got: list[tuple[bytes, tuple[str, int]]] = []
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled_s(timeout_s)  # bounds the wait only
     while len(got) < n and time.monotonic() < deadline:
         if transport.wait(deadline - time.monotonic()):
             got.extend(transport.recv_all())
