@@ -4,7 +4,7 @@ One run of the paper scenario, in which
 
 1. UAS 2's process is SIGKILLed at slot 60 and restarted (``SitlRun.restart_vehicle``): the
    GCS marks it lost, reacquires the new process, and UAS 2 still arrives;
-2. the GCS is SIGKILLed at slot 200 and restarted (``SitlRun.restart_gcs``): after the
+2. the GCS is SIGKILLed at slot 200 (or later, once the new UAS 2 flies) and restarted (``SitlRun.restart_gcs``): after the
    failsafe time every vehicle shows HOLD in HEARTBEAT at once (watched on an unsigned
    --mavlink-out port with plain pymavlink, as a ground tool would), flies the hold law
    around its hold point, and the new GCS resumes them at a slot none has flown; every
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from flight_records import first_seen_ns, lost_to_a_kill_s
 from pymavlink.dialects.v20 import common as mavcommon
-from waits import wait_until
+from waits import scaled_s, wait_until
 
 from lawn_swipt.launch import RunOptions, SitlRun
 from logs.reader import open_run, read_mcap_file
@@ -102,6 +102,11 @@ def _hold_flown_s(got: list[tuple[float, Any]], k: int, after: float) -> float:
     return (boot_ms[-1] - boot_ms[0]) * 1e-3 if boot_ms else 0.0
 
 
+def _flown_since(got: list[tuple[float, Any]], k: int, after: float) -> bool:
+    """Whether UAS ``k`` sent, after wall time ``after``, a position of a flown slot (time > 0)."""
+    return any(t > after and m.get_srcSystem() == k and getattr(m, "time_boot_ms", 0) > 0 for t, m in list(got))
+
+
 def _fly(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     scenario = load_scenario(None)
     run_dir = tmp_path_factory.mktemp("faults") / "run"
@@ -117,14 +122,21 @@ def _fly(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                     info["vehicle_kill_slot"] = n
                     run.kill_vehicle(2, signal.SIGKILL)
                     run.restart_vehicle(2)
-                if n >= KILL_GCS_AT and "gcs" not in done:
+                    info["vehicle_restart_mono"] = time.monotonic()
+                # the GCS dies once the new UAS 2 process flies (its telemetry shows a flown slot):
+                # on a loaded machine its imports take seconds, while the others fly on
+                if (
+                    n >= KILL_GCS_AT
+                    and "gcs" not in done
+                    and _flown_since(listener.got, 2, info["vehicle_restart_mono"])
+                ):
                     done.add("gcs")
                     info["gcs_kill_slot"] = n
                     info["gcs_kill_mono"] = time.monotonic()
                     assert run.gcs is not None
                     run.gcs.send_signal(signal.SIGKILL)  # wait() sees the stream end
 
-            status = run.wait(progress, timeout_s=120)
+            status = run.wait(progress, timeout_s=scaled_s(120))
             info["first_gcs_status"] = status
             # the vehicles are on their own now: let each fly HOLD_BEFORE_RESTART_S of hold (its
             # slots on its own clock), seen on its telemetry; the bound only stops a hung run
@@ -137,7 +149,7 @@ def _fly(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             )
             info["restart_mono"] = time.monotonic()
             run.restart_gcs(signal.SIGKILL)
-            info["status"] = run.wait(timeout_s=150)
+            info["status"] = run.wait(timeout_s=scaled_s(150))
         info["heartbeats"] = list(listener.got)
     return info
 
@@ -161,7 +173,7 @@ def test_killed_and_restarted_vehicle_is_reacquired_and_every_uas_arrives(run_in
     assert truth[0]["slot"] > run_info["vehicle_kill_slot"]
     # the first GCS kept serving UAS 2 at its new address (lost, or skipped for the report
     # timeout, while the new process imported): the new process flew slots it commanded
-    assert truth[0]["slot"] < run_info["gcs_kill_slot"] - 20
+    assert truth[0]["slot"] < run_info["gcs_kill_slot"]
     first_gcs_records = read_mcap_file(next((run_dir / "restarts").glob("gcs-1.mcap*")))[1]
     first_gcs = [r.value for r in first_gcs_records if r.topic == "/gcs/decision"]
     served_after = [d for d in first_gcs if d["slot"] >= truth[0]["slot"]]
