@@ -1,7 +1,8 @@
 """The summary of a recorded run, computed from its MCAP files alone.
 
 Per UAS: RMSE and maximum of the position error to the reference (flown position at the
-start of slot n against the reference at slot n, slots 0..done, the in-process ``track``
+start of slot n against the reference at slot n, over the slots of its flight
+(:func:`flight_records`: up to the end of its last commanded slot, the in-process ``track``
 rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
 radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
 final state of charge; and the GCS's slot-time percentiles.
@@ -10,9 +11,10 @@ final state of charge; and the GCS's slot-time percentiles.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -29,7 +31,7 @@ from logs.records import (
 )
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
+__all__ = ["RunSummary", "UasSummary", "flight_records", "format_summary", "summarise_run"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,30 @@ def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
     return out
 
 
+class _Slotted(Protocol):
+    @property
+    def slot(self) -> int: ...
+
+
+_R = TypeVar("_R", bound=_Slotted)
+
+
+def flight_records(truth: Iterable[_R], draws: Sequence[_Slotted]) -> list[_R]:
+    """A UAS's truth records of the run's flight, by slot: up to the state its last commanded slot ended in.
+
+    ``draws`` are its ``/uas<k>/link`` records, one per command it received. After the GCS stops
+    commanding a vehicle (it arrived, or the run ended) the vehicle flies on until it is stopped;
+    how many such slots it logs depends on how fast the machine stops it, not on the run, so
+    they are not part of the flight. Uncommanded slots before its last command (skipped slots,
+    a hold while a restarted GCS came up) are. Without any command received: every record.
+    """
+    rows = sorted(truth, key=lambda r: r.slot)
+    if not draws:
+        return rows
+    end = max(d.slot for d in draws) + 1  # the truth record of slot n is the state at its start
+    return [r for r in rows if r.slot <= end]
+
+
 def summarise_run(run_dir: str | Path) -> RunSummary:
     """Read a run directory and compute its summary (works on runs cut short; says so)."""
     run = open_run(run_dir)
@@ -103,7 +129,6 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     scenario = parse_scenario(run.scenario)
     refs: dict[int, ReferenceRecord] = {r.uas_id: r for r in run.records(ReferenceRecord, "gcs")}
     station: SummaryRecord | None = next(reversed(run.records(SummaryRecord, "gcs")), None)
-    done = dict(station.done_slot) if station is not None else {}
     lost = set(station.lost) if station is not None else set()
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
@@ -111,11 +136,9 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     out = []
     for uas in scenario.uas:
         k = uas.id
-        truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
         draws = run.records(LinkDrawRecord, f"uas{k}")
+        rows = flight_records(run.records(TruthRecord, f"uas{k}"), draws)
         counters: CountersRecord | None = next(reversed(run.records(CountersRecord, f"uas{k}")), None)
-        last = done.get(k)
-        rows = [r for r in truth if last is None or r.slot <= last]
         if not rows:
             out.append(
                 UasSummary(
@@ -150,6 +173,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         clearance = scenario.nfz_set.min_clearance_m(xy, t)
         near = np.flatnonzero(scenario.has_arrived(uas, xy))
         decoded = sum(1 for d in draws if d.decoded)
+        last_commanded = max((d.slot for d in draws), default=None)  # its record's battery: after it
+        end = next((r for r in rows if r.slot == last_commanded), rows[-1])
         dropped = counters.dropped() if counters is not None else {}
         out.append(
             UasSummary(
@@ -167,8 +192,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 decode_failures=len(draws) - decoded,
                 mean_eps=float(np.mean([d.eps for d in draws])) if draws else math.nan,
                 mean_harvested_power_w=float(np.mean([d.harvested_power_w for d in draws])) if draws else 0.0,
-                harvested_energy_j=float(truth[-1].harvested_energy_j),
-                battery_soc=float(truth[-1].battery_soc),
+                harvested_energy_j=float(end.harvested_energy_j),
+                battery_soc=float(end.battery_soc),
                 dropped=dropped,
             )
         )
