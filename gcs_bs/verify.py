@@ -228,7 +228,7 @@ def verify_run(
     scheme, controller, frame_bits = first.scheme, first.controller, first.frame_bits
     decider = SlotDecider(scenario, scenario.seed, scheme, controller, frame_bits, _references(run, scenario))
     reports = _reports(run)
-    dt_ns = {}
+    dt_ns: dict[int, int] = {}
     mismatches: list[SlotMismatch] = []
     worst = [0.0, 0.0]
     previous_logged: DecisionRecord | None = None

@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         osqp_t.append(cmd.solve_time_s)
         osqp_it.append(ctrl.last_iterations)
         osqp_run.append(ctrl.last_osqp_run_time_s)
+        assert ctrl.last_qp is not None  # step() always leaves its QP
         qps.append(ctrl.last_qp)
         sols.append(ctrl.last_solution)
         truth.step(cmd.u, scenario.control.dt_s)

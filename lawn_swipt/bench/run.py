@@ -15,6 +15,7 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from lawn_swipt.cli.common import add_scenario_argument
 
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         summary = summarise_run(run_dir)
     flown = marks[-1][1] - marks[0][1] if len(marks) > 1 else 0
     wall = marks[-1][0] - marks[0][0] if len(marks) > 1 else float("nan")
-    out = {
+    out: dict[str, Any] = {
         "in_process": {"slots": base_slots, "wall_s": base_wall, "speedup": base_slots * dt / base_wall},
         "sitl": {
             "slots": summary.slots,

@@ -40,7 +40,7 @@ def _info(args: argparse.Namespace) -> int:
     from logs import open_run
 
     log = open_run(args.run_dir)
-    files = [
+    files: list[dict[str, Any]] = [
         {
             "file": f.path.name,
             "process": f.process,

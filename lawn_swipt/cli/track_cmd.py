@@ -83,7 +83,7 @@ def _single(args: argparse.Namespace, scenario) -> int:
     print(f"controller {result.label}, scenario {scenario.name}, dt {scenario.control.dt_s:g} s")
     print(f"{'UAS':>4} {'RMSE m':>8} {'max m':>7} {'clear m':>8} {'nearest':>8} {'arrived':>8} {'t s':>6}")
     for t in result.tracks:
-        nearest = min(t.clearance_m, key=t.clearance_m.get) if t.clearance_m else "-"
+        nearest = min(t.clearance_m, key=lambda name: t.clearance_m[name]) if t.clearance_m else "-"
         print(
             f"{t.uas_id:>4} {t.rmse_m:8.3f} {t.max_error_m:7.2f} {t.min_clearance_m:8.2f} {nearest:>8} "
             f"{'yes' if t.arrived else 'no':>8} {t.t_s[-1]:6.1f}"
