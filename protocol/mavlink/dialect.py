@@ -198,10 +198,9 @@ def _ensure_bytecode(module_path: str) -> None:
     bytecode instead of compiling 1.8 MB of source, even where PYTHONDONTWRITEBYTECODE is set."""
     pyc = importlib.util.cache_from_source(module_path)
     if not Path(pyc).is_file():
-        try:
+        # a read-only cache: the import compiles in memory, only slower
+        with contextlib.suppress(OSError, py_compile.PyCompileError):
             py_compile.compile(module_path, cfile=pyc, doraise=True)
-        except (OSError, py_compile.PyCompileError):
-            pass  # read-only cache: the import compiles in memory, only slower
 
 
 def load_dialect(xml_path: str | Path | None = None, cache_dir: str | Path | None = None) -> ModuleType:
@@ -222,14 +221,13 @@ def load_dialect(xml_path: str | Path | None = None, cache_dir: str | Path | Non
     module = importlib.util.module_from_spec(spec)
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:  # a damaged cache file: regenerate once
+    except Exception as exc:  # noqa: BLE001 - a damaged cache file fails in any way: regenerate once
         _generate(info)
         try:
             spec.loader.exec_module(module)
-        except Exception:
+        except Exception:  # noqa: BLE001 - reported with the first failure
             raise MavlinkError(f"generated dialect {info.module_path} does not import: {exc}") from None
     # The generated module reads MAV_IGNORE_CRC from the environment; CRCs are always checked here.
-    module.MAVLINK_IGNORE_CRC = 0
-    module.LAWN_DIALECT_INFO = info
+    module.__dict__.update(MAVLINK_IGNORE_CRC=0, LAWN_DIALECT_INFO=info)
     sys.modules[info.module_name] = module
     return module
