@@ -26,13 +26,15 @@ the flow, a central difference over +-1 ms at each sample.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs_bs.planner.errors import PlannerError
+from gcs_bs.planner.fallback import FallbackSettings
 from gcs_bs.planner.field import GuidanceField, VortexScaling, _smoothstep
 from gcs_bs.planner.reference import Reference
+from gcs_bs.planner.repair import repair_reference
 from protocol.scenario import Scenario, Uas
 
 __all__ = [
@@ -59,6 +61,11 @@ class PlannerSettings:
     barrier_width_m: float = 5.0  # and fades out over this distance
     start_nudge_m: float = 0.01  # off the start when a source sits there
     derivative_step_s: float = 1e-3  # central-difference step of u = d vel / dt
+    repair: bool = True  # repair references that break a guarantee (off only to test the bare field)
+    stall_fraction: float = 0.25  # stagnation: speed below this x cruise ...
+    stall_s: float = 5.0  # ... for longer than this, outside the arrival radius
+    repair_lead_s: float = 5.0  # splice the fallback in this long before the first broken guarantee
+    fallback: FallbackSettings = field(default_factory=FallbackSettings)
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,9 +219,10 @@ def _integrate(
 def plan_references(scenario: Scenario, settings: PlannerSettings = PlannerSettings()) -> dict[int, Reference]:
     """References of every UAS of ``scenario`` from its start, keyed by UAS id."""
     starts = np.array([complex(*u.start_m) for u in scenario.uas])
-    for vehicle, z0 in zip(scenario.uas, starts):
+    for vehicle, z0 in zip(scenario.uas, starts, strict=True):
         _check_start(scenario, z0, f"UAS {vehicle.id}")
-    return {ref.uas_id: ref for ref in _integrate(scenario, scenario.uas, starts, settings)}
+    refs = _integrate(scenario, scenario.uas, starts, settings)
+    return {ref.uas_id: _repaired(scenario, u, ref, settings) for u, ref in zip(scenario.uas, refs, strict=True)}
 
 
 def plan_reference(
@@ -226,7 +234,22 @@ def plan_reference(
     """The reference of one UAS, from ``start_override`` (e.g. a boundary entry point) if given."""
     z0 = complex(*(uas.start_m if start_override is None else start_override))
     _check_start(scenario, z0, f"UAS {uas.id}")
-    return _integrate(scenario, [uas], np.array([z0]), settings)[0]
+    return _repaired(scenario, uas, _integrate(scenario, [uas], np.array([z0]), settings)[0], settings)
+
+
+def _repaired(scenario: Scenario, uas: Uas, ref: Reference, settings: PlannerSettings) -> Reference:
+    """``ref`` unchanged when it keeps every guarantee, else repaired (:mod:`gcs_bs.planner.repair`)."""
+    if not settings.repair:
+        return ref
+    return repair_reference(
+        scenario,
+        uas,
+        ref,
+        stall_fraction=settings.stall_fraction,
+        stall_s=settings.stall_s,
+        lead_s=settings.repair_lead_s,
+        fallback=settings.fallback,
+    )
 
 
 def nfz_tracks(scenario: Scenario, t_s: np.ndarray) -> list[NfzTrack]:

@@ -7,7 +7,7 @@ import time
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
 
-__all__ = ["plan_payload", "register"]
+__all__ = ["plan_payload", "reference_figures", "register"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,6 +21,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", metavar="OUT", default=None, help="write references and NFZ tracks as JSON")
     parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the streamline/reference figure")
     parser.set_defaults(func=_plan)
+
+
+def reference_figures(scenario, ref) -> dict:
+    """A reference's clearance (to the zone edge and to the margin, where and when smallest) and its
+    duration against the straight-line time (start-destination distance / cruise speed)."""
+    import math
+
+    from gcs_bs.planner import reference_clearance
+
+    c = reference_clearance(ref.t_s, ref.state[:, :2], scenario.nfz_set)
+    u = scenario.uas_by_id(ref.uas_id)
+    dest = u.destination_m
+    straight = math.hypot(ref.state[0, 0] - dest[0], ref.state[0, 1] - dest[1]) / scenario.stream.cruise_speed_mps
+    return {
+        "min_clearance_edge_m": c.min_edge_m,
+        "min_clearance_margin_m": c.min_margin_m,
+        "nearest_nfz": c.zone,
+        "nearest_t_s": c.t_s,
+        "nearest_position_m": list(c.position_m),
+        "straight_line_s": straight,
+        "duration_ratio": ref.duration_s / straight if straight > 0 else math.inf,
+    }
 
 
 def plan_payload(scenario, refs) -> dict:
@@ -42,6 +64,7 @@ def plan_payload(scenario, refs) -> dict:
                 "duration_s": ref.duration_s,
                 "path_length_m": ref.path_length_m(),
                 "min_clearance_m": min_clearance(ref, scenario),
+                **reference_figures(scenario, ref),
                 "reference": {
                     "t_s": ref.t_s.tolist(),
                     "x_m": ref.state[:, 0].tolist(),
@@ -84,9 +107,12 @@ def _plan(args: argparse.Namespace) -> int:
     )
     for ref in refs.values():
         clear = " ".join(f"{name}={value:.1f}" for name, value in min_clearance(ref, scenario).items())
+        fig = reference_figures(scenario, ref)
         print(
-            f"UAS {ref.uas_id}: duration {ref.duration_s:.1f} s, path {ref.path_length_m():.1f} m, "
-            f"arrived {'yes' if ref.arrived else 'NO'}, min clearance [m] {clear}"
+            f"UAS {ref.uas_id}: duration {ref.duration_s:.1f} s (straight line {fig['straight_line_s']:.1f} s, "
+            f"x{fig['duration_ratio']:.2f}), path {ref.path_length_m():.1f} m, arrived {'yes' if ref.arrived else 'NO'}, "
+            f"clearance to edge {fig['min_clearance_edge_m']:.2f} m, to margin {fig['min_clearance_margin_m']:.2f} m "
+            f"({fig['nearest_nfz'] or '-'} at t = {fig['nearest_t_s']:.1f} s), min clearance [m] {clear}"
         )
     if args.json:
         write_json(args.json, plan_payload(scenario, refs))
