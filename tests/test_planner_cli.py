@@ -24,6 +24,12 @@ def _check_payload(payload: dict) -> None:
         assert np.hypot(ref["x_m"][-1] - 1.0, ref["y_m"][-1] - 1.0) <= 10.0
         assert all(v >= 5.0 for v in u["min_clearance_m"].values())
         assert abs(u["duration_s"] - ref["t_s"][-1]) < 1e-9
+        # clearance to the edge = to the margin + 5 m (every default margin); the smallest per-NFZ value
+        assert abs(u["min_clearance_edge_m"] - min(u["min_clearance_m"].values())) < 1e-9
+        assert abs(u["min_clearance_edge_m"] - u["min_clearance_margin_m"] - 5.0) < 1e-9
+        assert u["min_clearance_margin_m"] >= 0.0 and u["nearest_nfz"].startswith("NFZ")
+        straight = np.hypot(ref["x_m"][0] - 1.0, ref["y_m"][0] - 1.0) / 10.0
+        assert abs(u["straight_line_s"] - straight) < 1e-9 and u["duration_ratio"] >= 1.0
     assert [z["name"] for z in payload["nfz"]] == [f"NFZ{i}" for i in range(1, 7)]
     for z in payload["nfz"]:
         track = z["track"]
@@ -37,6 +43,7 @@ def test_plan_in_process_writes_json_and_png(tmp_path: Path, capsys):
     text = capsys.readouterr().out
     lines = [line for line in text.splitlines() if line.startswith("UAS ")]
     assert len(lines) == 3 and all("arrived yes" in line and "NFZ6=" in line for line in lines)
+    assert all("straight line " in line and "to edge " in line and "to margin " in line for line in lines)
     _check_payload(json.loads(out.read_text()))
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000
