@@ -17,7 +17,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_bs.planner import PlannerError, PlannerSettings, find_problem, plan_reference, plan_references
+from gcs_bs.planner import (
+    PlannerError,
+    PlannerSettings,
+    find_problem,
+    plan_reference,
+    plan_references,
+    reference_clearance,
+)
 from gcs_bs.planner.reference import Reference
 from lawn_swipt.cli import main
 from protocol.scenario import Scenario
@@ -212,3 +219,22 @@ def test_random_scenarios_plan_clear_or_fail_with_one_line():
         if _plan_or_one_line(sc) is not None:
             planned += 1
     assert planned >= 27  # measured: 30 of 30
+
+
+def test_reference_clearance_uses_each_zone_where_it_is_then():
+    # a mover (A) that reaches x = 100 at t = 10 s, and a static zone (B) overlapping its path there
+    sc = _scenario([((0.0, 0.0), (400.0, 400.0))], [((50, 150), 20, (5.0, 0.0)), ((100, 180), 15, (0, 0))])
+    t = np.arange(0.0, 20.01, 0.1)
+    path = np.column_stack([np.full_like(t, 100.0), 100.0 + 2.0 * t])  # north along x = 100 at 2 m/s
+    c = reference_clearance(t, path, sc.nfz_set)
+    # A at time t is at (50 + 5 t, 150): distance from (100, 100 + 2 t); by hand on the same grid
+    dist_a = np.hypot(100.0 - (50 + 5 * t), 100 + 2 * t - 150)
+    dist_b = np.hypot(0.0, 100 + 2 * t - 180)
+    assert c.per_zone_m["Z1"] == pytest.approx(np.min(dist_a) - 20, abs=1e-12)
+    assert c.per_zone_m["Z2"] == pytest.approx(np.min(dist_b) - 15, abs=1e-12)
+    gap = np.minimum(dist_a - 25, dist_b - 20)  # the union of both enlarged zones
+    k = int(np.argmin(gap))
+    assert c.min_margin_m == pytest.approx(gap[k], abs=1e-12) and c.t_s == pytest.approx(t[k])
+    assert c.zone == ("Z1" if dist_a[k] - 25 <= dist_b[k] - 20 else "Z2")
+    assert c.min_edge_m == pytest.approx(min(c.per_zone_m.values()), abs=1e-12)
+    assert c.position_m == pytest.approx(tuple(path[k]))

@@ -44,7 +44,8 @@ def reference_clearance(t_s: ArrayLike, position_m: ArrayLike, zones: NfzSet) ->
     t = np.asarray(t_s, dtype=float).reshape(-1)
     p = np.asarray(position_m, dtype=float).reshape(-1, 2)
     if not len(zones) or not t.size:
-        return Clearance({}, np.inf, np.inf, "", float(t[0]) if t.size else 0.0, (np.nan, np.nan))
+        first = (float(p[0, 0]), float(p[0, 1])) if t.size else (0.0, 0.0)
+        return Clearance({}, np.inf, np.inf, "", float(t[0]) if t.size else 0.0, first)
     edge = zones.clearance_m(p, t)  # (N, M)
     gap = edge - zones.margin_m  # to the enlarged circle
     n, m = np.unravel_index(int(np.argmin(gap)), gap.shape)

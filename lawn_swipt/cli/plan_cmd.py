@@ -34,12 +34,13 @@ def reference_figures(scenario, ref) -> dict:
     u = scenario.uas_by_id(ref.uas_id)
     dest = u.destination_m
     straight = math.hypot(ref.state[0, 0] - dest[0], ref.state[0, 1] - dest[1]) / scenario.stream.cruise_speed_mps
+    finite = math.isfinite(c.min_edge_m)  # no NFZ: no clearance (JSON null)
     return {
-        "min_clearance_edge_m": c.min_edge_m,
-        "min_clearance_margin_m": c.min_margin_m,
+        "min_clearance_edge_m": c.min_edge_m if finite else None,
+        "min_clearance_margin_m": c.min_margin_m if finite else None,
         "nearest_nfz": c.zone,
         "nearest_t_s": c.t_s,
-        "nearest_position_m": list(c.position_m),
+        "nearest_position_m": list(c.position_m) if finite else None,
         "straight_line_s": straight,
         "duration_ratio": ref.duration_s / straight if straight > 0 else math.inf,
     }
@@ -111,8 +112,12 @@ def _plan(args: argparse.Namespace) -> int:
         print(
             f"UAS {ref.uas_id}: duration {ref.duration_s:.1f} s (straight line {fig['straight_line_s']:.1f} s, "
             f"x{fig['duration_ratio']:.2f}), path {ref.path_length_m():.1f} m, arrived {'yes' if ref.arrived else 'NO'}, "
-            f"clearance to edge {fig['min_clearance_edge_m']:.2f} m, to margin {fig['min_clearance_margin_m']:.2f} m "
-            f"({fig['nearest_nfz'] or '-'} at t = {fig['nearest_t_s']:.1f} s), min clearance [m] {clear}"
+            + (
+                f"clearance to edge {fig['min_clearance_edge_m']:.2f} m, to margin {fig['min_clearance_margin_m']:.2f} m "
+                f"({fig['nearest_nfz']} at t = {fig['nearest_t_s']:.1f} s), min clearance [m] {clear}"
+                if fig["nearest_nfz"]
+                else "no NFZ"
+            )
         )
     if args.json:
         write_json(args.json, plan_payload(scenario, refs))
