@@ -265,6 +265,7 @@ class GuidanceField:
             w = w + self.c0 * self._n_sink * log_cut(z - self.source_m)
         for inverse, b, k in self._images(t_s):
             zq = self.destination_m if k < 0 else self.source_m
+            assert zq is not None  # a positive charge is the source, present when its image is
             const = np.log(np.conj(b - zq[..., None]))
             w = w + k * np.sum(np.log((zz - inverse) / (zz - b)) + const, axis=-1)
         if self._mobile:
