@@ -73,6 +73,7 @@ def _oracle(sc: Scenario, ref: Reference) -> float:
     away = np.sqrt(dx**2 + dy**2) > sc.stream.arrival_radius_m
     away[-1] = False
     assert np.all(v[away] >= sc.control.min_speed_mps * (1 - 1e-9)), (ref.uas_id, float(np.min(v[away])))
+    assert np.all(v <= sc.control.max_speed_mps)
     # the declared speed is the path's: chords agree with the mean of the end speeds to 5 %
     chord = np.sqrt(np.diff(x) ** 2 + np.diff(y) ** 2) / ref.dt_s
     mean = 0.5 * (v[1:] + v[:-1])

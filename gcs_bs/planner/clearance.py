@@ -63,7 +63,7 @@ def reference_clearance(t_s: ArrayLike, position_m: ArrayLike, zones: NfzSet) ->
 class Problem:
     """The first sample where a reference breaks a guarantee: what, when (sample index) and near which NFZ."""
 
-    kind: str  # "margin", "slow", "stagnation", "airspace", "not arrived"
+    kind: str  # "margin", "slow", "fast", "stagnation", "airspace", "not arrived"
     index: int
     zone: str
     detail: str
@@ -82,9 +82,9 @@ def find_problem(
     """The earliest broken guarantee of a sampled reference (``state`` rows ``[x, y, theta, v]``), or None.
 
     Guarantees: gap to the union of enlarged zones >= 0 at every sample; speed (declared, and
-    along the chord to the next sample) >= the scenario's minimum outside the arrival radius; no stagnation (speed below
-    ``stall_fraction`` x cruise for more than ``stall_s`` outside the arrival radius); inside the
-    airspace; arrival.
+    along the chord to the next sample) >= the scenario's minimum outside the arrival radius
+    and <= its maximum; no stagnation (speed below ``stall_fraction`` x cruise for more than
+    ``stall_s`` outside the arrival radius); inside the airspace; arrival.
     """
     xy = state[:, :2]
     # the speed flown: the declared one, or the chord to the next sample if slower (an integrator
@@ -112,6 +112,10 @@ def find_problem(
     if slow.size:
         n = int(slow[0])
         found.append(Problem("slow", n, nearest(n), f"{v[n]:.2f} m/s below the minimum"))
+    fast = np.flatnonzero(state[:, 3] > scenario.control.max_speed_mps)
+    if fast.size:
+        n = int(fast[0])
+        found.append(Problem("fast", n, nearest(n), f"{state[n, 3]:.2f} m/s above the maximum"))
     stall = away & (v < stall_fraction * scenario.stream.cruise_speed_mps)
     if stall.any():
         run_len = max(1, int(round(stall_s / scenario.control.dt_s)))
