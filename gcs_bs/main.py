@@ -2,8 +2,11 @@
 
 Exit statuses: 0 the run ended; 2 a user error (bad options, scenario, key or log directory),
 one line on stderr; anything else is a bug and ends the process with its traceback (status 1).
-SIGINT and SIGTERM stop the run at the next slot with the log finished. An exception that
-ends the run is also written to the log (``/gcs/error``: type, message, traceback; for a
+SIGINT, SIGTERM and SIGHUP stop the run at the next slot with the log finished, as does a
+closed stdout (the reader of ``--progress`` left: its launcher ended) and, with
+``--exit-with-parent``, the end of the process that started this one. However the run ends
+(also on an error), every vehicle is told with a signed LAWN_END_OF_RUN and lands
+(:meth:`gcs_bs.station.Station.end_run`). An exception that ends the run is also written to the log (``/gcs/error``: type, message, traceback; for a
 controller that failed in the worker process, the worker's traceback too).
 """
 
@@ -11,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import traceback
 from collections.abc import Sequence
@@ -28,7 +30,7 @@ from logs.records import ReferenceRecord
 from protocol.errors import ProtocolUserError
 from protocol.keys import SigningKeyError, add_signing_arguments, load_signing_key, signing_config
 from protocol.mavlink import UdpTransport, load_dialect
-from protocol.process import host_port, load_run_scenario, write_ready_file
+from protocol.process import host_port, install_stop_handlers, load_run_scenario, parent_watch, write_ready_file
 
 __all__ = ["build_parser", "main"]
 
@@ -77,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the UAS controllers in a worker process beside the beamforming (same commands; "
         "auto: on with 2 or more CPUs)",
     )
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="end the run (vehicles landed, log finished) when the process that started this one ends",
+    )
     add_signing_arguments(p)
     return p
 
@@ -84,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the station until every UAS arrives or the duration ends; exit 2 on user errors."""
     args = build_parser().parse_args(argv)
+    parent_gone = parent_watch() if args.exit_with_parent else None
     try:
         scenario = load_run_scenario(args.scenario, args.seed)
         seed = scenario.seed
@@ -119,11 +127,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"gcs_bs: error: {exc}", file=sys.stderr)
         return 2
 
-    def _stop(signum: int, frame: object) -> None:
+    def _stop() -> None:
         station.stop_requested = True
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    install_stop_handlers(_stop)
     if log is not None:
         for k, ref in station.refs.items():
             st, u = ref.state, ref.u
@@ -146,8 +153,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_ready_file(args.ready_file, transport.local_address)
 
     def _progress(n: int, total: int) -> None:
-        if args.progress and (n % 10 == 0 or n == total):
-            print(f"progress {n} {total}", flush=True)
+        if parent_gone is not None and parent_gone():
+            station.stop_requested = True
+        if args.progress and (n % 10 == 0 or n == total) and not station.stop_requested:
+            try:
+                print(f"progress {n} {total}", flush=True)
+            except BrokenPipeError:  # whoever read our progress is gone (its launcher ended): stop
+                _silence(sys.stdout)
+                station.stop_requested = True
 
     status = "ok"
     try:
@@ -163,8 +176,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         raise
     finally:
+        try:
+            station.end_run()  # the vehicles land, whatever ended the run
+        except OSError as exc:  # the socket failed: the vehicles will go to failsafe (and idle-exit)
+            print(f"gcs_bs: could not end the run at the vehicles: {exc}", file=sys.stderr)
         if log is not None:
             log.write_record(station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
             log.close(status)
         station.decider.close()
         transport.close()
+
+
+def _silence(stream: object) -> None:
+    """Point a closed pipe's descriptor at /dev/null so later writes and the interpreter's final
+    flush do not fail on it again."""
+    try:
+        fd = stream.fileno()  # type: ignore[attr-defined]
+    except (OSError, ValueError, AttributeError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)

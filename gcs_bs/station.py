@@ -23,6 +23,11 @@ failure policy.
 
 A UAS is done (no longer commanded) at the first slot at which its reference has ended
 and its estimate lies within the arrival radius (the rule of the in-process loop).
+
+When the run ends, for any reason, :meth:`Station.end_run` tells every vehicle it knows an
+address for with a signed LAWN_END_OF_RUN (slot, reason), repeated every
+``END_OF_RUN_INTERVAL_S`` of wall clock up to ``END_OF_RUN_REPEATS`` times until each one
+answers LAWN_END_OF_RUN_ACK (UDP may lose either); the vehicles land, disarm and end.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ from logs.recorder import sim_time_ns
 from logs.records import ResumeRecord, SummaryRecord, TimingRecord
 from logs.sink import RecordSink
 from protocol.mavlink import (
+    END_OF_RUN,
+    END_OF_RUN_ACK,
     GCS_COMPONENT_ID,
     GCS_SYSTEM_ID,
     LINK_REPORT,
@@ -54,10 +61,11 @@ from protocol.mavlink import (
     TxConfig,
     command_frame_bits,
 )
+from protocol.mavlink.messages import END_REASON_STOPPED, END_REASONS, MAV_COMP_ID_AUTOPILOT1
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
-__all__ = ["GRACE_S", "Station", "StationConfig", "StationResult"]
+__all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", "StationConfig", "StationResult"]
 
 #: Flight time allowed beyond the longest reference (the in-process loop's grace).
 GRACE_S = 20.0
@@ -65,6 +73,9 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 #: Datagrams with no accepted frame are logged raw up to this many, then only counted.
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
+#: LAWN_END_OF_RUN is sent at most this many times, this far apart (wall clock), until acknowledged.
+END_OF_RUN_REPEATS = 5
+END_OF_RUN_INTERVAL_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -101,6 +112,8 @@ class StationResult:
     end_reason: str = ""
     start_slot: int = 0
     reacquired: list[int] = field(default_factory=list)
+    #: the UAS that acknowledged the end of the run (landed), see :meth:`Station.end_run`
+    end_acknowledged: list[int] = field(default_factory=list)
 
 
 class Station:
@@ -368,6 +381,50 @@ class Station:
                 return
             self.pump(min(0.05, deadline - now), t_s)
 
+    def end_run(self) -> list[int]:
+        """Send LAWN_END_OF_RUN to every vehicle with a known address until each acknowledges or
+        ``END_OF_RUN_REPEATS`` rounds passed; returns (and records) the UAS that acknowledged."""
+        r = self.result
+        reason = END_REASONS.get(r.end_reason, END_REASON_STOPPED)
+        t_s = r.slots * self.dt_s
+        targets = {k: t.address for k, t in self.fleet.tracks.items() if t.address is not None}
+        ack_ids = self.codec.message_ids(END_OF_RUN_ACK)
+        acked: set[int] = set()
+        for _ in range(END_OF_RUN_REPEATS):
+            pending = [k for k in targets if k not in acked]
+            if not pending:
+                break
+            for k in pending:
+                frame = self.codec.encode(
+                    END_OF_RUN, target_system=k, target_component=MAV_COMP_ID_AUTOPILOT1, slot=r.slots, reason=reason
+                )
+                self._send(frame, targets[k], t_s)
+            deadline = self.wall_s() + END_OF_RUN_INTERVAL_S
+            while len(acked) < len(targets) and (left := deadline - self.wall_s()) > 0:
+                if self.transport.wait(left):
+                    for data, addr in self.transport.recv_all():
+                        acked.update(self._end_acks(data, addr, ack_ids, targets, t_s))
+        r.end_acknowledged = sorted(acked)
+        if self.log is not None:
+            self.log.maybe_flush()
+        return r.end_acknowledged
+
+    def _end_acks(
+        self, data: bytes, addr: Address, ack_ids: frozenset[int], targets: dict[int, Address], t_s: float
+    ) -> set[int]:
+        """The vehicles whose (valid, under ``required`` signed) LAWN_END_OF_RUN_ACK ``data`` holds;
+        the datagram is logged like every received one (rejected-only ones up to the cap)."""
+        result = self.codec.parse_datagram(data, ack_ids)
+        acks = {rx.system_id for rx in result.received if rx.name == END_OF_RUN_ACK and rx.system_id in targets}
+        if self.log is not None:
+            valid = bool(result.received) or result.stats.ignored > 0
+            if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
+                self.logged_rejected_datagrams += not valid
+                self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
+            else:
+                self.unlogged_rejected_datagrams += 1
+        return acks
+
     def summary_record(self) -> SummaryRecord:
         """The run's outcome as the station saw it."""
         r = self.result
@@ -396,4 +453,5 @@ class Station:
             signing=self.config.signing.policy if self.config.signing is not None else "off",
             frame_bits=self.frame_bits,
             unlogged_rejected_datagrams=self.unlogged_rejected_datagrams,
+            end_acknowledged=tuple(r.end_acknowledged),
         )

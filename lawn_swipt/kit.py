@@ -12,7 +12,11 @@ The handle taps the vehicles' telemetry itself (one extra ``--mavlink-out`` to a
 this process, parsed with the project's dialect) to know each vehicle's last slot and
 position; with ``monitor=False`` (vehicles that cannot reach this process) it falls back
 to the GCS's progress lines. Leaving the block stops every process (SIGTERM, so every MCAP
-file is finished; SIGKILL after ``stop_timeout_s``), also when the body raised.
+file is finished; SIGKILL after ``stop_timeout_s``), also when the body raised. Within the
+block (entered in the main thread) SIGTERM and SIGHUP raise
+:class:`lawn_swipt.signals.Terminated` (a KeyboardInterrupt) as Ctrl-C does, so a test
+process that is killed still stops its SITL; the processes end by themselves too when this
+one dies outright (``--exit-with-parent``).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
+from lawn_swipt.signals import stop_on_signals
 from protocol.mavlink.messages import GCS_SYSTEM_ID
 from protocol.mavlink.transport import Address
 from protocol.scenario import Scenario
@@ -471,15 +476,16 @@ def launch_sitl(
         RunOptions(**kwargs),
         spawns={int(k): tuple(float(v) for v in st) for k, st in (spawns or {}).items()},
     )
-    try:
-        run.start()
-    except BaseException:
-        run.stop(stop_timeout_s)
-        if tap is not None:
-            tap.close()
-        raise
-    handle = SitlHandle(run, tap, stop_timeout_s)
-    try:
-        yield handle
-    finally:
-        handle.stop()
+    with stop_on_signals():
+        try:
+            run.start()
+        except BaseException:
+            run.stop(stop_timeout_s)
+            if tap is not None:
+                tap.close()
+            raise
+        handle = SitlHandle(run, tap, stop_timeout_s)
+        try:
+            yield handle
+        finally:
+            handle.stop()

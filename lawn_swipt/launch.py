@@ -2,9 +2,13 @@
 
 Used by ``lawn-swipt run`` (and by tests): writes the resolved scenario into the run
 directory, starts ``python -m gcs_bs`` on an ephemeral port, starts ``python -m uas_sim``
-for every UAS pointed at it, follows the GCS's progress, stops the vehicles cleanly
-(SIGTERM, so every MCAP file is finished) when the GCS ends, and never leaves a process
-behind, also on Ctrl-C or an exception.
+for every UAS pointed at it, follows the GCS's progress and, when the GCS ends (it has told
+the vehicles, which land and end by themselves), stops what is left cleanly (SIGTERM, so
+every MCAP file is finished). It never leaves a process behind, also on Ctrl-C or an
+exception: :meth:`SitlRun.stop` stops the GCS first (so it lands the vehicles), then the
+vehicles; and every child is started with ``--exit-with-parent``, so one whose launcher was
+killed outright (SIGKILL) ends by itself. The callers (``lawn-swipt run``, ``fleet``, the
+kit) turn SIGTERM and SIGHUP into the same clean stop as Ctrl-C (:mod:`lawn_swipt.signals`).
 
 Every address is configurable (:class:`RunOptions`): where the GCS binds, the host the
 vehicles send to, where the vehicles bind, a per-vehicle GCS address (a router such as
@@ -16,6 +20,7 @@ visible to every process (one machine, or a shared file system).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -139,7 +144,7 @@ class SitlRun:
             open(err_path, "w") as err,
         ):  # the child keeps its copies
             proc = subprocess.Popen(
-                [*prefix, sys.executable, *args],
+                [*prefix, sys.executable, *args, "--exit-with-parent"],
                 stdout=out if name != "gcs" else subprocess.PIPE,
                 stderr=err,
                 stdin=subprocess.DEVNULL,
@@ -287,7 +292,9 @@ class SitlRun:
 
     def restart_gcs(self, sig: int = signal.SIGKILL, pause_s: float = 0.0) -> subprocess.Popen:
         """Stop the GCS (``sig``), keep its log under ``restarts/gcs-<n>.*``, wait ``pause_s`` and
-        start a new GCS on the same address; it resumes the vehicles (which hold meanwhile)."""
+        start a new GCS on the same address; it resumes the vehicles (which hold meanwhile).
+        Only a GCS that crashes (SIGKILL) leaves its vehicles flying: a SIGTERMed GCS ends the
+        run, and its vehicles land and end."""
         assert self.gcs is not None and self._gcs_argv
         if self.gcs.poll() is None:
             self.gcs.send_signal(sig)
@@ -343,12 +350,19 @@ class SitlRun:
         return status
 
     def stop(self, timeout_s: float = 15.0) -> None:
-        """Stop every process: SIGTERM (each finishes its log), SIGKILL what is still there after ``timeout_s``."""
+        """Stop every process: SIGTERM (each finishes its log), SIGKILL what is still there after ``timeout_s``.
+
+        The GCS first, for up to half of ``timeout_s``: it ends the run at the vehicles, which
+        land and end by themselves; then the vehicles still running."""
         procs = [p for p in [self.gcs, *self.vehicles.values()] if p is not None]
+        deadline = time.monotonic() + timeout_s
+        if self.gcs is not None and self.gcs.poll() is None:
+            self.gcs.send_signal(signal.SIGTERM)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.gcs.wait(timeout=timeout_s / 2)
         for proc in procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + timeout_s
         for proc in procs:
             try:
                 proc.wait(timeout=max(0.1, deadline - time.monotonic()))

@@ -36,7 +36,14 @@ from logs.records_gcs import (
     TimingRecord,
     UasDecisionRecord,
 )
-from logs.records_uas import CountersRecord, FailsafeRecord, LinkDrawRecord, TruthRecord, parser_dropped
+from logs.records_uas import (
+    CountersRecord,
+    FailsafeRecord,
+    LandedRecord,
+    LinkDrawRecord,
+    TruthRecord,
+    parser_dropped,
+)
 
 __all__ = [
     "RECORDS_VERSION",
@@ -49,6 +56,7 @@ __all__ = [
     "EstimateRecord",
     "FailsafeRecord",
     "JsonRecord",
+    "LandedRecord",
     "LinkDrawRecord",
     "ReferenceRecord",
     "ResumeRecord",
@@ -75,5 +83,6 @@ RECORD_KINDS: Mapping[str, type] = {
         LinkDrawRecord,
         CountersRecord,
         FailsafeRecord,
+        LandedRecord,
     )
 }

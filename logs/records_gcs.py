@@ -341,6 +341,8 @@ class SummaryRecord:
     signing: str
     frame_bits: int
     unlogged_rejected_datagrams: int
+    #: the UAS that acknowledged LAWN_END_OF_RUN (landed); absent in logs from before it existed
+    end_acknowledged: tuple[int, ...] = ()
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -362,6 +364,7 @@ class SummaryRecord:
             "signing": self.signing,
             "frame_bits": self.frame_bits,
             "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
+            "end_acknowledged": list(self.end_acknowledged),
         }
 
     @classmethod
@@ -385,6 +388,7 @@ class SummaryRecord:
             d["signing"],
             d["frame_bits"],
             d["unlogged_rejected_datagrams"],
+            tuple(d.get("end_acknowledged", ())),
         )
 
 

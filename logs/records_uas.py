@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Self
 
 from logs.record_version import RECORDS_VERSION
 
-__all__ = ["CountersRecord", "FailsafeRecord", "LinkDrawRecord", "TruthRecord", "parser_dropped"]
+__all__ = ["CountersRecord", "FailsafeRecord", "LandedRecord", "LinkDrawRecord", "TruthRecord", "parser_dropped"]
 
 
 def _vec2(v: Any) -> tuple[float, float]:
@@ -250,6 +250,31 @@ class FailsafeRecord:
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
         return cls(d["event"], d["slot"], _vec2(d["centre_m"]), d["silence_s"])
+
+
+@dataclass(frozen=True, slots=True)
+class LandedRecord:
+    """A vehicle landed and disarmed at the GCS's end of the run (LAWN_END_OF_RUN): the slot its
+    flight ended at (its next, never flown, slot), the GCS's end slot and reason, where it landed."""
+
+    TOPIC: ClassVar[str] = "landed"
+    TITLE: ClassVar[str] = "lawn_swipt.UasLanded"
+    slot: int
+    gcs_slot: int
+    reason: str
+    position_m: tuple[float, float]
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "slot": self.slot,
+            "gcs_slot": self.gcs_slot,
+            "reason": self.reason,
+            "position_m": [self.position_m[0], self.position_m[1]],
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(d["slot"], d["gcs_slot"], d["reason"], _vec2(d["position_m"]))
 
 
 #: Parser counters that are totals, not rejections ("ignored": valid frames a process does not apply).

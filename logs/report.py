@@ -24,7 +24,7 @@ import numpy as np
 from logs.errors import LogUserError
 from logs.reader import RunLog, open_run
 from logs.records import DecisionRecord, LinkDrawRecord, ReferenceRecord, TruthRecord
-from logs.summary import RunSummary, format_summary, summarise_run
+from logs.summary import RunSummary, flight_records, format_summary, summarise_run
 from protocol.scenario import Scenario
 from protocol.scenario_load import parse_scenario
 
@@ -56,8 +56,9 @@ def run_series(run: RunLog) -> dict[str, Any]:
     uas: dict[int, dict[str, np.ndarray]] = {}
     for u in scenario.uas:
         k = u.id
-        truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
-        link = {r.slot: r for r in run.records(LinkDrawRecord, f"uas{k}")}
+        draws = run.records(LinkDrawRecord, f"uas{k}")
+        truth = flight_records(run.records(TruthRecord, f"uas{k}"), draws)  # not a hold flown after the run
+        link = {r.slot: r for r in draws}
         pred = {d.slot: e for d in decisions for e in d.uas if e.id == k}
         slots = np.array([r.slot for r in truth], dtype=int)
         nan = math.nan

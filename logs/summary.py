@@ -1,8 +1,9 @@
 """The summary of a recorded run, computed from its MCAP files alone.
 
 Per UAS: RMSE and maximum of the position error to the reference (flown position at the
-start of slot n against the reference at slot n, slots 0..done, the in-process ``track``
-rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
+start of slot n against the reference at slot n, over the slots of its flight
+(:func:`flight_records`: up to the end of its last commanded slot, and at most to the slot
+it was done, the in-process ``track`` rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
 radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
 final state of charge; and the GCS's slot-time percentiles.
 """
@@ -10,6 +11,7 @@ final state of charge; and the GCS's slot-time percentiles.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,7 @@ from logs.records import (
 )
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["RunSummary", "UasSummary", "format_summary", "summarise_run"]
+__all__ = ["RunSummary", "UasSummary", "flight_records", "format_summary", "summarise_run"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,23 @@ def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
     return out
 
 
+def flight_records(truth: Sequence[TruthRecord], draws: Sequence[LinkDrawRecord]) -> list[TruthRecord]:
+    """A UAS's truth records of the run's flight, by slot: up to the state its last commanded slot ended in.
+
+    ``draws`` are its link draws, one per command it received. A vehicle the GCS no longer
+    commands (it arrived, or the run ended before LAWN_END_OF_RUN reached it) may fly on in
+    failsafe hold, one slot per dt of wall clock, until it is stopped: how many such slots it
+    logs depends on the machine, not on the run, so they are not part of the flight.
+    Uncommanded slots before its last command (skipped slots, a hold while a restarted GCS
+    came up) are. Without any command received: every record.
+    """
+    rows = sorted(truth, key=lambda r: r.slot)
+    if not draws:
+        return rows
+    end = max(d.slot for d in draws) + 1  # the truth record of slot n is the state at its start
+    return [r for r in rows if r.slot <= end]
+
+
 def summarise_run(run_dir: str | Path) -> RunSummary:
     """Read a run directory and compute its summary (works on runs cut short; says so)."""
     run = open_run(run_dir)
@@ -111,8 +130,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     out = []
     for uas in scenario.uas:
         k = uas.id
-        truth = sorted(run.records(TruthRecord, f"uas{k}"), key=lambda r: r.slot)
         draws = run.records(LinkDrawRecord, f"uas{k}")
+        truth = flight_records(run.records(TruthRecord, f"uas{k}"), draws)
         counters: CountersRecord | None = next(reversed(run.records(CountersRecord, f"uas{k}")), None)
         last = done.get(k)
         rows = [r for r in truth if last is None or r.slot <= last]
@@ -150,6 +169,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         clearance = scenario.nfz_set.min_clearance_m(xy, t)
         near = np.flatnonzero(scenario.has_arrived(uas, xy))
         decoded = sum(1 for d in draws if d.decoded)
+        last_commanded = max((d.slot for d in draws), default=None)  # its record's battery: after it
+        end = next((r for r in rows if r.slot == last_commanded), rows[-1])
         dropped = counters.dropped() if counters is not None else {}
         out.append(
             UasSummary(
@@ -167,8 +188,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 decode_failures=len(draws) - decoded,
                 mean_eps=float(np.mean([d.eps for d in draws])) if draws else math.nan,
                 mean_harvested_power_w=float(np.mean([d.harvested_power_w for d in draws])) if draws else 0.0,
-                harvested_energy_j=float(truth[-1].harvested_energy_j),
-                battery_soc=float(truth[-1].battery_soc),
+                harvested_energy_j=float(end.harvested_energy_j),
+                battery_soc=float(end.battery_soc),
                 dropped=dropped,
             )
         )

@@ -50,6 +50,8 @@ PROTECTED_MESSAGES: frozenset[str] = frozenset(
         "LAWN_SLOT_COMMAND",
         "LAWN_TX_CONFIG",
         "LAWN_TX_BEAM",
+        "LAWN_END_OF_RUN",
+        "LAWN_END_OF_RUN_ACK",
         "SET_POSITION_TARGET_LOCAL_NED",
         "SET_POSITION_TARGET_GLOBAL_INT",
         "SET_ATTITUDE_TARGET",

@@ -1,16 +1,31 @@
 """What every lawn-swipt process does the same way at start: address arguments, the
-scenario with a seed override, and the ready file that tells a launcher where it listens."""
+scenario with a seed override, the ready file that tells a launcher where it listens, the
+signals that stop it, and the check that its launcher is still there."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
+from collections.abc import Callable
 from pathlib import Path
+from types import FrameType
 
 from protocol.scenario import Scenario
 from protocol.scenario_load import load_scenario, with_overrides
 
-__all__ = ["host_port", "load_run_scenario", "write_ready_file"]
+__all__ = [
+    "STOP_SIGNALS",
+    "host_port",
+    "install_stop_handlers",
+    "load_run_scenario",
+    "parent_watch",
+    "write_ready_file",
+]
+
+#: The signals that end a process cleanly (its log finished): Ctrl-C, kill, and a closed terminal.
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -32,3 +47,25 @@ def write_ready_file(path: Path, address: tuple[str, int]) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps({"host": address[0], "port": address[1]}))
     tmp.replace(path)
+
+
+def install_stop_handlers(stop: Callable[[], None]) -> None:
+    """Call ``stop`` on SIGINT, SIGTERM and SIGHUP (a process loop then ends at its next check)."""
+
+    def _handler(signum: int, frame: FrameType | None) -> None:
+        stop()
+
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _handler)
+
+
+def parent_watch() -> Callable[[], bool]:
+    """A check that is True once this process's parent (its launcher) has ended.
+
+    The parent is the one at the time of the call; when it ends the process is re-parented
+    (to init or a subreaper), so ``getppid`` changes. A launcher that is SIGKILLed then leaves
+    no orphan: its children see this and stop cleanly. (Unlike ``PR_SET_PDEATHSIG`` this works
+    on every POSIX system and does not fire when only the spawning *thread* ends.)
+    """
+    parent = os.getppid()
+    return lambda: os.getppid() != parent

@@ -1,5 +1,5 @@
 """User errors are one line and exit 2; anything else is a bug with its traceback (exit 1);
-Ctrl-C stops a run with every log finished; a vehicle counts hostile field values but a
+Ctrl-C, SIGTERM and SIGHUP stop a run with every log finished and nothing left running; a vehicle counts hostile field values but a
 handler bug surfaces."""
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ import lawn_swipt.cli as cli
 import logs.summary
 import uas_sim.main as uas_main
 from logs import read_mcap_file
+from logs.reader import open_run
+from logs.records import CountersRecord, LandedRecord, LinkDrawRecord, SummaryRecord, TruthRecord
 from protocol import load_scenario
 from protocol.mavlink import MavCodec, UdpTransport
 from uas_sim.vehicle import VehicleConfig, VehicleSim
@@ -103,10 +105,52 @@ def test_keyboard_interrupt_propagates_in_process_and_is_130_from_the_script(
     assert capsys.readouterr().err.strip() == "lawn-swipt: interrupted"
 
 
-@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int"])
-def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path, to_group: bool) -> None:
-    """SIGINT to the whole process group (a terminal's Ctrl-C) or to ``lawn-swipt`` alone
-    (``kill -INT``): the launcher tears the run down (each process finishes its log) and exits 130."""
+def _proc_stat(pid: int) -> tuple[int, str, int] | None:
+    """(parent pid, state, start time) of a live process from /proc, None once it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
+    return int(fields[1]), fields[0], int(fields[19])
+
+
+def _descendants(root: int) -> dict[int, int]:
+    """Every live descendant of ``root``: pid -> start time (so a reused pid is not mistaken for it)."""
+    stats = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and (st := _proc_stat(int(entry.name))) is not None:
+            stats[int(entry.name)] = st
+    out: dict[int, int] = {}
+    frontier = [root]
+    while frontier:
+        parent = frontier.pop()
+        for pid, (ppid, _, start) in stats.items():
+            if ppid == parent and pid not in out:
+                out[pid] = start
+                frontier.append(pid)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("sig", "to_group", "status"),
+    [
+        (signal.SIGINT, True, 130),
+        (signal.SIGTERM, False, 143),
+        (signal.SIGHUP, False, 129),
+        (signal.SIGHUP, True, 129),
+    ],
+    ids=["ctrl-c", "kill-term", "kill-hup", "hangup"],
+)
+def test_signals_stop_a_sitl_run_with_every_log_finished(
+    tmp_path: Path, sig: signal.Signals, to_group: bool, status: int
+) -> None:
+    """SIGTERM or SIGHUP to ``lawn-swipt run`` alone (``kill``; SIGINT alone takes the path of
+    SIGTERM with Python's own KeyboardInterrupt), or SIGINT / SIGHUP to its
+    whole process group (a terminal's Ctrl-C, a closed terminal): the launcher tears the run down
+    (each process finishes its log, none is left, no traceback anywhere) and exits 128 + the
+    signal. Signalled alone, the launcher stops the GCS first, which lands every vehicle; the
+    summary counts no slot after the end."""
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
     proc = subprocess.Popen(
@@ -124,22 +168,49 @@ def test_ctrl_c_stops_a_sitl_run_with_every_log_finished(tmp_path: Path, to_grou
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.2)
         time.sleep(1.0)
+        children = _descendants(proc.pid)  # the GCS, its controller worker, the vehicles
+        assert len(children) >= 4, children
         if to_group:
-            os.killpg(proc.pid, signal.SIGINT)
+            os.killpg(proc.pid, sig)
         else:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 130, err
-    assert err.strip().splitlines()[-1] == "lawn-swipt: interrupted", err
+    assert proc.returncode == status, err
+    what = "interrupted" if sig == signal.SIGINT else f"terminated ({sig.name})"
+    assert err.strip().splitlines()[-1] == f"lawn-swipt: {what}", err
+    assert "Traceback" not in err, err
+    left = {
+        pid
+        for pid, start in children.items()
+        if (st := _proc_stat(pid)) is not None and st[2] == start and st[1] != "Z"
+    }
+    assert not left, left  # no process of the run is left
+    for path in out.glob("*.stderr"):
+        assert "Traceback" not in path.read_text(), (path, path.read_text())
     files = sorted(out.glob("*.mcap*"))
     assert [f.name for f in files] == ["gcs.mcap", "uas1.mcap", "uas2.mcap", "uas3.mcap"]
     for f in files:
         summary, records = read_mcap_file(f)
         assert summary.finished and summary.error is None and records, f
+    run = open_run(out)
+    station = run.records(SummaryRecord, "gcs")[-1]
+    assert station.end_reason == "stopped"
+    if not to_group:  # the launcher stopped the GCS first: it landed every vehicle
+        assert station.end_acknowledged == (1, 2, 3)
+    for k in (1, 2, 3):
+        truth = run.records(TruthRecord, f"uas{k}")
+        draws = run.records(LinkDrawRecord, f"uas{k}")
+        assert max(r.slot for r in truth) <= station.slots  # nothing flown after the GCS's end
+        assert all(d.slot < station.slots for d in draws)
+        if not to_group:
+            assert [r.gcs_slot for r in run.records(LandedRecord, f"uas{k}")] == [station.slots]
+            assert run.records(CountersRecord, f"uas{k}")[-1].failsafe_events == 0
+    summary = logs.summary.summarise_run(out)
+    assert all(u.slots <= station.slots + 1 for u in summary.uas)
 
 
 # ---------------------------------------------------------------- the vehicle's handlers

@@ -23,6 +23,7 @@ from logs.records import (
     DecisionRecord,
     EstimateRecord,
     FailsafeRecord,
+    LandedRecord,
     LinkDrawRecord,
     ReferenceRecord,
     ResumeRecord,
@@ -149,6 +150,7 @@ def _examples() -> list[Any]:
             parser=dict(_PARSER),
         ),
         FailsafeRecord("hold", 300, (120.0, -40.0), 1.2),
+        LandedRecord(310, 310, "duration reached", (120.0, -40.0)),
     ]
 
 

@@ -13,12 +13,20 @@ import pytest
 from protocol.mavlink import MESSAGE_ID_RANGE, dialect_info, load_dialect
 from protocol.mavlink.dialect import dialect_xml_path, pymavlink_definitions_dir
 from protocol.mavlink.messages import (
+    END_REASONS,
     LINK_FLAG_DECODED,
     LINK_FLAG_HOLDING,
     LINK_FLAG_TX_CONFIG_MISSING,
 )
 
-OUR_MESSAGES = {"LAWN_SLOT_COMMAND", "LAWN_TX_CONFIG", "LAWN_TX_BEAM", "LAWN_LINK_REPORT"}
+OUR_MESSAGES = {
+    "LAWN_SLOT_COMMAND",
+    "LAWN_TX_CONFIG",
+    "LAWN_TX_BEAM",
+    "LAWN_LINK_REPORT",
+    "LAWN_END_OF_RUN",
+    "LAWN_END_OF_RUN_ACK",
+}
 
 
 def _message_ids(path: Path) -> dict[int, str]:
@@ -57,6 +65,10 @@ def test_constants_mirror_the_xml_enums() -> None:
     assert d.LAWN_LINK_FLAGS_DECODED == LINK_FLAG_DECODED
     assert d.LAWN_LINK_FLAGS_HOLDING == LINK_FLAG_HOLDING
     assert d.LAWN_LINK_FLAGS_TX_CONFIG_MISSING == LINK_FLAG_TX_CONFIG_MISSING
+    assert {d.LAWN_END_REASON_ALL_ARRIVED, d.LAWN_END_REASON_DURATION, d.LAWN_END_REASON_STOPPED} == set(
+        END_REASONS.values()
+    )
+    assert END_REASONS["all arrived"] == d.LAWN_END_REASON_ALL_ARRIVED
 
 
 def test_cache_key_follows_the_xml_content(tmp_path: Path) -> None:
@@ -91,7 +103,7 @@ def test_parallel_first_use_generates_one_importable_module(tmp_path: Path) -> N
     outs = [p.communicate(timeout=120) for p in procs]
     for proc, (out, err) in zip(procs, outs):
         assert proc.returncode == 0, err
-        assert out.strip() == "[61500, 61501, 61502, 61503]"
+        assert out.strip() == "[61500, 61501, 61502, 61503, 61504, 61505]"
     files = sorted(f for f in cache.iterdir() if f.name != "__pycache__")
     assert [f.suffix for f in files] == [".py"], files  # no temp dirs or half-written files left
     assert Path(dialect_info(cache_dir=cache).module_path) == files[0]

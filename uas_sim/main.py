@@ -1,6 +1,7 @@
 """``python -m uas_sim``: one simulated vehicle process.
 
-Exit statuses: 0 stopped (SIGINT/SIGTERM, or the GCS went silent); 2 a user error (bad options,
+Exit statuses: 0 stopped (the GCS ended the run and the vehicle landed, SIGINT/SIGTERM/SIGHUP,
+the GCS went silent, or with ``--exit-with-parent`` its launcher ended); 2 a user error (bad options,
 scenario, key, or a UAS id the scenario does not have), one line on stderr; anything else is a
 bug and ends the process with its traceback (status 1).
 """
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +19,7 @@ from logs.recorder import McapLog
 from protocol.errors import ProtocolUserError
 from protocol.keys import add_signing_arguments, generate_key, load_signing_key, signing_config
 from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
-from protocol.process import host_port, load_run_scenario, write_ready_file
+from protocol.process import host_port, install_stop_handlers, load_run_scenario, parent_watch, write_ready_file
 from uas_sim.errors import UasSimUserError
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
@@ -76,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="enter hold after this long without a valid command (default 1 s)",
     )
+    p.add_argument(
+        "--exit-with-parent",
+        action="store_true",
+        help="stop (log finished) when the process that started this one ends (a launcher's children)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -83,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one vehicle until SIGINT/SIGTERM or the GCS goes silent; exit 2 on user errors."""
     args = build_parser().parse_args(argv)
+    parent_gone = parent_watch() if args.exit_with_parent else None
     try:
         scenario = load_run_scenario(args.scenario, args.seed)
         seed = scenario.seed
@@ -128,12 +134,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"uas_sim: error: {exc}", file=sys.stderr)
         return 2
     sim = VehicleSim(config, transport, log)
+    if parent_gone is not None:
+        sim.parent_gone = parent_gone
 
-    def _stop(signum: int, frame: object) -> None:
+    def _stop() -> None:
         sim.stop_requested = True
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    install_stop_handlers(_stop)
     if args.ready_file is not None:
         write_ready_file(args.ready_file, transport.local_address)
     status = "ok"

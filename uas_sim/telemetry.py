@@ -37,8 +37,10 @@ MAV_AUTOPILOT_GENERIC = 0
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_MODE_FLAG_GUIDED_ENABLED = 8
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
+MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 MAV_BATTERY_FUNCTION_ALL = 1
 MAV_BATTERY_TYPE_LIPO = 1
@@ -52,6 +54,9 @@ CUSTOM_MODE_OFFBOARD = 2
 # attitude stabilisation, yaw position, xy position control, motor outputs, battery.
 SENSORS_PRESENT = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 16384 | 32768 | 33554432
 MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 65536  # stands for "command link" health in hold
+#: Disarmed on the ground, the controllers and motors are off: angular rate control, attitude
+#: stabilisation, yaw position, xy position control, motor outputs (present, not enabled).
+SENSORS_FLIGHT_CONTROL = 1024 | 2048 | 4096 | 16384 | 32768
 
 #: Default stream intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
 STREAM_INTERVALS_S: dict[str, float] = {
@@ -97,6 +102,8 @@ class VehicleSnapshot:
     hold: bool
     offboard: bool
     command_link_ok: bool
+    #: landed and disarmed at the end of the run (LAWN_END_OF_RUN)
+    landed: bool = False
 
     @property
     def time_boot_ms(self) -> int:
@@ -113,13 +120,18 @@ def _voltage_v(soc: float) -> float:
 
 def heartbeat(s: VehicleSnapshot) -> tuple[str, dict]:
     mode = CUSTOM_MODE_HOLD if s.hold else (CUSTOM_MODE_OFFBOARD if s.offboard else CUSTOM_MODE_BS_CONTROL)
-    base = MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    base = MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if s.landed:  # disarmed on the ground: the armed flag cleared, standing by
+        status = MAV_STATE_STANDBY
+    else:
+        base |= MAV_MODE_FLAG_SAFETY_ARMED
+        status = MAV_STATE_CRITICAL if s.hold else MAV_STATE_ACTIVE
     return "HEARTBEAT", {
         "type": MAV_TYPE_QUADROTOR,
         "autopilot": MAV_AUTOPILOT_GENERIC,
         "base_mode": base,
         "custom_mode": mode,
-        "system_status": MAV_STATE_CRITICAL if s.hold else MAV_STATE_ACTIVE,
+        "system_status": status,
         "mavlink_version": 3,
     }
 
@@ -127,9 +139,10 @@ def heartbeat(s: VehicleSnapshot) -> tuple[str, dict]:
 def sys_status(s: VehicleSnapshot) -> tuple[str, dict]:
     present = SENSORS_PRESENT | MAV_SYS_STATUS_SENSOR_RC_RECEIVER
     health = present if s.command_link_ok else present & ~MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    enabled = present & ~SENSORS_FLIGHT_CONTROL if s.landed else present
     return "SYS_STATUS", {
         "onboard_control_sensors_present": present,
-        "onboard_control_sensors_enabled": present,
+        "onboard_control_sensors_enabled": enabled,
         "onboard_control_sensors_health": health,
         "load": 0,
         "voltage_battery": int(round(_voltage_v(s.battery.soc) * 1000)),
@@ -239,8 +252,9 @@ def home_position(origin: GeodeticOrigin, start_m: tuple[float, float]) -> tuple
     }
 
 
-def extended_sys_state() -> tuple[str, dict]:
-    return "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": MAV_LANDED_STATE_IN_AIR}
+def extended_sys_state(landed: bool = False) -> tuple[str, dict]:
+    state = MAV_LANDED_STATE_ON_GROUND if landed else MAV_LANDED_STATE_IN_AIR
+    return "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": state}
 
 
 def autopilot_version(system_id: int, version: tuple[int, int, int]) -> tuple[str, dict]:

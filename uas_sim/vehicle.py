@@ -22,6 +22,14 @@ command (flying in hold any slots between its own clock and the command's slot).
 
 A vehicle that has not flown yet takes its slot clock from the first valid command, so a
 restarted vehicle process rejoins a run in progress.
+
+End of run: on the GCS's LAWN_END_OF_RUN (signed and fresh under ``required``, like every
+command) the vehicle lands and disarms at once where it is (an immediate touchdown, no
+simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTENDED_SYS_STATE
+ON_GROUND, SYS_STATUS with the flight controllers and motors present but not enabled, altitude
+and velocity 0. It sends that telemetry at once with LAWN_END_OF_RUN_ACK, logs a
+:class:`~logs.records.LandedRecord`, flies no further slot and ends its loop (the process then
+finishes its log and exits 0). A vehicle whose launcher ends (``parent_gone``) stops too.
 """
 
 from __future__ import annotations
@@ -35,16 +43,19 @@ from pathlib import Path
 import numpy as np
 
 from logs.recorder import sim_time_ns
-from logs.records import CountersRecord, FailsafeRecord, LinkDrawRecord, TruthRecord
+from logs.records import CountersRecord, FailsafeRecord, LandedRecord, LinkDrawRecord, TruthRecord
 from logs.sink import RecordSink
 from protocol.frames import GeodeticOrigin, wrap_angle_rad
 from protocol.mavlink import (
+    END_OF_RUN,
+    END_OF_RUN_ACK,
     GCS_SYSTEM_ID,
     LINK_REPORT,
     SLOT_COMMAND,
     Address,
     LinkReport,
     MavCodec,
+    MavMessage,
     Received,
     SlotCommand,
     Transport,
@@ -52,6 +63,7 @@ from protocol.mavlink import (
     TxConfigAssembler,
 )
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
+from protocol.mavlink.messages import END_REASON_NAMES
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
@@ -223,6 +235,10 @@ class VehicleSim:
         self._next_hold_wall = math.inf
         self.started = False
         self.stop_requested = False
+        #: landed and disarmed at the GCS's end of the run (see :meth:`_on_end_of_run`)
+        self.landed = False
+        #: True once the process that launched this vehicle has ended (the main sets it)
+        self.parent_gone: Callable[[], bool] = lambda: False
 
     # ------------------------------------------------------------------ helpers
     def _params(self) -> dict[str, float]:
@@ -242,25 +258,27 @@ class VehicleSim:
     def snapshot(self) -> tm.VehicleSnapshot:
         st = self.truth.state
         vg = self.truth.ground_velocity_mps()
+        landed = self.landed  # on the ground: altitude and velocities 0
         return tm.VehicleSnapshot(
             self.t_s,
             float(st[0]),
             float(st[1]),
-            self.uas.altitude_m,
+            0.0 if landed else self.uas.altitude_m,
             float(st[2]),
-            (float(vg[0]), float(vg[1])),
-            self._yaw_rate,
+            (0.0, 0.0) if landed else (float(vg[0]), float(vg[1])),
+            0.0 if landed else self._yaw_rate,
             self.battery.state(),
             self.holding or self.failsafe,
             self.services.active_setpoint(self.t_s) is not None,
             not self.failsafe,
+            landed,
         )
 
     def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
         """``(name, fields)`` of message ``name`` now (from ``snap`` if given), None if we do not send it."""
         origin = self.config.scenario.origin
         if name == "EXTENDED_SYS_STATE":
-            return tm.extended_sys_state()
+            return tm.extended_sys_state(self.landed)
         if name == "HOME_POSITION":
             return tm.home_position(origin, self.uas.start_m)
         if name == "AUTOPILOT_VERSION":
@@ -363,6 +381,12 @@ class VehicleSim:
             for old in [s for s in self._tx if s < self.next_slot - 2]:
                 del self._tx[old]
             return
+        if kind == END_OF_RUN:
+            self._on_end_of_run(msg)
+            return
+        if kind == SLOT_COMMAND and self.landed:  # a landed vehicle flies no more slots
+            self.counters.stale_commands += 1
+            return
         if kind == SLOT_COMMAND:
             self._on_command(SlotCommand.from_message(msg))
             return
@@ -397,6 +421,38 @@ class VehicleSim:
             self.counters.failsafe_resumes += 1
             self._next_hold_wall = math.inf
         self._fly_slot(cmd, self._tx.pop(cmd.slot, None))
+
+    def _on_end_of_run(self, msg: MavMessage) -> None:
+        """The GCS ended the run: land and disarm here, send the last telemetry and the
+        acknowledgement (again for a repeated LAWN_END_OF_RUN, whose ack may have been lost),
+        and end the loop."""
+        if int(msg.target_system) != self.config.uas_id:
+            self.counters.foreign_commands += 1
+            return
+        reason = int(msg.reason)
+        if not self.landed:
+            self.landed = True
+            self.failsafe = False
+            self._next_hold_wall = math.inf
+            st = self.truth.state
+            if self.log is not None:
+                self._deferred.append(
+                    (
+                        self.log.write_record,
+                        (
+                            LandedRecord(
+                                self.next_slot,
+                                int(msg.slot),
+                                END_REASON_NAMES.get(reason, f"reason {reason}"),
+                                (float(st[0]), float(st[1])),
+                            ),
+                            sim_time_ns(self.t_s),
+                        ),
+                    )
+                )
+            self.send_streams(force=True)  # the last telemetry: disarmed, standby, on the ground
+        self._send(END_OF_RUN_ACK, {"slot": self.next_slot, "reason": reason}, to=self.config.gcs)
+        self.stop_requested = True
 
     # ------------------------------------------------------------------ one slot
     def _fly_slot(self, cmd: SlotCommand | None, tx: TxConfig | None) -> Reception | None:
@@ -511,7 +567,7 @@ class VehicleSim:
     def check_failsafe(self) -> None:
         """Enter hold after ``failsafe_s`` without a valid command; in hold, fly one slot per dt of wall clock."""
         now = self._wall()
-        if not self.started:
+        if not self.started or self.landed:
             return
         if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
             self.failsafe = True
@@ -538,7 +594,7 @@ class VehicleSim:
         while not self.stop_requested:
             wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
             self.poll(wait)
-            if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
+            if self._wall() - self._last_gcs_wall > self.config.idle_exit_s or self.parent_gone():
                 break
         return 0
 

@@ -7,14 +7,17 @@ Exit statuses of :func:`main`: 0 done; 2 a user error (:data:`USER_ERRORS`: bad 
 scenario or log at fault), shown as one line on stderr; 1 anything else, which is a bug and
 is shown with its traceback. Ctrl-C (KeyboardInterrupt) is not turned into a status by
 :func:`main`: it propagates after the command's own clean-up (a SITL run stops its processes,
-which finish their logs), so an in-process caller stops too. :func:`console_main`, the
-``lawn-swipt`` script, prints one line for it and exits 130, as a shell expects. (``replay``
+which finish their logs), so an in-process caller stops too; commands that launch processes
+turn SIGTERM and SIGHUP into the same stop (:class:`lawn_swipt.signals.Terminated`).
+:func:`console_main`, the ``lawn-swipt`` script, prints one line for it and exits 128 + the
+signal's number (130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP), as a shell expects. (``replay``
 is the one command that reports how far it got and returns 130 itself.)
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -105,10 +108,14 @@ def _silence_stdout() -> None:
 
 
 def console_main() -> NoReturn:
-    """The ``lawn-swipt`` script: :func:`main`, with Ctrl-C reported in one line and exit status 130."""
+    """The ``lawn-swipt`` script: :func:`main`, with Ctrl-C (130) and SIGTERM/SIGHUP (143/129) reported in one line."""
+    from lawn_swipt.signals import Terminated, exit_status
+
     try:
         status = main()
-    except KeyboardInterrupt:
-        print("lawn-swipt: interrupted", file=sys.stderr)
-        sys.exit(130)
+    except KeyboardInterrupt as exc:
+        what = f"terminated ({exc.args[0]})" if isinstance(exc, Terminated) else "interrupted"
+        with contextlib.suppress(OSError):  # stderr may be a closed pipe too
+            print(f"lawn-swipt: {what}", file=sys.stderr)
+        sys.exit(exit_status(exc))
     sys.exit(status)

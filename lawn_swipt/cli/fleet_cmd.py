@@ -10,26 +10,21 @@ On the vehicle host::
 
 Every vehicle of the scenario binds ``--bind``:0, sends to ``--gcs``, enters on its
 reference's first state (as under ``lawn-swipt run``) and logs to ``--out``. The command
-prints each vehicle's address and returns when every vehicle has ended: after
-``--idle-exit`` seconds without the GCS, or on SIGTERM (exit 0) or Ctrl-C (exit 130); every log is
-finished either way.
+prints each vehicle's address and returns when every vehicle has ended: once the GCS ends
+the run (each vehicle lands and ends, exit 0), after ``--idle-exit`` seconds without the
+GCS, or on SIGTERM (exit 0), Ctrl-C (exit 130) or SIGHUP (exit 129); every log is finished
+and no vehicle is left running either way.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import signal
 from pathlib import Path
-from types import FrameType
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
 
 __all__ = ["register"]
-
-
-class _Terminated(Exception):
-    """SIGTERM arrived: the fleet's normal end."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -70,6 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _fleet(args: argparse.Namespace) -> int:
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
+    from lawn_swipt.signals import Terminated, stop_on_signals
     from protocol.mavlink import parse_endpoint
     from protocol.process import host_port
 
@@ -101,22 +97,20 @@ def _fleet(args: argparse.Namespace) -> int:
         key_file=args.key_file,
     )
     run = SitlRun(scenario, args.out, options)
-
-    def _terminate(signum: int, frame: FrameType | None) -> None:
-        raise _Terminated
-
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    # SIGTERM, the fleet's normal end: stop it below (every log finished), exit 0; Ctrl-C and
+    # SIGHUP (KeyboardInterrupt, Terminated) stop the fleet below as well, then propagate
     try:
-        run.start_fleet(gcs)
-        for k, (host, port) in sorted(run.vehicle_addresses.items()):
-            print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}", flush=True)
-        # SIGTERM, the fleet's normal end: stop it below (every log finished), exit 0; Ctrl-C
-        # (KeyboardInterrupt) stops the fleet below as well, then propagates (exit 130)
-        with contextlib.suppress(_Terminated):
-            run.wait_fleet()
-    finally:
-        run.stop()
-        signal.signal(signal.SIGTERM, previous)
+        with stop_on_signals():
+            try:
+                run.start_fleet(gcs)
+                for k, (host, port) in sorted(run.vehicle_addresses.items()):
+                    print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}", flush=True)
+                run.wait_fleet()
+            finally:
+                run.stop()
+    except Terminated as exc:
+        if exc.signum != signal.SIGTERM:
+            raise
     failed = {k: p.returncode for k, p in run.vehicles.items() if p.returncode != 0}
     if failed:
         raise LaunchError(f"vehicles exited with errors {failed}; see {args.out}/uas<ID>.stderr")

@@ -71,6 +71,7 @@ def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
+    from lawn_swipt.signals import stop_on_signals
     from logs.summary import format_summary, summarise_run
     from protocol.mavlink import parse_endpoint
 
@@ -94,6 +95,7 @@ def _run(args: argparse.Namespace) -> int:
         key_file=str(args.key_file) if args.key_file is not None else None,
     )
     with (
+        stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)
         SitlRun(scenario, run_dir, options) as run,
         tqdm(total=0, unit="slot", desc="flying", leave=False, disable=None) as bar,
     ):

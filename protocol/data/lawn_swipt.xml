@@ -40,6 +40,18 @@
         <description>The side-channel transmit configuration of the slot was incomplete.</description>
       </entry>
     </enum>
+    <enum name="LAWN_END_REASON">
+      <description>Why the GCS ended a run (LAWN_END_OF_RUN.reason).</description>
+      <entry value="1" name="LAWN_END_REASON_ALL_ARRIVED">
+        <description>Every UAS arrived (or every one not arrived was lost).</description>
+      </entry>
+      <entry value="2" name="LAWN_END_REASON_DURATION">
+        <description>The run's duration was reached.</description>
+      </entry>
+      <entry value="3" name="LAWN_END_REASON_STOPPED">
+        <description>The GCS was stopped (a signal, its launcher gone, or an error).</description>
+      </entry>
+    </enum>
   </enums>
   <messages>
     <message id="61500" name="LAWN_SLOT_COMMAND">
@@ -85,6 +97,18 @@
       <field type="float" name="battery_energy_j" units="J">Battery energy remaining.</field>
       <field type="float" name="battery_soc">Battery state of charge, 0 .. 1.</field>
       <field type="uint8_t" name="flags" enum="LAWN_LINK_FLAGS" display="bitmask">LAWN_LINK_FLAGS bits.</field>
+    </message>
+    <message id="61504" name="LAWN_END_OF_RUN">
+      <description>The GCS ended the run: the UAS lands and disarms where it is, sends its last telemetry and LAWN_END_OF_RUN_ACK, finishes its log and ends. Sent signed, repeated until acknowledged or a bound.</description>
+      <field type="uint8_t" name="target_system">System ID of the UAS.</field>
+      <field type="uint8_t" name="target_component">Component ID (MAV_COMP_ID_AUTOPILOT1 = 1).</field>
+      <field type="uint32_t" name="slot">The first slot the GCS did not command (the run's number of slots).</field>
+      <field type="uint8_t" name="reason" enum="LAWN_END_REASON">Why the run ended.</field>
+    </message>
+    <message id="61505" name="LAWN_END_OF_RUN_ACK">
+      <description>The UAS's answer to LAWN_END_OF_RUN: it has landed and disarmed.</description>
+      <field type="uint32_t" name="slot">The slot the UAS's flight ended at (its next, never flown, slot).</field>
+      <field type="uint8_t" name="reason" enum="LAWN_END_REASON">The reason it was given.</field>
     </message>
   </messages>
 </mavlink>

@@ -17,6 +17,8 @@ from protocol.mavlink.codec import (
 from protocol.mavlink.dialect import DIALECT_NAME, MESSAGE_ID_RANGE, DialectInfo, dialect_info, load_dialect
 from protocol.mavlink.errors import EndpointError, MavlinkError
 from protocol.mavlink.messages import (
+    END_OF_RUN,
+    END_OF_RUN_ACK,
     GCS_COMPONENT_ID,
     GCS_SYSTEM_ID,
     LINK_REPORT,
@@ -39,6 +41,8 @@ from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_
 
 __all__ = [
     "DIALECT_NAME",
+    "END_OF_RUN",
+    "END_OF_RUN_ACK",
     "GCS_COMPONENT_ID",
     "GCS_SYSTEM_ID",
     "LINK_REPORT",

@@ -13,6 +13,11 @@ from dataclasses import dataclass
 from protocol.mavlink.received import MavMessage
 
 __all__ = [
+    "END_OF_RUN",
+    "END_OF_RUN_ACK",
+    "END_REASONS",
+    "END_REASON_NAMES",
+    "END_REASON_STOPPED",
     "GCS_COMPONENT_ID",
     "GCS_SYSTEM_ID",
     "LINK_FLAG_DECODED",
@@ -31,6 +36,13 @@ SLOT_COMMAND = "LAWN_SLOT_COMMAND"
 TX_CONFIG = "LAWN_TX_CONFIG"
 TX_BEAM = "LAWN_TX_BEAM"
 LINK_REPORT = "LAWN_LINK_REPORT"
+END_OF_RUN = "LAWN_END_OF_RUN"
+END_OF_RUN_ACK = "LAWN_END_OF_RUN_ACK"
+#: LAWN_END_REASON of each station end reason (``StationResult.end_reason``); anything else is STOPPED.
+END_REASONS: dict[str, int] = {"all arrived": 1, "all arrived or lost": 1, "duration reached": 2, "stopped": 3}
+END_REASON_STOPPED = 3
+#: The text of each LAWN_END_REASON value (the vehicle logs it).
+END_REASON_NAMES: dict[int, str] = {1: "all arrived", 2: "duration reached", 3: "stopped"}
 # Values of the XML's LAWN_LINK_FLAGS (tests check them against the generated dialect).
 LINK_FLAG_DECODED = 1
 LINK_FLAG_HOLDING = 2
