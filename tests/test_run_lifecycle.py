@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -188,3 +189,57 @@ def test_hand_started_gcs_with_a_fleet_summarises_as_run(tmp_path: Path) -> None
         assert (ua.slots, ua.rmse_m, ua.max_error_m) == (ub.slots, ub.rmse_m, ub.max_error_m)
     run = open_run(hand)
     assert all(run.records(LandedRecord, f"uas{k}") for k in (1, 2, 3))
+
+
+def _state(pid: int) -> str | None:
+    """The /proc state letter of a process, None once it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return text[text.rindex(")") + 2]
+
+
+_KIT_SCRIPT = """
+import sys
+from lawn_swipt.kit import launch_sitl
+from lawn_swipt.signals import Terminated, exit_status
+
+try:
+    with launch_sitl(run_dir=sys.argv[1], vehicles=2, lockstep=False, duration_s=60, monitor=False) as sitl:
+        print(" ".join(str(p.pid) for p in sitl.processes.values()), flush=True)
+        sitl.wait_for_end(300)
+except Terminated as exc:
+    sys.exit(exit_status(exc))
+"""
+
+
+def test_sigterm_to_a_program_inside_launch_sitl_stops_its_run(tmp_path: Path) -> None:
+    """The kit's context manager turns SIGTERM into a KeyboardInterrupt (``Terminated``): the
+    block is left, every process stopped (the vehicles landed by the GCS), every log finished."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _KIT_SCRIPT, str(run_dir)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        assert proc.stdout is not None
+        pids = [int(p) for p in proc.stdout.readline().split()]
+        assert len(pids) == 3, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=PROCESS_WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, err
+    for pid in pids:  # children of the program, waited for by it: gone (or at most a zombie being reaped)
+        assert _state(pid) in (None, "Z"), pid
+    assert not list(run_dir.glob("*.partial"))
+    run = open_run(run_dir)
+    assert all(f.finished for f in run.files) and len(run.files) == 3
+    assert run.records(SummaryRecord, "gcs")[-1].end_acknowledged == (1, 2)

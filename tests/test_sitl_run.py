@@ -283,11 +283,16 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
         by_sys.setdefault(m.get_srcSystem(), {}).setdefault(m.get_type(), []).append(m)
     for u in scenario.uas:
         msgs = by_sys[u.id]
-        # GLOBAL_POSITION_INT: inside the 500 m airspace around the origin (1e-7 deg ~ 1 cm)
+        # GLOBAL_POSITION_INT: inside the 500 m airspace around the origin (1e-7 deg ~ 1 cm), at
+        # the UAS's altitude but for the last, sent on touchdown at the end of the run
+        *flying, landed = msgs["GLOBAL_POSITION_INT"]
         for g in msgs["GLOBAL_POSITION_INT"]:
             x, y, alt = origin.to_plane(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
             assert -1.0 <= x <= 501.0 and -1.0 <= y <= 501.0, (u.id, x, y)
+        for g in flying:
+            _, _, alt = origin.to_plane(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
             assert alt == pytest.approx(u.altitude_m, abs=0.01) and g.relative_alt == round(u.altitude_m * 1000)
+        assert (landed.relative_alt, landed.vx, landed.vy) == (0, 0, 0), landed
         # NOTES 7: LOCAL_POSITION_NED x = north = paper y, y = east = paper x, z = -altitude
         lpn = msgs["LOCAL_POSITION_NED"][0]  # sent before the first slot: the spawn state
         x0, y0, theta0, v0 = spawns[u.id]  # the launcher spawns each UAS on its reference's first state
