@@ -6,8 +6,9 @@ SIGINT, SIGTERM and SIGHUP stop the run at the next slot with the log finished, 
 closed stdout (the reader of ``--progress`` left: its launcher ended) and, with
 ``--exit-with-parent``, the end of the process that started this one. However the run ends
 (also on an error), every vehicle is told with a signed LAWN_END_OF_RUN and lands
-(:meth:`gcs_bs.station.Station.end_run`). An exception that ends the run is also written to the log (``/gcs/error``: type, message, traceback; for a
-controller that failed in the worker process, the worker's traceback too).
+(:meth:`gcs_bs.station.Station.end_run`). An exception that ends the run is also written to
+the log (``/gcs/error``: type, message, traceback; for a controller that failed in the worker
+process, the worker's traceback too).
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ with bad CRCs, well-formed frames of unknown message ids, oversized datagrams, a
 (authentic) frames with out-of-range values: NaN and infinite accelerations, alpha outside
 [0, 1], blocklength 0, a target system not in the scenario, a slot from the past, NaN
 setpoints, and telemetry from a system not in the scenario. Every process must stay alive
-and finish its log, every kind must be counted, and the flights must be identical to a clean
+to the end (each vehicle acknowledges the GCS's end of run, lands and exits 0) and finish its log, every kind must be counted, and the flights must be identical to a clean
 run with the same seed (lockstep: the outcome depends on nothing but the valid frames).
 """
 
@@ -173,12 +173,8 @@ def _fly(run_dir: Path, flood: bool) -> dict[str, Any]:
                 done.wait(60)  # the flood has stopped: what remains in flight lands before the end
 
         assert run.wait(progress, timeout_s=180) == 0
-        alive = {
-            name: p.poll() is None
-            for name, p in {"gcs": run.gcs, **{f"uas{k}": v for k, v in run.vehicles.items()}}.items()
-            if name != "gcs"
-        }
-    return {"counts": counts, "alive": alive, "done": done.is_set()}
+    status = {f"uas{k}": p.returncode for k, p in run.vehicles.items()}  # each ended by itself, landed
+    return {"counts": counts, "status": status, "done": done.is_set()}
 
 
 @pytest.fixture(scope="module")
@@ -193,10 +189,12 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def test_flood_leaves_every_process_alive_and_the_outcome_unchanged(runs: dict[str, Any]) -> None:
     clean_dir, _ = runs["clean"]
     flooded_dir, info = runs["flooded"]
-    assert info["done"] and all(info["alive"].values()), info["alive"]
+    assert info["done"] and set(info["status"].values()) == {0}, info["status"]
     assert all(sum(c.values()) >= MIN_PER_PORT for c in info["counts"].values()), info["counts"]
     summary = summarise_run(flooded_dir)
     assert summary.finished and summary.end_reason == "duration reached"  # every file closed cleanly
+    # every vehicle was alive at the end: it acknowledged the end of the run (and landed)
+    assert [r.value for r in open_run(flooded_dir).messages(["/gcs/summary"])][-1]["end_acknowledged"] == [1, 2, 3]
     clean, flooded = open_run(clean_dir), open_run(flooded_dir)
     for topic in ["/gcs/decision", *(f"/uas{k}/{c}" for k in (1, 2, 3) for c in ("truth", "link"))]:
         a = commanded_records(clean, topic, DURATION_S)

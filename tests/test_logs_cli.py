@@ -62,4 +62,6 @@ def test_mavlink_info(capsys: pytest.CaptureFixture[str]) -> None:
         "LAWN_TX_CONFIG",
         "LAWN_TX_BEAM",
         "LAWN_LINK_REPORT",
+        "LAWN_END_OF_RUN",
+        "LAWN_END_OF_RUN_ACK",
     ]
