@@ -213,6 +213,52 @@ def test_signals_stop_a_sitl_run_with_every_log_finished(
     assert all(u.slots <= station.slots + 1 for u in summary.uas)
 
 
+def test_a_killed_launcher_leaves_no_orphan(tmp_path: Path) -> None:
+    """SIGKILL to ``lawn-swipt run`` (no clean-up possible there): its children notice their
+    parent is gone (``--exit-with-parent``), the GCS ends the run, every vehicle lands, and
+    every process exits with its log finished."""
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lawn_swipt", "run", "--out", str(out), "--signing", "off", "--realtime"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
+    children: dict[int, int] = {}
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list(out.glob("uas*.mcap.partial"))) < 3:
+            assert proc.poll() is None
+            time.sleep(0.2)
+        children = _descendants(proc.pid)
+        assert len(children) >= 4, children
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 60  # a bound, not a measurement
+        while time.monotonic() < deadline and any(
+            (st := _proc_stat(pid)) is not None and st[2] == start and st[1] != "Z" for pid, start in children.items()
+        ):
+            time.sleep(0.2)
+    finally:
+        for pid, start in children.items():  # never leave them behind, even when the test fails
+            if (st := _proc_stat(pid)) is not None and st[2] == start:
+                os.kill(pid, signal.SIGKILL)
+    left = {
+        pid
+        for pid, start in children.items()
+        if (st := _proc_stat(pid)) is not None and st[2] == start and st[1] != "Z"
+    }
+    assert not left, left
+    assert not list(out.glob("*.partial"))
+    run = open_run(out)
+    assert all(f.finished and f.error is None for f in run.files), run.files
+    assert run.records(SummaryRecord, "gcs")[-1].end_acknowledged == (1, 2, 3)
+    for path in out.glob("*.stderr"):
+        assert "Traceback" not in path.read_text(), (path, path.read_text())
+
+
 # ---------------------------------------------------------------- the vehicle's handlers
 
 

@@ -29,7 +29,8 @@ simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTE
 ON_GROUND, SYS_STATUS with the flight controllers and motors present but not enabled, altitude
 and velocity 0. It sends that telemetry at once with LAWN_END_OF_RUN_ACK, logs a
 :class:`~logs.records.LandedRecord`, flies no further slot and ends its loop (the process then
-finishes its log and exits 0). A vehicle whose launcher ends (``parent_gone``) stops too.
+finishes its log and exits 0). A vehicle whose launcher ends (``parent_gone``) waits
+``ORPHAN_GRACE_S`` for that (its GCS stops too), then stops anyway.
 """
 
 from __future__ import annotations
@@ -80,6 +81,8 @@ _VERSION = (0, 1, 0)
 #: Datagrams holding no accepted frame are logged raw up to this many, then only counted
 #: (a flood of garbage must not fill the disk).
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
+#: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
+ORPHAN_GRACE_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -591,10 +594,15 @@ class VehicleSim:
 
     def run(self) -> int:
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
+        orphaned_wall = math.inf
         while not self.stop_requested:
             wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
             self.poll(wait)
-            if self._wall() - self._last_gcs_wall > self.config.idle_exit_s or self.parent_gone():
+            if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
+                break
+            if orphaned_wall == math.inf and self.parent_gone():
+                orphaned_wall = self._wall()  # its GCS, orphaned too, is ending the run: wait for that
+            if self._wall() - orphaned_wall > ORPHAN_GRACE_S:
                 break
         return 0
 
