@@ -3,6 +3,13 @@
 The estimate is what the vehicle's LOCAL_POSITION_NED says: position and ground velocity,
 turned into the paper-plane state ``[x, y, course, ground speed]`` the controllers take
 (the same quantity the in-process loop feeds them, ``TruthModel.observed_state``).
+
+Nothing is applied unchecked (:meth:`FleetTracker.on_message`): a position must be finite
+and within :data:`MAX_POSITION_M` / :data:`MAX_SPEED_MPS`, a link report finite with eps and
+state of charge in [0, 1] and for a slot the station has commanded. A frame that fails is
+counted in ``FleetTracker.rejected`` by kind and changes nothing, not even the vehicle's
+address or liveness (which only a frame that passes, and under signing ``required`` a signed
+one, may set: the station filters unsigned frames before they reach the tracker).
 """
 
 from __future__ import annotations
@@ -15,7 +22,38 @@ import numpy as np
 from protocol.frames import ned_to_plane
 from protocol.mavlink import LINK_REPORT, Address, LinkReport, MavMessage
 
-__all__ = ["FleetTracker", "VehicleTrack"]
+__all__ = ["MAX_POSITION_M", "MAX_SPEED_MPS", "FleetTracker", "VehicleTrack", "valid_link_report", "valid_position"]
+
+#: A reported position further than this from the origin (either axis) is refused (m).
+MAX_POSITION_M = 1.0e6
+#: A reported ground speed above this is refused (m/s).
+MAX_SPEED_MPS = 1.0e3
+
+
+def valid_position(msg: MavMessage) -> bool:
+    """LOCAL_POSITION_NED values a tracker may apply: finite, within the bounds above."""
+    values = (float(msg.x), float(msg.y), float(msg.z), float(msg.vx), float(msg.vy))
+    return (
+        all(math.isfinite(v) for v in values)
+        and max(abs(values[0]), abs(values[1]), abs(values[2])) <= MAX_POSITION_M
+        and math.hypot(values[3], values[4]) <= MAX_SPEED_MPS
+    )
+
+
+def valid_link_report(report: LinkReport, max_slot: int | None) -> bool:
+    """A LAWN_LINK_REPORT the station may absorb: finite, eps and SoC in [0, 1], a slot commanded."""
+    finite = all(
+        math.isfinite(v)
+        for v in (report.sinr, report.eps, report.harvested_power_w, report.harvested_energy_j, report.battery_energy_j)
+    )
+    return (
+        finite
+        and report.sinr >= 0.0
+        and 0.0 <= report.eps <= 1.0
+        and 0.0 <= report.battery_soc <= 1.0
+        and report.harvested_power_w >= 0.0
+        and (max_slot is None or report.slot <= max_slot)
+    )
 
 
 @dataclass
@@ -40,11 +78,10 @@ class VehicleTrack:
         self.lost_events += 1
 
     def update_position(self, msg: MavMessage) -> None:
+        """Apply a LOCAL_POSITION_NED that passed :func:`valid_position`."""
         self.vehicle_t_s = max(self.vehicle_t_s, float(msg.time_boot_ms) * 1e-3)
         x, y, _ = ned_to_plane(float(msg.x), float(msg.y), float(msg.z))
         vx, vy = float(msg.vy), float(msg.vx)  # NED (north, east) velocity -> plane (east, north)
-        if not all(math.isfinite(v) for v in (x, y, vx, vy)):
-            return
         speed = math.hypot(vx, vy)
         course = math.atan2(vy, vx)
         if self.estimate is not None:
@@ -61,23 +98,45 @@ class FleetTracker:
     def __init__(self, uas_ids: list[int]) -> None:
         self.tracks = {k: VehicleTrack(k) for k in uas_ids}
         self.unknown_systems = 0
+        #: frames refused by the range checks, by kind (``bad_position``, ``bad_link_report``)
+        self.rejected: dict[str, int] = {}
 
-    def on_message(self, msg: MavMessage, addr: Address, wall_s: float) -> VehicleTrack | None:
-        """Update the sender's track; None for systems outside the scenario (counted)."""
+    def count_rejected(self, kind: str) -> None:
+        """Count one refused frame of ``kind``."""
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
+
+    def on_message(
+        self, msg: MavMessage, addr: Address, wall_s: float, max_slot: int | None = None
+    ) -> VehicleTrack | None:
+        """Update the sender's track; None for systems outside the scenario (counted) and for
+        frames that fail the range checks (counted; no field of the track changes, not even its
+        address). ``max_slot``: the newest slot commanded (a report beyond it is refused)."""
         track = self.tracks.get(msg.get_srcSystem())
         if track is None:
             self.unknown_systems += 1
+            return None
+        kind = msg.get_type()
+        report = None
+        try:
+            if kind == "LOCAL_POSITION_NED" and not valid_position(msg):
+                self.count_rejected("bad_position")
+                return None
+            if kind == LINK_REPORT:
+                report = LinkReport.from_message(msg)
+                if not valid_link_report(report, max_slot):
+                    self.count_rejected("bad_link_report")
+                    return None
+        except (ValueError, OverflowError):  # a field value that does not convert
+            self.count_rejected(f"bad_{kind.lower()}")
             return None
         track.address = addr
         track.last_heard_wall_s = wall_s
         if track.lost:
             track.lost = False
             track.reacquired_events += 1
-        kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
             track.update_position(msg)
-        elif kind == LINK_REPORT:
-            report = LinkReport.from_message(msg)
+        elif report is not None:
             track.reports[report.slot] = report
             track.last_report_slot = max(track.last_report_slot, report.slot)
             for old in [s for s in track.reports if s < report.slot - 64]:  # bounded memory on long runs

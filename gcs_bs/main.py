@@ -96,7 +96,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "LAWN_SWIPT_KEY (make one with `lawn-swipt keygen`), or --signing off"
                 )
             signing = signing_config(
-                source.key, args.signing, link_id=0, dialect=load_dialect(), base_ticks=args.signing_base_ticks
+                source.key,
+                args.signing,
+                link_id=0,
+                dialect=load_dialect(),
+                base_ticks=args.signing_base_ticks,
+                peer_link_ids=frozenset({1}),  # vehicles sign on link 1 (uas_sim.main)
             )
         if not args.lost_after_s > 0:
             raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")

@@ -11,7 +11,12 @@ waited for or served; it is reacquired when it speaks again.
 
 Signing: with ``StationConfig.signing`` every frame the station sends is MAVLink 2 signed and
 D includes the 13 signature bytes (488 bits); what the vehicles send is verified (bad,
-replayed and, under ``required``, unsigned frames are dropped and counted by the codec).
+replayed, future-stamped and, under ``required``, unsigned frames are dropped and counted by
+the codec). Under ``required`` the station acts only on signed frames: an unsigned frame of
+the allow-list (HEARTBEAT) is counted as ``unsigned_not_applied`` and changes nothing, so
+neither a vehicle's estimate, its reports, its liveness nor its reply address can be set by
+an unsigned datagram. Every applied frame also passes the tracker's range checks
+(:mod:`gcs_bs.estimates`).
 While it waits in lockstep the station sends a HEARTBEAT every ``keepalive_s`` of wall clock,
 so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A station started
 while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
@@ -147,6 +152,8 @@ class Station:
         self._last_heartbeat_wall = -math.inf
         self.logged_rejected_datagrams = 0
         self.unlogged_rejected_datagrams = 0
+        self._signed_only = config.signing is not None and config.signing.policy == "required"
+        self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
 
     # ------------------------------------------------------------------ I/O
     def peer_label(self, addr: Address) -> str:
@@ -170,8 +177,11 @@ class Station:
                 messages = result.messages
                 for src in result.ignored_systems:
                     self.fleet.on_ignored(src)
-                for msg in messages:
-                    track = self.fleet.on_message(msg, addr, now)
+                for rx in result.received:
+                    if self._signed_only and not rx.signed:  # the allow-list informs; it changes nothing
+                        self.fleet.count_rejected("unsigned_not_applied")
+                        continue
+                    track = self.fleet.on_message(rx.message, addr, now, self._commanded_slot)
                     if track is not None and track.reacquired_events and track.uas_id not in self.result.reacquired:
                         self.result.reacquired.append(track.uas_id)
                 if self.log is None:
@@ -253,6 +263,7 @@ class Station:
             tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
             side.append(b"".join(self.codec.encode_tx_config(tx)))
 
+        self._commanded_slot = n
         out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids}, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength
@@ -396,4 +407,5 @@ class Station:
             signing=self.config.signing.policy if self.config.signing is not None else "off",
             frame_bits=self.frame_bits,
             unlogged_rejected_datagrams=self.unlogged_rejected_datagrams,
+            rejected=dict(self.fleet.rejected),
         )

@@ -8,7 +8,7 @@ the truth (``sinr``, ``eps``, ``harvested_power_w``; :mod:`logs.records_uas`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Self
 
 from logs.record_version import RECORDS_VERSION, upgrade
@@ -341,6 +341,8 @@ class SummaryRecord:
     signing: str
     frame_bits: int
     unlogged_rejected_datagrams: int
+    #: frames the station refused after the parser, by kind (unsigned under ``required``, range checks)
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -362,6 +364,7 @@ class SummaryRecord:
             "signing": self.signing,
             "frame_bits": self.frame_bits,
             "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
+            "rejected": dict(self.rejected),
         }
 
     @classmethod
@@ -385,6 +388,7 @@ class SummaryRecord:
             d["signing"],
             d["frame_bits"],
             d["unlogged_rejected_datagrams"],
+            dict(d.get("rejected", {})),
         )
 
 

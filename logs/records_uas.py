@@ -8,7 +8,7 @@ The link draw carries the truth under the names the GCS's decision gives its pre
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Self
 
 from logs.record_version import RECORDS_VERSION
@@ -168,6 +168,9 @@ class CountersRecord:
     tx_chunks_bad: int
     tx_slots_dropped: int
     parser: dict[str, int]
+    #: frames the vehicle refused after the parser, by kind (unsigned under ``required``,
+    #: far-future or superseded slot commands, bad side-channel beams, refused PARAM_SET, ...)
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -189,6 +192,7 @@ class CountersRecord:
             "tx_chunks_bad": self.tx_chunks_bad,
             "tx_slots_dropped": self.tx_slots_dropped,
             "parser": dict(self.parser),
+            "rejected": dict(self.rejected),
         }
 
     @classmethod
@@ -212,6 +216,7 @@ class CountersRecord:
             d["tx_chunks_bad"],
             d["tx_slots_dropped"],
             dict(d["parser"]),
+            dict(d.get("rejected", {})),
         )
 
     def dropped(self) -> dict[str, int]:
@@ -224,6 +229,7 @@ class CountersRecord:
         }
         out = {k: v for k, v in own.items() if v}
         out.update({f"unapplicable_{k}": v for k, v in self.unapplicable.items() if v})
+        out.update({k: v for k, v in self.rejected.items() if v})
         out.update(parser_dropped(self.parser))
         return out
 

@@ -90,6 +90,7 @@ def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
     if station is None:
         return {}
     out = parser_dropped(station.parser)
+    out.update({k: v for k, v in station.rejected.items() if v})
     if station.unknown_systems:
         out["unknown_systems"] = station.unknown_systems
     return out

@@ -7,8 +7,10 @@ variable, never from the scenario, and never written to a log. A key file holds 
 file is accepted too. ``LAWN_SWIPT_KEY`` holds 64 hex digits, or any other text taken as a
 passphrase (SHA-256 of its UTF-8 bytes, the derivation MAVProxy and QGC use).
 
-Also here: which messages the ``required`` policy protects (commands, setpoints and the
-simulation side channel: what moves a vehicle or changes the channel it is scored on).
+Also here: what the ``required`` policy lets through unsigned (:data:`UNSIGNED_ALLOWED_MESSAGES`,
+PX4's list: HEARTBEAT and RADIO_STATUS, which neither end acts on unsigned); every other
+message is dropped unsigned and counted. :data:`PROTECTED_MESSAGES` names what must never be
+obeyed unsigned (commands, setpoints, parameters, missions, the simulation side channel).
 """
 
 from __future__ import annotations
@@ -22,13 +24,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.errors import ProtocolUserError
-from protocol.mavlink.signing import NEW_STREAM_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
+from protocol.mavlink.signing import FUTURE_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
 
 __all__ = [
     "KEY_ENV",
     "KEY_FILE_ENV",
     "KEY_LEN_BYTES",
     "PROTECTED_MESSAGES",
+    "UNSIGNED_ALLOWED_MESSAGES",
     "KeySource",
     "SigningKeyError",
     "add_signing_arguments",
@@ -44,10 +47,17 @@ __all__ = [
 KEY_ENV = "LAWN_SWIPT_KEY"
 KEY_FILE_ENV = "LAWN_SWIPT_KEY_FILE"
 KEY_LEN_BYTES = 32
-#: Messages a vehicle obeys only when signed under policy ``required``.
+#: Messages a vehicle must never obey unsigned under policy ``required`` (documentation and
+#: tests: under ``required`` everything outside :data:`UNSIGNED_ALLOWED_MESSAGES` is refused).
 PROTECTED_MESSAGES: frozenset[str] = frozenset(
     {
         "LAWN_SLOT_COMMAND",
+        "LAWN_LINK_REPORT",
+        "COMMAND_LONG",
+        "MISSION_ITEM",
+        "MISSION_COUNT",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
         "LAWN_TX_CONFIG",
         "LAWN_TX_BEAM",
         "SET_POSITION_TARGET_LOCAL_NED",
@@ -61,6 +71,9 @@ PROTECTED_MESSAGES: frozenset[str] = frozenset(
         "RC_CHANNELS_OVERRIDE",
     }
 )
+#: What the parser accepts unsigned under ``required`` (PX4's allow-list): frames that can only
+#: inform; neither the GCS nor a vehicle changes any state on an unsigned one.
+UNSIGNED_ALLOWED_MESSAGES: frozenset[str] = frozenset({"HEARTBEAT", "RADIO_STATUS"})
 
 
 class SigningKeyError(ProtocolUserError):
@@ -146,12 +159,13 @@ def load_signing_key(key_file: str | Path | None = None, env: Mapping[str, str] 
 
 
 def unsigned_allowed_ids(dialect: object, policy: SigningPolicy) -> frozenset[int]:
-    """Message ids accepted unsigned under ``policy``: every id except the protected ones when
-    ``required`` (so plain MAVLink tools can still read parameters and request streams)."""
+    """Message ids the parser accepts unsigned under ``required``: :data:`UNSIGNED_ALLOWED_MESSAGES`
+    (read-only: neither process acts on them unsigned; unsigned requests get no reply, so no
+    unsigned datagram draws an answer). Empty under the other policies (unused there)."""
     if policy != "required":
         return frozenset()
     mavlink_map = dialect.mavlink_map
-    return frozenset(i for i, cls in mavlink_map.items() if cls.msgname not in PROTECTED_MESSAGES)
+    return frozenset(i for i, cls in mavlink_map.items() if cls.msgname in UNSIGNED_ALLOWED_MESSAGES)
 
 
 def add_signing_arguments(parser: argparse.ArgumentParser) -> None:
@@ -180,15 +194,23 @@ def add_signing_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def signing_config(
-    key: bytes, policy: SigningPolicy, *, link_id: int, dialect: object, base_ticks: int | None = None
+    key: bytes,
+    policy: SigningPolicy,
+    *,
+    link_id: int,
+    dialect: object,
+    base_ticks: int | None = None,
+    peer_link_ids: frozenset[int] | None = None,
 ) -> SigningConfig:
-    """A process's :class:`SigningConfig`: protected messages per :data:`PROTECTED_MESSAGES`, and
-    timestamps more than a minute ahead of this clock rejected as replays."""
+    """A process's :class:`SigningConfig`: unsigned frames allowed per :data:`UNSIGNED_ALLOWED_MESSAGES`,
+    timestamps more than :data:`FUTURE_WINDOW_TICKS` ahead of this clock refused, and signed
+    frames on links outside ``peer_link_ids`` (when given) refused."""
     return SigningConfig(
         key,
         link_id=link_id,
         policy=policy,
         initial_timestamp_ticks=base_ticks,
         unsigned_allowed_ids=unsigned_allowed_ids(dialect, policy),
-        max_future_ticks=NEW_STREAM_WINDOW_TICKS,
+        max_future_ticks=FUTURE_WINDOW_TICKS,
+        peer_link_ids=peer_link_ids,
     )

@@ -123,6 +123,7 @@ def _examples() -> list[Any]:
             signing="required",
             frame_bits=488,
             unlogged_rejected_datagrams=0,
+            rejected={"unsigned_not_applied": 3},
         ),
         ResumeRecord(120),
         TruthRecord(4, 0.4, 1, 497.1, 227.2, -2.37, 9.7, (2.6, 0.7), 43982.0, 0.4998, 1.6e-7, wind_mps=(-1.8, -0.1)),
@@ -147,6 +148,7 @@ def _examples() -> list[Any]:
             tx_chunks_bad=0,
             tx_slots_dropped=0,
             parser=dict(_PARSER),
+            rejected={"far_future_commands": 1},
         ),
         FailsafeRecord("hold", 300, (120.0, -40.0), 1.2),
     ]
@@ -179,7 +181,9 @@ def test_derived_schema_matches_the_dataclass_and_accepts_its_records(record: An
     fields = dataclasses.fields(kind)
     assert schema["title"] == kind.TITLE
     assert list(schema["properties"]) == [f.name for f in fields]
-    assert schema["required"] == [f.name for f in fields if f.default is dataclasses.MISSING]
+    assert schema["required"] == [
+        f.name for f in fields if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
     data = record.to_record()
     assert set(data) <= set(schema["properties"]) and set(schema["required"]) <= set(data)
     check_record(data, schema)  # the recorder's checker

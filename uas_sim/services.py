@@ -2,7 +2,14 @@
 
 ``VehicleServices.handle(msg, now_s)`` returns the replies as ``(message name, fields)``;
 it never raises on odd input (unknown commands get COMMAND_ACK UNSUPPORTED, unknown
-parameters no reply, non-finite setpoints are ignored and counted). A field value that does
+parameters no reply to a read, non-finite setpoints are ignored and counted).
+
+PARAM_SET is checked per parameter (:data:`PARAM_SPECS`: type, bounds, writable) and a refused
+one is answered with the common message PARAM_ERROR (DOES_NOT_EXIST, VALUE_OUT_OF_RANGE for a
+wrong type, a non-finite or out-of-bounds value, READ_ONLY) and counted in ``rejected``: the
+reply never echoes a value that was not applied. Every parameter is read-only: the scenario
+fixes them, and the simulation reads none of them back, so accepting a write would claim a
+change that does not happen. A field value that does
 not convert (:data:`FIELD_VALUE_ERRORS`) is the one exception the vehicle counts per frame
 instead of crashing; any other exception out of a handler is a bug and surfaces.
 """
@@ -18,7 +25,7 @@ import numpy as np
 from protocol.mavlink import MavMessage
 from uas_sim.telemetry import MESSAGE_IDS, STREAM_INTERVALS_S
 
-__all__ = ["FIELD_VALUE_ERRORS", "ExternalSetpoint", "VehicleServices"]
+__all__ = ["FIELD_VALUE_ERRORS", "PARAM_SPECS", "ExternalSetpoint", "ParamSpec", "VehicleServices"]
 
 #: What converting a hostile but well-formed frame's field values may raise (NaN or inf to int,
 #: bytes that are not text): the vehicle counts such a frame as unapplicable and drops it.
@@ -32,11 +39,34 @@ MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_PARAM_TYPE_REAL32 = 9
 MAV_MISSION_TYPE_MISSION = 0
+MAV_PARAM_ERROR_DOES_NOT_EXIST = 1
+MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE = 2
+MAV_PARAM_ERROR_READ_ONLY = 5
 MAV_FRAME_LOCAL_NED = 1
 # SET_POSITION_TARGET_LOCAL_NED type_mask: bits 6-8 clear = acceleration used.
 _ACCEL_IGNORE_BITS = 0b111 << 6
 #: An external acceleration setpoint stays in force this long (simulation seconds).
 SETPOINT_TIMEOUT_S = 0.5
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter's type (MAV_PARAM_TYPE), bounds and whether PARAM_SET may change it."""
+
+    low: float
+    high: float
+    writable: bool = False
+    param_type: int = MAV_PARAM_TYPE_REAL32
+
+
+#: The vehicle's parameters: all read-only (see the module doc), with the bounds a write is checked against.
+PARAM_SPECS: dict[str, ParamSpec] = {
+    "SYSID_THISMAV": ParamSpec(1.0, 255.0),
+    "LAWN_ALT_M": ParamSpec(0.0, 1.0e4),
+    "LAWN_EH_ETA": ParamSpec(0.0, 1.0),
+    "LAWN_DT_S": ParamSpec(1.0e-3, 10.0),
+    "LAWN_FAIL_POLICY": ParamSpec(0.0, 1.0),
+}
 
 
 @dataclass(frozen=True)
@@ -57,6 +87,8 @@ class VehicleServices:
     intervals_s: dict[str, float] = field(default_factory=lambda: dict(STREAM_INTERVALS_S))
     setpoint: ExternalSetpoint | None = None
     rejected_setpoints: int = 0
+    #: refused requests by kind (``param_set_<error>``)
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def active_setpoint(self, now_s: float) -> ExternalSetpoint | None:
         """The external setpoint if it is recent enough to fly."""
@@ -98,11 +130,7 @@ class VehicleServices:
                 return [self._param_value(names[msg.param_index])]
             return []
         if kind == "PARAM_SET" and self._for_us(msg):
-            pid = (msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)).rstrip("\x00")
-            if pid in self.params and math.isfinite(msg.param_value):
-                self.params[pid] = float(msg.param_value)
-                return [self._param_value(pid)]
-            return []
+            return [self._param_set(msg)]
         if kind == "MISSION_REQUEST_LIST" and self._for_us(msg):
             return [
                 (
@@ -118,6 +146,31 @@ class VehicleServices:
         if kind == "SET_POSITION_TARGET_LOCAL_NED" and self._for_us(msg):
             self._setpoint(msg, now_s)
         return []
+
+    def _param_set(self, msg: MavMessage) -> tuple[str, dict]:
+        """Apply a valid write to a writable parameter (PARAM_VALUE), else PARAM_ERROR (counted)."""
+        pid = (msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)).rstrip("\x00")
+        spec = PARAM_SPECS.get(pid)
+        value = float(msg.param_value)
+        if spec is None or pid not in self.params:
+            error, reason = MAV_PARAM_ERROR_DOES_NOT_EXIST, "unknown"
+        elif int(msg.param_type) != spec.param_type or not (math.isfinite(value) and spec.low <= value <= spec.high):
+            error, reason = MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE, "out_of_range"
+        elif not spec.writable:
+            error, reason = MAV_PARAM_ERROR_READ_ONLY, "read_only"
+        else:
+            self.params[pid] = value
+            return self._param_value(pid)
+        key = f"param_set_{reason}"
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+        names = sorted(self.params)
+        return "PARAM_ERROR", {
+            "target_system": msg.get_srcSystem(),
+            "target_component": msg.get_srcComponent(),
+            "param_id": pid[:16],
+            "param_index": names.index(pid) if pid in self.params else -1,
+            "error": error,
+        }
 
     def _setpoint(self, msg: MavMessage, now_s: float) -> None:
         afx, afy = float(msg.afx), float(msg.afy)

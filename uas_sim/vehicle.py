@@ -9,9 +9,21 @@ battery harvests, and the vehicle reports LOCAL_POSITION_NED, ATTITUDE, GLOBAL_P
 and LAWN_LINK_REPORT (in that order), plus the slower standard streams on simulation time.
 
 Security: frames to and from the GCS are MAVLink 2 signed (``VehicleConfig.signing``); under
-policy ``required`` unsigned commands, setpoints and side-channel frames are rejected and
-counted by the codec, as are bad signatures and replays. Telemetry to extra outputs is
-unsigned, so tools that do not sign can read it.
+policy ``required`` the codec refuses and counts every unsigned frame but HEARTBEAT and
+RADIO_STATUS, and those change nothing here (counted ``unsigned_not_applied``): no command,
+parameter, mission, setpoint, side-channel frame or request is obeyed or answered unsigned;
+bad signatures, replays and future-stamped frames are refused and counted by the codec.
+Telemetry to extra outputs is unsigned, so tools that do not sign can read it.
+
+Range checks, signed or not (each refusal counted in ``CountersRecord.rejected`` or its own
+counter): a slot command must be for a slot no earlier than the next one flown and at most
+:attr:`VehicleSim.max_lead_slots` ahead of it (a far-future slot would be flown as a burst of
+skipped slots), with u finite, alpha in (0, 1], rate in (0, :data:`MAX_RATE_BITS_PER_USE`],
+blocklength >= 1 and eps in (0, 1); of the commands that arrive together (a vehicle that was
+frozen reads its queue at once) only the newest is flown, the others are ``superseded``. A
+side-channel configuration must be for such a slot, finite, and radiate at most Pmax (see
+:class:`~protocol.mavlink.TxConfigAssembler`). The u flown is clipped to the actuator box and
+logged as applied; the link report's values are clamped to float32 so it always encodes.
 
 Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no valid command
 and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
@@ -42,6 +54,8 @@ from protocol.mavlink import (
     GCS_SYSTEM_ID,
     LINK_REPORT,
     SLOT_COMMAND,
+    TX_BEAM,
+    TX_CONFIG,
     Address,
     LinkReport,
     MavCodec,
@@ -51,13 +65,13 @@ from protocol.mavlink import (
     TxConfig,
     TxConfigAssembler,
 )
-from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
-from uas_sim.dynamics import TruthModel, truth_model_for
+from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
@@ -68,6 +82,16 @@ _VERSION = (0, 1, 0)
 #: Datagrams holding no accepted frame are logged raw up to this many, then only counted
 #: (a flood of garbage must not fill the disk).
 MAX_LOGGED_REJECTED_DATAGRAMS = 200
+#: The largest coding rate a command may carry: a signed command frame (488 bits) in one channel use.
+MAX_RATE_BITS_PER_USE = 488.0
+#: The first command may set the slot clock at most this far (a uint32 slot with room to count on).
+MAX_FIRST_SLOT = (1 << 31) - 1
+#: How far ahead of its next slot a vehicle accepts a command: this much simulated time (the
+#: GCS's resume margin of 1 s plus as much again), and never fewer than a rotation of the
+#: 16-beam side channel over 255 vehicles.
+MAX_LEAD_S = 2.0
+MIN_LEAD_SLOTS = 16
+_F32_MAX = 3.4028234663852886e38
 
 
 @dataclass(frozen=True)
@@ -176,6 +200,22 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _command_values_ok(cmd: SlotCommand) -> bool:
+    """A command's values in range: u finite, alpha in (0, 1], rate in (0, max], l >= 1, eps in (0, 1)."""
+    return (
+        _finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
+        and 0.0 < cmd.alpha <= 1.0
+        and cmd.blocklength >= 1
+        and 0.0 < cmd.rate_bits_per_use <= MAX_RATE_BITS_PER_USE
+        and 0.0 < cmd.target_eps < 1.0
+    )
+
+
+def _f32(value: float, low: float = -_F32_MAX, high: float = _F32_MAX) -> float:
+    """``value`` clamped into [low, high] (float32's range by default; NaN becomes ``low``), so it encodes."""
+    return low if math.isnan(value) else min(max(value, low), high)
+
+
 class VehicleSim:
     """One simulated UAS: its truth model, receiver, battery, services and MAVLink endpoint."""
 
@@ -201,7 +241,12 @@ class VehicleSim:
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
         self.battery = BatteryModel(self.uas.battery)
         self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)
-        self.assembler = TxConfigAssembler(max_pending=8)
+        self.assembler = TxConfigAssembler(max_pending=8, max_power_w=s.base_station.pmax_w)
+        self.max_lead_slots = max(MIN_LEAD_SLOTS, int(math.ceil(MAX_LEAD_S / self.dt_s - 1e-9)))
+        self._signed_only = config.signing is not None and config.signing.policy == "required"
+        self.rejected: dict[str, int] = {}
+        self._newest_slot: int | None = None
+        self._limits = VehicleLimits.from_control(s.control)
         self.counters = VehicleCounters()
         self.next_slot = 0
         self.last_decoded_u = np.zeros(2)
@@ -327,8 +372,36 @@ class VehicleSim:
         Every datagram with an accepted frame is logged raw; rejected-only datagrams are
         logged up to :data:`MAX_LOGGED_REJECTED_DATAGRAMS` and then only counted.
         """
-        t_ns = sim_time_ns(self.t_s)
         result = self.codec.parse_datagram(data)
+        self._apply(data, addr, result, self._newest_command_slot([result]))
+        self.flush_outbox()
+
+    def _count(self, kind: str) -> None:
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
+
+    def _trusted(self, rx: Received) -> bool:
+        """Whether a frame may change anything: signed, under policy ``required``."""
+        return rx.signed or not self._signed_only
+
+    def _newest_command_slot(self, results: list[ParseResult]) -> int | None:
+        """The newest slot of the trusted commands for this vehicle among ``results`` (within the lead)."""
+        cmds = [
+            SlotCommand.from_message(rx.message)
+            for result in results
+            for rx in result.received
+            if rx.name == SLOT_COMMAND and self._trusted(rx)
+        ]
+        slots = [
+            c.slot
+            for c in cmds
+            if c.target_system == self.config.uas_id and _command_values_ok(c) and self._in_window(c.slot)
+        ]
+        return max(slots, default=None)
+
+    def _apply(self, data: bytes, addr: Address, result: ParseResult, newest_slot: int | None) -> None:
+        """Log and dispatch one parsed datagram (commands older than ``newest_slot`` are superseded)."""
+        t_ns = sim_time_ns(self.t_s)
+        self._newest_slot = newest_slot
         if self.log is not None:
             if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
                 self.counters.logged_rejected_datagrams += not result.messages
@@ -343,10 +416,21 @@ class VehicleSim:
             except FIELD_VALUE_ERRORS as exc:  # a well-formed frame whose field values do not convert
                 key = f"unapplicable_{type(exc).__name__}"
                 self.counters.extra[key] = self.counters.extra.get(key, 0) + 1
-        self.flush_outbox()
+
+    def _in_window(self, slot: int) -> bool:
+        """A slot a command or configuration may be for: not passed, not beyond the lead."""
+        if not self.started:
+            return 0 <= slot <= MAX_FIRST_SLOT
+        return self.next_slot <= slot <= self.next_slot + self.max_lead_slots
 
     def _dispatch(self, rx: Received, addr: Address) -> None:
         msg, kind = rx.message, rx.name
+        if not self._trusted(rx):  # the allow-list (HEARTBEAT, RADIO_STATUS) informs; it changes nothing
+            self._count("unsigned_not_applied")
+            return
+        if kind in (TX_CONFIG, TX_BEAM) and not self._in_window(int(msg.slot)):
+            self._count("tx_config_out_of_window")
+            return
         if addr == self.config.gcs or rx.system_id == GCS_SYSTEM_ID:
             self._last_gcs_wall = self._wall()
         if (
@@ -357,7 +441,10 @@ class VehicleSim:
             and (rx.signed or not self._signing_on)
         ):
             self._last_valid_wall = self._wall()  # an authentic GCS heartbeat keeps the link alive
+        rejected_configs = self.assembler.rejected_configs
         cfg = self.assembler.add(msg)
+        if self.assembler.rejected_configs != rejected_configs:
+            self._count("bad_tx_config")
         if cfg is not None:
             self._tx[cfg.slot] = cfg
             for old in [s for s in self._tx if s < self.next_slot - 2]:
@@ -373,17 +460,17 @@ class VehicleSim:
         if cmd.target_system != self.config.uas_id:
             self.counters.foreign_commands += 1
             return
-        if cmd.slot < self.next_slot:
+        if self.started and cmd.slot < self.next_slot:
             self.counters.stale_commands += 1
             return
-        if not (
-            _finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
-            and 0.0 <= cmd.alpha <= 1.0
-            and cmd.blocklength > 0
-            and cmd.rate_bits_per_use >= 0.0
-            and 0.0 < cmd.target_eps < 1.0
-        ):
+        if not _command_values_ok(cmd):
             self.counters.out_of_range_commands += 1
+            return
+        if not self._in_window(cmd.slot):  # far ahead: flying the skipped slots would be a burst
+            self._count("far_future_commands")
+            return
+        if self._newest_slot is not None and cmd.slot < self._newest_slot:  # a newer one came with it
+            self._count("superseded_commands")
             return
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
             self.next_slot = cmd.slot
@@ -419,6 +506,7 @@ class VehicleSim:
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
             u = hold_input(start, self.hold_centre_m, self.hold)
             self.counters.hold_slots += 1
+        u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
         end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
@@ -478,12 +566,12 @@ class VehicleSim:
             time_usec=int(round(t0 * 1e6)),
             command_slot=self.last_decoded_slot,
             decoded=decoded,
-            sinr=rec.sinr if rec else 0.0,
-            eps=rec.eps if rec else 1.0,
-            harvested_power_w=harvested,
-            harvested_energy_j=battery.harvested_j,
-            battery_energy_j=battery.energy_j,
-            battery_soc=battery.soc,
+            sinr=_f32(rec.sinr, 0.0) if rec else 0.0,
+            eps=_f32(rec.eps, 0.0, 1.0) if rec else 1.0,
+            harvested_power_w=_f32(harvested, 0.0),
+            harvested_energy_j=_f32(battery.harvested_j, 0.0),
+            battery_energy_j=_f32(battery.energy_j),
+            battery_soc=_f32(battery.soc, 0.0, 1.0),
             holding=self.holding,
             tx_config_missing=bool(rec and rec.tx_config_missing),
         )
@@ -502,8 +590,11 @@ class VehicleSim:
             self.flush_outbox()
             self._last_hello_wall = self._wall()
         if self.transport.wait(timeout_s):
-            for data, addr in self.transport.recv_all():
-                self.handle_datagram(data, addr)
+            batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in self.transport.recv_all()]
+            newest = self._newest_command_slot([result for _, _, result in batch])
+            for data, addr, result in batch:  # of the commands that came together only the newest flies
+                self._apply(data, addr, result, newest)
+                self.flush_outbox()
         self.check_failsafe()
         if self.log is not None:
             self.log.maybe_flush()
@@ -587,4 +678,5 @@ class VehicleSim:
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
+            rejected={**self.rejected, **self.services.rejected},
         )

@@ -78,6 +78,9 @@ class ParseStats:
     unsigned_rejected: int = 0
     bad_signature: int = 0
     replayed: int = 0
+    future: int = 0  # signed with a timestamp beyond the receiver's clock + its future window
+    wrong_link: int = 0  # signed on a link id the receiver does not expect from its peers
+    streams_full: int = 0  # would open a signing stream beyond the verifier's bound
 
     def __add__(self, other: ParseStats) -> ParseStats:
         return ParseStats(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
@@ -95,6 +98,9 @@ class ParseStats:
             + self.unsigned_rejected
             + self.bad_signature
             + self.replayed
+            + self.future
+            + self.wrong_link
+            + self.streams_full
         )
 
     def as_dict(self) -> dict[str, int]:
@@ -120,6 +126,9 @@ _REJECT_FIELD = {
     SignatureVerdict.REJECT_UNSIGNED: "unsigned_rejected",
     SignatureVerdict.REJECT_BAD_SIGNATURE: "bad_signature",
     SignatureVerdict.REJECT_REPLAY: "replayed",
+    SignatureVerdict.REJECT_FUTURE: "future",
+    SignatureVerdict.REJECT_WRONG_LINK: "wrong_link",
+    SignatureVerdict.REJECT_STREAMS_FULL: "streams_full",
 }
 
 

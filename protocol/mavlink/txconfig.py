@@ -22,6 +22,7 @@ at most 1 + 3 = 4 for J = Nt. Entries are float32, so each received power is exa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -168,14 +169,23 @@ class TxConfigAssembler:
 
     ``add`` returns the TxConfig when its slot becomes complete (once per slot). Only the
     ``max_pending`` newest incomplete slots are kept; older ones are dropped and counted.
+    A complete configuration whose beams are not all finite, or (with ``max_power_w``) whose
+    radiated power ``sum |w_k|^2 + sum |e_j|^2`` exceeds ``max_power_w * (1 + power_rtol)``, is
+    refused and counted (``rejected_configs``) *without* closing its slot, so the genuine one
+    may still complete it. The default tolerance 1e-5 covers the float32 rounding of the wire
+    (each |entry|^2 to 2^-23 relative, so the sum to 1.2e-7) plus the optimiser's feasibility
+    tolerance, with margin.
     """
 
-    def __init__(self, max_pending: int = 4) -> None:
+    def __init__(self, max_pending: int = 4, max_power_w: float | None = None, power_rtol: float = 1e-5) -> None:
         self._max_pending = max(1, int(max_pending))
         self._pending: dict[int, _Pending] = {}
         self._done: set[int] = set()
+        self._max_power_w = max_power_w
+        self._power_rtol = power_rtol
         self.dropped_slots = 0
         self.bad_chunks = 0
+        self.rejected_configs = 0
 
     def add(self, msg: MavMessage) -> TxConfig | None:
         """Feed one decoded message (others are ignored); the completed TxConfig or None."""
@@ -230,6 +240,12 @@ class TxConfigAssembler:
             im[start : start + count] = chunk.im[:count]
         stacked = (re + 1j * im).reshape(k + j, nt)
         del self._pending[slot]
+        power_w = float(np.sum(re * re) + np.sum(im * im))  # float64 from the float32 wire values
+        if not (math.isfinite(power_w) and math.isfinite(float(head.total_power_w))) or (
+            self._max_power_w is not None and power_w > self._max_power_w * (1.0 + self._power_rtol)
+        ):
+            self.rejected_configs += 1  # the slot stays open: the genuine configuration may still come
+            return None
         self._done.add(slot)
         try:
             return TxConfig(
