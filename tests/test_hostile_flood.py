@@ -230,6 +230,6 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) ->
     station = [r.value for r in log.messages(["/gcs/summary"])][-1]
     sent = info["counts"]["gcs"]
     assert station["parser"]["datagrams"] >= sum(sent.values())  # the flood landed while the GCS flew
-    assert station["unknown_systems"] == sent["stranger"]
+    assert station["parser"]["wrong_link"] == sent["stranger"]  # signed, but on a link no vehicle uses
     assert station["parser"]["bytes"] >= sent["oversized"] * MAX_DATAGRAM_BYTES
     assert station["parser"]["bad_crc"] >= sent["bad_crc"] and station["unlogged_rejected_datagrams"] > 0

@@ -15,10 +15,13 @@ stream look like a replay. :class:`SignatureVerifier` checks, in this order,
    timestamp was never accepted on that stream and lies above the stream's floor. The stream
    keeps the :data:`REPLAY_WINDOW` largest timestamps it accepted; when a newer one arrives the
    smallest leaves the window and becomes the floor (an anti-replay window like IPsec's, kept
-   by value rather than by position). A replay is always refused (it is in the window or at or
-   below the floor), and a single poisoned frame stamped ahead cannot lock the genuine stream
-   out: it takes one place in the window, the genuine (lower, increasing) timestamps are
-   accepted below it and push the floor up only to their own values. A new stream may start
+   by value rather than by position); a timestamp below every one remembered is old too. A
+   replay is always refused (it is in the window or below it), and a single poisoned frame
+   stamped ahead cannot lock an established genuine stream out: it takes one place in the
+   window, the genuine (lower, increasing) timestamps are accepted below it and push the floor
+   up only to their own values. (A poisoned frame that *opens* a stream, before the genuine
+   peer's first frame, does hold it until the genuine timestamps pass it: at most
+   ``max_future_ticks`` for a wall-clock peer.) A new stream may start
    at most one minute behind the newest timestamp seen (the MAVLink spec's rule), where with
    ``max_future_ticks`` set "newest" is capped at this machine's clock at the time;
 4. then records the timestamp. At most :data:`MAX_STREAMS` streams are tracked; a frame that
@@ -198,7 +201,7 @@ class SignatureVerifier:
             if len(self._streams) >= MAX_STREAMS:
                 return SignatureVerdict.REJECT_STREAMS_FULL
             stream = self._streams[key] = _Stream(floor=-1)
-        elif ticks <= stream.floor or ticks in stream.window:
+        elif ticks <= stream.floor or ticks in stream.window or ticks < min(stream.window):
             return SignatureVerdict.REJECT_REPLAY
         stream.window.add(ticks)
         if len(stream.window) > REPLAY_WINDOW:
