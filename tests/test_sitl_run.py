@@ -411,6 +411,8 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
                 str(ready),
                 "--idle-exit-s",
                 "30",
+                "--signing",
+                "off",  # under `required` no unsigned request is answered
             ],
             cwd=REPO,
             stdin=subprocess.DEVNULL,

@@ -98,10 +98,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.signing != "off":
             source = load_signing_key(args.key_file)
             if source is None and args.signing == "required":
-                # no key: nobody can command this vehicle (protected frames need a signature it
-                # would accept); it still streams and answers plain MAVLink tools, unsigned
+                # no key: nobody can command this vehicle (every frame that changes or asks for
+                # anything needs a signature it would accept); it still streams, unsigned
                 print(
-                    "uas_sim: no signing key: commands, setpoints and the side channel will be refused", file=sys.stderr
+                    "uas_sim: no signing key: commands, setpoints, requests and the side channel will be refused "
+                    "(--signing off serves an unsigned GCS)",
+                    file=sys.stderr,
                 )
             key = source.key if source is not None else generate_key()
             signing = signing_config(
