@@ -341,3 +341,23 @@ def test_unsigned_and_stripped_vehicle_frames_change_nothing_at_the_gcs(station:
         assert track.address == genuine.getsockname() and np.array_equal(track.estimate, estimate)
         assert st.fleet.rejected.get("bad_position") == 1
         assert st.summary_record().rejected == st.fleet.rejected
+
+
+def test_link_reports_are_range_checked_and_shown_in_the_summary(station: tuple[Station, UdpTransport]) -> None:
+    from protocol.mavlink import LinkReport
+
+    st, _ = station
+    st._commanded_slot = 2  # the newest slot this station has commanded
+    vehicle = MavCodec(2, 1, signing=_required(1))
+    good = LinkReport(2, 200_000, 2, True, 0.5, 1e-3, 1e-6, 1e-5, 4e4, 0.5)
+    ahead = LinkReport(9, 900_000, 9, True, 0.5, 1e-3, 1e-6, 1e-5, 4e4, 0.5)  # a slot not yet commanded
+    bad_eps = LinkReport(2, 200_000, 2, True, 0.5, 7.0, 1e-6, 1e-5, 4e4, 0.5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        _deliver(st, [vehicle.encode_link_report(r) for r in (ahead, bad_eps)], sock)
+        track = st.fleet.tracks[2]
+        assert track.reports == {} and track.address is None
+        assert st.fleet.rejected.get("bad_link_report") == 2
+        _deliver(st, [vehicle.encode_link_report(good)], sock)
+        assert set(track.reports) == {2} and track.address == sock.getsockname()
+    assert st.summary_record().rejected["bad_link_report"] == 2
