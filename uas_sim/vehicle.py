@@ -20,7 +20,9 @@ counter): a slot command must be for a slot no earlier than the next one flown a
 :attr:`VehicleSim.max_lead_slots` ahead of it (a far-future slot would be flown as a burst of
 skipped slots), with u finite, alpha in (0, 1], rate in (0, :data:`MAX_RATE_BITS_PER_USE`],
 blocklength >= 1 and eps in (0, 1); of the commands that arrive together (a vehicle that was
-frozen reads its queue at once) only the newest is flown, the others are ``superseded``. A
+frozen reads its queue at once) only the newest is flown, the others are ``superseded``; a
+vehicle cut off from the GCS rejoins one beyond the lead only on :data:`REJOIN_COMMANDS`
+consecutive slots, without flying the slots that passed. A
 side-channel configuration must be for such a slot, finite, and radiate at most Pmax (see
 :class:`~protocol.mavlink.TxConfigAssembler`). The u flown is clipped to the actuator box and
 logged as applied; the link report's values are clamped to float32 so it always encodes.
@@ -91,6 +93,11 @@ MAX_FIRST_SLOT = (1 << 31) - 1
 #: 16-beam side channel over 255 vehicles.
 MAX_LEAD_S = 2.0
 MIN_LEAD_SLOTS = 16
+#: A vehicle cut off from its GCS (no valid command for ``failsafe_s``: frozen, or the link was
+#: down) rejoins a GCS that is further ahead than the lead after this many authentic, in-range
+#: commands for consecutive slots: it takes the last one's slot as its clock, without flying the
+#: slots that passed meanwhile (counted ``rejoin_skipped_slots``). One far-future frame never does.
+REJOIN_COMMANDS = 2
 _F32_MAX = 3.4028234663852886e38
 
 
@@ -246,6 +253,7 @@ class VehicleSim:
         self._signed_only = config.signing is not None and config.signing.policy == "required"
         self.rejected: dict[str, int] = {}
         self._newest_slot: int | None = None
+        self._far_run: tuple[int, int] = (-1, 0)  # (last far-ahead slot, how many consecutive)
         self._limits = VehicleLimits.from_control(s.control)
         self.counters = VehicleCounters()
         self.next_slot = 0
@@ -391,12 +399,19 @@ class VehicleSim:
             for rx in result.received
             if rx.name == SLOT_COMMAND and self._trusted(rx)
         ]
+        cut_off = self._cut_off()
         slots = [
             c.slot
             for c in cmds
-            if c.target_system == self.config.uas_id and _command_values_ok(c) and self._in_window(c.slot)
+            if c.target_system == self.config.uas_id
+            and _command_values_ok(c)
+            and (self._in_window(c.slot) or (cut_off and self.next_slot <= c.slot <= MAX_FIRST_SLOT))
         ]
         return max(slots, default=None)
+
+    def _cut_off(self) -> bool:
+        """No valid command for ``failsafe_s`` (in failsafe, or about to be: e.g. just resumed after SIGSTOP)."""
+        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.config.failsafe_s)
 
     def _apply(self, data: bytes, addr: Address, result: ParseResult, newest_slot: int | None) -> None:
         """Log and dispatch one parsed datagram (commands older than ``newest_slot`` are superseded)."""
@@ -466,12 +481,19 @@ class VehicleSim:
         if not _command_values_ok(cmd):
             self.counters.out_of_range_commands += 1
             return
-        if not self._in_window(cmd.slot):  # far ahead: flying the skipped slots would be a burst
-            self._count("far_future_commands")
-            return
         if self._newest_slot is not None and cmd.slot < self._newest_slot:  # a newer one came with it
             self._count("superseded_commands")
             return
+        if not self._in_window(cmd.slot):  # far ahead: flying the skipped slots would be a burst
+            last, run = self._far_run
+            self._far_run = (cmd.slot, run + 1 if cmd.slot == last + 1 else 1)
+            if not (self._cut_off() and cmd.slot <= MAX_FIRST_SLOT and self._far_run[1] >= REJOIN_COMMANDS):
+                self._count("far_future_commands")
+                return
+            self.rejected["rejoin_skipped_slots"] = self.rejected.get("rejoin_skipped_slots", 0) + (
+                cmd.slot - self.next_slot
+            )
+            self.next_slot = cmd.slot  # the slots between passed while it was cut off: not flown
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
             self.next_slot = cmd.slot
             self.started = True
