@@ -364,9 +364,9 @@ def test_link_reports_are_range_checked_and_shown_in_the_summary(station: tuple[
 
 
 def test_a_vehicle_cut_off_rejoins_a_gcs_far_ahead_without_flying_the_passed_slots() -> None:
-    """Frozen (SIGSTOP) or cut off for longer than its failsafe time, a vehicle whose GCS is now
-    beyond the lead takes the GCS's slot after two consecutive commands, flying none of the
-    slots that passed; a single far-future command (the attack) never moves its clock."""
+    """Frozen (SIGSTOP) for longer than its failsafe time, a vehicle whose GCS is now beyond the
+    lead takes the newest queued command's slot as its clock, flying none of the slots that
+    passed; in contact, the same far-future command (the attack) never moves its clock."""
     now = [0.0]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs_sock:
         gcs_sock.bind(("127.0.0.1", 0))
@@ -377,14 +377,21 @@ def test_a_vehicle_cut_off_rejoins_a_gcs_far_ahead_without_flying_the_passed_slo
             gcs = MavCodec(255, 190, signing=_required(0))
             addr = gcs_sock.getsockname()
             sim.handle_datagram(gcs.encode_slot_command(_cmd(1, 0)), addr)
-            now[0] = 5.0  # frozen for 5 s; the GCS is at slot 100 now
+            now[0] = 0.5  # in contact: a command 100 slots ahead is dropped
             sim.handle_datagram(gcs.encode_slot_command(_cmd(1, 100)), addr)
             assert sim.next_slot == 1 and sim.rejected == {"far_future_commands": 1}
+            heartbeat = gcs.encode(
+                "HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+            )
+            for n in range(1, 41):  # frozen for 4 s: what the GCS sent meanwhile is queued, heartbeats too
+                gcs_sock.sendto(heartbeat + gcs.encode_slot_command(_cmd(1, n + 100)), transport.local_address)
+            now[0] = 4.5
             state = sim.truth.state
-            sim.handle_datagram(gcs.encode_slot_command(_cmd(1, 101)), addr)
-            assert sim.next_slot == 102 and sim.rejected["rejoin_skipped_slots"] == 100
+            sim.poll(0.5)
+            assert sim.next_slot == 141 and sim.rejected["rejoin_skipped_slots"] == 139
+            assert sim.rejected["superseded_commands"] == 39
             assert sim.counters.skipped_slots == 0  # no burst: one slot flown, from where it was
-            # one slot flown: at most (max speed + wind) x dt; the 100 passed slots would be ~100 x that
+            # one slot flown: at most (max speed + wind) x dt; the 139 passed slots would be ~140 x that
             c, w = sim.config.scenario.control, sim.config.scenario.wind
             one_slot_m = (c.max_speed_mps + math.hypot(*w.mean_mps) + 4 * w.gust_sigma_mps) * sim.dt_s
             assert np.linalg.norm(sim.truth.state[:2] - state[:2]) <= one_slot_m

@@ -21,8 +21,8 @@ counter): a slot command must be for a slot no earlier than the next one flown a
 skipped slots), with u finite, alpha in (0, 1], rate in (0, :data:`MAX_RATE_BITS_PER_USE`],
 blocklength >= 1 and eps in (0, 1); of the commands that arrive together (a vehicle that was
 frozen reads its queue at once) only the newest is flown, the others are ``superseded``; a
-vehicle cut off from the GCS rejoins one beyond the lead only on :data:`REJOIN_COMMANDS`
-consecutive slots, without flying the slots that passed. A
+vehicle cut off from the GCS for ``failsafe_s`` takes the newest command's slot as its clock
+even beyond the lead (as a restarted vehicle does), without flying the slots that passed. A
 side-channel configuration must be for such a slot, finite, and radiate at most Pmax (see
 :class:`~protocol.mavlink.TxConfigAssembler`). The u flown is clipped to the actuator box and
 logged as applied; the link report's values are clamped to float32 so it always encodes.
@@ -94,10 +94,9 @@ MAX_FIRST_SLOT = (1 << 31) - 1
 MAX_LEAD_S = 2.0
 MIN_LEAD_SLOTS = 16
 #: A vehicle cut off from its GCS (no valid command for ``failsafe_s``: frozen, or the link was
-#: down) rejoins a GCS that is further ahead than the lead after this many authentic, in-range
-#: commands for consecutive slots: it takes the last one's slot as its clock, without flying the
-#: slots that passed meanwhile (counted ``rejoin_skipped_slots``). One far-future frame never does.
-REJOIN_COMMANDS = 2
+#: down) resynchronises like a restarted vehicle: the newest authentic, in-range command sets
+#: its clock even beyond the lead, and the slots that passed meanwhile are not flown (counted
+#: ``rejoin_skipped_slots``). A vehicle in contact never moves its clock on a far-future frame.
 _F32_MAX = 3.4028234663852886e38
 
 
@@ -253,7 +252,7 @@ class VehicleSim:
         self._signed_only = config.signing is not None and config.signing.policy == "required"
         self.rejected: dict[str, int] = {}
         self._newest_slot: int | None = None
-        self._far_run: tuple[int, int] = (-1, 0)  # (last far-ahead slot, how many consecutive)
+        self._batch_cut_off = False  # whether the vehicle was cut off when the current input arrived
         self._limits = VehicleLimits.from_control(s.control)
         self.counters = VehicleCounters()
         self.next_slot = 0
@@ -381,6 +380,7 @@ class VehicleSim:
         logged up to :data:`MAX_LOGGED_REJECTED_DATAGRAMS` and then only counted.
         """
         result = self.codec.parse_datagram(data)
+        self._batch_cut_off = self._cut_off()
         self._apply(data, addr, result, self._newest_command_slot([result]))
         self.flush_outbox()
 
@@ -399,7 +399,7 @@ class VehicleSim:
             for rx in result.received
             if rx.name == SLOT_COMMAND and self._trusted(rx)
         ]
-        cut_off = self._cut_off()
+        cut_off = self._batch_cut_off
         slots = [
             c.slot
             for c in cmds
@@ -485,9 +485,7 @@ class VehicleSim:
             self._count("superseded_commands")
             return
         if not self._in_window(cmd.slot):  # far ahead: flying the skipped slots would be a burst
-            last, run = self._far_run
-            self._far_run = (cmd.slot, run + 1 if cmd.slot == last + 1 else 1)
-            if not (self._cut_off() and cmd.slot <= MAX_FIRST_SLOT and self._far_run[1] >= REJOIN_COMMANDS):
+            if not (self._batch_cut_off and cmd.slot <= MAX_FIRST_SLOT):
                 self._count("far_future_commands")
                 return
             self.rejected["rejoin_skipped_slots"] = self.rejected.get("rejoin_skipped_slots", 0) + (
@@ -613,6 +611,7 @@ class VehicleSim:
             self._last_hello_wall = self._wall()
         if self.transport.wait(timeout_s):
             batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in self.transport.recv_all()]
+            self._batch_cut_off = self._cut_off()  # before the batch's own heartbeats count as contact
             newest = self._newest_command_slot([result for _, _, result in batch])
             for data, addr, result in batch:  # of the commands that came together only the newest flies
                 self._apply(data, addr, result, newest)
