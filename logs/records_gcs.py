@@ -8,7 +8,7 @@ the truth (``sinr``, ``eps``, ``harvested_power_w``; :mod:`logs.records_uas`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Self
 
 from logs.record_version import RECORDS_VERSION, upgrade
@@ -343,6 +343,8 @@ class SummaryRecord:
     unlogged_rejected_datagrams: int
     #: the UAS that acknowledged LAWN_END_OF_RUN (landed); absent in logs from before it existed
     end_acknowledged: tuple[int, ...] = ()
+    #: frames the station refused after the parser, by kind (unsigned under ``required``, range checks)
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -365,6 +367,7 @@ class SummaryRecord:
             "frame_bits": self.frame_bits,
             "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
             "end_acknowledged": list(self.end_acknowledged),
+            "rejected": dict(self.rejected),
         }
 
     @classmethod
@@ -389,6 +392,7 @@ class SummaryRecord:
             d["frame_bits"],
             d["unlogged_rejected_datagrams"],
             tuple(d.get("end_acknowledged", ())),
+            dict(d.get("rejected", {})),
         )
 
 
