@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import typing
 from collections.abc import Mapping
 from importlib import resources
@@ -24,15 +26,32 @@ from protocol.scenario import Scenario
 
 __all__ = [
     "DEFAULT_SCENARIO_RESOURCE",
+    "MAX_SCENARIO_BYTES",
+    "MAX_YAML_DEPTH",
+    "MAX_YAML_NODES",
     "default_scenario_text",
     "dump_scenario",
     "load_scenario",
     "parse_scenario",
+    "parse_scenario_text",
+    "read_scenario_file",
+    "scenario_data_from_text",
     "scenario_to_dict",
     "with_overrides",
 ]
 
 DEFAULT_SCENARIO_RESOURCE = "paper_section_vi.yaml"
+#: A scenario file larger than this is refused before parsing (the default is ~7 kB; 1 MiB
+#: parses in about a second, where a 50 MB list took minutes and gigabytes).
+MAX_SCENARIO_BYTES = 1 << 20
+#: Nesting deeper than this is refused (the schema's deepest value is a 4 x 4 weight matrix
+#: inside a mapping: depth 4).
+MAX_YAML_DEPTH = 32
+#: At most this many YAML nodes, counted with every alias expanded, so an alias bomb
+#: ("billion laughs") is refused before it is walked; the default scenario has ~300.
+MAX_YAML_NODES = 100_000
+#: libyaml's loader when present (fast, and its nesting limit keeps deep input off the C stack).
+_BaseLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def default_scenario_text() -> str:
@@ -40,23 +59,110 @@ def default_scenario_text() -> str:
     return resources.files("protocol").joinpath("data", DEFAULT_SCENARIO_RESOURCE).read_text("utf-8")
 
 
+def read_scenario_file(path: str | Path, limit_bytes: int = MAX_SCENARIO_BYTES) -> str:
+    """The UTF-8 text of a regular file of at most ``limit_bytes``, else one :class:`ScenarioError`.
+
+    Opened non-blocking and checked with ``fstat`` before reading, so a FIFO, a device
+    (``/dev/zero``) or a directory is refused at once instead of hanging or filling memory."""
+    source = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = "a directory" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+            raise ScenarioError("", f"cannot read scenario {source}: {kind}")
+        if info.st_size > limit_bytes:
+            raise ScenarioError(
+                "", f"scenario {source} is {info.st_size} bytes: larger than the {limit_bytes}-byte limit"
+            )
+        chunks: list[bytes] = []
+        size = 0
+        while size <= limit_bytes:  # a file growing while read is still cut at the limit
+            chunk = os.read(fd, limit_bytes + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    if size > limit_bytes:
+        raise ScenarioError("", f"scenario {source} is larger than the {limit_bytes}-byte limit")
+    data = b"".join(chunks)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"scenario {source} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+
+
+def scenario_data_from_text(text: str, source: str = "<scenario>") -> Any:
+    """Plain data from scenario YAML text: safe tags only, no duplicate keys, bounded size, depth
+    and alias expansion; every problem one :class:`ScenarioError` naming the line."""
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ScenarioError("", f"{source} is larger than the {MAX_SCENARIO_BYTES}-byte limit")
+    loader = _BaseLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, source)
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError("", f"{source} is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    except RecursionError:  # the pure-Python composer on deep nesting (libyaml stops at its own limit)
+        raise ScenarioError("", f"{source}: nesting deeper than the YAML reader allows") from None
+    finally:
+        loader.dispose()
+
+
+def _check_nodes(root: yaml.Node, source: str) -> None:
+    """Walk the composed YAML (aliases expanded, iteratively): depth, node count, duplicate keys."""
+    stack: list[tuple[yaml.Node, str, int]] = [(root, "", 0)]
+    visited = 0
+    while stack:
+        node, path, depth = stack.pop()
+        visited += 1
+        if visited > MAX_YAML_NODES:
+            raise ScenarioError(
+                "", f"{source}: more than {MAX_YAML_NODES} YAML values with aliases expanded (an alias bomb?)"
+            )
+        if depth > MAX_YAML_DEPTH:
+            line = node.start_mark.line + 1
+            raise ScenarioError(path or "<root>", f"nested deeper than {MAX_YAML_DEPTH} levels (line {line})")
+        if isinstance(node, yaml.MappingNode):
+            first_line: dict[Any, int] = {}
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else None
+                line = key.start_mark.line + 1
+                sub = _join(path, str(name))
+                if name is not None and name != "<<":
+                    if name in first_line:
+                        raise ScenarioError(sub, f"duplicate key at line {line} (first at line {first_line[name]})")
+                    first_line[name] = line
+                stack.append((key, sub, depth + 1))
+                stack.append((value, sub, depth + 1))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{i}]", depth + 1) for i, item in enumerate(node.value))
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load and check a scenario file; the packaged default when ``path`` is None."""
     if path is None:
         text, source = default_scenario_text(), DEFAULT_SCENARIO_RESOURCE
     else:
-        source = str(path)
-        try:
-            text = Path(path).read_text("utf-8")
-        except OSError as exc:
-            raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError("", f"{source} is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    return parse_scenario(data)
+        text, source = read_scenario_file(path), str(path)
+    return parse_scenario_text(text, source)
+
+
+def parse_scenario_text(text: str, source: str = "<scenario>") -> Scenario:
+    """Check scenario YAML text (as recorded in a log) and build the :class:`Scenario`."""
+    return parse_scenario(scenario_data_from_text(text, source))
 
 
 def parse_scenario(data: Any) -> Scenario:
@@ -146,7 +252,7 @@ def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
         else:
             if len(value) != len(args):
                 raise ScenarioError(path, f"must have {len(args)} elements, got {len(value)}")
-            items = [_convert(a, item, f"{path}[{i}]", {}) for i, (a, item) in enumerate(zip(args, value))]
+            items = [_convert(a, item, f"{path}[{i}]", {}) for i, (a, item) in enumerate(zip(args, value, strict=True))]
         return tuple(items)
     if tp is bool:
         if not isinstance(value, bool):
