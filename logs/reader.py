@@ -6,6 +6,13 @@ up to its last complete chunk; :class:`FileSummary` says how many messages and b
 read, whether the file was finished, and what stopped the reading. Messages are merged
 across files by (log_time, publish_time, file, position in file): simulation time first,
 the wall clock breaking ties so a frame's send precedes its receive in lockstep runs.
+Damage is told from a cut: reading that stops at the end of the file (a killed writer's
+``.partial``, a copy cut short) keeps what was read and says so; a chunk or data-section
+CRC that fails, a summary whose CRC fails, an undecodable record with bytes still after it,
+or a finished file (footer and closing magic in place) that cannot be read to its footer is
+a :class:`~logs.errors.LogUserError` naming the file and the byte offset. The scenario
+recorded in a file's metadata is checked against its sha256 (when the writer recorded one)
+and read back through :mod:`protocol.scenario_load`, never used unchecked.
 JSON channels decode to dicts, ``mavlink2`` channels to pymavlink messages via
 :class:`protocol.mavlink.MavCodec` (signatures are not checked when reading);
 :meth:`RunLog.records` reads a channel as its typed record kind (:mod:`logs.records`), the
@@ -14,23 +21,28 @@ names of older records versions mapped to this release's.
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import json
 import struct
+import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
-import yaml
-from mcap.exceptions import McapError
+from mcap.exceptions import McapError, RecordLengthLimitExceeded
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
 from logs.errors import LogError, LogUserError
-from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX
+from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX, SCENARIO_SHA256_KEY
 from logs.records import file_records_version
+from protocol.errors import ScenarioError
 from protocol.mavlink import MavCodec, ParseStats
+from protocol.scenario import Scenario
+from protocol.scenario_load import parse_scenario, scenario_data_from_text
 
 __all__ = ["DAMAGED_FILE_ERRORS", "FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
 
@@ -122,8 +134,41 @@ def _process_name(path: Path) -> str:
     return name[: -len(".mcap")] if name.endswith(".mcap") else name
 
 
+_FOOTER_FIELDS_BYTES = 1 + 8 + 8 + 8  # opcode, record length, summary_start, summary_offset_start
+
+
+def _ends_finished(stream: Any, size: int) -> bool:
+    """Whether the file's last bytes are the MCAP closing magic (a finished file, not a cut one)."""
+    if size < 2 * MAGIC_SIZE:
+        return False
+    stream.seek(size - MAGIC_SIZE)
+    tail = stream.read(MAGIC_SIZE)
+    return bool(tail == b"\x89MCAP0\r\n")
+
+
+def _check_summary_crc(stream: Any, footer: Footer, footer_start: int, path: Path) -> None:
+    """The footer's CRC of the summary section (mcap's stream reader does not check this one)."""
+    if not footer.summary_crc:
+        return
+    start = footer.summary_start or footer_start
+    end = footer_start + _FOOTER_FIELDS_BYTES
+    if not 0 <= start <= footer_start:
+        raise LogUserError(f"{path}: damaged at byte {footer_start}: footer points outside the file")
+    position = stream.tell()
+    stream.seek(start)
+    crc = zlib.crc32(stream.read(end - start))
+    stream.seek(position)
+    if crc != footer.summary_crc:
+        raise LogUserError(
+            f"{path}: damaged summary at byte {start}: CRC {crc:#010x}, footer says {footer.summary_crc:#010x}"
+        )
+
+
 def _scan(path: Path) -> tuple[list[_Raw], dict[str, Any]]:
-    """Every message of ``path`` with its channel, plus what else was found, tolerating truncation."""
+    """Every message of ``path`` with its channel, plus what else was found, tolerating truncation.
+
+    A cut (reading ran into the end of a file that is not closed by its magic) stops quietly
+    with ``info["error"]`` set; damage anywhere else is a :class:`LogUserError`."""
     raws: list[_Raw] = []
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
@@ -131,7 +176,9 @@ def _scan(path: Path) -> tuple[list[_Raw], dict[str, Any]]:
     attachments: dict[str, bytes] = {}
     info: dict[str, Any] = {"finished_footer": False, "error": None, "bytes_read": 0}
     with open(path, "rb") as stream:
-        reader = StreamReader(stream, validate_crcs=True, record_size_limit=1 << 30)
+        size = path.stat().st_size
+        # no record is longer than the file: a flipped length bit is refused, not allocated
+        reader = StreamReader(stream, validate_crcs=True, record_size_limit=max(size, 1))
         try:
             for record in reader.records:
                 if isinstance(record, Channel):
@@ -149,12 +196,30 @@ def _scan(path: Path) -> tuple[list[_Raw], dict[str, Any]]:
                     attachments[record.name] = bytes(record.data)
                 elif isinstance(record, Footer):
                     info["finished_footer"] = True
+                    _check_summary_crc(stream, record, int(info["bytes_read"]), path)
                 info["bytes_read"] = stream.tell()
             info["bytes_read"] = stream.tell()  # the closing magic after the footer
-        except DAMAGED_FILE_ERRORS as exc:  # truncated or corrupt input: keep what was read, say why it stopped
-            info["error"] = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        except DAMAGED_FILE_ERRORS as exc:  # truncated or corrupt input: which one decides what follows
+            why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            at_end = stream.tell() >= size or isinstance(exc, RecordLengthLimitExceeded)
+            if not at_end or _ends_finished(stream, size):
+                raise LogUserError(f"{path}: damaged at byte {info['bytes_read']}: {why}") from None
+            info["error"] = why
     info.update(metadata=metadata, attachments=attachments, schemas=schemas)
     return raws, info
+
+
+def _check_scenario_digest(path: Path, metadata: Mapping[str, Mapping[str, str]]) -> None:
+    """The recorded scenario text against its recorded sha256 (logs written before it have none)."""
+    meta = metadata.get("scenario", {})
+    digest, text = meta.get(SCENARIO_SHA256_KEY), meta.get("yaml")
+    if digest is None or text is None:
+        return
+    actual = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    if actual != digest:
+        raise LogUserError(
+            f"{path}: scenario metadata damaged: its sha256 is {actual[:16]}..., recorded {digest[:16]}..."
+        )
 
 
 def _decode(raw: _Raw, process: str, codec: MavCodec) -> tuple[LogRecord, ParseStats | None]:
@@ -193,6 +258,7 @@ def read_mcap_file(path: str | Path, codec: MavCodec | None = None) -> tuple[Fil
     codec = codec if codec is not None else MavCodec(0, 0)
     process = _process_name(path)
     raws, info = _scan(path)
+    _check_scenario_digest(path, info["metadata"])
     records: list[LogRecord] = []
     stats = ParseStats()
     mismatch = False
@@ -230,6 +296,7 @@ class RunLog:
         self.run_dir = run_dir
         self.files = files
         self._per_file = per_file
+        self._scenario_data: Any = None
 
     @property
     def finished(self) -> bool:
@@ -240,20 +307,39 @@ class RunLog:
     def message_count(self) -> int:
         return sum(f.messages_read for f in self.files)
 
-    @property
-    def scenario_yaml(self) -> str | None:
-        """The resolved scenario YAML recorded by the first file that has one."""
+    def _scenario_source(self) -> tuple[FileSummary, str] | None:
         for f in self.files:
             text = f.metadata.get("scenario", {}).get("yaml")
             if text:
-                return text
+                return f, text
         return None
 
     @property
+    def scenario_yaml(self) -> str | None:
+        """The resolved scenario YAML recorded by the first file that has one (its sha256 checked)."""
+        found = self._scenario_source()
+        return found[1] if found else None
+
+    @property
     def scenario(self) -> dict[str, Any] | None:
-        """The resolved scenario as a plain mapping (feed it to ``protocol.parse_scenario``)."""
-        text = self.scenario_yaml
-        return yaml.safe_load(text) if text else None
+        """The recorded scenario as a plain mapping, checked by ``protocol``'s loader (a recorded
+        scenario that does not load is a :class:`LogUserError` naming the file)."""
+        return None if self.scenario_value is None else self._scenario_data
+
+    @cached_property
+    def scenario_value(self) -> Scenario | None:
+        """The recorded scenario, read through ``protocol.scenario_load`` (None: no scenario recorded)."""
+        found = self._scenario_source()
+        if found is None:
+            return None
+        f, text = found
+        try:
+            data = scenario_data_from_text(text, f"{f.path} scenario metadata")
+            scenario = parse_scenario(data)
+        except ScenarioError as exc:
+            raise LogUserError(f"{f.path}: recorded scenario does not load: {exc}") from None
+        self._scenario_data = data
+        return scenario
 
     def file(self, process: str) -> FileSummary:
         for f in self.files:

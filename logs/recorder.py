@@ -25,10 +25,14 @@ and the open chunk is written out and the stream flushed at least every ``flush_
 of wall time (on each write, and whenever the loop calls :meth:`McapLog.maybe_flush`); a
 killed process therefore leaves a stream-readable file missing at most the last interval.
 :meth:`McapLog.close` writes the summary and renames the file to ``<process>.mcap``.
+
+Integrity: chunks carry their CRC, a finished file its data-section and summary CRCs, and the
+``scenario`` metadata the sha256 of its YAML (``yaml_sha256``), which the reader checks.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib.metadata
 import json
 import math
@@ -57,6 +61,7 @@ __all__ = [
     "MAVLINK_ENCODING",
     "PARTIAL_SUFFIX",
     "PROFILE",
+    "SCENARIO_SHA256_KEY",
     "VEHICLE_TX_TOPIC",
     "Direction",
     "McapLog",
@@ -68,6 +73,9 @@ __all__ = [
 MAVLINK_ENCODING = "mavlink2"
 PROFILE = "lawn-swipt"
 PARTIAL_SUFFIX = ".partial"
+#: Key of the sha256 (hex) of the ``scenario`` metadata's UTF-8 ``yaml`` text: metadata records
+#: lie outside MCAP's chunk CRCs, and a one-bit change (110.0 -> 111.0) still parses.
+SCENARIO_SHA256_KEY = "yaml_sha256"
 Direction = Literal["tx", "rx"]
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: The raw-MAVLink topics of what vehicle ``uas<k>`` sent to the GCS, and the GCS to it
@@ -165,8 +173,14 @@ class McapLog:
         # the summary is written, and with ~100 channels and a chunk closed at every flush
         # that grew a 20-vehicle GCS by ~3 MiB/min. Chunk indexes (time ranges) stay, so a
         # reader still seeks by time; within a chunk it scans, as our reader does anyway.
+        # The data-section CRC (checked at DataEnd when a finished file is read) covers what the
+        # chunk CRCs do not: the metadata and attachment records and the chunks' headers.
         self._writer = Writer(
-            self._stream, chunk_size=chunk_size_bytes, compression=comp, index_types=IndexType.ALL & ~IndexType.MESSAGE
+            self._stream,
+            chunk_size=chunk_size_bytes,
+            compression=comp,
+            index_types=IndexType.ALL & ~IndexType.MESSAGE,
+            enable_data_crcs=True,
         )
         self._writer.start(profile=PROFILE, library=f"lawn-swipt {_package_version()}")
         self._schemas: dict[str, int] = {}
@@ -216,7 +230,8 @@ class McapLog:
         else:
             text = yaml.safe_dump(to_jsonable(dict(scenario)), sort_keys=False, default_flow_style=None)
             name, seed = str(scenario.get("name", "")), scenario.get("seed", "")
-        return {"yaml": text, "name": str(name), "seed": str(seed)}
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        return {"yaml": text, SCENARIO_SHA256_KEY: digest, "name": str(name), "seed": str(seed)}
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """An extra MCAP metadata record (string keys and values)."""
