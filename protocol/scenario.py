@@ -20,6 +20,11 @@ from protocol.frames import GeodeticOrigin
 from protocol.units import db_to_linear, dbm_to_w
 
 __all__ = [
+    "MAX_AIRSPACE_SIDE_M",
+    "MAX_NFZ",
+    "MAX_REFERENCE_SLOTS",
+    "MAX_SPEED_MPS",
+    "MAX_UAS",
     "Airspace",
     "BaseStation",
     "Battery",
@@ -41,8 +46,28 @@ Superposition = Literal["sink_once", "paper"]
 DecodeFailurePolicy = Literal["hold", "zero_increment"]
 
 
-def _rule(**rules: float) -> dict:
+def _rule(**rules: float | str) -> dict:
+    """Per-value bounds (``gt``, ``ge``, ``lt``, ``le``) and optionally ``why``: the reason shown."""
     return dict(rules)
+
+
+# Semantic bounds: every scenario the loader accepts must plan, fly and log. Each is a
+# physical or wire limit, named in the error when exceeded (``protocol.scenario_load``).
+#: Largest airspace side (and |coordinate|): a low-altitude network cell, and references of a
+#: bounded length (the planner integrates them slot by slot).
+MAX_AIRSPACE_SIDE_M = 10_000.0
+#: Fastest any UAS, reference, gust or NFZ may move (a small UAS cruises at 10-30 m/s); an NFZ
+#: moving faster than any vehicle can fly cannot be kept out of.
+MAX_SPEED_MPS = 100.0
+#: Largest planar acceleration command or increment (10 g).
+MAX_ACCEL_MPS2 = 100.0
+#: Slots in one reference (``stream.max_duration_s / control.dt_s``): the planner costs ~1-3 ms
+#: a slot, so 10k slots plan in seconds; 1 ms slots over 180 s took 185 s.
+MAX_REFERENCE_SLOTS = 10_000
+#: At most this many UAS and NFZs: each UAS is a process and a beam (the side channel carries
+#: 16 beams a slot, larger fleets are served in rotation); every NFZ is a keep-out row per UAS.
+MAX_UAS = 64
+MAX_NFZ = 64
 
 
 @dataclass(frozen=True)
@@ -64,13 +89,13 @@ class BaseStation:
     """The BS: a ULA of ``n_antennas`` at ``position_m`` and ``height_m``."""
 
     position_m: tuple[float, float]
-    height_m: float
-    n_antennas: int = field(metadata=_rule(ge=1))
-    spacing_wavelengths: float = field(metadata=_rule(gt=0))
-    pmax_dbm: float
-    noise_dbm: float
-    processing_noise_dbm: float
-    beta0_db: float
+    height_m: float = field(metadata=_rule(ge=0, le=1000, why="a mast, not a satellite"))
+    n_antennas: int = field(metadata=_rule(ge=1))  # and the side channel's limit (scenario_load)
+    spacing_wavelengths: float = field(metadata=_rule(gt=0, le=10))
+    pmax_dbm: float = field(metadata=_rule(ge=-30, le=60, why="1 uW .. 1 kW"))
+    noise_dbm: float = field(metadata=_rule(ge=-200, le=0))
+    processing_noise_dbm: float = field(metadata=_rule(ge=-200, le=0))
+    beta0_db: float = field(metadata=_rule(ge=-150, le=0, why="a path gain at 1 m"))
 
     @cached_property  # derived once: a frozen value, read in every slot's hot loops
     def pmax_w(self) -> float:
@@ -93,9 +118,9 @@ class BaseStation:
 class Battery:
     """A vehicle's battery: capacity, initial state of charge and a constant propulsion draw."""
 
-    capacity_j: float = field(metadata=_rule(gt=0))
+    capacity_j: float = field(metadata=_rule(gt=0, le=1e9))
     initial_soc: float = field(metadata=_rule(ge=0, le=1))
-    propulsion_power_w: float = field(metadata=_rule(ge=0))
+    propulsion_power_w: float = field(metadata=_rule(ge=0, le=1e5))
 
 
 @dataclass(frozen=True)
@@ -105,7 +130,7 @@ class Uas:
     id: int = field(metadata=_rule(ge=1, le=250))
     start_m: tuple[float, float]
     destination_m: tuple[float, float]
-    altitude_m: float = field(metadata=_rule(gt=0))
+    altitude_m: float = field(metadata=_rule(gt=0, le=1000))
     eh_efficiency: float = field(metadata=_rule(gt=0, le=1))
     battery: Battery
 
@@ -116,9 +141,9 @@ class Nfz:
 
     name: str
     centre_m: tuple[float, float]
-    radius_m: float = field(metadata=_rule(gt=0))
-    velocity_mps: tuple[float, float]
-    margin_m: float = field(metadata=_rule(ge=0))
+    radius_m: float = field(metadata=_rule(gt=0, le=MAX_AIRSPACE_SIDE_M))
+    velocity_mps: tuple[float, float]  # speed <= MAX_SPEED_MPS (scenario_load)
+    margin_m: float = field(metadata=_rule(ge=0, le=MAX_AIRSPACE_SIDE_M))
 
     @property
     def is_mobile(self) -> bool:
@@ -187,23 +212,26 @@ class NfzSet:
 class StreamSettings:
     """Stream-function guidance field (Section IV) and how the reference is flown."""
 
-    c0: float = field(metadata=_rule(gt=0))
-    cv: float = field(metadata=_rule(ge=0))
+    c0: float = field(metadata=_rule(gt=0, le=1e9))
+    cv: float = field(metadata=_rule(ge=0, le=1e9))
     theta1_rad: float = field(metadata=_rule(gt=0, lt=math.pi))
     theta2_rad: float = field(metadata=_rule(gt=0, lt=math.pi))
-    cruise_speed_mps: float = field(metadata=_rule(gt=0))
-    arrival_radius_m: float = field(metadata=_rule(gt=0))
+    cruise_speed_mps: float = field(metadata=_rule(gt=0, le=MAX_SPEED_MPS))
+    arrival_radius_m: float = field(metadata=_rule(gt=0, le=MAX_AIRSPACE_SIDE_M))
     superposition: Superposition
     source_at_start: bool
-    max_duration_s: float = field(metadata=_rule(gt=0))
+    max_duration_s: float = field(metadata=_rule(gt=0))  # and <= MAX_REFERENCE_SLOTS slots (scenario_load)
 
 
 @dataclass(frozen=True)
 class ControlSettings:
     """MPC settings (Section V-A): slot length, horizon, weights and input bounds."""
 
-    dt_s: float = field(metadata=_rule(gt=0))
-    horizon: int = field(metadata=_rule(ge=1))
+    # 20 ms .. 1 s: a slot holds the GCS's decision (p99 ~30 ms for the default scenario on a
+    # loaded 2-core machine, so faster slots cannot run in real time) and 1 s is the longest
+    # gap between setpoints an autopilot tolerates in offboard mode (PX4 COM_OF_LOSS_T = 1 s)
+    dt_s: float = field(metadata=_rule(ge=0.02, le=1.0, why="slots of 20 ms .. 1 s"))
+    horizon: int = field(metadata=_rule(ge=1, le=100))
     q: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=4))
     r: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=2))
     qf: tuple[tuple[float, ...], ...] = field(metadata=_rule(matrix=4))
@@ -211,8 +239,8 @@ class ControlSettings:
     u_max_mps2: tuple[float, float]
     du_min_mps2: tuple[float, float]
     du_max_mps2: tuple[float, float]
-    min_speed_mps: float = field(metadata=_rule(gt=0))
-    max_speed_mps: float = field(metadata=_rule(gt=0))
+    min_speed_mps: float = field(metadata=_rule(gt=0, le=MAX_SPEED_MPS))
+    max_speed_mps: float = field(metadata=_rule(gt=0, le=MAX_SPEED_MPS))
     keep_out: bool
 
 
@@ -220,10 +248,10 @@ class ControlSettings:
 class LinkSettings:
     """Downlink settings (Sections II-B, III): FBL coding and the EH floor."""
 
-    blocklength: int = field(metadata=_rule(ge=1))
-    target_eps: float = field(metadata=_rule(gt=0, lt=0.5))
-    se_threshold_bps_hz: float = field(metadata=_rule(ge=0))
-    pe_min_dbm: float
+    blocklength: int = field(metadata=_rule(ge=1, le=65535, why="LAWN_SLOT_COMMAND.blocklength is uint16"))
+    target_eps: float = field(metadata=_rule(ge=1e-9, lt=0.5))
+    se_threshold_bps_hz: float = field(metadata=_rule(ge=0, le=100))
+    pe_min_dbm: float = field(metadata=_rule(ge=-200, le=60))
     fbl_formula: FblFormula
     decode_failure_policy: DecodeFailurePolicy
 
@@ -237,8 +265,8 @@ class WindSettings:
     """Steady wind plus an Ornstein-Uhlenbeck gust per axis, added to ground velocity."""
 
     mean_mps: tuple[float, float]
-    gust_sigma_mps: float = field(metadata=_rule(ge=0))
-    gust_tau_s: float = field(metadata=_rule(gt=0))
+    gust_sigma_mps: float = field(metadata=_rule(ge=0, le=MAX_SPEED_MPS))
+    gust_tau_s: float = field(metadata=_rule(gt=0, le=1e6))
 
 
 @dataclass(frozen=True)
@@ -246,7 +274,7 @@ class Scenario:
     """A whole run's settings. ``uas`` and ``nfz`` keep file order."""
 
     name: str
-    seed: int = field(metadata=_rule(ge=0))
+    seed: int = field(metadata=_rule(ge=0, le=2**63 - 1))
     origin: GeodeticOrigin
     airspace: Airspace
     base_station: BaseStation

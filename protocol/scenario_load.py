@@ -22,7 +22,16 @@ import numpy as np
 import yaml
 
 from protocol.errors import ScenarioError
-from protocol.scenario import Scenario
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, max_side_channel_antennas
+from protocol.scenario import (
+    MAX_ACCEL_MPS2,
+    MAX_AIRSPACE_SIDE_M,
+    MAX_NFZ,
+    MAX_REFERENCE_SLOTS,
+    MAX_SPEED_MPS,
+    MAX_UAS,
+    Scenario,
+)
 
 __all__ = [
     "DEFAULT_SCENARIO_RESOURCE",
@@ -290,7 +299,8 @@ def _check_bounds(value: float, path: str, rules: Mapping[str, Any], shown: Any 
         if key in rules and not ok:
             bound = rules[key]
             limit = f"{bound:g}" if isinstance(bound, float) else str(bound)
-            raise ScenarioError(path, f"must be {sym} {limit}, got {_show(value if shown is None else shown)}")
+            why = f" ({rules['why']})" if "why" in rules else ""
+            raise ScenarioError(path, f"must be {sym} {limit}{why}, got {_show(value if shown is None else shown)}")
 
 
 def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
@@ -300,12 +310,15 @@ def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
     if all(not isinstance(row, (list, tuple)) for row in value):
         if len(value) != n:
             raise ScenarioError(path, f"diagonal must have {n} elements, got {len(value)}")
-        diag = [_convert(float, v, f"{path}[{i}]", {}) for i, v in enumerate(value)]
+        diag = [_convert(float, v, f"{path}[{i}]", _WEIGHT_RULES) for i, v in enumerate(value)]
         rows = [[diag[i] if i == j else 0.0 for j in range(n)] for i in range(n)]
     else:
         if len(value) != n or any(not isinstance(row, (list, tuple)) or len(row) != n for row in value):
             raise ScenarioError(path, f"must be {n}x{n}, got {_show(value)}")
-        rows = [[_convert(float, v, f"{path}[{i}][{j}]", {}) for j, v in enumerate(row)] for i, row in enumerate(value)]
+        rows = [
+            [_convert(float, v, f"{path}[{i}][{j}]", _WEIGHT_RULES) for j, v in enumerate(row)]
+            for i, row in enumerate(value)
+        ]
     mat = np.array(rows)
     if not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(mat).max())):
         raise ScenarioError(path, f"must be symmetric, got {_show(rows)}")
@@ -317,6 +330,62 @@ def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
 
 # ---------------------------------------------------------------------------------------
 # Cross-field rules
+
+
+#: Weight entries beyond this make the MPC's QP ill-conditioned (the default weights are 1).
+_WEIGHT_RULES: Mapping[str, Any] = {"ge": -1e9, "le": 1e9}
+#: |coordinate| of the BS and NFZ centres (which may lie outside the airspace) at most this.
+_MAX_COORDINATE_M = 10 * MAX_AIRSPACE_SIDE_M
+
+
+def _check_norm(path: str, vector: tuple[float, float], limit: float, what: str) -> None:
+    norm = math.hypot(*vector)
+    if not norm <= limit:
+        raise ScenarioError(path, f"{what} must be <= {limit:g}, got {norm:g} ([{vector[0]:g}, {vector[1]:g}])")
+
+
+def _check_semantic_bounds(s: Scenario) -> None:
+    """Bounds across fields that keep an accepted scenario plannable, flyable and loggable."""
+    if not -500.0 <= s.origin.alt_m <= 10_000.0:
+        raise ScenarioError("origin.alt_m", f"must be in [-500, 10000], got {s.origin.alt_m:g}")
+    a = s.airspace
+    for key in ("x_min_m", "x_max_m", "y_min_m", "y_max_m"):
+        value = getattr(a, key)
+        if not abs(value) <= _MAX_COORDINATE_M:
+            raise ScenarioError(f"airspace.{key}", f"|value| must be <= {_MAX_COORDINATE_M:g}, got {value:g}")
+    for key, side in (("x_max_m", a.x_max_m - a.x_min_m), ("y_max_m", a.y_max_m - a.y_min_m)):
+        if side > MAX_AIRSPACE_SIDE_M:
+            raise ScenarioError(f"airspace.{key}", f"the side must be <= {MAX_AIRSPACE_SIDE_M:g} m, got {side:g}")
+    if len(s.uas) > MAX_UAS:
+        raise ScenarioError("uas", f"at most {MAX_UAS} UAS, got {len(s.uas)}")
+    if len(s.nfz) > MAX_NFZ:
+        raise ScenarioError("nfz", f"at most {MAX_NFZ} NFZs, got {len(s.nfz)}")
+    bs = s.base_station
+    _check_norm("base_station.position_m", bs.position_m, _MAX_COORDINATE_M, "the distance from the origin")
+    nt_max = max_side_channel_antennas(len(s.uas))
+    if bs.n_antennas > nt_max:
+        raise ScenarioError(
+            "base_station.n_antennas",
+            f"must be <= {nt_max} (the side channel's LAWN_TX_CONFIG and LAWN_TX_BEAM frames for "
+            f"{min(len(s.uas), 16)} beams and the slot command must fit one {MAX_DATAGRAM_BYTES}-byte "
+            f"UDP datagram), got {bs.n_antennas}",
+        )
+    for m, zone in enumerate(s.nfz):
+        _check_norm(f"nfz[{m}].centre_m", zone.centre_m, _MAX_COORDINATE_M, "the distance from the origin")
+        _check_norm(f"nfz[{m}].velocity_mps", zone.velocity_mps, MAX_SPEED_MPS, "the speed (m/s)")
+    c = s.control
+    for key in ("u_min_mps2", "u_max_mps2", "du_min_mps2", "du_max_mps2"):
+        for axis, value in enumerate(getattr(c, key)):
+            if not abs(value) <= MAX_ACCEL_MPS2:
+                raise ScenarioError(f"control.{key}[{axis}]", f"|value| must be <= {MAX_ACCEL_MPS2:g}, got {value:g}")
+    slots = s.stream.max_duration_s / c.dt_s
+    if slots > MAX_REFERENCE_SLOTS:
+        raise ScenarioError(
+            "stream.max_duration_s",
+            f"must be <= {MAX_REFERENCE_SLOTS} slots of control.dt_s ({c.dt_s:g} s), got "
+            f"{s.stream.max_duration_s:g} s ({slots:.4g} slots)",
+        )
+    _check_norm("wind.mean_mps", s.wind.mean_mps, MAX_SPEED_MPS, "the speed (m/s)")
 
 
 def _check_cross_field(s: Scenario) -> None:
@@ -331,6 +400,7 @@ def _check_cross_field(s: Scenario) -> None:
         raise ScenarioError("airspace.y_max_m", f"must be > y_min_m ({a.y_min_m:g}), got {a.y_max_m:g}")
     if not s.uas:
         raise ScenarioError("uas", "must list at least one UAS")
+    _check_semantic_bounds(s)
     st = s.stream
     if st.theta2_rad <= st.theta1_rad:
         raise ScenarioError("stream.theta2_rad", f"must be > theta1_rad ({st.theta1_rad:g}), got {st.theta2_rad:g}")

@@ -65,7 +65,7 @@ _DELETE = object()
 BAD_CASES = [
     # (key path, new value, expected one-line message)
     ("nfz[2].radius_m", -3, "nfz[2].radius_m: must be > 0, got -3"),
-    ("control.dt_s", 0, "control.dt_s: must be > 0, got 0"),
+    ("control.dt_s", 0, "control.dt_s: must be >= 0.02 (slots of 20 ms .. 1 s), got 0"),
     ("control.horizon", 0, "control.horizon: must be >= 1, got 0"),
     ("base_station.n_antennas", "six", "base_station.n_antennas: must be an integer, got 'six'"),
     ("wind.gust_sigma_mps", float("nan"), "wind.gust_sigma_mps: must be a finite number, got nan"),

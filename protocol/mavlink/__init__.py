@@ -12,7 +12,9 @@ from protocol.mavlink.codec import (
     ParseStats,
     command_frame_bits,
     frame_bits,
+    max_side_channel_antennas,
     message_to_dict,
+    side_channel_datagram_bytes,
 )
 from protocol.mavlink.dialect import DIALECT_NAME, MESSAGE_ID_RANGE, DialectInfo, dialect_info, load_dialect
 from protocol.mavlink.errors import EndpointError, MavlinkError
@@ -71,7 +73,9 @@ __all__ = [
     "energy_beams_from_covariance",
     "frame_bits",
     "load_dialect",
+    "max_side_channel_antennas",
     "message_to_dict",
     "parse_endpoint",
+    "side_channel_datagram_bytes",
     "signing_key_from_passphrase",
 ]
