@@ -378,6 +378,12 @@ def _check_semantic_bounds(s: Scenario) -> None:
         for axis, value in enumerate(getattr(c, key)):
             if not abs(value) <= MAX_ACCEL_MPS2:
                 raise ScenarioError(f"control.{key}[{axis}]", f"|value| must be <= {MAX_ACCEL_MPS2:g}, got {value:g}")
+    if not c.min_speed_mps <= s.stream.cruise_speed_mps <= c.max_speed_mps:
+        raise ScenarioError(
+            "stream.cruise_speed_mps",
+            f"must be within control.min_speed_mps .. max_speed_mps ({c.min_speed_mps:g} .. {c.max_speed_mps:g}), "
+            f"got {s.stream.cruise_speed_mps:g}",
+        )
     slots = s.stream.max_duration_s / c.dt_s
     if slots > MAX_REFERENCE_SLOTS:
         raise ScenarioError(
