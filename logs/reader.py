@@ -42,7 +42,7 @@ from logs.records import file_records_version
 from protocol.errors import ScenarioError
 from protocol.mavlink import MavCodec, ParseStats
 from protocol.scenario import Scenario
-from protocol.scenario_load import parse_scenario, scenario_data_from_text
+from protocol.scenario_load import parse_scenario, scenario_data_from_text, scenario_to_dict
 
 __all__ = ["DAMAGED_FILE_ERRORS", "FileSummary", "LogRecord", "RunLog", "open_run", "read_mcap_file"]
 
@@ -296,7 +296,6 @@ class RunLog:
         self.run_dir = run_dir
         self.files = files
         self._per_file = per_file
-        self._scenario_data: Any = None
 
     @property
     def finished(self) -> bool:
@@ -324,7 +323,8 @@ class RunLog:
     def scenario(self) -> dict[str, Any] | None:
         """The recorded scenario as a plain mapping, checked by ``protocol``'s loader (a recorded
         scenario that does not load is a :class:`LogUserError` naming the file)."""
-        return None if self.scenario_value is None else self._scenario_data
+        scenario = self.scenario_value
+        return None if scenario is None else scenario_to_dict(scenario)
 
     @cached_property
     def scenario_value(self) -> Scenario | None:
@@ -334,12 +334,9 @@ class RunLog:
             return None
         f, text = found
         try:
-            data = scenario_data_from_text(text, f"{f.path} scenario metadata")
-            scenario = parse_scenario(data)
+            return parse_scenario(scenario_data_from_text(text, f"{f.path} scenario metadata"))
         except ScenarioError as exc:
             raise LogUserError(f"{f.path}: recorded scenario does not load: {exc}") from None
-        self._scenario_data = data
-        return scenario
 
     def file(self, process: str) -> FileSummary:
         for f in self.files:
