@@ -20,6 +20,7 @@ from protocol.frames import GeodeticOrigin
 from protocol.units import db_to_linear, dbm_to_w
 
 __all__ = [
+    "MAX_ACCEL_MPS2",
     "MAX_AIRSPACE_SIDE_M",
     "MAX_NFZ",
     "MAX_REFERENCE_SLOTS",
