@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import typing
 from collections.abc import Mapping
 from importlib import resources
@@ -20,20 +22,46 @@ import numpy as np
 import yaml
 
 from protocol.errors import ScenarioError
-from protocol.scenario import Scenario
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, max_side_channel_antennas
+from protocol.scenario import (
+    MAX_ACCEL_MPS2,
+    MAX_AIRSPACE_SIDE_M,
+    MAX_NFZ,
+    MAX_REFERENCE_SLOTS,
+    MAX_SPEED_MPS,
+    MAX_UAS,
+    Scenario,
+)
 from protocol.scenario_checks import check_geometry
 
 __all__ = [
     "DEFAULT_SCENARIO_RESOURCE",
+    "MAX_SCENARIO_BYTES",
+    "MAX_YAML_DEPTH",
+    "MAX_YAML_NODES",
     "default_scenario_text",
     "dump_scenario",
     "load_scenario",
     "parse_scenario",
+    "parse_scenario_text",
+    "read_scenario_file",
+    "scenario_data_from_text",
     "scenario_to_dict",
     "with_overrides",
 ]
 
 DEFAULT_SCENARIO_RESOURCE = "paper_section_vi.yaml"
+#: A scenario file larger than this is refused before parsing (the default is ~7 kB; 1 MiB
+#: parses in about a second, where a 50 MB list took minutes and gigabytes).
+MAX_SCENARIO_BYTES = 1 << 20
+#: Nesting deeper than this is refused (the schema's deepest value is a 4 x 4 weight matrix
+#: inside a mapping: depth 4).
+MAX_YAML_DEPTH = 32
+#: At most this many YAML nodes, counted with every alias expanded, so an alias bomb
+#: ("billion laughs") is refused before it is walked; the default scenario has ~300.
+MAX_YAML_NODES = 100_000
+#: libyaml's loader when present (fast, and its nesting limit keeps deep input off the C stack).
+_BaseLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def default_scenario_text() -> str:
@@ -41,23 +69,110 @@ def default_scenario_text() -> str:
     return resources.files("protocol").joinpath("data", DEFAULT_SCENARIO_RESOURCE).read_text("utf-8")
 
 
+def read_scenario_file(path: str | Path, limit_bytes: int = MAX_SCENARIO_BYTES) -> str:
+    """The UTF-8 text of a regular file of at most ``limit_bytes``, else one :class:`ScenarioError`.
+
+    Opened non-blocking and checked with ``fstat`` before reading, so a FIFO, a device
+    (``/dev/zero``) or a directory is refused at once instead of hanging or filling memory."""
+    source = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = "a directory" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+            raise ScenarioError("", f"cannot read scenario {source}: {kind}")
+        if info.st_size > limit_bytes:
+            raise ScenarioError(
+                "", f"scenario {source} is {info.st_size} bytes: larger than the {limit_bytes}-byte limit"
+            )
+        chunks: list[bytes] = []
+        size = 0
+        while size <= limit_bytes:  # a file growing while read is still cut at the limit
+            chunk = os.read(fd, limit_bytes + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+    if size > limit_bytes:
+        raise ScenarioError("", f"scenario {source} is larger than the {limit_bytes}-byte limit")
+    data = b"".join(chunks)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"scenario {source} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+
+
+def scenario_data_from_text(text: str, source: str = "<scenario>") -> Any:
+    """Plain data from scenario YAML text: safe tags only, no duplicate keys, bounded size, depth
+    and alias expansion; every problem one :class:`ScenarioError` naming the line."""
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ScenarioError("", f"{source} is larger than the {MAX_SCENARIO_BYTES}-byte limit")
+    loader = _BaseLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_nodes(node, source)
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError("", f"{source} is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    except RecursionError:  # the pure-Python composer on deep nesting (libyaml stops at its own limit)
+        raise ScenarioError("", f"{source}: nesting deeper than the YAML reader allows") from None
+    finally:
+        loader.dispose()
+
+
+def _check_nodes(root: yaml.Node, source: str) -> None:
+    """Walk the composed YAML (aliases expanded, iteratively): depth, node count, duplicate keys."""
+    stack: list[tuple[yaml.Node, str, int]] = [(root, "", 0)]
+    visited = 0
+    while stack:
+        node, path, depth = stack.pop()
+        visited += 1
+        if visited > MAX_YAML_NODES:
+            raise ScenarioError(
+                "", f"{source}: more than {MAX_YAML_NODES} YAML values with aliases expanded (an alias bomb?)"
+            )
+        if depth > MAX_YAML_DEPTH:
+            line = node.start_mark.line + 1
+            raise ScenarioError(path or "<root>", f"nested deeper than {MAX_YAML_DEPTH} levels (line {line})")
+        if isinstance(node, yaml.MappingNode):
+            first_line: dict[Any, int] = {}
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else None
+                line = key.start_mark.line + 1
+                sub = _join(path, str(name))
+                if name is not None and name != "<<":
+                    if name in first_line:
+                        raise ScenarioError(sub, f"duplicate key at line {line} (first at line {first_line[name]})")
+                    first_line[name] = line
+                stack.append((key, sub, depth + 1))
+                stack.append((value, sub, depth + 1))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{i}]", depth + 1) for i, item in enumerate(node.value))
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load and check a scenario file; the packaged default when ``path`` is None."""
     if path is None:
         text, source = default_scenario_text(), DEFAULT_SCENARIO_RESOURCE
     else:
-        source = str(path)
-        try:
-            text = Path(path).read_text("utf-8")
-        except OSError as exc:
-            raise ScenarioError("", f"cannot read scenario {source}: {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError("", f"{source} is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    return parse_scenario(data)
+        text, source = read_scenario_file(path), str(path)
+    return parse_scenario_text(text, source)
+
+
+def parse_scenario_text(text: str, source: str = "<scenario>") -> Scenario:
+    """Check scenario YAML text (as recorded in a log) and build the :class:`Scenario`."""
+    return parse_scenario(scenario_data_from_text(text, source))
 
 
 def parse_scenario(data: Any) -> Scenario:
@@ -148,7 +263,7 @@ def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
         else:
             if len(value) != len(args):
                 raise ScenarioError(path, f"must have {len(args)} elements, got {len(value)}")
-            items = [_convert(a, item, f"{path}[{i}]", {}) for i, (a, item) in enumerate(zip(args, value))]
+            items = [_convert(a, item, f"{path}[{i}]", {}) for i, (a, item) in enumerate(zip(args, value, strict=True))]
         return tuple(items)
     if tp is bool:
         if not isinstance(value, bool):
@@ -186,7 +301,8 @@ def _check_bounds(value: float, path: str, rules: Mapping[str, Any], shown: Any 
         if key in rules and not ok:
             bound = rules[key]
             limit = f"{bound:g}" if isinstance(bound, float) else str(bound)
-            raise ScenarioError(path, f"must be {sym} {limit}, got {_show(value if shown is None else shown)}")
+            why = f" ({rules['why']})" if "why" in rules else ""
+            raise ScenarioError(path, f"must be {sym} {limit}{why}, got {_show(value if shown is None else shown)}")
 
 
 def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
@@ -196,12 +312,15 @@ def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
     if all(not isinstance(row, (list, tuple)) for row in value):
         if len(value) != n:
             raise ScenarioError(path, f"diagonal must have {n} elements, got {len(value)}")
-        diag = [_convert(float, v, f"{path}[{i}]", {}) for i, v in enumerate(value)]
+        diag = [_convert(float, v, f"{path}[{i}]", _WEIGHT_RULES) for i, v in enumerate(value)]
         rows = [[diag[i] if i == j else 0.0 for j in range(n)] for i in range(n)]
     else:
         if len(value) != n or any(not isinstance(row, (list, tuple)) or len(row) != n for row in value):
             raise ScenarioError(path, f"must be {n}x{n}, got {_show(value)}")
-        rows = [[_convert(float, v, f"{path}[{i}][{j}]", {}) for j, v in enumerate(row)] for i, row in enumerate(value)]
+        rows = [
+            [_convert(float, v, f"{path}[{i}][{j}]", _WEIGHT_RULES) for j, v in enumerate(row)]
+            for i, row in enumerate(value)
+        ]
     mat = np.array(rows)
     if not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(mat).max())):
         raise ScenarioError(path, f"must be symmetric, got {_show(rows)}")
@@ -213,6 +332,68 @@ def _matrix(value: Any, n: int, path: str) -> tuple[tuple[float, ...], ...]:
 
 # ---------------------------------------------------------------------------------------
 # Cross-field rules
+
+
+#: Weight entries beyond this make the MPC's QP ill-conditioned (the default weights are 1).
+_WEIGHT_RULES: Mapping[str, Any] = {"ge": -1e9, "le": 1e9}
+#: |coordinate| of the BS and NFZ centres (which may lie outside the airspace) at most this.
+_MAX_COORDINATE_M = 10 * MAX_AIRSPACE_SIDE_M
+
+
+def _check_norm(path: str, vector: tuple[float, float], limit: float, what: str) -> None:
+    norm = math.hypot(*vector)
+    if not norm <= limit:
+        raise ScenarioError(path, f"{what} must be <= {limit:g}, got {norm:g} ([{vector[0]:g}, {vector[1]:g}])")
+
+
+def _check_semantic_bounds(s: Scenario) -> None:
+    """Bounds across fields that keep an accepted scenario plannable, flyable and loggable."""
+    if not -500.0 <= s.origin.alt_m <= 10_000.0:
+        raise ScenarioError("origin.alt_m", f"must be in [-500, 10000], got {s.origin.alt_m:g}")
+    a = s.airspace
+    for key in ("x_min_m", "x_max_m", "y_min_m", "y_max_m"):
+        value = getattr(a, key)
+        if not abs(value) <= _MAX_COORDINATE_M:
+            raise ScenarioError(f"airspace.{key}", f"|value| must be <= {_MAX_COORDINATE_M:g}, got {value:g}")
+    for key, side in (("x_max_m", a.x_max_m - a.x_min_m), ("y_max_m", a.y_max_m - a.y_min_m)):
+        if side > MAX_AIRSPACE_SIDE_M:
+            raise ScenarioError(f"airspace.{key}", f"the side must be <= {MAX_AIRSPACE_SIDE_M:g} m, got {side:g}")
+    if len(s.uas) > MAX_UAS:
+        raise ScenarioError("uas", f"at most {MAX_UAS} UAS, got {len(s.uas)}")
+    if len(s.nfz) > MAX_NFZ:
+        raise ScenarioError("nfz", f"at most {MAX_NFZ} NFZs, got {len(s.nfz)}")
+    bs = s.base_station
+    _check_norm("base_station.position_m", bs.position_m, _MAX_COORDINATE_M, "the distance from the origin")
+    nt_max = max_side_channel_antennas(len(s.uas))
+    if bs.n_antennas > nt_max:
+        raise ScenarioError(
+            "base_station.n_antennas",
+            f"must be <= {nt_max} (the side channel's LAWN_TX_CONFIG and LAWN_TX_BEAM frames for "
+            f"{min(len(s.uas), 16)} beams and the slot command must fit one {MAX_DATAGRAM_BYTES}-byte "
+            f"UDP datagram), got {bs.n_antennas}",
+        )
+    for m, zone in enumerate(s.nfz):
+        _check_norm(f"nfz[{m}].centre_m", zone.centre_m, _MAX_COORDINATE_M, "the distance from the origin")
+        _check_norm(f"nfz[{m}].velocity_mps", zone.velocity_mps, MAX_SPEED_MPS, "the speed (m/s)")
+    c = s.control
+    for key in ("u_min_mps2", "u_max_mps2", "du_min_mps2", "du_max_mps2"):
+        for axis, value in enumerate(getattr(c, key)):
+            if not abs(value) <= MAX_ACCEL_MPS2:
+                raise ScenarioError(f"control.{key}[{axis}]", f"|value| must be <= {MAX_ACCEL_MPS2:g}, got {value:g}")
+    if not c.min_speed_mps <= s.stream.cruise_speed_mps <= c.max_speed_mps:
+        raise ScenarioError(
+            "stream.cruise_speed_mps",
+            f"must be within control.min_speed_mps .. max_speed_mps ({c.min_speed_mps:g} .. {c.max_speed_mps:g}), "
+            f"got {s.stream.cruise_speed_mps:g}",
+        )
+    slots = s.stream.max_duration_s / c.dt_s
+    if slots > MAX_REFERENCE_SLOTS:
+        raise ScenarioError(
+            "stream.max_duration_s",
+            f"must be <= {MAX_REFERENCE_SLOTS} slots of control.dt_s ({c.dt_s:g} s), got "
+            f"{s.stream.max_duration_s:g} s ({slots:.4g} slots)",
+        )
+    _check_norm("wind.mean_mps", s.wind.mean_mps, MAX_SPEED_MPS, "the speed (m/s)")
 
 
 def _check_cross_field(s: Scenario) -> None:
@@ -227,6 +408,7 @@ def _check_cross_field(s: Scenario) -> None:
         raise ScenarioError("airspace.y_max_m", f"must be > y_min_m ({a.y_min_m:g}), got {a.y_max_m:g}")
     if not s.uas:
         raise ScenarioError("uas", "must list at least one UAS")
+    _check_semantic_bounds(s)
     st = s.stream
     if st.theta2_rad <= st.theta1_rad:
         raise ScenarioError("stream.theta2_rad", f"must be > theta1_rad ({st.theta1_rad:g}), got {st.theta2_rad:g}")
