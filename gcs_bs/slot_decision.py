@@ -116,7 +116,7 @@ class SlotDecider:
             on_beamforming(decision)
         if commands is None:
             commands = self.bank.collect()
-            if any(commands[k].r_st_bits != r for k, r in zip(ids, r_st)):
+            if any(commands[k].r_st_bits != r for k, r in zip(ids, r_st, strict=True)):
                 raise GcsError("controller rates differ from the reference's: the overlap is not valid here")
             decision = replace(decision, mpc_cost=np.array([max(commands[k].cost, 1e-12) for k in ids], dtype=float))
         t3 = time.perf_counter()  # mpc_s: the time the controllers added to the slot, beside the beamforming

@@ -277,7 +277,8 @@ class Station:
             side.append(b"".join(self.codec.encode_tx_config(tx)))
 
         self._commanded_slot = n
-        out = self.decider.decide(n, {k: self.fleet.tracks[k].estimate for k in ids}, encode_side_channel)
+        estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
+        out = self.decider.decide(n, estimates, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
@@ -467,4 +468,5 @@ class Station:
             unlogged_rejected_datagrams=self.unlogged_rejected_datagrams,
             end_acknowledged=tuple(r.end_acknowledged),
             rejected=dict(self.fleet.rejected),
+            kernel_dropped=self.transport.kernel_dropped,
         )

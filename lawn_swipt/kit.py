@@ -206,7 +206,7 @@ class SitlHandle:
         """The live process objects: ``gcs`` and ``uas<id>``."""
         out = {"gcs": self._run.gcs} if self._run.gcs is not None else {}
         out.update({f"uas{k}": p for k, p in self._run.vehicles.items()})
-        return out  # type: ignore[return-value]
+        return out
 
     def vehicle(self, uas_id: int) -> VehicleView:
         """The last slot and position seen from one vehicle (needs the monitor)."""

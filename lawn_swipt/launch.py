@@ -322,7 +322,7 @@ class SitlRun:
         deadline does not depend on its output) and :class:`LaunchError` is raised.
         """
         assert self.gcs is not None and self.gcs.stdout is not None
-        gcs = self.gcs
+        gcs, lines = self.gcs, self.gcs.stdout
         expired = threading.Event()
 
         def _expire() -> None:
@@ -335,7 +335,7 @@ class SitlRun:
             timer.daemon = True
             timer.start()
         try:
-            for line in gcs.stdout:
+            for line in lines:
                 if expired.is_set():
                     break
                 parts = line.split()

@@ -162,7 +162,7 @@ class McapLog:
         self._dialect = dialect if dialect is not None else dialect_info()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         try:
-            self._stream = open(self.partial_path, "xb")
+            self._stream = open(self.partial_path, "xb")  # noqa: SIM115 - open for the writer's lifetime, closed by close()
         except FileExistsError:
             raise LogUserError(f"{self.partial_path} exists: another {process} is writing this run") from None
         self._wall = wall_clock_ns

@@ -345,6 +345,8 @@ class SummaryRecord:
     end_acknowledged: tuple[int, ...] = ()
     #: frames the station refused after the parser, by kind (unsigned under ``required``, range checks)
     rejected: dict[str, int] = field(default_factory=dict)
+    #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
+    kernel_dropped: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -368,6 +370,7 @@ class SummaryRecord:
             "unlogged_rejected_datagrams": self.unlogged_rejected_datagrams,
             "end_acknowledged": list(self.end_acknowledged),
             "rejected": dict(self.rejected),
+            "kernel_dropped": self.kernel_dropped,
         }
 
     @classmethod
@@ -393,6 +396,7 @@ class SummaryRecord:
             d["unlogged_rejected_datagrams"],
             tuple(d.get("end_acknowledged", ())),
             dict(d.get("rejected", {})),
+            int(d.get("kernel_dropped", 0)),
         )
 
 

@@ -171,6 +171,8 @@ class CountersRecord:
     #: frames the vehicle refused after the parser, by kind (unsigned under ``required``,
     #: far-future or superseded slot commands, bad side-channel beams, refused PARAM_SET, ...)
     rejected: dict[str, int] = field(default_factory=dict)
+    #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
+    kernel_dropped: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -193,6 +195,7 @@ class CountersRecord:
             "tx_slots_dropped": self.tx_slots_dropped,
             "parser": dict(self.parser),
             "rejected": dict(self.rejected),
+            "kernel_dropped": self.kernel_dropped,
         }
 
     @classmethod
@@ -217,6 +220,7 @@ class CountersRecord:
             d["tx_slots_dropped"],
             dict(d["parser"]),
             dict(d.get("rejected", {})),
+            int(d.get("kernel_dropped", 0)),
         )
 
     def dropped(self) -> dict[str, int]:
@@ -231,6 +235,8 @@ class CountersRecord:
         out.update({f"unapplicable_{k}": v for k, v in self.unapplicable.items() if v})
         out.update({k: v for k, v in self.rejected.items() if v})
         out.update(parser_dropped(self.parser))
+        if self.kernel_dropped:
+            out["kernel_dropped"] = self.kernel_dropped
         return out
 
 

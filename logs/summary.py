@@ -95,6 +95,8 @@ def _gcs_dropped(station: SummaryRecord | None) -> dict[str, int]:
     out.update({k: v for k, v in station.rejected.items() if v})
     if station.unknown_systems:
         out["unknown_systems"] = station.unknown_systems
+    if station.kernel_dropped:
+        out["kernel_dropped"] = station.kernel_dropped
     return out
 
 

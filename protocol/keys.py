@@ -22,6 +22,7 @@ import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 from protocol.errors import ProtocolUserError
 from protocol.mavlink.signing import FUTURE_WINDOW_TICKS, SigningConfig, SigningPolicy, signing_key_from_passphrase
@@ -160,13 +161,13 @@ def load_signing_key(key_file: str | Path | None = None, env: Mapping[str, str] 
     return None
 
 
-def unsigned_allowed_ids(dialect: object, policy: SigningPolicy) -> frozenset[int]:
+def unsigned_allowed_ids(dialect: ModuleType, policy: SigningPolicy) -> frozenset[int]:
     """Message ids the parser accepts unsigned under ``required``: :data:`UNSIGNED_ALLOWED_MESSAGES`
     (read-only: neither process acts on them unsigned; unsigned requests get no reply, so no
     unsigned datagram draws an answer). Empty under the other policies (unused there)."""
     if policy != "required":
         return frozenset()
-    mavlink_map = dialect.mavlink_map
+    mavlink_map = vars(dialect)["mavlink_map"]  # the generated module's id -> message class table
     return frozenset(i for i, cls in mavlink_map.items() if cls.msgname in UNSIGNED_ALLOWED_MESSAGES)
 
 
@@ -200,7 +201,7 @@ def signing_config(
     policy: SigningPolicy,
     *,
     link_id: int,
-    dialect: object,
+    dialect: ModuleType,
     base_ticks: int | None = None,
     peer_link_ids: frozenset[int] | None = None,
 ) -> SigningConfig:

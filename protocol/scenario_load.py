@@ -245,7 +245,7 @@ def _build(cls: type, data: Any, path: str) -> Any:
 
 def _convert(tp: Any, value: Any, path: str, rules: Mapping[str, Any]) -> Any:
     origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         return _build(tp, value, path)
     if "matrix" in rules:
         return _matrix(value, int(rules["matrix"]), path)

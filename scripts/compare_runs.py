@@ -67,7 +67,7 @@ def compare(run_a: Path, run_b: Path, rtol: float, rename: dict[str, str], ignor
         ra, rb = a.get(topic, []), b.get(topic, [])
         if len(ra) != len(rb):
             problems.append(f"{topic}: {len(ra)} records vs {len(rb)}")
-        for n, ((ta, va), (tb, vb)) in enumerate(zip(ra, rb)):
+        for n, ((ta, va), (_tb, vb)) in enumerate(zip(ra, rb, strict=False)):  # a length mismatch is reported above
             fa: dict[str, Any] = {}
             fb: dict[str, Any] = {}
             _flatten(va, "", rename, fa)

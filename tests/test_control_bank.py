@@ -43,7 +43,7 @@ def test_worker_commands_are_identical_to_local_ones() -> None:
                 assert a[k].r_st_bits == _rate_at(refs[k], n, scenario.control.dt_s, scenario.control.min_speed_mps)
                 truth[k].step(a[k].u, scenario.control.dt_s)
         worker.submit(40, {ids[0]: np.array([np.nan, 0.0, 0.0, 10.0])})
-        with pytest.raises(ControlError, match="controller worker: .*") as failed:
+        with pytest.raises(ControlError, match=r"controller worker: .*") as failed:
             worker.collect()  # a bad estimate is reported from the worker, which keeps serving
         # the worker's traceback travels with the error: where in the worker it was raised
         assert isinstance(failed.value, ControllerWorkerError)

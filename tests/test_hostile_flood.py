@@ -39,6 +39,12 @@ DURATION_S = 45.0  # every UAS still flying (the first arrives at 52.7 s)
 #: the flood stops this many slots before the flight ends, so all of it lands while every
 #: process still reads (a lockstep flight can be shorter in wall time than the paced flood)
 STOP_BEFORE_END_SLOTS = 40
+#: rounds of garbage per port and slot: paced by the run's slots, not the wall clock, so however
+#: slowly a loaded machine runs the processes, a burst of 10 slots' flood (~420 datagrams of
+#: < 600 bytes a port, < 1 MB of kernel buffer) fits several times in the receive buffer
+#: (4 MiB asked) that a process drains every slot: no genuine frame is lost, and the kernel's
+#: drop count (asserted 0) proves it
+ROUNDS_PER_SLOT = 3
 _NAN, _INF = float("nan"), float("inf")
 
 
@@ -147,13 +153,18 @@ def _flood(run: SitlRun, key: bytes, counts: dict[str, dict[str, int]], slot: li
                 sock.sendto(rng.integers(0, 256, MAX_DATAGRAM_BYTES, dtype=np.uint8).tobytes(), addr)
                 counts[name]["oversized"] = counts[name].get("oversized", 0) + 1
         last_slot = int(DURATION_S / 0.1) - STOP_BEFORE_END_SLOTS
+        rounds = 0
         while any(sum(c.values()) < PER_PORT for c in counts.values()) and slot[0] < last_slot:
+            # the GCS reports its slot every 10 slots: the budget allows a burst of 10 slots' rounds
+            if rounds >= ROUNDS_PER_SLOT * (slot[0] + 10):
+                time.sleep(0.001)  # wait for the run: every process reads its socket each slot
+                continue
             for name, addr in ports.items():
                 target = None if name == "gcs" else int(name[3:])
                 for kind, data in _garbage(rng, codecs, target, 10**6):  # a future slot: only the values are wrong
                     sock.sendto(data, addr)
                     counts[name][kind] = counts[name].get(kind, 0) + 1
-            time.sleep(0.0005)  # paced: the receive buffers never overflow, so no valid frame is lost
+            rounds += 1
     done.set()
 
 
@@ -211,6 +222,7 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) ->
         sent = info["counts"][f"uas{k}"]
         c = [r.value for r in log.messages([f"/uas{k}/counters"])][-1]
         p = c["parser"]
+        assert c["kernel_dropped"] == 0  # measured (SO_RXQ_OVFL): the paced flood cost no datagram
         assert p["datagrams"] >= sum(sent.values())
         # the largest datagrams UDP carries (65,507 bytes) arrive whole and are skipped as garbage
         # (the codec's oversized_datagrams counts only larger ones, which UDP cannot deliver)
@@ -228,6 +240,7 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) ->
         assert dropped["out_of_range_commands"] == sent["out_of_range"] and dropped["stale_commands"] == sent["stale"]
     station = [r.value for r in log.messages(["/gcs/summary"])][-1]
     sent = info["counts"]["gcs"]
+    assert station["kernel_dropped"] == 0
     assert station["parser"]["datagrams"] >= sum(sent.values())  # the flood landed while the GCS flew
     assert station["parser"]["wrong_link"] == sent["stranger"]  # signed, but on a link no vehicle uses
     assert station["parser"]["bytes"] >= sent["oversized"] * MAX_DATAGRAM_BYTES

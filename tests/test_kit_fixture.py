@@ -193,11 +193,13 @@ def test_wait_for_arrival_by_telemetry_then_for_the_end(tmp_path: Path) -> None:
 
 def test_leaving_the_block_on_an_exception_stops_everything(tmp_path: Path) -> None:
     pids: set[int] = set()
-    with pytest.raises(RuntimeError, match="test body failed"):
-        with launch_sitl(vehicles=1, duration_s=30.0, run_dir=tmp_path / "run") as sitl:
-            pids = set(sitl.pids)
-            sitl.wait_for_slot(2)
-            raise RuntimeError("test body failed")
+    with (
+        pytest.raises(RuntimeError, match="test body failed"),
+        launch_sitl(vehicles=1, duration_s=30.0, run_dir=tmp_path / "run") as sitl,
+    ):
+        pids = set(sitl.pids)
+        sitl.wait_for_slot(2)
+        raise RuntimeError("test body failed")
     assert pids and not [p for p in pids if _alive(p)]
     assert not _our_children()
     summary = sitl.summary()

@@ -8,6 +8,7 @@ packages as a module (``uas_sim``, ``gcs_bs.control.bank``) counts as an import 
 from __future__ import annotations
 
 import ast
+import itertools
 from pathlib import Path
 
 import pytest
@@ -47,7 +48,7 @@ def _imports(path: Path, modules: set[str] | None = None) -> set[str]:
                 found.add(node.value.split(".")[0])
         elif isinstance(node, (ast.List, ast.Tuple, ast.Call)):
             items = node.args if isinstance(node, ast.Call) else node.elts
-            for before, item in zip(items, items[1:]):
+            for before, item in itertools.pairwise(items):
                 if (
                     isinstance(before, ast.Constant)
                     and before.value == "-m"

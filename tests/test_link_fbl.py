@@ -128,7 +128,11 @@ def test_channel_and_powers_match_the_paper_formulas():
     cov = x @ x.conj().T
     s, i = signal_interference_w(w, cov, h)
     for k in range(2):
-        tr = lambda m: np.real(np.trace(m @ np.outer(h[k], h[k].conj())))  # noqa: E731
+        hk = np.outer(h[k], h[k].conj())
+
+        def tr(m: np.ndarray, hk: np.ndarray = hk) -> float:
+            return float(np.real(np.trace(m @ hk)))
+
         ws = [np.outer(w[j], w[j].conj()) for j in range(2)]
         assert s[k] == pytest.approx(tr(ws[k]), rel=1e-12)
         assert i[k] == pytest.approx(tr(ws[1 - k]) + tr(cov), rel=1e-12)

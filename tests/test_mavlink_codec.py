@@ -129,8 +129,8 @@ def test_standard_telemetry_round_trip(codec: MavCodec, name: str) -> None:
     d = load_dialect()
     cls = next(c for c in d.mavlink_map.values() if c.msgname == name)
     rng = np.random.default_rng(abs(hash(name)) % (1 << 32))
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))  # array_lengths follow wire order
-    values = {f: _value_for(t, lengths[f], rng) for f, t in zip(cls.fieldnames, cls.fieldtypes)}
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # array_lengths follow wire order
+    values = {f: _value_for(t, lengths[f], rng) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)}
     result = codec.parse_datagram(codec.encode(name, **dict(values)))
     assert result.stats.frames == 1, result.stats
     msg = result.messages[0]

@@ -101,7 +101,7 @@ def test_parallel_first_use_generates_one_importable_module(tmp_path: Path) -> N
         for _ in range(2)
     ]
     outs = [p.communicate(timeout=120) for p in procs]
-    for proc, (out, err) in zip(procs, outs):
+    for proc, (out, err) in zip(procs, outs, strict=True):
         assert proc.returncode == 0, err
         assert out.strip() == "[61500, 61501, 61502, 61503, 61504, 61505]"
     files = sorted(f for f in cache.iterdir() if f.name != "__pycache__")

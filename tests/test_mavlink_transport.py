@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+import sys
 import time
 
 import pytest
@@ -81,3 +83,23 @@ def test_bind_conflict_and_missing_peer_are_user_errors() -> None:
             UdpTransport(first.local_address)
         with pytest.raises(EndpointError):
             first.sendto(b"x")  # udpin that has heard from nobody has no peer
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_RXQ_OVFL is Linux's")
+def test_kernel_drops_at_a_full_receive_queue_are_counted() -> None:
+    """Every datagram sent to a socket on loopback is either read or dropped by the kernel at
+    the receive queue, and the transport counts the drops (SO_RXQ_OVFL): read + dropped = sent."""
+    rx = UdpTransport(recv_buffer_bytes=4096)  # the kernel's minimum-ish buffer: a few datagrams fit
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            sent = 500
+            for n in range(sent):
+                tx.sendto(n.to_bytes(4, "little") * 25, rx.local_address)
+            got = rx.recv_all()  # the few that fit; the count rides on the next datagram queued
+            tx.sendto(b"last", rx.local_address)
+            assert rx.wait(scaled_s(5))
+            got += rx.recv_all()
+        assert rx.kernel_dropped > 0
+        assert len(got) + rx.kernel_dropped == sent + 1
+    finally:
+        rx.close()

@@ -180,7 +180,7 @@ def test_tlog_round_trips_through_pymavlink_and_mavlogdump(run_dir: Path, tmp_pa
     assert [f for _, f in got] == [f for _, f in expected]
     # pymavlink keeps the stamp as a float of seconds since 1970: 1 us resolution needs 2^-52 *
     # 1.8e9 s = 0.4 us of float64 resolution, so the round trip is exact to +-1 us.
-    assert max(abs(a - b) for (a, _), (b, _) in zip(got, expected)) <= 1
+    assert max(abs(a - b) for (a, _), (b, _) in zip(got, expected, strict=True)) <= 1
     n_local = sum(1 for _, f in expected if f[0] == 0xFD and int.from_bytes(f[7:10], "little") == 32)
     dump = subprocess.run(
         [sys.executable, str(VENV_BIN / "mavlogdump.py"), "--types", "LOCAL_POSITION_NED", str(path)],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -62,7 +64,7 @@ def test_threshold_below_the_frame_floor_changes_nothing(slots):
 
 def test_served_sets_shrink_as_the_threshold_rises(by_threshold):
     for scheme, runs in by_threshold.items():
-        for lo, hi in zip(runs, runs[1:]):
+        for lo, hi in itertools.pairwise(runs):
             # A UAS served at the stricter threshold is served at the looser one, slot by slot.
             assert np.all(hi["served_mask"] <= lo["served_mask"]), scheme
         assert np.mean(runs[-1]["served"]) < np.mean(runs[0]["served"]), scheme
@@ -83,7 +85,7 @@ def test_harvest_falls_as_the_threshold_rises_for_the_same_served_uas(by_thresho
     """
     for scheme, runs in by_threshold.items():
         ratios = []
-        for lo, hi in zip(runs, runs[1:]):
+        for lo, hi in itertools.pairwise(runs):
             key = "min_harvest_w" if scheme == "fairness" else "harvest_w"
             for r in (lo, hi):
                 r["min_harvest_w"] = np.min(r["harvest_uas_w"], axis=1)
@@ -127,12 +129,14 @@ def test_ao_converges_within_ten_iterations_and_monotonically(slots):
 def test_value_sweep_table_and_figure(tmp_path, by_threshold, slots):
     import csv
 
-    rows = [{"x": t, "scheme": s, **r} for s, runs in by_threshold.items() for t, r in zip(THRESHOLDS, runs)]
+    rows = [
+        {"x": t, "scheme": s, **r} for s, runs in by_threshold.items() for t, r in zip(THRESHOLDS, runs, strict=True)
+    ]
     write_sweep_csv("threshold", rows, slots, tmp_path / "t.csv", SC.control.dt_s)
     with (tmp_path / "t.csv").open() as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == len(rows)
-    for line, r in zip(table, rows):
+    for line, r in zip(table, rows, strict=True):
         assert float(line["mean_served"]) == pytest.approx(np.mean(r["served"]), abs=1e-4)
         assert float(line["rate_req_bit_per_use"]) == pytest.approx(max(FLOOR, r["x"]), abs=1e-6)
         assert float(line["mean_energy_per_slot_j"]) == pytest.approx(

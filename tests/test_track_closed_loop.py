@@ -67,7 +67,7 @@ def test_entry_points_on_boundary_and_deterministic(scenario):
     a = random_entry_points(scenario, np.random.default_rng(1))
     b = random_entry_points(scenario, np.random.default_rng(1))
     assert a == b
-    for uas_id, (x, y) in a.items():
+    for x, y in a.values():
         on_edge = min(
             abs(x - scenario.airspace.x_min_m),
             abs(x - scenario.airspace.x_max_m),

@@ -50,8 +50,8 @@ class VehicleLimits:
     def from_control(cls, control: ControlSettings) -> VehicleLimits:
         """The limits a scenario's ``control`` section sets."""
         return cls(
-            tuple(control.u_min_mps2),
-            tuple(control.u_max_mps2),
+            (float(control.u_min_mps2[0]), float(control.u_min_mps2[1])),
+            (float(control.u_max_mps2[0]), float(control.u_max_mps2[1])),
             float(control.min_speed_mps),
             float(control.max_speed_mps),
         )

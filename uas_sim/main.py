@@ -33,7 +33,8 @@ def _spawn(text: str) -> tuple[float, float, float, float]:
         values = ()
     if len(values) != 4 or not all(map(math.isfinite, values)):
         raise argparse.ArgumentTypeError(f"expected four finite numbers X,Y,THETA,V, got {text!r}")
-    return values  # type: ignore[return-value]
+    x, y, theta, v = values
+    return x, y, theta, v
 
 
 def build_parser() -> argparse.ArgumentParser:

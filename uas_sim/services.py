@@ -182,7 +182,7 @@ class VehicleServices:
 
     def _command(self, msg: MavMessage) -> list[tuple[str, dict]]:
         cmd = int(msg.command)
-        if cmd == MAV_CMD_REQUEST_MESSAGE or cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        if cmd in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msg_id = 148 if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(msg.param1)
             name = MESSAGE_IDS.get(msg_id)
             reply = self.reply_message(name) if name else None

@@ -773,4 +773,5 @@ class VehicleSim:
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
             rejected={**self.rejected, **self.services.rejected},
+            kernel_dropped=self.transport.kernel_dropped,
         )

@@ -13,6 +13,7 @@ commands; ``submit`` starts a slot, ``collect`` returns its commands.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -199,10 +200,8 @@ class WorkerControllers:
 
     def close(self) -> None:
         """Stop the worker (it also ends by itself when this process's end of the pipe closes)."""
-        try:
+        with contextlib.suppress(OSError, ValueError):  # the worker is gone already
             self._conn.send(("close",))
-        except (OSError, ValueError):
-            pass
         try:
             self._proc.wait(timeout=5.0)
         except subprocess.TimeoutExpired:

@@ -56,9 +56,7 @@ class CvxpySlotQp:
             pick[np.arange(nk), template.ko_slack] = 1.0
             cons += [self.ko_a @ self.du + pick @ slack >= self.ko_lo, slack >= 0]
             objective = (
-                objective
-                + template.slack_penalty * cp.sum(slack)
-                + template.slack_quadratic * cp.sum_squares(slack)
+                objective + template.slack_penalty * cp.sum(slack) + template.slack_quadratic * cp.sum_squares(slack)
             )
         self.problem = cp.Problem(cp.Minimize(objective), cons)
 

@@ -16,9 +16,10 @@ __all__ = ["plot_plan"]
 
 
 def plot_plan(
-    scenario: Scenario, refs: Mapping[int, Reference], path: str | Path, settings: PlannerSettings = PlannerSettings()
+    scenario: Scenario, refs: Mapping[int, Reference], path: str | Path, settings: PlannerSettings | None = None
 ) -> None:
     """Write a two-panel PNG: (a) psi contours at t = 0 with the NFZs, (b) the references."""
+    settings = PlannerSettings() if settings is None else settings
     import matplotlib
 
     matplotlib.use("Agg")
@@ -59,7 +60,7 @@ def plot_plan(
 
     # (b) references with NFZs where they are when each UAS passes closest
     ax2 = axes[1]
-    for ref, colour in zip(refs.values(), colours):
+    for ref, colour in zip(refs.values(), colours, strict=False):  # colours cycle past the fleet
         x, y = ref.state[:, 0], ref.state[:, 1]
         ax2.plot(
             x,

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         truth.step(cmd.u, scenario.control.dt_s)
     cvx = CvxpySlotQp(qps[0], args.cvxpy_solver)
     cvx_t, diff = [], []
-    for qp, sol in tqdm(list(zip(qps, sols)), desc="cvxpy", unit="slot", file=sys.stderr):
+    for qp, sol in tqdm(list(zip(qps, sols, strict=True)), desc="cvxpy", unit="slot", file=sys.stderr):
         z, elapsed, _status = cvx.solve(qp)
         cvx_t.append(elapsed)
         diff.append(float(np.max(np.abs(z[: 2 * args.horizon] - sol[: 2 * args.horizon]))))

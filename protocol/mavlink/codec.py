@@ -159,7 +159,7 @@ class MavCodec:
         self._by_name = {cls.msgname: cls for cls in self._d.mavlink_map.values()}
         #: the char[] fields of each message, which take text (encoded to bytes here)
         self._text_fields = {
-            cls.msgname: tuple(f for f, t in zip(cls.fieldnames, cls.fieldtypes) if t == "char")
+            cls.msgname: tuple(f for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True) if t == "char")
             for cls in self._d.mavlink_map.values()
         }
         self._signing = signing

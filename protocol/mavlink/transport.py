@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import select
 import socket
+import sys
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -22,6 +23,7 @@ __all__ = ["Address", "EndpointMode", "Transport", "UdpEndpoint", "UdpTransport"
 
 EndpointMode = Literal["udpin", "udpout"]
 Address = tuple[str, int]
+_ANCILLARY_BYTES = socket.CMSG_SPACE(4)
 _RECV_BYTES = 65535
 
 
@@ -38,6 +40,11 @@ class Transport(Protocol):
 
     def wait(self, timeout_s: float) -> bool:
         """Block up to ``timeout_s`` until a datagram is waiting; True if one is."""
+        ...
+
+    @property
+    def kernel_dropped(self) -> int:
+        """Datagrams the operating system dropped before we read them (a full receive buffer)."""
         ...
 
     def fileno(self) -> int:
@@ -85,19 +92,43 @@ def parse_endpoint(text: str) -> UdpEndpoint:
     return UdpEndpoint(mode, host, port)  # type: ignore[arg-type]
 
 
-class UdpTransport:
-    """A non-blocking UDP socket: ``sendto``, ``recv_all``, ``wait`` for readability."""
+#: Linux's SO_RXQ_OVFL (Python names it only on some builds): each datagram then carries the
+#: socket's count of datagrams the kernel dropped for a full receive queue.
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)
+#: The receive buffer asked for: a slot's traffic of 64 vehicles (side channel included) many
+#: times over; the kernel caps it at net.core.rmem_max.
+RECV_BUFFER_BYTES = 4 << 20
 
-    def __init__(self, bind: Address = ("127.0.0.1", 0), default_peer: Address | None = None) -> None:
+
+class UdpTransport:
+    """A non-blocking UDP socket: ``sendto``, ``recv_all``, ``wait`` for readability.
+
+    On Linux the kernel's drops at this socket (receive queue full) are measured with
+    SO_RXQ_OVFL and exposed as :attr:`kernel_dropped`, so a flood that costs genuine frames is
+    counted rather than silent."""
+
+    def __init__(
+        self,
+        bind: Address = ("127.0.0.1", 0),
+        default_peer: Address | None = None,
+        recv_buffer_bytes: int = RECV_BUFFER_BYTES,
+    ) -> None:
         family = socket.AF_INET6 if ":" in bind[0] else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer_bytes)
             self._sock.bind(bind)
         except OSError as exc:
             self._sock.close()
             raise EndpointError(f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror or exc}") from None
         self._sock.setblocking(False)
+        self._drop_counter = sys.platform.startswith("linux")
+        if self._drop_counter:
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+            except OSError:
+                self._drop_counter = False
+        self._kernel_dropped = 0
         self._default_peer = default_peer
         self._last_peer: Address | None = None
         self.datagrams_sent = 0
@@ -142,12 +173,24 @@ class UdpTransport:
         self.datagrams_sent += 1
         return True
 
+    @property
+    def kernel_dropped(self) -> int:
+        """Datagrams the kernel dropped at this socket so far (full receive queue; Linux), as of
+        the last datagram read."""
+        return self._kernel_dropped
+
     def recv_all(self, max_datagrams: int = 10_000) -> list[tuple[bytes, Address]]:
         """Every datagram waiting now (up to ``max_datagrams``), without blocking."""
         out: list[tuple[bytes, Address]] = []
         while len(out) < max_datagrams:
             try:
-                data, addr = self._sock.recvfrom(_RECV_BYTES)
+                if self._drop_counter:
+                    data, ancillary, _flags, addr = self._sock.recvmsg(_RECV_BYTES, _ANCILLARY_BYTES)
+                    for level, kind, value in ancillary:
+                        if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                            self._kernel_dropped = max(self._kernel_dropped, int.from_bytes(value[:4], sys.byteorder))
+                else:
+                    data, addr = self._sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:  # ICMP port unreachable from an earlier send
