@@ -36,7 +36,14 @@ from logs.records_gcs import (
     TimingRecord,
     UasDecisionRecord,
 )
-from logs.records_uas import CountersRecord, FailsafeRecord, LinkDrawRecord, TruthRecord, parser_dropped
+from logs.records_uas import (
+    CountersRecord,
+    FailsafeRecord,
+    FenceRecord,
+    LinkDrawRecord,
+    TruthRecord,
+    parser_dropped,
+)
 
 __all__ = [
     "RECORDS_VERSION",
@@ -48,6 +55,7 @@ __all__ = [
     "DecisionRecord",
     "EstimateRecord",
     "FailsafeRecord",
+    "FenceRecord",
     "JsonRecord",
     "LinkDrawRecord",
     "ReferenceRecord",
@@ -75,5 +83,6 @@ RECORD_KINDS: Mapping[str, type] = {
         LinkDrawRecord,
         CountersRecord,
         FailsafeRecord,
+        FenceRecord,
     )
 }

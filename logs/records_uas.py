@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Self
 
 from logs.record_version import RECORDS_VERSION
 
-__all__ = ["CountersRecord", "FailsafeRecord", "LinkDrawRecord", "TruthRecord", "parser_dropped"]
+__all__ = ["CountersRecord", "FailsafeRecord", "FenceRecord", "LinkDrawRecord", "TruthRecord", "parser_dropped"]
 
 
 def _vec2(v: Any) -> tuple[float, float]:
@@ -168,6 +168,10 @@ class CountersRecord:
     tx_chunks_bad: int
     tx_slots_dropped: int
     parser: dict[str, int]
+    fence_limited_slots: int = 0
+    fence_episodes: int = 0
+    fence_breaches: int = 0
+    fence_breach_slots: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -189,6 +193,10 @@ class CountersRecord:
             "tx_chunks_bad": self.tx_chunks_bad,
             "tx_slots_dropped": self.tx_slots_dropped,
             "parser": dict(self.parser),
+            "fence_limited_slots": self.fence_limited_slots,
+            "fence_episodes": self.fence_episodes,
+            "fence_breaches": self.fence_breaches,
+            "fence_breach_slots": self.fence_breach_slots,
         }
 
     @classmethod
@@ -212,6 +220,10 @@ class CountersRecord:
             d["tx_chunks_bad"],
             d["tx_slots_dropped"],
             dict(d["parser"]),
+            d.get("fence_limited_slots", 0),
+            d.get("fence_episodes", 0),
+            d.get("fence_breaches", 0),
+            d.get("fence_breach_slots", 0),
         )
 
     def dropped(self) -> dict[str, int]:
@@ -250,6 +262,56 @@ class FailsafeRecord:
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
         return cls(d["event"], d["slot"], _vec2(d["centre_m"]), d["silence_s"])
+
+
+@dataclass(frozen=True, slots=True)
+class FenceRecord:
+    """The geofence replaced a command: what was asked, what flew, why (a limited command is
+    never silently changed).
+
+    ``source`` is where the requested input came from (``command``, ``held`` (the last decoded
+    command under the decode-failure policy), ``setpoint``, ``hold``); ``reason`` ``nfz`` or
+    ``airspace``; ``zone`` the NFZ's name (or ``airspace``); ``clearance_m`` the requested
+    input's smallest predicted clearance (m, physical radius)."""
+
+    TOPIC: ClassVar[str] = "fence"
+    TITLE: ClassVar[str] = "lawn_swipt.UasFence"
+    slot: int
+    t_s: float
+    uas_id: int
+    source: str
+    u_requested_mps2: tuple[float, float]
+    u_applied_mps2: tuple[float, float]
+    reason: str
+    zone: str
+    clearance_m: float
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "slot": self.slot,
+            "t_s": self.t_s,
+            "uas_id": self.uas_id,
+            "source": self.source,
+            "u_requested_mps2": [self.u_requested_mps2[0], self.u_requested_mps2[1]],
+            "u_applied_mps2": [self.u_applied_mps2[0], self.u_applied_mps2[1]],
+            "reason": self.reason,
+            "zone": self.zone,
+            "clearance_m": self.clearance_m,
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(
+            d["slot"],
+            d["t_s"],
+            d["uas_id"],
+            d["source"],
+            _vec2(d["u_requested_mps2"]),
+            _vec2(d["u_applied_mps2"]),
+            d["reason"],
+            d["zone"],
+            d["clearance_m"],
+        )
 
 
 #: Parser counters that are totals, not rejections ("ignored": valid frames a process does not apply).

@@ -28,6 +28,7 @@ __all__ = [
     "heartbeat",
     "home_position",
     "local_position_ned",
+    "statustext",
     "sys_status",
 ]
 
@@ -52,6 +53,9 @@ CUSTOM_MODE_OFFBOARD = 2
 # attitude stabilisation, yaw position, xy position control, motor outputs, battery.
 SENSORS_PRESENT = 1 | 2 | 4 | 8 | 32 | 1024 | 2048 | 4096 | 16384 | 32768 | 33554432
 MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 65536  # stands for "command link" health in hold
+MAV_SYS_STATUS_GEOFENCE = 1 << 20  # present and enabled always; unhealthy while in breach
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_CRITICAL = 2
 
 #: Default stream intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
 STREAM_INTERVALS_S: dict[str, float] = {
@@ -97,6 +101,7 @@ class VehicleSnapshot:
     hold: bool
     offboard: bool
     command_link_ok: bool
+    geofence_ok: bool = True
 
     @property
     def time_boot_ms(self) -> int:
@@ -125,8 +130,10 @@ def heartbeat(s: VehicleSnapshot) -> tuple[str, dict]:
 
 
 def sys_status(s: VehicleSnapshot) -> tuple[str, dict]:
-    present = SENSORS_PRESENT | MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    present = SENSORS_PRESENT | MAV_SYS_STATUS_SENSOR_RC_RECEIVER | MAV_SYS_STATUS_GEOFENCE
     health = present if s.command_link_ok else present & ~MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    if not s.geofence_ok:
+        health &= ~MAV_SYS_STATUS_GEOFENCE
     return "SYS_STATUS", {
         "onboard_control_sensors_present": present,
         "onboard_control_sensors_enabled": present,
@@ -142,6 +149,11 @@ def sys_status(s: VehicleSnapshot) -> tuple[str, dict]:
         "errors_count3": 0,
         "errors_count4": 0,
     }
+
+
+def statustext(text: str, severity: int = MAV_SEVERITY_WARNING) -> tuple[str, dict]:
+    """A one-chunk STATUSTEXT (at most 50 characters)."""
+    return "STATUSTEXT", {"severity": severity, "text": text[:50].encode(), "id": 0, "chunk_seq": 0}
 
 
 def battery_status(s: VehicleSnapshot) -> tuple[str, dict]:

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from logs.recorder import sim_time_ns
-from logs.records import CountersRecord, FailsafeRecord, LinkDrawRecord, TruthRecord
+from logs.records import CountersRecord, FailsafeRecord, FenceRecord, LinkDrawRecord, TruthRecord
 from logs.sink import RecordSink
 from protocol.frames import GeodeticOrigin, wrap_angle_rad
 from protocol.mavlink import (
@@ -58,6 +58,8 @@ from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, truth_model_for
+from uas_sim.geofence import Geofence, VehicleFence
+from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
@@ -209,6 +211,9 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps))
+        self.loiter = LoiterSettings()
+        self._next_loiter_check_s = math.inf
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
@@ -254,6 +259,7 @@ class VehicleSim:
             self.holding or self.failsafe,
             self.services.active_setpoint(self.t_s) is not None,
             not self.failsafe,
+            self.fence.monitor.healthy,
         )
 
     def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
@@ -414,12 +420,14 @@ class VehicleSim:
         policy = self.config.scenario.link.decode_failure_policy
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
         setpoint = self.services.active_setpoint(t0)
+        source = "command" if decoded else "held"
         if setpoint is not None:
-            u = np.array(setpoint.u_mps2)
+            u, source = np.array(setpoint.u_mps2), "setpoint"
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
-            u = hold_input(start, self.hold_centre_m, self.hold)
+            u, source = hold_input(start, self._loiter_centre(start, t0), self.hold), "hold"
             self.counters.hold_slots += 1
         wind = self.truth.wind_mps()
+        u = self._fenced(slot, t0, start, wind, u, source)
         end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
         harvested = rec.harvested_power_w if rec is not None else 0.0
@@ -494,6 +502,32 @@ class VehicleSim:
         self._send(LINK_REPORT, report.fields())
         return rec
 
+    def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
+        """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
+        assert self.hold_centre_m is not None
+        if t_s >= self._next_loiter_check_s:
+            s, here = self.config.scenario, (float(state[0]), float(state[1]))
+            args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+            if not centre_still_clear(s.airspace, s.nfz_set, here, self.hold_centre_m, t_s, *args):
+                self.hold_centre_m = pick_loiter_centre(s.airspace, s.nfz_set, here, t_s, *args)
+            self._next_loiter_check_s = t_s + 1.0
+        return self.hold_centre_m
+
+    def _fenced(
+        self, slot: int, t_s: float, state: np.ndarray, wind: np.ndarray, u: np.ndarray, source: str
+    ) -> np.ndarray:
+        """The geofence on the input about to fly (:mod:`uas_sim.geofence`): a limit is logged and announced."""
+        out = self.fence.apply(state, t_s, u, wind)
+        for text in out.texts:
+            self._send(*tm.statustext(text))
+        d = out.decision
+        if d.limited and self.log is not None:
+            rec = FenceRecord(
+                slot, t_s, self.uas.id, source, (float(u[0]), float(u[1])), d.u_mps2, d.reason, d.zone, d.clearance_m
+            )
+            self._deferred.append((self.log.write_record, (rec, sim_time_ns(t_s))))
+        return out.u_mps2
+
     # ------------------------------------------------------------------ loop
     def poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
@@ -516,8 +550,12 @@ class VehicleSim:
         if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
             self.failsafe = True
             self.counters.failsafe_events += 1
-            st = self.truth.state
-            self.hold_centre_m = (float(st[0]), float(st[1]))
+            st, s = self.truth.state, self.config.scenario
+            here = (float(st[0]), float(st[1]))
+            self.hold_centre_m = pick_loiter_centre(
+                s.airspace, s.nfz_set, here, self.t_s, self.hold.radius_m, self.hold.speed_mps, self.loiter
+            )
+            self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
             if self.log is not None:
                 self.log.write_record(
@@ -587,4 +625,8 @@ class VehicleSim:
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
+            fence_limited_slots=self.fence.monitor.limited_slots,
+            fence_episodes=self.fence.monitor.episodes,
+            fence_breaches=self.fence.monitor.breaches,
+            fence_breach_slots=self.fence.monitor.breach_slots,
         )

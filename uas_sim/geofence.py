@@ -1,0 +1,368 @@
+"""The vehicle-side geofence: every command is checked against the airspace and the NFZs before it flies.
+
+As an autopilot's fence (ArduPilot's FENCE_ACTION, PX4's geofence) it acts whatever the
+command's source (slot command, held command, external setpoint, failsafe hold). The vehicle
+knows the zones because the scenario is the contract both ends share; the fence keeps the
+vehicle out of each zone's *physical* radius (the margin is the planner's and the MPC's).
+
+Test (a viability check, not a distance threshold): a requested input ``u`` is accepted when,
+after flying ``u`` for one slot, at least one *escape* manoeuvre keeps the predicted path clear
+of every zone (at its position at that time) by ``buffer_m`` and inside the airspace for the
+horizon (the stopping time at max speed and max deceleration, ``v_max / (2 a_max)``, plus one
+second). An escape is a course-and-speed law: hold course ``psi_away + delta`` (``psi_away``
+points away from the nearby zones and edges, weighted by inverse squared clearance; ``delta``
+in 0, +-45, +-90 (tangential), +-135 deg) at the hold speed (brake) or the max speed (outrun a
+mover). Otherwise the fence replaces ``u`` with the first input of the escape that keeps the
+largest clearance (when already in breach: the one that ends clearest). The prediction uses the
+truth model's kinematics, actuator box and speed envelope, the wind measured now held over the
+horizon; it is recomputed every slot, so only one slot of gust change is unmodelled.
+
+:class:`Geofence` is the stateless test; :class:`FenceMonitor` is one vehicle's bookkeeping
+(counts, the first-limit-per-episode announcement, the health bit).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from protocol.scenario import Airspace, NfzSet, Scenario
+from uas_sim.dynamics import VehicleLimits
+
+__all__ = [
+    "FenceDecision",
+    "FenceMonitor",
+    "FenceOutcome",
+    "FenceSettings",
+    "Geofence",
+    "VehicleFence",
+    "airspace_clearance_m",
+]
+
+#: Escape course offsets from the away direction (rad) and their speed targets (hold, max).
+_DELTAS_RAD = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2, 3 * math.pi / 4, -3 * math.pi / 4)
+_COURSE_GAIN_PER_S = 3.0
+_SPEED_GAIN_PER_S = 2.0
+#: A limit more than this long after the previous one starts a new episode (announced again).
+EPISODE_GAP_S = 1.0
+
+
+@dataclass(frozen=True)
+class FenceSettings:
+    """How far ahead the fence looks and how much clearance it keeps.
+
+    ``buffer_m`` covers the one slot of unmodelled gust and the integrator's error (the
+    prediction is redone every slot); the airspace edge is kept with ``airspace_buffer_m``
+    (0: the boundary itself is inside, as :meth:`Airspace.contains` says).
+    """
+
+    horizon_s: float
+    buffer_m: float = 1.0
+    airspace_buffer_m: float = 0.0
+    brake_speed_mps: float = 4.0
+    enabled: bool = True
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, brake_speed_mps: float) -> FenceSettings:
+        """Horizon: stopping time from max speed at the smallest deceleration bound, plus 1 s."""
+        c = scenario.control
+        a_max = min(abs(c.u_min_mps2[0]), abs(c.u_max_mps2[0]), abs(c.u_min_mps2[1]), abs(c.u_max_mps2[1]))
+        return cls(c.max_speed_mps / (2.0 * max(a_max, 1e-6)) + 1.0, brake_speed_mps=brake_speed_mps)
+
+
+@dataclass(frozen=True)
+class FenceDecision:
+    """What the fence did with one requested input: ``u_mps2`` is what flies.
+
+    ``reason`` is ``""`` (accepted), ``"nfz"`` or ``"airspace"`` (what the requested input's
+    best continuation would breach first); ``zone`` names the NFZ (or ``"airspace"``);
+    ``clearance_m`` is the requested path's smallest predicted clearance (m, negative: breach).
+    """
+
+    u_mps2: tuple[float, float]
+    limited: bool
+    reason: str = ""
+    zone: str = ""
+    clearance_m: float = math.inf
+
+
+def airspace_clearance_m(airspace: Airspace, position_m: ArrayLike) -> np.ndarray:
+    """Distance of ``position_m`` ``(..., 2)`` inside the airspace's nearest edge: ``(...)``, negative outside."""
+    p = np.asarray(position_m, dtype=float)
+    x, y = p[..., 0], p[..., 1]
+    return np.minimum(
+        np.minimum(x - airspace.x_min_m, airspace.x_max_m - x), np.minimum(y - airspace.y_min_m, airspace.y_max_m - y)
+    )
+
+
+class Geofence:
+    """The fence test of one scenario: airspace, zones, actuator limits and slot length."""
+
+    def __init__(
+        self, airspace: Airspace, zones: NfzSet, limits: VehicleLimits, dt_s: float, settings: FenceSettings
+    ) -> None:
+        self.airspace = airspace
+        self.zones = zones
+        self.limits = limits
+        self.dt_s = dt_s
+        self.settings = settings
+        self.steps = max(1, int(math.ceil(settings.horizon_s / dt_s)))
+        speeds = (max(limits.min_speed_mps, min(settings.brake_speed_mps, limits.max_speed_mps)), limits.max_speed_mps)
+        self._delta = np.array([d for d in _DELTAS_RAD for _ in speeds])
+        self._vd = np.array([v for _ in _DELTAS_RAD for v in speeds])
+        self._lo = np.asarray(limits.u_min_mps2, dtype=float)
+        self._hi = np.asarray(limits.u_max_mps2, dtype=float)
+        self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, brake_speed_mps: float) -> Geofence:
+        return cls(
+            scenario.airspace,
+            scenario.nfz_set,
+            VehicleLimits.from_control(scenario.control),
+            scenario.control.dt_s,
+            FenceSettings.for_scenario(scenario, brake_speed_mps),
+        )
+
+    # ------------------------------------------------------------------ geometry
+    def clearance(self, position_m: ArrayLike, t_s: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point ``(...)``: the NFZ clearance (m, physical radius), the index of that zone (-1: none)
+        and the airspace clearance (m)."""
+        p = np.asarray(position_m, dtype=float)
+        air = airspace_clearance_m(self.airspace, p)
+        if not len(self.zones):
+            return np.full(air.shape, np.inf), np.full(air.shape, -1), air
+        c = self.zones.clearance_m(p, t_s)
+        idx = np.argmin(c, axis=-1)
+        return np.take_along_axis(c, idx[..., None], axis=-1)[..., 0], idx, air
+
+    def breach(self, position_m: ArrayLike, t_s: float) -> str:
+        """``""`` when the point is clear, else the NFZ's name it is inside or ``"airspace"``."""
+        nfz, idx, air = self.clearance(np.asarray(position_m, dtype=float)[:2], t_s)
+        if float(nfz) < 0.0:
+            return self.zones.names[int(idx)]
+        return "airspace" if float(air) < 0.0 else ""
+
+    def _away_rad(self, p: np.ndarray, t_s: float) -> np.ndarray:
+        """Course away from the zones and edges near each point ``(K, 2)``: inverse-square weighted."""
+        a = self.airspace
+        w = np.zeros_like(p)
+        if len(self.zones):
+            d = p[:, None, :] - self.zones.centres_at(t_s)[None, :, :]
+            r = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-6)
+            clr = np.maximum(r - self.zones.radius_m, 0.5)
+            w += np.sum(d / (r * clr * clr)[..., None], axis=1)
+        for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)):
+            w[:, axis] += 1.0 / np.maximum(p[:, axis] - lo, 0.5) ** 2 - 1.0 / np.maximum(hi - p[:, axis], 0.5) ** 2
+        return np.arctan2(w[:, 1], w[:, 0])
+
+    def _escape_u(self, x: np.ndarray, t_s: float, delta: np.ndarray, vd: np.ndarray) -> np.ndarray:
+        """The escape laws' inputs at states ``x`` ``(K, 4)``: course ``away + delta``, speed ``vd``; boxed."""
+        psi = self._away_rad(x[:, :2], t_s) + delta
+        err = np.angle(np.exp(1j * (psi - x[:, 2])))
+        a_t = _SPEED_GAIN_PER_S * (vd - x[:, 3])
+        a_n = x[:, 3] * _COURSE_GAIN_PER_S * err
+        c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+        u = np.stack([a_t * c - a_n * s, a_t * s + a_n * c], axis=1)
+        return np.clip(u, self._lo, self._hi)
+
+    def _step(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> np.ndarray:
+        """One slot of the truth kinematics (midpoint rule), box-clipped input, speed envelope."""
+        lim, h = self.limits, self.dt_s
+        th, v = x[:, 2], x[:, 3]
+        c, s = np.cos(th), np.sin(th)
+        vdot = u[:, 0] * c + u[:, 1] * s
+        vdot = np.where(((v <= lim.min_speed_mps) & (vdot < 0)) | ((v >= lim.max_speed_mps) & (vdot > 0)), 0.0, vdot)
+        omega = (-u[:, 0] * s + u[:, 1] * c) / np.maximum(v, lim.min_speed_mps)
+        th_m = th + 0.5 * h * omega
+        v_m = np.clip(v + 0.5 * h * vdot, lim.min_speed_mps, lim.max_speed_mps)
+        out = np.empty_like(x)
+        out[:, 0] = x[:, 0] + h * (v_m * np.cos(th_m) + wind[0])
+        out[:, 1] = x[:, 1] + h * (v_m * np.sin(th_m) + wind[1])
+        out[:, 2] = th + h * omega
+        out[:, 3] = np.clip(v + h * vdot, lim.min_speed_mps, lim.max_speed_mps)
+        return out
+
+    def _rollout(
+        self, x0: np.ndarray, t0_s: float, wind: np.ndarray, first_u: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every escape from ``x0`` (after ``first_u`` for one slot, if given): per escape the smallest
+        margin over the horizon, the margin at its end, the zone index (-1: airspace) of the
+        smallest margin, and the escape's first input."""
+        k = self._delta.shape[0]
+        x = np.repeat(x0[None, :], k, axis=0)
+        worst = np.full(k, np.inf)
+        which = np.full(k, -1)
+        first = None
+        for n in range(self.steps):
+            t = t0_s + n * self.dt_s
+            if n == 0 and first_u is not None:
+                u = np.repeat(np.clip(first_u, self._lo, self._hi)[None, :], k, axis=0)
+            else:
+                u = self._escape_u(x, t, self._delta, self._vd)
+            if first is None:
+                first = u
+            x = self._step(x, u, wind)
+            nfz, idx, air = self.clearance(x[:, :2], t + self.dt_s)
+            m_nfz = nfz - self.settings.buffer_m
+            m_air = air - self.settings.airspace_buffer_m
+            m = np.minimum(m_nfz, m_air)
+            better = m < worst
+            worst = np.where(better, m, worst)
+            which = np.where(better, np.where(m_nfz <= m_air, idx, -1), which)
+        assert first is not None
+        m_end = self._terminal_margin(x, t0_s + self.steps * self.dt_s, wind, m_nfz, idx, m_air)
+        better = m_end < worst
+        return np.where(better, m_end, worst), m, which, first
+
+    def _terminal_margin(
+        self, x: np.ndarray, t_s: float, wind: np.ndarray, m_nfz: np.ndarray, idx: np.ndarray, m_air: np.ndarray
+    ) -> np.ndarray:
+        """The horizon's last margins less the braking distance of the speed still closing on them,
+        ``closing^2 / (2 a_max)``: a path that ends heading into a zone or an edge is not clear."""
+        vg = np.stack([x[:, 3] * np.cos(x[:, 2]), x[:, 3] * np.sin(x[:, 2])], axis=1) + wind
+        a2 = 2.0 * self._a_max
+        out = m_air.copy()
+        a = self.airspace
+        for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)):
+            out = np.minimum(out, x[:, axis] - lo - np.maximum(-vg[:, axis], 0.0) ** 2 / a2)
+            out = np.minimum(out, hi - x[:, axis] - np.maximum(vg[:, axis], 0.0) ** 2 / a2)
+        if len(self.zones):
+            d = x[:, :2] - self.zones.centres_at(t_s)[idx]
+            r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
+            closing = np.maximum(-np.sum((vg - self.zones.velocity_mps[idx]) * d, axis=1) / r, 0.0)
+            out = np.minimum(out, m_nfz - closing**2 / a2)
+        return out
+
+    def _far(self, x0: np.ndarray, t_s: float, wind: np.ndarray) -> bool:
+        """True when no zone or edge is within reach over the horizon (so no rollout is needed):
+        the vehicle's reach at full acceleration up to max speed, plus the wind, plus each zone's
+        own travel, plus the terminal braking distance at max speed."""
+        t_h = (self.steps + 1) * self.dt_s
+        speed = min(float(x0[3]) + self._a_max * t_h, self.limits.max_speed_mps) + float(np.hypot(*wind))
+        reach = speed * t_h + speed * speed / (2.0 * self._a_max)
+        if float(airspace_clearance_m(self.airspace, x0[:2])) - self.settings.airspace_buffer_m <= reach:
+            return False
+        if not len(self.zones):
+            return True
+        zone_travel = np.hypot(self.zones.velocity_mps[:, 0], self.zones.velocity_mps[:, 1]) * t_h
+        clr = self.zones.clearance_m(x0[:2], t_s) - self.settings.buffer_m
+        return bool(np.all(clr - zone_travel > reach))
+
+    # ------------------------------------------------------------------ the test
+    def check(
+        self, state: ArrayLike, t_s: float, u_mps2: ArrayLike, wind_mps: ArrayLike, release_m: float = 0.0
+    ) -> FenceDecision:
+        """The input to fly instead of ``u_mps2`` at truth ``state`` ``[x, y, theta, v]`` and time ``t_s``.
+
+        ``release_m``: extra margin the requested input needs (hysteresis: :class:`FenceMonitor`
+        asks for it in the slot after a limit, so the fence does not alternate with the command)."""
+        x0 = np.asarray(state, dtype=float)
+        u = np.asarray(u_mps2, dtype=float)
+        wind = np.asarray(wind_mps, dtype=float)
+        if not self.settings.enabled or self._far(x0, t_s, wind):
+            return FenceDecision((float(u[0]), float(u[1])), False)
+        worst, _end, which, _ = self._rollout(x0, t_s, wind, u)
+        best = int(np.argmax(worst))
+        if worst[best] >= release_m:
+            return FenceDecision((float(u[0]), float(u[1])), False)
+        zone_idx = int(which[best])
+        zone = "airspace" if zone_idx < 0 else self.zones.names[zone_idx]
+        e_worst, e_end, _, e_first = self._rollout(x0, t_s, wind, None)
+        pick = int(np.argmax(e_worst)) if np.max(e_worst) >= 0.0 else int(np.argmax(e_end + np.minimum(e_worst, 0.0)))
+        applied = e_first[pick]
+        clearance = float(worst[best]) + (self.settings.airspace_buffer_m if zone_idx < 0 else self.settings.buffer_m)
+        return FenceDecision(
+            (float(applied[0]), float(applied[1])),
+            True,
+            "airspace" if zone_idx < 0 else "nfz",
+            zone,
+            clearance,
+        )
+
+
+@dataclass
+class FenceMonitor:
+    """One vehicle's fence bookkeeping: counts, breaches, and when to announce a limit.
+
+    ``limited_slots`` counts slots whose input the fence replaced, ``episodes`` the runs of
+    limits separated by more than :data:`EPISODE_GAP_S` (each announced once by STATUSTEXT),
+    ``breach_slots`` the slots begun inside a zone or outside the airspace and ``breaches``
+    the entries into such a state (each announced too).
+    """
+
+    limited_slots: int = 0
+    episodes: int = 0
+    breach_slots: int = 0
+    breaches: int = 0
+    breached: str = ""
+    _last_limit_t_s: float = -math.inf
+
+    def note_state(self, breach: str) -> str | None:
+        """Record where the slot begins (``breach`` from :meth:`Geofence.breach`); a text to announce, or None."""
+        entered = bool(breach) and not self.breached
+        self.breached = breach
+        if breach:
+            self.breach_slots += 1
+        if entered:
+            self.breaches += 1
+            return f"Fence breach: {breach}"[:50]
+        return None
+
+    def note_decision(self, decision: FenceDecision, t_s: float) -> str | None:
+        """Record one slot's decision; the text to announce at the first limit of an episode, or None."""
+        if not decision.limited:
+            return None
+        self.limited_slots += 1
+        new = t_s - self._last_limit_t_s > EPISODE_GAP_S + 1e-9
+        self._last_limit_t_s = t_s
+        if new:
+            self.episodes += 1
+            return f"Fence: command limited ({decision.zone})"[:50]
+        return None
+
+    @property
+    def healthy(self) -> bool:
+        """SYS_STATUS geofence health: false while the vehicle is in breach."""
+        return not self.breached
+
+
+@dataclass(frozen=True)
+class FenceOutcome:
+    """One slot through :class:`VehicleFence`: the input that flies, the decision, texts to announce."""
+
+    u_mps2: np.ndarray
+    decision: FenceDecision
+    texts: tuple[str, ...]
+
+
+class VehicleFence:
+    """A vehicle's fence: the test plus its bookkeeping, applied to whatever input is about to fly.
+
+    After a limit, the requested input must clear with :data:`RELEASE_M` more margin before it
+    flies again (hysteresis, so command and fence action do not alternate slot by slot).
+    """
+
+    RELEASE_M = 3.0
+
+    def __init__(self, fence: Geofence) -> None:
+        self.fence = fence
+        self.monitor = FenceMonitor()
+        self._was_limited = False
+
+    def apply(self, state: np.ndarray, t_s: float, u_mps2: np.ndarray, wind_mps: np.ndarray) -> FenceOutcome:
+        """Count a breach at ``state``, test ``u_mps2``, and say what flies."""
+        texts = []
+        breach_text = self.monitor.note_state(self.fence.breach(state[:2], t_s))
+        if breach_text is not None:
+            texts.append(breach_text)
+        decision = self.fence.check(state, t_s, u_mps2, wind_mps, self.RELEASE_M if self._was_limited else 0.0)
+        self._was_limited = decision.limited
+        limit_text = self.monitor.note_decision(decision, t_s)
+        if limit_text is not None:
+            texts.append(limit_text)
+        u = np.array(decision.u_mps2) if decision.limited else u_mps2
+        return FenceOutcome(u, decision, tuple(texts))
