@@ -12,7 +12,7 @@ horizon (the stopping time at max speed and max deceleration, ``v_max / (2 a_max
 second). An escape is a course-and-speed law: hold course ``psi_away + delta`` (``psi_away``
 points away from the nearby zones and edges, weighted by inverse squared clearance; ``delta``
 in 0, +-45, +-90 (tangential), +-135 deg) at the hold speed (brake) or the max speed (outrun a
-mover). Otherwise the fence replaces ``u`` with the first input of the escape that keeps the
+mover), the input either clipped per axis to the box or scaled into it. Otherwise the fence replaces ``u`` with the first input of the escape that keeps the
 largest clearance (when already in breach: the one that ends clearest). The prediction uses the
 truth model's kinematics, actuator box and speed envelope, the wind measured now held over the
 horizon; it is recomputed every slot, so only one slot of gust change is unmodelled.
@@ -63,14 +63,31 @@ class FenceSettings:
     buffer_m: float = 1.0
     airspace_buffer_m: float = 0.0
     brake_speed_mps: float = 4.0
+    gust_sigma_mps: float = 0.0
+    gust_tau_s: float = 1.0
+    gust_sigmas: float = 2.0
     enabled: bool = True
+
+    def buffer_at_m(self, t_s: np.ndarray | float) -> np.ndarray:
+        """The clearance kept at ``t_s`` ahead: ``buffer_m`` plus ``gust_sigmas`` standard deviations of
+        the position an Ornstein-Uhlenbeck gust moves in that time (``sigma sqrt(2 t^3 / (3 tau))``
+        for ``t`` below ``tau``, ``sigma sqrt(2 tau t)`` beyond: the smaller of the two)."""
+        t = np.asarray(t_s, dtype=float)
+        tau = self.gust_tau_s
+        std = self.gust_sigma_mps * np.sqrt(np.minimum(2.0 * t**3 / (3.0 * tau), 2.0 * tau * t))
+        return self.buffer_m + self.gust_sigmas * std
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, brake_speed_mps: float) -> FenceSettings:
         """Horizon: stopping time from max speed at the smallest deceleration bound, plus 1 s."""
-        c = scenario.control
+        c, w = scenario.control, scenario.wind
         a_max = min(abs(c.u_min_mps2[0]), abs(c.u_max_mps2[0]), abs(c.u_min_mps2[1]), abs(c.u_max_mps2[1]))
-        return cls(c.max_speed_mps / (2.0 * max(a_max, 1e-6)) + 1.0, brake_speed_mps=brake_speed_mps)
+        return cls(
+            c.max_speed_mps / (2.0 * max(a_max, 1e-6)) + 3.0,
+            brake_speed_mps=brake_speed_mps,
+            gust_sigma_mps=w.gust_sigma_mps,
+            gust_tau_s=w.gust_tau_s,
+        )
 
 
 @dataclass(frozen=True)
@@ -111,10 +128,14 @@ class Geofence:
         self.settings = settings
         self.steps = max(1, int(math.ceil(settings.horizon_s / dt_s)))
         speeds = (max(limits.min_speed_mps, min(settings.brake_speed_mps, limits.max_speed_mps)), limits.max_speed_mps)
-        self._delta = np.array([d for d in _DELTAS_RAD for _ in speeds])
-        self._vd = np.array([v for _ in _DELTAS_RAD for v in speeds])
+        combos = [(d, v, scaled) for d in _DELTAS_RAD for v in speeds for scaled in (False, True)]
+        self._delta = np.array([c[0] for c in combos])
+        self._vd = np.array([c[1] for c in combos])
+        self._scaled = np.array([c[2] for c in combos])
         self._lo = np.asarray(limits.u_min_mps2, dtype=float)
         self._hi = np.asarray(limits.u_max_mps2, dtype=float)
+        ahead = (np.arange(self.steps) + 1) * dt_s
+        self._grow = settings.buffer_at_m(ahead) - settings.buffer_m
         self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
 
     @classmethod
@@ -146,28 +167,43 @@ class Geofence:
             return self.zones.names[int(idx)]
         return "airspace" if float(air) < 0.0 else ""
 
-    def _away_rad(self, p: np.ndarray, t_s: float) -> np.ndarray:
-        """Course away from the zones and edges near each point ``(K, 2)``: inverse-square weighted."""
+    def _geometry(self, p: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """At points ``(K, 2)`` and time ``t_s``: the nearest NFZ's clearance and index, the airspace
+        clearance, and the course away from the zones and edges (inverse-square weighted)."""
         a = self.airspace
-        w = np.zeros_like(p)
+        x, y = p[:, 0], p[:, 1]
+        gx = np.maximum(x - a.x_min_m, 0.5) ** -2 - np.maximum(a.x_max_m - x, 0.5) ** -2
+        gy = np.maximum(y - a.y_min_m, 0.5) ** -2 - np.maximum(a.y_max_m - y, 0.5) ** -2
+        air = np.minimum(np.minimum(x - a.x_min_m, a.x_max_m - x), np.minimum(y - a.y_min_m, a.y_max_m - y))
         if len(self.zones):
-            d = p[:, None, :] - self.zones.centres_at(t_s)[None, :, :]
-            r = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-6)
-            clr = np.maximum(r - self.zones.radius_m, 0.5)
-            w += np.sum(d / (r * clr * clr)[..., None], axis=1)
-        for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)):
-            w[:, axis] += 1.0 / np.maximum(p[:, axis] - lo, 0.5) ** 2 - 1.0 / np.maximum(hi - p[:, axis], 0.5) ** 2
-        return np.arctan2(w[:, 1], w[:, 0])
+            c = self.zones.centre_m + self.zones.velocity_mps * t_s
+            dx, dy = x[:, None] - c[:, 0], y[:, None] - c[:, 1]
+            r = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
+            clr = r - self.zones.radius_m
+            wgt = 1.0 / (r * np.maximum(clr, 0.5) ** 2)
+            gx = gx + np.sum(dx * wgt, axis=1)
+            gy = gy + np.sum(dy * wgt, axis=1)
+            idx = np.argmin(clr, axis=1)
+            nfz = clr[np.arange(clr.shape[0]), idx]
+        else:
+            idx = np.full(air.shape, -1)
+            nfz = np.full(air.shape, np.inf)
+        return nfz, idx, air, np.arctan2(gy, gx)
 
-    def _escape_u(self, x: np.ndarray, t_s: float, delta: np.ndarray, vd: np.ndarray) -> np.ndarray:
-        """The escape laws' inputs at states ``x`` ``(K, 4)``: course ``away + delta``, speed ``vd``; boxed."""
-        psi = self._away_rad(x[:, :2], t_s) + delta
-        err = np.angle(np.exp(1j * (psi - x[:, 2])))
-        a_t = _SPEED_GAIN_PER_S * (vd - x[:, 3])
+    def _escape_u(self, x: np.ndarray, away_rad: np.ndarray) -> np.ndarray:
+        """The escape laws' inputs at states ``x`` ``(K, 4)``: course ``away + delta``, speed ``vd``, in the box."""
+        err = (away_rad + self._delta - x[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        a_t = _SPEED_GAIN_PER_S * (self._vd - x[:, 3])
         a_n = x[:, 3] * _COURSE_GAIN_PER_S * err
         c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-        u = np.stack([a_t * c - a_n * s, a_t * s + a_n * c], axis=1)
-        return np.clip(u, self._lo, self._hi)
+        u = np.empty((x.shape[0], 2))
+        u[:, 0] = a_t * c - a_n * s
+        u[:, 1] = a_t * s + a_n * c
+        # two allocations into the box: each axis clipped (brakes hardest) or the vector scaled
+        # as a whole (keeps the turn's direction); the rollout keeps whichever escapes better
+        over = np.maximum(np.maximum(np.maximum(u / self._hi, u / self._lo).max(axis=1), 1.0), 1.0)
+        clipped = np.minimum(np.maximum(u, self._lo), self._hi)
+        return np.where(self._scaled[:, None], u / over[:, None], clipped)
 
     def _step(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> np.ndarray:
         """One slot of the truth kinematics (midpoint rule), box-clipped input, speed envelope."""
@@ -178,12 +214,12 @@ class Geofence:
         vdot = np.where(((v <= lim.min_speed_mps) & (vdot < 0)) | ((v >= lim.max_speed_mps) & (vdot > 0)), 0.0, vdot)
         omega = (-u[:, 0] * s + u[:, 1] * c) / np.maximum(v, lim.min_speed_mps)
         th_m = th + 0.5 * h * omega
-        v_m = np.clip(v + 0.5 * h * vdot, lim.min_speed_mps, lim.max_speed_mps)
+        v_m = np.minimum(np.maximum(v + 0.5 * h * vdot, lim.min_speed_mps), lim.max_speed_mps)
         out = np.empty_like(x)
         out[:, 0] = x[:, 0] + h * (v_m * np.cos(th_m) + wind[0])
         out[:, 1] = x[:, 1] + h * (v_m * np.sin(th_m) + wind[1])
         out[:, 2] = th + h * omega
-        out[:, 3] = np.clip(v + h * vdot, lim.min_speed_mps, lim.max_speed_mps)
+        out[:, 3] = np.minimum(np.maximum(v + h * vdot, lim.min_speed_mps), lim.max_speed_mps)
         return out
 
     def _rollout(
@@ -196,24 +232,25 @@ class Geofence:
         x = np.repeat(x0[None, :], k, axis=0)
         worst = np.full(k, np.inf)
         which = np.full(k, -1)
-        first = None
+        first = np.empty((k, 2))
+        away = self._geometry(x[:, :2], t0_s)[3]
         for n in range(self.steps):
-            t = t0_s + n * self.dt_s
+            t = t0_s + (n + 1) * self.dt_s
             if n == 0 and first_u is not None:
-                u = np.repeat(np.clip(first_u, self._lo, self._hi)[None, :], k, axis=0)
+                u = np.repeat(np.minimum(np.maximum(first_u, self._lo), self._hi)[None, :], k, axis=0)
             else:
-                u = self._escape_u(x, t, self._delta, self._vd)
-            if first is None:
+                u = self._escape_u(x, away)
+            if n == 0:
                 first = u
             x = self._step(x, u, wind)
-            nfz, idx, air = self.clearance(x[:, :2], t + self.dt_s)
-            m_nfz = nfz - self.settings.buffer_m
-            m_air = air - self.settings.airspace_buffer_m
+            nfz, idx, air, away = self._geometry(x[:, :2], t)
+            grow = self._grow[n]
+            m_nfz = nfz - self.settings.buffer_m - grow
+            m_air = air - self.settings.airspace_buffer_m - grow
             m = np.minimum(m_nfz, m_air)
             better = m < worst
             worst = np.where(better, m, worst)
             which = np.where(better, np.where(m_nfz <= m_air, idx, -1), which)
-        assert first is not None
         m_end = self._terminal_margin(x, t0_s + self.steps * self.dt_s, wind, m_nfz, idx, m_air)
         better = m_end < worst
         return np.where(better, m_end, worst), m, which, first
@@ -224,7 +261,7 @@ class Geofence:
         """The horizon's last margins less the braking distance of the speed still closing on them,
         ``closing^2 / (2 a_max)``: a path that ends heading into a zone or an edge is not clear."""
         vg = np.stack([x[:, 3] * np.cos(x[:, 2]), x[:, 3] * np.sin(x[:, 2])], axis=1) + wind
-        a2 = 2.0 * self._a_max
+        a2 = self._a_max  # half the bound: the escape brakes while it turns
         out = m_air.copy()
         a = self.airspace
         for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)):
