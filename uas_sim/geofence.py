@@ -15,7 +15,10 @@ in 0, +-45, +-90 (tangential), +-135 deg) at the hold speed (brake) or the max s
 mover), the input either clipped per axis to the box or scaled into it. Otherwise the fence replaces ``u`` with the first input of the escape that keeps the
 largest clearance (when already in breach: the one that ends clearest). The prediction uses the
 truth model's kinematics, actuator box and speed envelope, the wind measured now held over the
-horizon; it is recomputed every slot, so only one slot of gust change is unmodelled.
+horizon, and a clearance allowance that grows with the gust's position spread (:class:`FenceSettings`);
+it is recomputed every slot. A horizon that ends still closing on a zone or an edge faster
+than it could brake (``closing^2 / a_max``) is not clear. After a limit the command must
+clear with 1 m more before it flies again (hysteresis).
 
 :class:`Geofence` is the stateless test; :class:`FenceMonitor` is one vehicle's bookkeeping
 (counts, the first-limit-per-episode announcement, the health bit).
@@ -54,9 +57,14 @@ EPISODE_GAP_S = 1.0
 class FenceSettings:
     """How far ahead the fence looks and how much clearance it keeps.
 
-    ``buffer_m`` covers the one slot of unmodelled gust and the integrator's error (the
-    prediction is redone every slot); the airspace edge is kept with ``airspace_buffer_m``
-    (0: the boundary itself is inside, as :meth:`Airspace.contains` says).
+    The NFZs are kept by ``buffer_m`` plus ``gust_sigmas`` standard deviations of the gust's
+    position spread at each look-ahead time (:meth:`buffer_at_m`): the prediction holds the
+    wind measured now, and the gust moves the path by about that much before the horizon ends.
+    The airspace edge is kept with ``airspace_buffer_m`` (0: the boundary itself is inside, as
+    :meth:`Airspace.contains` says) and ``airspace_gust_sigmas`` (default 0: the paper's shared
+    destination lies 1 m from two edges, and a gust allowance there keeps the vehicles from
+    arriving); under a saturated command into an edge the truth may then cross it by the gust's
+    drift (up to 2.5 m measured).
     """
 
     horizon_s: float
@@ -66,6 +74,7 @@ class FenceSettings:
     gust_sigma_mps: float = 0.0
     gust_tau_s: float = 1.0
     gust_sigmas: float = 2.0
+    airspace_gust_sigmas: float = 0.0
     enabled: bool = True
 
     def buffer_at_m(self, t_s: np.ndarray | float) -> np.ndarray:
@@ -136,6 +145,7 @@ class Geofence:
         self._hi = np.asarray(limits.u_max_mps2, dtype=float)
         ahead = (np.arange(self.steps) + 1) * dt_s
         self._grow = settings.buffer_at_m(ahead) - settings.buffer_m
+        self._grow_air = self._grow * (settings.airspace_gust_sigmas / max(settings.gust_sigmas, 1e-9))
         self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
 
     @classmethod
@@ -244,9 +254,8 @@ class Geofence:
                 first = u
             x = self._step(x, u, wind)
             nfz, idx, air, away = self._geometry(x[:, :2], t)
-            grow = self._grow[n]
-            m_nfz = nfz - self.settings.buffer_m - grow
-            m_air = air - self.settings.airspace_buffer_m - grow
+            m_nfz = nfz - self.settings.buffer_m - self._grow[n]
+            m_air = air - self.settings.airspace_buffer_m - self._grow_air[n]
             m = np.minimum(m_nfz, m_air)
             better = m < worst
             worst = np.where(better, m, worst)
@@ -383,7 +392,7 @@ class VehicleFence:
     flies again (hysteresis, so command and fence action do not alternate slot by slot).
     """
 
-    RELEASE_M = 3.0
+    RELEASE_M = 1.0
 
     def __init__(self, fence: Geofence) -> None:
         self.fence = fence
