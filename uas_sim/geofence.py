@@ -8,17 +8,19 @@ vehicle out of each zone's *physical* radius (the margin is the planner's and th
 Test (a viability check, not a distance threshold): a requested input ``u`` is accepted when,
 after flying ``u`` for one slot, at least one *escape* manoeuvre keeps the predicted path clear
 of every zone (at its position at that time) by ``buffer_m`` and inside the airspace for the
-horizon (the stopping time at max speed and max deceleration, ``v_max / (2 a_max)``, plus one
-second). An escape is a course-and-speed law: hold course ``psi_away + delta`` (``psi_away``
-points away from the nearby zones and edges, weighted by inverse squared clearance; ``delta``
-in 0, +-45, +-90 (tangential), +-135 deg) at the hold speed (brake) or the max speed (outrun a
-mover), the input either clipped per axis to the box or scaled into it. Otherwise the fence replaces ``u`` with the first input of the escape that keeps the
-largest clearance (when already in breach: the one that ends clearest). The prediction uses the
-truth model's kinematics, actuator box and speed envelope, the wind measured now held over the
-horizon, and a clearance allowance that grows with the gust's position spread (:class:`FenceSettings`);
-it is recomputed every slot. A horizon that ends still closing on a zone or an edge faster
-than it could brake (``closing^2 / a_max``) is not clear. After a limit the command must
-clear with 1 m more before it flies again (hysteresis).
+horizon (the stopping time at max speed and max deceleration, ``v_max / (2 a_max)``, plus three
+seconds to turn away: 5 s by default). An escape is a course-and-speed law: hold course
+``psi_away + delta`` (``psi_away`` points away from the nearby zones and edges, weighted by
+inverse squared clearance; ``delta`` in 0, +-45, +-90 (tangential), +-135 deg) at the hold speed
+(brake) or the max speed (outrun a mover), the input either clipped per axis to the box or
+scaled into it. Otherwise the fence replaces ``u`` with the first input of the clear escape
+nearest to ``u`` (the least intervention; none clear, e.g. already in breach: the escape that
+ends clearest). The prediction uses the truth model's kinematics, actuator box and speed
+envelope, the wind measured now held over the horizon, and a clearance allowance that grows with
+the gust's position spread (:class:`FenceSettings`); it is recomputed every slot. A horizon that
+ends still closing on a zone or an edge faster than it could brake (``closing^2 / a_max``) is
+not clear. After a limit the command must clear with 1 m more before it flies again
+(hysteresis).
 
 :class:`Geofence` is the stateless test; :class:`FenceMonitor` is one vehicle's bookkeeping
 (counts, the first-limit-per-episode announcement, the health bit).
@@ -27,7 +29,7 @@ clear with 1 m more before it flies again (hysteresis).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,6 +38,7 @@ from protocol.scenario import Airspace, NfzSet, Scenario
 from uas_sim.dynamics import VehicleLimits
 
 __all__ = [
+    "FENCE_TYPES",
     "FenceDecision",
     "FenceMonitor",
     "FenceOutcome",
@@ -44,6 +47,9 @@ __all__ = [
     "VehicleFence",
     "airspace_clearance_m",
 ]
+
+#: What a vehicle's fence keeps (as ArduPilot's FENCE_TYPE): NFZs and the airspace, NFZs only, nothing.
+FENCE_TYPES = ("all", "nfz", "off")
 
 #: Escape course offsets from the away direction (rad) and their speed targets (hold, max).
 _DELTAS_RAD = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2, 3 * math.pi / 4, -3 * math.pi / 4)
@@ -88,7 +94,7 @@ class FenceSettings:
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, brake_speed_mps: float) -> FenceSettings:
-        """Horizon: stopping time from max speed at the smallest deceleration bound, plus 1 s."""
+        """Horizon: stopping time from max speed at the smallest deceleration bound, plus 3 s to turn away."""
         c, w = scenario.control, scenario.wind
         a_max = min(abs(c.u_min_mps2[0]), abs(c.u_max_mps2[0]), abs(c.u_min_mps2[1]), abs(c.u_max_mps2[1]))
         return cls(
@@ -149,13 +155,18 @@ class Geofence:
         self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario, brake_speed_mps: float) -> Geofence:
+    def for_scenario(cls, scenario: Scenario, brake_speed_mps: float, fence_type: str = "all") -> Geofence:
+        """The fence of ``scenario``; ``fence_type`` one of :data:`FENCE_TYPES` (``nfz``: an unbounded airspace)."""
+        a = scenario.airspace
+        if fence_type == "nfz":
+            a = Airspace(-math.inf, math.inf, -math.inf, math.inf)
+        settings = FenceSettings.for_scenario(scenario, brake_speed_mps)
         return cls(
-            scenario.airspace,
+            a,
             scenario.nfz_set,
             VehicleLimits.from_control(scenario.control),
             scenario.control.dt_s,
-            FenceSettings.for_scenario(scenario, brake_speed_mps),
+            replace(settings, enabled=fence_type != "off"),
         )
 
     # ------------------------------------------------------------------ geometry
@@ -318,7 +329,12 @@ class Geofence:
         zone_idx = int(which[best])
         zone = "airspace" if zone_idx < 0 else self.zones.names[zone_idx]
         e_worst, e_end, _, e_first = self._rollout(x0, t_s, wind, None)
-        pick = int(np.argmax(e_worst)) if np.max(e_worst) >= 0.0 else int(np.argmax(e_end + np.minimum(e_worst, 0.0)))
+        viable = e_worst >= 0.0
+        if np.any(viable):  # the least intervention: the clear escape whose input is nearest the request
+            gap = np.where(viable, np.hypot(e_first[:, 0] - u[0], e_first[:, 1] - u[1]), np.inf)
+            pick = int(np.argmin(gap))
+        else:  # no clear escape (in breach, or a mover too fast): the one that ends clearest
+            pick = int(np.argmax(e_end + np.minimum(e_worst, 0.0)))
         applied = e_first[pick]
         clearance = float(worst[best]) + (self.settings.airspace_buffer_m if zone_idx < 0 else self.settings.buffer_m)
         return FenceDecision(

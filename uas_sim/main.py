@@ -21,6 +21,7 @@ from protocol.keys import add_signing_arguments, generate_key, load_signing_key,
 from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
 from protocol.process import host_port, load_run_scenario, write_ready_file
 from uas_sim.errors import UasSimUserError
+from uas_sim.geofence import FENCE_TYPES
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
 __all__ = ["build_parser", "main"]
@@ -76,6 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="enter hold after this long without a valid command (default 1 s)",
     )
+    p.add_argument(
+        "--fence",
+        choices=FENCE_TYPES,
+        default="nfz",
+        help="what the geofence keeps: the NFZs (nfz, default), the NFZs and the airspace edge (all), or nothing (off)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -121,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             signing,
             sign_gcs,
             args.failsafe_s,
+            args.fence,
         )
         transport = UdpTransport(bind=args.bind)
         log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None

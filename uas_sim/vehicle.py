@@ -142,6 +142,8 @@ class VehicleConfig:
     signing: SigningConfig | None = None
     sign_gcs_link: bool = True
     failsafe_s: float = 1.0
+    #: which limits the geofence keeps (:data:`uas_sim.geofence.FENCE_TYPES`)
+    fence: str = "nfz"
 
 
 @dataclass
@@ -211,7 +213,7 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
-        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps))
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
         self._signing_on = config.signing is not None and config.signing.policy != "off"
