@@ -23,6 +23,7 @@ from logs.records import (
     DecisionRecord,
     EstimateRecord,
     FailsafeRecord,
+    FenceRecord,
     LinkDrawRecord,
     ReferenceRecord,
     ResumeRecord,
@@ -149,6 +150,7 @@ def _examples() -> list[Any]:
             parser=dict(_PARSER),
         ),
         FailsafeRecord("hold", 300, (120.0, -40.0), 1.2),
+        FenceRecord(12, 1.2, 1, "setpoint", (4.0, 0.0), (-4.0, 4.0), "nfz", "NFZ1", -0.5),
     ]
 
 
