@@ -15,10 +15,14 @@ unsigned, so tools that do not sign can read it.
 
 Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no valid command
 and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
-on its own wall clock (every dt), brakes to the hold speed and circles the point where the
-failsafe began (:func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
+on its own wall clock (every dt), brakes to the hold speed and circles a loiter centre that
+stays clear of every NFZ over time (:mod:`uas_sim.loiter`: where the failsafe began if clear,
+moved when a mover comes near; :func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
 HEARTBEAT and the command link unhealthy in SYS_STATUS, and resumes at the next valid
 command (flying in hold any slots between its own clock and the command's slot).
+
+Geofence: every input about to fly (command, held command, setpoint, hold) passes
+:mod:`uas_sim.geofence` (``VehicleConfig.fence``); a limited one is logged, counted and announced.
 
 A vehicle that has not flown yet takes its slot clock from the first valid command, so a
 restarted vehicle process rejoins a run in progress.
