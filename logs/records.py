@@ -39,6 +39,7 @@ from logs.records_gcs import (
 from logs.records_uas import (
     CountersRecord,
     FailsafeRecord,
+    FenceRecord,
     LandedRecord,
     LinkDrawRecord,
     TruthRecord,
@@ -55,6 +56,7 @@ __all__ = [
     "DecisionRecord",
     "EstimateRecord",
     "FailsafeRecord",
+    "FenceRecord",
     "JsonRecord",
     "LandedRecord",
     "LinkDrawRecord",
@@ -83,6 +85,7 @@ RECORD_KINDS: Mapping[str, type] = {
         LinkDrawRecord,
         CountersRecord,
         FailsafeRecord,
+        FenceRecord,
         LandedRecord,
     )
 }

@@ -13,7 +13,15 @@ from typing import Any, ClassVar, Self
 
 from logs.record_version import RECORDS_VERSION
 
-__all__ = ["CountersRecord", "FailsafeRecord", "LandedRecord", "LinkDrawRecord", "TruthRecord", "parser_dropped"]
+__all__ = [
+    "CountersRecord",
+    "FailsafeRecord",
+    "FenceRecord",
+    "LandedRecord",
+    "LinkDrawRecord",
+    "TruthRecord",
+    "parser_dropped",
+]
 
 
 def _vec2(v: Any) -> tuple[float, float]:
@@ -173,6 +181,10 @@ class CountersRecord:
     rejected: dict[str, int] = field(default_factory=dict)
     #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
     kernel_dropped: int = 0
+    fence_limited_slots: int = 0
+    fence_episodes: int = 0
+    fence_breaches: int = 0
+    fence_breach_slots: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -196,6 +208,10 @@ class CountersRecord:
             "parser": dict(self.parser),
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
+            "fence_limited_slots": self.fence_limited_slots,
+            "fence_episodes": self.fence_episodes,
+            "fence_breaches": self.fence_breaches,
+            "fence_breach_slots": self.fence_breach_slots,
         }
 
     @classmethod
@@ -221,6 +237,10 @@ class CountersRecord:
             dict(d["parser"]),
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
+            d.get("fence_limited_slots", 0),
+            d.get("fence_episodes", 0),
+            d.get("fence_breaches", 0),
+            d.get("fence_breach_slots", 0),
         )
 
     def dropped(self) -> dict[str, int]:
@@ -296,3 +316,53 @@ _PARSER_TOTALS = frozenset({"datagrams", "bytes", "frames", "signed_frames", "ig
 def parser_dropped(parser: Mapping[str, int]) -> dict[str, int]:
     """The non-zero rejection counts of a parser's counters, as ``parser_<kind>``."""
     return {f"parser_{k}": int(v) for k, v in parser.items() if v and k not in _PARSER_TOTALS}
+
+
+@dataclass(frozen=True, slots=True)
+class FenceRecord:
+    """The geofence replaced a command: what was asked, what flew, why (a limited command is
+    never silently changed).
+
+    ``source`` is where the requested input came from (``command``, ``held`` (the last decoded
+    command under the decode-failure policy), ``setpoint``, ``hold``); ``reason`` ``nfz`` or
+    ``airspace``; ``zone`` the NFZ's name (or ``airspace``); ``clearance_m`` the requested
+    input's smallest predicted clearance (m, physical radius)."""
+
+    TOPIC: ClassVar[str] = "fence"
+    TITLE: ClassVar[str] = "lawn_swipt.UasFence"
+    slot: int
+    t_s: float
+    uas_id: int
+    source: str
+    u_requested_mps2: tuple[float, float]
+    u_applied_mps2: tuple[float, float]
+    reason: str
+    zone: str
+    clearance_m: float
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "slot": self.slot,
+            "t_s": self.t_s,
+            "uas_id": self.uas_id,
+            "source": self.source,
+            "u_requested_mps2": [self.u_requested_mps2[0], self.u_requested_mps2[1]],
+            "u_applied_mps2": [self.u_applied_mps2[0], self.u_applied_mps2[1]],
+            "reason": self.reason,
+            "zone": self.zone,
+            "clearance_m": self.clearance_m,
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(
+            d["slot"],
+            d["t_s"],
+            d["uas_id"],
+            d["source"],
+            _vec2(d["u_requested_mps2"]),
+            _vec2(d["u_applied_mps2"]),
+            d["reason"],
+            d["zone"],
+            d["clearance_m"],
+        )

@@ -23,6 +23,7 @@ from logs.records import (
     DecisionRecord,
     EstimateRecord,
     FailsafeRecord,
+    FenceRecord,
     LandedRecord,
     LinkDrawRecord,
     ReferenceRecord,
@@ -152,6 +153,7 @@ def _examples() -> list[Any]:
             rejected={"far_future_commands": 1},
         ),
         FailsafeRecord("hold", 300, (120.0, -40.0), 1.2),
+        FenceRecord(12, 1.2, 1, "setpoint", (4.0, 0.0), (-4.0, 4.0), "nfz", "NFZ1", -0.5),
         LandedRecord(310, 310, "duration reached", (120.0, -40.0)),
     ]
 

@@ -29,10 +29,14 @@ logged as applied; the link report's values are clamped to float32 so it always 
 
 Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no valid command
 and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
-on its own wall clock (every dt), brakes to the hold speed and circles the point where the
-failsafe began (:func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
+on its own wall clock (every dt), brakes to the hold speed and circles a loiter centre that
+stays clear of every NFZ over time (:mod:`uas_sim.loiter`: where the failsafe began if clear,
+moved when a mover comes near; :func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
 HEARTBEAT and the command link unhealthy in SYS_STATUS, and resumes at the next valid
 command (flying in hold any slots between its own clock and the command's slot).
+
+Geofence: every input about to fly (command, held command, setpoint, hold) passes
+:mod:`uas_sim.geofence` (``VehicleConfig.fence``); a limited one is logged, counted and announced.
 
 A vehicle that has not flown yet takes its slot clock from the first valid command, so a
 restarted vehicle process rejoins a run in progress.
@@ -58,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from logs.recorder import sim_time_ns
-from logs.records import CountersRecord, FailsafeRecord, LandedRecord, LinkDrawRecord, TruthRecord
+from logs.records import CountersRecord, FailsafeRecord, FenceRecord, LandedRecord, LinkDrawRecord, TruthRecord
 from logs.sink import RecordSink
 from protocol.frames import GeodeticOrigin, wrap_angle_rad
 from protocol.mavlink import (
@@ -87,6 +91,8 @@ from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
+from uas_sim.geofence import Geofence, VehicleFence
+from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
@@ -194,6 +200,8 @@ class VehicleConfig:
     signing: SigningConfig | None = None
     sign_gcs_link: bool = True
     failsafe_s: float = 1.0
+    #: which limits the geofence keeps (:data:`uas_sim.geofence.FENCE_TYPES`)
+    fence: str = "nfz"
 
 
 @dataclass
@@ -285,6 +293,9 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
+        self.loiter = LoiterSettings()
+        self._next_loiter_check_s = math.inf
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
@@ -335,7 +346,8 @@ class VehicleSim:
             self.holding or self.failsafe,
             self.services.active_setpoint(self.t_s) is not None,
             not self.failsafe,
-            landed,
+            landed=landed,
+            geofence_ok=self.fence.monitor.healthy,
         )
 
     def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
@@ -578,8 +590,8 @@ class VehicleSim:
         slot, t0 = self.next_slot, self.t_s
         start = self.truth.state
         rec = self.receiver.receive(cmd, tx, start[:2]) if cmd is not None else None
-        decoded = rec is not None and rec.decoded
-        if decoded:
+        decoded = cmd is not None and rec is not None and rec.decoded
+        if decoded and cmd is not None:
             self.last_decoded_u = np.array([cmd.u1_mps2, cmd.u2_mps2])
             self.last_decoded_slot = slot
             self.counters.decoded += 1
@@ -589,13 +601,15 @@ class VehicleSim:
         policy = self.config.scenario.link.decode_failure_policy
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
         setpoint = self.services.active_setpoint(t0)
+        source = "command" if decoded else "held"
         if setpoint is not None:
-            u = np.array(setpoint.u_mps2)
+            u, source = np.array(setpoint.u_mps2), "setpoint"
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
-            u = hold_input(start, self.hold_centre_m, self.hold)
+            u, source = hold_input(start, self._loiter_centre(start, t0), self.hold), "hold"
             self.counters.hold_slots += 1
         u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
+        u = self._fenced(slot, t0, start, wind, u, source)
         end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
         harvested = rec.harvested_power_w if rec is not None else 0.0
@@ -670,6 +684,32 @@ class VehicleSim:
         self._send(LINK_REPORT, report.fields())
         return rec
 
+    def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
+        """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
+        assert self.hold_centre_m is not None
+        if t_s >= self._next_loiter_check_s:
+            s, here = self.config.scenario, (float(state[0]), float(state[1]))
+            args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+            if not centre_still_clear(s.airspace, s.nfz_set, here, self.hold_centre_m, t_s, *args):
+                self.hold_centre_m = pick_loiter_centre(s.airspace, s.nfz_set, here, t_s, *args)
+            self._next_loiter_check_s = t_s + 1.0
+        return self.hold_centre_m
+
+    def _fenced(
+        self, slot: int, t_s: float, state: np.ndarray, wind: np.ndarray, u: np.ndarray, source: str
+    ) -> np.ndarray:
+        """The geofence on the input about to fly (:mod:`uas_sim.geofence`): a limit is logged and announced."""
+        out = self.fence.apply(state, t_s, u, wind)
+        for text in out.texts:
+            self._send(*tm.statustext(text))
+        d = out.decision
+        if d.limited and self.log is not None:
+            rec = FenceRecord(
+                slot, t_s, self.uas.id, source, (float(u[0]), float(u[1])), d.u_mps2, d.reason, d.zone, d.clearance_m
+            )
+            self._deferred.append((self.log.write_record, (rec, sim_time_ns(t_s))))
+        return out.u_mps2
+
     # ------------------------------------------------------------------ loop
     def poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
@@ -696,8 +736,12 @@ class VehicleSim:
         if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
             self.failsafe = True
             self.counters.failsafe_events += 1
-            st = self.truth.state
-            self.hold_centre_m = (float(st[0]), float(st[1]))
+            st, s = self.truth.state, self.config.scenario
+            here = (float(st[0]), float(st[1]))
+            self.hold_centre_m = pick_loiter_centre(
+                s.airspace, s.nfz_set, here, self.t_s, self.hold.radius_m, self.hold.speed_mps, self.loiter
+            )
+            self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
             if self.log is not None:
                 self.log.write_record(
@@ -768,10 +812,14 @@ class VehicleSim:
             hold_slots=c.hold_slots,
             unlogged_rejected_datagrams=c.unlogged_rejected_datagrams,
             unapplicable=dict(c.extra),
-            signing=self.config.signing.policy if self._signing_on else "off",
+            signing=self.config.signing.policy if self.config.signing is not None and self._signing_on else "off",
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
             rejected={**self.rejected, **self.services.rejected},
             kernel_dropped=self.transport.kernel_dropped,
+            fence_limited_slots=self.fence.monitor.limited_slots,
+            fence_episodes=self.fence.monitor.episodes,
+            fence_breaches=self.fence.monitor.breaches,
+            fence_breach_slots=self.fence.monitor.breach_slots,
         )
