@@ -132,6 +132,14 @@ def _descendants(root: int) -> dict[int, int]:
     return out
 
 
+def _as_from_a_terminal() -> None:
+    """In the child: the signal dispositions a shell gives a foreground command. A background job
+    of a non-interactive shell inherits SIGINT ignored, and nohup ignores SIGHUP; the launcher
+    rightly keeps an inherited ignore (as every Unix tool does), so the test sets the defaults."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("sig", "to_group", "status"),
     [
@@ -160,6 +168,7 @@ def test_signals_stop_a_sitl_run_with_every_log_finished(
         text=True,
         env=env,
         start_new_session=True,
+        preexec_fn=_as_from_a_terminal,
     )
     try:
         deadline = time.monotonic() + 120
