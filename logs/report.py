@@ -224,24 +224,27 @@ def _fmt(v: Any) -> str:
     return "" if not math.isfinite(float(v)) else repr(float(v))
 
 
+#: The per-UAS summary fields the report's table shows (RunSummary's UAS entries), in order.
+_UAS_COLUMNS = (
+    "uas_id",
+    "arrived",
+    "arrival_time_s",
+    "rmse_m",
+    "max_error_m",
+    "min_clearance_m",
+    "commands_sent",
+    "commands_decoded",
+    "decode_failures",
+    "mean_eps",
+    "mean_harvested_power_w",
+    "harvested_energy_j",
+    "battery_soc",
+    "lost",
+)
+
+
 def _summary_csv(summary: RunSummary, out: Path) -> None:
-    cols = (
-        "uas_id",
-        "slots",
-        "arrived",
-        "arrival_time_s",
-        "rmse_m",
-        "max_error_m",
-        "min_clearance_m",
-        "commands_sent",
-        "commands_decoded",
-        "decode_failures",
-        "mean_eps",
-        "mean_harvested_power_w",
-        "harvested_energy_j",
-        "battery_soc",
-        "lost",
-    )
+    cols = ("uas_id", "slots", *_UAS_COLUMNS[1:])  # the CSV also gives each UAS's flown slots
     with open(out, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -263,22 +266,7 @@ def _html(run_dir: str, summary: RunSummary, figures: dict[str, Path], notes: li
         + "</p>",
     ]
     parts += [f"<p><b>note:</b> {html.escape(n)}</p>" for n in notes]
-    cols = (
-        "uas_id",
-        "arrived",
-        "arrival_time_s",
-        "rmse_m",
-        "max_error_m",
-        "min_clearance_m",
-        "commands_sent",
-        "commands_decoded",
-        "decode_failures",
-        "mean_eps",
-        "mean_harvested_power_w",
-        "harvested_energy_j",
-        "battery_soc",
-        "lost",
-    )
+    cols = _UAS_COLUMNS
     parts.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>")
     for u in summary.uas:
         cells = []
