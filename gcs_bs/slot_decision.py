@@ -17,12 +17,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.beamforming.decision import SlotCertificate
 from gcs_bs.control import Command
 from gcs_bs.control.bank import make_controller_bank
 from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
-from logs.records import BeamformingRecord, DecisionRecord, EstimateRecord, UasDecisionRecord
+from logs.records import BeamformingRecord, CertificateRecord, DecisionRecord, EstimateRecord, UasDecisionRecord
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
 from protocol.seeding import random_ps_rng
@@ -45,6 +46,15 @@ class SlotOutcome:
     decision: BeamformingDecision
     mpc_s: float
     beamforming_s: float
+
+
+def _certificate(c: SlotCertificate | None) -> CertificateRecord | None:
+    """The decision record's form of the slot's dual certificate."""
+    if c is None:
+        return None
+    return CertificateRecord(
+        c.solves, c.fallbacks, c.infeasible, c.fallback, c.gap_rel, c.residual_rel, c.mu, c.lam, c.method
+    )
 
 
 def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
@@ -220,6 +230,7 @@ class SlotDecider:
                 w_im=_matrix(np.imag(d.w)),
                 v_re=_matrix(np.real(d.cov_w)),
                 v_im=_matrix(np.imag(d.cov_w)),
+                certificate=_certificate(d.certificate),
             ),
             objective=objective if math.isfinite(objective) else None,
             status="ok" if d.all_feasible else "degraded",

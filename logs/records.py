@@ -28,6 +28,7 @@ from logs.record_version import (
 )
 from logs.records_gcs import (
     BeamformingRecord,
+    CertificateRecord,
     DecisionRecord,
     EstimateRecord,
     ReferenceRecord,
@@ -52,6 +53,7 @@ __all__ = [
     "RECORD_KINDS",
     "RENAMES",
     "BeamformingRecord",
+    "CertificateRecord",
     "CountersRecord",
     "DecisionRecord",
     "EstimateRecord",

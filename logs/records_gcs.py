@@ -15,6 +15,7 @@ from logs.record_version import RECORDS_VERSION, upgrade
 
 __all__ = [
     "BeamformingRecord",
+    "CertificateRecord",
     "DecisionRecord",
     "EstimateRecord",
     "ReferenceRecord",
@@ -128,12 +129,59 @@ class UasDecisionRecord:
 
 
 @dataclass(frozen=True, slots=True)
+class CertificateRecord:
+    """The slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): ``solves`` calls, of
+    which ``fallbacks`` were not certified and went to Clarabel and ``infeasible`` were proved
+    infeasible; ``gap_rel``/``residual_rel`` the worst relative duality gap and row residual of
+    the certified ones (null if none); ``mu``/``lam`` (per UAS, 0 unserved) the duals and
+    ``method`` (``dual``, ``dual-infeasible``, ``clarabel``) of the slot's last call."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    fallback: bool
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "solves": self.solves,
+            "fallbacks": self.fallbacks,
+            "infeasible": self.infeasible,
+            "fallback": self.fallback,
+            "gap_rel": self.gap_rel,
+            "residual_rel": self.residual_rel,
+            "mu": self.mu,
+            "lam": list(self.lam),
+            "method": self.method,
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(
+            d["solves"],
+            d["fallbacks"],
+            d["infeasible"],
+            d["fallback"],
+            d["gap_rel"],
+            d["residual_rel"],
+            d["mu"],
+            tuple(d["lam"]),
+            d["method"],
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class BeamformingRecord:
     """Beams w_k (rows, K x Nt) and energy covariance V (Nt x Nt), real and imaginary parts.
 
     ``objective`` is the sum of the predicted harvested powers (W); ``status`` the solver
     statuses joined by commas; ``sdp_rank`` the numerical rank of each W_k before the rank-one
-    construction; ``probe_age``/``probe_gained`` the AO's probe state."""
+    construction; ``probe_age``/``probe_gained`` the AO's probe state; ``certificate`` the
+    slot's dual-solver certificate (written only when a dual solve ran)."""
 
     TITLE: ClassVar[str] = "lawn_swipt.Beamforming"
     status: str
@@ -148,9 +196,10 @@ class BeamformingRecord:
     w_im: tuple[tuple[float, ...], ...]
     v_re: tuple[tuple[float, ...], ...]
     v_im: tuple[tuple[float, ...], ...]
+    certificate: CertificateRecord | None = None
 
     def to_record(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "status": self.status,
             "objective": self.objective,
             "total_power_w": self.total_power_w,
@@ -164,9 +213,13 @@ class BeamformingRecord:
             "v_re": list(map(list, self.v_re)),
             "v_im": list(map(list, self.v_im)),
         }
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_record()
+        return out
 
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        cert = d.get("certificate")
         return cls(
             d["status"],
             d["objective"],
@@ -180,6 +233,7 @@ class BeamformingRecord:
             _matrix(d["w_im"]),
             _matrix(d["v_re"]),
             _matrix(d["v_im"]),
+            None if cert is None else CertificateRecord.from_record(cert, version),
         )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from gcs_bs.errors import GcsError
 from protocol.scenario import Scenario
 
-__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotRequest"]
+__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotCertificate", "SlotRequest"]
 
 Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
 SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
@@ -79,6 +79,27 @@ class SlotRequest:
         return int(self.position_m.shape[0])
 
 
+@dataclass(frozen=True)
+class SlotCertificate:
+    """A slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): how many ran, how many
+    fell back to Clarabel (certificate not met) or proved their problem infeasible, the worst
+    relative gap and row residual of the certified ones, and the duals (``mu``; ``lam`` per
+    UAS, 0 unserved) and method (``dual``, ``dual-infeasible``, ``clarabel``) of the last."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    @property
+    def fallback(self) -> bool:
+        return self.fallbacks > 0
+
+
 def _complex_json(a: np.ndarray) -> Any:
     return np.stack([a.real, a.imag], axis=-1).tolist()
 
@@ -96,7 +117,8 @@ class BeamformingDecision:
     ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
     rank of each W_k returned by the solver, before the rank-one construction.
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
-    ``probe_gained`` says whether this slot's probes improved the objective.
+    ``probe_gained`` says whether this slot's probes improved the objective. ``certificate``
+    summarises the slot's dual solves (None when no dual solver ran).
     """
 
     scheme: str
@@ -124,6 +146,7 @@ class BeamformingDecision:
     sdp_rank: np.ndarray
     probe_age: int = 0
     probe_gained: bool = False
+    certificate: SlotCertificate | None = None
 
     @property
     def sum_harvested_w(self) -> float:

@@ -27,6 +27,7 @@ import numpy as np
 from gcs_bs.beamforming.ao import conic_ao
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import SCHEMES, BeamformingDecision, BeamformingError, SlotRequest
+from gcs_bs.beamforming.dual_conic import BEAM_SOLVERS, CertificateLog, DualConic
 from gcs_bs.beamforming.geometry import (
     ReducedChannels,
     closed_form_alpha,
@@ -67,10 +68,17 @@ class SlotOptimiser:
         tolerance: float = 1e-6,
         warm_tolerance: float = 1e-4,
         probe_interval: int = 10,
+        beam_solver: str = "dual",
     ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
         fbl_formula_factor(link.fbl_formula)  # an unknown formula is an error here, not at the first slot
+        if beam_solver not in BEAM_SOLVERS:
+            raise BeamformingError(f"unknown beam solver {beam_solver!r} (choose from {', '.join(BEAM_SOLVERS)})")
+        #: ``beam_solver``: ``dual`` solves the fixed-alpha SDP without fairness by its dual
+        #: (certified each call, Clarabel as fallback; ``dual_conic``), ``clarabel`` by Clarabel.
+        self.beam_solver = beam_solver
+        self.certificates = CertificateLog()
         self.bs, self.link = bs, link
         self.max_iterations = max_iterations
         #: ``tolerance``: a cold start iterates until an iteration gains less than this
@@ -92,7 +100,10 @@ class SlotOptimiser:
     def _conic(self, kind: str, k: int, r: int, fairness: bool) -> BeamConic:
         key = (kind, k, r, fairness)
         if key not in self._conics:
-            self._conics[key] = BeamConic(kind, k, r, fairness)  # type: ignore[arg-type]
+            if kind == "psd" and not fairness and self.beam_solver == "dual":
+                self._conics[key] = DualConic(k, r, self.certificates)
+            else:
+                self._conics[key] = BeamConic(kind, k, r, fairness)  # type: ignore[arg-type]
         return self._conics[key]
 
     def problem(self, request: SlotRequest) -> tuple[SlotProblem, list[str]]:
@@ -135,6 +146,7 @@ class SlotOptimiser:
         if scheme == "random-ps" and rng is None:
             raise BeamformingError("the random-ps scheme needs a seeded numpy Generator")
         t0 = time.perf_counter()
+        self.certificates.clear()
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
@@ -230,6 +242,7 @@ class SlotOptimiser:
             sdp_rank=ranks,
             probe_age=probe_age,
             probe_gained=res.probe_gained,
+            certificate=self.certificates.summary(),
         )
 
 

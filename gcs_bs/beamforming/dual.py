@@ -1,0 +1,522 @@
+"""The fixed-alpha beam SDP solved through its (K+1)-variable Lagrange dual (NOTES 8, issue 17).
+
+The problem :class:`~gcs_bs.beamforming.conic.BeamConic` solves (``psd``, no fairness), in its
+reduced normalised units (``c_k`` the reduced channels, ``S = sum_b Y_b``, ``tr S <= 1``):
+
+    maximise sum_k w_k c_k^T S c_k,   w_k = eta_k (1 - alpha_k)
+    s.t. a_k c_k^T Y_k c_k - c_k^T S c_k >= b_k   (served k; a_k = 1 + 1/g_k, b_k = 1 + n_p/alpha_k)
+         c_k^T S c_k >= e_k                       (EH floor k; e_k = pe / (eta_k (1 - alpha_k)) - 1)
+         tr S <= 1,  Y_1..Y_K, Y_V PSD,
+
+with the same 1e-7 margins on ``g`` and ``pe`` as the conic rows. Its dual in ``x = (mu, lambda_S,
+nu_E) > 0`` is: minimise ``d(x) = mu - lambda.b - nu.e`` s.t.
+``B = mu I + sum_k (lambda_k - nu_k - w_k) c_k c_k^T`` PSD (once for Y_V and once per unserved
+block) and ``B_k = B - a_k lambda_k c_k c_k^T`` PSD (served k). Every ``B_k`` is a rank-one
+change of ``B``: ``log det B_k = log det B + log s_k`` with ``s_k = 1 - a_k lambda_k c_k^T B^-1 c_k``,
+so one Cholesky of ``B`` gives the barrier, its gradient and its Hessian (O(r^3 + K r^2 + K^3)).
+
+A barrier path-following method (damped Newton) minimises ``t d(x) - log-barrier``. Its
+stationarity conditions are exactly primal feasibility with slacks ``1/(t x_i)``, the primal
+point being ``Y_k = B_k^-1 / t`` and ``Y_V = B^-1 / t``: the same central path an interior-point
+SDP solver follows (invariant to how rows are scaled), so the recovered point has the V block
+the AO climbs on (DEVELOPERS.md). It is returned rank one: by Sherman-Morrison
+``B_k^-1 = B^-1 + s'_k u_k u_k^T`` with ``u_k = B^-1 c_k``, and the exact construction of NOTES 5
+keeps the beam ``w_k`` along ``u_k`` (along ``B^-1 h_k``) with every row value unchanged and puts
+the PSD remainder ``(B^-1 - u_k u_k^T / q_k) / t`` into V. The powers come from the dual
+directly (no ill-conditioned SINR system, NOTES 8).
+
+Every solve is certified on the returned primal, recomputed from scratch: relative gap
+``(d - p) / max(|d|, |p|) <= 1e-6`` and every row's violation <= 1e-9 relative. A dual-feasible
+``x`` with ``d(x) < 0`` proves the primal infeasible (weak duality: its optimum is >= 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from gcs_bs.beamforming.problem import SlotProblem
+
+__all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual"]
+
+#: Certificate thresholds (issue 17): relative duality gap and relative row violation.
+GAP_TOL = 1e-6
+RESIDUAL_TOL = 1e-9
+#: The gap the path is followed to (the certificate then holds with two orders to spare).
+_GAP_TARGET = 1e-8
+_T_FACTOR = 10.0
+_WARM_GAP = 1e-4  # the warm start: the path's point at this relative gap
+_FINAL_DECREMENT = 1e-8
+_MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
+_MAX_NEWTON = 400
+
+
+@dataclass(frozen=True, eq=False)
+class DualData:
+    """One fixed-alpha problem's numbers (reduced normalised units)."""
+
+    c: np.ndarray  # (K, r) reduced channels
+    w: np.ndarray  # (K,) harvest weights eta (1 - alpha)
+    a: np.ndarray  # (K,) 1 + 1/g (served)
+    b: np.ndarray  # (K,) 1 + n_p / alpha (served)
+    e: np.ndarray  # (K,) EH floors in received-power units
+    served: np.ndarray  # (K,) bool
+    eh: np.ndarray  # (K,) bool
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        k, r = self.c.shape
+        return k, r, int(np.sum(self.served)), int(np.sum(self.eh))
+
+
+def dual_data(problem: SlotProblem, alpha: np.ndarray) -> DualData | None:
+    """The dual's data for ``problem`` at ``alpha``, or None when a served split is not in (0, 1)
+    (the caller then uses the conic path)."""
+    served = np.asarray(problem.served, dtype=bool)
+    eh = np.asarray(problem.eh_active, dtype=bool)
+    alpha = np.asarray(alpha, dtype=float)
+    if np.any(served & ~((alpha > 0.0) & (alpha < 1.0))) or np.any(eh & (alpha >= 1.0)):
+        return None
+    g_eff = problem.g_min * (1.0 + 1e-7)  # the conic rows' margins
+    one_minus = 1.0 - alpha
+    w = problem.eta * one_minus
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(served, 1.0 + 1.0 / g_eff, 0.0)
+        b = np.where(served, 1.0 + problem.n_p / np.where(served, alpha, 1.0), 0.0)
+        e = np.where(eh, problem.pe * (1.0 + 1e-7) / (problem.eta * one_minus) - 1.0, 0.0)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(e))):
+        return None
+    return DualData(np.asarray(problem.red.c, dtype=float), w, a, b, e, served, eh)
+
+
+@dataclass(frozen=True, eq=False)
+class DualStart:
+    """A warm start: the previous solve's dual point and the barrier parameter it ended at."""
+
+    x: np.ndarray
+    t: float
+
+
+@dataclass(frozen=True)
+class DualCertificate:
+    """What one dual solve proves. ``status``: ``optimal`` (gap and residual within the
+    thresholds), ``infeasible`` (a dual-feasible point with negative objective) or ``failed``."""
+
+    status: str
+    gap_rel: float
+    residual_rel: float
+    dual_objective: float
+    primal_objective: float
+    mu: float
+    lam: tuple[float, ...]  # per UAS (0 unserved)
+    nu: tuple[float, ...]  # per UAS (0 without an EH floor)
+    newton_steps: int
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "optimal"
+
+
+@dataclass(frozen=True, eq=False)
+class DualSolution:
+    """A solve's primal blocks ``y`` ((K+1, r, r): rank-one beams, then V), the received powers
+    ``received[k, b] = c_k^T y_b c_k``, its certificate and the point to warm-start from."""
+
+    y: np.ndarray
+    received: np.ndarray
+    certificate: DualCertificate
+    start: DualStart | None
+
+
+@dataclass(eq=False)
+class _Eval:
+    """The barrier's pieces at one dual point."""
+
+    f: float
+    chol: np.ndarray
+    minv: np.ndarray  # B^-1
+    x_mat: np.ndarray  # B^-1 c^T (r, K)
+    q: np.ndarray  # (K, K) c B^-1 c^T
+    s: np.ndarray  # (n_S,) 1 - a lambda q
+
+
+class _Dual:
+    """Index bookkeeping of one problem: ``x = (mu, lambda_S, nu_E)`` mapped onto ``(mu, d)``."""
+
+    def __init__(self, data: DualData) -> None:
+        self.data = data
+        k, r, n_s, n_e = data.shape
+        self.k, self.r = k, r
+        self.s_idx = np.flatnonzero(data.served)
+        self.e_idx = np.flatnonzero(data.eh)
+        self.n = 1 + n_s + n_e
+        self.cost = np.concatenate([[1.0], -data.b[self.s_idx], -data.e[self.e_idx]])
+        # P: dz/dx with z = (mu, d_1..d_K), d_k = lambda_k - nu_k - w_k
+        p = np.zeros((1 + k, self.n))
+        p[0, 0] = 1.0
+        p[1 + self.s_idx, 1 + np.arange(n_s)] = 1.0
+        p[1 + self.e_idx, 1 + n_s + np.arange(n_e)] = -1.0
+        self.p = p
+        self.m_det = (k - n_s + 1) + n_s  # log det B: once for V and per unserved block; B_k share it
+        self.degree = float(self.m_det * r + self.n)  # the barrier's degree: the gap is degree / t
+        self.a_s = data.a[self.s_idx]
+
+    def split(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        n_s = self.s_idx.size
+        return float(x[0]), x[1 : 1 + n_s], x[1 + n_s :]
+
+    def d_coeffs(self, x: np.ndarray) -> np.ndarray:
+        _, lam, nu = self.split(x)
+        d = -self.data.w.copy()
+        d[self.s_idx] += lam
+        d[self.e_idx] -= nu
+        return d
+
+    def evaluate(self, x: np.ndarray, t: float) -> _Eval | None:
+        """The barrier value and factors at ``x``, or None outside the domain."""
+        if np.any(x <= 0.0):
+            return None
+        c = self.data.c
+        mu, lam, _ = self.split(x)
+        bmat = (c.T * self.d_coeffs(x)) @ c
+        bmat[np.diag_indices(self.r)] += mu
+        # LAPACK directly: scipy.linalg's wrappers cost more than these small factorisations
+        chol, info = lapack.dpotrf(bmat, lower=1)
+        if info != 0:
+            return None
+        diag = np.diag(chol)
+        if not np.all(diag > 0.0):
+            return None
+        linv, info = lapack.dtrtri(chol, lower=1)
+        if info != 0:
+            return None
+        minv = linv.T @ linv
+        x_mat = minv @ c.T
+        q = c @ x_mat
+        s = 1.0 - self.a_s * lam * np.diag(q)[self.s_idx]
+        if np.any(s <= 0.0):
+            return None
+        logdet = 2.0 * float(np.sum(np.log(diag)))
+        f = t * float(self.cost @ x) - self.m_det * logdet - float(np.sum(np.log(s))) - float(np.sum(np.log(x)))
+        return _Eval(f, chol, minv, x_mat, q, s)
+
+    def newton(self, x: np.ndarray, t: float, ev: _Eval) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of the barrier objective at ``x`` (see the module docstring)."""
+        k, p, s_idx = self.k, self.p, self.s_idx
+        minv, xm, q = ev.minv, ev.x_mat, ev.q
+        _, lam, _ = self.split(x)
+        rm = xm.T @ xm  # c B^-2 c^T
+        qd = np.diag(q)
+        # log det B in z = (mu, d): gradient and Hessian
+        gz = np.concatenate([[np.trace(minv)], qd])
+        hz = np.empty((1 + k, 1 + k))
+        hz[0, 0] = float(np.sum(minv * minv))
+        hz[0, 1:] = hz[1:, 0] = np.diag(rm)
+        hz[1:, 1:] = q * q
+        grad = t * self.cost - self.m_det * (p.T @ gz) - 1.0 / x
+        hess = self.m_det * (p.T @ hz @ p) + np.diag(1.0 / (x * x))
+        n_s = s_idx.size
+        if n_s:
+            a, s = self.a_s, ev.s
+            # q_k's z-gradient (rows k in S) and the weighted sum of its z-Hessians
+            gq = np.empty((n_s, 1 + k))
+            gq[:, 0] = -np.diag(rm)[s_idx]
+            gq[:, 1:] = -(q[s_idx] ** 2)
+            coef = a * lam / s
+            tq = np.einsum("ik,ij,jk->k", xm, minv, xm)[s_idx]  # c_k^T B^-3 c_k
+            qs = q[s_idx]  # (n_S, K)
+            hq = np.empty((1 + k, 1 + k))
+            hq[0, 0] = 2.0 * float(coef @ tq)
+            hq[0, 1:] = hq[1:, 0] = 2.0 * (coef @ (rm[s_idx] * qs))
+            hq[1:, 1:] = 2.0 * q * ((qs.T * coef) @ qs)
+            gqx = gq @ p  # (n_S, n): x-gradient of each q_k
+            # s_k = 1 - a_k lambda_k q_k;  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
+            gs = -(a * lam)[:, None] * gqx
+            gs[np.arange(n_s), 1 + np.arange(n_s)] -= a * qd[s_idx]
+            v = gs / s[:, None]
+            grad -= np.sum(v, axis=0)
+            # -sum log s: Hessian = -sum (hess s)/s + v v^T, hess s_k = -a_k(e gq^T + gq e^T + lambda_k P^T Hq_k P)
+            cross = np.zeros((self.n, self.n))
+            cross[1 : 1 + n_s, :] = (a / s)[:, None] * gqx
+            hess += cross + cross.T + p.T @ hq @ p + v.T @ v
+        return grad, hess
+
+
+def _cold_start(dual: _Dual) -> np.ndarray:
+    data = dual.data
+    c, w = data.c, data.w
+    norms2 = np.sum(c * c, axis=1)
+    big = float(np.sum(w * norms2)) + float(np.max(norms2)) * 1e-3 + 1e-12
+    mu = 2.0 * big
+    lam = 0.1 * mu / np.maximum(dual.a_s * norms2[dual.s_idx] * max(dual.s_idx.size, 1), 1e-300)
+    nu = 0.1 * mu / np.maximum(norms2[dual.e_idx] * max(dual.e_idx.size, 1) * 4.0, 1e-300)
+    return np.concatenate([[mu], lam, nu])
+
+
+def _feasible(dual: _Dual, x: np.ndarray) -> np.ndarray | None:
+    """``x`` made strictly dual feasible by raising ``mu`` (B and every s_k grow with it)."""
+    x = x.copy()
+    for _ in range(60):
+        if dual.evaluate(x, 1.0) is not None:
+            return x
+        x[0] *= 2.0
+    return None
+
+
+@dataclass(eq=False)
+class _Path:
+    """A path-following run: the iterate, its barrier parameter and evaluation, Newton steps
+    (``steps`` counts Hessian factorisations), and the centred point kept for warm starts."""
+
+    dual: _Dual
+    x: np.ndarray
+    t: float
+    ev: _Eval
+    steps: int = 0
+    status: str = "running"  # running | infeasible | failed
+    chol: np.ndarray | None = None  # the Hessian factor at x (after a centring that succeeded)
+    mid: tuple[np.ndarray, float] | None = None
+    max_steps: int = _MAX_NEWTON
+
+    def dual_value(self) -> float:
+        return float(self.dual.cost @ self.x)
+
+    def t_final(self) -> float:
+        return 1.01 * self.dual.degree / (_GAP_TARGET * max(abs(self.dual_value()), 1e-300))
+
+    def center(self, tol: float) -> bool:
+        """Damped Newton at ``t`` until the squared decrement is below ``tol`` (False: stopped)."""
+        dual = self.dual
+        while self.steps < self.max_steps:
+            if self.dual_value() < -1e-9 * float(np.abs(dual.cost) @ self.x):
+                self.status = "infeasible"  # a dual-feasible point below 0 <= the primal optimum
+                return False
+            grad, hess = dual.newton(self.x, self.t, self.ev)
+            self.steps += 1
+            chol, info = lapack.dpotrf(hess, lower=1)
+            step, info2 = lapack.dpotrs(chol, -grad, lower=1) if info == 0 else (grad, 1)
+            if info2 != 0 or not np.all(np.isfinite(step)):
+                self.status = "failed"
+                return False
+            dec2 = -float(grad @ step)
+            if dec2 <= tol:
+                self.chol = chol
+                return True
+            if not self.line_search(step, dec2):
+                self.status = "failed"
+                return False
+        self.status = "failed"
+        return False
+
+    def line_search(self, step: np.ndarray, dec2: float) -> bool:
+        """Backtracking from the largest step that keeps x > 0 (Armijo on the barrier value);
+        a full step that is accepted is doubled while the barrier keeps falling (far from the
+        centre, e.g. along an infeasibility ray, Newton's steps are too short)."""
+        x, ev = self.x, self.ev
+        neg = step < 0
+        h_max = 0.99 * float(np.min(-x[neg] / step[neg])) if np.any(neg) else math.inf
+        h = min(1.0, h_max)
+        while h >= 1e-12:
+            cand = x + h * step
+            ev_new = self.dual.evaluate(cand, self.t)
+            if ev_new is not None and ev_new.f <= ev.f - 0.25 * h * dec2 + 1e-13 * abs(ev.f):
+                self.x, self.ev = cand, ev_new
+                if h == 1.0 and dec2 > 1.0:
+                    self._expand(step, h_max)
+                return True
+            h *= 0.5
+        return False
+
+    def _expand(self, step: np.ndarray, h_max: float) -> None:
+        base = self.x - step
+        h = 1.0
+        while 2.0 * h < h_max and h < 1e12:
+            cand = base + 2.0 * h * step
+            ev_new = self.dual.evaluate(cand, self.t)
+            if ev_new is None or ev_new.f >= self.ev.f:
+                return
+            self.x, self.ev, h = cand, ev_new, 2.0 * h
+
+    def advance(self, t_new: float) -> bool:
+        """Move to ``t_new`` with the path's tangent in 1/t as predictor (x(t) ~ x* + a/t),
+        kept only where it lowers the barrier at ``t_new``."""
+        if self.chol is None:
+            self.status = "failed"
+            return False
+        dxdt, info = lapack.dpotrs(self.chol, -self.dual.cost, lower=1)  # d(grad)/dt = cost
+        t_old, self.t = self.t, t_new
+        ev = self.dual.evaluate(self.x, t_new)
+        if ev is None or info != 0:
+            self.status = "failed"
+            return False
+        self.ev, self.chol = ev, None
+        pred = t_old * (1.0 - t_old / t_new) * dxdt
+        for frac in (1.0, 0.5):
+            cand = self.x + frac * pred
+            ev_new = self.dual.evaluate(cand, t_new)
+            if ev_new is not None and ev_new.f < self.ev.f:
+                self.x, self.ev = cand, ev_new
+                break
+        return True
+
+
+def _follow(dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON) -> _Path | None:
+    """Center at ``t`` and follow the path to the target gap; None if ``x`` is not feasible.
+    The step in t grows while the corrector needs at most one Newton step, shrinks past three."""
+    ev = dual.evaluate(x, t)
+    if ev is None:
+        return None
+    path = _Path(dual, x, t, ev, max_steps=max_steps)
+    if not path.center(0.5):
+        return path
+    factor = _T_FACTOR
+    while True:
+        t_final = path.t_final()
+        if path.mid is None and dual.degree / path.t <= _WARM_GAP * abs(path.dual_value()):
+            path.mid = (path.x.copy(), path.t)
+        if path.t >= t_final / 1.01 * 0.999:
+            path.center(_FINAL_DECREMENT)
+            return path
+        before = path.steps
+        if not path.advance(min(path.t * factor, t_final)) or not path.center(0.5):
+            return path
+        used = path.steps - before
+        factor = min(factor * 4.0, 1e4) if used <= 2 else (max(factor / 4.0, 4.0) if used > 4 else factor)
+
+
+def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
+    """Follow the dual's central path to the target gap, recover and certify the primal
+    (warm from ``start``: the previous solve's centred point at a moderate gap, when it is
+    feasible here; the path from there on costs a few Newton steps)."""
+    dual = _Dual(data)
+    path = None
+    steps = 0
+    if start is not None and start.x.shape == (dual.n,) and np.all(start.x > 0):
+        x = _feasible(dual, start.x)
+        if x is not None:
+            path = _follow(dual, x, start.t, _MAX_WARM)
+            if path is not None and path.status == "failed":
+                steps, path = path.steps, None
+    if path is None:
+        x = _feasible(dual, _cold_start(dual))
+        if x is None:
+            return _failed(dual, _cold_start(dual), steps)
+        path = _follow(dual, x, dual.degree / max(abs(float(dual.cost @ x)), 1e-300))
+        if path is None:
+            return _failed(dual, x, steps)
+    path.steps += steps
+    if path.status == "infeasible":
+        return _infeasible(dual, path.x, path.steps)
+    if path.status == "failed":
+        return _failed(dual, path.x, path.steps)
+    return _recover(dual, path, path.steps)
+
+
+def _lam_nu(dual: _Dual, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    mu, lam, nu = dual.split(x)
+    lam_k, nu_k = np.zeros(dual.k), np.zeros(dual.k)
+    lam_k[dual.s_idx] = lam
+    nu_k[dual.e_idx] = nu
+    return mu, lam_k, nu_k
+
+
+def _certificate(
+    dual: _Dual, x: np.ndarray, status: str, gap: float, resid: float, d_val: float, p_val: float, steps: int
+) -> DualCertificate:
+    mu, lam_k, nu_k = _lam_nu(dual, x)
+    return DualCertificate(status, gap, resid, d_val, p_val, mu, tuple(lam_k.tolist()), tuple(nu_k.tolist()), steps)
+
+
+def _empty(dual: _Dual) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((dual.k + 1, dual.r, dual.r)), np.zeros((dual.k, dual.k + 1))
+
+
+def _failed(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    y, rec = _empty(dual)
+    nan = math.nan
+    return DualSolution(y, rec, _certificate(dual, x, "failed", nan, nan, nan, nan, steps), None)
+
+
+def _infeasible(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    y, rec = _empty(dual)
+    d_val = float(dual.cost @ x)
+    return DualSolution(y, rec, _certificate(dual, x, "infeasible", math.nan, math.nan, d_val, math.nan, steps), None)
+
+
+def _refine_powers(dual: _Dual, y: np.ndarray, t: float, mu: float, lam_k: np.ndarray) -> np.ndarray:
+    """The beam powers re-solved from the K SINR rows at the central slacks ``1 / (t lambda_k)``.
+
+    Each row is a difference of terms up to ~1e4 times its right side (NOTES 8), so the
+    powers of the dual formula carry the round-off of ``s_k = 1 - a_k lambda_k q_k``; the K x K
+    system with the same directions reproduces the rows to round-off of the system itself.
+    When the new powers overrun the budget, V is scaled down (it only adds interference)."""
+    s_idx, c, data = dual.s_idx, dual.data.c, dual.data
+    if s_idx.size == 0:
+        return y
+    n_s = s_idx.size
+    pw = np.einsum("kii->k", y[s_idx])  # beam powers (traces of the rank-one blocks)
+    safe = np.where(pw > 0, pw, 1.0)
+    dirs = y[s_idx] / safe[:, None, None]  # unit-trace rank-one directions
+    g = np.einsum("kr,jrs,ks->kj", c[s_idx], dirs, c[s_idx])  # (n_S, n_S) c_k^T D_j c_k
+    a_mat = np.diag(data.a[s_idx] * np.diag(g)) - g
+    other = y[-1]  # V
+    interf = np.einsum("kr,rs,ks->k", c[s_idx], other, c[s_idx])
+    target = data.b[s_idx] + 1.0 / (t * lam_k[s_idx])
+    _, _, sol, info = lapack.dgesv(a_mat, np.column_stack([target, interf]))
+    if info != 0:
+        return y
+    p0, p1 = sol[:, 0], sol[:, 1]
+    budget = 1.0 - 1.0 / (t * mu)  # the central slack of the power row
+    tr_other = float(np.trace(other))
+    theta = 1.0
+    power = float(np.sum(p0 + p1)) + tr_other
+    if power > budget and tr_other + float(np.sum(p1)) > 0:
+        theta = max(0.0, (budget - float(np.sum(p0))) / (tr_other + float(np.sum(p1))))
+    p = p0 + theta * p1
+    if np.any(p <= 0) or n_s != p.size:
+        return y
+    out = y * 1.0
+    out[s_idx] = dirs * p[:, None, None]
+    out[-1] = theta * y[-1]  # V (the unserved blocks are empty: their share is in V)
+    return out
+
+
+def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
+    """The central primal in rank-one form, and its certificate recomputed from the blocks."""
+    data, k, r = dual.data, dual.k, dual.r
+    x, t, ev = path.x, path.t, path.ev
+    c = data.c
+    _, lam_k, _ = _lam_nu(dual, x)
+    minv, u = ev.minv, ev.x_mat.T  # u_k = B^-1 c_k
+    qd = np.diag(ev.q)
+    y = np.zeros((k + 1, r, r))
+    v = (dual.m_det - dual.s_idx.size) * minv
+    for j, i in enumerate(dual.s_idx):
+        sp = data.a[i] * lam_k[i] / ev.s[j]  # B_k^-1 = B^-1 + sp u u^T
+        y[i] = ((1.0 + sp * qd[i]) / qd[i]) * np.outer(u[i], u[i])
+        v = v + minv - np.outer(u[i], u[i]) / qd[i]
+    y[k] = 0.5 * (v + v.T)
+    y /= t
+    y = _refine_powers(dual, y, t, float(x[0]), lam_k)
+    received = np.einsum("kr,brs,ks->kb", c, y, c)
+    # the certificate, from the blocks alone
+    total = received.sum(axis=1)
+    own = received[np.arange(k), np.arange(k)]
+    p_val = float(data.w @ total)
+    d_val = float(dual.cost @ x)
+    gap = (d_val - p_val) / max(abs(d_val), abs(p_val), 1e-300)
+    viol = [float(np.sum(np.trace(y, axis1=1, axis2=2))) - 1.0]
+    if dual.s_idx.size:
+        s_i = dual.s_idx
+        viol.extend(((data.b[s_i] - (data.a[s_i] * own[s_i] - total[s_i])) / data.b[s_i]).tolist())
+    if dual.e_idx.size:
+        e_i = dual.e_idx
+        viol.extend(((data.e[e_i] - total[e_i]) / np.maximum(np.abs(data.e[e_i]), 1.0)).tolist())
+    resid = max(0.0, max(viol))
+    ok = abs(gap) <= GAP_TOL and resid <= RESIDUAL_TOL and bool(np.all(np.isfinite(y)))
+    cert = _certificate(dual, x, "optimal" if ok else "failed", gap, resid, d_val, p_val, steps)
+    mid = path.mid if path.mid is not None else (x.copy(), t)
+    return DualSolution(y, received, cert, DualStart(mid[0], mid[1]) if ok else None)
