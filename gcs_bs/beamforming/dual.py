@@ -46,10 +46,10 @@ __all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_dat
 GAP_TOL = 1e-6
 RESIDUAL_TOL = 1e-9
 #: The gap the path is followed to (the certificate then holds with two orders to spare).
-_GAP_TARGET = 1e-8
+_GAP_TARGET = 3e-7
 _T_FACTOR = 10.0
-_WARM_GAP = 1e-4  # the warm start: the path's point at this relative gap
-_FINAL_DECREMENT = 1e-8
+_WARM_GAP = 1e-2  # the warm start: the path's point at this relative gap
+_FINAL_DECREMENT = 1e-3
 _MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
 _MAX_NEWTON = 400
 
@@ -89,6 +89,10 @@ def dual_data(problem: SlotProblem, alpha: np.ndarray) -> DualData | None:
         e = np.where(eh, problem.pe * (1.0 + 1e-7) / (problem.eta * one_minus) - 1.0, 0.0)
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(e))):
         return None
+    # a floor e_k <= 0 holds for every S (c_k^T S c_k >= 0): redundant, and its multiplier would
+    # only have to travel to ~1/(t |e_k|) (the conic path keeps the row; the optimum is the same)
+    eh = eh & (e > 0.0)
+    e = np.where(eh, e, 0.0)
     return DualData(np.asarray(problem.red.c, dtype=float), w, a, b, e, served, eh)
 
 
@@ -133,14 +137,16 @@ class DualSolution:
 
 @dataclass(eq=False)
 class _Eval:
-    """The barrier's pieces at one dual point."""
+    """The barrier's value at one dual point, the Cholesky factor of B and ``s``; the full
+    factors (:meth:`_Dual.factors`) only where a Newton step is taken."""
 
     f: float
     chol: np.ndarray
-    minv: np.ndarray  # B^-1
-    x_mat: np.ndarray  # B^-1 c^T (r, K)
-    q: np.ndarray  # (K, K) c B^-1 c^T
     s: np.ndarray  # (n_S,) 1 - a lambda q
+    linv: np.ndarray | None = None  # L^-1
+    minv: np.ndarray | None = None  # B^-1
+    x_mat: np.ndarray | None = None  # B^-1 c^T (r, K)
+    q: np.ndarray | None = None  # (K, K) c B^-1 c^T
 
 
 class _Dual:
@@ -163,50 +169,59 @@ class _Dual:
         self.m_det = (k - n_s + 1) + n_s  # log det B: once for V and per unserved block; B_k share it
         self.degree = float(self.m_det * r + self.n)  # the barrier's degree: the gap is degree / t
         self.a_s = data.a[self.s_idx]
+        self.pd = p[1:, :]  # d = pd x - w
+        self.ct = np.ascontiguousarray(data.c.T)
+        self.cs_t = np.ascontiguousarray(data.c[self.s_idx].T)
+        self.ar_s = np.arange(n_s)
 
     def split(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         n_s = self.s_idx.size
         return float(x[0]), x[1 : 1 + n_s], x[1 + n_s :]
 
     def d_coeffs(self, x: np.ndarray) -> np.ndarray:
-        _, lam, nu = self.split(x)
-        d = -self.data.w.copy()
-        d[self.s_idx] += lam
-        d[self.e_idx] -= nu
-        return d
+        return self.pd @ x - self.data.w
 
     def evaluate(self, x: np.ndarray, t: float) -> _Eval | None:
-        """The barrier value and factors at ``x``, or None outside the domain."""
-        if np.any(x <= 0.0):
+        """The barrier value at ``x``, or None outside the domain (the line search's test)."""
+        if x.min() <= 0.0:
             return None
         c = self.data.c
-        mu, lam, _ = self.split(x)
-        bmat = (c.T * self.d_coeffs(x)) @ c
-        bmat[np.diag_indices(self.r)] += mu
+        bmat = (self.ct * (self.pd @ x - self.data.w)) @ c
+        bmat.flat[:: self.r + 1] += x[0]
         # LAPACK directly: scipy.linalg's wrappers cost more than these small factorisations
         chol, info = lapack.dpotrf(bmat, lower=1)
         if info != 0:
             return None
-        diag = np.diag(chol)
-        if not np.all(diag > 0.0):
+        diag = chol.diagonal()
+        if diag.min() <= 0.0:
             return None
-        linv, info = lapack.dtrtri(chol, lower=1)
-        if info != 0:
-            return None
-        minv = linv.T @ linv
-        x_mat = minv @ c.T
-        q = c @ x_mat
-        s = 1.0 - self.a_s * lam * np.diag(q)[self.s_idx]
-        if np.any(s <= 0.0):
-            return None
-        logdet = 2.0 * float(np.sum(np.log(diag)))
-        f = t * float(self.cost @ x) - self.m_det * logdet - float(np.sum(np.log(s))) - float(np.sum(np.log(x)))
-        return _Eval(f, chol, minv, x_mat, q, s)
+        n_s = self.s_idx.size
+        if n_s:
+            # (dtrtri and a product: LAPACK's triangular solve dtrtrs is ~1000x slower here)
+            linv, info = lapack.dtrtri(chol, lower=1)
+            z = linv @ self.cs_t
+            s = 1.0 - self.a_s * x[1 : 1 + n_s] * np.einsum("ij,ij->j", z, z)
+            if info != 0 or s.min() <= 0.0:
+                return None
+            log_s = float(np.log(s).sum())
+        else:
+            s, log_s = np.zeros(0), 0.0
+        f = t * float(self.cost @ x) - 2.0 * self.m_det * float(np.log(diag).sum()) - log_s - float(np.log(x).sum())
+        return _Eval(f, chol, s, linv=linv if n_s else None)
+
+    def factors(self, ev: _Eval) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``B^-1``, ``B^-1 c^T`` and ``c B^-1 c^T`` from the Cholesky factor (kept on ``ev``)."""
+        if ev.minv is None or ev.x_mat is None or ev.q is None:
+            linv = ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]
+            ev.minv = linv.T @ linv
+            ev.x_mat = ev.minv @ self.ct
+            ev.q = self.data.c @ ev.x_mat
+        return ev.minv, ev.x_mat, ev.q
 
     def newton(self, x: np.ndarray, t: float, ev: _Eval) -> tuple[np.ndarray, np.ndarray]:
         """Gradient and Hessian of the barrier objective at ``x`` (see the module docstring)."""
         k, p, s_idx = self.k, self.p, self.s_idx
-        minv, xm, q = ev.minv, ev.x_mat, ev.q
+        minv, xm, q = self.factors(ev)
         _, lam, _ = self.split(x)
         rm = xm.T @ xm  # c B^-2 c^T
         qd = np.diag(q)
@@ -235,7 +250,7 @@ class _Dual:
             gqx = gq @ p  # (n_S, n): x-gradient of each q_k
             # s_k = 1 - a_k lambda_k q_k;  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
             gs = -(a * lam)[:, None] * gqx
-            gs[np.arange(n_s), 1 + np.arange(n_s)] -= a * qd[s_idx]
+            gs[self.ar_s, 1 + self.ar_s] -= a * qd[s_idx]
             v = gs / s[:, None]
             grad -= np.sum(v, axis=0)
             # -sum log s: Hessian = -sum (hess s)/s + v v^T, hess s_k = -a_k(e gq^T + gq e^T + lambda_k P^T Hq_k P)
@@ -246,24 +261,61 @@ class _Dual:
 
 
 def _cold_start(dual: _Dual) -> np.ndarray:
+    """``mu`` above the harvest weights' spectrum (B > 0 at lambda = nu = 0), each
+    ``lambda_k`` halfway to its bound ``1 / (a_k q_k)`` there, ``nu_k`` a hundredth of it."""
     data = dual.data
     c, w = data.c, data.w
     norms2 = np.sum(c * c, axis=1)
-    big = float(np.sum(w * norms2)) + float(np.max(norms2)) * 1e-3 + 1e-12
-    mu = 2.0 * big
-    lam = 0.1 * mu / np.maximum(dual.a_s * norms2[dual.s_idx] * max(dual.s_idx.size, 1), 1e-300)
-    nu = 0.1 * mu / np.maximum(norms2[dual.e_idx] * max(dual.e_idx.size, 1) * 4.0, 1e-300)
-    return np.concatenate([[mu], lam, nu])
+    mu = 2.0 * (float(np.sum(w * norms2)) + float(np.max(norms2)) * 1e-3 + 1e-12)
+    bmat = mu * np.eye(dual.r) - (c.T * w) @ c
+    q = np.einsum("kr,rs,ks->k", c, np.linalg.inv(bmat), c)
+    lam_k = 0.5 / np.maximum(data.a * q, 1e-300)
+    nu = 0.01 * lam_k[dual.e_idx]
+    nu = np.where(data.served[dual.e_idx], nu, 0.01 * mu / np.maximum(norms2[dual.e_idx], 1e-300))
+    return np.concatenate([[mu], lam_k[dual.s_idx], nu])
 
 
 def _feasible(dual: _Dual, x: np.ndarray) -> np.ndarray | None:
-    """``x`` made strictly dual feasible by raising ``mu`` (B and every s_k grow with it)."""
+    """``x`` made strictly dual feasible with small moves: a row with ``s_k <= 0`` gets a
+    smaller ``lambda_k`` (s_k grows as lambda_k falls), an indefinite B a larger ``mu``."""
     x = x.copy()
+    n_s = dual.s_idx.size
+    c = dual.data.c
     for _ in range(60):
         if dual.evaluate(x, 1.0) is not None:
             return x
-        x[0] *= 2.0
+        bmat = (c.T * dual.d_coeffs(x)) @ c
+        bmat[np.diag_indices(dual.r)] += x[0]
+        chol, info = lapack.dpotrf(bmat, lower=1)
+        if info != 0 or n_s == 0:
+            x[0] *= 1.25
+            continue
+        linv, _ = lapack.dtrtri(chol, lower=1)
+        z = linv @ c[dual.s_idx].T
+        q = np.sum(z * z, axis=0)
+        lam = x[1 : 1 + n_s]
+        s_k = 1.0 - dual.a_s * lam * q
+        # lambda_k to where s_k = 0.1 (where it is below), then the loop rechecks B
+        x[1 : 1 + n_s] = np.where(s_k < 0.1, 0.9 / np.maximum(dual.a_s * q, 1e-300), lam)
     return None
+
+
+def _synchronised_t(dual: _Dual, x: np.ndarray) -> float | None:
+    """The barrier parameter at which ``x`` is most central (least Newton decrement): the
+    Hessian does not depend on t, the gradient is affine in it (``g0 + t cost``)."""
+    ev = dual.evaluate(x, 0.0)
+    if ev is None:
+        return None
+    g0, hess = dual.newton(x, 0.0, ev)
+    chol, info = lapack.dpotrf(hess, lower=1)
+    if info != 0:
+        return None
+    sol, info = lapack.dpotrs(chol, np.column_stack([dual.cost, g0]), lower=1)
+    if info != 0:
+        return None
+    denom = float(dual.cost @ sol[:, 0])
+    t = -float(dual.cost @ sol[:, 1]) / denom if denom > 0 else -1.0
+    return t if t > 0 and math.isfinite(t) else None
 
 
 @dataclass(eq=False)
@@ -396,15 +448,18 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
     steps = 0
     if start is not None and start.x.shape == (dual.n,) and np.all(start.x > 0):
         x = _feasible(dual, start.x)
-        if x is not None:
-            path = _follow(dual, x, start.t, _MAX_WARM)
+        t = None if x is None else _synchronised_t(dual, x)
+        if x is not None and t is not None:
+            t = max(t, start.t)  # measured: the later of the two needs the fewest steps
+            path = _follow(dual, x, t, _MAX_WARM)
             if path is not None and path.status == "failed":
                 steps, path = path.steps, None
     if path is None:
         x = _feasible(dual, _cold_start(dual))
         if x is None:
             return _failed(dual, _cold_start(dual), steps)
-        path = _follow(dual, x, dual.degree / max(abs(float(dual.cost @ x)), 1e-300))
+        t = _synchronised_t(dual, x) or dual.degree / max(abs(float(dual.cost @ x)), 1e-300)
+        path = _follow(dual, x, t)
         if path is None:
             return _failed(dual, x, steps)
     path.steps += steps
@@ -412,7 +467,17 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
         return _infeasible(dual, path.x, path.steps)
     if path.status == "failed":
         return _failed(dual, path.x, path.steps)
-    return _recover(dual, path, path.steps)
+    sol = _recover(dual, path, path.steps)
+    for _ in range(2):  # not certified: further along the path, centred tighter, and again
+        if sol.certificate.ok or path.status != "running":
+            break
+        path.chol, path.max_steps = None, path.steps + 20
+        path.ev = dual.evaluate(path.x, path.t * 10.0) or path.ev
+        path.t *= 10.0
+        if not path.center(1e-8):
+            break
+        sol = _recover(dual, path, path.steps)
+    return sol
 
 
 def _lam_nu(dual: _Dual, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -490,8 +555,9 @@ def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
     x, t, ev = path.x, path.t, path.ev
     c = data.c
     _, lam_k, _ = _lam_nu(dual, x)
-    minv, u = ev.minv, ev.x_mat.T  # u_k = B^-1 c_k
-    qd = np.diag(ev.q)
+    minv, x_mat, q = dual.factors(ev)
+    u = x_mat.T  # u_k = B^-1 c_k
+    qd = np.diag(q)
     y = np.zeros((k + 1, r, r))
     v = (dual.m_det - dual.s_idx.size) * minv
     for j, i in enumerate(dual.s_idx):

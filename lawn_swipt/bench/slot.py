@@ -1,25 +1,44 @@
-"""``lawn-swipt bench slot``: per-slot optimiser speed, warm-started along the default flight.
+"""``lawn-swipt bench slot``: per-slot optimiser speed, warm-started along a straight flight,
+the structured dual solver beside the Clarabel path in the same run.
+
+Two things are timed per case (K UAS, Nt antennas), slot by slot along the flight:
+
+* ``fixed-alpha``: one fixed-alpha beam solve at the split the previous slot's decision ended
+  at, by the dual solver (warm from its own previous slot's duals, certificate checked: a
+  solve that is not certified counts as a fallback and its Clarabel time is included) and by
+  Clarabel (``BeamConic.solve``) on the same problem;
+* ``slot``: the whole ``exact`` slot (``SlotOptimiser.solve``: channels, every AO iteration,
+  the rank-one construction, the link prediction), with each beam solver.
 
 A target of ``lawn_swipt.cli.bench_cmd`` (``NAME``, ``HELP``, ``add_arguments``, ``run``); the
-measurement itself is :func:`bench_slots`, callable on its own.
+measurements are :func:`bench_slots` and :func:`bench_case`, callable on their own.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["HELP", "NAME", "add_arguments", "bench_slots", "run"]
+__all__ = ["HELP", "NAME", "CaseResult", "add_arguments", "bench_case", "bench_slots", "run"]
 
 NAME = "slot"
-HELP = "per-slot beamforming/PS solve: exact (warm, to convergence) beside the paper's Algorithm 2"
+HELP = "per-slot beamforming/PS solve: the dual solver beside Clarabel (fixed-alpha solve and whole slot)"
+
+#: (K, Nt) -> p50 / p99 targets (ms) of one certified fixed-alpha solve (issue 17).
+TARGETS: dict[tuple[int, int], tuple[float, float | None]] = {
+    (3, 6): (0.3, None),
+    (16, 32): (5.0, 20.0),
+    (32, 64): (30.0, None),
+}
 
 
-def bench_slots(n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact", seed: int = 7) -> np.ndarray:
-    """Wall times (s) of ``n_slots`` consecutive warm-started slots along a straight flight."""
-    from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+def _flight(n_uas: int, n_antennas: int, seed: int) -> tuple[Any, Any, Any, Any]:
+    """The scenario, the fleet's start, velocity and required rate of the bench flight."""
     from protocol.link import required_rate
     from protocol.mavlink import command_frame_bits
     from protocol.scenario_load import load_scenario, with_overrides
@@ -34,7 +53,19 @@ def bench_slots(n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact"
     # the large cases use the SE floor alone so every UAS is served (what is timed is the SDP).
     frame = command_frame_bits(False) if n_uas <= 3 else 0
     rate = required_rate(0.0, frame, sc.link.blocklength, 0.2 if n_uas > 3 else sc.link.se_threshold_bps_hz)
-    opt = SlotOptimiser(sc.base_station, sc.link)
+    return sc, start, vel, rate
+
+
+def bench_slots(
+    n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact", seed: int = 7, beam_solver: str = "dual"
+) -> np.ndarray:
+    """Wall times (s) of ``n_slots`` consecutive warm-started slots along a straight flight."""
+    from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+    from protocol.seeding import tool_rng
+
+    sc, start, vel, rate = _flight(n_uas, n_antennas, seed)
+    rng = tool_rng(seed + 1)
+    opt = SlotOptimiser(sc.base_station, sc.link, beam_solver=beam_solver)
     fleet = [sc.uas[i % len(sc.uas)].id for i in range(n_uas)]  # beyond the scenario's UAS: copies of them
     prev, times = None, []
     for n in range(n_slots):
@@ -46,29 +77,151 @@ def bench_slots(n_uas: int, n_antennas: int, n_slots: int, scheme: str = "exact"
     return np.array(times)
 
 
+@dataclass
+class CaseResult:
+    """One case's figures (ms); ``None`` where not measured."""
+
+    k: int
+    nt: int
+    slots: int
+    dual_solve_ms: list[float] = field(default_factory=list)
+    clarabel_solve_ms: list[float] = field(default_factory=list)
+    dual_slot_ms: list[float] = field(default_factory=list)
+    clarabel_slot_ms: list[float] = field(default_factory=list)
+    certified: int = 0
+    infeasible: int = 0
+    fallbacks: int = 0
+    max_gap_rel: float = 0.0
+    max_residual_rel: float = 0.0
+    max_objective_diff_rel: float = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        def pct(v: list[float], q: float) -> float | None:
+            return float(np.percentile(v, q)) if v else None
+
+        out = {k: v for k, v in asdict(self).items() if not k.endswith("_ms")}
+        for name in ("dual_solve_ms", "clarabel_solve_ms", "dual_slot_ms", "clarabel_slot_ms"):
+            vals = getattr(self, name)
+            out[name] = {"n": len(vals), "p50": pct(vals, 50), "p99": pct(vals, 99)}
+        return out
+
+
+def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: int, seed: int = 7) -> CaseResult:
+    """Along the flight: each slot's fixed-alpha problem at the previous decision's split,
+    solved by the dual (warm, certificate checked) and by Clarabel (the first
+    ``clarabel_slots``), and the whole slot with each solver (the first ``slot_slots``)."""
+    from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+    from gcs_bs.beamforming.conic import BeamConic
+    from gcs_bs.beamforming.dual import GAP_TOL, RESIDUAL_TOL
+    from gcs_bs.beamforming.dual_conic import CertificateLog, DualConic
+
+    sc, start, vel, rate = _flight(k, nt, seed)
+    fleet = [sc.uas[i % len(sc.uas)].id for i in range(k)]
+    opts = {s: SlotOptimiser(sc.base_station, sc.link, beam_solver=s) for s in ("dual", "clarabel")}
+    out = CaseResult(k, nt, n_slots)
+    log = CertificateLog()
+    dual_conic: DualConic | None = None
+    clar_conic: BeamConic | None = None
+    prev: dict[str, Any] = {"dual": None, "clarabel": None}
+    for n in range(n_slots + 1):
+        pos = np.clip(start + vel * n * sc.control.dt_s, 0, 500)
+        req = SlotRequest.for_scenario(sc, pos, rate, uas_ids=fleet)
+        problem, _ = opts["dual"].problem(req)
+        r = problem.red.c.shape[1]
+        if prev["dual"] is not None:
+            alpha = np.where(problem.served, prev["dual"].alpha, 0.0)
+            if dual_conic is None:
+                dual_conic, clar_conic = DualConic(k, r, log), BeamConic("psd", k, r, False)
+            log.clear()
+            t0 = time.perf_counter()
+            res = dual_conic.solve(problem, alpha)
+            t_dual = time.perf_counter() - t0
+            cert = log.summary()
+            if n > 1:  # slot 1's solve is the dual's cold start
+                out.dual_solve_ms.append(t_dual * 1e3)
+                if cert is not None and cert.method == "dual":
+                    ok = (cert.gap_rel or 0.0) <= GAP_TOL and (cert.residual_rel or 0.0) <= RESIDUAL_TOL
+                    out.certified += int(ok)
+                    out.max_gap_rel = max(out.max_gap_rel, abs(cert.gap_rel or 0.0))
+                    out.max_residual_rel = max(out.max_residual_rel, cert.residual_rel or 0.0)
+                elif cert is not None and cert.method == "dual-infeasible":
+                    out.infeasible += 1
+                else:
+                    out.fallbacks += 1
+            if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 1:
+                t0 = time.perf_counter()
+                ref = clar_conic.solve(problem, alpha)
+                out.clarabel_solve_ms.append((time.perf_counter() - t0) * 1e3)
+                if ref.ok and res.ok:
+                    w = problem.eta * (1 - alpha)
+                    p_ref, p_dual = float(w @ ref.received.sum(axis=1)), float(w @ res.received.sum(axis=1))
+                    out.max_objective_diff_rel = max(out.max_objective_diff_rel, abs(p_dual - p_ref) / abs(p_ref))
+        for name, opt in opts.items():
+            if name == "clarabel" and n > slot_slots:
+                continue
+            t0 = time.perf_counter()
+            prev[name] = opt.solve(req, "exact", previous=prev[name])
+            if n > 0:
+                getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
+        if n > slot_slots:
+            prev["clarabel"] = None
+    return out
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--slots", type=int, default=40, help="slots per case (default 40)")
-    parser.add_argument("--paper-slots", type=int, default=5, help="slots of the paper scheme (default 5)")
-    parser.add_argument("--no-large", action="store_true", help="skip K=8/Nt=16 and K=16/Nt=32")
+    parser.add_argument("--large-slots", type=int, default=10, help="slots of the K=16 and K=32 cases (default 10)")
+    parser.add_argument(
+        "--clarabel-slots", type=int, default=3, help="slots Clarabel is timed in the large cases (default 3)"
+    )
+    parser.add_argument("--no-large", action="store_true", help="only K=3/Nt=6")
+    parser.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
+
+
+def _row(case: str, solver: str, what: str, v: list[float], target: str) -> str:
+    if not v:
+        return f"{case:>14} {solver:>8} {what:>11} {0:>5} {'-':>9} {'-':>9}  {target}"
+    return (
+        f"{case:>14} {solver:>8} {what:>11} {len(v):>5} {np.percentile(v, 50):>9.3f} "
+        f"{np.percentile(v, 99):>9.3f}  {target}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import warnings
 
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-    cases = [(3, 6)] + ([] if args.no_large else [(8, 16), (16, 32)])
-    print(f"{'case':>14} {'scheme':>7} {'slots':>5} {'median_ms':>10} {'p90_ms':>8}  goal")
+    cases = [(3, 6)] + ([] if args.no_large else [(16, 32), (32, 64)])
+    print(f"{'case':>14} {'solver':>8} {'timed':>11} {'n':>5} {'p50_ms':>9} {'p99_ms':>9}  target / certificate")
+    results = []
     for k, nt in cases:
-        t = bench_slots(k, nt, args.slots)[1:]  # the first slot builds the solver
-        goal = "5 ms" if k == 3 else "100 ms"
-        print(
-            f"{f'K={k} Nt={nt}':>14} {'exact':>7} {t.size:>5} {np.median(t) * 1e3:>10.2f} "
-            f"{np.percentile(t, 90) * 1e3:>8.2f}  {goal}"
+        small = k <= 3
+        slots = args.slots if small else args.large_slots
+        res = bench_case(k, nt, slots, slots if small else args.clarabel_slots, slots if small else 1)
+        results.append(res)
+        case = f"K={k} Nt={nt}"
+        p50, p99 = TARGETS.get((k, nt), (None, None))
+        goal = f"p50 <= {p50:g} ms" + (f", p99 <= {p99:g} ms" if p99 else "") if p50 else ""
+        cert = (
+            f"{res.certified} certified, {res.infeasible} proved infeasible, {res.fallbacks} fallbacks; "
+            f"gap <= {res.max_gap_rel:.1e}, residual <= {res.max_residual_rel:.1e}"
         )
-        if k == 3:
-            p = bench_slots(k, nt, args.paper_slots, scheme="paper")
-            print(
-                f"{f'K={k} Nt={nt}':>14} {'paper':>7} {p.size:>5} {np.median(p) * 1e3:>10.2f} "
-                f"{np.percentile(p, 90) * 1e3:>8.2f}  (cvxpy rebuilt each iteration)"
+        print(_row(case, "dual", "fixed-alpha", res.dual_solve_ms, goal))
+        print(
+            _row(
+                case,
+                "clarabel",
+                "fixed-alpha",
+                res.clarabel_solve_ms,
+                f"objective within {res.max_objective_diff_rel:.1e}",
             )
+        )
+        print(_row(case, "dual", "slot", res.dual_slot_ms, cert))
+        print(_row(case, "clarabel", "slot", res.clarabel_slot_ms, ""))
+        if k == 16 and res.clarabel_solve_ms and res.dual_solve_ms:
+            speed = np.median(res.clarabel_solve_ms) / np.median(res.dual_solve_ms)
+            print(f"{'':>14} speed-up of the dual over Clarabel at K=16 (fixed-alpha p50): {speed:.1f}x")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"cases": [r.summary() for r in results]}, fh, indent=2)
     return 0
