@@ -7,6 +7,8 @@ Two things are timed per case (K UAS, Nt antennas), slot by slot along the fligh
   at, by the dual solver (warm from its own previous slot's duals, certificate checked: a
   solve that is not certified counts as a fallback and its Clarabel time is included) and by
   Clarabel (``BeamConic.solve``) on the same problem;
+* ``(CPU)``: the process CPU time of the same fixed-alpha solves (on a loaded machine the
+  wall time of a Python loop is mostly waiting for a core);
 * ``slot``: the whole ``exact`` slot (``SlotOptimiser.solve``: channels, every AO iteration,
   the rank-one construction, the link prediction), with each beam solver.
 
@@ -86,6 +88,8 @@ class CaseResult:
     slots: int
     dual_solve_ms: list[float] = field(default_factory=list)
     clarabel_solve_ms: list[float] = field(default_factory=list)
+    dual_solve_cpu_ms: list[float] = field(default_factory=list)
+    clarabel_solve_cpu_ms: list[float] = field(default_factory=list)
     dual_slot_ms: list[float] = field(default_factory=list)
     clarabel_slot_ms: list[float] = field(default_factory=list)
     certified: int = 0
@@ -100,7 +104,14 @@ class CaseResult:
             return float(np.percentile(v, q)) if v else None
 
         out = {k: v for k, v in asdict(self).items() if not k.endswith("_ms")}
-        for name in ("dual_solve_ms", "clarabel_solve_ms", "dual_slot_ms", "clarabel_slot_ms"):
+        for name in (
+            "dual_solve_ms",
+            "clarabel_solve_ms",
+            "dual_solve_cpu_ms",
+            "clarabel_solve_cpu_ms",
+            "dual_slot_ms",
+            "clarabel_slot_ms",
+        ):
             vals = getattr(self, name)
             out[name] = {"n": len(vals), "p50": pct(vals, 50), "p99": pct(vals, 99)}
         return out
@@ -133,12 +144,13 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
             if dual_conic is None:
                 dual_conic, clar_conic = DualConic(k, r, log), BeamConic("psd", k, r, False)
             log.clear()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = dual_conic.solve(problem, alpha)
-            t_dual = time.perf_counter() - t0
+            t_dual, c_dual = time.perf_counter() - t0, time.process_time() - c0
             cert = log.summary()
             if n > 1:  # slot 1's solve is the dual's cold start
                 out.dual_solve_ms.append(t_dual * 1e3)
+                out.dual_solve_cpu_ms.append(c_dual * 1e3)
                 if cert is not None and cert.method == "dual":
                     ok = (cert.gap_rel or 0.0) <= GAP_TOL and (cert.residual_rel or 0.0) <= RESIDUAL_TOL
                     out.certified += int(ok)
@@ -149,9 +161,10 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                 else:
                     out.fallbacks += 1
             if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 1:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 ref = clar_conic.solve(problem, alpha)
                 out.clarabel_solve_ms.append((time.perf_counter() - t0) * 1e3)
+                out.clarabel_solve_cpu_ms.append((time.process_time() - c0) * 1e3)
                 if ref.ok and res.ok:
                     w = problem.eta * (1 - alpha)
                     p_ref, p_dual = float(w @ ref.received.sum(axis=1)), float(w @ res.received.sum(axis=1))
@@ -197,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
     for k, nt in cases:
         small = k <= 3
         slots = args.slots if small else args.large_slots
-        res = bench_case(k, nt, slots, slots if small else args.clarabel_slots, slots if small else 1)
+        clar = slots if small else (args.clarabel_slots if k <= 16 else min(args.clarabel_slots, 1))
+        res = bench_case(k, nt, slots, clar, slots if small else (1 if k <= 16 else 0))
         results.append(res)
         case = f"K={k} Nt={nt}"
         p50, p99 = TARGETS.get((k, nt), (None, None))
@@ -207,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
             f"gap <= {res.max_gap_rel:.1e}, residual <= {res.max_residual_rel:.1e}"
         )
         print(_row(case, "dual", "fixed-alpha", res.dual_solve_ms, goal))
+        print(_row(case, "dual", "  (CPU)", res.dual_solve_cpu_ms, "process CPU time of the same solves"))
         print(
             _row(
                 case,
@@ -216,11 +231,15 @@ def run(args: argparse.Namespace) -> int:
                 f"objective within {res.max_objective_diff_rel:.1e}",
             )
         )
+        print(_row(case, "clarabel", "  (CPU)", res.clarabel_solve_cpu_ms, ""))
         print(_row(case, "dual", "slot", res.dual_slot_ms, cert))
         print(_row(case, "clarabel", "slot", res.clarabel_slot_ms, ""))
         if k == 16 and res.clarabel_solve_ms and res.dual_solve_ms:
             speed = np.median(res.clarabel_solve_ms) / np.median(res.dual_solve_ms)
-            print(f"{'':>14} speed-up of the dual over Clarabel at K=16 (fixed-alpha p50): {speed:.1f}x")
+            cpu = np.median(res.clarabel_solve_cpu_ms) / np.median(res.dual_solve_cpu_ms)
+            print(
+                f"{'':>14} speed-up of the dual over Clarabel at K=16 (fixed-alpha p50): {speed:.1f}x wall, {cpu:.1f}x CPU"
+            )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump({"cases": [r.summary() for r in results]}, fh, indent=2)
