@@ -288,6 +288,7 @@ def test_probes_after_a_converged_ao_end_the_slot():
         )
         assert previous.all_feasible
         if n > 0 and previous.iterations == 1 and not previous.probe_gained:
-            assert previous.probe_age == 0 and len(previous.solver_status) == 3, (n, previous.solver_status)
+            ao_solves = len(previous.solver_status) - previous.search_solves  # the split search's come last
+            assert previous.probe_age == 0 and ao_solves == 3, (n, previous.solver_status)
             checked += 1
     assert checked >= t.size // 2

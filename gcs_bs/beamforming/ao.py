@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcs_bs.beamforming.alpha_search import SearchPoint, harvest_gradient, search_split
 from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.geometry import closed_form_alpha, lift
 from gcs_bs.beamforming.probe import AoState, Outcome, ProbePolicy, probe_split
@@ -40,6 +41,8 @@ class _Trace:
     harvest: list[float] = field(default_factory=list)
     statuses: list[str] = field(default_factory=list)
     solver_time_s: float = 0.0
+    search_solves: int = 0
+    search_gained: bool = False
     best: _Point | None = None
 
     def solved(self, res: ConicResult) -> None:
@@ -89,8 +92,12 @@ def conic_ao(
     state: AoState,
     policy: ProbePolicy,
     max_iterations: int,
+    search_tolerance: float = 1e-7,
+    max_search_solves: int = 12,
 ) -> AoResult:
-    """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``."""
+    """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``;
+    for ``exact`` then the quasi-Newton split search to ``search_tolerance`` (relative
+    predicted gain) within ``max_search_solves`` solves (0: none)."""
     red, served = problem.red, problem.served
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
@@ -108,7 +115,53 @@ def conic_ao(
             break
         best = trace.best
         alpha = best.alpha if decision.probe is None else probe_split(decision.probe, best.alpha, served, best.harvest)
+    if (
+        max_search_solves > 0
+        and trace.best is not None
+        and conic.kind == "psd"
+        and not conic.fairness
+        and not state.fixed_split
+    ):
+        _search(problem, conic, trace, value, search_tolerance, max_search_solves)
     return _result(problem, conic, directions, trace, alpha0, state)
+
+
+def _search(
+    problem: SlotProblem,
+    conic: BeamConic,
+    trace: _Trace,
+    value: Callable[[np.ndarray], float],
+    tolerance: float,
+    max_solves: int,
+) -> None:
+    """The quasi-Newton split search (:mod:`~gcs_bs.beamforming.alpha_search`) from the AO's
+    best split; its end point, re-split in closed form, is accepted if it gains."""
+    served = problem.served
+
+    def evaluate(alpha: np.ndarray) -> SearchPoint | None:
+        res = conic.solve(problem, np.where(served, alpha, 0.0))
+        trace.solved(res)
+        trace.search_solves += 1
+        if not res.ok or res.lam is None or res.nu is None:
+            return None
+        rec = res.received
+        harvest = float(np.sum(problem.eta * (1.0 - alpha) * (rec.sum(axis=1) + 1.0)))
+        return SearchPoint(alpha, harvest, harvest_gradient(problem, alpha, rec, res.lam, res.nu), res)
+
+    best = trace.best
+    assert best is not None
+    start = evaluate(best.alpha)
+    if start is None:
+        return
+    end, _ = search_split(start, evaluate, served, tolerance, max_solves)
+    if end is start:
+        return
+    res = end.result
+    assert isinstance(res, ConicResult)
+    point, _ = _evaluate(problem, res, end.alpha, False, value)
+    if point.value > best.value:
+        trace.accept(point)
+        trace.search_gained = True
 
 
 def _result(
@@ -136,11 +189,12 @@ def _result(
         True,
         w_blocks,
         best.alpha,
-        len(trace.objective),
+        len(trace.objective) - int(trace.search_gained),  # AO iterations: the search's point is extra
         tuple(trace.objective),
         tuple(trace.harvest),
         tuple(trace.statuses),
         trace.solver_time_s,
         state.probed,
         state.gained,
+        trace.search_solves,
     )

@@ -85,6 +85,13 @@ class ConicResult:
     tau: float
     solve_time_s: float
     wall_time_s: float
+    #: Multipliers in harvest units (normalised, objective ``sum_k eta_k (1 - alpha_k) a_k(S)``),
+    #: NaN where the solver gives none: ``lam[k]`` of the SINR row
+    #: ``(1 + 1/g_k) a_k(W_k) - a_k(S) >= 1 + n_p / alpha_k`` and ``nu[k]`` of the EH row
+    #: ``a_k(S) + 1 >= pe / (eta_k (1 - alpha_k))`` (0 where inactive). The split's sensitivities
+    #: follow from them (:func:`gcs_bs.beamforming.alpha_search.harvest_gradient`).
+    lam: np.ndarray | None = None
+    nu: np.ndarray | None = None
 
 
 class BeamConic:
@@ -130,6 +137,8 @@ class BeamConic:
         self._tau = self._data[self.n_cone * n_col :]  # the tau column's top rows (fairness), a view
         self._b = np.zeros(n_rows)
         self._b[n_uas] = 1.0
+        #: the last :meth:`_write`'s row scales: the objective's, the SINR and EH rows'
+        self._scales: tuple[float, np.ndarray, np.ndarray] = (1.0, np.ones(n_uas), np.ones(n_uas))
 
     def _functionals(self, c: np.ndarray, directions: np.ndarray | None) -> np.ndarray:
         """``F[k, b, :]``: coefficients of ``a_k(Y_b)`` on block b's variables."""
@@ -190,8 +199,11 @@ class BeamConic:
         b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
+        z_scale = float(np.sum(weights * norm2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self._scales = (z_scale, np.where(served, 1.0 / (noise + problem.n_p / alpha), 0.0), eh_scale)
         if not self.fairness:
-            obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
+            obj = np.einsum("k,kbm->bm", weights, f) / z_scale
             q[: self.n_cone] = -obj.reshape(-1)
             return q, 0.0
         ell = problem.ell / np.mean(problem.ell)
@@ -215,6 +227,20 @@ class BeamConic:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
         received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((self.k, nb))
         tau = float(x[self.n_cone] * t_scale) if self.fairness and ok else 0.0
+        lam = nu = None
+        if ok and not self.fairness:  # Clarabel's z: the objective's sensitivity to each row's b
+            z_scale, sinr_scale, eh_scale = self._scales
+            z = np.asarray(sol.z)
+            lam = z_scale * z[: self.k] * sinr_scale
+            nu = z_scale * z[self.k + 1 : 2 * self.k + 1] * eh_scale
         return ConicResult(
-            ok=ok, status=status, y=y, received=received, tau=tau, solve_time_s=solve_s, wall_time_s=wall_s
+            ok=ok,
+            status=status,
+            y=y,
+            received=received,
+            tau=tau,
+            solve_time_s=solve_s,
+            wall_time_s=wall_s,
+            lam=lam,
+            nu=nu,
         )

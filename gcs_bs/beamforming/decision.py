@@ -96,7 +96,8 @@ class BeamformingDecision:
     ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
     rank of each W_k returned by the solver, before the rank-one construction.
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
-    ``probe_gained`` says whether this slot's probes improved the objective.
+    ``probe_gained`` says whether this slot's probes improved the objective, ``search_solves``
+    how many of ``solver_status`` (the last ones) the split search made.
     """
 
     scheme: str
@@ -124,6 +125,7 @@ class BeamformingDecision:
     sdp_rank: np.ndarray
     probe_age: int = 0
     probe_gained: bool = False
+    search_solves: int = 0
 
     @property
     def sum_harvested_w(self) -> float:

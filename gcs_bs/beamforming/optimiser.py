@@ -230,6 +230,7 @@ class SlotOptimiser:
             sdp_rank=ranks,
             probe_age=probe_age,
             probe_gained=res.probe_gained,
+            search_solves=res.search_solves,
         )
 
 

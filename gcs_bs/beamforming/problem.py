@@ -86,9 +86,11 @@ class SlotProblem:
 class AoResult:
     """Outcome of one AO run: physical blocks ``W_1..W_K, V`` and the split it ended at.
 
-    ``objective`` / ``harvest`` hold the value after every accepted iteration (W), ``statuses``
+    ``objective`` / ``harvest`` hold the value after every accepted iteration (W; the split
+    search's point last, when it gained: then one more than ``iterations``), ``statuses``
     every solve's status. ``probed``: some split probe was tried; ``probe_gained``: one
-    improved the objective.
+    improved the objective; ``search_solves``: how many of the solves (the last ones) the
+    quasi-Newton split search made (:mod:`~gcs_bs.beamforming.alpha_search`).
     """
 
     ok: bool
@@ -101,6 +103,7 @@ class AoResult:
     solver_time_s: float
     probed: bool = False
     probe_gained: bool = False
+    search_solves: int = 0
 
     @classmethod
     def failed(cls, alpha0: np.ndarray, statuses: tuple[str, ...], solver_time_s: float) -> AoResult:
