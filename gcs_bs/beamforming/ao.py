@@ -44,6 +44,8 @@ class _Trace:
     search_solves: int = 0
     search_gained: bool = False
     best: _Point | None = None
+    #: the split and solve whose beams gave ``best`` (the split search starts there)
+    best_solve: tuple[np.ndarray, ConicResult] | None = None
 
     def solved(self, res: ConicResult) -> None:
         self.statuses.append(res.status)
@@ -92,12 +94,13 @@ def conic_ao(
     state: AoState,
     policy: ProbePolicy,
     max_iterations: int,
-    search_tolerance: float = 1e-7,
+    search_factor: float = 0.1,
     max_search_solves: int = 12,
 ) -> AoResult:
     """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``;
-    for ``exact`` then the quasi-Newton split search to ``search_tolerance`` (relative
-    predicted gain) within ``max_search_solves`` solves (0: none)."""
+    for ``exact`` then the quasi-Newton split search until a step's predicted gain is below
+    ``search_factor`` times the run's tolerance (relative), within ``max_search_solves``
+    solves (0: none)."""
     red, served = problem.red, problem.served
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
@@ -111,6 +114,7 @@ def conic_ao(
         state = decision.state
         if decision.accept and point is not None:
             trace.accept(point)
+            trace.best_solve = (np.where(served, alpha, 0.0), res)
         if decision.action == "stop" or trace.best is None:
             break
         best = trace.best
@@ -122,7 +126,7 @@ def conic_ao(
         and not conic.fairness
         and not state.fixed_split
     ):
-        _search(problem, conic, trace, value, search_tolerance, max_search_solves)
+        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves)
     return _result(problem, conic, directions, trace, alpha0, state)
 
 
@@ -138,19 +142,22 @@ def _search(
     best split; its end point, re-split in closed form, is accepted if it gains."""
     served = problem.served
 
-    def evaluate(alpha: np.ndarray) -> SearchPoint | None:
-        res = conic.solve(problem, np.where(served, alpha, 0.0))
-        trace.solved(res)
-        trace.search_solves += 1
+    def point(alpha: np.ndarray, res: ConicResult) -> SearchPoint | None:
         if not res.ok or res.lam is None or res.nu is None:
             return None
         rec = res.received
         harvest = float(np.sum(problem.eta * (1.0 - alpha) * (rec.sum(axis=1) + 1.0)))
         return SearchPoint(alpha, harvest, harvest_gradient(problem, alpha, rec, res.lam, res.nu), res)
 
+    def evaluate(alpha: np.ndarray) -> SearchPoint | None:
+        res = conic.solve(problem, np.where(served, alpha, 0.0))
+        trace.solved(res)
+        trace.search_solves += 1
+        return point(alpha, res)
+
     best = trace.best
-    assert best is not None
-    start = evaluate(best.alpha)
+    assert best is not None and trace.best_solve is not None
+    start = point(*trace.best_solve)  # the AO's own solve: its multipliers cost nothing more
     if start is None:
         return
     end, _ = search_split(start, evaluate, served, tolerance, max_solves)
@@ -158,9 +165,9 @@ def _search(
         return
     res = end.result
     assert isinstance(res, ConicResult)
-    point, _ = _evaluate(problem, res, end.alpha, False, value)
-    if point.value > best.value:
-        trace.accept(point)
+    found, _ = _evaluate(problem, res, end.alpha, False, value)
+    if found.value > best.value:
+        trace.accept(found)
         trace.search_gained = True
 
 

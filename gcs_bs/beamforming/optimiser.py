@@ -67,6 +67,8 @@ class SlotOptimiser:
         tolerance: float = 1e-6,
         warm_tolerance: float = 1e-4,
         probe_interval: int = 10,
+        search_factor: float = 0.1,
+        max_search_solves: int = 12,
     ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
@@ -80,6 +82,10 @@ class SlotOptimiser:
         #: other splits only if the previous slot's probes gained, or this many slots after the
         #: last probe (1 probes every slot). ``lawn-swipt bench slot`` measures the trade.
         self.policy = ProbePolicy(tolerance, warm_tolerance, probe_interval)
+        #: the quasi-Newton split search after the AO (``exact``): it stops once a step's
+        #: predicted gain is below ``search_factor`` times the AO's tolerance (relative: 1e-7
+        #: cold, 1e-5 warm) or after ``max_search_solves`` solves (0: no search, the AO alone).
+        self.search_factor, self.max_search_solves = search_factor, max_search_solves
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
@@ -177,7 +183,16 @@ class SlotOptimiser:
         if scheme != "paper":
             kind = "mrt" if scheme == "mrt" else "psd"
             conic = self._conic(kind, k, r, scheme == "fairness")
-            return conic_ao(problem, conic, alpha0, state, self.policy, self.max_iterations)
+            return conic_ao(
+                problem,
+                conic,
+                alpha0,
+                state,
+                self.policy,
+                self.max_iterations,
+                self.search_factor,
+                self.max_search_solves,
+            )
         from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
         # SCA needs a feasible point to linearise at: the fixed-alpha SDP solution at alpha0.
