@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -220,7 +221,23 @@ class SlotDecider:
                 w_im=_matrix(np.imag(d.w)),
                 v_re=_matrix(np.real(d.cov_w)),
                 v_im=_matrix(np.imag(d.cov_w)),
+                search_solves=d.search_solves,
+                **_feasibility_fields(d),
             ),
             objective=objective if math.isfinite(objective) else None,
             status="ok" if d.all_feasible else "degraded",
         )
+
+
+def _feasibility_fields(d: BeamformingDecision) -> dict[str, Any]:
+    """The decision record's fields of the exact stream test (none when it did not run)."""
+    c = d.feasibility
+    if c is None:
+        return {}
+    finite = math.isfinite(c.kept_power_w)
+    return {
+        "feasibility_method": c.method,
+        "min_power_lower_w": c.full_lower_w,
+        "min_power_w": c.kept_power_w if finite else None,
+        "floors_dropped": c.floors_dropped,
+    }

@@ -133,7 +133,16 @@ class BeamformingRecord:
 
     ``objective`` is the sum of the predicted harvested powers (W); ``status`` the solver
     statuses joined by commas; ``sdp_rank`` the numerical rank of each W_k before the rank-one
-    construction; ``probe_age``/``probe_gained`` the AO's probe state."""
+    construction; ``probe_age``/``probe_gained`` the AO's probe state; ``search_solves`` the
+    solves of the split search (the last of ``status``).
+
+    When the AO's starts found no feasible point the exact stream test decided whom to serve:
+    ``feasibility_method`` says how (``none``: every stream servable, the AO restarted from
+    the minimum-power point; ``enumeration``/``greedy``: streams dropped; empty when the test
+    did not run), ``min_power_lower_w`` is its certified lower bound on the power serving every
+    reachable stream (> Pmax: the proof that they cannot all be served), ``min_power_w`` the
+    power of the verified point serving the streams kept, ``floors_dropped`` whether the EH
+    floors went too."""
 
     TITLE: ClassVar[str] = "lawn_swipt.Beamforming"
     status: str
@@ -148,6 +157,11 @@ class BeamformingRecord:
     w_im: tuple[tuple[float, ...], ...]
     v_re: tuple[tuple[float, ...], ...]
     v_im: tuple[tuple[float, ...], ...]
+    search_solves: int = 0
+    feasibility_method: str = ""
+    min_power_lower_w: float | None = None
+    min_power_w: float | None = None
+    floors_dropped: bool = False
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -163,6 +177,11 @@ class BeamformingRecord:
             "w_im": list(map(list, self.w_im)),
             "v_re": list(map(list, self.v_re)),
             "v_im": list(map(list, self.v_im)),
+            "search_solves": self.search_solves,
+            "feasibility_method": self.feasibility_method,
+            "min_power_lower_w": self.min_power_lower_w,
+            "min_power_w": self.min_power_w,
+            "floors_dropped": self.floors_dropped,
         }
 
     @classmethod
@@ -180,6 +199,11 @@ class BeamformingRecord:
             _matrix(d["w_im"]),
             _matrix(d["v_re"]),
             _matrix(d["v_im"]),
+            int(d.get("search_solves", 0)),  # absent before issue 17
+            str(d.get("feasibility_method", "")),
+            d.get("min_power_lower_w"),
+            d.get("min_power_w"),
+            bool(d.get("floors_dropped", False)),
         )
 
 

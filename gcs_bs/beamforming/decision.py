@@ -11,7 +11,7 @@ import numpy as np
 from gcs_bs.errors import GcsError
 from protocol.scenario import Scenario
 
-__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotRequest"]
+__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "FeasibilityCertificate", "Scheme", "SlotRequest"]
 
 Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
 SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
@@ -79,6 +79,26 @@ class SlotRequest:
         return int(self.position_m.shape[0])
 
 
+@dataclass(frozen=True)
+class FeasibilityCertificate:
+    """Why a slot's streams were (or were not) all served, when the AO's own starts failed.
+
+    ``method``: ``none`` (every reachable stream is servable: the AO restarted from the
+    minimum-power point), ``enumeration`` (every subset tested, largest first) or ``greedy``.
+    ``full_lower_w`` is a certified lower bound on the power that serves every reachable
+    stream (> Pmax proves it cannot be done), ``full_upper_w`` the power of the best point
+    found for them (inf if none); ``kept_power_w`` the power of a verified point serving the
+    streams kept; ``tests`` the minimum-power tests run; ``floors_dropped`` whether the EH
+    floors had to go to serve the kept streams (:mod:`gcs_bs.beamforming.feasibility`)."""
+
+    method: str
+    full_lower_w: float
+    full_upper_w: float
+    kept_power_w: float
+    tests: int
+    floors_dropped: bool
+
+
 def _complex_json(a: np.ndarray) -> Any:
     return np.stack([a.real, a.imag], axis=-1).tolist()
 
@@ -97,7 +117,8 @@ class BeamformingDecision:
     rank of each W_k returned by the solver, before the rank-one construction.
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
     ``probe_gained`` says whether this slot's probes improved the objective, ``search_solves``
-    how many of ``solver_status`` (the last ones) the split search made.
+    how many of ``solver_status`` (the last ones) the split search made. ``feasibility`` is the
+    exact stream test's certificate when the AO's starts failed (None otherwise).
     """
 
     scheme: str
@@ -126,6 +147,7 @@ class BeamformingDecision:
     probe_age: int = 0
     probe_gained: bool = False
     search_solves: int = 0
+    feasibility: FeasibilityCertificate | None = None
 
     @property
     def sum_harvested_w(self) -> float:

@@ -21,12 +21,20 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from gcs_bs.beamforming.ao import conic_ao
 from gcs_bs.beamforming.conic import BeamConic
-from gcs_bs.beamforming.decision import SCHEMES, BeamformingDecision, BeamformingError, SlotRequest
+from gcs_bs.beamforming.decision import (
+    SCHEMES,
+    BeamformingDecision,
+    BeamformingError,
+    FeasibilityCertificate,
+    SlotRequest,
+)
+from gcs_bs.beamforming.feasibility import MinPower, servable_subsets
 from gcs_bs.beamforming.geometry import (
     ReducedChannels,
     closed_form_alpha,
@@ -144,9 +152,9 @@ class SlotOptimiser:
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
-        result, problem = self._solve_relaxing(scheme, problem, reasons, starts)
+        result, problem, certificate = self._solve_relaxing(scheme, problem, reasons, starts)
         age = self.policy.probe_age(result.probed, None if previous is None else previous.probe_age)
-        return self._finish(scheme, problem, result, reasons, t0, age)
+        return self._finish(scheme, problem, result, reasons, t0, age, certificate)
 
     def _starts(
         self, scheme: str, k: int, previous: BeamformingDecision | None, random_alpha: np.ndarray | None
@@ -165,17 +173,82 @@ class SlotOptimiser:
 
     def _solve_relaxing(
         self, scheme: str, problem: SlotProblem, reasons: list[str], starts: list[_Start]
-    ) -> tuple[AoResult, SlotProblem]:
-        """The AO from each start in turn; if none is feasible, the weakest UAS loses its stream
-        (then every EH floor goes) and again. ``reasons`` gets each cut's reason."""
+    ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate | None]:
+        """The AO from each start in turn; if none is feasible, the exact stream test decides
+        whom to serve (:meth:`_decide_streams`); ``reasons`` gets each cut's reason."""
+        alpha0 = _default_alpha(problem)
+        for start, state in starts:
+            a0 = alpha0 if start is None else np.where(np.isfinite(start) & problem.served, start, alpha0)
+            attempt = self._attempt(scheme, problem, a0, state)
+            if attempt.ok:
+                return attempt, problem, None
+        decided = self._decide_streams(scheme, problem, reasons)
+        if decided is not None:
+            return decided
+        # cannot happen with a servable stream set (the minimum-power point starts the AO);
+        # kept as the last resort: drop the weakest stream, then the EH floors, and again
         while True:
+            problem = _relax(problem, reasons, attempt.statuses)
             alpha0 = _default_alpha(problem)
             for start, state in starts:
                 a0 = alpha0 if start is None else np.where(np.isfinite(start) & problem.served, start, alpha0)
                 attempt = self._attempt(scheme, problem, a0, state)
                 if attempt.ok:
-                    return attempt, problem
-            problem = _relax(problem, reasons, attempt.statuses)
+                    return attempt, problem, None
+
+    def _decide_streams(
+        self, scheme: str, problem: SlotProblem, reasons: list[str]
+    ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate] | None:
+        """Whom to serve when the AO's starts failed, by the exact minimum-power test
+        (:mod:`~gcs_bs.beamforming.feasibility`): the most streams, then the most harvest.
+        Each candidate set runs the AO from its minimum-power point, with the EH floors and,
+        failing that, without them. None if no candidate's AO succeeds."""
+        red, g, n_p = problem.red, problem.g_min, problem.n_p
+        candidates, whole, method, tests = servable_subsets(red.c, g, n_p, problem.served)
+        best: tuple[AoResult, SlotProblem, MinPower, bool] | None = None
+        for test in candidates:
+            trial = replace(problem, served=test.served.copy())
+            got = self._from_min_power(scheme, trial, test)
+            if got is not None and (best is None or got[0].harvest[-1] > best[0].harvest[-1]):
+                best = (got[0], got[1], test, got[2])
+        if best is None:
+            return None
+        result, chosen, test, floors_dropped = best
+        to_w = problem.pmax_w
+        for i in np.flatnonzero(problem.served & ~chosen.served):
+            reasons[i] = (
+                f"jointly infeasible at Pmax: serving all {int(np.sum(problem.served))} streams needs >= "
+                f"{whole.lower * to_w:.4g} W (certified) > Pmax {to_w:.4g} W; the {int(np.sum(chosen.served))} "
+                f"kept need {test.upper * to_w:.4g} W ({method}): no data stream this slot"
+            )
+        if floors_dropped:
+            for i in np.flatnonzero(problem.eh_active):
+                if not reasons[i]:
+                    reasons[i] = "P^e_min unreachable with the streams served: EH floor dropped this slot"
+        certificate = FeasibilityCertificate(
+            method=method,
+            full_lower_w=whole.lower * to_w,
+            full_upper_w=whole.upper * to_w,
+            kept_power_w=test.upper * to_w,
+            tests=tests,
+            floors_dropped=floors_dropped,
+        )
+        return result, chosen, certificate
+
+    def _from_min_power(
+        self, scheme: str, problem: SlotProblem, test: MinPower
+    ) -> tuple[AoResult, SlotProblem, bool] | None:
+        """The AO from the split at which the minimum-power point, scaled onto Pmax, meets
+        every SINR row with slack; with the EH floors, else without them."""
+        for floors in (True, False):
+            trial = problem if floors else problem.without_eh_floors()
+            if not floors and not np.any(problem.eh_active):
+                break
+            a0 = _min_power_alpha(trial, test)
+            attempt = self._attempt(scheme, trial, a0, self.policy.start("cold", scheme))
+            if attempt.ok:
+                return attempt, trial, not floors
+        return None
 
     def _attempt(self, scheme: str, problem: SlotProblem, alpha0: np.ndarray, state: AoState) -> AoResult:
         """One AO run from ``alpha0``."""
@@ -203,7 +276,14 @@ class SlotOptimiser:
 
     # ---------------------------------------------------------------------------------
     def _finish(
-        self, scheme: str, problem: SlotProblem, res: AoResult, reasons: list[str], t0: float, probe_age: int
+        self,
+        scheme: str,
+        problem: SlotProblem,
+        res: AoResult,
+        reasons: list[str],
+        t0: float,
+        probe_age: int,
+        certificate: FeasibilityCertificate | None = None,
     ) -> BeamformingDecision:
         """Rank-one construction, final split and the predicted per-UAS link."""
         bs, link = self.bs, self.link
@@ -246,6 +326,7 @@ class SlotOptimiser:
             probe_age=probe_age,
             probe_gained=res.probe_gained,
             search_solves=res.search_solves,
+            feasibility=certificate,
         )
 
 
@@ -283,6 +364,20 @@ def _default_alpha(problem: SlotProblem) -> np.ndarray:
     # 0.1 % above the exact split: the MRT point then meets SINR with slack, an interior start.
     alpha = np.where(ok, np.minimum(alpha * 1.001, a_max), np.minimum(0.5, np.maximum(a_max, 1e-3)))
     return np.where(served, alpha, 0.0)
+
+
+def _min_power_alpha(problem: SlotProblem, test: MinPower) -> np.ndarray:
+    """The closed-form split (0.1 % above, an interior start) of the minimum-power point
+    scaled onto the whole budget: with power left over, every served split is below 1."""
+    total = max(float(np.sum(test.powers)), 1e-300)
+    p = test.powers / total
+    gram = (problem.red.c @ test.beams.T) ** 2 * p[None, :]  # received from each beam
+    s = np.diag(gram)
+    p_r = gram.sum(axis=1) + 1.0
+    a_max = problem.alpha_max(p_r)
+    alpha, ok = closed_form_alpha(s, p_r - s, problem.g_min, problem.n_p, np.maximum(a_max, 1e-12))
+    alpha = np.where(ok, np.minimum(alpha * 1.001, np.maximum(a_max, 1e-12)), np.minimum(0.5, np.maximum(a_max, 1e-3)))
+    return np.where(problem.served, alpha, 0.0)
 
 
 def _relax(problem: SlotProblem, reasons: list[str], statuses: tuple[str, ...]) -> SlotProblem:
