@@ -1,6 +1,6 @@
 """The ``exact`` scheme's certified gap over a whole recorded flight (issue 17, 3).
 
-    python scripts/oracle_gap.py RUN_DIR [--stride N] [--max-nodes M] [--json OUT]
+    python scripts/oracle_gap.py RUN_DIR [--stride N] [--k3-stride N] [--max-nodes M] [--json OUT]
 
 Replays every slot's request of ``RUN_DIR/gcs.mcap`` (estimates and rates of
 ``/gcs/decision``) through the optimiser warm (each slot from the previous decision, as the
@@ -35,6 +35,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--stride", type=int, default=1, help="bound every N-th slot (all are replayed)")
+    ap.add_argument("--k3-stride", type=int, default=1, help="of the slots with K >= 3, bound every N-th")
     ap.add_argument("--max-nodes", type=int, default=200)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
@@ -56,7 +57,7 @@ def main() -> int:
         if previous is not None and previous.alpha.shape != (len(ids),):
             previous = None
         previous = warm_opt.solve(req, "exact", previous)
-        if i % args.stride:
+        if i % args.stride or (len(ids) >= 3 and i % (args.stride * args.k3_stride)):
             continue
         cold = cold_opt.solve(req, "exact")
         b = slot_bound(slot_physics(scenario, req.position_m, ids, req.rate_req), max_nodes=args.max_nodes, cache=cache)
