@@ -22,6 +22,15 @@ ends still closing on a zone or an edge faster than it could brake (``closing^2 
 not clear. After a limit the command must clear with 1 m more before it flies again
 (hysteresis).
 
+The escape set also holds open-loop *primitives* (:mod:`uas_sim.fence_primitives`: constant turn
+rate, speed toward the hold, max or current speed, inputs inside the box), predicted in one numpy
+pass; the closed-loop escapes need a Python loop over the horizon (3-9 ms a slot), so the test
+runs in three stages, each exact for acceptance: (1) :meth:`Geofence.reach_bound_m`, a proven
+lower bound on every margin from the vehicle's reachable set (no prediction; zones it shows out
+of reach are left out of stage 2); (2) the primitives after the requested input; (3) the
+closed-loop escapes. The first stage that finds a clear escape accepts; a limit picks the least
+intervention among every clear escape of both kinds.
+
 :class:`Geofence` is the stateless test; :class:`FenceMonitor` is one vehicle's bookkeeping
 (counts, the first-limit-per-episode announcement, the health bit).
 """
@@ -36,6 +45,7 @@ from numpy.typing import ArrayLike
 
 from protocol.scenario import Airspace, NfzSet, Scenario
 from uas_sim.dynamics import VehicleLimits
+from uas_sim.fence_primitives import EscapePrimitives
 
 __all__ = [
     "FENCE_TYPES",
@@ -153,6 +163,18 @@ class Geofence:
         self._grow = settings.buffer_at_m(ahead) - settings.buffer_m
         self._grow_air = self._grow * (settings.airspace_gust_sigmas / max(settings.gust_sigmas, 1e-9))
         self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
+        self._a_box = float(np.hypot(*np.maximum(np.abs(self._lo), np.abs(self._hi))))
+        self._primitives = EscapePrimitives(limits, dt_s, speeds[0])
+        self._ahead_s = ahead
+        self._bounded = bool(
+            np.all(np.isfinite([airspace.x_min_m, airspace.x_max_m, airspace.y_min_m, airspace.y_max_m]))
+        )
+        self._zone_c = zones.centre_m[:, 0] + 1j * zones.centre_m[:, 1] if len(zones) else np.zeros(0, complex)
+        self._zone_v = zones.velocity_mps[:, 0] + 1j * zones.velocity_mps[:, 1] if len(zones) else np.zeros(0, complex)
+        self._zone_speed = np.abs(self._zone_v)
+        self._grow_max = float(self._grow.max())
+        self._grow_air_max = float(self._grow_air.max())
+        self._reach_speed = (np.arange(self.steps) + 0.5) * dt_s * self._a_box
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, brake_speed_mps: float, fence_type: str = "all") -> Geofence:
@@ -294,20 +316,91 @@ class Geofence:
             out = np.minimum(out, m_nfz - closing**2 / a2)
         return out
 
-    def _far(self, x0: np.ndarray, t_s: float, wind: np.ndarray) -> bool:
-        """True when no zone or edge is within reach over the horizon (so no rollout is needed):
-        the vehicle's reach at full acceleration up to max speed, plus the wind, plus each zone's
-        own travel, plus the terminal braking distance at max speed."""
-        t_h = (self.steps + 1) * self.dt_s
-        speed = min(float(x0[3]) + self._a_max * t_h, self.limits.max_speed_mps) + float(np.hypot(*wind))
-        reach = speed * t_h + speed * speed / (2.0 * self._a_max)
-        if float(airspace_clearance_m(self.airspace, x0[:2])) - self.settings.airspace_buffer_m <= reach:
-            return False
+    def reach_bound_m(self, x0: np.ndarray, t_s: float, wind: np.ndarray) -> float:
+        """A lower bound on every margin the test computes from ``x0`` (every escape, closed-loop or
+        primitive, after any first input in the box), without predicting any path.
+
+        Proof. In the fence's model (:meth:`_step`) a step changes the speed by ``h |v'| <= h A``
+        (``A``: the box's largest input norm) and keeps it in ``[v_min, v_max]``, and moves the
+        point by ``h |v_m e(theta_m) + w| <= h (v_m + |w|)`` with the midpoint speed
+        ``v_m <= min(v_max, v_0 + (k + 1/2) h A)``; so after ``n <= N`` steps the point is within
+        ``D = sum_k h (min(v_max, v_0 + (k + 1/2) h A) + |w|)`` of ``x0``. A zone's clearance is
+        1-Lipschitz in the point and its centre moves ``|v_z| N h`` at most, so every step's NFZ
+        margin is at least ``c_z - D - |v_z| N h - buffer - max grow`` (``c_z`` its clearance
+        now). The terminal term subtracts ``closing^2 / a`` with ``closing <= v_end + |w| + |v_z|``
+        and ``v_end <= min(v_max, v_0 + N h A)``. The airspace clearance is 1-Lipschitz too, and
+        its terminal term subtracts at most ``(v_end + |w|)^2 / a``. The smallest of these is
+        below every margin of every candidate, hence below the test's best one: when it is at
+        least the release margin the test accepts, and :meth:`check` skips the prediction.
+        """
+        air, zones = self._bounds(x0, t_s, wind)
+        return min(air, float(np.min(zones))) if zones.size else air
+
+    def _bounds(self, x0: np.ndarray, t_s: float, wind: np.ndarray) -> tuple[float, np.ndarray]:
+        """:meth:`reach_bound_m`'s airspace bound and its bound per zone ``(M,)``."""
+        n, h = self.steps, self.dt_s
+        v0 = float(x0[3])
+        w = float(np.hypot(wind[0], wind[1]))
+        disp = h * (float(np.sum(np.minimum(self.limits.max_speed_mps, v0 + self._reach_speed))) + n * w)
+        v_end = min(self.limits.max_speed_mps, v0 + n * h * self._a_box)
+        a_term = self._a_max
+        air = float(airspace_clearance_m(self.airspace, x0[:2]))
+        air = air - disp - self.settings.airspace_buffer_m - self._grow_air_max - (v_end + w) ** 2 / a_term
         if not len(self.zones):
-            return True
-        zone_travel = np.hypot(self.zones.velocity_mps[:, 0], self.zones.velocity_mps[:, 1]) * t_h
-        clr = self.zones.clearance_m(x0[:2], t_s) - self.settings.buffer_m
-        return bool(np.all(clr - zone_travel > reach))
+            return air, np.zeros(0)
+        vz = self._zone_speed
+        here = np.abs(complex(x0[0], x0[1]) - (self._zone_c + self._zone_v * t_s)) - self.zones.radius_m
+        lb = here - disp - vz * n * h - self.settings.buffer_m - self._grow_max
+        return air, lb - (v_end + w + vz) ** 2 / a_term
+
+    def _primitive_margins(
+        self,
+        x: np.ndarray,
+        t_s: float,
+        wind: np.ndarray,
+        offset: int,
+        before: np.ndarray | None = None,
+        zones: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The primitives (:mod:`uas_sim.fence_primitives`) from ``x`` at ``t_s``, which is step ``offset``
+        of the horizon (1: after the requested input's slot, whose end ``x`` is); ``before`` the
+        positions ``(m, 2)`` already flown in the horizon's first ``offset`` steps; ``zones`` the indices
+        of the zones to look at (default all). Per primitive as :meth:`_rollout`: the smallest margin,
+        the end margin, its zone (-1: airspace), the first input.
+
+        With a subset, a zone left out must have :meth:`_bounds` at least ``r``: then the smallest
+        margin found is ``>= r`` exactly when the one over all zones is (the left-out zones' margins,
+        the terminal one included, are all ``>= r``), so the acceptance test is unchanged."""
+        paths = self._primitives.predict(x, wind, self.steps - offset)
+        pos = paths.position_m  # complex (P, n)
+        if before is not None and offset:
+            pos = np.concatenate([np.broadcast_to(before[None, :], (pos.shape[0], before.shape[0])), pos], axis=1)
+        t = t_s - offset * self.dt_s + self._ahead_s
+        if self._bounded:
+            m_air = airspace_clearance_m(self.airspace, np.stack([pos.real, pos.imag], axis=-1))
+            m_air = m_air - self.settings.airspace_buffer_m - self._grow_air
+        else:
+            m_air = np.full(pos.shape, np.inf)
+        sel = np.arange(len(self.zones)) if zones is None else zones
+        rows = np.arange(pos.shape[0])
+        if sel.size:
+            centres = self._zone_c[sel] + self._zone_v[sel] * t[:, None]  # (n, m) complex
+            clr = np.abs(pos[:, :, None] - centres[None]) - self.zones.radius_m[sel]
+            m_nfz = clr.min(axis=-1) - self.settings.buffer_m - self._grow
+            idx_end = sel[np.argmin(clr[:, -1, :], axis=-1)]
+        else:
+            m_nfz = np.full(pos.shape, np.inf)
+            idx_end = np.full(pos.shape[0], -1)
+        m = np.minimum(m_nfz, m_air)
+        at = np.argmin(m, axis=1)
+        worst = m[rows, at]
+        if sel.size:
+            idx_at = sel[np.argmin(clr[rows, at, :], axis=-1)]
+            which = np.where(m_nfz[rows, at] <= m_air[rows, at], idx_at, -1)
+        else:
+            which = np.full(pos.shape[0], -1)
+        m_end = self._terminal_margin(paths.end_state, float(t[-1]), wind, m_nfz[:, -1], idx_end, m_air[:, -1])
+        return np.minimum(worst, m_end), m[:, -1], which, paths.first_u_mps2
 
     # ------------------------------------------------------------------ the test
     def check(
@@ -320,15 +413,32 @@ class Geofence:
         x0 = np.asarray(state, dtype=float)
         u = np.asarray(u_mps2, dtype=float)
         wind = np.asarray(wind_mps, dtype=float)
-        if not self.settings.enabled or self._far(x0, t_s, wind):
-            return FenceDecision((float(u[0]), float(u[1])), False)
+        accept = FenceDecision((float(u[0]), float(u[1])), False)
+        if not self.settings.enabled:
+            return accept
+        air_lb, zone_lb = self._bounds(x0, t_s, wind)
+        near = np.nonzero(zone_lb < release_m)[0]
+        if air_lb >= release_m and not near.size:  # nothing within reach: every candidate is clear
+            return accept
+        # the requested input for one slot, then the primitives (one numpy pass): the usual answer
+        x1 = self._step(x0[None, :], np.minimum(np.maximum(u, self._lo), self._hi)[None, :], wind)[0]
+        p_worst, _, p_which, _ = self._primitive_margins(
+            x1, t_s + self.dt_s, wind, 1, np.array([complex(x1[0], x1[1])]), near
+        )
+        if float(np.max(p_worst)) >= release_m:
+            return accept
         worst, _end, which, _ = self._rollout(x0, t_s, wind, u)
+        if float(np.max(worst)) >= release_m:
+            return accept
+        if float(np.max(p_worst)) > float(np.max(worst)):
+            worst, which = p_worst, p_which
         best = int(np.argmax(worst))
-        if worst[best] >= release_m:
-            return FenceDecision((float(u[0]), float(u[1])), False)
         zone_idx = int(which[best])
         zone = "airspace" if zone_idx < 0 else self.zones.names[zone_idx]
         e_worst, e_end, _, e_first = self._rollout(x0, t_s, wind, None)
+        q_worst, q_end, _, q_first = self._primitive_margins(x0, t_s, wind, 0)
+        e_worst, e_end = np.concatenate([e_worst, q_worst]), np.concatenate([e_end, q_end])
+        e_first = np.concatenate([e_first, q_first])
         viable = e_worst >= 0.0
         if np.any(viable):  # the least intervention: the clear escape whose input is nearest the request
             gap = np.where(viable, np.hypot(e_first[:, 0] - u[0], e_first[:, 1] - u[1]), np.inf)
