@@ -10,7 +10,8 @@
     python examples/watch_fleet.py --launch --expect 1,2,3
 
 It listens with ``mavutil.mavlink_connection`` (MAVLink 2, the ``common`` dialect: the
-project's own LAWN_* messages show up as UNKNOWN_<id> and are only counted), follows each
+project's own LAWN_* messages, sent only with ``--mavlink-out-dialect lawn``, would show up as
+UNKNOWN_<id> and are only counted), follows each
 system's HEARTBEAT, GLOBAL_POSITION_INT and LOCAL_POSITION_NED, and prints one JSON report
 when every expected system has sent ``--positions`` positions (exit 0) or at ``--timeout``
 (exit 1).

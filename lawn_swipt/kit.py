@@ -197,9 +197,8 @@ class SitlHandle:
 
     @property
     def mavlink_out(self) -> tuple[str, ...]:
-        """The user's extra telemetry outputs (the handle's own tap excluded)."""
-        own = self._monitor.endpoint if self._monitor is not None else None
-        return tuple(e for e in self._run.options.mavlink_out if e != own)
+        """The user's extra telemetry outputs (the handle's own tap is apart, in ``mavlink_tap``)."""
+        return self._run.options.mavlink_out
 
     @property
     def processes(self) -> dict[str, subprocess.Popen]:
@@ -403,6 +402,7 @@ def launch_sitl(
     lockstep: bool = True,
     duration_s: float | None = None,
     mavlink_out: Sequence[str] = (),
+    mavlink_out_dialect: str = "common",
     signing: str = "required",
     signing_key: bytes | None = None,
     key_file: str | Path | None = None,
@@ -424,7 +424,7 @@ def launch_sitl(
 
     ``scenario`` is a Scenario, a YAML path or None (the paper's); ``vehicles`` keeps the
     first N UAS; ``run_dir`` defaults to a new temporary directory (kept, for the logs). ``mavlink_out`` endpoints (``udpout:HOST:PORT``) get every vehicle's
-    telemetry. ``signing`` is the GCS-vehicle MAVLink 2 signing policy (``required``,
+    telemetry (common-dialect messages only, or also the LAWN_* ones with ``mavlink_out_dialect="lawn"``). ``signing`` is the GCS-vehicle MAVLink 2 signing policy (``required``,
     ``optional``, ``off``); its key is ``signing_key`` (32 bytes), else ``key_file``, else the
     environment's, else a fresh per-run key; :attr:`SitlHandle.key_file` says where it is, for
     tools that must send signed commands or setpoints. The address
@@ -438,6 +438,8 @@ def launch_sitl(
     s = resolve_scenario(scenario, vehicles)
     for endpoint in mavlink_out:
         parse_endpoint(endpoint)
+    if mavlink_out_dialect not in ("common", "lawn"):
+        raise LaunchError(f"mavlink_out_dialect={mavlink_out_dialect!r}: expected common or lawn")
     if run_dir is None:
         import tempfile
 
@@ -453,14 +455,15 @@ def launch_sitl(
         run_dir.mkdir(parents=True, exist_ok=True)
         key_file = write_key_file(run_dir / "signing.key", bytes(signing_key), overwrite=True)
     tap = _Monitor(monitor_host, [u.id for u in s.uas]) if monitor else None
-    outs = tuple(mavlink_out) + ((tap.endpoint,) if tap is not None else ())
     kwargs: dict[str, Any] = dict(
         seed=seed,
         lockstep=lockstep,
         duration_s=duration_s,
         scheme=scheme,
         controller=controller,
-        mavlink_out=outs,
+        mavlink_out=tuple(mavlink_out),
+        mavlink_out_dialect=mavlink_out_dialect,
+        mavlink_tap=(tap.endpoint,) if tap is not None else (),
         gcs_bind=gcs_bind,
         vehicle_bind_host=vehicle_bind_host,
         start_timeout_s=start_timeout_s,

@@ -49,6 +49,11 @@ class RunOptions:
     scheme: str = "exact"
     controller: str = "mpc"
     mavlink_out: tuple[str, ...] = ()
+    #: what the ``mavlink_out`` endpoints get: ``common`` (the common dialect's messages only, so
+    #: every tool decodes every frame) or ``lawn`` (the LAWN_* messages too)
+    mavlink_out_dialect: str = "common"
+    #: further telemetry outputs that always get the LAWN_* messages (the kit's own tap)
+    mavlink_tap: tuple[str, ...] = ()
     gcs_bind: str = "127.0.0.1:0"
     vehicle_bind_host: str = "127.0.0.1"
     start_timeout_s: float = 60.0
@@ -255,7 +260,9 @@ class SitlRun:
         if uas_id in self.spawns:
             args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
         for endpoint in o.mavlink_out:
-            args += ["--out", endpoint]
+            args += ["--out-lawn" if o.mavlink_out_dialect == "lawn" else "--out", endpoint]
+        for endpoint in o.mavlink_tap:
+            args += ["--out-lawn", endpoint]
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")

@@ -390,6 +390,10 @@ class RunLog:
 def open_run(run_dir: str | Path, codec: MavCodec | None = None) -> RunLog:
     """Read every ``*.mcap`` and ``*.mcap.partial`` of ``run_dir`` (sorted by name)."""
     folder = Path(run_dir)
+    if folder.is_file() and folder.name.endswith((".mcap", ".mcap" + PARTIAL_SUFFIX)):
+        raise LogUserError(
+            f"{folder} is one file of a run: give its run directory {folder.parent} (every file of a run is read together)"
+        )
     if not folder.is_dir():
         raise LogUserError(f"no run directory {folder}")
     paths = sorted(

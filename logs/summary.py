@@ -135,7 +135,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     lost = set(station.lost) if station is not None else set()
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
-    times = np.array([t.total_s for t in timing]) if timing else np.array([math.nan])
+    times = np.array([t.total_s for t in timing])
+    has_gcs = any(f.process == "gcs" for f in run.files)
     out = []
     for uas in scenario.uas:
         k = uas.id
@@ -200,17 +201,22 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 dropped=dropped,
             )
         )
-    pct = {
-        "p50": float(np.nanpercentile(times, 50)),
-        "p90": float(np.nanpercentile(times, 90)),
-        "p99": float(np.nanpercentile(times, 99)),
-        "max": float(np.nanmax(times)),
-    }
+    if times.size:
+        pct = {
+            "p50": float(np.percentile(times, 50)),
+            "p90": float(np.percentile(times, 90)),
+            "p99": float(np.percentile(times, 99)),
+            "max": float(np.max(times)),
+        }
+    else:  # no GCS log (a folder of vehicle logs, `lawn-swipt fleet`'s) or none of its slots: no times
+        pct = dict.fromkeys(("p50", "p90", "p99", "max"), math.nan)
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
     return RunSummary(
         str(run_dir),
         run.finished,
-        station.end_reason if station is not None else "cut short (no GCS summary)",
+        station.end_reason
+        if station is not None
+        else ("cut short (no GCS summary)" if has_gcs else "no GCS log (vehicle logs only: no reference, no RMSE)"),
         station.slots if station is not None else len(timing),
         tuple(out),
         pct,
@@ -242,6 +248,9 @@ def format_summary(s: RunSummary) -> str:
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
     st = s.slot_time_s
+    if math.isnan(st["p50"]):
+        lines.append("GCS slot time: not recorded (no GCS timing in the logs)")
+        return "\n".join(lines)
     lines.append(
         f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
         f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"

@@ -68,7 +68,7 @@ def test_watch_fleet_sees_every_vehicle_where_it_is(lawn_sitl: SitlHandle) -> No
     )
     lawn_sitl.stop()
     assert report["complete"] and set(report["systems"]) == {"1", "2", "3"}
-    assert report["unknown_frames"] > 0  # our LAWN_LINK_REPORT, opaque to common.xml, still arrives
+    assert report["unknown_frames"] == 0  # --mavlink-out carries common-dialect messages only (by default)
     s = lawn_sitl.scenario
     origin = GeodeticOrigin(s.origin.lat_deg, s.origin.lon_deg, s.origin.alt_m)
     for k in (1, 2, 3):

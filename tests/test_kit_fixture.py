@@ -93,7 +93,7 @@ def _alive(pid: int) -> bool:
 def _ports_of(handle: SitlHandle) -> set[int]:
     ep = handle.endpoints
     ports = {ep.gcs[1], *(a[1] for a in ep.vehicles.values())}
-    ports |= {int(e.rsplit(":", 1)[1]) for e in handle._run.options.mavlink_out}  # the tap's port too
+    ports |= {int(e.rsplit(":", 1)[1]) for e in handle._run.options.mavlink_tap}  # the tap's port too
     return ports
 
 

@@ -279,9 +279,9 @@ def test_plain_pymavlink_listener_sees_every_vehicle(tmp_path: Path) -> None:
         assert first[(k, "GLOBAL_POSITION_INT")][1].time_boot_ms == 0
         flown = next(i for i, (_, m) in enumerate(got) if m.get_srcSystem() == k and getattr(m, "time_boot_ms", 0) > 0)
         assert first[(k, "HEARTBEAT")][0] < flown and first[(k, "GLOBAL_POSITION_INT")][0] < flown, k
-    # only the vehicles are forwarded, not the GCS (pymavlink leaves the header of the
-    # UNKNOWN_<id> messages, our LAWN_LINK_REPORT here, empty: count the standard ones)
-    assert {m.get_srcSystem() for _, m in got if not m.get_type().startswith("UNKNOWN_")} == {1, 2, 3}
+    # only the vehicles are forwarded, not the GCS, and only common-dialect messages (no UNKNOWN_<id>)
+    assert {m.get_srcSystem() for _, m in got} == {1, 2, 3}
+    assert not any(m.get_type().startswith("UNKNOWN_") for _, m in got)
     by_sys: dict[int, dict[str, list[Any]]] = {}
     for _, m in got:
         by_sys.setdefault(m.get_srcSystem(), {}).setdefault(m.get_type(), []).append(m)

@@ -57,7 +57,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="udpout:HOST:PORT",
-        help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)",
+        help="also stream this vehicle's telemetry to HOST:PORT, common-dialect messages only (repeatable)",
+    )
+    p.add_argument(
+        "--out-lawn",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="as --out, with the project's LAWN_* messages too (repeatable)",
     )
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     p.add_argument("--run-dir", type=Path, default=None, help="write uas<ID>.mcap here")
@@ -102,10 +109,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed = scenario.seed
         if args.id not in {u.id for u in scenario.uas}:
             raise UasSimUserError(f"--id {args.id}: no such UAS in the scenario")
-        outputs = []
-        for text in args.out:
+        outputs, lawn_outputs = [], set()
+        for text in [*args.out, *args.out_lawn]:
             ep = parse_endpoint(text)
             outputs.append((ep.host, ep.port))
+        for text in args.out_lawn:
+            ep = parse_endpoint(text)
+            lawn_outputs.add((ep.host, ep.port))
         if not (math.isfinite(args.failsafe_s) and args.failsafe_s > 0):
             raise UasSimUserError(f"--failsafe-s must be > 0, got {args.failsafe_s}")
         signing, sign_gcs = None, False
@@ -138,6 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sign_gcs,
             args.failsafe_s,
             args.fence,
+            frozenset(lawn_outputs),
         )
         transport = UdpTransport(bind=args.bind)
         log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None

@@ -13,7 +13,10 @@ policy ``required`` the codec refuses and counts every unsigned frame but HEARTB
 RADIO_STATUS, and those change nothing here (counted ``unsigned_not_applied``): no command,
 parameter, mission, setpoint, side-channel frame or request is obeyed or answered unsigned;
 bad signatures, replays and future-stamped frames are refused and counted by the codec.
-Telemetry to extra outputs is unsigned, so tools that do not sign can read it.
+Telemetry to extra outputs is unsigned, so tools that do not sign can read it, and each output
+numbers its frames itself (its own MAVLink sequence, so a tool counts no loss); the project's
+LAWN_* messages go only to the outputs in ``VehicleConfig.lawn_outputs``, so a tool that knows
+only the common dialect sees no unknown frame.
 
 Range checks, signed or not (each refusal counted in ``CountersRecord.rejected`` or its own
 counter): a slot command must be for a slot no earlier than the next one flown and at most
@@ -202,6 +205,8 @@ class VehicleConfig:
     failsafe_s: float = 1.0
     #: which limits the geofence keeps (:data:`uas_sim.geofence.FENCE_TYPES`)
     fence: str = "nfz"
+    #: the outputs that also get the LAWN_* messages (the others: common-dialect messages only)
+    lawn_outputs: frozenset[Address] = frozenset()
 
 
 @dataclass
@@ -273,6 +278,10 @@ class VehicleSim:
         self.log = log
         self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=config.signing)
         self.plain_codec = MavCodec(config.uas_id, 1)  # unsigned frames for tools that do not sign
+        #: one codec (one sequence number) per extra output: each output's frames are numbered 0, 1, 2...
+        self._out_codecs = {
+            addr: MavCodec(config.uas_id, 1, dialect=self.plain_codec.dialect) for addr in config.outputs
+        }
         self.hold = HoldSettings.for_scenario(s)
         x0 = np.asarray(config.spawn, dtype=float) if config.spawn is not None else spawn_state(s, config.uas_id)
         self.truth: TruthModel = truth_model_for(s, x0, wind_rng(config.seed, config.uas_id))
@@ -374,15 +383,16 @@ class VehicleSim:
 
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
-        signed = plain = None
-        for addr in [to] if to is not None else [self.config.gcs, *self.config.outputs]:
-            if addr == self.config.gcs and self.config.sign_gcs_link:
-                signed = signed if signed is not None else self.codec.encode(name, **fields)
-                frame = signed
+        gcs = self.config.gcs
+        lawn_only = name.startswith("LAWN_")
+        for addr in [to] if to is not None else [gcs, *self.config.outputs]:
+            if addr == gcs:
+                codec = self.codec if self.config.sign_gcs_link else self.plain_codec
+            elif lawn_only and addr not in self.config.lawn_outputs:
+                continue  # a common-dialect output: no frame it could not decode
             else:
-                plain = plain if plain is not None else self.plain_codec.encode(name, **fields)
-                frame = plain
-            self._outbox.setdefault(addr, []).append(frame)
+                codec = self._out_codecs.get(addr, self.plain_codec)
+            self._outbox.setdefault(addr, []).append(codec.encode(name, **fields))
 
     def flush_outbox(self) -> None:
         """Send the queued frames: one datagram per destination (MAVLink over UDP allows several

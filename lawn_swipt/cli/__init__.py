@@ -31,7 +31,7 @@ from logs.errors import LogUserError
 from protocol.errors import ProtocolUserError
 from uas_sim.errors import UasSimUserError
 
-__all__ = ["COMMAND_MODULES", "USER_ERRORS", "build_parser", "console_main", "main"]
+__all__ = ["COMMAND_MODULES", "USER_ERRORS", "build_parser", "console_main", "main", "package_version"]
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -69,10 +69,21 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lawn-swipt",
         description="MAVLink SITL bridge for 'LAWNs Meet SWIPT': plan, control, beamform, fly, log.",
     )
+    parser.add_argument("--version", action="version", version=f"lawn-swipt {package_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(subparsers)
     return parser
+
+
+def package_version() -> str:
+    """The installed distribution's version (``--version``; "unknown" when run from a tree never installed)."""
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("lawn-swipt")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

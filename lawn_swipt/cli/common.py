@@ -3,14 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from protocol.scenario import Scenario
 from protocol.scenario_load import load_scenario
 
-__all__ = ["add_scenario_argument", "scenario_from_args", "write_json"]
+__all__ = [
+    "add_mavlink_out_arguments",
+    "add_scenario_argument",
+    "bind_addresses",
+    "check_mavlink_out",
+    "check_output_file",
+    "check_scheme",
+    "positive_seconds",
+    "scenario_from_args",
+    "write_json",
+    "writing",
+]
 
 
 def add_scenario_argument(parser: argparse.ArgumentParser, *, positional: bool = True) -> None:
@@ -20,6 +33,87 @@ def add_scenario_argument(parser: argparse.ArgumentParser, *, positional: bool =
         parser.add_argument("scenario", nargs="?", default=None, metavar="FILE", help=help_text)
     else:
         parser.add_argument("--scenario", default=None, metavar="FILE", help=help_text)
+
+
+def add_mavlink_out_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--mavlink-out`` (repeatable) and ``--mavlink-out-dialect common|lawn``."""
+    parser.add_argument(
+        "--mavlink-out",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC; "
+        "each output numbers its frames itself",
+    )
+    parser.add_argument(
+        "--mavlink-out-dialect",
+        choices=("common", "lawn"),
+        default="common",
+        help="what --mavlink-out carries: common-dialect messages only (default: every tool decodes every "
+        "frame), or the LAWN_* messages too (`lawn-swipt mavlink xml` names the dialect file)",
+    )
+
+
+def check_mavlink_out(args: argparse.Namespace) -> None:
+    """Refuse a malformed ``--mavlink-out`` endpoint before anything starts (EndpointError, exit 2)."""
+    from protocol.mavlink import parse_endpoint
+
+    for endpoint in args.mavlink_out:
+        parse_endpoint(endpoint)
+
+
+def bind_addresses(text: str) -> tuple[str, str]:
+    """``run --bind HOST[:PORT]``: the GCS's ``HOST:PORT`` (port 0 unless given) and the vehicles' host."""
+    from lawn_swipt.errors import UsageError
+
+    host, sep, port = text.rpartition(":") if text.count(":") == 1 or text.startswith("[") else ("", "", "")
+    if not sep:
+        host, port = text, "0"
+    host = host.strip("[]")
+    if not host or not port.isdigit() or int(port) > 65535:
+        raise UsageError(f"--bind {text!r}: expected HOST or HOST:PORT (e.g. 0.0.0.0 or 127.0.0.1:14600)")
+    bracketed = f"[{host}]" if ":" in host else host
+    return f"{bracketed}:{int(port)}", host
+
+
+def check_output_file(option: str, path: str | Path | None) -> None:
+    """A one-line UsageError, before any work, for an output file that is a directory (``--json DIR``)."""
+    from lawn_swipt.errors import UsageError
+
+    if path is not None and Path(path).is_dir():
+        raise UsageError(f"{option} {path}: is a directory, expected a file name")
+
+
+@contextlib.contextmanager
+def writing(option: str, path: str | Path) -> Iterator[None]:
+    """Turn an OSError of writing ``path`` (``--plot /proc/x.png``: no such file, permission,
+    a full disk) into one line naming the option (UsageError, exit 2)."""
+    from lawn_swipt.errors import UsageError
+
+    try:
+        yield
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write: {exc.strerror or exc}") from None
+
+
+def check_scheme(scheme: str) -> None:
+    """A one-line UsageError for a beamforming scheme the GCS does not have (before anything starts)."""
+    from gcs_bs.beamforming.decision import SCHEMES
+    from lawn_swipt.errors import UsageError
+
+    if scheme not in SCHEMES:
+        raise UsageError(f"--scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
+
+
+def positive_seconds(option: str, value: float | None) -> float | None:
+    """``value`` if it is None or finite and > 0, else a one-line UsageError (``--duration -5`` and ``0``)."""
+    import math
+
+    from lawn_swipt.errors import UsageError
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise UsageError(f"{option} must be > 0 s, got {value:g}")
+    return value
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

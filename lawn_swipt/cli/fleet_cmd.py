@@ -22,7 +22,12 @@ import argparse
 import signal
 from pathlib import Path
 
-from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import (
+    add_mavlink_out_arguments,
+    add_scenario_argument,
+    check_mavlink_out,
+    scenario_from_args,
+)
 
 __all__ = ["register"]
 
@@ -39,13 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--bind", default="127.0.0.1", metavar="HOST", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--out", type=Path, required=True, metavar="RUNDIR", help="where the vehicles' logs go")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's); as the GCS's")
-    p.add_argument(
-        "--mavlink-out",
-        action="append",
-        default=[],
-        metavar="udpout:HOST:PORT",
-        help="forward every vehicle's telemetry there too (repeatable)",
-    )
+    add_mavlink_out_arguments(p)
     p.add_argument(
         "--idle-exit",
         type=float,
@@ -66,12 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _fleet(args: argparse.Namespace) -> int:
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
     from lawn_swipt.signals import Terminated, stop_on_signals
-    from protocol.mavlink import parse_endpoint
     from protocol.process import host_port
 
     scenario = scenario_from_args(args)
-    for endpoint in args.mavlink_out:
-        parse_endpoint(endpoint)
+    check_mavlink_out(args)
     try:
         gcs = host_port(args.gcs)
     except argparse.ArgumentTypeError as exc:
@@ -91,6 +88,7 @@ def _fleet(args: argparse.Namespace) -> int:
     options = RunOptions(
         seed=args.seed,
         mavlink_out=tuple(args.mavlink_out),
+        mavlink_out_dialect=args.mavlink_out_dialect,
         vehicle_bind_host=args.bind,
         vehicle_idle_exit_s=args.idle_exit,
         signing=args.signing,

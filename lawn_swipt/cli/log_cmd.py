@@ -40,6 +40,10 @@ def _info(args: argparse.Namespace) -> int:
     from logs import open_run
 
     log = open_run(args.run_dir)
+    if log.scenario is None:  # MCAP files, but none of ours (e.g. a folder of other recordings)
+        from logs.errors import LogUserError
+
+        raise LogUserError(f"{args.run_dir}: no scenario metadata in any MCAP file: not a lawn-swipt run")
     files: list[dict[str, Any]] = [
         {
             "file": f.path.name,

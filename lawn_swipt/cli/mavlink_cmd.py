@@ -1,4 +1,5 @@
-"""``lawn-swipt mavlink info``: the generated dialect, our message ids and frame lengths (D)."""
+"""``lawn-swipt mavlink info``: the generated dialect, our message ids and frame lengths (D);
+``lawn-swipt mavlink xml``: the path of the dialect's XML (for mavlogdump, MAVExplorer, mavgen)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
+    xml = sub.add_parser(
+        "xml",
+        help="print the path of the dialect's XML file (lawn_swipt.xml)",
+        description="Print the path of protocol/data/lawn_swipt.xml, the dialect (it includes common.xml). "
+        "Copied next to pymavlink's common.xml (its dialects/v20 folder) it lets mavlogdump.py --dialect "
+        "lawn_swipt and MAVExplorer (MAVLINK_DIALECT=lawn_swipt) decode the LAWN_* messages; see the README.",
+    )
+    xml.set_defaults(func=_xml)
+
+
+def _xml(args: argparse.Namespace) -> int:
+    from protocol.mavlink.dialect import dialect_xml_path
+
+    print(dialect_xml_path())
+    return 0
 
 
 def _info(args: argparse.Namespace) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
+from lawn_swipt.cli.common import add_scenario_argument, check_output_file, scenario_from_args, write_json, writing
 
 __all__ = ["plan_payload", "reference_figures", "register"]
 
@@ -99,6 +99,8 @@ def _plan(args: argparse.Namespace) -> int:
     from gcs_bs.planner import min_clearance, plan_references
 
     scenario = scenario_from_args(args)
+    check_output_file("--json", args.json)
+    check_output_file("--plot", args.plot)
     start = time.perf_counter()
     refs = plan_references(scenario)
     elapsed = time.perf_counter() - start
@@ -120,11 +122,13 @@ def _plan(args: argparse.Namespace) -> int:
             )
         )
     if args.json:
-        write_json(args.json, plan_payload(scenario, refs))
+        with writing("--json", args.json):
+            write_json(args.json, plan_payload(scenario, refs))
         print(f"wrote {args.json}")
     if args.plot:
         from gcs_bs.planner.plot import plot_plan
 
-        plot_plan(scenario, refs, args.plot)
+        with writing("--plot", args.plot):
+            plot_plan(scenario, refs, args.plot)
         print(f"wrote {args.plot}")
     return 0

@@ -22,9 +22,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from lawn_swipt.cli.common import writing
     from logs.report import build_report
 
-    res = build_report(args.run_dir, args.out)
+    out = args.out if args.out is not None else Path(args.run_dir) / "report"
+    with writing("-o" if args.out is not None else "report folder", out):
+        res = build_report(args.run_dir, args.out)
     for note in res.notes:
         print(f"note: {note}")
     print(f"{res.html} ({len(res.figures)} figures, {res.rows} CSV rows in {res.out_dir})")

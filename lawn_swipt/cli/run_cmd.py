@@ -8,7 +8,15 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
-from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import (
+    add_mavlink_out_arguments,
+    add_scenario_argument,
+    bind_addresses,
+    check_mavlink_out,
+    check_scheme,
+    positive_seconds,
+    scenario_from_args,
+)
 
 __all__ = ["register"]
 
@@ -42,13 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
     p.add_argument("--scheme", default="exact", help="beamforming scheme: exact, paper, fairness, mrt, random-ps")
     p.add_argument("--controller", default="mpc", choices=("mpc", "lqr", "pid"))
-    p.add_argument(
-        "--mavlink-out",
-        action="append",
-        default=[],
-        metavar="udpout:HOST:PORT",
-        help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC",
-    )
+    add_mavlink_out_arguments(p)
     p.add_argument(
         "--signing",
         choices=("required", "optional", "off"),
@@ -63,6 +65,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
         "else a fresh per-run key in RUNDIR/signing.key (0600)",
     )
+    p.add_argument(
+        "--bind",
+        default="127.0.0.1",
+        metavar="HOST[:PORT]",
+        help="address the GCS binds (PORT default 0: ephemeral) and the host the vehicles bind "
+        "(default 127.0.0.1; 0.0.0.0 for tools on other hosts)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -73,11 +82,12 @@ def _run(args: argparse.Namespace) -> int:
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
     from lawn_swipt.signals import stop_on_signals
     from logs.summary import format_summary, summarise_run
-    from protocol.mavlink import parse_endpoint
 
     scenario = scenario_from_args(args)
-    for endpoint in args.mavlink_out:
-        parse_endpoint(endpoint)
+    check_mavlink_out(args)
+    positive_seconds("--duration", args.duration)
+    check_scheme(args.scheme)
+    gcs_bind, vehicle_host = bind_addresses(args.bind)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out if args.out is not None else Path("runs") / f"{stamp}-{scenario.name}"
     if run_dir.exists() and not run_dir.is_dir():
@@ -91,6 +101,9 @@ def _run(args: argparse.Namespace) -> int:
         scheme=args.scheme,
         controller=args.controller,
         mavlink_out=tuple(args.mavlink_out),
+        mavlink_out_dialect=args.mavlink_out_dialect,
+        gcs_bind=gcs_bind,
+        vehicle_bind_host=vehicle_host,
         signing=args.signing,
         key_file=str(args.key_file) if args.key_file is not None else None,
     )

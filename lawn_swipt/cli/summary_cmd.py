@@ -25,7 +25,7 @@ def _summary(args: argparse.Namespace) -> int:
     from logs.errors import LogUserError
     from logs.summary import format_summary, summarise_run
 
-    if not args.run_dir.is_dir():
+    if not args.run_dir.is_dir() and not args.run_dir.is_file():  # a file: open_run names its run directory
         raise LogUserError(f"{args.run_dir}: no such run directory")
     summary = summarise_run(args.run_dir)
     print(json.dumps(summary.as_dict(), indent=2, default=str) if args.json else format_summary(summary))
