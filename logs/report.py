@@ -28,7 +28,7 @@ from logs.summary import RunSummary, flight_records, format_summary, summarise_r
 from protocol.scenario import Scenario
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["ReportResult", "build_report", "run_series"]
+__all__ = ["ReportResult", "build_report", "run_facts", "run_series"]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
 FIGURES = ("trajectories", "objective", "link", "tracking")
@@ -95,17 +95,30 @@ def _num(v: float | None) -> float:
 
 def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
     sc: Scenario = data["scenario"]
-    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    fig, ax = plt.subplots(figsize=(6.4, 7.0))
     t_end = max((float(s["t_s"][-1]) for s in data["uas"].values() if len(s["t_s"])), default=0.0)
     times = sorted({0.0, round(t_end / 2, 1), round(t_end, 1)})
     zones = sc.nfz  # the NFZs' motion is protocol's (Nfz.centre_at)
     for j, t in enumerate(times):
         shade = 0.15 + 0.25 * j / max(len(times) - 1, 1)
         for z in zones:
+            if not z.is_mobile and j:
+                continue  # a static zone once
             cx, cy = z.centre_at(t)
             ax.add_patch(plt.Circle((cx, cy), z.radius_m, color="tab:red", alpha=shade, lw=0))
-            if j == len(times) - 1 or not z.is_mobile:
-                ax.annotate(z.name, (cx, cy), ha="center", va="center", fontsize=7)
+            # radius + margin, the clearance the references keep: a flown path inside the ring is too close
+            ax.add_patch(plt.Circle((cx, cy), z.enlarged_radius_m, fill=False, color="tab:red", lw=0.7, ls="--"))
+    placed: list[tuple[float, float]] = []
+    for z in zones:  # one label a zone, beside its last circle, where no other label is (mobile zones: their track too)
+        if z.is_mobile:
+            track = np.array([z.centre_at(t) for t in np.linspace(0.0, times[-1], 30)])
+            ax.plot(track[:, 0], track[:, 1], ":", color="tab:red", lw=0.8)
+        cx, cy = z.centre_at(times[-1] if z.is_mobile else 0.0)
+        r = z.enlarged_radius_m + 6.0
+        spots = [(cx, cy + r), (cx, cy - r), (cx - r, cy), (cx + r, cy)]
+        x, y = next((q for q in spots if all(math.dist(q, o) > 30.0 for o in placed)), spots[0])
+        placed.append((x, y))
+        ax.annotate(z.name, (x, y), ha="center", va="center", fontsize=7, color="darkred", clip_on=True)
     for i, (k, s) in enumerate(sorted(data["uas"].items())):
         c = _COLORS[i % len(_COLORS)]
         if len(s["ref_path"]):
@@ -125,10 +138,11 @@ def _fig_trajectories(plt: Any, data: dict[str, Any], path: Path) -> None:
         xlabel="x (east) [m]",
         ylabel="y (north) [m]",
         aspect="equal",
-        title=f"Flown vs reference; NFZs at t = {', '.join(f'{t:g}' for t in times)} s (darker = later)",
+        title=f"Flown vs reference paths\nmoving NFZs at t = {', '.join(f'{t:g}' for t in times)} s "
+        "(darker = later, dotted: track); dashed: radius + margin",
     )
     ax.title.set_fontsize(9)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=4, frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -154,17 +168,23 @@ def _fig_link(plt: Any, data: dict[str, Any], path: Path) -> None:
     for i, (k, s) in enumerate(items):
         c = _COLORS[i % len(_COLORS)]
         axes[0].semilogy(s["t_s"], s["harvested_w"], color=c, lw=1.0, label=f"UAS {k}")
-        axes[1].plot(s["t_s"], s["sinr"], color=c, lw=1.0, label=f"UAS {k} true")
-        axes[1].plot(s["t_s"], s["predicted_sinr"], color=c, lw=0.8, ls=":", label=f"UAS {k} predicted")
+        axes[1].plot(s["t_s"], _db(s["sinr"]), color=c, lw=1.0, label=f"UAS {k} true")
+        axes[1].plot(s["t_s"], _db(s["predicted_sinr"]), color=c, lw=0.8, ls=":", label=f"UAS {k} predicted")
         fail = s["decoded"] == 0
         axes[2].plot(s["t_s"][~fail], np.full(np.sum(~fail), k), "|", color=c, ms=6)
         axes[2].plot(s["t_s"][fail], np.full(np.sum(fail), k), "x", color="tab:red", ms=7)
     if items:
         g = items[0][1]["g_min"]
-        axes[1].plot(items[0][1]["t_s"], g, "k--", lw=0.8, label="g_min")
+        axes[1].plot(items[0][1]["t_s"], _db(g), "k--", lw=0.8, label="g_min")
     axes[0].set(ylabel="harvested P^e [W]", title="Per-UAS link: harvested power, SINR, decode outcomes")
-    axes[1].set(ylabel="SINR (linear)")
-    axes[1].ticklabel_format(axis="y", useOffset=False)  # SINR sits at g_min: show the value, not 1e-8 jitter
+    axes[1].set(ylabel="SINR [dB]")
+    # The predicted SINR sits on g_min up to the solver's ~1e-7 relative tolerance (4e-7 dB):
+    # at least a 2 dB span, so that is drawn as the flat line it is, not as noise.
+    lo, hi = axes[1].get_ylim()
+    if hi - lo < 2.0:
+        mid = 0.5 * (lo + hi)
+        axes[1].set_ylim(mid - 1.0, mid + 1.0)
+    axes[1].ticklabel_format(axis="y", useOffset=False)
     axes[2].set(ylabel="UAS (| decoded, x failed)", xlabel="t [s]", yticks=[k for k, _ in items])
     for ax in axes[:2]:
         ax.legend(fontsize=6, ncol=3)
@@ -173,6 +193,15 @@ def _fig_link(plt: Any, data: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _db(linear: np.ndarray) -> np.ndarray:
+    """10 log10 of a linear power ratio (NaN where it is not positive)."""
+    x = np.asarray(linear, float)
+    out = np.full(x.shape, math.nan)
+    ok = np.isfinite(x) & (x > 0)
+    out[ok] = 10.0 * np.log10(x[ok])
+    return out
 
 
 def _fig_tracking(plt: Any, data: dict[str, Any], path: Path) -> None:
@@ -252,29 +281,82 @@ def _summary_csv(summary: RunSummary, out: Path) -> None:
             w.writerow([getattr(u, c) for c in cols])
 
 
-def _html(run_dir: str, summary: RunSummary, figures: dict[str, Path], notes: list[str]) -> str:
+#: short column headers of the HTML table (the CSV keeps the field names)
+_HEADERS = {
+    "uas_id": "UAS",
+    "arrived": "arrived",
+    "arrival_time_s": "t arrive [s]",
+    "rmse_m": "RMSE [m]",
+    "max_error_m": "max err [m]",
+    "min_clearance_m": "min clear [m]",
+    "commands_sent": "sent",
+    "commands_decoded": "decoded",
+    "decode_failures": "failed",
+    "mean_eps": "mean eps",
+    "mean_harvested_power_w": "mean P^e [W]",
+    "harvested_energy_j": "E harv [J]",
+    "battery_soc": "SoC",
+    "lost": "lost",
+}
+
+
+def run_facts(run: RunLog) -> dict[str, str]:
+    """What the report's header names: scenario, seed, scheme, controller, the start date (UTC)."""
+    from datetime import UTC, datetime
+
+    from logs.records import SummaryRecord
+
+    facts = {"scenario": "?", "seed": "?", "scheme": "?", "controller": "?", "date": "?"}
+    if run.scenario is not None:
+        facts["scenario"] = str(run.scenario.get("name", "?"))
+        facts["seed"] = str(run.scenario.get("seed", "?"))
+    station = next(reversed(run.records(SummaryRecord, "gcs")), None)
+    first = next(iter(run.records(DecisionRecord, "gcs")), None)
+    source = station if station is not None else first
+    if source is not None:
+        facts["scheme"], facts["controller"] = source.scheme, source.controller
+    files = sorted(run.files, key=lambda f: f.process != "gcs")  # the GCS's start first
+    for f in files:
+        started = f.metadata.get("run", {}).get("started_unix_ns")
+        if started is not None and str(started).isdigit():
+            when = datetime.fromtimestamp(int(started) * 1e-9, UTC)
+            facts["date"] = when.strftime("%Y-%m-%d %H:%M:%S UTC")
+            break
+    return facts
+
+
+def _html(run_dir: str, summary: RunSummary, figures: dict[str, Path], notes: list[str], facts: dict[str, str]) -> str:
     head = (
-        "<!doctype html><html><head><meta charset='utf-8'><title>lawn-swipt run report</title><style>"
-        "body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse;font-size:12px}"
-        "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}img{max-width:100%}</style></head><body>"
+        "<!doctype html><html><head><meta charset='utf-8'><meta name='viewport' content='width=device-width'>"
+        "<title>lawn-swipt run report</title><style>"
+        "body{font-family:sans-serif;max-width:1240px;margin:auto;padding:0 12px}"
+        ".wide{overflow-x:auto}table{border-collapse:collapse;font-size:13px}"
+        "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right;white-space:nowrap}"
+        "dl{display:grid;grid-template-columns:max-content auto;gap:2px 12px}dt{font-weight:bold}dd{margin:0}"
+        "img{max-width:100%;height:auto}</style></head><body>"
     )
     parts = [
         head,
-        f"<h1>Run {html.escape(run_dir)}</h1>",
-        f"<p>{summary.slots} slots, {html.escape(summary.end_reason)}"
+        f"<h1>Run {html.escape(Path(run_dir).name or run_dir)}</h1><dl>",
+        *(f"<dt>{html.escape(k)}</dt><dd>{html.escape(v)}</dd>" for k, v in facts.items()),
+        f"<dt>run directory</dt><dd>{html.escape(run_dir)}</dd>",
+        f"<dt>outcome</dt><dd>{summary.slots} slots, {html.escape(summary.end_reason)}"
         + ("" if summary.finished else " <b>(log cut short)</b>")
-        + "</p>",
+        + "</dd></dl>",
     ]
     parts += [f"<p><b>note:</b> {html.escape(n)}</p>" for n in notes]
     cols = _UAS_COLUMNS
-    parts.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in cols) + "</tr>")
+    parts.append("<div class='wide'><table><tr>" + "".join(f"<th>{_HEADERS[c]}</th>" for c in cols) + "</tr>")
     for u in summary.uas:
         cells = []
         for c in cols:
             v = getattr(u, c)
             cells.append(f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
         parts.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-    parts.append("</table><pre>" + html.escape(format_summary(summary)) + "</pre>")
+    parts.append("</table></div>")
+    # the lines of the text summary that the table does not hold (dropped input, slot times)
+    table_free = [line for line in format_summary(summary).splitlines()[2 + len(summary.uas) :]]
+    parts += [f"<p>{html.escape(line)}</p>" for line in table_free]
     for name, path in figures.items():
         b64 = base64.b64encode(path.read_bytes()).decode("ascii")
         parts.append(f"<h2>{name}</h2><img alt='{name}' src='data:image/png;base64,{b64}'>")
@@ -308,5 +390,5 @@ def build_report(run_dir: str | Path, out_dir: str | Path | None = None) -> Repo
     rows = _write_csv(data, out / "timeseries.csv")
     _summary_csv(summary, out / "summary.csv")
     page = out / "report.html"
-    page.write_text(_html(str(run_dir), summary, figures, notes), "utf-8")
+    page.write_text(_html(str(run_dir), summary, figures, notes, run_facts(run)), "utf-8")
     return ReportResult(out, page, figures, (out / "timeseries.csv", out / "summary.csv"), rows, tuple(notes))

@@ -173,3 +173,24 @@ def test_a_folder_of_vehicle_logs_reads_without_warnings(
         assert "no GCS log (vehicle logs only" in out and "GCS slot time: not recorded" in out
         assert main(["report", str(fleet), "-o", str(tmp_path / "rep")]) == 0
     assert (tmp_path / "rep" / "report.html").is_file()
+
+
+def test_report_html_names_the_run_and_states_each_number_once(
+    short_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import re
+
+    assert main(["report", str(short_run), "-o", str(tmp_path / "rep")]) == 0
+    page = (tmp_path / "rep" / "report.html").read_text()
+    text = re.sub(r"base64,[A-Za-z0-9+/=]+", "", page)
+    assert (
+        "max-width:1240px" in text and "<div class='wide'><table>" in text
+    )  # 1280 px: the table scrolls, never overflows
+    for fact in ("<dt>scheme</dt><dd>exact</dd>", "<dt>controller</dt><dd>mpc</dd>", "<dt>seed</dt><dd>"):
+        assert fact in text
+    assert re.search(r"<dt>date</dt><dd>20\d\d-\d\d-\d\d \d\d:\d\d:\d\d UTC</dd>", text)
+    assert "<pre>" not in text  # the text summary's table is not repeated under the HTML one
+    from logs.summary import summarise_run
+
+    for u in summarise_run(short_run).uas:
+        assert text.count(f"<td>{u.rmse_m:.4g}</td>") == 1

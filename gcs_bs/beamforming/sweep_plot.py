@@ -135,9 +135,9 @@ def _convergence(rows: list[dict[str, Any]], axes: Any) -> str:
             label=f"{r['scheme']} (mean {np.mean(its):.1f}, max {int(np.max(its))} it)",
         )
     left.set_title("average over slots (the paper's Fig. 5)", fontsize=9)
-    left.set_ylabel(r"avg $\sum_k P^e_k$ (µW)")
+    left.set_ylabel("mean harvested power, sum over UAS (µW)", labelpad=8)
     right.set_title("average over slots of each slot's fraction of its final value", fontsize=9)
-    right.set_ylabel(r"$\sum_k P^e_k$ / final value")
+    right.set_ylabel("fraction of the final harvest", labelpad=8)  # no sub/superscripts to hit the ticks
     for ax in axes:
         ax.set_xlabel("AO iteration")
         ax.set_xticks(range(0, longest + 1, 2))

@@ -91,7 +91,8 @@ def plot_plan(
         else:
             _zone(ax2, Circle, track.x_m[0], track.y_m[0], track.radius_m, track.margin_m, "tab:blue", track.name)
     ax2.set_title("(b) references, dots every 10 s; moving NFZs at closest approach")
-    ax2.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    # below the axes: inside, any corner covers a start, a destination or a zone of some scenario
+    ax2.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8, frameon=False)
 
     for axis in axes:
         for track in tracks:
@@ -139,7 +140,7 @@ def plot_plan(
     )
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(target, dpi=110)
+    fig.savefig(target, dpi=110, bbox_inches="tight", pad_inches=0.15)  # the x labels and legend never clipped
     plt.close(fig)
 
 
