@@ -19,7 +19,7 @@ from gcs_bs.control.linearise import discretise, jacobians
 from gcs_bs.control.prediction import augment, cost_maps, prediction_matrices
 from gcs_bs.planner.reference import Reference
 
-__all__ = ["BLOCK_SLOTS", "HorizonModel", "HorizonModels"]
+__all__ = ["BLOCK_SLOTS", "GroundFrameModels", "HorizonModel", "HorizonModels"]
 
 #: slots per computed block (a block of Nc = 10 holds ~1.4 MB; two are kept per reference)
 BLOCK_SLOTS = 32
@@ -28,7 +28,9 @@ BLOCK_SLOTS = 32
 @dataclass(frozen=True, eq=False)
 class HorizonModel:
     """One slot's reference-only QP data: ``e = s x^``, ``q = g x^``, ``const = x^' h x^``,
-    the unconstrained minimiser ``dU = k_free x^``; ``states``/``u_ref`` is the window."""
+    the unconstrained minimiser ``dU = k_free x^``; ``states``/``u_ref`` is the window.
+    ``ground_frame``: the error state is ``[p - p_ref, v_ground - v_ref]`` (vectors) of the
+    exact double integrator (:class:`GroundFrameModels`), not the paper's ``x - x_ref``."""
 
     states: np.ndarray
     u_ref: np.ndarray
@@ -38,6 +40,43 @@ class HorizonModel:
     g: np.ndarray
     h: np.ndarray
     k_free: np.ndarray
+    ground_frame: bool = False
+
+
+def _windows(reference: Reference, slots: np.ndarray, nc: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference states and inputs of the windows ``n .. n + nc`` of every slot (Reference.window)."""
+    idx = slots[:, None] + np.arange(nc + 1)[None, :]
+    last = len(reference) - 1
+    states = reference.state[np.minimum(idx, last)]
+    u_ref = reference.u[np.minimum(idx, last)]
+    u_ref[idx >= last] = 0.0
+    return states, u_ref
+
+
+class GroundFrameModels:
+    """The MPC's recovery model: the exact ground-frame double integrator ``p'' = u``.
+
+    Eq. (nonlinear_model) with the acceleration input is ``d/dt (v e_theta) = u``, so with the
+    state ``[p, v_ground]`` (vectors) the prediction is linear and the same at every slot,
+    whatever the heading error: unlike the linearisation along the reference, it cannot turn
+    a reversal (heading error near pi) into a runaway. ``S, T`` and the cost maps are computed
+    once (Euler, as :func:`gcs_bs.control.linearise.discretise`); a slot only reads its window.
+    """
+
+    def __init__(self, horizon: int, dt_s: float, q_hat: np.ndarray, r_hat: np.ndarray) -> None:
+        self.horizon = int(horizon)
+        a = np.zeros((self.horizon, 4, 4))
+        a[:, 0, 2] = a[:, 1, 3] = 1.0
+        b = np.zeros((self.horizon, 4, 2))
+        b[:, 2, 0] = b[:, 3, 1] = 1.0
+        self._s, self._t = prediction_matrices(*augment(*discretise(a, b, float(dt_s))))
+        self._p, self._g, self._h = cost_maps(self._s, self._t, q_hat, r_hat)
+        self._k_free = -np.linalg.solve(self._p, self._g)
+
+    def model(self, reference: Reference, n: int) -> HorizonModel:
+        """Slot ``n``'s model along ``reference`` (window from the reference, matrices shared)."""
+        states, u_ref = _windows(reference, np.array([int(n)]), self.horizon)
+        return HorizonModel(states[0], u_ref[0], self._s, self._t, self._p, self._g, self._h, self._k_free, True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,12 +117,7 @@ class HorizonModels:
 
     def _compute(self, reference: Reference, first: int) -> _Block:
         nc = self.horizon
-        slots = first + np.arange(BLOCK_SLOTS)
-        idx = slots[:, None] + np.arange(nc + 1)[None, :]  # the window of each slot (Reference.window)
-        last = len(reference) - 1
-        states = reference.state[np.minimum(idx, last)]
-        u_ref = reference.u[np.minimum(idx, last)]
-        u_ref[idx >= last] = 0.0
+        states, u_ref = _windows(reference, first + np.arange(BLOCK_SLOTS), nc)
         if self.time_varying:
             lin_x, lin_u = states[:, :nc], u_ref[:, :nc]
         else:

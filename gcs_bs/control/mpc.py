@@ -28,9 +28,9 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
-from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error
-from gcs_bs.control.horizon import HorizonModel, HorizonModels
-from gcs_bs.control.keep_out import KeepOutZones
+from gcs_bs.control.base import Command, ControlError, InputLimits, check_estimate, state_error, wrap_pi
+from gcs_bs.control.horizon import GroundFrameModels, HorizonModel, HorizonModels
+from gcs_bs.control.keep_out import KeepOutZones, double_integrator_matrix
 from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.control.prediction import cumulative_sum_matrix, stacked_weights
 from gcs_bs.planner.reference import Reference
@@ -65,6 +65,11 @@ class MpcOptions:
     eps_rel: float = 1.0e-8
     max_iter: int = 20000
     polishing: bool = True
+    #: time-warp governor (see MpcController._reference_slot): the reference clock stops
+    #: following the slot clock while the tracking error exceeds this (m). The default flight's
+    #: largest error is 5.6 m (UAS 3), so 8 m leaves its run untouched; the corpus' unreachable
+    #: references (35-67 m/s^2 of reference acceleration at a reversal) drive it past 8 m
+    warp_error_m: float = 8.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,13 +146,19 @@ class MpcController:
         self.horizon = int(opts.horizon)
         self.limits = InputLimits.from_control(c)
         self._q_hat, self._r_hat = stacked_weights(np.array(c.q), np.array(c.r), np.array(c.qf), self.horizon)
-        self._zones = KeepOutZones.from_nfz(scenario.nfz if opts.keep_out else ())
+        self._zones = KeepOutZones.from_nfz(
+            scenario.nfz if opts.keep_out else (), scenario.wind, self.dt_s, self.horizon, self.limits.min_speed_mps
+        )
         self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
         self._c = cumulative_sum_matrix(self.horizon)
+        # the keep-out rows' exact position prediction (keep_out module): p = base + D u, u = .. + C dU~
+        self._d_pos = double_integrator_matrix(self.horizon, self.dt_s)
+        self._dc_pos = self._d_pos @ self._c
         self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
         self._models = HorizonModels(
             self.horizon, self.dt_s, self.limits.min_speed_mps, self._q_hat, self._r_hat, opts.time_varying
         )
+        self._ground = GroundFrameModels(self.horizon, self.dt_s, self._q_hat, self._r_hat)
         nc, m = self.horizon, min(len(self._zones), max(0, opts.max_keep_out_zones))
         self._n_ko = m
         self._n_var = 2 * nc + m
@@ -175,6 +186,11 @@ class MpcController:
         self._solvers: dict[str, _Osqp] = {}
         self._u_prev: np.ndarray | None = None
         self._z_prev: np.ndarray | None = None
+        self._warp_ref: Reference | None = None  # the reference the warp below belongs to
+        self._warp_slot = -1  # the reference slot tracked at the previous step
+        self._warp_clock = -1  # the slot index of the previous step
+        self._recovering = False  # tracking with the ground-frame model (see _reference_slot)
+        self.last_reference_slot = 0
         self.last_qp: SlotQp | None = None
         self.last_solution: np.ndarray | None = None
         self.last_iterations = 0
@@ -233,7 +249,15 @@ class MpcController:
         )
         s, t = model.s, model.t
         u_tilde_prev = u_prev - u_ref[0]
-        x_hat = np.concatenate([state_error(x, states[0]), u_tilde_prev])
+        if model.ground_frame:  # [p - p_ref, v_ground - v_ref] as vectors (GroundFrameModels)
+            course, ref_heading = (
+                np.array([np.cos(x[2]), np.sin(x[2])]),
+                np.array([np.cos(states[0, 2]), np.sin(states[0, 2])]),
+            )
+            err = np.concatenate([x[:2] - states[0, :2], x[3] * course - states[0, 3] * ref_heading])
+        else:
+            err = state_error(x, states[0])
+        x_hat = np.concatenate([err, u_tilde_prev])
         dref = np.zeros((nc, 2))
         dref[1:] = u_ref[1:nc] - u_ref[: nc - 1]
         lim = self.limits
@@ -243,8 +267,16 @@ class MpcController:
         m = self._n_ko
         ko_zone = np.full(m, -1)
         if m:
-            free = s @ x_hat
-            pred = (free + t @ warm[: 2 * nc]).reshape(nc + 1, 4)[1:, :2] + states[1:, :2]
+            # exact ground-frame prediction (keep_out module): from the reported position and
+            # ground velocity, with the inputs u_j = u_ref_j + u~_prev + (C dU~)_j held a slot each
+            v0 = x[3] * np.array([np.cos(x[2]), np.sin(x[2])])
+            steps = np.arange(1, nc + 1)[:, None] * dt
+            base = (
+                x[:2][None, :]
+                + steps * v0[None, :]
+                + (self._d_pos @ (u_ref[:nc] + u_tilde_prev).ravel()).reshape(nc, 2)
+            )
+            pred = base + (self._dc_pos @ warm[: 2 * nc]).reshape(nc, 2)
             t_s = (slot_index + np.arange(1, nc + 1)) * dt
             hp = self._zones.half_planes(pred, t_s, self._reach_m)
             reachable = np.flatnonzero(hp.active)
@@ -253,10 +285,8 @@ class MpcController:
             normal = np.zeros((m, nc, 2))
             offset = np.zeros((m, nc))
             normal[: chosen.size], offset[: chosen.size] = hp.normal[chosen], hp.offset_m[chosen]
-            t_pos = t.reshape(nc + 1, 4, 2 * nc)[1:, :2, :]
-            ko_a = np.einsum("mjk,jkc->mjc", normal, t_pos).reshape(m * nc, 2 * nc)
-            base = states[1:, :2][None] + free.reshape(nc + 1, 4)[None, 1:, :2]
-            ko_lo = offset - np.einsum("mjk,mjk->mj", normal, base)
+            ko_a = np.einsum("mjk,jkc->mjc", normal, self._dc_pos.reshape(nc, 2, 2 * nc)).reshape(m * nc, 2 * nc)
+            ko_lo = offset - np.einsum("mjk,jk->mj", normal, base)
             ko_lo = np.where((ko_zone >= 0)[:, None], ko_lo, -np.inf).ravel()
             ko_slack = np.repeat(np.arange(m), nc)
         else:
@@ -367,9 +397,73 @@ class MpcController:
         entry.y_prev = np.array(res.y) if np.all(np.isfinite(res.y)) else None
         return res
 
+    def _escape(self, estimate_state: ArrayLike, slot_index: int, u_prev: np.ndarray) -> np.ndarray:
+        """The brake-and-turn-away input: full acceleration (within the actuator box) along the
+        outward normal of the most threatening NFZ, limited to the increment box around ``u_prev``."""
+        x = check_estimate(estimate_state)
+        v0 = x[3] * np.array([np.cos(x[2]), np.sin(x[2])])
+        n = self._zones.escape_direction(x[:2], v0, slot_index * self.dt_s)
+        lim = self.limits
+        with np.errstate(divide="ignore", invalid="ignore"):
+            reach = np.where(n > 0, lim.u_max_mps2 / n, np.where(n < 0, lim.u_min_mps2 / n, np.inf))
+        target = n * float(np.min(reach)) if np.any(n != 0) else u_prev
+        return lim.saturate(target, u_prev)
+
+    def _reference_slot(self, x: np.ndarray, slot_index: int, reference: Reference) -> int:
+        """The reference slot to track at ``slot_index``: a time-warp governor with a recovery mode.
+
+        Normally the slot itself, with the paper's model. A reference the vehicle cannot follow
+        (a reversal sharper than the actuator box allows: the corpus' repaired references reach
+        35-67 m/s^2) would otherwise run away from it, and the MPC, linearised along a
+        reference tens of metres off and a heading error near pi, saturates and diverges (the
+        issue saw 20 -> 80 m). So when the position error exceeds ``options.warp_error_m`` the
+        controller enters recovery: the tracked slot advances by 0, 1 or 2 from the previous
+        one, whichever reference point is nearest the vehicle (a monotone projection onto the
+        path, never ahead of ``slot_index``), so the reference waits for the vehicle; and the
+        cost uses the exact ground-frame model (:class:`GroundFrameModels`). Recovery ends once
+        the error is under half that and the course within pi/4 of the reference heading; a lag
+        left then shrinks when the vehicle runs ahead along the path (the nearer of the next
+        two slots). The lag and the mode live in the controller (they survive ``reset``, which
+        is about the input memory) and restart with a new reference or a slot index that does
+        not advance. Keep-out rows, rates and the moving NFZs stay on the slot clock.
+        """
+        n = int(slot_index)
+        clock, prev = self._warp_clock, self._warp_slot
+        self._warp_clock = n
+        if reference is not self._warp_ref or n <= clock or prev < 0:
+            self._warp_ref, self._warp_slot, self._recovering = reference, n, False
+            return n
+        last = len(reference) - 1
+        steps = n - clock  # slots since the previous step (1 unless a slot was skipped)
+        limit = self.options.warp_error_m
+
+        def error_m(k: int) -> float:
+            p = reference.state[min(k, last), :2]
+            return float(np.hypot(x[0] - p[0], x[1] - p[1]))
+
+        if not self._recovering and prev + steps == n and error_m(n) <= limit:
+            self._warp_slot = n
+            return n
+        if not self._recovering and error_m(min(prev + steps, n)) > limit:
+            self._recovering = True
+        low = prev if self._recovering else prev + 1
+        candidates = np.arange(min(low, n), min(prev + 2 * steps, n) + 1)
+        pts = reference.state[np.minimum(candidates, last), :2]
+        dist = np.hypot(pts[:, 0] - x[0], pts[:, 1] - x[1])
+        # ties (past the end all points are one) go to the later slot: the clock is not held for nothing
+        pick = int(candidates[len(dist) - 1 - int(np.argmin(dist[::-1]))])
+        if self._recovering:
+            heading = reference.state[min(pick, last), 2]
+            off_course = abs(float(wrap_pi(x[2] - heading))) > 0.25 * np.pi
+            self._recovering = bool(dist.min() > 0.5 * limit or off_course)
+        self._warp_slot = pick
+        return pick
+
     def step(self, estimate_state: ArrayLike, slot_index: int, reference: Reference) -> Command:
         """Solve this slot's QP, apply the first increment, remember the input."""
-        model = self._models.model(reference, slot_index)
+        tracked = self._reference_slot(check_estimate(estimate_state), slot_index, reference)
+        self.last_reference_slot = tracked
+        model = (self._ground if self._recovering else self._models).model(reference, tracked)
         warm = self._shifted_warm_start()
         qp = self._build(estimate_state, slot_index, model, warm)
         p, q, a, lo, hi, const = self._dense(qp, model)
@@ -410,14 +504,24 @@ class MpcController:
         self.last_osqp_run_time_s = run_time
         status = str(res.info.status)
         nc = self.horizon
-        if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
+        solved = status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x))
+        if solved:
             z = np.concatenate([res.x, np.zeros(self._n_var - nu)]) if relaxed else np.array(res.x)  # slacks 0
             du = z[:2]
             cost = float(0.5 * z[: 2 * nc] @ p[: 2 * nc, : 2 * nc] @ z[: 2 * nc] + q[: 2 * nc] @ z[: 2 * nc] + const)
         else:
             z = np.zeros(self._n_var)
-            du = np.clip(np.zeros(2), lim.du_min_mps2, lim.du_max_mps2)
+            du = np.zeros(2)
             cost = float(const)
+        # Keep-out infeasible: the least-violating plan still enters an NFZ itself (its slack
+        # exceeds the tube; keep_out module). Then the relaxed plan is not flown: brake and
+        # turn away from the most threatening zone instead. A failed solve near a zone too.
+        used = qp.ko_zone >= 0
+        entering = bool(solved and not relaxed and np.any(z[nu:][used] > self._zones.tube_min_m[qp.ko_zone[used]]))
+        if entering or (not solved and used.any()):
+            du = self._escape(estimate_state, slot_index, u_prev) - u_prev
+            status = "fallback (keep-out infeasible)" if solved else f"fallback ({status}, escape)"
+        elif not solved:
             status = f"fallback ({status})"
         u = lim.saturate(u_prev + du, u_prev)
         self._u_prev = u
