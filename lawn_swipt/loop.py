@@ -12,12 +12,18 @@ ended and it lies within the arrival radius of its destination; its metrics cove
 Random draws: the wind of UAS k in run ``seed_index`` and the run's entry points come from
 :mod:`protocol.seeding` (``wind_rng``, ``entry_point_rng``), so every controller of one seed
 sees the same wind and entries (common random numbers) and each task is reproducible on its own.
+
+A lossy link (``fly(..., link_eps=eps)``): each command is lost with probability ``eps`` (the
+block error target the slot optimiser meets when it serves a UAS, g = g_min), drawn from the
+vehicle receiver's own stream (``decode_uniform``); as in the networked run the vehicle then
+flies its last decoded input (``link.decode_failure_policy`` hold; zero_increment: none) and
+the controller's memory is reset to what was flown (``SlotDecider.absorb``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,7 +31,7 @@ from gcs_bs.control import Command, Controller, make_controller
 from gcs_bs.planner import PlannerError, Reference, plan_reference
 from lawn_swipt.errors import UsageError
 from protocol.scenario import Scenario
-from protocol.seeding import entry_point_rng, wind_rng
+from protocol.seeding import decode_uniform, entry_point_rng, wind_rng
 from uas_sim.dynamics import TruthModel, truth_model_for
 
 __all__ = [
@@ -88,6 +94,7 @@ class UasTrack:
     arrived: bool
     arrival_time_s: float
     failed_solves: int
+    lost_commands: int = 0
 
     @property
     def min_clearance_m(self) -> float:
@@ -106,6 +113,7 @@ class UasTrack:
             "arrival_time_s": self.arrival_time_s,
             "slots": int(self.t_s.shape[0]),
             "failed_solves": self.failed_solves,
+            "lost_commands": self.lost_commands,
             "median_solve_time_s": float(np.median(self.solve_time_s)) if self.solve_time_s.size else 0.0,
             "max_r_st_bits": float(np.max(self.r_st_bits)) if self.r_st_bits.size else 0.0,
         }
@@ -141,8 +149,12 @@ def fly(
     seed_index: int = 0,
     grace_s: float = GRACE_S,
     starts_m: dict[int, tuple[float, float]] | None = None,
+    link_eps: float | None = None,
 ) -> TrackResult:
-    """Fly every UAS of ``references`` from its reference's first state; returns states and metrics."""
+    """Fly every UAS of ``references`` from its reference's first state; returns states and metrics.
+
+    ``link_eps``: None for perfect command delivery, else each command's loss probability (module doc).
+    """
     dt = scenario.control.dt_s
     ids = sorted(references)
     ctrl = {k: spec.build(scenario) for k in ids}
@@ -152,6 +164,9 @@ def fly(
     rec: dict[int, dict[str, list]] = {k: {"x": [], "u": [], "rst": [], "ts": []} for k in ids}
     first_arrival: dict[int, int | None] = {k: None for k in ids}
     failed = {k: 0 for k in ids}
+    lost = {k: 0 for k in ids}
+    applied = {k: np.zeros(2) for k in ids}  # the vehicle's last decoded input (lossy link)
+    hold = scenario.link.decode_failure_policy == "hold"
     active = set(ids)
     for n in range(n_max):
         for k in sorted(active):
@@ -168,6 +183,14 @@ def fly(
                 continue
             command = ctrl[k].step(veh[k].observed_state(), n, references[k])
             failed[k] += command.status.startswith("fallback")
+            if link_eps is not None:
+                if decode_uniform(scenario.seed, k, n, seed_index) < link_eps:
+                    lost[k] += 1
+                    applied[k] = applied[k] if hold else np.zeros(2)
+                    ctrl[k].reset(applied[k])
+                    command = replace(command, u=applied[k])
+                else:
+                    applied[k] = np.asarray(command.u, dtype=float)
             vehicle_step(veh[k], command, dt)
             rec[k]["u"].append(command.u)
             rec[k]["rst"].append(command.r_st_bits)
@@ -198,6 +221,7 @@ def fly(
                 fa is not None,
                 math.nan if fa is None else fa * dt,
                 failed[k],
+                lost[k],
             )
         )
     starts = starts_m or {k: (float(references[k].state[0, 0]), float(references[k].state[0, 1])) for k in ids}
@@ -296,6 +320,7 @@ def run_seed(
                         t.arrived,
                         t.arrival_time_s,
                         t.failed_solves,
+                        t.lost_commands,
                     )
                     for t in res.tracks
                 ),

@@ -38,6 +38,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "lawn_swipt.cli.scenario_cmd",
     "lawn_swipt.cli.plan_cmd",
     "lawn_swipt.cli.track_cmd",
+    "lawn_swipt.cli.stress_cmd",
     "lawn_swipt.cli.slot_cmd",
     "lawn_swipt.cli.sweep_cmd",
     "lawn_swipt.cli.run_cmd",
