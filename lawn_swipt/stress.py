@@ -116,6 +116,37 @@ class ScenarioResult:
         assert isinstance(out, dict)
         return out
 
+    @classmethod
+    def from_dict(cls, row: dict) -> ScenarioResult:
+        """The result :meth:`as_dict` wrote (null clearances read back as inf)."""
+
+        def inf(x: float | None) -> float:
+            return math.inf if x is None else float(x)
+
+        refs = tuple(
+            ReferenceOutcome(**{**r, "min_edge_m": inf(r["min_edge_m"]), "min_margin_m": inf(r["min_margin_m"])})
+            for r in row["references"]
+        )
+        flights = tuple(
+            FlightResult(
+                **{
+                    **f,
+                    "uas": tuple(
+                        FlightOutcome(
+                            **{
+                                **u,
+                                "min_clearance_m": inf(u["min_clearance_m"]),
+                                "hold_min_clearance_m": inf(u["hold_min_clearance_m"]),
+                            }
+                        )
+                        for u in f["uas"]
+                    ),
+                }
+            )
+            for f in row["flights"]
+        )
+        return cls(row["seed"], tuple(row["classes"]), row["n_uas"], row["n_nfz"], row["refused"], refs, flights)
+
 
 def _finite(value: object) -> object:
     if isinstance(value, float):

@@ -53,6 +53,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="processes for the in-process flights (default: the CPUs this process may use)",
     )
     p.add_argument("--json", default=None, metavar="FILE", help="write the per-scenario results as JSON")
+    p.add_argument(
+        "--table-from",
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="fly nothing: print the table of results earlier --json runs wrote (several: one corpus)",
+    )
     p.set_defaults(func=_stress)
 
 
@@ -67,6 +74,8 @@ def _stress(args: argparse.Namespace) -> int:
     from lawn_swipt.stress import LINKS, StressOptions, run_corpus
     from lawn_swipt.stress_table import format_table
 
+    if args.table_from:
+        return _table_from(args.table_from)
     for name, value, low in (("--scenarios", args.scenarios, 1), ("--seeds", args.seeds, 1)):
         if value < low:
             raise UsageError(f"{name} must be >= {low}, got {value}")
@@ -106,4 +115,28 @@ def _stress(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, {"title": title, "scenarios": [r.as_dict() for r in results]})
         print(f"wrote {args.json}")
+    return 0
+
+
+def _table_from(paths: list[str]) -> int:
+    """Print the table of saved results (one corpus from several files, in seed order)."""
+    import json
+
+    from lawn_swipt.errors import UsageError
+    from lawn_swipt.stress import ScenarioResult
+    from lawn_swipt.stress_table import format_table
+
+    titles, results = [], []
+    for path in paths:
+        try:
+            payload = json.loads(Path(path).read_text("utf-8"))
+            results += [ScenarioResult.from_dict(row) for row in payload["scenarios"]]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UsageError(f"{path}: not a `lawn-swipt stress --json` file ({exc})") from exc
+        titles.append(str(payload.get("title", path)))
+    seeds = [r.seed for r in results]
+    if len(set(seeds)) != len(seeds):
+        raise UsageError("the files repeat a scenario seed: they are not one corpus")
+    results.sort(key=lambda r: r.seed)
+    print(format_table(results, "\n".join(titles)))
     return 0
