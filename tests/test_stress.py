@@ -18,7 +18,7 @@ import math
 import pytest
 
 from lawn_swipt.cli import main
-from lawn_swipt.loop import ControllerSpec
+from lawn_swipt.loop import ControllerSpec, fly
 from lawn_swipt.stress import LINKS, ScenarioResult, stress_scenario
 from lawn_swipt.stress_table import flight_figures, format_table, reference_figures_of
 from protocol.scenario_random import RandomScenarioOptions, generate_scenario
@@ -146,3 +146,25 @@ def test_stress_bad_options_are_one_line_and_exit_2(argv, message, capsys) -> No
     assert main(["stress", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"lawn-swipt stress: error: {message}"]
+
+
+def test_lossy_loop_loses_commands_from_the_receivers_stream_and_flies_the_last_decoded() -> None:
+    """The in-process lossy link: command n of UAS k is lost exactly when the vehicle's own decode
+    draw ``decode_uniform(seed, k, n, run)`` is below eps, and the vehicle then flies its last
+    decoded input (the scenario's ``hold`` policy), as ``uas_sim`` does."""
+    import numpy as np
+
+    from gcs_bs.planner import plan_references
+    from protocol.seeding import decode_uniform
+
+    scenario = generate_scenario(RandomScenarioOptions(seed=13)).scenario
+    assert scenario.link.decode_failure_policy == "hold"
+    refs = plan_references(scenario)
+    eps = 0.05  # ~5 % of ~600 slots: dozens of losses, a few of them in a row
+    (track,) = fly(scenario, refs, ControllerSpec("mpc"), 1, link_eps=eps).tracks
+    flown = len(track.u) - (1 if track.arrived else 0)  # the last row is the arrival (no command)
+    lost = [n for n in range(flown) if decode_uniform(scenario.seed, track.uas_id, n, 1) < eps]
+    assert track.lost_commands == len(lost) > 10
+    for n in lost:
+        before = track.u[n - 1] if n else np.zeros(2)
+        np.testing.assert_array_equal(track.u[n], before)
