@@ -39,6 +39,8 @@ from lawn_swipt.signals import stop_on_signals
 from protocol.mavlink.messages import GCS_SYSTEM_ID
 from protocol.mavlink.transport import Address
 from protocol.scenario import Scenario
+from uas_sim.failsafe import FAILSAFE_ACTIONS
+from uas_sim.geofence import FENCE_TYPES
 
 if TYPE_CHECKING:
     from logs.summary import RunSummary
@@ -419,6 +421,8 @@ def launch_sitl(
     spawns: Mapping[int, Sequence[float]] | None = None,
     start_timeout_s: float = 60.0,
     stop_timeout_s: float = 15.0,
+    fence: str = "nfz",
+    failsafe_action: str = "hold",
 ) -> Iterator[SitlHandle]:
     """Start a SITL run (GCS + one vehicle per UAS) and yield its :class:`SitlHandle`.
 
@@ -431,7 +435,8 @@ def launch_sitl(
     options and command prefixes place the processes elsewhere (see
     :class:`lawn_swipt.launch.RunOptions`). ``spawns`` (UAS id -> x, y, theta, v) skips planning
     the entry states again (:attr:`SitlHandle.spawns` of an earlier run of the same scenario).
-    Every process is stopped when the block is left.
+    ``fence`` (``nfz``, ``all``, ``off``) and ``failsafe_action`` (``hold``, ``land``, ``rtl``) are
+    the vehicles' ``--fence`` and ``--failsafe-action``. Every process is stopped when the block is left.
     """
     from protocol.mavlink import parse_endpoint
 
@@ -447,6 +452,10 @@ def launch_sitl(
         raise LaunchError(f"{run_dir} already holds a run: choose another run_dir")
     if signing not in ("required", "optional", "off"):
         raise LaunchError(f"signing={signing!r}: expected required, optional or off")
+    if fence not in FENCE_TYPES:
+        raise LaunchError(f"fence={fence!r}: expected one of {', '.join(FENCE_TYPES)}")
+    if failsafe_action not in FAILSAFE_ACTIONS:
+        raise LaunchError(f"failsafe_action={failsafe_action!r}: expected one of {', '.join(FAILSAFE_ACTIONS)}")
     if signing_key is not None:
         from protocol.keys import write_key_file
 
@@ -468,6 +477,8 @@ def launch_sitl(
         vehicle_gcs=tuple(sorted((vehicle_gcs or {}).items())),
         gcs_command_prefix=tuple(gcs_command_prefix),
         vehicle_command_prefix=tuple(vehicle_command_prefix),
+        fence=fence,
+        failsafe_action=failsafe_action,
     )
     kwargs.update(signing=signing, key_file=None if key_file is None else str(key_file))
     run = SitlRun(

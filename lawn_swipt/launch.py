@@ -65,6 +65,9 @@ class RunOptions:
     #: LAWN_SWIPT_KEY_FILE in the environment) a per-run key is made in ``<run>/signing.key`` (0600)
     signing: str = "required"
     key_file: str | None = None
+    #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
+    fence: str = "nfz"
+    failsafe_action: str = "hold"
 
 
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
@@ -258,6 +261,7 @@ class SitlRun:
             args += ["--out", endpoint]
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
+        args += ["--fence", o.fence, "--failsafe-action", o.failsafe_action]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
         if wait:

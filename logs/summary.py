@@ -5,13 +5,13 @@ start of slot n against the reference at slot n, over the slots of its flight
 (:func:`flight_records`: up to the end of its last commanded slot, the in-process ``track``
 rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
 radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
-final state of charge; and the GCS's slot-time percentiles.
+final state of charge, the geofence's counters and limits; and the GCS's slot-time percentiles.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
@@ -22,6 +22,7 @@ from logs.errors import LogUserError
 from logs.reader import open_run
 from logs.records import (
     CountersRecord,
+    FenceRecord,
     LinkDrawRecord,
     ReferenceRecord,
     SummaryRecord,
@@ -31,7 +32,15 @@ from logs.records import (
 )
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["RunSummary", "UasSummary", "flight_records", "format_summary", "summarise_run"]
+__all__ = [
+    "RunSummary",
+    "UasSummary",
+    "fence_counts",
+    "flight_records",
+    "format_fence",
+    "format_summary",
+    "summarise_run",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,41 @@ class UasSummary:
     harvested_energy_j: float
     battery_soc: float
     dropped: dict[str, int]
+    #: the vehicle's geofence: its counters (``limited_slots``, ``episodes``, ``breaches``,
+    #: ``breach_slots``) and its logged limits (FenceRecord) by source and by zone (``source_*``, ``zone_*``)
+    fence: dict[str, int] = field(default_factory=dict)
+
+
+def fence_counts(counters: CountersRecord | None, limits: Sequence[FenceRecord]) -> dict[str, int]:
+    """One vehicle's geofence figures: its counters and its logged limits by source and by zone."""
+    out: dict[str, int] = {}
+    if counters is not None:
+        out.update(
+            limited_slots=counters.fence_limited_slots,
+            episodes=counters.fence_episodes,
+            breaches=counters.fence_breaches,
+            breach_slots=counters.fence_breach_slots,
+        )
+    out["records"] = len(limits)
+    for r in limits:
+        out[f"source_{r.source}"] = out.get(f"source_{r.source}", 0) + 1
+        out[f"zone_{r.zone}"] = out.get(f"zone_{r.zone}", 0) + 1
+    return out
+
+
+def format_fence(uas_id: int, fence: Mapping[str, int]) -> str:
+    """One line: what the vehicle's geofence did."""
+    if not fence:
+        return f"UAS {uas_id} fence: no counters logged"
+    line = (
+        f"UAS {uas_id} fence: {fence.get('limited_slots', 0)} limited slots in {fence.get('episodes', 0)} episodes, "
+        f"{fence.get('breaches', 0)} breaches ({fence.get('breach_slots', 0)} slots)"
+    )
+    sources = [f"{k[7:]} {v}" for k, v in sorted(fence.items()) if k.startswith("source_")]
+    zones = [f"{k[5:]} {v}" for k, v in sorted(fence.items()) if k.startswith("zone_")]
+    if sources:
+        line += "; limited " + ", ".join(sources) + "; near " + ", ".join(zones)
+    return line
 
 
 @dataclass(frozen=True)
@@ -162,6 +206,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                     0.0,
                     math.nan,
                     {},
+                    fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
                 )
             )
             continue
@@ -198,6 +243,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 harvested_energy_j=float(end.harvested_energy_j),
                 battery_soc=float(end.battery_soc),
                 dropped=dropped,
+                fence=fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
             )
         )
     pct = {
@@ -234,6 +280,8 @@ def format_summary(s: RunSummary) -> str:
             f"{u.decode_failures:5d} {u.mean_eps:9.2e} {u.mean_harvested_power_w:11.3e} "
             f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}"
         )
+    for u in s.uas:
+        lines.append(format_fence(u.uas_id, u.fence))
     for u in s.uas:
         if u.dropped:
             lines.append(

@@ -18,6 +18,7 @@ from fence_harness import fly_hold
 from logs.reader import open_run
 from logs.recorder import McapLog
 from logs.records import CountersRecord, FenceRecord
+from logs.summary import format_summary, summarise_run
 from protocol.keys import generate_key
 from protocol.mavlink import MavCodec, SigningConfig, UdpTransport
 from protocol.scenario import Scenario
@@ -108,6 +109,7 @@ def test_a_mover_approaching_a_slow_vehicle_turns_it_away(scenario: Scenario) ->
     assert any(opening[:30])
 
 
+@pytest.mark.filterwarnings("ignore:All-NaN slice")  # no GCS in this log: no slot times
 def test_signed_setpoint_into_a_zone_is_limited_and_reported(scenario: Scenario, tmp_path: Path) -> None:
     """A validly signed SET_POSITION_TARGET_LOCAL_NED that would fly east through NFZ1 and out of
     the airspace (the issue's 14 m entry, x = 560 m): through the vehicle loop's own input path,
@@ -192,6 +194,15 @@ def test_signed_setpoint_into_a_zone_is_limited_and_reported(scenario: Scenario,
     assert any("Fence" in t for t in texts)
     assert len([t for t in texts if "limited" in t]) == counters.fence_episodes < counters.fence_limited_slots
     assert fence_bits and all(fence_bits)
+    # `lawn-swipt summary` shows the fence per UAS: its counters and the logged limits by source and zone
+    summary = summarise_run(tmp_path)
+    fence = summary.uas[0].fence
+    assert fence["limited_slots"] == counters.fence_limited_slots == fence["records"] == fence["source_setpoint"]
+    assert fence["episodes"] == counters.fence_episodes and fence["breaches"] == counters.fence_breaches
+    assert sum(v for k, v in fence.items() if k.startswith("zone_")) == len(records)
+    line = next(x for x in format_summary(summary).splitlines() if x.startswith("UAS 1 fence:"))
+    assert f"{counters.fence_limited_slots} limited slots in {counters.fence_episodes} episodes" in line
+    assert f"setpoint {len(records)}" in line and "NFZ1" in line
 
 
 def test_hold_along_the_default_references_stays_clear(scenario: Scenario) -> None:

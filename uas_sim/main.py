@@ -21,6 +21,7 @@ from protocol.keys import add_signing_arguments, generate_key, load_signing_key,
 from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
 from protocol.process import host_port, install_stop_handlers, load_run_scenario, parent_watch, write_ready_file
 from uas_sim.errors import UasSimUserError
+from uas_sim.failsafe import FAILSAFE_ACTIONS
 from uas_sim.geofence import FENCE_TYPES
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
@@ -89,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="nfz",
         help="what the geofence keeps: the NFZs (nfz, default), the NFZs and the airspace edge (all), or nothing (off)",
     )
+    p.add_argument(
+        "--failsafe-action",
+        choices=FAILSAFE_ACTIONS,
+        default="hold",
+        help="after --failsafe-s without the GCS: loiter clear of the zones (hold, default), land where clear "
+        "(land), or return to the start and land there (rtl)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -138,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sign_gcs,
             args.failsafe_s,
             args.fence,
+            args.failsafe_action,
         )
         transport = UdpTransport(bind=args.bind)
         log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None

@@ -91,6 +91,7 @@ from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
+from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
 from uas_sim.receiver import Receiver, Reception
@@ -202,6 +203,8 @@ class VehicleConfig:
     failsafe_s: float = 1.0
     #: which limits the geofence keeps (:data:`uas_sim.geofence.FENCE_TYPES`)
     fence: str = "nfz"
+    #: what the GCS failsafe does (:data:`uas_sim.failsafe.FAILSAFE_ACTIONS`)
+    failsafe_action: str = "hold"
 
 
 @dataclass
@@ -296,6 +299,7 @@ class VehicleSim:
         self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
+        self.failsafe_guide: FailsafeGuide | None = None  # the failsafe action's guidance, once in failsafe
         self._signing_on = config.signing is not None and config.signing.policy != "off"
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
@@ -547,6 +551,9 @@ class VehicleSim:
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
             self._fly_slot(None, None)
+            if self.landed:  # the failsafe action touched down meanwhile: no further slot
+                self.counters.stale_commands += 1
+                return
         if self.failsafe:
             self.failsafe = False
             self.counters.failsafe_resumes += 1
@@ -605,7 +612,14 @@ class VehicleSim:
         if setpoint is not None:
             u, source = np.array(setpoint.u_mps2), "setpoint"
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
-            u, source = hold_input(start, self._loiter_centre(start, t0), self.hold), "hold"
+            centre, guide = self._loiter_centre(start, t0), self.failsafe_guide
+            if guide is not None:  # the failsafe action's centre (uas_sim.failsafe)
+                centre = guide.centre(start, t0, centre)
+            if guide is not None and guide.in_transit(start):
+                u = goto_input(start, centre, guide.transit_speed_mps, self.hold.max_accel_mps2)
+            else:
+                u = hold_input(start, centre, self.hold)
+            source = "hold"
             self.counters.hold_slots += 1
         u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
@@ -677,12 +691,29 @@ class VehicleSim:
             holding=self.holding,
             tx_config_missing=bool(rec and rec.tx_config_missing),
         )
+        if source == "hold" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
+            self._failsafe_touchdown(end)
         # One datagram a slot: the due streams, then the report. (The position and the report
         # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
         # extra wake-up cost more than the two or three encodes they would skip.)
         self.send_streams()
         self._send(LINK_REPORT, report.fields())
         return rec
+
+    def _failsafe_touchdown(self, state: np.ndarray) -> None:
+        """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
+        and disarmed; it stays cut off (failsafe) and flies no further slot."""
+        self.landed = True
+        self._next_hold_wall = math.inf
+        if self.log is not None:
+            rec = LandedRecord(
+                self.next_slot,
+                self.last_decoded_slot,
+                f"failsafe {self.config.failsafe_action}",
+                (float(state[0]), float(state[1])),
+            )
+            self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        self.send_streams(force=True)  # disarmed, standby, on the ground
 
     def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
         """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
@@ -743,14 +774,18 @@ class VehicleSim:
             )
             self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
+            action = self.config.failsafe_action
+            args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+            cruise = s.stream.cruise_speed_mps
+            self.failsafe_guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, cruise)
             if self.log is not None:
                 self.log.write_record(
-                    FailsafeRecord("hold", self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
+                    FailsafeRecord(action, self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
                     sim_time_ns(self.t_s),
                 )
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
-        while self.failsafe and now >= self._next_hold_wall:
+        while self.failsafe and not self.landed and now >= self._next_hold_wall:
             self._fly_slot(None, None)
             self.flush_outbox()
             self._next_hold_wall += self.dt_s

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from lawn_swipt.cli.common import add_scenario_argument
+from lawn_swipt.cli.common import FENCE_TYPES, add_scenario_argument
 
 __all__ = ["HELP", "NAME", "add_arguments", "run"]
 
@@ -30,6 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     parser.add_argument("--realtime", action="store_true", help="pace at dt and count missed deadlines")
     parser.add_argument("--json", default=None, metavar="OUT", help="write the numbers as JSON")
+    parser.add_argument(
+        "--fence",
+        choices=FENCE_TYPES,
+        default="nfz",
+        help="the vehicles' geofence (default nfz; off: none, to compare)",
+    )
 
 
 def _in_process(scenario, duration_s: float | None) -> tuple[float, int]:
@@ -75,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="lawn-swipt-bench-") as tmp:
         run_dir = Path(tmp) / "run"
         marks: list[tuple[float, int]] = []
-        with SitlRun(scenario, run_dir, RunOptions(lockstep=not args.realtime, duration_s=args.duration)) as sitl:
+        with SitlRun(
+            scenario, run_dir, RunOptions(lockstep=not args.realtime, duration_s=args.duration, fence=args.fence)
+        ) as sitl:
             status = sitl.wait(lambda n, total: marks.append((time.perf_counter(), n)))
         summary = summarise_run(run_dir)
     flown = marks[-1][1] - marks[0][1] if len(marks) > 1 else 0

@@ -10,7 +10,19 @@ from typing import Any
 from protocol.scenario import Scenario
 from protocol.scenario_load import load_scenario
 
-__all__ = ["add_scenario_argument", "scenario_from_args", "write_json"]
+__all__ = [
+    "FAILSAFE_ACTIONS",
+    "FENCE_TYPES",
+    "add_scenario_argument",
+    "add_vehicle_safety_arguments",
+    "scenario_from_args",
+    "write_json",
+]
+
+#: as :data:`uas_sim.geofence.FENCE_TYPES` and :data:`uas_sim.failsafe.FAILSAFE_ACTIONS` (kept
+#: here so the CLI does not import the vehicle at start-up; tests/test_failsafe.py checks they agree)
+FENCE_TYPES = ("nfz", "all", "off")
+FAILSAFE_ACTIONS = ("hold", "land", "rtl")
 
 
 def add_scenario_argument(parser: argparse.ArgumentParser, *, positional: bool = True) -> None:
@@ -20,6 +32,23 @@ def add_scenario_argument(parser: argparse.ArgumentParser, *, positional: bool =
         parser.add_argument("scenario", nargs="?", default=None, metavar="FILE", help=help_text)
     else:
         parser.add_argument("--scenario", default=None, metavar="FILE", help=help_text)
+
+
+def add_vehicle_safety_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--fence`` and ``--failsafe-action``, passed to every vehicle (``python -m uas_sim``)."""
+    parser.add_argument(
+        "--fence",
+        choices=FENCE_TYPES,
+        default="nfz",
+        help="what the vehicles' geofence keeps: the NFZs (default), the NFZs and the airspace edge (all), nothing",
+    )
+    parser.add_argument(
+        "--failsafe-action",
+        choices=FAILSAFE_ACTIONS,
+        default="hold",
+        help="what a vehicle cut off from the GCS does: loiter clear of the zones (hold, default), "
+        "land where clear (land), return to its start and land (rtl)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

@@ -22,7 +22,7 @@ import argparse
 import signal
 from pathlib import Path
 
-from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, add_vehicle_safety_arguments, scenario_from_args
 
 __all__ = ["register"]
 
@@ -60,6 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="required",
         help="MAVLink 2 signing policy, as the GCS's (default required)",
     )
+    add_vehicle_safety_arguments(p)
     p.set_defaults(func=_fleet)
 
 
@@ -95,6 +96,8 @@ def _fleet(args: argparse.Namespace) -> int:
         vehicle_idle_exit_s=args.idle_exit,
         signing=args.signing,
         key_file=args.key_file,
+        fence=args.fence,
+        failsafe_action=args.failsafe_action,
     )
     run = SitlRun(scenario, args.out, options)
     # SIGTERM, the fleet's normal end: stop it below (every log finished), exit 0; Ctrl-C and

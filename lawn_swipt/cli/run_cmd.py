@@ -8,7 +8,7 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
-from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.common import add_scenario_argument, add_vehicle_safety_arguments, scenario_from_args
 
 __all__ = ["register"]
 
@@ -63,6 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
         "else a fresh per-run key in RUNDIR/signing.key (0600)",
     )
+    add_vehicle_safety_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -93,6 +94,8 @@ def _run(args: argparse.Namespace) -> int:
         mavlink_out=tuple(args.mavlink_out),
         signing=args.signing,
         key_file=str(args.key_file) if args.key_file is not None else None,
+        fence=args.fence,
+        failsafe_action=args.failsafe_action,
     )
     with (
         stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)
