@@ -11,6 +11,7 @@ from pathlib import Path
 from lawn_swipt.cli.common import (
     add_mavlink_out_arguments,
     add_scenario_argument,
+    add_vehicle_safety_arguments,
     bind_addresses,
     check_mavlink_out,
     check_scheme,
@@ -72,6 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="address the GCS binds (PORT default 0: ephemeral) and the host the vehicles bind "
         "(default 127.0.0.1; 0.0.0.0 for tools on other hosts)",
     )
+    add_vehicle_safety_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -106,6 +108,8 @@ def _run(args: argparse.Namespace) -> int:
         vehicle_bind_host=vehicle_host,
         signing=args.signing,
         key_file=str(args.key_file) if args.key_file is not None else None,
+        fence=args.fence,
+        failsafe_action=args.failsafe_action,
     )
     with (
         stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)
