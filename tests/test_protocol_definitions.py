@@ -63,7 +63,7 @@ def test_every_layer_places_the_nfzs_with_the_protocol_definition() -> None:
     sc = load_scenario()
     t = np.linspace(0.0, 60.0, 7)
     expected = sc.nfz_set.centres_at(t)  # (7, M, 2)
-    keep_out = KeepOutZones.from_nfz(sc.nfz).centres_at(t)  # (M, 7, 2)
+    keep_out = KeepOutZones.for_scenario(sc, sc.control.horizon).centres_at(t)  # (M, 7, 2)
     np.testing.assert_array_equal(np.swapaxes(keep_out, 0, 1), expected)
     field = GuidanceField.from_scenario(sc, sc.uas[0])
     for j, tj in enumerate(t):

@@ -36,15 +36,23 @@ leaves out, bounded per step j (the numbers for the default scenario, dt = 0.1 s
 
 So ``delta_mj = clip(3 sigma_j + min_speed j dt, margin_m / 2, margin_m)``: at least half
 the margin (today's rows), never the whole margin (the planner's reference keeps radius +
-margin and must stay feasible). For Nc = 10 the tube is at most 1.74 m < 2.5 m, so the rows
-are those of radius + margin / 2; for Nc = 20 it reaches 4.06 m at j = 20. The deviation is
-what the closed loop must absorb within one horizon: every slot re-plans from the reported
-state, so it does not accumulate.
+margin and must stay feasible). Within Nc = 10 the tube is at most 1.74 m < 2.5 m, so those
+rows are those of radius + margin / 2. The deviation is what the closed loop must absorb
+within one horizon: every slot re-plans from the reported state, so it does not accumulate.
 
-Rows are soft (one slack per NFZ, large L1 penalty) so the QP always solves; a slack larger
-than the tube's smallest step (``delta_m.min()``) means the best plan enters the NFZ itself,
-which the MPC then treats as infeasible (:meth:`KeepOutZones.escape_direction`: brake and
-turn away). An NFZ is "reachable" when some predicted point is within ``reach_m`` of its
+Look-ahead past the horizon (``MpcOptions.keep_out_extra_steps``, default 10 slots). A 1 s
+horizon sees a zone only when braking no longer helps: at 10 m/s with the 4 m/s^2 box and
+the 1 m/s^2-per-slot increment box, stopping the inward speed takes ~2 s and ~15 m. So the
+rows continue to j = Nc + 10 with the plan's last input held (a backup manoeuvre: held
+outward acceleration only diverges, and a held centripetal input stays outside the circle
+it turns on, the parabola lying outside its osculating circle). Their tube is the same
+formula, 2.86 m at j = 15 and 4.06 m at j = 20 (clipped to the margin). These rows only
+shape the plan; "infeasible" looks at the first Nc steps.
+
+Rows are soft (one slack per NFZ, large L1 penalty) so the QP always solves; a plan that
+crosses a row of its first Nc steps by more than that row's tube may enter the NFZ itself,
+which the MPC then treats as infeasible and does not fly: it brakes and turns away
+(:meth:`KeepOutZones.escape_direction`). An NFZ is "reachable" when some predicted point is within ``reach_m`` of its
 tightened circle; the MPC keeps a fixed number of keep-out slots filled with the nearest
 reachable NFZs, so the QP stays small.
 """
@@ -56,7 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.scenario import Nfz, NfzSet, WindSettings
+from protocol.scenario import Nfz, NfzSet, Scenario, WindSettings
 
 __all__ = [
     "K_SIGMA",
@@ -93,12 +101,16 @@ def tightening_m(margins_m: np.ndarray, wind: WindSettings, dt_s: float, nc: int
     return np.clip(tube[None, :], 0.5 * margins, margins)
 
 
-def double_integrator_matrix(nc: int, dt_s: float) -> np.ndarray:
-    """``D`` (2 nc, 2 nc): ``p_j - p_0 - j dt v_0 = (D u)_j`` for inputs ``u_0..u_{nc-1}`` held a slot each."""
-    j = np.arange(1, nc + 1)[:, None]
-    i = np.arange(nc)[None, :]
+def double_integrator_matrix(nk: int, dt_s: float, nc: int | None = None) -> np.ndarray:
+    """``D`` (2 nk, 2 nc): ``p_j - p_0 - j dt v_0 = (D u)_j``, j = 1..nk, for inputs ``u_0..u_{nc-1}``
+    held a slot each and ``u_{nc-1}`` held from then on (``nc`` defaults to ``nk``)."""
+    nc = nk if nc is None else int(nc)
+    j = np.arange(1, nk + 1)[:, None]
+    i = np.arange(nk)[None, :]
     w = np.where(i < j, dt_s * dt_s * (j - i - 0.5), 0.0)
-    return np.kron(w, np.eye(2))
+    folded = w[:, :nc].copy()
+    folded[:, nc - 1] += w[:, nc:].sum(axis=1)
+    return np.kron(folded, np.eye(2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,13 +142,19 @@ class KeepOutZones:
         delta = tightening_m(nfz.margin_m, wind, dt_s, nc, min_speed_mps)
         return cls(nfz, nfz.radius_m[:, None] + delta)
 
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, steps: int) -> KeepOutZones:
+        """The scenario's NFZs with the tube of its wind and control settings over ``steps`` slots."""
+        c = scenario.control
+        return cls.from_nfz(scenario.nfz, scenario.wind, c.dt_s, steps, c.min_speed_mps)
+
     def __len__(self) -> int:
         return int(self.radius_eff_m.shape[0])
 
     @property
-    def tube_min_m(self) -> np.ndarray:
-        """Per NFZ, the smallest tightening over the horizon (a larger slack enters the NFZ itself)."""
-        return (self.radius_eff_m - self.zones.radius_m[:, None]).min(axis=1, initial=np.inf)
+    def tube_m(self) -> np.ndarray:
+        """The tightening ``delta`` (M, steps): how far a row may be crossed before the NFZ itself."""
+        return self.radius_eff_m - self.zones.radius_m[:, None]
 
     def centres_at(self, t_s: np.ndarray) -> np.ndarray:
         """Centres (M, len(t), 2) at times ``t_s``."""

@@ -13,8 +13,14 @@ Choices (documented, see also :mod:`gcs_bs.control.prediction`):
   applied increment. Bounds are on the APPLIED increments and inputs:
   ``du_min <= u_j - u_{j-1} <= du_max`` and ``u_min <= u_ref[n+j] + u~_j <= u_max``, the
   latter through a cumulative-sum matrix; both boxes thus move with ``u_ref``.
-* Keep-out rows (:mod:`gcs_bs.control.keep_out`) with one slack per NFZ and an L1
-  penalty, so the QP is feasible whenever ``0`` lies in the increment box.
+* Keep-out rows (:mod:`gcs_bs.control.keep_out`) on the exact ground-frame positions,
+  tightened by a wind/model tube and looking past the horizon, with one slack per NFZ and
+  an L1 penalty, so the QP is feasible whenever ``0`` lies in the increment box. When even
+  the least-violating plan would enter an NFZ itself, that plan is not flown: the command
+  brakes and turns away from the nearest zone (status ``fallback (keep-out infeasible)``).
+* A reference the vehicle cannot follow is not chased: a time-warp governor holds the
+  reference clock and tracks with the exact ground-frame model while the error is large
+  (:meth:`MpcController._reference_slot`).
 """
 
 from __future__ import annotations
@@ -52,6 +58,11 @@ class MpcOptions:
     #: QP becomes strongly convex in the slacks, which ADMM needs to converge quickly
     slack_quadratic: float = 1.0
     max_keep_out_zones: int = 2
+    #: keep-out rows also this many slots past the horizon, with the plan's last input held
+    #: (a backup manoeuvre): the rows then look 2 s ahead at Nc = 10, about the time needed to
+    #: turn away from a zone at cruise speed under the increment box, where 1 s sees a zone
+    #: only when braking no longer suffices (keep_out module)
+    keep_out_extra_steps: int = 10
     #: OSQP's rho adaptation interval in iterations. 0 (OSQP's default) adapts on a share of
     #: the setup *time*, which makes the iterates depend on machine load (closed loops then
     #: agree only to ~1e-8); a fixed interval keeps lockstep runs bit-for-bit reproducible,
@@ -146,13 +157,14 @@ class MpcController:
         self.horizon = int(opts.horizon)
         self.limits = InputLimits.from_control(c)
         self._q_hat, self._r_hat = stacked_weights(np.array(c.q), np.array(c.r), np.array(c.qf), self.horizon)
+        self._nk = self.horizon + max(0, int(opts.keep_out_extra_steps))  # keep-out steps
         self._zones = KeepOutZones.from_nfz(
-            scenario.nfz if opts.keep_out else (), scenario.wind, self.dt_s, self.horizon, self.limits.min_speed_mps
+            scenario.nfz if opts.keep_out else (), scenario.wind, self.dt_s, self._nk, self.limits.min_speed_mps
         )
         self._reach_m = self.limits.max_speed_mps * self.dt_s * self.horizon
         self._c = cumulative_sum_matrix(self.horizon)
         # the keep-out rows' exact position prediction (keep_out module): p = base + D u, u = .. + C dU~
-        self._d_pos = double_integrator_matrix(self.horizon, self.dt_s)
+        self._d_pos = double_integrator_matrix(self._nk, self.dt_s, self.horizon)
         self._dc_pos = self._d_pos @ self._c
         self._rates = ReferenceRates(self.dt_s, self.limits.min_speed_mps)
         self._models = HorizonModels(
@@ -171,7 +183,8 @@ class MpcController:
         # 4 Nc input rows, which leave out most of A's nonzeros (the keep-out rows are dense)
         self._relaxed_patterns = (_Pattern(p_mask[: 2 * nc, : 2 * nc]), _Pattern(a_mask[: 4 * nc, : 2 * nc]))
         self._ko_rows = np.zeros(self._a_pattern.shape[0], bool)  # the keep-out rows of A (see _dense)
-        self._ko_rows[4 * nc : 4 * nc + m * nc] = True
+        nk = self._nk
+        self._ko_rows[4 * nc : 4 * nc + m * nk] = True
         # the slot-independent parts of P and A (see _dense): the slacks' block, the increment
         # identity, the cumulative sums and each keep-out row's slack column
         self._p_fixed = np.zeros((self._n_var, self._n_var))
@@ -179,9 +192,9 @@ class MpcController:
         self._a_fixed = np.zeros(self._a_pattern.shape)
         self._a_fixed[: 2 * nc, : 2 * nc] = np.eye(2 * nc)
         self._a_fixed[2 * nc : 4 * nc, : 2 * nc] = self._c
-        self._a_fixed[4 * nc + np.arange(m * nc), 2 * nc + np.repeat(np.arange(m), nc)] = 1.0
-        self._a_fixed[4 * nc + m * nc + np.arange(m), 2 * nc + np.arange(m)] = 1.0
-        self._hi_fixed = np.full(m * nc + m, np.inf)
+        self._a_fixed[4 * nc + np.arange(m * nk), 2 * nc + np.repeat(np.arange(m), nk)] = 1.0
+        self._a_fixed[4 * nc + m * nk + np.arange(m), 2 * nc + np.arange(m)] = 1.0
+        self._hi_fixed = np.full(m * nk + m, np.inf)
         #: one OSQP instance per problem variant: "relaxed" (keep-out rows off), "full"
         self._solvers: dict[str, _Osqp] = {}
         self._u_prev: np.ndarray | None = None
@@ -218,16 +231,17 @@ class MpcController:
 
     def _constraint_mask(self) -> np.ndarray:
         nc, m = self.horizon, self._n_ko
-        rows = 4 * nc + m * nc + m
+        nk = self._nk
+        rows = 4 * nc + m * nk + m
         mask = np.zeros((rows, self._n_var), bool)
         mask[: 2 * nc, : 2 * nc] = np.eye(2 * nc, dtype=bool)
         mask[2 * nc : 4 * nc, : 2 * nc] = self._c != 0.0
         for mi in range(m):
-            for j in range(1, nc + 1):
-                r = 4 * nc + mi * nc + (j - 1)
-                mask[r, : 2 * j] = True
+            for j in range(1, nk + 1):
+                r = 4 * nc + mi * nk + (j - 1)
+                mask[r, : 2 * min(j, nc)] = True
                 mask[r, 2 * nc + mi] = True
-            mask[4 * nc + m * nc + mi, 2 * nc + mi] = True
+            mask[4 * nc + m * nk + mi, 2 * nc + mi] = True
         return mask
 
     # -- the slot ----------------------------------------------------------------------
@@ -269,26 +283,28 @@ class MpcController:
         if m:
             # exact ground-frame prediction (keep_out module): from the reported position and
             # ground velocity, with the inputs u_j = u_ref_j + u~_prev + (C dU~)_j held a slot each
+            # (and past the horizon with the last input held: keep_out_extra_steps)
+            nk = self._nk
             v0 = x[3] * np.array([np.cos(x[2]), np.sin(x[2])])
-            steps = np.arange(1, nc + 1)[:, None] * dt
+            steps = np.arange(1, nk + 1)[:, None] * dt
             base = (
                 x[:2][None, :]
                 + steps * v0[None, :]
-                + (self._d_pos @ (u_ref[:nc] + u_tilde_prev).ravel()).reshape(nc, 2)
+                + (self._d_pos @ (u_ref[:nc] + u_tilde_prev).ravel()).reshape(nk, 2)
             )
-            pred = base + (self._dc_pos @ warm[: 2 * nc]).reshape(nc, 2)
-            t_s = (slot_index + np.arange(1, nc + 1)) * dt
+            pred = base + (self._dc_pos @ warm[: 2 * nc]).reshape(nk, 2)
+            t_s = (slot_index + np.arange(1, nk + 1)) * dt
             hp = self._zones.half_planes(pred, t_s, self._reach_m)
             reachable = np.flatnonzero(hp.active)
             chosen = reachable[np.argsort(hp.gap_m[reachable], kind="stable")][:m]
             ko_zone[: chosen.size] = chosen
-            normal = np.zeros((m, nc, 2))
-            offset = np.zeros((m, nc))
+            normal = np.zeros((m, nk, 2))
+            offset = np.zeros((m, nk))
             normal[: chosen.size], offset[: chosen.size] = hp.normal[chosen], hp.offset_m[chosen]
-            ko_a = np.einsum("mjk,jkc->mjc", normal, self._dc_pos.reshape(nc, 2, 2 * nc)).reshape(m * nc, 2 * nc)
+            ko_a = np.einsum("mjk,jkc->mjc", normal, self._dc_pos.reshape(nk, 2, 2 * nc)).reshape(m * nk, 2 * nc)
             ko_lo = offset - np.einsum("mjk,jk->mj", normal, base)
             ko_lo = np.where((ko_zone >= 0)[:, None], ko_lo, -np.inf).ravel()
-            ko_slack = np.repeat(np.arange(m), nc)
+            ko_slack = np.repeat(np.arange(m), nk)
         else:
             ko_a, ko_lo, ko_slack = np.zeros((0, 2 * nc)), np.zeros(0), np.zeros(0, int)
         return SlotQp(
@@ -331,7 +347,7 @@ class MpcController:
         q = np.concatenate([q_du, np.full(m, qp.slack_penalty)])
         a = self._a_fixed.copy()
         if m:
-            a[4 * nc : 4 * nc + m * nc, : 2 * nc] = qp.ko_a
+            a[4 * nc : 4 * nc + m * self._nk, : 2 * nc] = qp.ko_a
         lo = np.concatenate([qp.du_lo, qp.cu_lo, qp.ko_lo, np.zeros(m)])
         hi = np.concatenate([qp.du_hi, qp.cu_hi, self._hi_fixed])
         return p, q, a, lo, hi, const
@@ -396,6 +412,17 @@ class MpcController:
         res = entry.solver.solve(raise_error=False)
         entry.y_prev = np.array(res.y) if np.all(np.isfinite(res.y)) else None
         return res
+
+    def _plan_enters(self, qp: SlotQp, du: np.ndarray) -> bool:
+        """Whether the plan ``du`` crosses a keep-out row by more than its tube within the horizon
+        (past it the held input is only a look-ahead): then it may enter the NFZ itself."""
+        nc, nk = self.horizon, self._nk
+        used = np.flatnonzero(qp.ko_zone >= 0)
+        if not used.size:
+            return False
+        rows = (used[:, None] * nk + np.arange(nc)[None, :]).ravel()
+        tube = self._zones.tube_m[qp.ko_zone[used], :nc].ravel()
+        return bool(np.any(qp.ko_lo[rows] - qp.ko_a[rows] @ du > tube))
 
     def _escape(self, estimate_state: ArrayLike, slot_index: int, u_prev: np.ndarray) -> np.ndarray:
         """The brake-and-turn-away input: full acceleration (within the actuator box) along the
@@ -517,7 +544,7 @@ class MpcController:
         # exceeds the tube; keep_out module). Then the relaxed plan is not flown: brake and
         # turn away from the most threatening zone instead. A failed solve near a zone too.
         used = qp.ko_zone >= 0
-        entering = bool(solved and not relaxed and np.any(z[nu:][used] > self._zones.tube_min_m[qp.ko_zone[used]]))
+        entering = solved and not relaxed and self._plan_enters(qp, z[:nu])
         if entering or (not solved and used.any()):
             du = self._escape(estimate_state, slot_index, u_prev) - u_prev
             status = "fallback (keep-out infeasible)" if solved else f"fallback ({status}, escape)"
