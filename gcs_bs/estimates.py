@@ -71,6 +71,7 @@ class VehicleTrack:
     heartbeats: int = 0
     vehicle_t_s: float = 0.0  # the vehicle's own simulation time (LOCAL_POSITION_NED.time_boot_ms)
     last_report_slot: int = -1
+    positions: int = 0  # LOCAL_POSITION_NED applied (a decision whose count did not move used a stale estimate)
 
     def mark_lost(self) -> None:
         """The vehicle fell silent: lost (no longer waited for) until it is heard again; counted."""
@@ -80,6 +81,7 @@ class VehicleTrack:
     def update_position(self, msg: MavMessage) -> None:
         """Apply a LOCAL_POSITION_NED that passed :func:`valid_position`."""
         self.vehicle_t_s = max(self.vehicle_t_s, float(msg.time_boot_ms) * 1e-3)
+        self.positions += 1
         x, y, _ = ned_to_plane(float(msg.x), float(msg.y), float(msg.z))
         vx, vy = float(msg.vy), float(msg.vx)  # NED (north, east) velocity -> plane (east, north)
         speed = math.hypot(vx, vy)

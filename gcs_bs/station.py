@@ -67,6 +67,7 @@ from protocol.mavlink import (
     command_frame_bits,
 )
 from protocol.mavlink.messages import END_REASON_STOPPED, END_REASONS, MAV_COMP_ID_AUTOPILOT1
+from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_rate_limit
 from protocol.mavlink.txconfig import MAX_TX_UAS
 from protocol.scenario import Scenario
 
@@ -76,8 +77,6 @@ __all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", 
 GRACE_S = 20.0
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-#: Datagrams with no accepted frame are logged raw up to this many, then only counted.
-MAX_LOGGED_REJECTED_DATAGRAMS = 200
 #: LAWN_END_OF_RUN is sent at most this many times, this far apart (wall clock), until acknowledged.
 END_OF_RUN_REPEATS = 5
 END_OF_RUN_INTERVAL_S = 0.2
@@ -163,9 +162,13 @@ class Station:
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False
         self._last_heartbeat_wall = -math.inf
-        self.logged_rejected_datagrams = 0
-        self.unlogged_rejected_datagrams = 0
         self._signed_only = config.signing is not None and config.signing.policy == "required"
+        #: per-source admission (a vehicle sends < 4 KiB datagrams) and the rejected-datagram log budget
+        self.limiter = SourceRateLimiter(peer_rate_limit(self.dt_s, 0))
+        self.reject_log = RejectLogBudget()
+        #: per UAS, the slots decided on an estimate no position report refreshed since its last decision
+        self.stale_estimate_slots: dict[int, int] = {}
+        self._estimate_seen: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
 
     # ------------------------------------------------------------------ I/O
@@ -181,30 +184,49 @@ class Station:
         if self.log is not None:
             self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(t_s))
 
+    @property
+    def unlogged_rejected_datagrams(self) -> int:
+        """Rejected datagrams only counted, not logged (their source's log budget was spent)."""
+        return self.reject_log.unlogged
+
+    def _admitted(self, now: float) -> list[tuple[bytes, Address]]:
+        """The datagrams waiting now that their sources' rate limits admit (the rest counted)."""
+        slot = self._commanded_slot or 0
+        out = []
+        for data, addr in self.transport.recv_all():
+            if self.limiter.allow(addr, len(data), now, slot):
+                out.append((data, addr))
+            else:
+                self.fleet.count_rejected("rate_limited")
+        return out
+
+    def _log_rx(self, data: bytes, addr: Address, trusted: bool, t_s: float) -> None:
+        """Log a received datagram: whole if it held a frame acted on, else truncated within its
+        source's budget (:class:`~protocol.mavlink.ratelimit.RejectLogBudget`), then only counted."""
+        if self.log is None:
+            return
+        logged = data if trusted else self.reject_log.admit(addr, data)
+        if logged is not None:
+            self.log.write_mavlink("rx", self.peer_label(addr), logged, sim_time_ns(t_s))
+
     def pump(self, timeout_s: float, t_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and apply every message that arrived."""
         if self.transport.wait(timeout_s):
             now = self.wall_s()
-            for data, addr in self.transport.recv_all():
+            for data, addr in self._admitted(now):
                 result = self.codec.parse_datagram(data, self._apply_ids)
-                messages = result.messages
+                trusted = False
                 for src in result.ignored_systems:
                     self.fleet.on_ignored(src)
                 for rx in result.received:
                     if self._signed_only and not rx.signed:  # the allow-list informs; it changes nothing
                         self.fleet.count_rejected("unsigned_not_applied")
                         continue
+                    trusted = True
                     track = self.fleet.on_message(rx.message, addr, now, self._commanded_slot)
                     if track is not None and track.reacquired_events and track.uas_id not in self.result.reacquired:
                         self.result.reacquired.append(track.uas_id)
-                if self.log is None:
-                    continue
-                valid = bool(messages) or result.stats.ignored > 0
-                if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                    self.logged_rejected_datagrams += not valid
-                    self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
-                else:  # a flood of garbage is counted, not recorded byte for byte
-                    self.unlogged_rejected_datagrams += 1
+                self._log_rx(data, addr, trusted, t_s)
         if self.log is not None:
             self.log.maybe_flush()
 
@@ -258,6 +280,18 @@ class Station:
         reports = {k: self.fleet.tracks[k].reports.get(n) for k in ids}
         self.decider.absorb({k: r.decoded for k, r in reports.items() if r is not None})
 
+    def _stale_estimates(self, ids: list[int]) -> frozenset[int]:
+        """The UAS of ``ids`` whose estimate no position report refreshed since their previous
+        decision (marked in the decision record and counted: lockstep never goes on silently)."""
+        stale = []
+        for k in ids:
+            seen = self.fleet.tracks[k].positions
+            if self._estimate_seen.get(k, -1) == seen:
+                stale.append(k)
+                self.stale_estimate_slots[k] = self.stale_estimate_slots.get(k, 0) + 1
+            self._estimate_seen[k] = seen
+        return frozenset(stale)
+
     def step_slot(self, n: int) -> list[int]:
         """Compute and send slot ``n``; returns the UAS commanded."""
         s, t_s = self.config.scenario, n * self.dt_s
@@ -278,6 +312,7 @@ class Station:
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
+        stale = self._stale_estimates(ids)
         out = self.decider.decide(n, estimates, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength
@@ -313,7 +348,7 @@ class Station:
         if self.log is not None:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
-            self.log.write_record(self.decider.record(out), sim_time_ns(t_s))
+            self.log.write_record(self.decider.record(out).with_stale_estimates(stale), sim_time_ns(t_s))
             self.log.write_record(
                 TimingRecord(n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s), sim_time_ns(t_s)
             )
@@ -415,7 +450,7 @@ class Station:
             deadline = self.wall_s() + END_OF_RUN_INTERVAL_S
             while len(acked) < len(targets) and (left := deadline - self.wall_s()) > 0:
                 if self.transport.wait(left):
-                    for data, addr in self.transport.recv_all():
+                    for data, addr in self._admitted(self.wall_s()):
                         acked.update(self._end_acks(data, addr, ack_ids, targets, t_s))
         r.end_acknowledged = sorted(acked)
         if self.log is not None:
@@ -426,16 +461,11 @@ class Station:
         self, data: bytes, addr: Address, ack_ids: frozenset[int], targets: dict[int, Address], t_s: float
     ) -> set[int]:
         """The vehicles whose (valid, under ``required`` signed) LAWN_END_OF_RUN_ACK ``data`` holds;
-        the datagram is logged like every received one (rejected-only ones up to the cap)."""
+        the datagram is logged like every received one (rejected-only ones within the budget)."""
         result = self.codec.parse_datagram(data, ack_ids)
         acks = {rx.system_id for rx in result.received if rx.name == END_OF_RUN_ACK and rx.system_id in targets}
-        if self.log is not None:
-            valid = bool(result.received) or result.stats.ignored > 0
-            if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                self.logged_rejected_datagrams += not valid
-                self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
-            else:
-                self.unlogged_rejected_datagrams += 1
+        trusted = any(rx.signed or not self._signed_only for rx in result.received)
+        self._log_rx(data, addr, trusted, t_s)
         return acks
 
     def summary_record(self) -> SummaryRecord:
@@ -469,4 +499,5 @@ class Station:
             end_acknowledged=tuple(r.end_acknowledged),
             rejected=dict(self.fleet.rejected),
             kernel_dropped=self.transport.kernel_dropped,
+            stale_estimate_slots=dict(self.stale_estimate_slots),
         )

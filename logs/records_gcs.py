@@ -8,7 +8,7 @@ the truth (``sinr``, ``eps``, ``harvested_power_w``; :mod:`logs.records_uas`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, Literal, Self
 
 from logs.record_version import RECORDS_VERSION, upgrade
@@ -81,6 +81,9 @@ class UasDecisionRecord:
     served: bool
     feasible: bool
     reason: str
+    #: decided on an estimate no position report refreshed since this UAS's previous decision
+    #: (lockstep went on without its report: the GCS's wait timed out); absent in older logs
+    stale_estimate: bool = False
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -101,6 +104,7 @@ class UasDecisionRecord:
             "served": self.served,
             "feasible": self.feasible,
             "reason": self.reason,
+            "stale_estimate": self.stale_estimate,
         }
 
     @classmethod
@@ -124,6 +128,7 @@ class UasDecisionRecord:
             d["served"],
             d["feasible"],
             d["reason"],
+            bool(d.get("stale_estimate", False)),
         )
 
 
@@ -239,6 +244,13 @@ class DecisionRecord:
             d["status"],
         )
 
+    def with_stale_estimates(self, ids: frozenset[int]) -> DecisionRecord:
+        """This record with the decisions of ``ids`` marked as made on a stale estimate."""
+        if not ids:
+            return self
+        uas = tuple(replace(u, stale_estimate=True) if u.id in ids else u for u in self.uas)
+        return replace(self, uas=uas)
+
     def for_uas(self, uas_id: int) -> UasDecisionRecord | None:
         """The decision of UAS ``uas_id`` in this slot (None if it was not commanded)."""
         return next((u for u in self.uas if u.id == uas_id), None)
@@ -347,6 +359,8 @@ class SummaryRecord:
     rejected: dict[str, int] = field(default_factory=dict)
     #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
     kernel_dropped: int = 0
+    #: per UAS, the slots decided on a stale estimate (see ``UasDecisionRecord.stale_estimate``)
+    stale_estimate_slots: dict[int, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -371,6 +385,7 @@ class SummaryRecord:
             "end_acknowledged": list(self.end_acknowledged),
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
+            "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
         }
 
     @classmethod
@@ -397,6 +412,7 @@ class SummaryRecord:
             tuple(d.get("end_acknowledged", ())),
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
+            _ints(d.get("stale_estimate_slots", {})),
         )
 
 

@@ -71,6 +71,8 @@ class RunSummary:
     missed_deadlines: int = 0
     lockstep: bool = True
     gcs_dropped: dict[str, int] = field(default_factory=dict)
+    #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
+    stale_estimates: dict[int, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -83,6 +85,7 @@ class RunSummary:
             "lockstep": self.lockstep,
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
+            "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -218,6 +221,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.missed_deadlines if station is not None else 0,
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
+        {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
     )
 
 
@@ -241,6 +245,11 @@ def format_summary(s: RunSummary) -> str:
             )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
+    if s.stale_estimates:
+        lines.append(
+            "GCS decided on stale estimates (no fresh position report): "
+            + ", ".join(f"UAS {k} {v} slots" for k, v in sorted(s.stale_estimates.items()))
+        )
     st = s.slot_time_s
     lines.append(
         f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "

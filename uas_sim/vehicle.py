@@ -83,8 +83,9 @@ from protocol.mavlink import (
     TxConfig,
     TxConfigAssembler,
 )
-from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult, side_channel_datagram_bytes
 from protocol.mavlink.messages import END_REASON_NAMES
+from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_rate_limit
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
@@ -100,9 +101,6 @@ __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "ho
 
 _HELLO_INTERVAL_S = 0.2
 _VERSION = (0, 1, 0)
-#: Datagrams holding no accepted frame are logged raw up to this many, then only counted
-#: (a flood of garbage must not fill the disk).
-MAX_LOGGED_REJECTED_DATAGRAMS = 200
 #: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
 ORPHAN_GRACE_S = 2.0
 #: The largest coding rate a command may carry: a signed command frame (488 bits) in one channel use.
@@ -297,6 +295,11 @@ class VehicleSim:
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
         self._signing_on = config.signing is not None and config.signing.policy != "off"
+        #: per-source admission, sized from the GCS's largest slot datagram (side channel + command),
+        #: and the log budget of rejected datagrams (a flood must not fill the disk)
+        side_channel = side_channel_datagram_bytes(len(s.uas), s.base_station.n_antennas, self.codec.dialect)
+        self.limiter = SourceRateLimiter(peer_rate_limit(s.control.dt_s, side_channel))
+        self.reject_log = RejectLogBudget()
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
         #: log writes of the current input, done once its replies are sent (see flush_outbox)
@@ -418,13 +421,23 @@ class VehicleSim:
     def handle_datagram(self, data: bytes, addr: Address) -> None:
         """Parse one datagram; apply what is valid, count the rest; never raises on bad input.
 
-        Every datagram with an accepted frame is logged raw; rejected-only datagrams are
-        logged up to :data:`MAX_LOGGED_REJECTED_DATAGRAMS` and then only counted.
+        Every datagram with a frame that may act (:meth:`_trusted`) is logged raw; the others are
+        logged truncated within their source's budget and then only counted (a source over its
+        rate limit is not even parsed).
         """
+        if not self._admit(data, addr):
+            return
         result = self.codec.parse_datagram(data)
         self._batch_cut_off = self._cut_off()
         self._apply(data, addr, result, self._newest_command_slot([result]))
         self.flush_outbox()
+
+    def _admit(self, data: bytes, addr: Address) -> bool:
+        """Whether the source's rate limit admits ``data`` (:mod:`protocol.mavlink.ratelimit`); counted if not."""
+        if self.limiter.allow(addr, len(data), self._wall(), self.next_slot):
+            return True
+        self._count("rate_limited")
+        return False
 
     def _count(self, kind: str) -> None:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
@@ -460,13 +473,12 @@ class VehicleSim:
         t_ns = sim_time_ns(self.t_s)
         self._newest_slot = newest_slot
         if self.log is not None:
-            if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                self.counters.logged_rejected_datagrams += not result.messages
-                self._deferred.append(
-                    (self.log.write_mavlink, ("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns))
-                )
-            else:
-                self.counters.unlogged_rejected_datagrams += 1
+            trusted = any(self._trusted(rx) for rx in result.received)
+            logged = bytes(data[:MAX_DATAGRAM_BYTES]) if trusted else self.reject_log.admit(addr, data)
+            if logged is not None:
+                self._deferred.append((self.log.write_mavlink, ("rx", self.peer_label(addr), logged, t_ns)))
+            self.counters.logged_rejected_datagrams = self.reject_log.logged
+            self.counters.unlogged_rejected_datagrams = self.reject_log.unlogged
         for rx in result.received:
             try:
                 self._dispatch(rx, addr)
@@ -718,7 +730,8 @@ class VehicleSim:
             self.flush_outbox()
             self._last_hello_wall = self._wall()
         if self.transport.wait(timeout_s):
-            batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in self.transport.recv_all()]
+            admitted = [(data, addr) for data, addr in self.transport.recv_all() if self._admit(data, addr)]
+            batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in admitted]
             self._batch_cut_off = self._cut_off()  # before the batch's own heartbeats count as contact
             newest = self._newest_command_slot([result for _, _, result in batch])
             for data, addr, result in batch:  # of the commands that came together only the newest flies
