@@ -243,6 +243,52 @@ class MavCodec:
         self._tx.seq = (self._tx.seq + 1) % 256
         return bytes(frame)
 
+    def message_name(self, msg_id: int) -> str:
+        """The name of message id ``msg_id`` in this codec's dialect ("" if it has none)."""
+        cls = self._d.mavlink_map.get(msg_id)
+        return str(cls.msgname) if cls is not None else ""
+
+    def field_specs(self, name: str) -> tuple[tuple[str, str, int], ...]:
+        """(field, wire type such as ``float`` or ``uint8_t``, array length, 0 for a scalar) of
+        message ``name``, in the order :meth:`message` takes them (e.g. for a fuzzer)."""
+        cls = self._by_name.get(name.upper())
+        if cls is None:
+            raise MavlinkError(f"no message {name!r} in dialect {self.dialect_info.name}")
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        return tuple((f, types[f], int(lengths.get(f, 0))) for f in cls.fieldnames)
+
+    def strip_signature(self, frame: bytes) -> bytes:
+        """``frame`` (one signed MAVLink 2 frame) without its signature: the incompatibility flag
+        cleared and the CRC recomputed, so only the missing signature tells it from the original."""
+        plen = frame[1]
+        cls = self._d.mavlink_map.get(frame[7] | (frame[8] << 8) | (frame[9] << 16))
+        if cls is None or len(frame) < HEADER_LEN_BYTES + plen + CRC_LEN_BYTES:
+            raise MavlinkError("not a MAVLink 2 frame of this dialect")
+        body = bytearray(frame[: HEADER_LEN_BYTES + plen])
+        body[2] &= ~_IFLAG_SIGNED
+        return bytes(body) + self._crc(bytes(body[1:]), cls)
+
+    def mavlink1_frame(self, name: str, **values: object) -> bytes:
+        """Message ``name`` (id < 256) framed as MAVLink 1 (start byte 0xFE, the whole payload
+        unsigned): what a MAVLink 1 sender puts on the wire; this codec accepts none of it."""
+        msg = self.message(name, **values)
+        msg_id = int(msg.get_msgId())
+        if msg_id > 255:
+            raise MavlinkError(f"{name} has id {msg_id}: MAVLink 1 carries ids < 256")
+        cls: Any = type(msg)
+        frame = self.encode(msg)
+        if frame[2] & _IFLAG_SIGNED:
+            frame = self.strip_signature(frame)
+        payload = frame[HEADER_LEN_BYTES : HEADER_LEN_BYTES + frame[1]].ljust(cls.unpacker.size, b"\0")
+        header = bytes([0xFE, len(payload), frame[4], self.system_id, self.component_id, msg_id])
+        return header + payload + self._crc(header[1:] + payload, cls)
+
+    def _crc(self, covered: bytes, cls: Any) -> bytes:
+        crc = self._d.x25crc(bytearray(covered))
+        crc.accumulate(struct.pack("B", cls.crc_extra))
+        return struct.pack("<H", crc.crc)
+
     def encode_slot_command(self, cmd: SlotCommand) -> bytes:
         """The LAWN_SLOT_COMMAND frame of ``cmd``."""
         return self.encode(SLOT_COMMAND, **cmd.fields())
