@@ -115,6 +115,8 @@ class RunSummary:
     missed_deadlines: int = 0
     lockstep: bool = True
     gcs_dropped: dict[str, int] = field(default_factory=dict)
+    #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
+    stale_estimates: dict[int, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -127,6 +129,7 @@ class RunSummary:
             "lockstep": self.lockstep,
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
+            "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -270,6 +273,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.missed_deadlines if station is not None else 0,
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
+        {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
     )
 
 
@@ -295,6 +299,11 @@ def format_summary(s: RunSummary) -> str:
             )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
+    if s.stale_estimates:
+        lines.append(
+            "GCS decided on stale estimates (no fresh position report): "
+            + ", ".join(f"UAS {k} {v} slots" for k, v in sorted(s.stale_estimates.items()))
+        )
     st = s.slot_time_s
     if math.isnan(st["p50"]):
         lines.append("GCS slot time: not recorded (no GCS timing in the logs)")
