@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from logs.recorder import DEFAULT_LOG_EPOCH_NS
 from logs.sink import RecordSink
 from protocol.scenario import Scenario
 
@@ -335,8 +336,16 @@ class FoxgloveChannels:
     """Writes the Foxglove channels of a run into a log (anything with ``write_json(topic, record, t_ns, schema,
     check_every=...)``); each topic's first record is schema-checked, the rest come from the same builders."""
 
-    def __init__(self, scenario: Scenario, references: Mapping[int, ReferencePath], trail_every: int = 10) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        references: Mapping[int, ReferencePath],
+        trail_every: int = 10,
+        epoch_ns: int = DEFAULT_LOG_EPOCH_NS,
+    ) -> None:
         self.scenario = scenario
+        #: the messages' own ``timestamp`` fields: the log's epoch + simulation time, as its log_time
+        self.epoch_ns = int(epoch_ns)
         self.refs = references
         self.trail_every = max(1, int(trail_every))
         self.colors = {u.id: _PALETTE[i % len(_PALETTE)] for i, u in enumerate(scenario.uas)}
@@ -350,9 +359,10 @@ class FoxgloveChannels:
         frame-locked markers of each UAS and moving NFZ (placed by ``/tf`` every slot)."""
         s = self.scenario
         bs = s.base_station
+        stamp = self.epoch_ns + t_ns
         entities = [
             scene_entity(
-                t_ns,
+                stamp,
                 "bs",
                 cubes=[
                     {
@@ -370,7 +380,7 @@ class FoxgloveChannels:
                 pts = np.column_stack([ref.state[:, 0], ref.state[:, 1], np.full(len(ref), u.altitude_m)])
                 entities.append(
                     scene_entity(
-                        t_ns,
+                        stamp,
                         f"reference/uas{u.id}",
                         lines=[_line(pts[::5] if len(pts) > 10 else pts, self.colors[u.id], 2.0, 0.5)],
                     )
@@ -378,7 +388,7 @@ class FoxgloveChannels:
             d = u.destination_m
             entities.append(
                 scene_entity(
-                    t_ns,
+                    stamp,
                     f"destination/uas{u.id}",
                     spheres=[
                         {
@@ -391,7 +401,7 @@ class FoxgloveChannels:
             )
             entities.append(
                 scene_entity(
-                    t_ns,
+                    stamp,
                     f"uas{u.id}",
                     f"uas{u.id}",
                     True,
@@ -400,10 +410,10 @@ class FoxgloveChannels:
                 )
             )
         entities += [
-            _nfz_entity(t_ns, z.name, z.centre_m, z.radius_m, self.nfz_height_m) for z in s.nfz if not z.is_mobile
+            _nfz_entity(stamp, z.name, z.centre_m, z.radius_m, self.nfz_height_m) for z in s.nfz if not z.is_mobile
         ]
         entities += [
-            _nfz_entity(t_ns, z.name, (0.0, 0.0), z.radius_m, self.nfz_height_m, f"nfz/{z.name}")
+            _nfz_entity(stamp, z.name, (0.0, 0.0), z.radius_m, self.nfz_height_m, f"nfz/{z.name}")
             for z in self.moving_nfz
         ]
         _write_scene(log, "/foxglove/scene", entities, t_ns)
@@ -411,6 +421,7 @@ class FoxgloveChannels:
     def slot(self, log: RecordSink, n: int, t_s: float, estimates: Mapping[int, np.ndarray | None], t_ns: int) -> None:
         """One slot: each UAS's fix, the transforms of every UAS and moving NFZ; the trails every ``trail_every``."""
         s = self.scenario
+        stamp = self.epoch_ns + t_ns
         transforms = []
         for k, est in estimates.items():
             if est is None:
@@ -420,18 +431,18 @@ class FoxgloveChannels:
             lat, lon, alt = s.origin.to_geodetic(x, y, uas.altitude_m)
             log.write_json(
                 f"/foxglove/uas{k}/location",
-                location_fix(t_ns, f"uas{k}", lat, lon, alt),
+                location_fix(stamp, f"uas{k}", lat, lon, alt),
                 t_ns,
                 LOCATION_FIX_SCHEMA,
                 check_every=False,
             )
-            transforms.append(frame_transform(t_ns, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta))
+            transforms.append(frame_transform(stamp, WORLD_FRAME, f"uas{k}", (x, y, uas.altitude_m), theta))
             self.trails.setdefault(k, []).append((x, y, uas.altitude_m))
         if self.moving_nfz:
             centres = s.nfz_set.centres_at(t_s)  # (M, 2): every NFZ at once
             for z, (cx, cy) in zip(s.nfz, centres, strict=True):
                 if z.is_mobile:
-                    transforms.append(frame_transform(t_ns, WORLD_FRAME, f"nfz/{z.name}", (cx, cy, 0.0), 0.0))
+                    transforms.append(frame_transform(stamp, WORLD_FRAME, f"nfz/{z.name}", (cx, cy, 0.0), 0.0))
         if transforms:
             log.write_json("/tf", {"transforms": transforms}, t_ns, FRAME_TRANSFORMS_SCHEMA, check_every=False)
         if n % self.trail_every == 0:
@@ -440,7 +451,7 @@ class FoxgloveChannels:
             # points of the current segment: constant memory and cost however long the run.
             trails = [
                 scene_entity(
-                    t_ns, f"flown/uas{k}/{n}", lines=[_line(np.asarray(p), self.colors.get(k, (0, 0, 0)), 3.0)]
+                    stamp, f"flown/uas{k}/{n}", lines=[_line(np.asarray(p), self.colors.get(k, (0, 0, 0)), 3.0)]
                 )
                 for k, p in self.trails.items()
                 if len(p) >= 2

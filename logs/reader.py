@@ -37,7 +37,7 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
 from logs.errors import LogError, LogUserError
-from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX, SCENARIO_SHA256_KEY
+from logs.recorder import MAVLINK_ENCODING, PARTIAL_SUFFIX, SCENARIO_SHA256_KEY, log_epoch_ns
 from logs.records import file_records_version
 from protocol.errors import ScenarioError
 from protocol.mavlink import MavCodec, ParseStats
@@ -88,6 +88,7 @@ class _RecordKind(Protocol[_R]):
 class LogRecord:
     """One message of a run. ``value``: dict (json), list of pymavlink messages (mavlink2), else bytes."""
 
+    #: simulation time (ns since the run's t = 0): the MCAP log_time less the file's epoch
     log_time_ns: int
     publish_time_ns: int
     process: str
@@ -222,7 +223,7 @@ def _check_scenario_digest(path: Path, metadata: Mapping[str, Mapping[str, str]]
         )
 
 
-def _decode(raw: _Raw, process: str, codec: MavCodec) -> tuple[LogRecord, ParseStats | None]:
+def _decode(raw: _Raw, process: str, codec: MavCodec, epoch_ns: int = 0) -> tuple[LogRecord, ParseStats | None]:
     ch, msg = raw.channel, raw.msg
     stats = None
     data = bytes(msg.data)
@@ -237,7 +238,7 @@ def _decode(raw: _Raw, process: str, codec: MavCodec) -> tuple[LogRecord, ParseS
     else:
         value = data
     record = LogRecord(
-        log_time_ns=int(msg.log_time),
+        log_time_ns=int(msg.log_time) - epoch_ns,  # simulation time: the file's epoch taken off
         publish_time_ns=int(msg.publish_time),
         process=process,
         topic=ch.topic,
@@ -259,13 +260,14 @@ def read_mcap_file(path: str | Path, codec: MavCodec | None = None) -> tuple[Fil
     process = _process_name(path)
     raws, info = _scan(path)
     _check_scenario_digest(path, info["metadata"])
+    epoch = log_epoch_ns(info["metadata"].get("run", {}))
     records: list[LogRecord] = []
     stats = ParseStats()
     mismatch = False
     key = codec.dialect_info.cache_key
     topics: dict[str, str] = {}
     for raw in raws:
-        record, st = _decode(raw, process, codec)
+        record, st = _decode(raw, process, codec, epoch)
         records.append(record)
         topics[record.topic] = record.message_encoding
         if st is not None:

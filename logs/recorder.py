@@ -2,12 +2,18 @@
 
 One run directory per run, one file per process (``gcs.mcap``, ``uas1.mcap``, ...).
 
-Time: every message's ``log_time`` is SIMULATION time in ns since the run's t = 0 (slot n
-starts at n * dt); ``publish_time`` is the wall clock (Unix ns) at write. Sim time is common
-to all processes and identical between runs of the same seed, so the channels' content and
-their log times are deterministic and a replay paces frames by ``log_time`` (or by
-``publish_time`` to reproduce the original wall timing). Record content never contains
-wall-clock readings (solver timings go to the separate timing channel).
+Time: every message's ``log_time`` is a Unix time in ns: the log's epoch plus SIMULATION
+time since the run's t = 0 (slot n starts at n * dt). The epoch is fixed,
+:data:`DEFAULT_LOG_EPOCH_UTC` (2026-01-01T00:00:00Z) unless a caller gives another, and is
+recorded in the ``run`` metadata (``log_time_epoch_ns``), so tools such as Foxglove show a
+real date (not 1970) and runs of the same seed still have identical log times; readers
+subtract it (:func:`log_epoch_ns`) and hand out simulation time, as they did when log_time
+was sim time itself (files without the key: epoch 0). ``publish_time`` is the wall clock
+(Unix ns) at write. Sim time is common to all processes and identical between runs of the
+same seed, so the channels' content and their log times are deterministic and a replay paces
+frames by sim time (or by ``publish_time`` to reproduce the original wall timing). Record
+content never contains wall-clock readings (solver timings go to the separate timing channel);
+the typed records keep their simulated time as a field too (``t_s``, ``slot``).
 
 Channels (topics carry the process name so a merged run has unique topics):
 
@@ -57,7 +63,10 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
 __all__ = [
+    "DEFAULT_LOG_EPOCH_NS",
+    "DEFAULT_LOG_EPOCH_UTC",
     "GCS_TX_TOPIC",
+    "LOG_EPOCH_KEY",
     "MAVLINK_ENCODING",
     "PARTIAL_SUFFIX",
     "PROFILE",
@@ -66,6 +75,7 @@ __all__ = [
     "Direction",
     "McapLog",
     "create_run_dir",
+    "log_epoch_ns",
     "sim_time_ns",
     "to_jsonable",
 ]
@@ -77,6 +87,21 @@ PARTIAL_SUFFIX = ".partial"
 #: lie outside MCAP's chunk CRCs, and a one-bit change (110.0 -> 111.0) still parses.
 SCENARIO_SHA256_KEY = "yaml_sha256"
 Direction = Literal["tx", "rx"]
+#: The log_time of simulation time 0 (a fixed date, so the same seed gives the same log times)
+DEFAULT_LOG_EPOCH_UTC = "2026-01-01T00:00:00Z"
+DEFAULT_LOG_EPOCH_NS = 1_767_225_600 * 1_000_000_000
+#: Key, in the ``run`` metadata, of the epoch (Unix ns) that every log_time of the file is offset by
+LOG_EPOCH_KEY = "log_time_epoch_ns"
+
+
+def log_epoch_ns(run_metadata: Mapping[str, str]) -> int:
+    """The epoch of a file's log times from its ``run`` metadata (0 for files from before it was recorded)."""
+    text = str(run_metadata.get(LOG_EPOCH_KEY, "0"))
+    if not text.isdigit():
+        raise LogUserError(f"run metadata {LOG_EPOCH_KEY} must be a non-negative integer, got {text[:40]!r}")
+    return int(text)
+
+
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: The raw-MAVLink topics of what vehicle ``uas<k>`` sent to the GCS, and the GCS to it
 #: (``/<process>/mavlink/<direction>/<peer>``, with the peer labels the processes use).
@@ -150,6 +175,7 @@ class McapLog:
         compression: Literal["zstd", "lz4", "none"] = "zstd",
         wall_clock_ns: Callable[[], int] = time.time_ns,
         monotonic_s: Callable[[], float] = time.monotonic,
+        log_epoch_ns: int = DEFAULT_LOG_EPOCH_NS,
     ) -> None:
         if not _NAME.match(process):
             raise LogError(f"process name {process!r}: use letters, digits, '.', '_' or '-'")
@@ -166,6 +192,9 @@ class McapLog:
         except FileExistsError:
             raise LogUserError(f"{self.partial_path} exists: another {process} is writing this run") from None
         self._wall = wall_clock_ns
+        self._epoch_ns = int(log_epoch_ns)
+        if self._epoch_ns < 0:
+            raise LogError(f"log_epoch_ns must be >= 0, got {log_epoch_ns}")
         self._mono = monotonic_s
         self._flush_interval_s = float(flush_interval_s)
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
@@ -204,7 +233,8 @@ class McapLog:
     def _run_metadata(self, scenario: Any, extra: Mapping[str, str] | None) -> dict[str, str]:
         meta = {
             "process": self.process,
-            "log_time": "simulation time since run start, ns",
+            "log_time": f"{LOG_EPOCH_KEY} + simulation time since run start, ns (Unix time)",
+            LOG_EPOCH_KEY: str(self._epoch_ns),
             "publish_time": "wall clock at write, Unix ns",
             "started_unix_ns": str(self._wall()),
             "dialect": self._dialect.name,
@@ -261,7 +291,7 @@ class McapLog:
             raise LogError(f"log_time_ns must be a non-negative integer (sim time), got {log_time_ns!r}")
         seq = self._sequence[cid]
         self._sequence[cid] = (seq + 1) & 0xFFFFFFFF
-        self._writer.add_message(cid, int(log_time_ns), data, self._wall(), seq)
+        self._writer.add_message(cid, self._epoch_ns + int(log_time_ns), data, self._wall(), seq)
         self.messages_written += 1
         self.maybe_flush()
 

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
 TOPIC_SUFFIXES = ("/gcs/decision", "/truth", "/link")
@@ -29,14 +29,17 @@ def _records(run_dir: Path) -> dict[str, list[tuple[int, Any]]]:
     out: dict[str, list[tuple[int, Any]]] = {}
     for path in sorted(run_dir.glob("*.mcap")):
         channels: dict[int, Channel] = {}
+        epoch = 0  # log_time = the file's epoch (run metadata log_time_epoch_ns; 0 before it existed) + sim time
         with path.open("rb") as f:
             for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Channel):
+                if isinstance(record, Metadata) and record.name == "run":
+                    epoch = int(record.metadata.get("log_time_epoch_ns", "0"))
+                elif isinstance(record, Channel):
                     channels[record.id] = record
                 elif isinstance(record, Message):
                     ch = channels[record.channel_id]
                     if ch.message_encoding == "json" and ch.topic.endswith(TOPIC_SUFFIXES):
-                        out.setdefault(ch.topic, []).append((record.log_time, json.loads(record.data)))
+                        out.setdefault(ch.topic, []).append((record.log_time - epoch, json.loads(record.data)))
     return out
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from logs import McapLog, open_run, read_mcap_file
+from logs.recorder import DEFAULT_LOG_EPOCH_NS
 from protocol.mavlink import MavCodec, SlotCommand
 
 
@@ -44,9 +45,10 @@ def test_truncated_file_reads_up_to_the_last_complete_chunk(tmp_path: Path) -> N
         run.mkdir()
         partial = run / "gcs.mcap.partial"
         partial.write_bytes(full.read_bytes()[:cut])
-        # log_time = message index, so a chunk holds indices message_start_time .. message_end_time
+        # sim time = message index, so a chunk holds indices message_start_time .. message_end_time
+        # (MCAP log times: the recorder's epoch + sim time)
         complete = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
-        expected = (complete[-1].message_end_time + 1) if complete else 0
+        expected = (complete[-1].message_end_time - DEFAULT_LOG_EPOCH_NS + 1) if complete else 0
         summary, records = read_mcap_file(partial)
         assert not summary.finished and summary.error is not None
         assert summary.messages_read == expected, (cut, summary.error)

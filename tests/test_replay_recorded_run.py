@@ -23,6 +23,7 @@ import pytest
 
 from logs import open_run
 from logs.foxglove import FOXGLOVE_SCHEMAS
+from logs.recorder import DEFAULT_LOG_EPOCH_NS
 from logs.replay import select_frames
 from logs.tlog import read_tlog, split_frames, tlog_records
 from protocol.mavlink import MavCodec, load_dialect
@@ -234,7 +235,11 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
             value = json.loads(message.data)
             validators[schema.name].validate(value)
             counts[schema.name] = counts.get(schema.name, 0) + 1
-            n = round(message.log_time / 1e8)
+            sim_ns = message.log_time - DEFAULT_LOG_EPOCH_NS  # MCAP log_time: the epoch + sim time
+            stamps = [value["timestamp"]] if "timestamp" in value else []
+            stamps += [e["timestamp"] for e in value.get("transforms", []) + value.get("entities", [])]
+            assert stamps and all(st["sec"] * 10**9 + st["nsec"] == message.log_time for st in stamps)  # a real date
+            n = round(sim_ns / 1e8)
             if schema.name == "foxglove.LocationFix" and n in decisions:
                 k = int(channel.topic.split("/")[2][3:])
                 est = next(u["estimate"] for u in decisions[n]["uas"] if u["id"] == k)
@@ -246,7 +251,7 @@ def test_foxglove_messages_validate_and_match_the_run(run_dir: Path) -> None:
                 assert {tf["parent_frame_id"] for tf in value["transforms"]} == {"world"}
                 for z in scenario.nfz:  # every moving NFZ's frame where the NFZ is at that time
                     if z.is_mobile:
-                        cx, cy = z.centre_at(message.log_time * 1e-9)
+                        cx, cy = z.centre_at(sim_ns * 1e-9)
                         pos = frames[f"nfz/{z.name}"]["translation"]  # rounded to the millimetre
                         assert abs(pos["x"] - cx) <= 5e-4 and abs(pos["y"] - cy) <= 5e-4 and pos["z"] == 0.0
                     else:
