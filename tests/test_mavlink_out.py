@@ -163,3 +163,54 @@ def test_mavlogdump_decodes_lawn_messages_with_the_dialect_xml(flown: dict[str, 
     lines = dump.stdout.splitlines()
     assert any("LAWN_LINK_REPORT" in line and "harvested_power_w" in line for line in lines), dump.stdout[-2000:]
     assert any("LAWN_SLOT_COMMAND" in line for line in lines)
+
+
+def _mavproxy_command() -> list[str]:
+    script = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+    return [script] if Path(script).exists() else [sys.executable, "-m", "MAVProxy.mavproxy"]
+
+
+def test_mavproxy_counts_no_loss_on_the_output(tmp_path: Path) -> None:
+    """MAVProxy itself (the test extra's), reading the default --mavlink-out headless (commands
+    on its stdin): its `link` line says 0 lost. (With ``--mavlink-out-dialect lawn`` the same
+    run shows ~18 % "loss": MAVProxy with common.xml cannot decode the LAWN_* frames and counts
+    the sequence numbers they took as lost, the false loss the default output avoids.)"""
+    pytest.importorskip("MAVProxy")
+    with reserve_udp_port() as port:
+        proxy = subprocess.Popen(
+            [
+                *_mavproxy_command(),
+                f"--master=udpin:127.0.0.1:{port.port}",
+                "--mav20",
+                "--dialect=common",
+                "--default-modules=link",
+                "--streamrate=-1",
+                f"--state-basedir={tmp_path}",
+            ],
+            cwd=tmp_path,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        assert proxy.stdin is not None and proxy.stdout is not None
+        try:
+            options = RunOptions(duration_s=3.0, mavlink_out=(port.endpoint("udpout"),), signing="off")
+            with SitlRun(resolve_scenario(None, 2), tmp_path / "run", options) as run:
+                assert run.wait(timeout_s=scaled_s(120)) == 0
+            proxy.stdin.write("link\n")
+            proxy.stdin.flush()
+            line = ""
+            while "% loss" not in line:  # bounded by the process's end below if MAVProxy never answers
+                line = proxy.stdout.readline()
+                assert line, "MAVProxy ended without a link line"
+        finally:
+            proxy.terminate()
+            try:
+                proxy.wait(timeout=scaled_s(20))
+            except subprocess.TimeoutExpired:
+                proxy.kill()
+                proxy.wait()
+    packets = int(line.split("(")[1].split(" packets")[0])
+    lost = int(line.split(" lost")[0].rsplit(" ", 1)[1])
+    assert packets > 100 and lost == 0, line  # "link 1 OK (N packets, ..., 0 lost, 0.0% loss, ...)"
