@@ -39,6 +39,8 @@ from lawn_swipt.signals import stop_on_signals
 from protocol.mavlink.messages import GCS_SYSTEM_ID
 from protocol.mavlink.transport import Address
 from protocol.scenario import Scenario
+from uas_sim.failsafe import FAILSAFE_ACTIONS
+from uas_sim.geofence import FENCE_TYPES
 
 if TYPE_CHECKING:
     from logs.summary import RunSummary
@@ -197,9 +199,8 @@ class SitlHandle:
 
     @property
     def mavlink_out(self) -> tuple[str, ...]:
-        """The user's extra telemetry outputs (the handle's own tap excluded)."""
-        own = self._monitor.endpoint if self._monitor is not None else None
-        return tuple(e for e in self._run.options.mavlink_out if e != own)
+        """The user's extra telemetry outputs (the handle's own tap is apart, in ``mavlink_tap``)."""
+        return self._run.options.mavlink_out
 
     @property
     def processes(self) -> dict[str, subprocess.Popen]:
@@ -403,6 +404,7 @@ def launch_sitl(
     lockstep: bool = True,
     duration_s: float | None = None,
     mavlink_out: Sequence[str] = (),
+    mavlink_out_dialect: str = "common",
     signing: str = "required",
     signing_key: bytes | None = None,
     key_file: str | Path | None = None,
@@ -419,25 +421,30 @@ def launch_sitl(
     spawns: Mapping[int, Sequence[float]] | None = None,
     start_timeout_s: float = 60.0,
     stop_timeout_s: float = 15.0,
+    fence: str = "nfz",
+    failsafe_action: str = "hold",
 ) -> Iterator[SitlHandle]:
     """Start a SITL run (GCS + one vehicle per UAS) and yield its :class:`SitlHandle`.
 
     ``scenario`` is a Scenario, a YAML path or None (the paper's); ``vehicles`` keeps the
     first N UAS; ``run_dir`` defaults to a new temporary directory (kept, for the logs). ``mavlink_out`` endpoints (``udpout:HOST:PORT``) get every vehicle's
-    telemetry. ``signing`` is the GCS-vehicle MAVLink 2 signing policy (``required``,
+    telemetry (common-dialect messages only, or also the LAWN_* ones with ``mavlink_out_dialect="lawn"``). ``signing`` is the GCS-vehicle MAVLink 2 signing policy (``required``,
     ``optional``, ``off``); its key is ``signing_key`` (32 bytes), else ``key_file``, else the
     environment's, else a fresh per-run key; :attr:`SitlHandle.key_file` says where it is, for
     tools that must send signed commands or setpoints. The address
     options and command prefixes place the processes elsewhere (see
     :class:`lawn_swipt.launch.RunOptions`). ``spawns`` (UAS id -> x, y, theta, v) skips planning
     the entry states again (:attr:`SitlHandle.spawns` of an earlier run of the same scenario).
-    Every process is stopped when the block is left.
+    ``fence`` (``nfz``, ``all``, ``off``) and ``failsafe_action`` (``hold``, ``land``, ``rtl``) are
+    the vehicles' ``--fence`` and ``--failsafe-action``. Every process is stopped when the block is left.
     """
     from protocol.mavlink import parse_endpoint
 
     s = resolve_scenario(scenario, vehicles)
     for endpoint in mavlink_out:
         parse_endpoint(endpoint)
+    if mavlink_out_dialect not in ("common", "lawn"):
+        raise LaunchError(f"mavlink_out_dialect={mavlink_out_dialect!r}: expected common or lawn")
     if run_dir is None:
         import tempfile
 
@@ -447,20 +454,25 @@ def launch_sitl(
         raise LaunchError(f"{run_dir} already holds a run: choose another run_dir")
     if signing not in ("required", "optional", "off"):
         raise LaunchError(f"signing={signing!r}: expected required, optional or off")
+    if fence not in FENCE_TYPES:
+        raise LaunchError(f"fence={fence!r}: expected one of {', '.join(FENCE_TYPES)}")
+    if failsafe_action not in FAILSAFE_ACTIONS:
+        raise LaunchError(f"failsafe_action={failsafe_action!r}: expected one of {', '.join(FAILSAFE_ACTIONS)}")
     if signing_key is not None:
         from protocol.keys import write_key_file
 
         run_dir.mkdir(parents=True, exist_ok=True)
         key_file = write_key_file(run_dir / "signing.key", bytes(signing_key), overwrite=True)
     tap = _Monitor(monitor_host, [u.id for u in s.uas]) if monitor else None
-    outs = tuple(mavlink_out) + ((tap.endpoint,) if tap is not None else ())
     kwargs: dict[str, Any] = dict(
         seed=seed,
         lockstep=lockstep,
         duration_s=duration_s,
         scheme=scheme,
         controller=controller,
-        mavlink_out=outs,
+        mavlink_out=tuple(mavlink_out),
+        mavlink_out_dialect=mavlink_out_dialect,
+        mavlink_tap=(tap.endpoint,) if tap is not None else (),
         gcs_bind=gcs_bind,
         vehicle_bind_host=vehicle_bind_host,
         start_timeout_s=start_timeout_s,
@@ -468,6 +480,8 @@ def launch_sitl(
         vehicle_gcs=tuple(sorted((vehicle_gcs or {}).items())),
         gcs_command_prefix=tuple(gcs_command_prefix),
         vehicle_command_prefix=tuple(vehicle_command_prefix),
+        fence=fence,
+        failsafe_action=failsafe_action,
     )
     kwargs.update(signing=signing, key_file=None if key_file is None else str(key_file))
     run = SitlRun(

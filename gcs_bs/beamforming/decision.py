@@ -11,7 +11,15 @@ import numpy as np
 from gcs_bs.errors import GcsError
 from protocol.scenario import Scenario
 
-__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "FeasibilityCertificate", "Scheme", "SlotRequest"]
+__all__ = [
+    "SCHEMES",
+    "BeamformingDecision",
+    "BeamformingError",
+    "FeasibilityCertificate",
+    "Scheme",
+    "SlotCertificate",
+    "SlotRequest",
+]
 
 Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
 SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
@@ -99,6 +107,27 @@ class FeasibilityCertificate:
     floors_dropped: bool
 
 
+@dataclass(frozen=True)
+class SlotCertificate:
+    """A slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): how many ran, how many
+    fell back to Clarabel (certificate not met) or proved their problem infeasible, the worst
+    relative gap and row residual of the certified ones, and the duals (``mu``; ``lam`` per
+    UAS, 0 unserved) and method (``dual``, ``dual-infeasible``, ``clarabel``) of the last."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    @property
+    def fallback(self) -> bool:
+        return self.fallbacks > 0
+
+
 def _complex_json(a: np.ndarray) -> Any:
     return np.stack([a.real, a.imag], axis=-1).tolist()
 
@@ -116,8 +145,9 @@ class BeamformingDecision:
     ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
     rank of each W_k returned by the solver, before the rank-one construction.
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
-    ``probe_gained`` says whether this slot's probes improved the objective, ``search_solves``
-    how many of ``solver_status`` (the last ones) the split search made. ``feasibility`` is the
+    ``probe_gained`` says whether this slot's probes improved the objective. ``certificate``
+    summarises the slot's dual solves (None when no dual solver ran). ``search_solves`` says
+    how many of ``solver_status`` (the last ones) the split search made; ``feasibility`` is the
     exact stream test's certificate when the AO's starts failed (None otherwise).
     """
 
@@ -146,6 +176,7 @@ class BeamformingDecision:
     sdp_rank: np.ndarray
     probe_age: int = 0
     probe_gained: bool = False
+    certificate: SlotCertificate | None = None
     search_solves: int = 0
     feasibility: FeasibilityCertificate | None = None
 
