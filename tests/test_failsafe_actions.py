@@ -111,3 +111,18 @@ def test_failsafe_action_after_the_gcs_stops(action: str, tmp_path) -> None:
     else:  # rtl: back at the start (its home circle, moved off the airspace edge) from farther out
         home_m = 2.0 * hold.radius_m + 2 * 10.0 + 3.0  # circle, two grid rings off the edge, tolerance
         assert math.dist(entry, start) > home_m + 20.0 and math.dist(where, start) <= home_m
+
+
+@pytest.mark.parametrize("command", [["run"], ["fleet", "--gcs", "127.0.0.1:1", "--out", "x"], ["bench", "run"]])
+def test_run_fleet_and_bench_take_the_vehicle_options(command: list[str]) -> None:
+    from lawn_swipt.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(command)
+    assert args.fence == "nfz"
+    assert getattr(args, "failsafe_action", "hold") == "hold"
+    extra = ["--fence", "off"] + ([] if command[0] == "bench" else ["--failsafe-action", "rtl"])
+    args = parser.parse_args(command + extra)
+    assert args.fence == "off" and getattr(args, "failsafe_action", "rtl") == "rtl"
+    with pytest.raises(SystemExit):
+        parser.parse_args(command + ["--fence", "edge"])
