@@ -310,11 +310,12 @@ class StressOptions:
 
 
 def run_corpus(
-    options: StressOptions, sitl_dir: Path | None = None, progress: Callable[[str], None] | None = None
+    options: StressOptions, sitl_dir: Path | None = None, progress: Callable[[ScenarioResult], None] | None = None
 ) -> list[ScenarioResult]:
     """Every scenario of ``options`` planned and flown in process on ``workers`` processes (inline
     with one), then the first ``sitl`` planned ones (by seed) as SITL runs under ``sitl_dir``;
-    the results in seed order. ``progress`` is called with a short note after each scenario or run."""
+    the results in seed order. ``progress`` is called with each scenario's result once it is flown
+    in process, and again with its SITL flights added."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     spec = ControllerSpec(options.controller)
@@ -324,14 +325,14 @@ def run_corpus(
         for seed in seeds:
             done[seed] = stress_scenario(seed, options.flight_seeds, options.links, spec)
             if progress is not None:
-                progress(f"scenario {seed}")
+                progress(done[seed][0])
     else:
         with ProcessPoolExecutor(max_workers=options.workers) as pool:
             futures = {pool.submit(stress_scenario, s, options.flight_seeds, options.links, spec): s for s in seeds}
             for fut in as_completed(futures):
                 done[futures[fut]] = fut.result()
                 if progress is not None:
-                    progress(f"scenario {futures[fut]}")
+                    progress(done[futures[fut]][0])
     results = [done[s][0] for s in seeds]
     if options.sitl:
         if sitl_dir is None:
@@ -350,5 +351,5 @@ def run_corpus(
             results[i] = replace(result, flights=result.flights + runs)
             flown += 1
             if progress is not None:
-                progress(f"SITL scenario {seed}")
+                progress(results[i])
     return results

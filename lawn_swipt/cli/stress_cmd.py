@@ -12,6 +12,10 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from lawn_swipt.stress import ScenarioResult
 
 __all__ = ["register"]
 
@@ -68,7 +72,6 @@ def _stress(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from lawn_swipt.cli.common import write_json
     from lawn_swipt.errors import UsageError
     from lawn_swipt.signals import stop_on_signals
     from lawn_swipt.stress import LINKS, StressOptions, run_corpus
@@ -98,24 +101,42 @@ def _stress(args: argparse.Namespace) -> int:
         workers=workers,
     )
     total = args.scenarios + min(args.sitl, args.scenarios)
-    with (
-        stop_on_signals(),
-        tempfile.TemporaryDirectory(prefix="lawn-stress-") as tmp,
-        tqdm(total=total, desc="stress", unit="scenario", file=sys.stderr, disable=None) as bar,
-    ):
-        sitl_dir = args.sitl_dir if args.sitl_dir is not None else Path(tmp)
-        results = run_corpus(options, sitl_dir, lambda _note: bar.update(1))
     last = args.seed_start + args.scenarios - 1
     title = (
         f"corpus: scenario seeds {args.seed_start}..{last}, flight seeds 0..{args.seeds - 1}, controller "
         f"{args.controller}, links {', '.join(options.links)}"
         + (f", SITL on the first {args.sitl} planned ({args.sitl_scheme})" if args.sitl else "")
     )
+    with (
+        stop_on_signals(),
+        tempfile.TemporaryDirectory(prefix="lawn-stress-") as tmp,
+        tqdm(total=total, desc="stress", unit="scenario", file=sys.stderr, disable=None) as bar,
+    ):
+        sitl_dir = args.sitl_dir if args.sitl_dir is not None else Path(tmp)
+        so_far: dict[int, ScenarioResult] = {}
+
+        def progress(result: ScenarioResult) -> None:
+            """Count it, and keep the results so far in --json (an interrupted corpus keeps what it flew)."""
+            bar.update(1)
+            so_far[result.seed] = result
+            if args.json:
+                _write(args.json, title, [so_far[k] for k in sorted(so_far)], complete=False)
+
+        results = run_corpus(options, sitl_dir, progress)
     print(format_table(results, title))
     if args.json:
-        write_json(args.json, {"title": title, "scenarios": [r.as_dict() for r in results]})
+        _write(args.json, title, results, complete=True)
         print(f"wrote {args.json}")
     return 0
+
+
+def _write(path: str, title: str, results: list[ScenarioResult], complete: bool) -> None:
+    """The --json file, replaced atomically (a reader never sees half of one)."""
+    from lawn_swipt.cli.common import write_json
+
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    write_json(tmp, {"title": title, "complete": complete, "scenarios": [r.as_dict() for r in results]})
+    os.replace(tmp, path)
 
 
 def _table_from(paths: list[str]) -> int:
@@ -133,7 +154,8 @@ def _table_from(paths: list[str]) -> int:
             results += [ScenarioResult.from_dict(row) for row in payload["scenarios"]]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise UsageError(f"{path}: not a `lawn-swipt stress --json` file ({exc})") from exc
-        titles.append(str(payload.get("title", path)))
+        partial = "" if payload.get("complete", True) else f" (interrupted: {len(payload['scenarios'])} flown)"
+        titles.append(str(payload.get("title", path)) + partial)
     seeds = [r.seed for r in results]
     if len(set(seeds)) != len(seeds):
         raise UsageError("the files repeat a scenario seed: they are not one corpus")
