@@ -169,6 +169,7 @@ class Station:
         #: per UAS, the slots decided on an estimate no position report refreshed since its last decision
         self.stale_estimate_slots: dict[int, int] = {}
         self._estimate_seen: dict[int, int] = {}
+        self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
 
     # ------------------------------------------------------------------ I/O
@@ -280,16 +281,21 @@ class Station:
         reports = {k: self.fleet.tracks[k].reports.get(n) for k in ids}
         self.decider.absorb({k: r.decoded for k, r in reports.items() if r is not None})
 
-    def _stale_estimates(self, ids: list[int]) -> frozenset[int]:
-        """The UAS of ``ids`` whose estimate no position report refreshed since their previous
-        decision (marked in the decision record and counted: lockstep never goes on silently)."""
+    def _stale_estimates(self, n: int, ids: list[int]) -> frozenset[int]:
+        """The UAS of ``ids`` decided in slot ``n`` on a stale estimate: the report of the slot it
+        was last commanded did not arrive (lockstep went on after its report timeout), or no
+        position report refreshed its estimate since its previous decision. Marked in the
+        decision record and counted: lockstep never goes on silently."""
         stale = []
         for k in ids:
-            seen = self.fleet.tracks[k].positions
-            if self._estimate_seen.get(k, -1) == seen:
+            track = self.fleet.tracks[k]
+            last = self._last_commanded.get(k)
+            seen = track.positions
+            if (last is not None and last not in track.reports) or self._estimate_seen.get(k, -1) == seen:
                 stale.append(k)
                 self.stale_estimate_slots[k] = self.stale_estimate_slots.get(k, 0) + 1
             self._estimate_seen[k] = seen
+            self._last_commanded[k] = n
         return frozenset(stale)
 
     def step_slot(self, n: int) -> list[int]:
@@ -312,7 +318,7 @@ class Station:
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
-        stale = self._stale_estimates(ids)
+        stale = self._stale_estimates(n, ids)
         out = self.decider.decide(n, estimates, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength

@@ -11,6 +11,7 @@ between two runs (lockstep with the same seed: a clean run and a fuzzed one must
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -113,22 +114,31 @@ def fly(
             assert run.gcs_address is not None  # set by the start
             campaign.attach({"gcs": run.gcs_address, **{f"uas{k}": a for k, a in run.vehicle_addresses.items()}})
 
+        maker: list[threading.Thread] = []
+
+        def make_next() -> None:
+            assert campaign is not None and schedule is not None
+            ready.append(campaign.prepare(_round_counts(campaign, schedule, len(ready))))
+
         def progress(n: int, total: int) -> None:
             if on_progress is not None:
                 on_progress(n, total)
-            if campaign is None or schedule is None or not ready or not ready[0]:
-                return
-            if n < schedule.first_slot or n > total - schedule.stop_before_end_slots:
+            if campaign is None or schedule is None or (maker and maker[0].is_alive()):
+                return  # the next round is still being made (beside the run): this report passes
+            if not ready or not ready[0] or n < schedule.first_slot or n > total - schedule.stop_before_end_slots:
                 return
             t0 = time.monotonic()
             _send_paced(campaign, ready.pop(0), schedule)
             sent_s[0] += time.monotonic() - t0
-            if n + 10 <= total - schedule.stop_before_end_slots:  # another round will be due
-                ready.append(campaign.prepare(_round_counts(campaign, schedule, len(ready))))
+            if not ready and n + 10 <= total - schedule.stop_before_end_slots:  # another round will be due
+                maker[:] = [threading.Thread(target=make_next, name="fuzz-round", daemon=True)]
+                maker[0].start()
 
         try:
             code = run.wait(progress, timeout_s=timeout_s)
         finally:
+            for thread in maker:
+                thread.join()
             replies = campaign.replies() if campaign is not None else 0
             if campaign is not None:
                 campaign.close()

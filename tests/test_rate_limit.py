@@ -105,13 +105,23 @@ def station() -> Iterator[Station]:
 
 
 def test_a_decision_on_an_estimate_no_report_refreshed_is_marked_and_counted(station: Station) -> None:
+    from protocol.mavlink import LinkReport
+
     tracks = station.fleet.tracks
-    assert station._stale_estimates([1, 2, 3]) == frozenset()  # the first decision: the initial estimates
-    tracks[1].positions += 1
-    tracks[3].positions += 1
-    assert station._stale_estimates([1, 2, 3]) == {2}
-    assert station._stale_estimates([1, 3]) == {1, 3}
-    assert station.summary_record().stale_estimate_slots == {2: 1, 1: 1, 3: 1}
+
+    def report(k: int, slot: int) -> None:  # slot's link report and position, as a vehicle sends them
+        tracks[k].reports[slot] = LinkReport(slot, 0, slot, True, 0.5, 1e-3, 1e-6, 1e-5, 4e4, 0.5)
+        tracks[k].positions += 1
+
+    assert station._stale_estimates(0, [1, 2, 3]) == frozenset()  # the first decision: the initial estimates
+    report(1, 0)
+    report(3, 0)
+    tracks[2].positions += 1  # a position, but not the report of slot 0 (the wait timed out)
+    assert station._stale_estimates(1, [1, 2, 3]) == {2}
+    report(1, 1)
+    tracks[3].reports[1] = tracks[3].reports[0]  # a report without a new position
+    assert station._stale_estimates(2, [1, 3]) == {3}
+    assert station.summary_record().stale_estimate_slots == {2: 1, 3: 1}
 
 
 def test_the_stale_mark_is_in_the_decision_record_and_the_summary() -> None:
