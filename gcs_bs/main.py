@@ -14,6 +14,7 @@ process, the worker's traceback too).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import traceback
@@ -62,6 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="advance slot by slot as fast as the vehicles answer (default; deterministic)",
     )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lockstep, but no faster than X times real time (X >= 1; default: as fast as the vehicles answer)",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--run-dir", type=Path, default=None, help="write gcs.mcap here")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
@@ -112,6 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 base_ticks=args.signing_base_ticks,
                 peer_link_ids=frozenset({1}),  # vehicles sign on link 1 (uas_sim.main)
             )
+        if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup >= 1.0):
+            raise GcsUserError(f"--speedup must be >= 1 (1: real time), got {args.speedup:g}")
+        if args.speedup is not None and not args.lockstep:
+            raise GcsUserError("--speedup paces a lockstep run: not with --realtime")
         if not args.lost_after_s > 0:
             raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
@@ -126,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             lost_after_s=args.lost_after_s,
             signing=signing,
             controller_worker=worker,
+            speedup=args.speedup,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)

@@ -101,6 +101,8 @@ class StationConfig:
     resume_margin_s: float = 1.0
     #: run the controllers in a worker process beside the beamforming (identical commands)
     controller_worker: bool = False
+    #: lockstep no faster than this many times real time (None: as fast as the vehicles answer)
+    speedup: float | None = None
 
 
 @dataclass
@@ -336,6 +338,7 @@ class Station:
                 self.log.write_record(ResumeRecord(first), sim_time_ns(first * self.dt_s))
         self.result.start_slot = first
         start_wall = self.wall_s() - first * self.dt_s
+        pace_origin = start_wall + first * self.dt_s  # --speedup: slot n ends no sooner than (n + 1 - first) dt / X
         n = first
         for n in range(first, max(n_max, first + 1)):
             if self.stop_requested:
@@ -359,6 +362,8 @@ class Station:
                 break
             if self.config.lockstep:
                 self._await_reports(n, ids)
+                if self.config.speedup is not None:  # the same slots, no sooner than dt / speedup apart
+                    self._pace(pace_origin + (n + 1 - first) * self.dt_s / self.config.speedup, t_s)
             else:
                 deadline = start_wall + (n + 1) * self.dt_s
                 if self.wall_s() > deadline:
@@ -375,6 +380,13 @@ class Station:
             self.result.end_reason = "duration reached"
         self.result.slots = n + 1
         return self.result
+
+    def _pace(self, deadline: float, t_s: float) -> None:
+        """Wait until wall time ``deadline``, reading what arrives and keeping the vehicles' link alive."""
+        while not self.stop_requested and (left := deadline - self.wall_s()) > 0:
+            if self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s:
+                self._heartbeat(t_s)
+            self.pump(min(0.05, left), t_s)
 
     def _await_reports(self, n: int, ids: list[int]) -> None:
         deadline = self.wall_s() + self.config.report_timeout_s

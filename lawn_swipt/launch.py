@@ -45,6 +45,8 @@ class RunOptions:
 
     seed: int | None = None
     lockstep: bool = True
+    #: lockstep no faster than this many times real time (None: as fast as possible)
+    speedup: float | None = None
     duration_s: float | None = None
     scheme: str = "exact"
     controller: str = "mpc"
@@ -183,6 +185,8 @@ class SitlRun:
         ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
+        if o.speedup is not None:
+            gcs_args += ["--speedup", repr(float(o.speedup))]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``

@@ -19,6 +19,7 @@ __all__ = [
     "check_mavlink_out",
     "check_output_file",
     "check_scheme",
+    "check_speedup",
     "positive_seconds",
     "scenario_from_args",
     "write_json",
@@ -103,6 +104,20 @@ def check_scheme(scheme: str) -> None:
 
     if scheme not in SCHEMES:
         raise UsageError(f"--scheme {scheme!r}: expected one of {', '.join(SCHEMES)}")
+
+
+def check_speedup(speedup: float | None, lockstep: bool) -> None:
+    """``--speedup X``: X >= 1 (1 is real time), and only with lockstep (one line otherwise)."""
+    import math
+
+    from lawn_swipt.errors import UsageError
+
+    if speedup is None:
+        return
+    if not (math.isfinite(speedup) and speedup >= 1.0):
+        raise UsageError(f"--speedup must be >= 1 (1: real time), got {speedup:g}")
+    if not lockstep:
+        raise UsageError("--speedup paces a lockstep run: not with --realtime")
 
 
 def positive_seconds(option: str, value: float | None) -> float | None:

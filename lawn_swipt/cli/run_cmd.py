@@ -14,6 +14,7 @@ from lawn_swipt.cli.common import (
     bind_addresses,
     check_mavlink_out,
     check_scheme,
+    check_speedup,
     positive_seconds,
     scenario_from_args,
 )
@@ -48,6 +49,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="slot by slot as fast as possible, deterministic (default)",
     )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lockstep (the same deterministic run), but no faster than X times real time (X >= 1)",
+    )
     p.add_argument("--scheme", default="exact", help="beamforming scheme: exact, paper, fairness, mrt, random-ps")
     p.add_argument("--controller", default="mpc", choices=("mpc", "lqr", "pid"))
     add_mavlink_out_arguments(p)
@@ -87,6 +95,7 @@ def _run(args: argparse.Namespace) -> int:
     check_mavlink_out(args)
     positive_seconds("--duration", args.duration)
     check_scheme(args.scheme)
+    check_speedup(args.speedup, args.lockstep)
     gcs_bind, vehicle_host = bind_addresses(args.bind)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out if args.out is not None else Path("runs") / f"{stamp}-{scenario.name}"
@@ -97,6 +106,7 @@ def _run(args: argparse.Namespace) -> int:
     options = RunOptions(
         seed=args.seed,
         lockstep=args.lockstep,
+        speedup=args.speedup,
         duration_s=args.duration,
         scheme=args.scheme,
         controller=args.controller,
