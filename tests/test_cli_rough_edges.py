@@ -4,6 +4,7 @@ of a run is handled, and ``--version`` answers."""
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -18,7 +19,7 @@ from lawn_swipt.cli import main, package_version
 from lawn_swipt.cli.common import bind_addresses
 from lawn_swipt.errors import UsageError
 from lawn_swipt.launch import RunOptions, SitlRun
-from logs import McapLog
+from logs import McapLog, open_run
 from protocol import load_scenario
 from tests.waits import scaled_s
 
@@ -194,3 +195,45 @@ def test_report_html_names_the_run_and_states_each_number_once(
 
     for u in summarise_run(short_run).uas:
         assert text.count(f"<td>{u.rmse_m:.4g}</td>") == 1
+
+
+def test_run_bind_puts_the_gcs_on_the_given_port(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from lawn_swipt.ports import reserve_udp_port
+
+    with reserve_udp_port() as port:
+        out = tmp_path / "r"
+        assert main(["run", "--bind", f"127.0.0.1:{port.port}", "--duration", "0.5", "--out", str(out)]) == 0
+    assert json.loads((out / "gcs.ready").read_text()) == {"host": "127.0.0.1", "port": port.port}
+    assert all(json.loads(p.read_text())["host"] == "127.0.0.1" for p in out.glob("uas*.ready"))
+    capsys.readouterr()
+
+
+def test_report_figures_show_margins_and_no_sinr_jitter(short_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The link panel's SINR axis spans >= 2 dB (the 1e-7 solver jitter about g_min is a flat
+    line), and the trajectories draw each NFZ's radius + margin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from logs import report
+
+    kept: list = []
+    monkeypatch.setattr(plt, "close", kept.append)  # keep the figures to look at their axes
+    data = report.run_series(open_run(short_run))
+    report._fig_link(plt, data, short_run.parent / "link.png")
+    report._fig_trajectories(plt, data, short_run.parent / "trajectories.png")
+    link, traj = kept
+    lo, hi = link.axes[1].get_ylim()
+    assert hi - lo >= 2.0 - 1e-9 and link.axes[1].get_ylabel() == "SINR [dB]"
+    rings = {round(p.get_radius(), 6) for p in traj.axes[0].patches if not p.get_fill()}
+    assert {round(z.enlarged_radius_m, 6) for z in data["scenario"].nfz} <= rings
+    labels = [t.get_position() for t in traj.axes[0].texts]
+    assert len(labels) == len(data["scenario"].nfz)  # one label a zone
+    for i, a in enumerate(labels):  # the placement keeps labels > 30 m apart (a label is ~20 m wide here)
+        assert all(math.dist(a, b) > 30.0 for b in labels[i + 1 :]), labels
+    monkeypatch.undo()
+    for fig in kept:
+        plt.close(fig)
