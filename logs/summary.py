@@ -136,7 +136,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
     times = np.array([t.total_s for t in timing])
-    has_gcs = any(f.process == "gcs" for f in run.files)
+    has_gcs = any(f.process.startswith("gcs") for f in run.files)  # gcs, or a restarted one kept as gcs-<n>
     out = []
     for uas in scenario.uas:
         k = uas.id
