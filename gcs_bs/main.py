@@ -81,6 +81,14 @@ def build_parser() -> argparse.ArgumentParser:
         "auto: on with 2 or more CPUs)",
     )
     p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: make the first beamforming solver call of every N-th slot fail (the slot flies "
+        "the fallback decision, logged on /gcs/solver_failure and counted); 0 (default) injects nothing",
+    )
+    p.add_argument(
         "--exit-with-parent",
         action="store_true",
         help="end the run (vehicles landed, log finished) when the process that started this one ends",
@@ -112,6 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 base_ticks=args.signing_base_ticks,
                 peer_link_ids=frozenset({1}),  # vehicles sign on link 1 (uas_sim.main)
             )
+        if args.inject_solver_failure < 0:
+            raise GcsUserError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
         if not args.lost_after_s > 0:
             raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
@@ -126,6 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             lost_after_s=args.lost_after_s,
             signing=signing,
             controller_worker=worker,
+            inject_solver_failure_every=args.inject_solver_failure,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)

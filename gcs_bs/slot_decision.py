@@ -5,6 +5,13 @@ D/l, SE threshold)``, the beamforming optimiser (warm-started from the previous 
 builds the decision record the station logs. The station (:class:`gcs_bs.station.Station`)
 and ``lawn-swipt verify`` (:func:`gcs_bs.verify.verify_run`) both call it, so a
 recomputation cannot drift from what flew.
+
+No solver failure stops the station: when the beamforming solver raises or panics
+(:class:`~gcs_bs.solver_guard.SolverFailure`) the slot flies the safe decision of
+:mod:`gcs_bs.beamforming.fallback` (the next slot warm-starts from it), and the outcome carries a
+:class:`~logs.records.SolverFailureRecord` with the solver's input (``lawn-swipt slot
+--replay``), counted in ``solver_failures``. ``inject_solver_failure_every`` (tests only)
+makes the first solver call of every N-th slot fail.
 """
 
 from __future__ import annotations
@@ -17,12 +24,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.beamforming.fallback import fallback_decision
 from gcs_bs.control import Command
 from gcs_bs.control.bank import make_controller_bank
 from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
-from logs.records import BeamformingRecord, DecisionRecord, EstimateRecord, UasDecisionRecord
+from gcs_bs.solver_guard import FaultInjector, SolverFailure, is_solver_panic
+from logs.records import BeamformingRecord, DecisionRecord, EstimateRecord, SolverFailureRecord, UasDecisionRecord
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
 from protocol.seeding import random_ps_rng
@@ -45,6 +54,7 @@ class SlotOutcome:
     decision: BeamformingDecision
     mpc_s: float
     beamforming_s: float
+    solver_failure: SolverFailureRecord | None = None
 
 
 def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
@@ -68,6 +78,7 @@ class SlotDecider:
         frame_bits: int,
         references: Mapping[int, Reference],
         controller_worker: bool = False,
+        inject_solver_failure_every: int = 0,
     ) -> None:
         self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
         self.frame_bits = int(frame_bits)
@@ -76,7 +87,10 @@ class SlotDecider:
         #: the beamforming starts before the controllers finish: rates from the reference
         self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
         self._rates = ReferenceRates(scenario.control.dt_s, scenario.control.min_speed_mps)
-        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link)
+        self.faults = FaultInjector(inject_solver_failure_every) if inject_solver_failure_every else None
+        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link, faults=self.faults)
+        self.solver_failures = 0  # slots whose beamforming flew the fallback decision
+        self.mpc_fallbacks = 0  # controller steps whose QP failed (Command.status "fallback (...)")
         self.rng = random_ps_rng(seed)  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
         self.applied_u = {u.id: np.zeros(2) for u in scenario.uas}
@@ -110,7 +124,7 @@ class SlotDecider:
         costs = [max(commands[k].cost, 1e-12) for k in ids] if commands is not None else 1.0
         request = SlotRequest.for_scenario(s, [np.asarray(estimates[k])[:2] for k in ids], rate_req, costs, ids)
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
-        decision = self.optimiser.solve(request, self.scheme, previous, self.rng)
+        decision, failure = self._beamforming(n, ids, request, previous)
         t2 = time.perf_counter()
         if on_beamforming is not None:
             on_beamforming(decision)
@@ -123,8 +137,48 @@ class SlotDecider:
         self.previous = decision
         for k in ids:
             self.sent_u[k] = np.asarray(commands[k].u, dtype=float)
+            self.mpc_fallbacks += commands[k].status.startswith("fallback")
         estimates_used = {k: np.array(estimates[k], dtype=float) for k in ids}  # a copy: the record comes later
-        return SlotOutcome(n, tuple(ids), estimates_used, commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1)
+        return SlotOutcome(
+            n, tuple(ids), estimates_used, commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1, failure
+        )
+
+    def _beamforming(
+        self, n: int, ids: list[int], request: SlotRequest, previous: BeamformingDecision | None
+    ) -> tuple[BeamformingDecision, SolverFailureRecord | None]:
+        """The optimiser's decision, or after a solver failure the safe one and its record."""
+        if self.faults is not None:
+            self.faults.arm(n)
+        try:
+            return self.optimiser.solve(request, self.scheme, previous, self.rng), None
+        except SolverFailure as exc:
+            failure = exc
+        except BaseException as exc:  # a panic from a solver call no guard wraps yet
+            if not is_solver_panic(exc):
+                raise
+            failure = SolverFailure("unguarded solver", f"panic: {exc}")
+        self.solver_failures += 1
+        decision, fallback = fallback_decision(self.optimiser, request, self.scheme, previous)
+        record = SolverFailureRecord(
+            slot=n,
+            t_s=n * self.scenario.control.dt_s,
+            scheme=self.scheme,
+            solver=failure.solver,
+            error=failure.detail,
+            injected=failure.injected,
+            fallback=fallback,
+            uas_ids=tuple(ids),
+            position_m=tuple((float(p[0]), float(p[1])) for p in request.position_m),
+            altitude_m=tuple(request.altitude_m.tolist()),
+            rate_req_bits_per_use=tuple(request.rate_req.tolist()),
+            mpc_cost=tuple(request.mpc_cost.tolist()),
+            eh_efficiency=tuple(request.eh_efficiency.tolist()),
+            previous_alpha=None if previous is None else tuple(previous.alpha.tolist()),
+            previous_served=None if previous is None else tuple(bool(v) for v in previous.served),
+            previous_probe_age=0 if previous is None else previous.probe_age,
+            previous_probe_gained=False if previous is None else previous.probe_gained,
+        )
+        return decision, record
 
     def record(self, out: SlotOutcome) -> DecisionRecord:
         """The decision record of ``out`` for the log (``/gcs/decision``), with the block error

@@ -22,9 +22,9 @@ so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A s
 while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
 has flown, plus ``resume_margin_s``, so its first commands are not stale.
 
-With more active UAS than the side channel can describe (``MAX_TX_UAS`` = 16 beams) the
-station serves a rotating window of 16 per slot; the others fly that slot on their decode-
-failure policy.
+Every active UAS is served every slot (the side channel carries up to 64 beams); when a
+slot's side channel does not fit one datagram with the command (K = Nt = 64 with a full-rank V)
+it goes in several, the command in the last.
 
 A UAS is done (no longer commanded) at the first slot at which its reference has ended
 and its estimate lies within the arrival radius (the rule of the in-process loop).
@@ -66,8 +66,9 @@ from protocol.mavlink import (
     TxConfig,
     command_frame_bits,
 )
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
 from protocol.mavlink.messages import END_REASON_STOPPED, END_REASONS, MAV_COMP_ID_AUTOPILOT1
-from protocol.mavlink.txconfig import MAX_TX_UAS
+from protocol.mavlink.txconfig import split_datagrams
 from protocol.scenario import Scenario
 
 __all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", "StationConfig", "StationResult"]
@@ -101,6 +102,8 @@ class StationConfig:
     resume_margin_s: float = 1.0
     #: run the controllers in a worker process beside the beamforming (identical commands)
     controller_worker: bool = False
+    #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
+    inject_solver_failure_every: int = 0
 
 
 @dataclass
@@ -145,6 +148,7 @@ class Station:
         self.ids = [u.id for u in s.uas]
         self.fleet = FleetTracker(self.ids)
         self.frame_bits = command_frame_bits(signed=config.signing is not None and config.signing.signs_outgoing)
+        self._command_bytes = self.frame_bits // 8  # the room the last side-channel datagram leaves
         self.dt_s = s.control.dt_s
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
@@ -157,6 +161,7 @@ class Station:
             self.frame_bits,
             self.refs,
             controller_worker=config.controller_worker,
+            inject_solver_failure_every=config.inject_solver_failure_every,
         )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
@@ -264,17 +269,14 @@ class Station:
         ids = self._active(n)
         if not ids:
             return []
-        if len(ids) > MAX_TX_UAS:  # the side channel describes at most 16 beams: serve a rotating window
-            first = (n * MAX_TX_UAS) % len(ids)
-            ids = sorted((ids + ids)[first : first + MAX_TX_UAS])
         t0 = time.perf_counter()
-        side: list[bytes] = []
+        side: list[list[bytes]] = []
 
         def encode_side_channel(bf: BeamformingDecision) -> None:
             # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off
             # (near 1e-11 along the default flight): not radiated, one side-channel frame fewer
             tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
-            side.append(b"".join(self.codec.encode_tx_config(tx)))
+            side.append(split_datagrams(self.codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, self._command_bytes))
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
@@ -282,7 +284,7 @@ class Station:
         decision = out.decision
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
-        side_channel = side[0]
+        *side_first, side_last = side[0]  # side_first: only when it does not fit one datagram
         # One datagram per commanded vehicle: the side-channel transmit configuration, then its
         # command (a vehicle uses the configuration only to receive its command: one that has
         # arrived, or is outside this slot's window, would parse it for nothing); each sent as
@@ -306,7 +308,10 @@ class Station:
             self.result.commands_sent[k] += 1
             track = self.fleet.tracks[k]
             if track.address is not None and not track.lost:
-                data = side_channel + command
+                for part in side_first:
+                    self.transport.sendto(part, track.address)
+                    sent.append((part, track.address))
+                data = side_last + command
                 self.transport.sendto(data, track.address)
                 sent.append((data, track.address))
         t3 = time.perf_counter()
@@ -314,6 +319,8 @@ class Station:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
             self.log.write_record(self.decider.record(out), sim_time_ns(t_s))
+            if out.solver_failure is not None:  # the slot flew the fallback: the solver's input, for replay
+                self.log.write_record(out.solver_failure, sim_time_ns(t_s))
             self.log.write_record(
                 TimingRecord(n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s), sim_time_ns(t_s)
             )
@@ -469,4 +476,9 @@ class Station:
             end_acknowledged=tuple(r.end_acknowledged),
             rejected=dict(self.fleet.rejected),
             kernel_dropped=self.transport.kernel_dropped,
+            solver_failures={
+                "beamforming": self.decider.solver_failures,
+                "beamforming_injected": self.decider.faults.injected if self.decider.faults is not None else 0,
+                "mpc": self.decider.mpc_fallbacks,
+            },
         )

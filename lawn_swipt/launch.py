@@ -65,6 +65,8 @@ class RunOptions:
     #: LAWN_SWIPT_KEY_FILE in the environment) a per-run key is made in ``<run>/signing.key`` (0600)
     signing: str = "required"
     key_file: str | None = None
+    #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
+    inject_solver_failure_every: int = 0
 
 
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
@@ -178,6 +180,8 @@ class SitlRun:
         ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
+        if o.inject_solver_failure_every:
+            gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``

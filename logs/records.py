@@ -36,6 +36,7 @@ from logs.records_gcs import (
     TimingRecord,
     UasDecisionRecord,
 )
+from logs.records_solver import SolverFailureRecord
 from logs.records_uas import (
     CountersRecord,
     FailsafeRecord,
@@ -62,6 +63,7 @@ __all__ = [
     "LinkDrawRecord",
     "ReferenceRecord",
     "ResumeRecord",
+    "SolverFailureRecord",
     "SummaryRecord",
     "TimingRecord",
     "TruthRecord",
@@ -81,6 +83,7 @@ RECORD_KINDS: Mapping[str, type] = {
         ReferenceRecord,
         SummaryRecord,
         ResumeRecord,
+        SolverFailureRecord,
         TruthRecord,
         LinkDrawRecord,
         CountersRecord,

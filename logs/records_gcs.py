@@ -347,6 +347,9 @@ class SummaryRecord:
     rejected: dict[str, int] = field(default_factory=dict)
     #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
     kernel_dropped: int = 0
+    #: solver failures the station survived, by kind (``beamforming``: slots that flew the fallback
+    #: decision, of them ``beamforming_injected`` injected; ``mpc``: controller steps on their fallback)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -371,6 +374,7 @@ class SummaryRecord:
             "end_acknowledged": list(self.end_acknowledged),
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
+            "solver_failures": dict(self.solver_failures),
         }
 
     @classmethod
@@ -397,6 +401,7 @@ class SummaryRecord:
             tuple(d.get("end_acknowledged", ())),
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
+            {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
         )
 
 

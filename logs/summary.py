@@ -71,6 +71,7 @@ class RunSummary:
     missed_deadlines: int = 0
     lockstep: bool = True
     gcs_dropped: dict[str, int] = field(default_factory=dict)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -83,6 +84,7 @@ class RunSummary:
             "lockstep": self.lockstep,
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
+            "solver_failures": self.solver_failures,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -218,6 +220,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.missed_deadlines if station is not None else 0,
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
+        {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
     )
 
 
@@ -241,6 +244,10 @@ def format_summary(s: RunSummary) -> str:
             )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
+    if s.solver_failures:
+        lines.append(
+            "GCS solver failures survived: " + ", ".join(f"{k} {v}" for k, v in sorted(s.solver_failures.items()))
+        )
     st = s.slot_time_s
     lines.append(
         f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "

@@ -22,6 +22,7 @@ from protocol.units import db_to_linear, dbm_to_w
 __all__ = [
     "MAX_ACCEL_MPS2",
     "MAX_AIRSPACE_SIDE_M",
+    "MAX_ANTENNAS",
     "MAX_NFZ",
     "MAX_REFERENCE_SLOTS",
     "MAX_SPEED_MPS",
@@ -66,9 +67,12 @@ MAX_ACCEL_MPS2 = 100.0
 #: a slot, so 10k slots plan in seconds; 1 ms slots over 180 s took 185 s.
 MAX_REFERENCE_SLOTS = 10_000
 #: At most this many UAS and NFZs: each UAS is a process and a beam (the side channel carries
-#: 16 beams a slot, larger fleets are served in rotation); every NFZ is a keep-out row per UAS.
+#: up to 64 beams a slot); every NFZ is a keep-out row per UAS.
 MAX_UAS = 64
 MAX_NFZ = 64
+#: At most this many BS antennas: the side channel's LAWN_TX_CONFIG carries Nt <= 64 (the beams of
+#: K = Nt = 64 with a full-rank V are 274 chunks, sent over two datagrams).
+MAX_ANTENNAS = 64
 
 
 @dataclass(frozen=True)
@@ -91,7 +95,7 @@ class BaseStation:
 
     position_m: tuple[float, float]
     height_m: float = field(metadata=_rule(ge=0, le=1000, why="a mast, not a satellite"))
-    n_antennas: int = field(metadata=_rule(ge=1))  # and the side channel's limit (scenario_load)
+    n_antennas: int = field(metadata=_rule(ge=1, le=MAX_ANTENNAS, why="what the side channel carries"))
     spacing_wavelengths: float = field(metadata=_rule(gt=0, le=10))
     pmax_dbm: float = field(metadata=_rule(ge=-30, le=60, why="1 uW .. 1 kW"))
     noise_dbm: float = field(metadata=_rule(ge=-200, le=0))

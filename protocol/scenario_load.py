@@ -22,7 +22,6 @@ import numpy as np
 import yaml
 
 from protocol.errors import ScenarioError
-from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, max_side_channel_antennas
 from protocol.scenario import (
     MAX_ACCEL_MPS2,
     MAX_AIRSPACE_SIDE_M,
@@ -364,14 +363,6 @@ def _check_semantic_bounds(s: Scenario) -> None:
         raise ScenarioError("nfz", f"at most {MAX_NFZ} NFZs, got {len(s.nfz)}")
     bs = s.base_station
     _check_norm("base_station.position_m", bs.position_m, _MAX_COORDINATE_M, "the distance from the origin")
-    nt_max = max_side_channel_antennas(len(s.uas))
-    if bs.n_antennas > nt_max:
-        raise ScenarioError(
-            "base_station.n_antennas",
-            f"must be <= {nt_max} (the side channel's LAWN_TX_CONFIG and LAWN_TX_BEAM frames for "
-            f"{min(len(s.uas), 16)} beams and the slot command must fit one {MAX_DATAGRAM_BYTES}-byte "
-            f"UDP datagram), got {bs.n_antennas}",
-        )
     for m, zone in enumerate(s.nfz):
         _check_norm(f"nfz[{m}].centre_m", zone.centre_m, _MAX_COORDINATE_M, "the distance from the origin")
         _check_norm(f"nfz[{m}].velocity_mps", zone.velocity_mps, MAX_SPEED_MPS, "the speed (m/s)")

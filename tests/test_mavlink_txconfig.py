@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from protocol.link import beam_powers_w
-from protocol.mavlink import MavCodec, MavlinkError, TxConfig, TxConfigAssembler, energy_beams_from_covariance
+from protocol.mavlink import (
+    MavCodec,
+    MavlinkError,
+    TxConfig,
+    TxConfigAssembler,
+    energy_beams_from_covariance,
+    split_datagrams,
+)
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, side_channel_datagram_bytes
+from protocol.mavlink.signing import SigningConfig
 
 U32 = 2.0**-24  # unit round-off of float32 (round to nearest)
 
@@ -46,7 +55,9 @@ def _power_bound(beams: np.ndarray, h: np.ndarray) -> np.ndarray:
     return 2.01 * U32 * s**2
 
 
-@pytest.mark.parametrize(("k", "nt", "rank_v"), [(3, 6, 2), (3, 6, 6), (16, 32, 5), (1, 1, 1), (2, 17, 0)])
+@pytest.mark.parametrize(
+    ("k", "nt", "rank_v"), [(3, 6, 2), (3, 6, 6), (16, 32, 5), (1, 1, 1), (2, 17, 0), (17, 20, 1), (64, 64, 64)]
+)
 def test_chunked_config_reassembles_with_exact_received_powers(k: int, nt: int, rank_v: int) -> None:
     rng = np.random.default_rng(1000 * k + nt)
     cfg, v = (
@@ -135,10 +146,51 @@ def test_the_default_slot_is_two_frames_and_misfit_chunks_are_dropped() -> None:
 
 def test_limits_and_shapes() -> None:
     with pytest.raises(MavlinkError):
-        TxConfig(0, 0, tuple(range(1, 18)), np.ones((17, 4)), np.zeros((0, 4)), 1.0)  # K > 16
+        TxConfig(0, 0, tuple(range(1, 66)), np.ones((65, 4)), np.zeros((0, 4)), 1.0)  # K > 64
+    with pytest.raises(MavlinkError):
+        TxConfig(0, 0, (1,), np.ones((1, 65)), np.zeros((0, 65)), 1.0)  # Nt > 64
     with pytest.raises(MavlinkError):
         TxConfig(0, 0, (1,), np.ones((1, 4)), np.ones((5, 4)), 1.0)  # J > Nt
     with pytest.raises(MavlinkError):
         TxConfig(0, 0, (1, 2), np.ones((1, 4)), np.zeros((0, 4)), 1.0)  # ids do not match beams
     with pytest.raises(MavlinkError):
         energy_beams_from_covariance(np.ones((2, 3)))
+
+
+def test_k64_nt64_splits_over_datagrams_and_a_lost_one_leaves_the_slot_incomplete() -> None:
+    """The largest configuration (K = Nt = J = 64, signed: 1 + 274 frames, 75 kB) goes over two
+    datagrams, the command's room left in the last; all of them complete the slot bit for bit
+    (float32), and without any one of them the slot never completes (the vehicle then has no
+    configuration: a decode error, counted ``tx_config_missing``)."""
+    rng = np.random.default_rng(64)
+    cfg, _ = _random_config(rng, 64, 64, 64, slot=11)
+    codec = MavCodec(255, 190, signing=SigningConfig(bytes(range(32)), initial_timestamp_ticks=1))
+    frames = codec.encode_tx_config(cfg)
+    assert len(frames) == 1 + 64 * 128 // 30 + 1  # header + ceil(8192 / 30) = 274 chunks
+    command_bytes = 61  # a signed LAWN_SLOT_COMMAND
+    parts = split_datagrams(frames, MAX_DATAGRAM_BYTES, command_bytes)
+    assert len(parts) == 2 and b"".join(parts) == b"".join(frames)
+    assert all(len(p) <= MAX_DATAGRAM_BYTES for p in parts) and len(parts[-1]) + command_bytes <= MAX_DATAGRAM_BYTES
+    assert sum(map(len, parts)) + command_bytes == side_channel_datagram_bytes(64, 64)  # the worst case
+    rx = MavCodec(1, 1)
+    asm = TxConfigAssembler()
+    done = [c for p in parts for m in rx.parse_datagram(p).messages if (c := asm.add(m)) is not None]
+    assert len(done) == 1 and done[0].uas_sysids == tuple(range(1, 65))
+    assert np.array_equal(done[0].info_beams, cfg.info_beams.astype(np.complex64))
+    assert np.array_equal(done[0].energy_beams, cfg.energy_beams.astype(np.complex64))
+    for lost in range(len(parts)):
+        asm = TxConfigAssembler()
+        got = [asm.add(m) for i, p in enumerate(parts) if i != lost for m in rx.parse_datagram(p).messages]
+        assert all(c is None for c in got)
+
+
+def test_split_datagrams_keeps_one_datagram_when_it_fits() -> None:
+    """The default slot (header + one chunk) stays one datagram of exactly the joined frames,
+    and K <= 16 headers carry no extension bytes (MAVLink 2 trims the zero ``uas_sysid_ext``)."""
+    rng = np.random.default_rng(3)
+    frames = MavCodec(255, 190).encode_tx_config(_random_config(rng, 3, 6, 1)[0])
+    assert split_datagrams(frames, MAX_DATAGRAM_BYTES, 61) == [b"".join(frames)]
+    assert len(frames[0]) == 10 + 2 + 4 + 8 + 4 + 3 + 3  # header, CRC, the base fields up to the 3 ids
+    assert split_datagrams([b"a" * 10] * 5, 25, 5) == [b"a" * 20, b"a" * 20, b"a" * 10]
+    with pytest.raises(MavlinkError):
+        split_datagrams([b"a" * 30], 25)

@@ -35,10 +35,10 @@ from protocol.mavlink import (
     TxConfig,
     TxConfigAssembler,
     command_frame_bits,
-    max_side_channel_antennas,
+    split_datagrams,
 )
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
-from protocol.scenario import MAX_NFZ, MAX_REFERENCE_SLOTS, MAX_SPEED_MPS, MAX_UAS, Scenario
+from protocol.scenario import MAX_ANTENNAS, MAX_NFZ, MAX_REFERENCE_SLOTS, MAX_SPEED_MPS, MAX_UAS, Scenario
 from protocol.scenario_load import default_scenario_text, load_scenario
 from protocol.seeding import wind_rng
 from uas_sim.dynamics import truth_model_for
@@ -88,8 +88,7 @@ def _bound_values(path: Path_, value: Any) -> list[Any]:
                 out += [b, math.nextafter(b, -math.inf), math.nextafter(b, math.inf)]
     name = path[-1] if isinstance(path[-1], str) else path[-2]
     if name == "n_antennas":
-        nt = max_side_channel_antennas(len(DEFAULT["uas"]))
-        out += [nt, nt + 1, 255, 256, 300]
+        out += [MAX_ANTENNAS, MAX_ANTENNAS + 1, 255, 256, 300]
     if name == "velocity_mps":
         out += [MAX_SPEED_MPS, math.nextafter(MAX_SPEED_MPS, math.inf), 7e22]
     if name == "max_duration_s":
@@ -156,13 +155,13 @@ def _fly_one_slot(scenario: Scenario, tmp: Path) -> None:
     assert set(refs) == {u.id for u in scenario.uas}
     frame_bits = command_frame_bits(True)
     decider = SlotDecider(scenario, scenario.seed, "exact", "mpc", frame_bits, refs)
-    ids = [u.id for u in scenario.uas][:16]
+    ids = [u.id for u in scenario.uas]
     out = decider.decide(0, {k: refs[k].state[0] for k in ids})
     bf = out.decision
     assert np.all(np.isfinite(bf.w)) and np.all(np.isfinite(bf.alpha))
     codec = MavCodec(255, 190)
     tx = TxConfig.from_covariance(0, 0, tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
-    side = b"".join(codec.encode_tx_config(tx))
+    *side_first, side_last = split_datagrams(codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, frame_bits // 8)
     vehicle_codec = MavCodec(ids[0], 1)
     assembler = TxConfigAssembler()
     done = []
@@ -170,10 +169,10 @@ def _fly_one_slot(scenario: Scenario, tmp: Path) -> None:
         u = decider.sent_u[k]
         link = scenario.link
         cmd = SlotCommand(k, 0, 0, float(u[0]), float(u[1]), float(bf.alpha[i]), 0.0, link.target_eps, link.blocklength)
-        datagram = side + codec.encode_slot_command(cmd)
-        assert len(datagram) <= MAX_DATAGRAM_BYTES
+        datagrams = [*side_first, side_last + codec.encode_slot_command(cmd)]
+        assert all(len(d) <= MAX_DATAGRAM_BYTES for d in datagrams)
         if i == 0:
-            for received in vehicle_codec.parse_datagram(datagram).messages:
+            for received in (m for d in datagrams for m in vehicle_codec.parse_datagram(d).messages):
                 cfg = assembler.add(received)
                 if cfg is not None:
                     done.append(cfg)
@@ -214,7 +213,11 @@ def test_every_accepted_scenario_plans_flies_and_logs(
 ISSUE_CASES = [
     (("control", "dt_s"), 1e-300, "control.dt_s: must be >= 0.02 (slots of 20 ms .. 1 s), got 1e-300"),
     (("base_station", "pmax_dbm"), 1e17, "base_station.pmax_dbm: must be <= 60 (1 uW .. 1 kW), got 1e+17"),
-    (("base_station", "n_antennas"), 300, "base_station.n_antennas: must be <= 83 (the side channel's"),
+    (
+        ("base_station", "n_antennas"),
+        300,
+        "base_station.n_antennas: must be <= 64 (what the side channel carries), got 300",
+    ),
     (("nfz", 1, "velocity_mps"), [7e22, 0.0], "nfz[1].velocity_mps: the speed (m/s) must be <= 100, got 7e+22"),
     (("link", "target_eps"), 1e-300, "link.target_eps: must be >= 1e-09, got 1e-300"),
 ]
@@ -231,16 +234,14 @@ def test_issue_cases_are_refused_naming_key_and_value(
     assert len(lines) == 1 and message in lines[0], lines
 
 
-def test_the_antenna_bound_is_what_one_datagram_carries(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    nt = max_side_channel_antennas(len(DEFAULT["uas"]))
-    _check(("base_station", "n_antennas"), nt, tmp_path, capsys)  # plans and flies at the bound
-    # one more antenna: a full-rank V for 3 beams, signed, would need more than one datagram
+def test_the_antenna_bound_is_what_the_side_channel_carries(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _check(("base_station", "n_antennas"), MAX_ANTENNAS, tmp_path, capsys)  # plans and flies at the bound
+    # K = Nt = 64 with a full-rank V, signed: more than one datagram, every one of them within the limit
     codec = MavCodec(255, 190, signing=SigningConfig(bytes(range(32)), initial_timestamp_ticks=1))
-    for n_antennas, fits in ((nt, True), (nt + 1, False)):
-        rng = np.random.default_rng(0)
-        w = rng.normal(size=(3, n_antennas)) + 0j
-        e = rng.normal(size=(n_antennas, n_antennas)) + 0j
-        tx = TxConfig(0, 0, (1, 2, 3), w, e, 1.0)
-        side = b"".join(codec.encode_tx_config(tx))
-        cmd = codec.encode_slot_command(SlotCommand(1, 0, 0, 0.0, 0.0, 0.5, 0.0, 1e-3, 1024))
-        assert (len(side) + len(cmd) <= MAX_DATAGRAM_BYTES) == fits, (n_antennas, len(side) + len(cmd))
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(MAX_UAS, MAX_ANTENNAS)) + 0j
+    e = rng.normal(size=(MAX_ANTENNAS, MAX_ANTENNAS)) + 0j
+    tx = TxConfig(0, 0, tuple(range(1, MAX_UAS + 1)), w, e, 1.0)
+    cmd = codec.encode_slot_command(SlotCommand(1, 0, 0, 0.0, 0.0, 0.5, 0.0, 1e-3, 1024))
+    parts = split_datagrams(codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, len(cmd))
+    assert len(parts) == 2 and len(parts[-1]) + len(cmd) <= MAX_DATAGRAM_BYTES

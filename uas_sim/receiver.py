@@ -9,7 +9,9 @@ probability at its true SINR for the block's real coding rate (frame bits / bloc
 The PS ratio and the code parameters ride in the command frame; the emulator treats them
 as known to the receiver before the block (the paper's model: the split is applied to the
 block that carries the command), and the draw decides whether the payload, the
-acceleration command, is decoded.
+acceleration command, is decoded. A slot whose configuration never completed (a side-channel
+chunk or datagram lost) is a decode error: SINR 0, eps 1, nothing harvested, flagged
+``tx_config_missing`` in the report and the link draw, and counted by the vehicle.
 """
 
 from __future__ import annotations

@@ -110,8 +110,7 @@ MAX_RATE_BITS_PER_USE = 488.0
 #: The first command may set the slot clock at most this far (a uint32 slot with room to count on).
 MAX_FIRST_SLOT = (1 << 31) - 1
 #: How far ahead of its next slot a vehicle accepts a command: this much simulated time (the
-#: GCS's resume margin of 1 s plus as much again), and never fewer than a rotation of the
-#: 16-beam side channel over 255 vehicles.
+#: GCS's resume margin of 1 s plus as much again), and never fewer than 16 slots.
 MAX_LEAD_S = 2.0
 MIN_LEAD_SLOTS = 16
 #: A vehicle cut off from its GCS (no valid command for ``failsafe_s``: frozen, or the link was
@@ -597,6 +596,8 @@ class VehicleSim:
             self.counters.decoded += 1
         elif rec is not None:
             self.counters.failed_decodes += 1
+            if rec.tx_config_missing:  # the slot's side channel never completed (a lost chunk): no powers, no decode
+                self._count("tx_config_missing")
         self.holding = not decoded
         policy = self.config.scenario.link.decode_failure_policy
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)

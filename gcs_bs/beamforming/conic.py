@@ -25,6 +25,10 @@ fairness epigraph variable ``tau`` if asked. Constraint rows (``A x + s = b``):
 
 with ``a_k(Y) = c_k^T Y c_k``, each UAS row divided by ``|c_k|^2`` for conditioning. An
 inactive row (unserved UAS, unreachable EH floor) is zeroed with ``b = 1``.
+
+Clarabel's set-up, update and solve run under :func:`~gcs_bs.solver_guard.solver_call`:
+an exception or panic there (``Eigval error`` on some 20-UAS slots) is a
+:class:`~gcs_bs.solver_guard.SolverFailure`, and the solver object is rebuilt next time.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import scipy.sparse as sp
 
 from gcs_bs.beamforming.decision import BeamformingError
 from gcs_bs.beamforming.problem import SlotProblem
+from gcs_bs.solver_guard import FaultInjector, solver_call
 
 __all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
@@ -90,8 +95,11 @@ class ConicResult:
 class BeamConic:
     """A Clarabel problem for one shape ``(kind, K, r, fairness)``, updated in place per slot."""
 
-    def __init__(self, kind: BlockKind, n_uas: int, r: int, fairness: bool) -> None:
+    def __init__(
+        self, kind: BlockKind, n_uas: int, r: int, fairness: bool, faults: FaultInjector | None = None
+    ) -> None:
         self.kind, self.k, self.r, self.fairness = kind, n_uas, r, fairness
+        self.faults = faults  # the test-only fault injection (guard module), or None
         self.n_blocks = n_uas + 1 if kind == "psd" else n_uas
         self.m = r * (r + 1) // 2 if kind == "psd" else 1
         self.n = self.n_blocks * self.m + (1 if fairness else 0)
@@ -148,16 +156,19 @@ class BeamConic:
         c = problem.red.c
         f = self._functionals(c, directions)  # (K, nb, m)
         q, t_scale = self._write(problem, np.asarray(alpha), f)
-        if self._solver is None:
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            settings.presolve_enable = False
-            settings.input_sparse_dropzeros = False
-            a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
-            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
-        else:
-            self._solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
-        sol = self._solver.solve()
+        solver, self._solver = self._solver, None  # kept only once this solve returned normally
+        with solver_call("clarabel", self.faults):
+            if solver is None:
+                settings = clarabel.DefaultSettings()
+                settings.verbose = False
+                settings.presolve_enable = False
+                settings.input_sparse_dropzeros = False
+                a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
+                solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
+            else:
+                solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
+            sol = solver.solve()
+        self._solver = solver
         t_end = time.perf_counter()
         return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)
 

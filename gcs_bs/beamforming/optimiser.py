@@ -37,6 +37,7 @@ from gcs_bs.beamforming.geometry import (
 )
 from gcs_bs.beamforming.probe import AoState, ProbePolicy
 from gcs_bs.beamforming.problem import AoResult, SlotProblem, alpha_max, fbl_formula_factor
+from gcs_bs.solver_guard import FaultInjector
 from protocol.link import (
     SinrThresholds,
     block_error_probability,
@@ -67,6 +68,7 @@ class SlotOptimiser:
         tolerance: float = 1e-6,
         warm_tolerance: float = 1e-4,
         probe_interval: int = 10,
+        faults: FaultInjector | None = None,
     ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
@@ -81,6 +83,9 @@ class SlotOptimiser:
         #: last probe (1 probes every slot). ``lawn-swipt bench slot`` measures the trade.
         self.policy = ProbePolicy(tolerance, warm_tolerance, probe_interval)
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
+        #: every solver call is guarded (a failure raises SolverFailure, for the caller's
+        #: fallback); ``faults`` injects failures for tests (gcs_bs.solver_guard)
+        self.faults = faults
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
 
@@ -92,7 +97,7 @@ class SlotOptimiser:
     def _conic(self, kind: str, k: int, r: int, fairness: bool) -> BeamConic:
         key = (kind, k, r, fairness)
         if key not in self._conics:
-            self._conics[key] = BeamConic(kind, k, r, fairness)  # type: ignore[arg-type]
+            self._conics[key] = BeamConic(kind, k, r, fairness, self.faults)  # type: ignore[arg-type]
         return self._conics[key]
 
     def problem(self, request: SlotRequest) -> tuple[SlotProblem, list[str]]:
@@ -184,7 +189,9 @@ class SlotOptimiser:
         start = self._conic("psd", k, r, False).solve(problem, np.where(problem.served, alpha0, 0.0))
         if not start.ok:
             return AoResult.failed(alpha0, (f"start:{start.status}",), 0.0)
-        return paper_ao(problem, self.link, alpha0, start.received, self.max_iterations, self.policy.tolerance)
+        return paper_ao(
+            problem, self.link, alpha0, start.received, self.max_iterations, self.policy.tolerance, self.faults
+        )
 
     # ---------------------------------------------------------------------------------
     def _finish(

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.special import ndtri
 
 from gcs_bs.beamforming.problem import AoResult, SlotProblem, fbl_formula_factor
+from gcs_bs.solver_guard import FaultInjector, SolverFailure, solver_call
 from protocol.scenario import LinkSettings
 
 __all__ = ["paper_ao"]
@@ -59,6 +60,7 @@ class _Sca:
     srv: np.ndarray
     scale: float
     coef: float
+    faults: FaultInjector | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,13 +78,17 @@ class _Solved:
         return self.status in _OK
 
 
-def _solve(prob: cp.Problem, variables: tuple[cp.Variable, ...], label: str) -> tuple[_Solved, list[np.ndarray]]:
-    """Solve ``prob`` with Clarabel; the variables' values if it solved (``label:status``)."""
+def _solve(
+    prob: cp.Problem, variables: tuple[cp.Variable, ...], label: str, faults: FaultInjector | None = None
+) -> tuple[_Solved, list[np.ndarray]]:
+    """Solve ``prob`` with Clarabel; the variables' values if it solved (``label:status``).
+    A solver error or panic is a :class:`SolverFailure` (not an infeasible slot)."""
     t = time.perf_counter()
-    try:
-        prob.solve(solver=cp.CLARABEL)
-    except cp.SolverError:
-        return _Solved("solver_error"), []
+    with solver_call(f"cvxpy-clarabel ({label})", faults):
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.SolverError as exc:
+            raise SolverFailure(f"cvxpy-clarabel ({label})", f"SolverError: {exc}") from exc
     elapsed = time.perf_counter() - t
     solved = _Solved(f"{label}:{prob.status}", time_s=elapsed)
     if prob.status not in _OK:
@@ -116,7 +122,7 @@ def _p4(run: _Sca, alpha: np.ndarray, zeta_l: np.ndarray, delta_l: np.ndarray) -
     else:
         cons += [w_vars[j] == 0 for j in range(k)]
     obj = cp.sum(cp.hstack([eta[j] * (1.0 - alpha[j]) * p_r[j] for j in range(k)])) / run.scale
-    solved, values = _solve(cp.Problem(cp.Maximize(obj), cons), (*w_vars, *sca), "p4")
+    solved, values = _solve(cp.Problem(cp.Maximize(obj), cons), (*w_vars, *sca), "p4", run.faults)
     if not values:
         return solved
     x = np.array(values[: k + 1])
@@ -140,9 +146,7 @@ def _p6(run: _Sca, p_rv: np.ndarray, own: np.ndarray, zeta_l: np.ndarray, delta_
     ]
     cons += [eta[j] * (1.0 - a[n]) * p_rv[j] >= pr.pe for n, j in enumerate(srv) if pr.eh_active[j]]
     prob6 = cp.Problem(cp.Maximize(cp.sum(cp.multiply(eta[srv] * p_rv[srv], 1.0 - a)) / run.scale), cons)
-    solved, values = _solve(prob6, (a, zeta, delta), "p6")
-    if solved.status == "solver_error":
-        return _Solved("p6:solver_error", time_s=solved.time_s)
+    solved, values = _solve(prob6, (a, zeta, delta), "p6", run.faults)
     if not values:
         return solved
     return _Solved(solved.status, values[0], values[1], values[2], solved.time_s)
@@ -165,6 +169,7 @@ def paper_ao(
     start_received: np.ndarray,
     max_iterations: int,
     tolerance: float,
+    faults: FaultInjector | None = None,
 ) -> AoResult:
     """Run Algorithm 2's AO loop from the split ``alpha0``.
 
@@ -176,7 +181,7 @@ def paper_ao(
     ht = problem.h * math.sqrt(problem.pmax_w / problem.noise_w)
     hmat = np.einsum("ki,kj->kij", ht, np.conj(ht))
     scale = float(np.sum(problem.eta * np.sum(np.abs(ht) ** 2, axis=1)))
-    run = _Sca(problem, hmat, np.flatnonzero(problem.served), scale, coef)
+    run = _Sca(problem, hmat, np.flatnonzero(problem.served), scale, coef, faults)
     alpha = np.where(problem.served, alpha0, 0.0)
     zeta_l, delta_l = _start(problem, alpha, start_received)
     objective: list[float] = []

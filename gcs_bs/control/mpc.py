@@ -15,6 +15,11 @@ Choices (documented, see also :mod:`gcs_bs.control.prediction`):
   latter through a cumulative-sum matrix; both boxes thus move with ``u_ref``.
 * Keep-out rows (:mod:`gcs_bs.control.keep_out`) with one slack per NFZ and an L1
   penalty, so the QP is feasible whenever ``0`` lies in the increment box.
+* A failed solve (OSQP not solved, or an exception or panic inside OSQP, caught by
+  :func:`gcs_bs.solver_guard.solver_call`) never stops the station: the step applies the
+  previous plan shifted by one slot (its next increment, inside the box; none on the first
+  slot: the input is held), with status ``fallback (...)``, which the station counts.
+  ``MpcOptions.inject_failure_every`` (tests only) fails every N-th step's solve on purpose.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from gcs_bs.control.keep_out import KeepOutZones
 from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.control.prediction import cumulative_sum_matrix, stacked_weights
 from gcs_bs.planner.reference import Reference
+from gcs_bs.solver_guard import FaultInjector, SolverFailure, solver_call
 from protocol.scenario import Scenario
 
 __all__ = ["MpcController", "MpcOptions", "SlotQp"]
@@ -65,6 +71,8 @@ class MpcOptions:
     eps_rel: float = 1.0e-8
     max_iter: int = 20000
     polishing: bool = True
+    #: tests only: every N-th step's OSQP solve fails on purpose (0: never)
+    inject_failure_every: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,6 +181,8 @@ class MpcController:
         self._hi_fixed = np.full(m * nc + m, np.inf)
         #: one OSQP instance per problem variant: "relaxed" (keep-out rows off), "full"
         self._solvers: dict[str, _Osqp] = {}
+        every = self.options.inject_failure_every
+        self._faults = FaultInjector(every) if every else None
         self._u_prev: np.ndarray | None = None
         self._z_prev: np.ndarray | None = None
         self.last_qp: SlotQp | None = None
@@ -334,6 +344,27 @@ class MpcController:
         # (osqp/osqp#785); the unconstrained minimiser tells beforehand: if it is feasible
         # it is the optimum and nothing binds, otherwise some constraint must be active.
         want_polish = self.options.polishing and not self._unconstrained_feasible(free_minimiser, a, lo, hi)
+        with solver_call("osqp", self._faults):
+            try:
+                return self._osqp_solve(entry, p, q, a, lo, hi, warm, want_polish, p_pattern, a_pattern)
+            except BaseException:
+                del self._solvers[name]  # its state is unknown: set up afresh next time
+                raise
+
+    def _osqp_solve(
+        self,
+        entry: _Osqp,
+        p: np.ndarray,
+        q: np.ndarray,
+        a: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        warm: np.ndarray,
+        want_polish: bool,
+        p_pattern: _Pattern,
+        a_pattern: _Pattern,
+    ) -> Any:
+        """The OSQP calls of :meth:`_solve` (set up or update, warm start, solve)."""
         if entry.solver is None:
             entry.solver = osqp.OSQP()
             entry.solver.setup(
@@ -384,39 +415,45 @@ class MpcController:
         # the slack penalties at their minimum 0); otherwise solve the full QP.
         nu, nr = 2 * self.horizon, 4 * self.horizon
         active_ko = self._ko_rows & np.isfinite(lo)
-        res = self._solve(
-            "relaxed",
-            p[:nu, :nu],
-            q[:nu],
-            a[:nr, :nu],
-            lo[:nr],
-            hi[:nr],
-            warm[:nu],
-            free_minimiser,
-            self._relaxed_patterns,
-        )
-        iterations, run_time = int(res.info.iter), float(res.info.run_time)
-        relaxed = True
-        if active_ko.any() and not (
-            str(res.info.status) in ("solved", "solved inaccurate")
-            and np.isfinite(res.x).all()
-            and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()
-        ):
-            res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
-            iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
-            relaxed = False
+        if self._faults is not None:
+            self._faults.arm(slot_index)
+        iterations, run_time, relaxed = 0, 0.0, True
+        res: Any = None
+        try:
+            res = self._solve(
+                "relaxed",
+                p[:nu, :nu],
+                q[:nu],
+                a[:nr, :nu],
+                lo[:nr],
+                hi[:nr],
+                warm[:nu],
+                free_minimiser,
+                self._relaxed_patterns,
+            )
+            iterations, run_time = int(res.info.iter), float(res.info.run_time)
+            if active_ko.any() and not (
+                str(res.info.status) in ("solved", "solved inaccurate")
+                and np.isfinite(res.x).all()
+                and (a[active_ko, :nu] @ res.x >= lo[active_ko] - 1e-9).all()
+            ):
+                res = self._solve("full", p, q, a, lo, hi, warm, free_minimiser)
+                iterations, run_time = iterations + int(res.info.iter), run_time + float(res.info.run_time)
+                relaxed = False
+            status = str(res.info.status)
+        except SolverFailure as exc:  # an exception or panic inside OSQP: the fallback below
+            res, status = None, f"solver failure: {exc}"
         solve_time = time.perf_counter() - t0
         self.last_iterations = iterations
         self.last_osqp_run_time_s = run_time
-        status = str(res.info.status)
         nc = self.horizon
-        if status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
+        if res is not None and status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
             z = np.concatenate([res.x, np.zeros(self._n_var - nu)]) if relaxed else np.array(res.x)  # slacks 0
             du = z[:2]
             cost = float(0.5 * z[: 2 * nc] @ p[: 2 * nc, : 2 * nc] @ z[: 2 * nc] + q[: 2 * nc] @ z[: 2 * nc] + const)
-        else:
-            z = np.zeros(self._n_var)
-            du = np.clip(np.zeros(2), lim.du_min_mps2, lim.du_max_mps2)
+        else:  # the previous plan shifted by one slot (zeros on the first slot: the input is held)
+            z = warm.copy()
+            du = np.clip(z[:2], lim.du_min_mps2, lim.du_max_mps2)
             cost = float(const)
             status = f"fallback ({status})"
         u = lim.saturate(u_prev + du, u_prev)

@@ -63,6 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="signing key (`lawn-swipt keygen`); default LAWN_SWIPT_KEY_FILE / LAWN_SWIPT_KEY, "
         "else a fresh per-run key in RUNDIR/signing.key (0600)",
     )
+    p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: the GCS fails the first beamforming solver call of every N-th slot (fallback "
+        "decision, logged and counted in the summary); default 0, none",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -75,6 +83,8 @@ def _run(args: argparse.Namespace) -> int:
     from logs.summary import format_summary, summarise_run
     from protocol.mavlink import parse_endpoint
 
+    if args.inject_solver_failure < 0:
+        raise LaunchError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
     scenario = scenario_from_args(args)
     for endpoint in args.mavlink_out:
         parse_endpoint(endpoint)
@@ -93,6 +103,7 @@ def _run(args: argparse.Namespace) -> int:
         mavlink_out=tuple(args.mavlink_out),
         signing=args.signing,
         key_file=str(args.key_file) if args.key_file is not None else None,
+        inject_solver_failure_every=args.inject_solver_failure,
     )
     with (
         stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)

@@ -68,14 +68,16 @@
       <field type="uint16_t" name="blocklength">Blocklength l of the block, channel uses.</field>
     </message>
     <message id="61501" name="LAWN_TX_CONFIG">
-      <description>Side channel of the channel emulator (not a real BS message): header of the slot's transmit configuration. It is followed by ceil((n_uas + n_energy_beams) * n_antennas / 30) LAWN_TX_BEAM chunks of the same slot.</description>
+      <description>Side channel of the channel emulator (not a real BS message): header of the slot's transmit configuration. It is followed by ceil((n_uas + n_energy_beams) * n_antennas / 30) LAWN_TX_BEAM chunks of the same slot (in one datagram with the slot command, or split over several datagrams when they do not fit one).</description>
       <field type="uint32_t" name="slot">Slot index.</field>
       <field type="uint64_t" name="time_usec" units="us">Simulation time at the start of the slot.</field>
       <field type="float" name="total_power_w" units="W">Total transmit power tr(sum_k W_k + V).</field>
-      <field type="uint8_t" name="n_uas">Number K of information beams (UAS), at most 16.</field>
-      <field type="uint8_t" name="n_antennas">Number Nt of BS antennas, at most 32.</field>
+      <field type="uint8_t" name="n_uas">Number K of information beams (UAS), at most 64.</field>
+      <field type="uint8_t" name="n_antennas">Number Nt of BS antennas, at most 64.</field>
       <field type="uint8_t" name="n_energy_beams">Number of energy beams (rank of V), at most n_antennas.</field>
-      <field type="uint8_t[16]" name="uas_sysid">MAVLink system id of the UAS served by information beam k (0 for k >= n_uas).</field>
+      <field type="uint8_t[16]" name="uas_sysid">MAVLink system id of the UAS served by information beam k, k &lt; 16 (0 for k >= n_uas).</field>
+      <extensions/>
+      <field type="uint8_t[48]" name="uas_sysid_ext">MAVLink system id of the UAS served by information beam 16 + i (0 for 16 + i >= n_uas). An extension: all zero for K &lt;= 16, so MAVLink 2 trims it and those frames are as before.</field>
     </message>
     <message id="61502" name="LAWN_TX_BEAM">
       <description>Side channel of the channel emulator: up to 30 consecutive complex entries of the slot's stacked beam matrix [w_1; ..; w_K; e_1; ..; e_J] (one row of n_antennas entries per beam, rows concatenated), starting at entry start. Every chunk but the last carries 30 entries.</description>

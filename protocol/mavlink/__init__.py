@@ -12,7 +12,6 @@ from protocol.mavlink.codec import (
     ParseStats,
     command_frame_bits,
     frame_bits,
-    max_side_channel_antennas,
     message_to_dict,
     side_channel_datagram_bytes,
 )
@@ -39,7 +38,7 @@ from protocol.mavlink.signing import (
     signing_key_from_passphrase,
 )
 from protocol.mavlink.transport import Address, Transport, UdpEndpoint, UdpTransport, parse_endpoint
-from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_from_covariance
+from protocol.mavlink.txconfig import TxConfig, TxConfigAssembler, energy_beams_from_covariance, split_datagrams
 
 __all__ = [
     "DIALECT_NAME",
@@ -77,9 +76,9 @@ __all__ = [
     "energy_beams_from_covariance",
     "frame_bits",
     "load_dialect",
-    "max_side_channel_antennas",
     "message_to_dict",
     "parse_endpoint",
     "side_channel_datagram_bytes",
     "signing_key_from_passphrase",
+    "split_datagrams",
 ]

@@ -53,7 +53,6 @@ __all__ = [
     "ParseStats",
     "command_frame_bits",
     "frame_bits",
-    "max_side_channel_antennas",
     "message_to_dict",
     "side_channel_datagram_bytes",
 ]
@@ -364,26 +363,18 @@ def command_frame_bits(signed: bool, dialect: ModuleType | None = None) -> int:
 
 
 def side_channel_datagram_bytes(n_uas: int, n_antennas: int, dialect: ModuleType | None = None) -> int:
-    """Largest datagram the GCS sends a vehicle in one slot: the signed side channel for ``n_uas``
-    beams (at most ``MAX_TX_UAS``) of ``n_antennas`` entries with as many energy beams as antennas
-    (V of full rank, the worst case), then the signed slot command."""
+    """Largest side channel plus slot command the GCS sends a vehicle in one slot, in bytes: the
+    signed frames for ``n_uas`` beams (at most ``MAX_TX_UAS``) of ``n_antennas`` entries (at most
+    ``MAX_TX_ANTENNAS``) with as many energy beams as antennas (V of full rank, the worst case),
+    then the signed slot command. Beyond ``MAX_DATAGRAM_BYTES`` they go in several datagrams."""
     d = dialect if dialect is not None else load_dialect()
     frame = HEADER_LEN_BYTES + CRC_LEN_BYTES + SIGNATURE_LEN_BYTES
     k = min(max(int(n_uas), 1), MAX_TX_UAS)
-    chunks = -(-(k + n_antennas) * n_antennas // BEAM_CHUNK_ENTRIES)
+    nt = min(max(int(n_antennas), 1), MAX_TX_ANTENNAS)
+    chunks = -(-(k + nt) * nt // BEAM_CHUNK_ENTRIES)
     header = frame + d.MAVLink_lawn_tx_config_message.unpacker.size
     beams = chunks * (frame + d.MAVLink_lawn_tx_beam_message.unpacker.size)
     return header + beams + command_frame_bits(True, d) // 8
-
-
-def max_side_channel_antennas(n_uas: int, dialect: ModuleType | None = None) -> int:
-    """The most BS antennas whose worst-case slot datagram (:func:`side_channel_datagram_bytes`)
-    fits one UDP datagram (``MAX_DATAGRAM_BYTES``) and whose count fits LAWN_TX_CONFIG's field."""
-    d = dialect if dialect is not None else load_dialect()
-    nt = 0
-    while nt < MAX_TX_ANTENNAS and side_channel_datagram_bytes(n_uas, nt + 1, d) <= MAX_DATAGRAM_BYTES:
-        nt += 1
-    return nt
 
 
 def frame_bits(frame: bytes) -> int:

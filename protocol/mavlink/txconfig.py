@@ -11,12 +11,15 @@ representation of (W, V) giving those numbers works (the vehicle computes them w
   ``V = sum_j e_j e_j^H`` and ``h^H V h = sum_j |e_j^H h|^2``; eigenvalues below
   ``rank_rtol * lambda_max`` (solver round-off of a PSD matrix) are dropped.
 
-Wire format: one LAWN_TX_CONFIG header (slot, total power, K, Nt, J, the K system ids), then
-the stacked beam matrix ``[w_1; ..; w_K; e_1; ..; e_J]`` ((K + J) rows of Nt entries, rows
-concatenated) in ``ceil((K + J) * Nt / 30)`` LAWN_TX_BEAM chunks of up to 30 complex float32
-entries, each naming its first entry's index. Limits: K <= 16 (the header's id array), Nt <= 255
-and J <= Nt (uint8 fields); K=3, Nt=6 with J <= 2 takes 2 frames (header and one chunk), and
-at most 1 + 3 = 4 for J = Nt. Entries are float32, so each received power is exact to
+Wire format: one LAWN_TX_CONFIG header (slot, total power, K, Nt, J, the K system ids: the
+first 16 in ``uas_sysid``, beams 16..63 in the extension ``uas_sysid_ext``, all zero and so
+trimmed from the frame for K <= 16), then the stacked beam matrix ``[w_1; ..; w_K; e_1; ..; e_J]``
+((K + J) rows of Nt entries, rows concatenated) in ``ceil((K + J) * Nt / 30)`` LAWN_TX_BEAM
+chunks of up to 30 complex float32 entries, each naming its first entry's index. Limits:
+K <= 64 (the header's id arrays), Nt <= 64 and J <= Nt; K=3, Nt=6 with J <= 2 takes 2 frames
+(header and one chunk), and at most 1 + 3 = 4 for J = Nt; K = Nt = J = 64 takes 1 + 274 frames
+(75 kB signed), which the station splits over datagrams (:func:`split_datagrams`). A slot
+whose chunks do not all arrive never completes: its vehicle has no configuration for it. Entries are float32, so each received power is exact to
 ``2 * 2**-24 * (sum_i |w_i| |h_i|)**2`` (the bound the tests check).
 """
 
@@ -39,12 +42,15 @@ __all__ = [
     "TxConfig",
     "TxConfigAssembler",
     "energy_beams_from_covariance",
+    "split_datagrams",
     "tx_config_message_fields",
 ]
 
 BEAM_CHUNK_ENTRIES = 30  # complex entries per LAWN_TX_BEAM (2 x 30 float32: the payload's 255 bytes allow no more)
-MAX_TX_UAS = 16
-MAX_TX_ANTENNAS = 255
+MAX_TX_UAS = 64
+MAX_TX_ANTENNAS = 64
+#: System ids in LAWN_TX_CONFIG's base ``uas_sysid`` array; the rest go in ``uas_sysid_ext``.
+_BASE_SYSIDS = 16
 
 
 def energy_beams_from_covariance(v: np.ndarray, rank_rtol: float = 1e-12) -> np.ndarray:
@@ -138,7 +144,8 @@ def tx_config_message_fields(cfg: TxConfig) -> Iterator[tuple[str, dict[str, int
             "n_uas": k,
             "n_antennas": nt,
             "n_energy_beams": j,
-            "uas_sysid": sysids,
+            "uas_sysid": sysids[:_BASE_SYSIDS],
+            "uas_sysid_ext": sysids[_BASE_SYSIDS:],
         },
     )
     stacked = np.concatenate([cfg.info_beams, cfg.energy_beams]).reshape(-1)
@@ -251,7 +258,7 @@ class TxConfigAssembler:
             return TxConfig(
                 slot=slot,
                 time_usec=int(head.time_usec),
-                uas_sysids=tuple(int(s) for s in head.uas_sysid[:k]),
+                uas_sysids=tuple(int(s) for s in (list(head.uas_sysid) + list(head.uas_sysid_ext))[:k]),
                 info_beams=stacked[:k],
                 energy_beams=stacked[k:],
                 total_power_w=float(head.total_power_w),
@@ -259,3 +266,29 @@ class TxConfigAssembler:
         except MavlinkError:
             self.bad_chunks += 1
             return None
+
+
+def split_datagrams(frames: Sequence[bytes], max_bytes: int, reserve_last: int = 0) -> list[bytes]:
+    """``frames`` packed in order into as few datagrams of at most ``max_bytes`` as fit, the
+    last one leaving ``reserve_last`` bytes free (for the slot command sent with it).
+
+    One datagram when they all fit (the default scenario's two frames): the bytes are then
+    exactly ``b"".join(frames)``. Frames are never cut, so a lost datagram loses whole chunks."""
+    out: list[bytes] = []
+    current: list[bytes] = []
+    size = 0
+    for frame in frames:
+        if len(frame) + reserve_last > max_bytes:
+            raise MavlinkError(f"a {len(frame)}-byte frame does not fit a {max_bytes}-byte datagram")
+        if current and size + len(frame) > max_bytes:
+            out.append(b"".join(current))
+            current, size = [], 0
+        current.append(frame)
+        size += len(frame)
+    if size + reserve_last > max_bytes and current:  # the command needs room: the last frame moves on
+        last = current.pop()
+        if current:
+            out.append(b"".join(current))
+        current = [last]
+    out.append(b"".join(current))
+    return out
