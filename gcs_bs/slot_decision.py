@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.beamforming.decision import SlotCertificate
 from gcs_bs.beamforming.fallback import fallback_decision
 from gcs_bs.control import Command
 from gcs_bs.control.bank import make_controller_bank
@@ -31,7 +32,14 @@ from gcs_bs.control.linearise import ReferenceRates
 from gcs_bs.errors import GcsError
 from gcs_bs.planner import Reference
 from gcs_bs.solver_guard import FaultInjector, SolverFailure, is_solver_panic
-from logs.records import BeamformingRecord, DecisionRecord, EstimateRecord, SolverFailureRecord, UasDecisionRecord
+from logs.records import (
+    BeamformingRecord,
+    CertificateRecord,
+    DecisionRecord,
+    EstimateRecord,
+    SolverFailureRecord,
+    UasDecisionRecord,
+)
 from protocol.link import block_error_probability, required_rate
 from protocol.scenario import Scenario
 from protocol.seeding import random_ps_rng
@@ -55,6 +63,15 @@ class SlotOutcome:
     mpc_s: float
     beamforming_s: float
     solver_failure: SolverFailureRecord | None = None
+
+
+def _certificate(c: SlotCertificate | None) -> CertificateRecord | None:
+    """The decision record's form of the slot's dual certificate."""
+    if c is None:
+        return None
+    return CertificateRecord(
+        c.solves, c.fallbacks, c.infeasible, c.fallback, c.gap_rel, c.residual_rel, c.mu, c.lam, c.method
+    )
 
 
 def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
@@ -274,6 +291,7 @@ class SlotDecider:
                 w_im=_matrix(np.imag(d.w)),
                 v_re=_matrix(np.real(d.cov_w)),
                 v_im=_matrix(np.imag(d.cov_w)),
+                certificate=_certificate(d.certificate),
             ),
             objective=objective if math.isfinite(objective) else None,
             status="ok" if d.all_feasible else "degraded",

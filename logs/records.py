@@ -28,6 +28,7 @@ from logs.record_version import (
 )
 from logs.records_gcs import (
     BeamformingRecord,
+    CertificateRecord,
     DecisionRecord,
     EstimateRecord,
     ReferenceRecord,
@@ -53,6 +54,7 @@ __all__ = [
     "RECORD_KINDS",
     "RENAMES",
     "BeamformingRecord",
+    "CertificateRecord",
     "CountersRecord",
     "DecisionRecord",
     "EstimateRecord",

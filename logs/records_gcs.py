@@ -8,13 +8,14 @@ the truth (``sinr``, ``eps``, ``harvested_power_w``; :mod:`logs.records_uas`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, Literal, Self
 
 from logs.record_version import RECORDS_VERSION, upgrade
 
 __all__ = [
     "BeamformingRecord",
+    "CertificateRecord",
     "DecisionRecord",
     "EstimateRecord",
     "ReferenceRecord",
@@ -81,6 +82,9 @@ class UasDecisionRecord:
     served: bool
     feasible: bool
     reason: str
+    #: decided on an estimate no position report refreshed since this UAS's previous decision
+    #: (lockstep went on without its report: the GCS's wait timed out); absent in older logs
+    stale_estimate: bool = False
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -101,6 +105,7 @@ class UasDecisionRecord:
             "served": self.served,
             "feasible": self.feasible,
             "reason": self.reason,
+            "stale_estimate": self.stale_estimate,
         }
 
     @classmethod
@@ -124,6 +129,53 @@ class UasDecisionRecord:
             d["served"],
             d["feasible"],
             d["reason"],
+            bool(d.get("stale_estimate", False)),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class CertificateRecord:
+    """The slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): ``solves`` calls, of
+    which ``fallbacks`` were not certified and went to Clarabel and ``infeasible`` were proved
+    infeasible; ``gap_rel``/``residual_rel`` the worst relative duality gap and row residual of
+    the certified ones (null if none); ``mu``/``lam`` (per UAS, 0 unserved) the duals and
+    ``method`` (``dual``, ``dual-infeasible``, ``clarabel``) of the slot's last call."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    fallback: bool
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "solves": self.solves,
+            "fallbacks": self.fallbacks,
+            "infeasible": self.infeasible,
+            "fallback": self.fallback,
+            "gap_rel": self.gap_rel,
+            "residual_rel": self.residual_rel,
+            "mu": self.mu,
+            "lam": list(self.lam),
+            "method": self.method,
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(
+            d["solves"],
+            d["fallbacks"],
+            d["infeasible"],
+            d["fallback"],
+            d["gap_rel"],
+            d["residual_rel"],
+            d["mu"],
+            tuple(d["lam"]),
+            d["method"],
         )
 
 
@@ -133,7 +185,8 @@ class BeamformingRecord:
 
     ``objective`` is the sum of the predicted harvested powers (W); ``status`` the solver
     statuses joined by commas; ``sdp_rank`` the numerical rank of each W_k before the rank-one
-    construction; ``probe_age``/``probe_gained`` the AO's probe state."""
+    construction; ``probe_age``/``probe_gained`` the AO's probe state; ``certificate`` the
+    slot's dual-solver certificate (written only when a dual solve ran)."""
 
     TITLE: ClassVar[str] = "lawn_swipt.Beamforming"
     status: str
@@ -148,9 +201,10 @@ class BeamformingRecord:
     w_im: tuple[tuple[float, ...], ...]
     v_re: tuple[tuple[float, ...], ...]
     v_im: tuple[tuple[float, ...], ...]
+    certificate: CertificateRecord | None = None
 
     def to_record(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "status": self.status,
             "objective": self.objective,
             "total_power_w": self.total_power_w,
@@ -164,9 +218,13 @@ class BeamformingRecord:
             "v_re": list(map(list, self.v_re)),
             "v_im": list(map(list, self.v_im)),
         }
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_record()
+        return out
 
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        cert = d.get("certificate")
         return cls(
             d["status"],
             d["objective"],
@@ -180,6 +238,7 @@ class BeamformingRecord:
             _matrix(d["w_im"]),
             _matrix(d["v_re"]),
             _matrix(d["v_im"]),
+            None if cert is None else CertificateRecord.from_record(cert, version),
         )
 
 
@@ -238,6 +297,13 @@ class DecisionRecord:
             d["objective"],
             d["status"],
         )
+
+    def with_stale_estimates(self, ids: frozenset[int]) -> DecisionRecord:
+        """This record with the decisions of ``ids`` marked as made on a stale estimate."""
+        if not ids:
+            return self
+        uas = tuple(replace(u, stale_estimate=True) if u.id in ids else u for u in self.uas)
+        return replace(self, uas=uas)
 
     def for_uas(self, uas_id: int) -> UasDecisionRecord | None:
         """The decision of UAS ``uas_id`` in this slot (None if it was not commanded)."""
@@ -347,6 +413,8 @@ class SummaryRecord:
     rejected: dict[str, int] = field(default_factory=dict)
     #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
     kernel_dropped: int = 0
+    #: per UAS, the slots decided on a stale estimate (see ``UasDecisionRecord.stale_estimate``)
+    stale_estimate_slots: dict[int, int] = field(default_factory=dict)
     #: solver failures the station survived, by kind (``beamforming``: slots that flew the fallback
     #: decision, of them ``beamforming_injected`` injected; ``mpc``: controller steps on their fallback)
     solver_failures: dict[str, int] = field(default_factory=dict)
@@ -374,6 +442,7 @@ class SummaryRecord:
             "end_acknowledged": list(self.end_acknowledged),
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
+            "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
             "solver_failures": dict(self.solver_failures),
         }
 
@@ -401,6 +470,7 @@ class SummaryRecord:
             tuple(d.get("end_acknowledged", ())),
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
+            _ints(d.get("stale_estimate_slots", {})),
             {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
         )
 

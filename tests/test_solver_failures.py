@@ -105,7 +105,7 @@ def test_injected_solver_failures_are_survived_logged_counted_and_replayable(
     pmax = run.scenario_value.base_station.pmax_w
     decisions = {d.slot: d for d in run.records(DecisionRecord, "gcs")}
     for f in failures:
-        assert f.injected and f.solver == "clarabel" and f.fallback in ("previous", "mrt")
+        assert f.injected and f.solver == "dual" and f.fallback in ("previous", "mrt")  # exact: the dual solver first
         assert len(f.position_m) == 3 and f.previous_alpha is not None  # warm: the slot before flew
         d = decisions[f.slot]
         assert d.beamforming.status.startswith("solver_failure,fallback:")
@@ -116,7 +116,7 @@ def test_injected_solver_failures_are_survived_logged_counted_and_replayable(
     capsys.readouterr()
     assert cli_main(["slot", "--replay", str(out), "--slot", str(failures[0].slot)]) == 0
     text = capsys.readouterr().out
-    assert f"replay of {out} slot {failures[0].slot} (logged failure: clarabel: injected" in text
+    assert f"replay of {out} slot {failures[0].slot} (logged failure: dual: injected" in text
     assert "scheme exact" in text
     assert cli_main(["slot", "--replay", str(out), "--slot", "0"]) == 2  # no failure there: one line
     assert "no solver failure logged at that slot" in capsys.readouterr().err
