@@ -89,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
         "auto: on with 2 or more CPUs)",
     )
     p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: make the first beamforming solver call of every N-th slot fail (the slot flies "
+        "the fallback decision, logged on /gcs/solver_failure and counted); 0 (default) injects nothing",
+    )
+    p.add_argument(
         "--exit-with-parent",
         action="store_true",
         help="end the run (vehicles landed, log finished) when the process that started this one ends",
@@ -124,6 +132,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise GcsUserError(f"--speedup must be >= 1 (1: real time), got {args.speedup:g}")
         if args.speedup is not None and not args.lockstep:
             raise GcsUserError("--speedup paces a lockstep run: not with --realtime")
+        if args.inject_solver_failure < 0:
+            raise GcsUserError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
         if not args.lost_after_s > 0:
             raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
@@ -139,6 +149,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             signing=signing,
             controller_worker=worker,
             speedup=args.speedup,
+            inject_solver_failure_every=args.inject_solver_failure,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)

@@ -37,6 +37,7 @@ from logs.records_gcs import (
     TimingRecord,
     UasDecisionRecord,
 )
+from logs.records_solver import SolverFailureRecord
 from logs.records_uas import (
     CountersRecord,
     FailsafeRecord,
@@ -64,6 +65,7 @@ __all__ = [
     "LinkDrawRecord",
     "ReferenceRecord",
     "ResumeRecord",
+    "SolverFailureRecord",
     "SummaryRecord",
     "TimingRecord",
     "TruthRecord",
@@ -83,6 +85,7 @@ RECORD_KINDS: Mapping[str, type] = {
         ReferenceRecord,
         SummaryRecord,
         ResumeRecord,
+        SolverFailureRecord,
         TruthRecord,
         LinkDrawRecord,
         CountersRecord,

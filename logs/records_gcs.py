@@ -439,6 +439,9 @@ class SummaryRecord:
     kernel_dropped: int = 0
     #: per UAS, the slots decided on a stale estimate (see ``UasDecisionRecord.stale_estimate``)
     stale_estimate_slots: dict[int, int] = field(default_factory=dict)
+    #: solver failures the station survived, by kind (``beamforming``: slots that flew the fallback
+    #: decision, of them ``beamforming_injected`` injected; ``mpc``: controller steps on their fallback)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -464,6 +467,7 @@ class SummaryRecord:
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
             "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
+            "solver_failures": dict(self.solver_failures),
         }
 
     @classmethod
@@ -491,6 +495,7 @@ class SummaryRecord:
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
             _ints(d.get("stale_estimate_slots", {})),
+            {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
         )
 
 

@@ -46,6 +46,7 @@ from gcs_bs.beamforming.geometry import (
 )
 from gcs_bs.beamforming.probe import AoState, ProbePolicy
 from gcs_bs.beamforming.problem import AoResult, SlotProblem, alpha_max, fbl_formula_factor
+from gcs_bs.solver_guard import FaultInjector
 from protocol.link import (
     SinrThresholds,
     block_error_probability,
@@ -79,6 +80,7 @@ class SlotOptimiser:
         beam_solver: str = "dual",
         search_factor: float = 0.1,
         max_search_solves: int = 12,
+        faults: FaultInjector | None = None,
     ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
@@ -103,6 +105,9 @@ class SlotOptimiser:
         #: cold, 1e-5 warm) or after ``max_search_solves`` solves (0: no search, the AO alone).
         self.search_factor, self.max_search_solves = search_factor, max_search_solves
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
+        #: every solver call is guarded (a failure raises SolverFailure, for the caller's
+        #: fallback); ``faults`` injects failures for tests (gcs_bs.solver_guard)
+        self.faults = faults
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
 
@@ -115,9 +120,9 @@ class SlotOptimiser:
         key = (kind, k, r, fairness)
         if key not in self._conics:
             if kind == "psd" and not fairness and self.beam_solver == "dual":
-                self._conics[key] = DualConic(k, r, self.certificates)
+                self._conics[key] = DualConic(k, r, self.certificates, self.faults)
             else:
-                self._conics[key] = BeamConic(kind, k, r, fairness)  # type: ignore[arg-type]
+                self._conics[key] = BeamConic(kind, k, r, fairness, self.faults)  # type: ignore[arg-type]
         return self._conics[key]
 
     def problem(self, request: SlotRequest) -> tuple[SlotProblem, list[str]]:
@@ -284,7 +289,9 @@ class SlotOptimiser:
         start = self._conic("psd", k, r, False).solve(problem, np.where(problem.served, alpha0, 0.0))
         if not start.ok:
             return AoResult.failed(alpha0, (f"start:{start.status}",), 0.0)
-        return paper_ao(problem, self.link, alpha0, start.received, self.max_iterations, self.policy.tolerance)
+        return paper_ao(
+            problem, self.link, alpha0, start.received, self.max_iterations, self.policy.tolerance, self.faults
+        )
 
     # ---------------------------------------------------------------------------------
     def _finish(

@@ -82,6 +82,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default 127.0.0.1; 0.0.0.0 for tools on other hosts)",
     )
     add_vehicle_safety_arguments(p)
+    p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: the GCS fails the first beamforming solver call of every N-th slot (fallback "
+        "decision, logged and counted in the summary); default 0, none",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -93,6 +101,8 @@ def _run(args: argparse.Namespace) -> int:
     from lawn_swipt.signals import stop_on_signals
     from logs.summary import format_summary, summarise_run
 
+    if args.inject_solver_failure < 0:
+        raise LaunchError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
     scenario = scenario_from_args(args)
     check_mavlink_out(args)
     positive_seconds("--duration", args.duration)
@@ -120,6 +130,7 @@ def _run(args: argparse.Namespace) -> int:
         key_file=str(args.key_file) if args.key_file is not None else None,
         fence=args.fence,
         failsafe_action=args.failsafe_action,
+        inject_solver_failure_every=args.inject_solver_failure,
     )
     with (
         stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)
