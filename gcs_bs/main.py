@@ -14,6 +14,7 @@ process, the worker's traceback too).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import traceback
@@ -62,6 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="advance slot by slot as fast as the vehicles answer (default; deterministic)",
     )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lockstep, but no faster than X times real time (X >= 1; default: as fast as the vehicles answer)",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--run-dir", type=Path, default=None, help="write gcs.mcap here")
     p.add_argument("--ready-file", type=Path, default=None, help="write the bound address here (JSON) once listening")
@@ -79,6 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="run the UAS controllers in a worker process beside the beamforming (same commands; "
         "auto: on with 2 or more CPUs)",
+    )
+    p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: make the first beamforming solver call of every N-th slot fail (the slot flies "
+        "the fallback decision, logged on /gcs/solver_failure and counted); 0 (default) injects nothing",
     )
     p.add_argument(
         "--exit-with-parent",
@@ -112,6 +128,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 base_ticks=args.signing_base_ticks,
                 peer_link_ids=frozenset({1}),  # vehicles sign on link 1 (uas_sim.main)
             )
+        if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup >= 1.0):
+            raise GcsUserError(f"--speedup must be >= 1 (1: real time), got {args.speedup:g}")
+        if args.speedup is not None and not args.lockstep:
+            raise GcsUserError("--speedup paces a lockstep run: not with --realtime")
+        if args.inject_solver_failure < 0:
+            raise GcsUserError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
         if not args.lost_after_s > 0:
             raise GcsUserError(f"--lost-after-s must be > 0, got {args.lost_after_s}")
         transport = UdpTransport(bind=args.bind)
@@ -126,6 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             lost_after_s=args.lost_after_s,
             signing=signing,
             controller_worker=worker,
+            speedup=args.speedup,
+            inject_solver_failure_every=args.inject_solver_failure,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)

@@ -22,9 +22,9 @@ so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A s
 while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
 has flown, plus ``resume_margin_s``, so its first commands are not stale.
 
-With more active UAS than the side channel can describe (``MAX_TX_UAS`` = 16 beams) the
-station serves a rotating window of 16 per slot; the others fly that slot on their decode-
-failure policy.
+Every active UAS is served every slot (the side channel carries up to 64 beams); when a
+slot's side channel does not fit one datagram with the command (K = Nt = 64 with a full-rank V)
+it goes in several, the command in the last.
 
 A UAS is done (no longer commanded) at the first slot at which its reference has ended
 and its estimate lies within the arrival radius (the rule of the in-process loop).
@@ -66,8 +66,10 @@ from protocol.mavlink import (
     TxConfig,
     command_frame_bits,
 )
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
 from protocol.mavlink.messages import END_REASON_STOPPED, END_REASONS, MAV_COMP_ID_AUTOPILOT1
-from protocol.mavlink.txconfig import MAX_TX_UAS
+from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_rate_limit
+from protocol.mavlink.txconfig import split_datagrams
 from protocol.scenario import Scenario
 
 __all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", "StationConfig", "StationResult"]
@@ -76,8 +78,6 @@ __all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", 
 GRACE_S = 20.0
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-#: Datagrams with no accepted frame are logged raw up to this many, then only counted.
-MAX_LOGGED_REJECTED_DATAGRAMS = 200
 #: LAWN_END_OF_RUN is sent at most this many times, this far apart (wall clock), until acknowledged.
 END_OF_RUN_REPEATS = 5
 END_OF_RUN_INTERVAL_S = 0.2
@@ -101,6 +101,10 @@ class StationConfig:
     resume_margin_s: float = 1.0
     #: run the controllers in a worker process beside the beamforming (identical commands)
     controller_worker: bool = False
+    #: lockstep no faster than this many times real time (None: as fast as the vehicles answer)
+    speedup: float | None = None
+    #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
+    inject_solver_failure_every: int = 0
 
 
 @dataclass
@@ -145,6 +149,7 @@ class Station:
         self.ids = [u.id for u in s.uas]
         self.fleet = FleetTracker(self.ids)
         self.frame_bits = command_frame_bits(signed=config.signing is not None and config.signing.signs_outgoing)
+        self._command_bytes = self.frame_bits // 8  # the room the last side-channel datagram leaves
         self.dt_s = s.control.dt_s
         longest = max(len(r) for r in self.refs.values()) * self.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else longest + GRACE_S
@@ -157,15 +162,21 @@ class Station:
             self.frame_bits,
             self.refs,
             controller_worker=config.controller_worker,
+            inject_solver_failure_every=config.inject_solver_failure_every,
         )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
         self.result = StationResult(commands_sent={k: 0 for k in self.ids})
         self.stop_requested = False
         self._last_heartbeat_wall = -math.inf
-        self.logged_rejected_datagrams = 0
-        self.unlogged_rejected_datagrams = 0
         self._signed_only = config.signing is not None and config.signing.policy == "required"
+        #: per-source admission (a vehicle sends < 4 KiB datagrams) and the rejected-datagram log budget
+        self.limiter = SourceRateLimiter(peer_rate_limit(self.dt_s, 0))
+        self.reject_log = RejectLogBudget()
+        #: per UAS, the slots decided on an estimate no position report refreshed since its last decision
+        self.stale_estimate_slots: dict[int, int] = {}
+        self._estimate_seen: dict[int, int] = {}
+        self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
 
     # ------------------------------------------------------------------ I/O
@@ -181,30 +192,49 @@ class Station:
         if self.log is not None:
             self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(t_s))
 
+    @property
+    def unlogged_rejected_datagrams(self) -> int:
+        """Rejected datagrams only counted, not logged (their source's log budget was spent)."""
+        return self.reject_log.unlogged
+
+    def _admitted(self, now: float) -> list[tuple[bytes, Address]]:
+        """The datagrams waiting now that their sources' rate limits admit (the rest counted)."""
+        slot = self._commanded_slot or 0
+        out = []
+        for data, addr in self.transport.recv_all():
+            if self.limiter.allow(addr, len(data), now, slot):
+                out.append((data, addr))
+            else:
+                self.fleet.count_rejected("rate_limited")
+        return out
+
+    def _log_rx(self, data: bytes, addr: Address, trusted: bool, t_s: float) -> None:
+        """Log a received datagram: whole if it held a frame acted on, else truncated within its
+        source's budget (:class:`~protocol.mavlink.ratelimit.RejectLogBudget`), then only counted."""
+        if self.log is None:
+            return
+        logged = data if trusted else self.reject_log.admit(addr, data)
+        if logged is not None:
+            self.log.write_mavlink("rx", self.peer_label(addr), logged, sim_time_ns(t_s))
+
     def pump(self, timeout_s: float, t_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and apply every message that arrived."""
         if self.transport.wait(timeout_s):
             now = self.wall_s()
-            for data, addr in self.transport.recv_all():
+            for data, addr in self._admitted(now):
                 result = self.codec.parse_datagram(data, self._apply_ids)
-                messages = result.messages
+                trusted = False
                 for src in result.ignored_systems:
                     self.fleet.on_ignored(src)
                 for rx in result.received:
                     if self._signed_only and not rx.signed:  # the allow-list informs; it changes nothing
                         self.fleet.count_rejected("unsigned_not_applied")
                         continue
+                    trusted = True
                     track = self.fleet.on_message(rx.message, addr, now, self._commanded_slot)
                     if track is not None and track.reacquired_events and track.uas_id not in self.result.reacquired:
                         self.result.reacquired.append(track.uas_id)
-                if self.log is None:
-                    continue
-                valid = bool(messages) or result.stats.ignored > 0
-                if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                    self.logged_rejected_datagrams += not valid
-                    self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
-                else:  # a flood of garbage is counted, not recorded byte for byte
-                    self.unlogged_rejected_datagrams += 1
+                self._log_rx(data, addr, trusted, t_s)
         if self.log is not None:
             self.log.maybe_flush()
 
@@ -258,31 +288,46 @@ class Station:
         reports = {k: self.fleet.tracks[k].reports.get(n) for k in ids}
         self.decider.absorb({k: r.decoded for k, r in reports.items() if r is not None})
 
+    def _stale_estimates(self, n: int, ids: list[int]) -> frozenset[int]:
+        """The UAS of ``ids`` decided in slot ``n`` on a stale estimate: the report of the slot it
+        was last commanded did not arrive (lockstep went on after its report timeout), or no
+        position report refreshed its estimate since its previous decision. Marked in the
+        decision record and counted: lockstep never goes on silently."""
+        stale = []
+        for k in ids:
+            track = self.fleet.tracks[k]
+            last = self._last_commanded.get(k)
+            seen = track.positions
+            if (last is not None and last not in track.reports) or self._estimate_seen.get(k, -1) == seen:
+                stale.append(k)
+                self.stale_estimate_slots[k] = self.stale_estimate_slots.get(k, 0) + 1
+            self._estimate_seen[k] = seen
+            self._last_commanded[k] = n
+        return frozenset(stale)
+
     def step_slot(self, n: int) -> list[int]:
         """Compute and send slot ``n``; returns the UAS commanded."""
         s, t_s = self.config.scenario, n * self.dt_s
         ids = self._active(n)
         if not ids:
             return []
-        if len(ids) > MAX_TX_UAS:  # the side channel describes at most 16 beams: serve a rotating window
-            first = (n * MAX_TX_UAS) % len(ids)
-            ids = sorted((ids + ids)[first : first + MAX_TX_UAS])
         t0 = time.perf_counter()
-        side: list[bytes] = []
+        side: list[list[bytes]] = []
 
         def encode_side_channel(bf: BeamformingDecision) -> None:
             # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off
             # (near 1e-11 along the default flight): not radiated, one side-channel frame fewer
             tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
-            side.append(b"".join(self.codec.encode_tx_config(tx)))
+            side.append(split_datagrams(self.codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, self._command_bytes))
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
+        stale = self._stale_estimates(n, ids)
         out = self.decider.decide(n, estimates, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
-        side_channel = side[0]
+        *side_first, side_last = side[0]  # side_first: only when it does not fit one datagram
         # One datagram per commanded vehicle: the side-channel transmit configuration, then its
         # command (a vehicle uses the configuration only to receive its command: one that has
         # arrived, or is outside this slot's window, would parse it for nothing); each sent as
@@ -306,14 +351,19 @@ class Station:
             self.result.commands_sent[k] += 1
             track = self.fleet.tracks[k]
             if track.address is not None and not track.lost:
-                data = side_channel + command
+                for part in side_first:
+                    self.transport.sendto(part, track.address)
+                    sent.append((part, track.address))
+                data = side_last + command
                 self.transport.sendto(data, track.address)
                 sent.append((data, track.address))
         t3 = time.perf_counter()
         if self.log is not None:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
-            self.log.write_record(self.decider.record(out), sim_time_ns(t_s))
+            self.log.write_record(self.decider.record(out).with_stale_estimates(stale), sim_time_ns(t_s))
+            if out.solver_failure is not None:  # the slot flew the fallback: the solver's input, for replay
+                self.log.write_record(out.solver_failure, sim_time_ns(t_s))
             self.log.write_record(
                 TimingRecord(n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s), sim_time_ns(t_s)
             )
@@ -336,6 +386,7 @@ class Station:
                 self.log.write_record(ResumeRecord(first), sim_time_ns(first * self.dt_s))
         self.result.start_slot = first
         start_wall = self.wall_s() - first * self.dt_s
+        pace_origin = start_wall + first * self.dt_s  # --speedup: slot n ends no sooner than (n + 1 - first) dt / X
         n = first
         for n in range(first, max(n_max, first + 1)):
             if self.stop_requested:
@@ -359,6 +410,8 @@ class Station:
                 break
             if self.config.lockstep:
                 self._await_reports(n, ids)
+                if self.config.speedup is not None:  # the same slots, no sooner than dt / speedup apart
+                    self._pace(pace_origin + (n + 1 - first) * self.dt_s / self.config.speedup, t_s)
             else:
                 deadline = start_wall + (n + 1) * self.dt_s
                 if self.wall_s() > deadline:
@@ -375,6 +428,13 @@ class Station:
             self.result.end_reason = "duration reached"
         self.result.slots = n + 1
         return self.result
+
+    def _pace(self, deadline: float, t_s: float) -> None:
+        """Wait until wall time ``deadline``, reading what arrives and keeping the vehicles' link alive."""
+        while not self.stop_requested and (left := deadline - self.wall_s()) > 0:
+            if self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s:
+                self._heartbeat(t_s)
+            self.pump(min(0.05, left), t_s)
 
     def _await_reports(self, n: int, ids: list[int]) -> None:
         deadline = self.wall_s() + self.config.report_timeout_s
@@ -415,7 +475,7 @@ class Station:
             deadline = self.wall_s() + END_OF_RUN_INTERVAL_S
             while len(acked) < len(targets) and (left := deadline - self.wall_s()) > 0:
                 if self.transport.wait(left):
-                    for data, addr in self.transport.recv_all():
+                    for data, addr in self._admitted(self.wall_s()):
                         acked.update(self._end_acks(data, addr, ack_ids, targets, t_s))
         r.end_acknowledged = sorted(acked)
         if self.log is not None:
@@ -426,16 +486,11 @@ class Station:
         self, data: bytes, addr: Address, ack_ids: frozenset[int], targets: dict[int, Address], t_s: float
     ) -> set[int]:
         """The vehicles whose (valid, under ``required`` signed) LAWN_END_OF_RUN_ACK ``data`` holds;
-        the datagram is logged like every received one (rejected-only ones up to the cap)."""
+        the datagram is logged like every received one (rejected-only ones within the budget)."""
         result = self.codec.parse_datagram(data, ack_ids)
         acks = {rx.system_id for rx in result.received if rx.name == END_OF_RUN_ACK and rx.system_id in targets}
-        if self.log is not None:
-            valid = bool(result.received) or result.stats.ignored > 0
-            if valid or self.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                self.logged_rejected_datagrams += not valid
-                self.log.write_mavlink("rx", self.peer_label(addr), data, sim_time_ns(t_s))
-            else:
-                self.unlogged_rejected_datagrams += 1
+        trusted = any(rx.signed or not self._signed_only for rx in result.received)
+        self._log_rx(data, addr, trusted, t_s)
         return acks
 
     def summary_record(self) -> SummaryRecord:
@@ -469,4 +524,10 @@ class Station:
             end_acknowledged=tuple(r.end_acknowledged),
             rejected=dict(self.fleet.rejected),
             kernel_dropped=self.transport.kernel_dropped,
+            stale_estimate_slots=dict(self.stale_estimate_slots),
+            solver_failures={
+                "beamforming": self.decider.solver_failures,
+                "beamforming_injected": self.decider.faults.injected if self.decider.faults is not None else 0,
+                "mpc": self.decider.mpc_fallbacks,
+            },
         )

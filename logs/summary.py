@@ -5,13 +5,13 @@ start of slot n against the reference at slot n, over the slots of its flight
 (:func:`flight_records`: up to the end of its last commanded slot, the in-process ``track``
 rule), minimum clearance to every NFZ (distance to the NFZ's centre at that time minus its
 radius), arrival, commands sent and decoded, mean harvested power, harvested energy and
-final state of charge; and the GCS's slot-time percentiles.
+final state of charge, the geofence's counters and limits; and the GCS's slot-time percentiles.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
@@ -22,6 +22,7 @@ from logs.errors import LogUserError
 from logs.reader import open_run
 from logs.records import (
     CountersRecord,
+    FenceRecord,
     LinkDrawRecord,
     ReferenceRecord,
     SummaryRecord,
@@ -31,7 +32,15 @@ from logs.records import (
 )
 from protocol.scenario_load import parse_scenario
 
-__all__ = ["RunSummary", "UasSummary", "flight_records", "format_summary", "summarise_run"]
+__all__ = [
+    "RunSummary",
+    "UasSummary",
+    "fence_counts",
+    "flight_records",
+    "format_fence",
+    "format_summary",
+    "summarise_run",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,41 @@ class UasSummary:
     harvested_energy_j: float
     battery_soc: float
     dropped: dict[str, int]
+    #: the vehicle's geofence: its counters (``limited_slots``, ``episodes``, ``breaches``,
+    #: ``breach_slots``) and its logged limits (FenceRecord) by source and by zone (``source_*``, ``zone_*``)
+    fence: dict[str, int] = field(default_factory=dict)
+
+
+def fence_counts(counters: CountersRecord | None, limits: Sequence[FenceRecord]) -> dict[str, int]:
+    """One vehicle's geofence figures: its counters and its logged limits by source and by zone."""
+    out: dict[str, int] = {}
+    if counters is not None:
+        out.update(
+            limited_slots=counters.fence_limited_slots,
+            episodes=counters.fence_episodes,
+            breaches=counters.fence_breaches,
+            breach_slots=counters.fence_breach_slots,
+        )
+    out["records"] = len(limits)
+    for r in limits:
+        out[f"source_{r.source}"] = out.get(f"source_{r.source}", 0) + 1
+        out[f"zone_{r.zone}"] = out.get(f"zone_{r.zone}", 0) + 1
+    return out
+
+
+def format_fence(uas_id: int, fence: Mapping[str, int]) -> str:
+    """One line: what the vehicle's geofence did."""
+    if not fence:
+        return f"UAS {uas_id} fence: no counters logged"
+    line = (
+        f"UAS {uas_id} fence: {fence.get('limited_slots', 0)} limited slots in {fence.get('episodes', 0)} episodes, "
+        f"{fence.get('breaches', 0)} breaches ({fence.get('breach_slots', 0)} slots)"
+    )
+    sources = [f"{k[7:]} {v}" for k, v in sorted(fence.items()) if k.startswith("source_")]
+    zones = [f"{k[5:]} {v}" for k, v in sorted(fence.items()) if k.startswith("zone_")]
+    if sources:
+        line += "; limited " + ", ".join(sources) + "; near " + ", ".join(zones)
+    return line
 
 
 @dataclass(frozen=True)
@@ -71,6 +115,9 @@ class RunSummary:
     missed_deadlines: int = 0
     lockstep: bool = True
     gcs_dropped: dict[str, int] = field(default_factory=dict)
+    #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
+    stale_estimates: dict[int, int] = field(default_factory=dict)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -83,6 +130,8 @@ class RunSummary:
             "lockstep": self.lockstep,
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
+            "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
+            "solver_failures": self.solver_failures,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -135,7 +184,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     lost = set(station.lost) if station is not None else set()
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
-    times = np.array([t.total_s for t in timing]) if timing else np.array([math.nan])
+    times = np.array([t.total_s for t in timing])
+    has_gcs = any(f.process.startswith("gcs") for f in run.files)  # gcs, or a restarted one kept as gcs-<n>
     out = []
     for uas in scenario.uas:
         k = uas.id
@@ -162,6 +212,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                     0.0,
                     math.nan,
                     {},
+                    fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
                 )
             )
             continue
@@ -198,19 +249,25 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 harvested_energy_j=float(end.harvested_energy_j),
                 battery_soc=float(end.battery_soc),
                 dropped=dropped,
+                fence=fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
             )
         )
-    pct = {
-        "p50": float(np.nanpercentile(times, 50)),
-        "p90": float(np.nanpercentile(times, 90)),
-        "p99": float(np.nanpercentile(times, 99)),
-        "max": float(np.nanmax(times)),
-    }
+    if times.size:
+        pct = {
+            "p50": float(np.percentile(times, 50)),
+            "p90": float(np.percentile(times, 90)),
+            "p99": float(np.percentile(times, 99)),
+            "max": float(np.max(times)),
+        }
+    else:  # no GCS log (a folder of vehicle logs, `lawn-swipt fleet`'s) or none of its slots: no times
+        pct = dict.fromkeys(("p50", "p90", "p99", "max"), math.nan)
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
     return RunSummary(
         str(run_dir),
         run.finished,
-        station.end_reason if station is not None else "cut short (no GCS summary)",
+        station.end_reason
+        if station is not None
+        else ("cut short (no GCS summary)" if has_gcs else "no GCS log (vehicle logs only: no reference, no RMSE)"),
         station.slots if station is not None else len(timing),
         tuple(out),
         pct,
@@ -218,6 +275,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.missed_deadlines if station is not None else 0,
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
+        {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
+        {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
     )
 
 
@@ -235,13 +294,27 @@ def format_summary(s: RunSummary) -> str:
             f"{u.harvested_energy_j:9.2e} {u.battery_soc:4.2f}  {'yes' if u.lost else 'no'}"
         )
     for u in s.uas:
+        lines.append(format_fence(u.uas_id, u.fence))
+    for u in s.uas:
         if u.dropped:
             lines.append(
                 f"UAS {u.uas_id} dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(u.dropped.items()))
             )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
+    if s.stale_estimates:
+        lines.append(
+            "GCS decided on stale estimates (no fresh position report): "
+            + ", ".join(f"UAS {k} {v} slots" for k, v in sorted(s.stale_estimates.items()))
+        )
+    if s.solver_failures:
+        lines.append(
+            "GCS solver failures survived: " + ", ".join(f"{k} {v}" for k, v in sorted(s.solver_failures.items()))
+        )
     st = s.slot_time_s
+    if math.isnan(st["p50"]):
+        lines.append("GCS slot time: not recorded (no GCS timing in the logs)")
+        return "\n".join(lines)
     lines.append(
         f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
         f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"
