@@ -191,3 +191,47 @@ def test_optimiser_uses_the_dual_and_agrees_with_clarabel_along_a_flight():
         # differ within the two solvers' tolerances: the harvest agrees to a few 1e-4
         assert prev_d.sum_harvested_w == pytest.approx(prev_c.sum_harvested_w, rel=2e-3)
         assert np.all(prev_d.sdp_rank[prev_d.served] == 1)
+
+
+def test_recorded_slots_certified_in_the_log_and_match_clarabel(tmp_path):
+    """A short recorded SITL flight (real processes, UDP, MCAP): every decision record carries
+    a certificate without fallback, and each recorded slot's fixed-alpha problem (its logged
+    estimates, rates and split) solved by the dual agrees with Clarabel within the gap."""
+    import subprocess
+    import sys
+
+    from logs import open_run
+    from logs.records import DecisionRecord
+
+    out = tmp_path / "run"
+    res = subprocess.run(
+        [sys.executable, "-m", "lawn_swipt.cli", "run", "--duration", "2", "--out", str(out), "--seed", "7"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert res.returncode == 0, res.stderr
+    run = open_run(out)
+    decisions = run.records(DecisionRecord, "gcs")
+    assert decisions
+    opt = SlotOptimiser(SC.base_station, SC.link)
+    for d in decisions:
+        cert = d.beamforming.certificate
+        assert cert is not None and cert.fallbacks == 0 and not cert.fallback
+        assert cert.gap_rel is not None and cert.gap_rel <= GAP_TOL and cert.residual_rel <= RESIDUAL_TOL
+        assert len(cert.lam) == len(d.uas) and cert.mu is not None and cert.mu > 0
+        req = SlotRequest.for_scenario(
+            SC,
+            [(u.estimate.x_m, u.estimate.y_m) for u in d.uas],
+            [u.rate_req_bits_per_use for u in d.uas],
+            1.0,
+            [u.id for u in d.uas],
+        )
+        problem, _ = opt.problem(req)
+        alpha = np.where(problem.served, [u.alpha for u in d.uas], 0.0)
+        data = dual_data(problem, alpha)
+        sol = solve_dual(data)
+        ref = BeamConic("psd", problem.n_uas, problem.red.c.shape[1], False).solve(problem, alpha)
+        assert sol.certificate.ok and ref.ok
+        p_ref = float(data.w @ ref.received.sum(axis=1))
+        assert abs(_check_primal(data, sol.y, RESIDUAL_TOL) - p_ref) <= (GAP_TOL + 1e-7) * p_ref
