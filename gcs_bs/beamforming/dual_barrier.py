@@ -1,0 +1,244 @@
+"""The barrier of the fixed-alpha beam SDP's dual (``gcs_bs.beamforming.dual``): its data,
+its value, gradient and Hessian from one Cholesky of B, and the starting points.
+
+``x = (mu, lambda_S, nu_E)``; ``B = mu I + sum_k d_k c_k c_k^T`` with ``d_k = lambda_k - nu_k - w_k``;
+the barrier objective is ``t d(x) - m log det B - sum_S log s_k - sum log x``, with
+``s_k = 1 - a_k lambda_k c_k^T B^-1 c_k`` (``log det B_k = log det B + log s_k``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from gcs_bs.beamforming.problem import SlotProblem
+
+__all__ = ["DualData", "dual_data"]
+
+
+@dataclass(frozen=True, eq=False)
+class DualData:
+    """One fixed-alpha problem's numbers (reduced normalised units)."""
+
+    c: np.ndarray  # (K, r) reduced channels
+    w: np.ndarray  # (K,) harvest weights eta (1 - alpha)
+    a: np.ndarray  # (K,) 1 + 1/g (served)
+    b: np.ndarray  # (K,) 1 + n_p / alpha (served)
+    e: np.ndarray  # (K,) EH floors in received-power units
+    served: np.ndarray  # (K,) bool
+    eh: np.ndarray  # (K,) bool
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        k, r = self.c.shape
+        return k, r, int(np.sum(self.served)), int(np.sum(self.eh))
+
+
+def dual_data(problem: SlotProblem, alpha: np.ndarray) -> DualData | None:
+    """The dual's data for ``problem`` at ``alpha``, or None when a served split is not in (0, 1)
+    (the caller then uses the conic path)."""
+    served = np.asarray(problem.served, dtype=bool)
+    eh = np.asarray(problem.eh_active, dtype=bool)
+    alpha = np.asarray(alpha, dtype=float)
+    if np.any(served & ~((alpha > 0.0) & (alpha < 1.0))) or np.any(eh & (alpha >= 1.0)):
+        return None
+    g_eff = problem.g_min * (1.0 + 1e-7)  # the conic rows' margins
+    one_minus = 1.0 - alpha
+    w = problem.eta * one_minus
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(served, 1.0 + 1.0 / g_eff, 0.0)
+        b = np.where(served, 1.0 + problem.n_p / np.where(served, alpha, 1.0), 0.0)
+        e = np.where(eh, problem.pe * (1.0 + 1e-7) / (problem.eta * one_minus) - 1.0, 0.0)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(e))):
+        return None
+    # a floor e_k <= 0 holds for every S (c_k^T S c_k >= 0): redundant, and its multiplier would
+    # only have to travel to ~1/(t |e_k|) (the conic path keeps the row; the optimum is the same)
+    eh = eh & (e > 0.0)
+    e = np.where(eh, e, 0.0)
+    return DualData(np.asarray(problem.red.c, dtype=float), w, a, b, e, served, eh)
+
+
+@dataclass(eq=False)
+class _Eval:
+    """The barrier's value at one dual point, the Cholesky factor of B and ``s``; the full
+    factors (:meth:`_Dual.factors`) only where a Newton step is taken."""
+
+    f: float
+    chol: np.ndarray
+    s: np.ndarray  # (n_S,) 1 - a lambda q
+    linv: np.ndarray | None = None  # L^-1
+    minv: np.ndarray | None = None  # B^-1
+    x_mat: np.ndarray | None = None  # B^-1 c^T (r, K)
+    q: np.ndarray | None = None  # (K, K) c B^-1 c^T
+
+
+class _Dual:
+    """Index bookkeeping of one problem: ``x = (mu, lambda_S, nu_E)`` mapped onto ``(mu, d)``."""
+
+    def __init__(self, data: DualData) -> None:
+        self.data = data
+        k, r, n_s, n_e = data.shape
+        self.k, self.r = k, r
+        self.s_idx = np.flatnonzero(data.served)
+        self.e_idx = np.flatnonzero(data.eh)
+        self.n = 1 + n_s + n_e
+        self.cost = np.concatenate([[1.0], -data.b[self.s_idx], -data.e[self.e_idx]])
+        # P: dz/dx with z = (mu, d_1..d_K), d_k = lambda_k - nu_k - w_k
+        p = np.zeros((1 + k, self.n))
+        p[0, 0] = 1.0
+        p[1 + self.s_idx, 1 + np.arange(n_s)] = 1.0
+        p[1 + self.e_idx, 1 + n_s + np.arange(n_e)] = -1.0
+        self.p = p
+        self.m_det = (k - n_s + 1) + n_s  # log det B: once for V and per unserved block; B_k share it
+        self.degree = float(self.m_det * r + self.n)  # the barrier's degree: the gap is degree / t
+        self.a_s = data.a[self.s_idx]
+        self.pd = p[1:, :]  # d = pd x - w
+        self.ct = np.ascontiguousarray(data.c.T)
+        self.cs_t = np.ascontiguousarray(data.c[self.s_idx].T)
+        self.ar_s = np.arange(n_s)
+
+    def split(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        n_s = self.s_idx.size
+        return float(x[0]), x[1 : 1 + n_s], x[1 + n_s :]
+
+    def d_coeffs(self, x: np.ndarray) -> np.ndarray:
+        return self.pd @ x - self.data.w
+
+    def evaluate(self, x: np.ndarray, t: float) -> _Eval | None:
+        """The barrier value at ``x``, or None outside the domain (the line search's test)."""
+        if x.min() <= 0.0:
+            return None
+        c = self.data.c
+        bmat = (self.ct * (self.pd @ x - self.data.w)) @ c
+        bmat.flat[:: self.r + 1] += x[0]
+        # LAPACK directly: scipy.linalg's wrappers cost more than these small factorisations
+        chol, info = lapack.dpotrf(bmat, lower=1)
+        if info != 0:
+            return None
+        diag = chol.diagonal()
+        if diag.min() <= 0.0:
+            return None
+        n_s = self.s_idx.size
+        if n_s:
+            # (dtrtri and a product: LAPACK's triangular solve dtrtrs is ~1000x slower here)
+            linv, info = lapack.dtrtri(chol, lower=1)
+            z = linv @ self.cs_t
+            s = 1.0 - self.a_s * x[1 : 1 + n_s] * np.einsum("ij,ij->j", z, z)
+            if info != 0 or s.min() <= 0.0:
+                return None
+            log_s = float(np.log(s).sum())
+        else:
+            s, log_s = np.zeros(0), 0.0
+        f = t * float(self.cost @ x) - 2.0 * self.m_det * float(np.log(diag).sum()) - log_s - float(np.log(x).sum())
+        return _Eval(f, chol, s, linv=linv if n_s else None)
+
+    def factors(self, ev: _Eval) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``B^-1``, ``B^-1 c^T`` and ``c B^-1 c^T`` from the Cholesky factor (kept on ``ev``)."""
+        if ev.minv is None or ev.x_mat is None or ev.q is None:
+            linv = ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]
+            ev.minv = linv.T @ linv
+            ev.x_mat = ev.minv @ self.ct
+            ev.q = self.data.c @ ev.x_mat
+        return ev.minv, ev.x_mat, ev.q
+
+    def newton(self, x: np.ndarray, t: float, ev: _Eval) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of the barrier objective at ``x`` (see the module docstring)."""
+        k, p, s_idx = self.k, self.p, self.s_idx
+        minv, xm, q = self.factors(ev)
+        _, lam, _ = self.split(x)
+        rm = xm.T @ xm  # c B^-2 c^T
+        qd = np.diag(q)
+        # log det B in z = (mu, d): gradient and Hessian
+        gz = np.concatenate([[np.trace(minv)], qd])
+        hz = np.empty((1 + k, 1 + k))
+        hz[0, 0] = float(np.sum(minv * minv))
+        hz[0, 1:] = hz[1:, 0] = np.diag(rm)
+        hz[1:, 1:] = q * q
+        grad = t * self.cost - self.m_det * (p.T @ gz) - 1.0 / x
+        hess = self.m_det * (p.T @ hz @ p) + np.diag(1.0 / (x * x))
+        n_s = s_idx.size
+        if n_s:
+            a, s = self.a_s, ev.s
+            # q_k's z-gradient (rows k in S) and the weighted sum of its z-Hessians
+            gq = np.empty((n_s, 1 + k))
+            gq[:, 0] = -np.diag(rm)[s_idx]
+            gq[:, 1:] = -(q[s_idx] ** 2)
+            coef = a * lam / s
+            tq = np.einsum("ik,ij,jk->k", xm, minv, xm)[s_idx]  # c_k^T B^-3 c_k
+            qs = q[s_idx]  # (n_S, K)
+            hq = np.empty((1 + k, 1 + k))
+            hq[0, 0] = 2.0 * float(coef @ tq)
+            hq[0, 1:] = hq[1:, 0] = 2.0 * (coef @ (rm[s_idx] * qs))
+            hq[1:, 1:] = 2.0 * q * ((qs.T * coef) @ qs)
+            gqx = gq @ p  # (n_S, n): x-gradient of each q_k
+            # s_k = 1 - a_k lambda_k q_k;  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
+            gs = -(a * lam)[:, None] * gqx
+            gs[self.ar_s, 1 + self.ar_s] -= a * qd[s_idx]
+            v = gs / s[:, None]
+            grad -= np.sum(v, axis=0)
+            # -sum log s: Hessian = -sum (hess s)/s + v v^T, hess s_k = -a_k(e gq^T + gq e^T + lambda_k P^T Hq_k P)
+            cross = np.zeros((self.n, self.n))
+            cross[1 : 1 + n_s, :] = (a / s)[:, None] * gqx
+            hess += cross + cross.T + p.T @ hq @ p + v.T @ v
+        return grad, hess
+
+
+def _cold_start(dual: _Dual) -> np.ndarray:
+    """``mu`` above the harvest weights' spectrum (B > 0 at lambda = nu = 0), each
+    ``lambda_k`` halfway to its bound ``1 / (a_k q_k)`` there, ``nu_k`` a hundredth of it."""
+    data = dual.data
+    c, w = data.c, data.w
+    norms2 = np.sum(c * c, axis=1)
+    mu = 2.0 * (float(np.sum(w * norms2)) + float(np.max(norms2)) * 1e-3 + 1e-12)
+    bmat = mu * np.eye(dual.r) - (c.T * w) @ c
+    q = np.einsum("kr,rs,ks->k", c, np.linalg.inv(bmat), c)
+    lam_k = 0.5 / np.maximum(data.a * q, 1e-300)
+    nu = 0.01 * lam_k[dual.e_idx]
+    nu = np.where(data.served[dual.e_idx], nu, 0.01 * mu / np.maximum(norms2[dual.e_idx], 1e-300))
+    return np.concatenate([[mu], lam_k[dual.s_idx], nu])
+
+
+def _feasible(dual: _Dual, x: np.ndarray) -> np.ndarray | None:
+    """``x`` made strictly dual feasible with small moves: a row with ``s_k <= 0`` gets a
+    smaller ``lambda_k`` (s_k grows as lambda_k falls), an indefinite B a larger ``mu``."""
+    x = x.copy()
+    n_s = dual.s_idx.size
+    c = dual.data.c
+    for _ in range(60):
+        if dual.evaluate(x, 1.0) is not None:
+            return x
+        bmat = (c.T * dual.d_coeffs(x)) @ c
+        bmat[np.diag_indices(dual.r)] += x[0]
+        chol, info = lapack.dpotrf(bmat, lower=1)
+        if info != 0 or n_s == 0:
+            x[0] *= 1.25
+            continue
+        linv, _ = lapack.dtrtri(chol, lower=1)
+        z = linv @ c[dual.s_idx].T
+        q = np.sum(z * z, axis=0)
+        lam = x[1 : 1 + n_s]
+        s_k = 1.0 - dual.a_s * lam * q
+        # lambda_k to where s_k = 0.1 (where it is below), then the loop rechecks B
+        x[1 : 1 + n_s] = np.where(s_k < 0.1, 0.9 / np.maximum(dual.a_s * q, 1e-300), lam)
+    return None
+
+
+def _synchronised_t(dual: _Dual, x: np.ndarray) -> float | None:
+    """The barrier parameter at which ``x`` is most central (least Newton decrement): the
+    Hessian does not depend on t, the gradient is affine in it (``g0 + t cost``)."""
+    ev = dual.evaluate(x, 0.0)
+    if ev is None:
+        return None
+    g0, hess = dual.newton(x, 0.0, ev)
+    chol, info = lapack.dpotrf(hess, lower=1)
+    if info != 0:
+        return None
+    sol, info = lapack.dpotrs(chol, np.column_stack([dual.cost, g0]), lower=1)
+    if info != 0:
+        return None
+    denom = float(dual.cost @ sol[:, 0])
+    t = -float(dual.cost @ sol[:, 1]) / denom if denom > 0 else -1.0
+    return t if t > 0 and math.isfinite(t) else None
