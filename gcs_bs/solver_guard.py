@@ -2,9 +2,10 @@
 
 A solver is third-party code that may fail on data it finds hard: Clarabel raises
 ``pyo3_runtime.PanicException`` (a ``BaseException``, so a plain ``except Exception`` misses
-it) on an ``Eigval error`` of an ill-conditioned 20-UAS SDP, cvxpy raises ``SolverError``,
-and any of them may raise ``ValueError`` or ``ArithmeticError`` inside. :func:`solver_call`
-wraps exactly the solver's own call and turns each of these into :class:`SolverFailure`,
+it) on an ``Eigval error`` of an ill-conditioned 20-UAS SDP, a bare ``Exception`` on data it
+refuses ("Bad input data: ..."), cvxpy raises ``SolverError``, and any of them may raise
+``ValueError`` or ``ArithmeticError`` inside. :func:`solver_call` wraps exactly the solver's
+own call (nothing of ours) and turns each of these into :class:`SolverFailure`,
 which the slot decider answers with a safe decision (:mod:`gcs_bs.beamforming.fallback`),
 logs with the solver's input and counts. ``KeyboardInterrupt``, ``SystemExit`` and every
 other ``BaseException`` pass through untouched; so do our own errors outside the wrapped call.
@@ -75,7 +76,7 @@ def solver_call(solver: str, faults: FaultInjector | None = None) -> Iterator[No
         yield
     except SolverFailure:
         raise
-    except (ArithmeticError, ValueError, RuntimeError, TypeError, AttributeError) as exc:
+    except Exception as exc:  # the body is the solver's call alone: whatever it raises is its failure
         raise SolverFailure(solver, f"{type(exc).__name__}: {exc}") from exc
     except BaseException as exc:
         if not is_solver_panic(exc):

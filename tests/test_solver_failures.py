@@ -48,6 +48,24 @@ def test_solver_call_converts_solver_errors_and_lets_interrupts_through() -> Non
     assert faults.injected == 2
 
 
+def test_a_real_clarabel_error_becomes_a_solver_failure() -> None:
+    """Clarabel raises a bare ``Exception`` on data it refuses (no ValueError): still a failure."""
+    import clarabel
+    import scipy.sparse as sp
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    with pytest.raises(SolverFailure, match="clarabel: Exception: Bad input data"), solver_call("clarabel"):
+        clarabel.DefaultSolver(
+            sp.csc_matrix((2, 2)),
+            np.ones(2),
+            sp.csc_matrix(np.eye(2)),
+            np.ones(2),
+            [clarabel.NonnegativeConeT(5)],
+            settings,
+        )
+
+
 def test_fallback_decision_is_within_pmax_and_self_consistent() -> None:
     """MRT at the paper scenario's start positions: every UAS served within Pmax, the split
     the closed form of the rank-one beams."""
