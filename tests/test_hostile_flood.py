@@ -12,6 +12,7 @@ run with the same seed (lockstep: the outcome depends on nothing but the valid f
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 import time
@@ -45,6 +46,9 @@ STOP_BEFORE_END_SLOTS = 40
 #: (4 MiB asked) that a process drains every slot: no genuine frame is lost, and the kernel's
 #: drop count (asserted 0) proves it
 ROUNDS_PER_SLOT = 3
+#: source sockets the rounds rotate over: 3 rounds a slot of <= 14 datagrams a port, so each
+#: source sends < 3 a slot (a burst of 10 slots' rounds: < 30 from each, below the 256 burst)
+SOURCES = 16
 _NAN, _INF = float("nan"), float("inf")
 
 
@@ -146,8 +150,15 @@ def _flood(run: SitlRun, key: bytes, counts: dict[str, dict[str, int]], slot: li
         "gcs": run.gcs_address,
         **{f"uas{k}": a for k, a in run.vehicle_addresses.items()},
     }
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+    # from SOURCES sockets in turn: each source stays below its per-source rate limit (16
+    # datagrams per slot plus 176 per wall second; protocol/mavlink/ratelimit.py), so every
+    # datagram is parsed and counted by its kind (test_fuzz_ports covers the limit itself)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(SOURCES)]
+    with contextlib.ExitStack() as stack:
+        for sock in socks:
+            stack.enter_context(sock)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        sock = socks[0]
         for name, addr in ports.items():  # a few datagrams of the largest size UDP carries
             for _ in range(5):
                 sock.sendto(rng.integers(0, 256, MAX_DATAGRAM_BYTES, dtype=np.uint8).tobytes(), addr)
@@ -159,6 +170,7 @@ def _flood(run: SitlRun, key: bytes, counts: dict[str, dict[str, int]], slot: li
             if rounds >= ROUNDS_PER_SLOT * (slot[0] + 10):
                 time.sleep(0.001)  # wait for the run: every process reads its socket each slot
                 continue
+            sock = socks[rounds % SOURCES]
             for name, addr in ports.items():
                 target = None if name == "gcs" else int(name[3:])
                 for kind, data in _garbage(rng, codecs, target, 10**6):  # a future slot: only the values are wrong
@@ -223,6 +235,7 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) ->
         c = [r.value for r in log.messages([f"/uas{k}/counters"])][-1]
         p = c["parser"]
         assert c["kernel_dropped"] == 0  # measured (SO_RXQ_OVFL): the paced flood cost no datagram
+        assert "rate_limited" not in c["rejected"]  # spread over SOURCES, each below its limit
         assert p["datagrams"] >= sum(sent.values())
         # the largest datagrams UDP carries (65,507 bytes) arrive whole and are skipped as garbage
         # (the codec's oversized_datagrams counts only larger ones, which UDP cannot deliver)
@@ -241,6 +254,7 @@ def test_every_kind_of_bad_input_is_dropped_and_counted(runs: dict[str, Any]) ->
     station = [r.value for r in log.messages(["/gcs/summary"])][-1]
     sent = info["counts"]["gcs"]
     assert station["kernel_dropped"] == 0
+    assert "rate_limited" not in station["rejected"]
     assert station["parser"]["datagrams"] >= sum(sent.values())  # the flood landed while the GCS flew
     assert station["parser"]["wrong_link"] == sent["stranger"]  # signed, but on a link no vehicle uses
     assert station["parser"]["bytes"] >= sent["oversized"] * MAX_DATAGRAM_BYTES
