@@ -59,27 +59,37 @@ class EscapePrimitives:
         self._frac = np.array([f for _ in targets for f in _TURN_FRACTIONS])
         self._a_turn = np.where(np.isnan(self._target), a_disc, a_turn)
 
+    #: the few tried first (straight and gently turning, at the current and the hold speed): one
+    #: of them is clear for most inputs, and a smaller set is a cheaper pass
+    FIRST_ROWS = (14, 0, 15, 16, 1, 2)
+
     def __len__(self) -> int:
         return int(self._target.shape[0])
 
-    def predict(self, state: np.ndarray, wind_mps: np.ndarray, steps: int) -> PrimitivePaths:
-        """The primitives flown ``steps`` slots from ``state`` ``[x, y, theta, v]`` in a constant wind."""
+    def predict(
+        self, state: np.ndarray, wind_mps: np.ndarray, steps: int, rows: np.ndarray | None = None
+    ) -> PrimitivePaths:
+        """The primitives (``rows`` of the set, default all) flown ``steps`` slots from ``state``
+        ``[x, y, theta, v]`` in a constant wind."""
         lim, h = self.limits, self.dt_s
         x, y, th0, v0 = (float(a) for a in state)
-        target = np.where(np.isnan(self._target), v0, self._target)
+        sel = slice(None) if rows is None else rows
+        target, frac, a_turn = self._target[sel], self._frac[sel], self._a_turn[sel]
+        count = target.shape[0]
+        target = np.where(np.isnan(target), v0, target)
         k = np.arange(steps + 1, dtype=float)
         reach = k[None, :] * (h * self.a_s)
         v = v0 + np.clip((target - v0)[:, None], -reach, reach)  # (P, steps + 1): speed at each step start
         v_ref = np.maximum(np.maximum(target, v0), lim.min_speed_mps)
-        omega = self._frac * self._a_turn / v_ref
+        omega = frac * a_turn / v_ref
         th = th0 + (h * omega)[:, None] * k[None, :]
         th_m = th[:, :-1] + (0.5 * h * omega)[:, None]
         v_m = 0.5 * (v[:, :-1] + v[:, 1:])
         vel = v_m * np.exp(1j * th_m) + complex(wind_mps[0], wind_mps[1])
         pos = complex(x, y) + h * np.cumsum(vel, axis=1)
-        end_p = pos[:, -1] if steps else np.full(len(self), complex(x, y))
+        end_p = pos[:, -1] if steps else np.full(count, complex(x, y))
         end = np.stack([end_p.real, end_p.imag, th[:, -1], v[:, -1]], axis=1)
-        a_t = (v[:, 1] - v[:, 0]) / h if steps else np.zeros(len(self))
+        a_t = (v[:, 1] - v[:, 0]) / h if steps else np.zeros(count)
         a_n = omega * max(v0, lim.min_speed_mps)
         c, s = np.cos(th0), np.sin(th0)
         first = np.stack([a_t * c - a_n * s, a_t * s + a_n * c], axis=1)

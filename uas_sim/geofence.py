@@ -165,6 +165,7 @@ class Geofence:
         self._a_max = max(float(np.min(np.abs(np.concatenate([self._lo, self._hi])))), 1e-6)
         self._a_box = float(np.hypot(*np.maximum(np.abs(self._lo), np.abs(self._hi))))
         self._primitives = EscapePrimitives(limits, dt_s, speeds[0])
+        self._first_rows = np.array(EscapePrimitives.FIRST_ROWS)
         self._ahead_s = ahead
         self._bounded = bool(
             np.all(np.isfinite([airspace.x_min_m, airspace.x_max_m, airspace.y_min_m, airspace.y_max_m]))
@@ -361,17 +362,18 @@ class Geofence:
         offset: int,
         before: np.ndarray | None = None,
         zones: np.ndarray | None = None,
+        rows: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The primitives (:mod:`uas_sim.fence_primitives`) from ``x`` at ``t_s``, which is step ``offset``
         of the horizon (1: after the requested input's slot, whose end ``x`` is); ``before`` the
         positions ``(m, 2)`` already flown in the horizon's first ``offset`` steps; ``zones`` the indices
         of the zones to look at (default all). Per primitive as :meth:`_rollout`: the smallest margin,
-        the end margin, its zone (-1: airspace), the first input.
+        the end margin, its zone (-1: airspace), the first input. ``rows``: a subset of the primitives.
 
         With a subset, a zone left out must have :meth:`_bounds` at least ``r``: then the smallest
         margin found is ``>= r`` exactly when the one over all zones is (the left-out zones' margins,
         the terminal one included, are all ``>= r``), so the acceptance test is unchanged."""
-        paths = self._primitives.predict(x, wind, self.steps - offset)
+        paths = self._primitives.predict(x, wind, self.steps - offset, rows)
         pos = paths.position_m  # complex (P, n)
         if before is not None and offset:
             pos = np.concatenate([np.broadcast_to(before[None, :], (pos.shape[0], before.shape[0])), pos], axis=1)
@@ -422,9 +424,11 @@ class Geofence:
             return accept
         # the requested input for one slot, then the primitives (one numpy pass): the usual answer
         x1 = self._step(x0[None, :], np.minimum(np.maximum(u, self._lo), self._hi)[None, :], wind)[0]
-        p_worst, _, p_which, _ = self._primitive_margins(
-            x1, t_s + self.dt_s, wind, 1, np.array([complex(x1[0], x1[1])]), near
-        )
+        flown = np.array([complex(x1[0], x1[1])])
+        p_worst, _, _, _ = self._primitive_margins(x1, t_s + self.dt_s, wind, 1, flown, near, self._first_rows)
+        if float(np.max(p_worst)) >= release_m:
+            return accept
+        p_worst, _, p_which, _ = self._primitive_margins(x1, t_s + self.dt_s, wind, 1, flown, near)
         if float(np.max(p_worst)) >= release_m:
             return accept
         worst, _end, which, _ = self._rollout(x0, t_s, wind, u)
