@@ -28,6 +28,7 @@ from logs.record_version import (
 )
 from logs.records_gcs import (
     BeamformingRecord,
+    CertificateRecord,
     DecisionRecord,
     EstimateRecord,
     ReferenceRecord,
@@ -36,6 +37,7 @@ from logs.records_gcs import (
     TimingRecord,
     UasDecisionRecord,
 )
+from logs.records_solver import SolverFailureRecord
 from logs.records_uas import (
     CountersRecord,
     FailsafeRecord,
@@ -52,6 +54,7 @@ __all__ = [
     "RECORD_KINDS",
     "RENAMES",
     "BeamformingRecord",
+    "CertificateRecord",
     "CountersRecord",
     "DecisionRecord",
     "EstimateRecord",
@@ -62,6 +65,7 @@ __all__ = [
     "LinkDrawRecord",
     "ReferenceRecord",
     "ResumeRecord",
+    "SolverFailureRecord",
     "SummaryRecord",
     "TimingRecord",
     "TruthRecord",
@@ -81,6 +85,7 @@ RECORD_KINDS: Mapping[str, type] = {
         ReferenceRecord,
         SummaryRecord,
         ResumeRecord,
+        SolverFailureRecord,
         TruthRecord,
         LinkDrawRecord,
         CountersRecord,

@@ -115,6 +115,9 @@ class RunSummary:
     missed_deadlines: int = 0
     lockstep: bool = True
     gcs_dropped: dict[str, int] = field(default_factory=dict)
+    #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
+    stale_estimates: dict[int, int] = field(default_factory=dict)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -127,6 +130,8 @@ class RunSummary:
             "lockstep": self.lockstep,
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
+            "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
+            "solver_failures": self.solver_failures,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -179,7 +184,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     lost = set(station.lost) if station is not None else set()
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
-    times = np.array([t.total_s for t in timing]) if timing else np.array([math.nan])
+    times = np.array([t.total_s for t in timing])
+    has_gcs = any(f.process.startswith("gcs") for f in run.files)  # gcs, or a restarted one kept as gcs-<n>
     out = []
     for uas in scenario.uas:
         k = uas.id
@@ -246,17 +252,22 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 fence=fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
             )
         )
-    pct = {
-        "p50": float(np.nanpercentile(times, 50)),
-        "p90": float(np.nanpercentile(times, 90)),
-        "p99": float(np.nanpercentile(times, 99)),
-        "max": float(np.nanmax(times)),
-    }
+    if times.size:
+        pct = {
+            "p50": float(np.percentile(times, 50)),
+            "p90": float(np.percentile(times, 90)),
+            "p99": float(np.percentile(times, 99)),
+            "max": float(np.max(times)),
+        }
+    else:  # no GCS log (a folder of vehicle logs, `lawn-swipt fleet`'s) or none of its slots: no times
+        pct = dict.fromkeys(("p50", "p90", "p99", "max"), math.nan)
     files = {f.process: {"finished": f.finished, "messages": f.messages_read, "error": f.error} for f in run.files}
     return RunSummary(
         str(run_dir),
         run.finished,
-        station.end_reason if station is not None else "cut short (no GCS summary)",
+        station.end_reason
+        if station is not None
+        else ("cut short (no GCS summary)" if has_gcs else "no GCS log (vehicle logs only: no reference, no RMSE)"),
         station.slots if station is not None else len(timing),
         tuple(out),
         pct,
@@ -264,6 +275,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.missed_deadlines if station is not None else 0,
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
+        {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
+        {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
     )
 
 
@@ -289,7 +302,19 @@ def format_summary(s: RunSummary) -> str:
             )
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
+    if s.stale_estimates:
+        lines.append(
+            "GCS decided on stale estimates (no fresh position report): "
+            + ", ".join(f"UAS {k} {v} slots" for k, v in sorted(s.stale_estimates.items()))
+        )
+    if s.solver_failures:
+        lines.append(
+            "GCS solver failures survived: " + ", ".join(f"{k} {v}" for k, v in sorted(s.solver_failures.items()))
+        )
     st = s.slot_time_s
+    if math.isnan(st["p50"]):
+        lines.append("GCS slot time: not recorded (no GCS timing in the logs)")
+        return "\n".join(lines)
     lines.append(
         f"GCS slot time: p50 {st['p50'] * 1e3:.2f} ms, p90 {st['p90'] * 1e3:.2f} ms, "
         f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"

@@ -11,7 +11,15 @@ import numpy as np
 from gcs_bs.errors import GcsError
 from protocol.scenario import Scenario
 
-__all__ = ["SCHEMES", "BeamformingDecision", "BeamformingError", "Scheme", "SlotRequest"]
+__all__ = [
+    "SCHEMES",
+    "BeamformingDecision",
+    "BeamformingError",
+    "FeasibilityCertificate",
+    "Scheme",
+    "SlotCertificate",
+    "SlotRequest",
+]
 
 Scheme = Literal["exact", "paper", "fairness", "mrt", "random-ps"]
 SCHEMES: tuple[str, ...] = ("exact", "paper", "fairness", "mrt", "random-ps")
@@ -79,6 +87,47 @@ class SlotRequest:
         return int(self.position_m.shape[0])
 
 
+@dataclass(frozen=True)
+class FeasibilityCertificate:
+    """Why a slot's streams were (or were not) all served, when the AO's own starts failed.
+
+    ``method``: ``none`` (every reachable stream is servable: the AO restarted from the
+    minimum-power point), ``enumeration`` (every subset tested, largest first) or ``greedy``.
+    ``full_lower_w`` is a certified lower bound on the power that serves every reachable
+    stream (> Pmax proves it cannot be done), ``full_upper_w`` the power of the best point
+    found for them (inf if none); ``kept_power_w`` the power of a verified point serving the
+    streams kept; ``tests`` the minimum-power tests run; ``floors_dropped`` whether the EH
+    floors had to go to serve the kept streams (:mod:`gcs_bs.beamforming.feasibility`)."""
+
+    method: str
+    full_lower_w: float
+    full_upper_w: float
+    kept_power_w: float
+    tests: int
+    floors_dropped: bool
+
+
+@dataclass(frozen=True)
+class SlotCertificate:
+    """A slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): how many ran, how many
+    fell back to Clarabel (certificate not met) or proved their problem infeasible, the worst
+    relative gap and row residual of the certified ones, and the duals (``mu``; ``lam`` per
+    UAS, 0 unserved) and method (``dual``, ``dual-infeasible``, ``clarabel``) of the last."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    @property
+    def fallback(self) -> bool:
+        return self.fallbacks > 0
+
+
 def _complex_json(a: np.ndarray) -> Any:
     return np.stack([a.real, a.imag], axis=-1).tolist()
 
@@ -96,7 +145,10 @@ class BeamformingDecision:
     ``harvest_history_w`` the sum of P^e after every iteration. ``sdp_rank`` is the numerical
     rank of each W_k returned by the solver, before the rank-one construction.
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
-    ``probe_gained`` says whether this slot's probes improved the objective.
+    ``probe_gained`` says whether this slot's probes improved the objective. ``certificate``
+    summarises the slot's dual solves (None when no dual solver ran). ``search_solves`` says
+    how many of ``solver_status`` (the last ones) the split search made; ``feasibility`` is the
+    exact stream test's certificate when the AO's starts failed (None otherwise).
     """
 
     scheme: str
@@ -124,6 +176,9 @@ class BeamformingDecision:
     sdp_rank: np.ndarray
     probe_age: int = 0
     probe_gained: bool = False
+    certificate: SlotCertificate | None = None
+    search_solves: int = 0
+    feasibility: FeasibilityCertificate | None = None
 
     @property
     def sum_harvested_w(self) -> float:
