@@ -45,10 +45,17 @@ class RunOptions:
 
     seed: int | None = None
     lockstep: bool = True
+    #: lockstep no faster than this many times real time (None: as fast as possible)
+    speedup: float | None = None
     duration_s: float | None = None
     scheme: str = "exact"
     controller: str = "mpc"
     mavlink_out: tuple[str, ...] = ()
+    #: what the ``mavlink_out`` endpoints get: ``common`` (the common dialect's messages only, so
+    #: every tool decodes every frame) or ``lawn`` (the LAWN_* messages too)
+    mavlink_out_dialect: str = "common"
+    #: further telemetry outputs that always get the LAWN_* messages (the kit's own tap)
+    mavlink_tap: tuple[str, ...] = ()
     gcs_bind: str = "127.0.0.1:0"
     vehicle_bind_host: str = "127.0.0.1"
     start_timeout_s: float = 60.0
@@ -65,6 +72,11 @@ class RunOptions:
     #: LAWN_SWIPT_KEY_FILE in the environment) a per-run key is made in ``<run>/signing.key`` (0600)
     signing: str = "required"
     key_file: str | None = None
+    #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
+    fence: str = "nfz"
+    failsafe_action: str = "hold"
+    #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
+    inject_solver_failure_every: int = 0
 
 
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
@@ -178,6 +190,10 @@ class SitlRun:
         ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
+        if o.speedup is not None:
+            gcs_args += ["--speedup", repr(float(o.speedup))]
+        if o.inject_solver_failure_every:
+            gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
@@ -255,9 +271,12 @@ class SitlRun:
         if uas_id in self.spawns:
             args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
         for endpoint in o.mavlink_out:
-            args += ["--out", endpoint]
+            args += ["--out-lawn" if o.mavlink_out_dialect == "lawn" else "--out", endpoint]
+        for endpoint in o.mavlink_tap:
+            args += ["--out-lawn", endpoint]
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
+        args += ["--fence", o.fence, "--failsafe-action", o.failsafe_action]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
         if wait:

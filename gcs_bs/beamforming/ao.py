@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcs_bs.beamforming.alpha_search import SearchPoint, harvest_gradient, search_split
 from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.geometry import closed_form_alpha, lift
 from gcs_bs.beamforming.probe import AoState, Outcome, ProbePolicy, probe_split
@@ -40,7 +41,11 @@ class _Trace:
     harvest: list[float] = field(default_factory=list)
     statuses: list[str] = field(default_factory=list)
     solver_time_s: float = 0.0
+    search_solves: int = 0
+    search_gained: bool = False
     best: _Point | None = None
+    #: the split and solve whose beams gave ``best`` (the split search starts there)
+    best_solve: tuple[np.ndarray, ConicResult] | None = None
 
     def solved(self, res: ConicResult) -> None:
         self.statuses.append(res.status)
@@ -89,8 +94,13 @@ def conic_ao(
     state: AoState,
     policy: ProbePolicy,
     max_iterations: int,
+    search_factor: float = 0.1,
+    max_search_solves: int = 12,
 ) -> AoResult:
-    """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``."""
+    """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``;
+    for ``exact`` then the quasi-Newton split search until a step's predicted gain is below
+    ``search_factor`` times the run's tolerance (relative), within ``max_search_solves``
+    solves (0: none)."""
     red, served = problem.red, problem.served
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
@@ -104,11 +114,61 @@ def conic_ao(
         state = decision.state
         if decision.accept and point is not None:
             trace.accept(point)
+            trace.best_solve = (np.where(served, alpha, 0.0), res)
         if decision.action == "stop" or trace.best is None:
             break
         best = trace.best
         alpha = best.alpha if decision.probe is None else probe_split(decision.probe, best.alpha, served, best.harvest)
+    if (
+        max_search_solves > 0
+        and trace.best is not None
+        and conic.kind == "psd"
+        and not conic.fairness
+        and not state.fixed_split
+    ):
+        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves)
     return _result(problem, conic, directions, trace, alpha0, state)
+
+
+def _search(
+    problem: SlotProblem,
+    conic: BeamConic,
+    trace: _Trace,
+    value: Callable[[np.ndarray], float],
+    tolerance: float,
+    max_solves: int,
+) -> None:
+    """The quasi-Newton split search (:mod:`~gcs_bs.beamforming.alpha_search`) from the AO's
+    best split; its end point, re-split in closed form, is accepted if it gains."""
+    served = problem.served
+
+    def point(alpha: np.ndarray, res: ConicResult) -> SearchPoint | None:
+        if not res.ok or res.lam is None or res.nu is None:
+            return None
+        rec = res.received
+        harvest = float(np.sum(problem.eta * (1.0 - alpha) * (rec.sum(axis=1) + 1.0)))
+        return SearchPoint(alpha, harvest, harvest_gradient(problem, alpha, rec, res.lam, res.nu), res)
+
+    def evaluate(alpha: np.ndarray) -> SearchPoint | None:
+        res = conic.solve(problem, np.where(served, alpha, 0.0))
+        trace.solved(res)
+        trace.search_solves += 1
+        return point(alpha, res)
+
+    best = trace.best
+    assert best is not None and trace.best_solve is not None
+    start = point(*trace.best_solve)  # the AO's own solve: its multipliers cost nothing more
+    if start is None:
+        return
+    end, _ = search_split(start, evaluate, served, tolerance, max_solves)
+    if end is start:
+        return
+    res = end.result
+    assert isinstance(res, ConicResult)
+    found, _ = _evaluate(problem, res, end.alpha, False, value)
+    if found.value > best.value:
+        trace.accept(found)
+        trace.search_gained = True
 
 
 def _result(
@@ -136,11 +196,12 @@ def _result(
         True,
         w_blocks,
         best.alpha,
-        len(trace.objective),
+        len(trace.objective) - int(trace.search_gained),  # AO iterations: the search's point is extra
         tuple(trace.objective),
         tuple(trace.harvest),
         tuple(trace.statuses),
         trace.solver_time_s,
         state.probed,
         state.gained,
+        trace.search_solves,
     )
