@@ -24,6 +24,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import with_overrides
 from protocol.scenario_random import RandomScenarioOptions, generate_scenario
 
+if TYPE_CHECKING:
+    from logs.reader import RunLog
+
 __all__ = [
     "LINKS",
     "LOSSLESS_EPS",
@@ -47,6 +51,7 @@ __all__ = [
     "fly_sitl",
     "link_scenario",
     "run_corpus",
+    "sitl_outcome",
     "stress_scenario",
 ]
 
@@ -246,17 +251,13 @@ def stress_scenario(
     return ScenarioResult(*head, "", references, tuple(flights)), scenario
 
 
-def _hold_exposure(run_dir: Path, scenario: Scenario, uas_id: int) -> tuple[int, float]:
+def _hold_exposure(run: RunLog, scenario: Scenario, uas_id: int) -> tuple[int, float]:
     """Slots UAS ``uas_id`` flew with no command received (failsafe hold, or waiting after its last
     command until the run ended), and its smallest NFZ clearance over them (inf: none)."""
-    from logs.reader import open_run
     from logs.records import LinkDrawRecord, TruthRecord
 
-    run = open_run(run_dir)
     commanded = {d.slot for d in run.records(LinkDrawRecord, f"uas{uas_id}")}
     rows = sorted(run.records(TruthRecord, f"uas{uas_id}"), key=lambda r: r.slot)
-    if not commanded:
-        return 0, math.inf
     held = [i for i, r in enumerate(rows) if r.slot not in commanded]
     # an uncommanded slot n is flown from row n to row n + 1: both ends are the hold's
     ends = sorted({j for i in held for j in (i, i + 1) if j < len(rows)})
@@ -271,7 +272,6 @@ def _hold_exposure(run_dir: Path, scenario: Scenario, uas_id: int) -> tuple[int,
 def fly_sitl(scenario: Scenario, seed: int, link: str, controller: str, scheme: str, run_dir: Path) -> FlightResult:
     """Fly ``scenario`` (corpus seed ``seed``) as a lockstep SITL run over ``link``; its outcome from the logs."""
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
-    from logs.summary import summarise_run
 
     flown = link_scenario(scenario, link)
     options = RunOptions(lockstep=True, scheme=scheme, controller=controller)
@@ -279,11 +279,21 @@ def fly_sitl(scenario: Scenario, seed: int, link: str, controller: str, scheme: 
         status = run.wait()
     if status != 0:
         raise LaunchError(f"corpus seed {seed}: the GCS exited with status {status}; see {run_dir / 'gcs.stderr'}")
+    return sitl_outcome(flown, run_dir)
+
+
+def sitl_outcome(flown: Scenario, run_dir: Path) -> FlightResult:
+    """A finished SITL run's outcome from its logs (``flown``: the scenario it flew, link included)."""
+    from logs.reader import open_run
+    from logs.summary import summarise_run
+
+    link = "lossless" if flown.link.target_eps <= LOSSLESS_EPS else "lossy"
     summary = summarise_run(run_dir)
+    log = open_run(run_dir)
     uas = []
     for u in summary.uas:
         clear, zone = _nearest(u.clearance_m)
-        hold_slots, hold_clear = _hold_exposure(run_dir, flown, u.uas_id)
+        hold_slots, hold_clear = _hold_exposure(log, flown, u.uas_id)
         miss = ""
         if not u.arrived:
             miss = (
