@@ -21,6 +21,7 @@ from protocol.keys import add_signing_arguments, generate_key, load_signing_key,
 from protocol.mavlink import UdpTransport, load_dialect, parse_endpoint
 from protocol.process import host_port, install_stop_handlers, load_run_scenario, parent_watch, write_ready_file
 from uas_sim.errors import UasSimUserError
+from uas_sim.failsafe import FAILSAFE_ACTIONS
 from uas_sim.geofence import FENCE_TYPES
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
@@ -57,7 +58,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="udpout:HOST:PORT",
-        help="also stream this vehicle's MAVLink to HOST:PORT (repeatable)",
+        help="also stream this vehicle's telemetry to HOST:PORT, common-dialect messages only (repeatable)",
+    )
+    p.add_argument(
+        "--out-lawn",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="as --out, with the project's LAWN_* messages too (repeatable)",
     )
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     p.add_argument("--run-dir", type=Path, default=None, help="write uas<ID>.mcap here")
@@ -89,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="nfz",
         help="what the geofence keeps: the NFZs (nfz, default), the NFZs and the airspace edge (all), or nothing (off)",
     )
+    p.add_argument(
+        "--failsafe-action",
+        choices=FAILSAFE_ACTIONS,
+        default="hold",
+        help="after --failsafe-s without the GCS: loiter clear of the zones (hold, default), land where clear "
+        "(land), or return to the start and land there (rtl)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -102,10 +117,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed = scenario.seed
         if args.id not in {u.id for u in scenario.uas}:
             raise UasSimUserError(f"--id {args.id}: no such UAS in the scenario")
-        outputs = []
-        for text in args.out:
+        outputs, lawn_outputs = [], set()
+        for text in [*args.out, *args.out_lawn]:
             ep = parse_endpoint(text)
             outputs.append((ep.host, ep.port))
+        for text in args.out_lawn:
+            ep = parse_endpoint(text)
+            lawn_outputs.add((ep.host, ep.port))
         if not (math.isfinite(args.failsafe_s) and args.failsafe_s > 0):
             raise UasSimUserError(f"--failsafe-s must be > 0, got {args.failsafe_s}")
         signing, sign_gcs = None, False
@@ -138,6 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             sign_gcs,
             args.failsafe_s,
             args.fence,
+            frozenset(lawn_outputs),
+            args.failsafe_action,
         )
         transport = UdpTransport(bind=args.bind)
         log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None

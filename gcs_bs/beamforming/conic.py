@@ -25,6 +25,10 @@ fairness epigraph variable ``tau`` if asked. Constraint rows (``A x + s = b``):
 
 with ``a_k(Y) = c_k^T Y c_k``, each UAS row divided by ``|c_k|^2`` for conditioning. An
 inactive row (unserved UAS, unreachable EH floor) is zeroed with ``b = 1``.
+
+Clarabel's set-up, update and solve run under :func:`~gcs_bs.solver_guard.solver_call`:
+an exception or panic there (``Eigval error`` on some 20-UAS slots) is a
+:class:`~gcs_bs.solver_guard.SolverFailure`, and the solver object is rebuilt next time.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import scipy.sparse as sp
 
 from gcs_bs.beamforming.decision import BeamformingError
 from gcs_bs.beamforming.problem import SlotProblem
+from gcs_bs.solver_guard import FaultInjector, solver_call
 
 __all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
@@ -85,13 +90,23 @@ class ConicResult:
     tau: float
     solve_time_s: float
     wall_time_s: float
+    #: Multipliers in harvest units (normalised, objective ``sum_k eta_k (1 - alpha_k) a_k(S)``),
+    #: NaN where the solver gives none: ``lam[k]`` of the SINR row
+    #: ``(1 + 1/g_k) a_k(W_k) - a_k(S) >= 1 + n_p / alpha_k`` and ``nu[k]`` of the EH row
+    #: ``a_k(S) + 1 >= pe / (eta_k (1 - alpha_k))`` (0 where inactive). The split's sensitivities
+    #: follow from them (:func:`gcs_bs.beamforming.alpha_search.harvest_gradient`).
+    lam: np.ndarray | None = None
+    nu: np.ndarray | None = None
 
 
 class BeamConic:
     """A Clarabel problem for one shape ``(kind, K, r, fairness)``, updated in place per slot."""
 
-    def __init__(self, kind: BlockKind, n_uas: int, r: int, fairness: bool) -> None:
+    def __init__(
+        self, kind: BlockKind, n_uas: int, r: int, fairness: bool, faults: FaultInjector | None = None
+    ) -> None:
         self.kind, self.k, self.r, self.fairness = kind, n_uas, r, fairness
+        self.faults = faults  # the test-only fault injection (guard module), or None
         self.n_blocks = n_uas + 1 if kind == "psd" else n_uas
         self.m = r * (r + 1) // 2 if kind == "psd" else 1
         self.n = self.n_blocks * self.m + (1 if fairness else 0)
@@ -130,6 +145,8 @@ class BeamConic:
         self._tau = self._data[self.n_cone * n_col :]  # the tau column's top rows (fairness), a view
         self._b = np.zeros(n_rows)
         self._b[n_uas] = 1.0
+        #: the last :meth:`_write`'s row scales: the objective's, the SINR and EH rows'
+        self._scales: tuple[float, np.ndarray, np.ndarray] = (1.0, np.ones(n_uas), np.ones(n_uas))
 
     def _functionals(self, c: np.ndarray, directions: np.ndarray | None) -> np.ndarray:
         """``F[k, b, :]``: coefficients of ``a_k(Y_b)`` on block b's variables."""
@@ -148,16 +165,19 @@ class BeamConic:
         c = problem.red.c
         f = self._functionals(c, directions)  # (K, nb, m)
         q, t_scale = self._write(problem, np.asarray(alpha), f)
-        if self._solver is None:
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            settings.presolve_enable = False
-            settings.input_sparse_dropzeros = False
-            a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
-            self._solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
-        else:
-            self._solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
-        sol = self._solver.solve()
+        solver, self._solver = self._solver, None  # kept only once this solve returned normally
+        with solver_call("clarabel", self.faults):
+            if solver is None:
+                settings = clarabel.DefaultSettings()
+                settings.verbose = False
+                settings.presolve_enable = False
+                settings.input_sparse_dropzeros = False
+                a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
+                solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
+            else:
+                solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
+            sol = solver.solve()
+        self._solver = solver
         t_end = time.perf_counter()
         return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)
 
@@ -190,8 +210,11 @@ class BeamConic:
         b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
+        z_scale = float(np.sum(weights * norm2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self._scales = (z_scale, np.where(served, 1.0 / (noise + problem.n_p / alpha), 0.0), eh_scale)
         if not self.fairness:
-            obj = np.einsum("k,kbm->bm", weights, f) / float(np.sum(weights * norm2))
+            obj = np.einsum("k,kbm->bm", weights, f) / z_scale
             q[: self.n_cone] = -obj.reshape(-1)
             return q, 0.0
         ell = problem.ell / np.mean(problem.ell)
@@ -215,6 +238,20 @@ class BeamConic:
             y = np.maximum(x[: self.n_cone], 0.0).reshape(nb, 1, 1)
         received = np.einsum("kbm,bm->kb", f, x[: self.n_cone].reshape(nb, m)) if ok else np.zeros((self.k, nb))
         tau = float(x[self.n_cone] * t_scale) if self.fairness and ok else 0.0
+        lam = nu = None
+        if ok and not self.fairness:  # Clarabel's z: the objective's sensitivity to each row's b
+            z_scale, sinr_scale, eh_scale = self._scales
+            z = np.asarray(sol.z)
+            lam = z_scale * z[: self.k] * sinr_scale
+            nu = z_scale * z[self.k + 1 : 2 * self.k + 1] * eh_scale
         return ConicResult(
-            ok=ok, status=status, y=y, received=received, tau=tau, solve_time_s=solve_s, wall_time_s=wall_s
+            ok=ok,
+            status=status,
+            y=y,
+            received=received,
+            tau=tau,
+            solve_time_s=solve_s,
+            wall_time_s=wall_s,
+            lam=lam,
+            nu=nu,
         )
