@@ -6,8 +6,8 @@ first corpus seed (0, 1, 2, ...) that ``lawn-swipt scenario random`` builds with
 scenario is flown over both links for flight seed 0; asserted: no reference enters a margin (the
 planner's guarantee), no flight enters an NFZ (the margin may be used), every reference and
 every flight arrives (the loop flies each reference's length plus 20 s, so arrival is within
-the horizon whenever the reference arrives). A case that fails today because MPC keep-out in
-flight is still open is marked xfail(strict=True), so it flips to a failure once it passes.
+the horizon whenever the reference arrives). A case that fails for a known open reason is
+listed in :data:`XFAIL` (xfail, strict: it turns into a failure once it passes).
 """
 
 from __future__ import annotations
@@ -27,12 +27,10 @@ from protocol.scenario_random import RandomScenarioOptions, generate_scenario
 FIRST_SEED = {"overlap": 0, "on_line": 0, "symmetric": 0, "fast_mover": 0, "many_uas": 2, "behind": 3}
 SAMPLE = sorted(set(FIRST_SEED.values()))
 
-KEEPOUT = "MPC keep-out in flight does not hold yet (issue 15 deliverable 3, branch keepout)"
-#: (seed, link) cases that fail today, each for the reason given
-XFAIL: dict[tuple[int, str], str] = {
-    (2, "lossless"): KEEPOUT,  # UAS 12 flies 0.48 m into NFZ3
-    (2, "lossy"): KEEPOUT,  # UAS 12 as lossless; UAS 8 does not arrive (tracking error 74 m after 2 lost commands)
-}
+#: (seed, link) cases that fail today, each marked xfail(strict=True) with its reason. Empty since
+#: keepout's MPC keep-out landed (seed 2, both links, had a flight 0.48 m into NFZ3 and, lossy, a
+#: UAS that did not arrive).
+XFAIL: dict[tuple[int, str], str] = {}
 
 
 def test_the_sample_is_the_first_seed_of_each_class() -> None:
