@@ -197,8 +197,9 @@ class SlotOptimiser:
         decided = self._decide_streams(scheme, problem, reasons)
         if decided is not None:
             return decided
-        # cannot happen with a servable stream set (the minimum-power point starts the AO);
-        # kept as the last resort: drop the weakest stream, then the EH floors, and again
+        # Not for the SDP schemes (the minimum-power point is a feasible start), but mrt's fixed
+        # MRT directions may serve fewer streams than beamforming can: then, as before issue
+        # 17, drop the weakest stream, then the EH floors, and again
         while True:
             problem = _relax(problem, reasons, attempt.statuses)
             alpha0 = _default_alpha(problem)
