@@ -57,17 +57,27 @@ def search_split(
     served: np.ndarray,
     tolerance: float,
     max_solves: int,
-) -> tuple[SearchPoint, int]:
+    curvature: np.ndarray | None = None,
+) -> tuple[SearchPoint, int, np.ndarray]:
     """BFGS ascent on ``log alpha`` from ``start``; ``evaluate`` solves one split (None when
     infeasible). Stops when the predicted gain of a step is below ``tolerance`` (relative) or
-    after ``max_solves`` solves. Returns the best point and the solves used."""
+    after ``max_solves`` solves. ``curvature`` (K,): the diagonal of the inverse Hessian a
+    previous slot's search ended with (NaN where unknown), the first step's scale: along a
+    flight it changes slowly, so the first step needs no backtracking. Returns the best point,
+    the solves used and this search's diagonal for the next slot."""
+    k = start.alpha.shape[0]
     free = np.flatnonzero(served & (start.alpha > 0))
     best, solves = start, 0
+    out = np.full(k, np.nan)
     if free.size == 0:
-        return best, 0
+        return best, 0, out
     n = free.size
     hinv = np.eye(n)
     first = True
+    if curvature is not None and curvature.shape == (k,):
+        known = curvature[free]
+        if np.all(np.isfinite(known) & (known > 0)):
+            hinv, first = np.diag(known), False
     while solves < max_solves:
         u = np.log(best.alpha[free])
         gu = best.gradient[free] * best.alpha[free]  # dF/du
@@ -103,4 +113,6 @@ def search_split(
                 break
         if not moved:
             break
-    return best, solves
+    if not first:
+        out[free] = np.diag(hinv)
+    return best, solves, out

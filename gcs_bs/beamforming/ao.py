@@ -43,6 +43,7 @@ class _Trace:
     solver_time_s: float = 0.0
     search_solves: int = 0
     search_gained: bool = False
+    curvature: np.ndarray | None = None
     best: _Point | None = None
     #: the split and solve whose beams gave ``best`` (the split search starts there)
     best_solve: tuple[np.ndarray, ConicResult] | None = None
@@ -96,11 +97,12 @@ def conic_ao(
     max_iterations: int,
     search_factor: float = 0.1,
     max_search_solves: int = 12,
+    curvature: np.ndarray | None = None,
 ) -> AoResult:
     """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``;
     for ``exact`` then the quasi-Newton split search until a step's predicted gain is below
     ``search_factor`` times the run's tolerance (relative), within ``max_search_solves``
-    solves (0: none)."""
+    solves (0: none), its first step scaled by ``curvature`` (the previous slot's, if any)."""
     red, served = problem.red, problem.served
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
@@ -126,7 +128,7 @@ def conic_ao(
         and not conic.fairness
         and not state.fixed_split
     ):
-        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves)
+        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature)
     return _result(problem, conic, directions, trace, alpha0, state)
 
 
@@ -137,6 +139,7 @@ def _search(
     value: Callable[[np.ndarray], float],
     tolerance: float,
     max_solves: int,
+    curvature: np.ndarray | None,
 ) -> None:
     """The quasi-Newton split search (:mod:`~gcs_bs.beamforming.alpha_search`) from the AO's
     best split; its end point, re-split in closed form, is accepted if it gains."""
@@ -160,7 +163,7 @@ def _search(
     start = point(*trace.best_solve)  # the AO's own solve: its multipliers cost nothing more
     if start is None:
         return
-    end, _ = search_split(start, evaluate, served, tolerance, max_solves)
+    end, _, trace.curvature = search_split(start, evaluate, served, tolerance, max_solves, curvature)
     if end is start:
         return
     res = end.result
@@ -204,4 +207,5 @@ def _result(
         state.probed,
         state.gained,
         trace.search_solves,
+        trace.curvature,
     )

@@ -147,7 +147,8 @@ class BeamformingDecision:
     ``probe_age`` counts the slots since the AO last probed other splits (0: this slot) and
     ``probe_gained`` says whether this slot's probes improved the objective. ``certificate``
     summarises the slot's dual solves (None when no dual solver ran). ``search_solves`` says
-    how many of ``solver_status`` (the last ones) the split search made; ``feasibility`` is the
+    how many of ``solver_status`` (the last ones) the split search made (``search_curvature``:
+    its inverse Hessian's diagonal, the next slot's first step); ``feasibility`` is the
     exact stream test's certificate when the AO's starts failed (None otherwise).
     """
 
@@ -178,6 +179,7 @@ class BeamformingDecision:
     probe_gained: bool = False
     certificate: SlotCertificate | None = None
     search_solves: int = 0
+    search_curvature: np.ndarray | None = None
     feasibility: FeasibilityCertificate | None = None
 
     @property

@@ -102,6 +102,7 @@ class SlotOptimiser:
         #: predicted gain is below ``search_factor`` times the AO's tolerance (relative: 1e-7
         #: cold, 1e-5 warm) or after ``max_search_solves`` solves (0: no search, the AO alone).
         self.search_factor, self.max_search_solves = search_factor, max_search_solves
+        self._curvature: np.ndarray | None = None
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
@@ -161,6 +162,8 @@ class SlotOptimiser:
             raise BeamformingError("the random-ps scheme needs a seeded numpy Generator")
         t0 = time.perf_counter()
         self.certificates.clear()
+        #: the previous slot's split-search curvature scales this slot's first step
+        self._curvature = None if previous is None else previous.search_curvature
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
@@ -278,6 +281,7 @@ class SlotOptimiser:
                 self.max_iterations,
                 self.search_factor,
                 self.max_search_solves,
+                self._curvature,
             )
         from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -340,6 +344,7 @@ class SlotOptimiser:
             probe_gained=res.probe_gained,
             certificate=self.certificates.summary(),
             search_solves=res.search_solves,
+            search_curvature=res.search_curvature,
             feasibility=certificate,
         )
 

@@ -90,7 +90,8 @@ class AoResult:
     search's point last, when it gained: then one more than ``iterations``), ``statuses``
     every solve's status. ``probed``: some split probe was tried; ``probe_gained``: one
     improved the objective; ``search_solves``: how many of the solves (the last ones) the
-    quasi-Newton split search made (:mod:`~gcs_bs.beamforming.alpha_search`).
+    quasi-Newton split search made (:mod:`~gcs_bs.beamforming.alpha_search`),
+    ``search_curvature`` the diagonal of its final inverse Hessian (the next slot's first step).
     """
 
     ok: bool
@@ -104,6 +105,7 @@ class AoResult:
     probed: bool = False
     probe_gained: bool = False
     search_solves: int = 0
+    search_curvature: np.ndarray | None = None
 
     @classmethod
     def failed(cls, alpha0: np.ndarray, statuses: tuple[str, ...], solver_time_s: float) -> AoResult:
