@@ -292,3 +292,36 @@ def test_probes_after_a_converged_ao_end_the_slot():
             assert previous.probe_age == 0 and ao_solves == 3, (n, previous.solver_status)
             checked += 1
     assert checked >= t.size // 2
+
+
+def test_the_split_gradient_is_the_value_functions_slope():
+    """dF/dalpha from the fixed-alpha multipliers (envelope theorem, ``alpha_search``) equals
+    central differences of the solved optimum F(alpha) (Clarabel: steps of 1e-3 relative, F
+    smooth there and solved to ~1e-9), at splits 1.5x the optimum's on a slot of the default
+    flight (UAS 1 near its destination, UAS 3 at 140 m: where warm starts stalled); the dual
+    solver's multipliers give the same gradient (its solves are certified to a 1e-6 gap only,
+    too coarse for differences)."""
+    from gcs_bs.beamforming.alpha_search import harvest_gradient
+
+    req = SlotRequest.for_scenario(SC, [(4.156, 2.763), (105.069, 95.540)], [0.4765625] * 2, 1.0, [1, 3])
+    grads = {}
+    for beam_solver in ("clarabel", "dual"):
+        opt = SlotOptimiser(BS, LINK, beam_solver=beam_solver)
+        prob, _ = opt.problem(req)
+        conic = opt._conic("psd", 2, 2, False)
+        alpha = SlotOptimiser(BS, LINK, beam_solver="clarabel").solve(req, "exact").alpha * 1.5
+
+        def value(a, conic=conic, prob=prob):
+            res = conic.solve(prob, a)
+            assert res.ok
+            return float(np.sum(prob.eta * (1 - a) * (res.received.sum(axis=1) + 1.0))), res
+
+        _, res = value(alpha)
+        grads[beam_solver] = harvest_gradient(prob, alpha, res.received, res.lam, res.nu)
+        if beam_solver == "clarabel":
+            for i in range(2):
+                step = np.zeros(2)
+                step[i] = 1e-3 * alpha[i]
+                fd = (value(alpha + step)[0] - value(alpha - step)[0]) / (2 * step[i])
+                assert grads[beam_solver][i] == pytest.approx(fd, rel=1e-2)
+    assert grads["dual"] == pytest.approx(grads["clarabel"], rel=1e-2)
