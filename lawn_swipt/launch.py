@@ -45,6 +45,8 @@ class RunOptions:
 
     seed: int | None = None
     lockstep: bool = True
+    #: lockstep no faster than this many times real time (None: as fast as possible)
+    speedup: float | None = None
     duration_s: float | None = None
     scheme: str = "exact"
     controller: str = "mpc"
@@ -73,6 +75,8 @@ class RunOptions:
     #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
     fence: str = "nfz"
     failsafe_action: str = "hold"
+    #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
+    inject_solver_failure_every: int = 0
 
 
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
@@ -186,6 +190,10 @@ class SitlRun:
         ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
+        if o.speedup is not None:
+            gcs_args += ["--speedup", repr(float(o.speedup))]
+        if o.inject_solver_failure_every:
+            gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``

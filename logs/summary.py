@@ -117,6 +117,7 @@ class RunSummary:
     gcs_dropped: dict[str, int] = field(default_factory=dict)
     #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
     stale_estimates: dict[int, int] = field(default_factory=dict)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -130,6 +131,7 @@ class RunSummary:
             "missed_deadlines": self.missed_deadlines,
             "gcs_dropped": self.gcs_dropped,
             "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
+            "solver_failures": self.solver_failures,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -183,7 +185,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
     sent = dict(station.commands_sent) if station is not None else {}
     timing = run.records(TimingRecord, "gcs")
     times = np.array([t.total_s for t in timing])
-    has_gcs = any(f.process == "gcs" for f in run.files)
+    has_gcs = any(f.process.startswith("gcs") for f in run.files)  # gcs, or a restarted one kept as gcs-<n>
     out = []
     for uas in scenario.uas:
         k = uas.id
@@ -274,6 +276,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         station.lockstep if station is not None else True,
         _gcs_dropped(station),
         {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
+        {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
     )
 
 
@@ -303,6 +306,10 @@ def format_summary(s: RunSummary) -> str:
         lines.append(
             "GCS decided on stale estimates (no fresh position report): "
             + ", ".join(f"UAS {k} {v} slots" for k, v in sorted(s.stale_estimates.items()))
+        )
+    if s.solver_failures:
+        lines.append(
+            "GCS solver failures survived: " + ", ".join(f"{k} {v}" for k, v in sorted(s.solver_failures.items()))
         )
     st = s.slot_time_s
     if math.isnan(st["p50"]):

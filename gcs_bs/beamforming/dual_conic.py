@@ -24,6 +24,7 @@ from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.decision import SlotCertificate
 from gcs_bs.beamforming.dual import DualCertificate, DualStart, dual_data, solve_dual
 from gcs_bs.beamforming.problem import SlotProblem
+from gcs_bs.solver_guard import FaultInjector, SolverFailure, solver_call
 
 __all__ = ["BEAM_SOLVERS", "CertificateLog", "DualConic"]
 
@@ -71,8 +72,8 @@ class CertificateLog:
 class DualConic(BeamConic):
     """The ``psd`` beam problem (no fairness) by its dual, falling back to Clarabel."""
 
-    def __init__(self, n_uas: int, r: int, log: CertificateLog) -> None:
-        super().__init__("psd", n_uas, r, False)
+    def __init__(self, n_uas: int, r: int, log: CertificateLog, faults: FaultInjector | None = None) -> None:
+        super().__init__("psd", n_uas, r, False, faults)
         self.log = log
         self._start: DualStart | None = None
 
@@ -80,8 +81,17 @@ class DualConic(BeamConic):
         """The dual solve if certified (or certified infeasible), else Clarabel's."""
         t0 = time.perf_counter()
         data = dual_data(problem, np.asarray(alpha, dtype=float))
+        sol = None
         if data is not None:
-            sol = solve_dual(data, self._start)
+            try:  # a numerical error inside the dual solver: the Clarabel path below, as uncertified
+                with solver_call("dual", self.faults):
+                    sol = solve_dual(data, self._start)
+            except SolverFailure as exc:
+                if exc.injected:  # a test's injected failure is the slot's: the station's fallback
+                    raise
+                _log.warning("dual beam solver failed (%s): Clarabel fallback", exc)
+                self._start = None
+        if data is not None and sol is not None:
             cert = sol.certificate
             wall = time.perf_counter() - t0
             if cert.ok:

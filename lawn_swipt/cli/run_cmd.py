@@ -15,6 +15,7 @@ from lawn_swipt.cli.common import (
     bind_addresses,
     check_mavlink_out,
     check_scheme,
+    check_speedup,
     positive_seconds,
     scenario_from_args,
 )
@@ -49,6 +50,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="slot by slot as fast as possible, deterministic (default)",
     )
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace slots at dt of wall clock")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lockstep (the same deterministic run), but no faster than X times real time (X >= 1)",
+    )
     p.add_argument("--scheme", default="exact", help="beamforming scheme: exact, paper, fairness, mrt, random-ps")
     p.add_argument("--controller", default="mpc", choices=("mpc", "lqr", "pid"))
     add_mavlink_out_arguments(p)
@@ -74,6 +82,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default 127.0.0.1; 0.0.0.0 for tools on other hosts)",
     )
     add_vehicle_safety_arguments(p)
+    p.add_argument(
+        "--inject-solver-failure",
+        type=int,
+        default=0,
+        metavar="EVERY_N",
+        help="FOR TESTS: the GCS fails the first beamforming solver call of every N-th slot (fallback "
+        "decision, logged and counted in the summary); default 0, none",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_run)
 
@@ -85,10 +101,13 @@ def _run(args: argparse.Namespace) -> int:
     from lawn_swipt.signals import stop_on_signals
     from logs.summary import format_summary, summarise_run
 
+    if args.inject_solver_failure < 0:
+        raise LaunchError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
     scenario = scenario_from_args(args)
     check_mavlink_out(args)
     positive_seconds("--duration", args.duration)
     check_scheme(args.scheme)
+    check_speedup(args.speedup, args.lockstep)
     gcs_bind, vehicle_host = bind_addresses(args.bind)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_dir = args.out if args.out is not None else Path("runs") / f"{stamp}-{scenario.name}"
@@ -99,6 +118,7 @@ def _run(args: argparse.Namespace) -> int:
     options = RunOptions(
         seed=args.seed,
         lockstep=args.lockstep,
+        speedup=args.speedup,
         duration_s=args.duration,
         scheme=args.scheme,
         controller=args.controller,
@@ -110,6 +130,7 @@ def _run(args: argparse.Namespace) -> int:
         key_file=str(args.key_file) if args.key_file is not None else None,
         fence=args.fence,
         failsafe_action=args.failsafe_action,
+        inject_solver_failure_every=args.inject_solver_failure,
     )
     with (
         stop_on_signals(),  # SIGTERM / SIGHUP: the clean stop of Ctrl-C (every process ends, logs finished)
