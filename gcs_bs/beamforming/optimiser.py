@@ -104,6 +104,7 @@ class SlotOptimiser:
         #: predicted gain is below ``search_factor`` times the AO's tolerance (relative: 1e-7
         #: cold, 1e-5 warm) or after ``max_search_solves`` solves (0: no search, the AO alone).
         self.search_factor, self.max_search_solves = search_factor, max_search_solves
+        self._curvature: np.ndarray | None = None
         self._conics: dict[tuple[str, int, int, bool], BeamConic] = {}
         #: every solver call is guarded (a failure raises SolverFailure, for the caller's
         #: fallback); ``faults`` injects failures for tests (gcs_bs.solver_guard)
@@ -166,6 +167,8 @@ class SlotOptimiser:
             raise BeamformingError("the random-ps scheme needs a seeded numpy Generator")
         t0 = time.perf_counter()
         self.certificates.clear()
+        #: the previous slot's split-search curvature scales this slot's first step
+        self._curvature = None if previous is None else previous.search_curvature
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
@@ -202,8 +205,9 @@ class SlotOptimiser:
         decided = self._decide_streams(scheme, problem, reasons)
         if decided is not None:
             return decided
-        # cannot happen with a servable stream set (the minimum-power point starts the AO);
-        # kept as the last resort: drop the weakest stream, then the EH floors, and again
+        # Not for the SDP schemes (the minimum-power point is a feasible start), but mrt's fixed
+        # MRT directions may serve fewer streams than beamforming can: then, as before issue
+        # 17, drop the weakest stream, then the EH floors, and again
         while True:
             problem = _relax(problem, reasons, attempt.statuses)
             alpha0 = _default_alpha(problem)
@@ -282,6 +286,7 @@ class SlotOptimiser:
                 self.max_iterations,
                 self.search_factor,
                 self.max_search_solves,
+                self._curvature,
             )
         from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -346,6 +351,7 @@ class SlotOptimiser:
             probe_gained=res.probe_gained,
             certificate=self.certificates.summary(),
             search_solves=res.search_solves,
+            search_curvature=res.search_curvature,
             feasibility=certificate,
         )
 
