@@ -163,6 +163,19 @@ def test_mavlogdump_decodes_lawn_messages_with_the_dialect_xml(flown: dict[str, 
     lines = dump.stdout.splitlines()
     assert any("LAWN_LINK_REPORT" in line and "harvested_power_w" in line for line in lines), dump.stdout[-2000:]
     assert any("LAWN_SLOT_COMMAND" in line for line in lines)
+    # MAVExplorer sets MAVLINK20 and reads the log with mavutil's dialect of MAVLINK_DIALECT
+    explore = (
+        "import sys; from pymavlink import mavutil; log = mavutil.mavlink_connection(sys.argv[1]); "
+        "m = log.recv_match(type='LAWN_LINK_REPORT'); print(mavutil.current_dialect, m.get_type(), m.slot)"
+    )
+    seen = subprocess.run(
+        [sys.executable, "-c", explore, str(tlog)],
+        env={**os.environ, "PYTHONPATH": str(pkg.parent), "MAVLINK_DIALECT": "lawn_swipt", "MAVLINK20": "1"},
+        capture_output=True,
+        text=True,
+        timeout=scaled_s(120),
+    )
+    assert seen.returncode == 0 and seen.stdout.split()[:2] == ["lawn_swipt", "LAWN_LINK_REPORT"], seen.stderr
 
 
 def _mavproxy_command() -> list[str]:
