@@ -72,6 +72,11 @@ class RunOptions:
     #: LAWN_SWIPT_KEY_FILE in the environment) a per-run key is made in ``<run>/signing.key`` (0600)
     signing: str = "required"
     key_file: str | None = None
+    #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
+    fence: str = "nfz"
+    failsafe_action: str = "hold"
+    #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
+    inject_solver_failure_every: int = 0
 
 
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
@@ -187,6 +192,8 @@ class SitlRun:
             gcs_args += ["--duration", str(o.duration_s)]
         if o.speedup is not None:
             gcs_args += ["--speedup", repr(float(o.speedup))]
+        if o.inject_solver_failure_every:
+            gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
@@ -269,6 +276,7 @@ class SitlRun:
             args += ["--out-lawn", endpoint]
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
+        args += ["--fence", o.fence, "--failsafe-action", o.failsafe_action]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
         if wait:

@@ -8,13 +8,14 @@ the truth (``sinr``, ``eps``, ``harvested_power_w``; :mod:`logs.records_uas`).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, Literal, Self
 
 from logs.record_version import RECORDS_VERSION, upgrade
 
 __all__ = [
     "BeamformingRecord",
+    "CertificateRecord",
     "DecisionRecord",
     "EstimateRecord",
     "ReferenceRecord",
@@ -81,6 +82,9 @@ class UasDecisionRecord:
     served: bool
     feasible: bool
     reason: str
+    #: decided on an estimate no position report refreshed since this UAS's previous decision
+    #: (lockstep went on without its report: the GCS's wait timed out); absent in older logs
+    stale_estimate: bool = False
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -101,6 +105,7 @@ class UasDecisionRecord:
             "served": self.served,
             "feasible": self.feasible,
             "reason": self.reason,
+            "stale_estimate": self.stale_estimate,
         }
 
     @classmethod
@@ -124,6 +129,53 @@ class UasDecisionRecord:
             d["served"],
             d["feasible"],
             d["reason"],
+            bool(d.get("stale_estimate", False)),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class CertificateRecord:
+    """The slot's fixed-alpha dual solves (``gcs_bs.beamforming.dual``): ``solves`` calls, of
+    which ``fallbacks`` were not certified and went to Clarabel and ``infeasible`` were proved
+    infeasible; ``gap_rel``/``residual_rel`` the worst relative duality gap and row residual of
+    the certified ones (null if none); ``mu``/``lam`` (per UAS, 0 unserved) the duals and
+    ``method`` (``dual``, ``dual-infeasible``, ``clarabel``) of the slot's last call."""
+
+    solves: int
+    fallbacks: int
+    infeasible: int
+    fallback: bool
+    gap_rel: float | None
+    residual_rel: float | None
+    mu: float | None
+    lam: tuple[float, ...]
+    method: str
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "solves": self.solves,
+            "fallbacks": self.fallbacks,
+            "infeasible": self.infeasible,
+            "fallback": self.fallback,
+            "gap_rel": self.gap_rel,
+            "residual_rel": self.residual_rel,
+            "mu": self.mu,
+            "lam": list(self.lam),
+            "method": self.method,
+        }
+
+    @classmethod
+    def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        return cls(
+            d["solves"],
+            d["fallbacks"],
+            d["infeasible"],
+            d["fallback"],
+            d["gap_rel"],
+            d["residual_rel"],
+            d["mu"],
+            tuple(d["lam"]),
+            d["method"],
         )
 
 
@@ -133,7 +185,17 @@ class BeamformingRecord:
 
     ``objective`` is the sum of the predicted harvested powers (W); ``status`` the solver
     statuses joined by commas; ``sdp_rank`` the numerical rank of each W_k before the rank-one
-    construction; ``probe_age``/``probe_gained`` the AO's probe state."""
+    construction; ``probe_age``/``probe_gained`` the AO's probe state; ``certificate`` the
+    slot's dual-solver certificate (written only when a dual solve ran); ``search_solves`` the
+    solves of the split search (the last of ``status``).
+
+    When the AO's starts found no feasible point the exact stream test decided whom to serve:
+    ``feasibility_method`` says how (``none``: every stream servable, the AO restarted from
+    the minimum-power point; ``enumeration``/``greedy``: streams dropped; empty when the test
+    did not run), ``min_power_lower_w`` is its certified lower bound on the power serving every
+    reachable stream (> Pmax: the proof that they cannot all be served), ``min_power_w`` the
+    power of the verified point serving the streams kept, ``floors_dropped`` whether the EH
+    floors went too."""
 
     TITLE: ClassVar[str] = "lawn_swipt.Beamforming"
     status: str
@@ -148,9 +210,15 @@ class BeamformingRecord:
     w_im: tuple[tuple[float, ...], ...]
     v_re: tuple[tuple[float, ...], ...]
     v_im: tuple[tuple[float, ...], ...]
+    certificate: CertificateRecord | None = None
+    search_solves: int = 0
+    feasibility_method: str = ""
+    min_power_lower_w: float | None = None
+    min_power_w: float | None = None
+    floors_dropped: bool = False
 
     def to_record(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "status": self.status,
             "objective": self.objective,
             "total_power_w": self.total_power_w,
@@ -163,10 +231,19 @@ class BeamformingRecord:
             "w_im": list(map(list, self.w_im)),
             "v_re": list(map(list, self.v_re)),
             "v_im": list(map(list, self.v_im)),
+            "search_solves": self.search_solves,
+            "feasibility_method": self.feasibility_method,
+            "min_power_lower_w": self.min_power_lower_w,
+            "min_power_w": self.min_power_w,
+            "floors_dropped": self.floors_dropped,
         }
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_record()
+        return out
 
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
+        cert = d.get("certificate")
         return cls(
             d["status"],
             d["objective"],
@@ -180,6 +257,12 @@ class BeamformingRecord:
             _matrix(d["w_im"]),
             _matrix(d["v_re"]),
             _matrix(d["v_im"]),
+            None if cert is None else CertificateRecord.from_record(cert, version),
+            int(d.get("search_solves", 0)),  # absent before issue 17
+            str(d.get("feasibility_method", "")),
+            d.get("min_power_lower_w"),
+            d.get("min_power_w"),
+            bool(d.get("floors_dropped", False)),
         )
 
 
@@ -238,6 +321,13 @@ class DecisionRecord:
             d["objective"],
             d["status"],
         )
+
+    def with_stale_estimates(self, ids: frozenset[int]) -> DecisionRecord:
+        """This record with the decisions of ``ids`` marked as made on a stale estimate."""
+        if not ids:
+            return self
+        uas = tuple(replace(u, stale_estimate=True) if u.id in ids else u for u in self.uas)
+        return replace(self, uas=uas)
 
     def for_uas(self, uas_id: int) -> UasDecisionRecord | None:
         """The decision of UAS ``uas_id`` in this slot (None if it was not commanded)."""
@@ -347,6 +437,11 @@ class SummaryRecord:
     rejected: dict[str, int] = field(default_factory=dict)
     #: datagrams the kernel dropped at the process's socket (receive queue full); 0 where not measured
     kernel_dropped: int = 0
+    #: per UAS, the slots decided on a stale estimate (see ``UasDecisionRecord.stale_estimate``)
+    stale_estimate_slots: dict[int, int] = field(default_factory=dict)
+    #: solver failures the station survived, by kind (``beamforming``: slots that flew the fallback
+    #: decision, of them ``beamforming_injected`` injected; ``mpc``: controller steps on their fallback)
+    solver_failures: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -371,6 +466,8 @@ class SummaryRecord:
             "end_acknowledged": list(self.end_acknowledged),
             "rejected": dict(self.rejected),
             "kernel_dropped": self.kernel_dropped,
+            "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
+            "solver_failures": dict(self.solver_failures),
         }
 
     @classmethod
@@ -397,6 +494,8 @@ class SummaryRecord:
             tuple(d.get("end_acknowledged", ())),
             dict(d.get("rejected", {})),
             int(d.get("kernel_dropped", 0)),
+            _ints(d.get("stale_estimate_slots", {})),
+            {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
         )
 
 

@@ -86,14 +86,16 @@ from protocol.mavlink import (
     TxConfig,
     TxConfigAssembler,
 )
-from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult
+from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult, side_channel_datagram_bytes
 from protocol.mavlink.messages import END_REASON_NAMES
+from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_rate_limit
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
+from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
 from uas_sim.receiver import Receiver, Reception
@@ -103,9 +105,6 @@ __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "ho
 
 _HELLO_INTERVAL_S = 0.2
 _VERSION = (0, 1, 0)
-#: Datagrams holding no accepted frame are logged raw up to this many, then only counted
-#: (a flood of garbage must not fill the disk).
-MAX_LOGGED_REJECTED_DATAGRAMS = 200
 #: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
 ORPHAN_GRACE_S = 2.0
 #: The largest coding rate a command may carry: a signed command frame (488 bits) in one channel use.
@@ -113,8 +112,7 @@ MAX_RATE_BITS_PER_USE = 488.0
 #: The first command may set the slot clock at most this far (a uint32 slot with room to count on).
 MAX_FIRST_SLOT = (1 << 31) - 1
 #: How far ahead of its next slot a vehicle accepts a command: this much simulated time (the
-#: GCS's resume margin of 1 s plus as much again), and never fewer than a rotation of the
-#: 16-beam side channel over 255 vehicles.
+#: GCS's resume margin of 1 s plus as much again), and never fewer than 16 slots.
 MAX_LEAD_S = 2.0
 MIN_LEAD_SLOTS = 16
 #: A vehicle cut off from its GCS (no valid command for ``failsafe_s``: frozen, or the link was
@@ -207,6 +205,8 @@ class VehicleConfig:
     fence: str = "nfz"
     #: the outputs that also get the LAWN_* messages (the others: common-dialect messages only)
     lawn_outputs: frozenset[Address] = frozenset()
+    #: what the GCS failsafe does (:data:`uas_sim.failsafe.FAILSAFE_ACTIONS`)
+    failsafe_action: str = "hold"
 
 
 @dataclass
@@ -305,7 +305,13 @@ class VehicleSim:
         self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
+        self.failsafe_guide: FailsafeGuide | None = None  # the failsafe action's guidance, once in failsafe
         self._signing_on = config.signing is not None and config.signing.policy != "off"
+        #: per-source admission, sized from the GCS's largest slot datagram (side channel + command),
+        #: and the log budget of rejected datagrams (a flood must not fill the disk)
+        side_channel = side_channel_datagram_bytes(len(s.uas), s.base_station.n_antennas, self.codec.dialect)
+        self.limiter = SourceRateLimiter(peer_rate_limit(s.control.dt_s, side_channel))
+        self.reject_log = RejectLogBudget()
         self._tx: dict[int, TxConfig] = {}
         self._outbox: dict[Address, list[bytes]] = {}
         #: log writes of the current input, done once its replies are sent (see flush_outbox)
@@ -428,13 +434,23 @@ class VehicleSim:
     def handle_datagram(self, data: bytes, addr: Address) -> None:
         """Parse one datagram; apply what is valid, count the rest; never raises on bad input.
 
-        Every datagram with an accepted frame is logged raw; rejected-only datagrams are
-        logged up to :data:`MAX_LOGGED_REJECTED_DATAGRAMS` and then only counted.
+        Every datagram with a frame that may act (:meth:`_trusted`) is logged raw; the others are
+        logged truncated within their source's budget and then only counted (a source over its
+        rate limit is not even parsed).
         """
+        if not self._admit(data, addr):
+            return
         result = self.codec.parse_datagram(data)
         self._batch_cut_off = self._cut_off()
         self._apply(data, addr, result, self._newest_command_slot([result]))
         self.flush_outbox()
+
+    def _admit(self, data: bytes, addr: Address) -> bool:
+        """Whether the source's rate limit admits ``data`` (:mod:`protocol.mavlink.ratelimit`); counted if not."""
+        if self.limiter.allow(addr, len(data), self._wall(), self.next_slot):
+            return True
+        self._count("rate_limited")
+        return False
 
     def _count(self, kind: str) -> None:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
@@ -470,13 +486,12 @@ class VehicleSim:
         t_ns = sim_time_ns(self.t_s)
         self._newest_slot = newest_slot
         if self.log is not None:
-            if result.messages or self.counters.logged_rejected_datagrams < MAX_LOGGED_REJECTED_DATAGRAMS:
-                self.counters.logged_rejected_datagrams += not result.messages
-                self._deferred.append(
-                    (self.log.write_mavlink, ("rx", self.peer_label(addr), bytes(data[:MAX_DATAGRAM_BYTES]), t_ns))
-                )
-            else:
-                self.counters.unlogged_rejected_datagrams += 1
+            trusted = any(self._trusted(rx) for rx in result.received)
+            logged = bytes(data[:MAX_DATAGRAM_BYTES]) if trusted else self.reject_log.admit(addr, data)
+            if logged is not None:
+                self._deferred.append((self.log.write_mavlink, ("rx", self.peer_label(addr), logged, t_ns)))
+            self.counters.logged_rejected_datagrams = self.reject_log.logged
+            self.counters.unlogged_rejected_datagrams = self.reject_log.unlogged
         for rx in result.received:
             try:
                 self._dispatch(rx, addr)
@@ -557,6 +572,9 @@ class VehicleSim:
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
             self._fly_slot(None, None)
+            if self.landed:  # the failsafe action touched down meanwhile: no further slot
+                self.counters.stale_commands += 1
+                return
         if self.failsafe:
             self.failsafe = False
             self.counters.failsafe_resumes += 1
@@ -607,6 +625,8 @@ class VehicleSim:
             self.counters.decoded += 1
         elif rec is not None:
             self.counters.failed_decodes += 1
+            if rec.tx_config_missing:  # the slot's side channel never completed (a lost chunk): no powers, no decode
+                self._count("tx_config_missing")
         self.holding = not decoded
         policy = self.config.scenario.link.decode_failure_policy
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
@@ -615,7 +635,14 @@ class VehicleSim:
         if setpoint is not None:
             u, source = np.array(setpoint.u_mps2), "setpoint"
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
-            u, source = hold_input(start, self._loiter_centre(start, t0), self.hold), "hold"
+            centre, guide = self._loiter_centre(start, t0), self.failsafe_guide
+            if guide is not None:  # the failsafe action's centre (uas_sim.failsafe)
+                centre = guide.centre(start, t0, centre)
+            if guide is not None and guide.in_transit(start):
+                u = goto_input(start, centre, guide.transit_speed_mps, self.hold.max_accel_mps2)
+            else:
+                u = hold_input(start, centre, self.hold)
+            source = "hold"
             self.counters.hold_slots += 1
         u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
@@ -687,12 +714,29 @@ class VehicleSim:
             holding=self.holding,
             tx_config_missing=bool(rec and rec.tx_config_missing),
         )
+        if source == "hold" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
+            self._failsafe_touchdown(end)
         # One datagram a slot: the due streams, then the report. (The position and the report
         # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
         # extra wake-up cost more than the two or three encodes they would skip.)
         self.send_streams()
         self._send(LINK_REPORT, report.fields())
         return rec
+
+    def _failsafe_touchdown(self, state: np.ndarray) -> None:
+        """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
+        and disarmed; it stays cut off (failsafe) and flies no further slot."""
+        self.landed = True
+        self._next_hold_wall = math.inf
+        if self.log is not None:
+            rec = LandedRecord(
+                self.next_slot,
+                self.last_decoded_slot,
+                f"failsafe {self.config.failsafe_action}",
+                (float(state[0]), float(state[1])),
+            )
+            self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        self.send_streams(force=True)  # disarmed, standby, on the ground
 
     def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
         """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
@@ -728,7 +772,8 @@ class VehicleSim:
             self.flush_outbox()
             self._last_hello_wall = self._wall()
         if self.transport.wait(timeout_s):
-            batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in self.transport.recv_all()]
+            admitted = [(data, addr) for data, addr in self.transport.recv_all() if self._admit(data, addr)]
+            batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in admitted]
             self._batch_cut_off = self._cut_off()  # before the batch's own heartbeats count as contact
             newest = self._newest_command_slot([result for _, _, result in batch])
             for data, addr, result in batch:  # of the commands that came together only the newest flies
@@ -753,14 +798,18 @@ class VehicleSim:
             )
             self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
+            action = self.config.failsafe_action
+            args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+            cruise = s.stream.cruise_speed_mps
+            self.failsafe_guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, cruise)
             if self.log is not None:
                 self.log.write_record(
-                    FailsafeRecord("hold", self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
+                    FailsafeRecord(action, self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
                     sim_time_ns(self.t_s),
                 )
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
-        while self.failsafe and now >= self._next_hold_wall:
+        while self.failsafe and not self.landed and now >= self._next_hold_wall:
             self._fly_slot(None, None)
             self.flush_outbox()
             self._next_hold_wall += self.dt_s

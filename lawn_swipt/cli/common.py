@@ -13,8 +13,11 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import load_scenario
 
 __all__ = [
+    "FAILSAFE_ACTIONS",
+    "FENCE_TYPES",
     "add_mavlink_out_arguments",
     "add_scenario_argument",
+    "add_vehicle_safety_arguments",
     "bind_addresses",
     "check_mavlink_out",
     "check_output_file",
@@ -25,6 +28,11 @@ __all__ = [
     "write_json",
     "writing",
 ]
+
+#: as :data:`uas_sim.geofence.FENCE_TYPES` and :data:`uas_sim.failsafe.FAILSAFE_ACTIONS` (kept
+#: here so the CLI does not import the vehicle at start-up; tests/test_failsafe.py checks they agree)
+FENCE_TYPES = ("nfz", "all", "off")
+FAILSAFE_ACTIONS = ("hold", "land", "rtl")
 
 
 def add_scenario_argument(parser: argparse.ArgumentParser, *, positional: bool = True) -> None:
@@ -129,6 +137,23 @@ def positive_seconds(option: str, value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{option} must be > 0 s, got {value:g}")
     return value
+
+
+def add_vehicle_safety_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--fence`` and ``--failsafe-action``, passed to every vehicle (``python -m uas_sim``)."""
+    parser.add_argument(
+        "--fence",
+        choices=FENCE_TYPES,
+        default="nfz",
+        help="what the vehicles' geofence keeps: the NFZs (default), the NFZs and the airspace edge (all), nothing",
+    )
+    parser.add_argument(
+        "--failsafe-action",
+        choices=FAILSAFE_ACTIONS,
+        default="hold",
+        help="what a vehicle cut off from the GCS does: loiter clear of the zones (hold, default), "
+        "land where clear (land), return to its start and land (rtl)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
