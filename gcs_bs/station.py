@@ -101,6 +101,8 @@ class StationConfig:
     resume_margin_s: float = 1.0
     #: run the controllers in a worker process beside the beamforming (identical commands)
     controller_worker: bool = False
+    #: lockstep no faster than this many times real time (None: as fast as the vehicles answer)
+    speedup: float | None = None
     #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
     inject_solver_failure_every: int = 0
 
@@ -174,6 +176,7 @@ class Station:
         #: per UAS, the slots decided on an estimate no position report refreshed since its last decision
         self.stale_estimate_slots: dict[int, int] = {}
         self._estimate_seen: dict[int, int] = {}
+        self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
 
     # ------------------------------------------------------------------ I/O
@@ -285,16 +288,21 @@ class Station:
         reports = {k: self.fleet.tracks[k].reports.get(n) for k in ids}
         self.decider.absorb({k: r.decoded for k, r in reports.items() if r is not None})
 
-    def _stale_estimates(self, ids: list[int]) -> frozenset[int]:
-        """The UAS of ``ids`` whose estimate no position report refreshed since their previous
-        decision (marked in the decision record and counted: lockstep never goes on silently)."""
+    def _stale_estimates(self, n: int, ids: list[int]) -> frozenset[int]:
+        """The UAS of ``ids`` decided in slot ``n`` on a stale estimate: the report of the slot it
+        was last commanded did not arrive (lockstep went on after its report timeout), or no
+        position report refreshed its estimate since its previous decision. Marked in the
+        decision record and counted: lockstep never goes on silently."""
         stale = []
         for k in ids:
-            seen = self.fleet.tracks[k].positions
-            if self._estimate_seen.get(k, -1) == seen:
+            track = self.fleet.tracks[k]
+            last = self._last_commanded.get(k)
+            seen = track.positions
+            if (last is not None and last not in track.reports) or self._estimate_seen.get(k, -1) == seen:
                 stale.append(k)
                 self.stale_estimate_slots[k] = self.stale_estimate_slots.get(k, 0) + 1
             self._estimate_seen[k] = seen
+            self._last_commanded[k] = n
         return frozenset(stale)
 
     def step_slot(self, n: int) -> list[int]:
@@ -314,7 +322,7 @@ class Station:
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
-        stale = self._stale_estimates(ids)
+        stale = self._stale_estimates(n, ids)
         out = self.decider.decide(n, estimates, encode_side_channel)
         decision = out.decision
         l = s.link.blocklength
@@ -378,6 +386,7 @@ class Station:
                 self.log.write_record(ResumeRecord(first), sim_time_ns(first * self.dt_s))
         self.result.start_slot = first
         start_wall = self.wall_s() - first * self.dt_s
+        pace_origin = start_wall + first * self.dt_s  # --speedup: slot n ends no sooner than (n + 1 - first) dt / X
         n = first
         for n in range(first, max(n_max, first + 1)):
             if self.stop_requested:
@@ -401,6 +410,8 @@ class Station:
                 break
             if self.config.lockstep:
                 self._await_reports(n, ids)
+                if self.config.speedup is not None:  # the same slots, no sooner than dt / speedup apart
+                    self._pace(pace_origin + (n + 1 - first) * self.dt_s / self.config.speedup, t_s)
             else:
                 deadline = start_wall + (n + 1) * self.dt_s
                 if self.wall_s() > deadline:
@@ -417,6 +428,13 @@ class Station:
             self.result.end_reason = "duration reached"
         self.result.slots = n + 1
         return self.result
+
+    def _pace(self, deadline: float, t_s: float) -> None:
+        """Wait until wall time ``deadline``, reading what arrives and keeping the vehicles' link alive."""
+        while not self.stop_requested and (left := deadline - self.wall_s()) > 0:
+            if self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s:
+                self._heartbeat(t_s)
+            self.pump(min(0.05, left), t_s)
 
     def _await_reports(self, n: int, ids: list[int]) -> None:
         deadline = self.wall_s() + self.config.report_timeout_s

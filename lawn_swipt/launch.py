@@ -45,6 +45,8 @@ class RunOptions:
 
     seed: int | None = None
     lockstep: bool = True
+    #: lockstep no faster than this many times real time (None: as fast as possible)
+    speedup: float | None = None
     duration_s: float | None = None
     scheme: str = "exact"
     controller: str = "mpc"
@@ -188,6 +190,8 @@ class SitlRun:
         ]
         if o.duration_s is not None:
             gcs_args += ["--duration", str(o.duration_s)]
+        if o.speedup is not None:
+            gcs_args += ["--speedup", repr(float(o.speedup))]
         if o.inject_solver_failure_every:
             gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
         self._gcs_argv = gcs_args

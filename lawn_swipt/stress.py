@@ -24,6 +24,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from protocol.scenario import Scenario
 from protocol.scenario_load import with_overrides
 from protocol.scenario_random import RandomScenarioOptions, generate_scenario
 
+if TYPE_CHECKING:
+    from logs.reader import RunLog
+
 __all__ = [
     "LINKS",
     "LOSSLESS_EPS",
@@ -47,6 +51,7 @@ __all__ = [
     "fly_sitl",
     "link_scenario",
     "run_corpus",
+    "sitl_outcome",
     "stress_scenario",
 ]
 
@@ -246,17 +251,13 @@ def stress_scenario(
     return ScenarioResult(*head, "", references, tuple(flights)), scenario
 
 
-def _hold_exposure(run_dir: Path, scenario: Scenario, uas_id: int) -> tuple[int, float]:
+def _hold_exposure(run: RunLog, scenario: Scenario, uas_id: int) -> tuple[int, float]:
     """Slots UAS ``uas_id`` flew with no command received (failsafe hold, or waiting after its last
     command until the run ended), and its smallest NFZ clearance over them (inf: none)."""
-    from logs.reader import open_run
     from logs.records import LinkDrawRecord, TruthRecord
 
-    run = open_run(run_dir)
     commanded = {d.slot for d in run.records(LinkDrawRecord, f"uas{uas_id}")}
     rows = sorted(run.records(TruthRecord, f"uas{uas_id}"), key=lambda r: r.slot)
-    if not commanded:
-        return 0, math.inf
     held = [i for i, r in enumerate(rows) if r.slot not in commanded]
     # an uncommanded slot n is flown from row n to row n + 1: both ends are the hold's
     ends = sorted({j for i in held for j in (i, i + 1) if j < len(rows)})
@@ -271,7 +272,6 @@ def _hold_exposure(run_dir: Path, scenario: Scenario, uas_id: int) -> tuple[int,
 def fly_sitl(scenario: Scenario, seed: int, link: str, controller: str, scheme: str, run_dir: Path) -> FlightResult:
     """Fly ``scenario`` (corpus seed ``seed``) as a lockstep SITL run over ``link``; its outcome from the logs."""
     from lawn_swipt.launch import LaunchError, RunOptions, SitlRun
-    from logs.summary import summarise_run
 
     flown = link_scenario(scenario, link)
     options = RunOptions(lockstep=True, scheme=scheme, controller=controller)
@@ -279,11 +279,21 @@ def fly_sitl(scenario: Scenario, seed: int, link: str, controller: str, scheme: 
         status = run.wait()
     if status != 0:
         raise LaunchError(f"corpus seed {seed}: the GCS exited with status {status}; see {run_dir / 'gcs.stderr'}")
+    return sitl_outcome(flown, run_dir)
+
+
+def sitl_outcome(flown: Scenario, run_dir: Path) -> FlightResult:
+    """A finished SITL run's outcome from its logs (``flown``: the scenario it flew, link included)."""
+    from logs.reader import open_run
+    from logs.summary import summarise_run
+
+    link = "lossless" if flown.link.target_eps <= LOSSLESS_EPS else "lossy"
     summary = summarise_run(run_dir)
+    log = open_run(run_dir)
     uas = []
     for u in summary.uas:
         clear, zone = _nearest(u.clearance_m)
-        hold_slots, hold_clear = _hold_exposure(run_dir, flown, u.uas_id)
+        hold_slots, hold_clear = _hold_exposure(log, flown, u.uas_id)
         miss = ""
         if not u.arrived:
             miss = (
@@ -310,11 +320,12 @@ class StressOptions:
 
 
 def run_corpus(
-    options: StressOptions, sitl_dir: Path | None = None, progress: Callable[[str], None] | None = None
+    options: StressOptions, sitl_dir: Path | None = None, progress: Callable[[ScenarioResult], None] | None = None
 ) -> list[ScenarioResult]:
     """Every scenario of ``options`` planned and flown in process on ``workers`` processes (inline
     with one), then the first ``sitl`` planned ones (by seed) as SITL runs under ``sitl_dir``;
-    the results in seed order. ``progress`` is called with a short note after each scenario or run."""
+    the results in seed order. ``progress`` is called with each scenario's result once it is flown
+    in process, and again with its SITL flights added."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     spec = ControllerSpec(options.controller)
@@ -324,14 +335,14 @@ def run_corpus(
         for seed in seeds:
             done[seed] = stress_scenario(seed, options.flight_seeds, options.links, spec)
             if progress is not None:
-                progress(f"scenario {seed}")
+                progress(done[seed][0])
     else:
         with ProcessPoolExecutor(max_workers=options.workers) as pool:
             futures = {pool.submit(stress_scenario, s, options.flight_seeds, options.links, spec): s for s in seeds}
             for fut in as_completed(futures):
                 done[futures[fut]] = fut.result()
                 if progress is not None:
-                    progress(f"scenario {futures[fut]}")
+                    progress(done[futures[fut]][0])
     results = [done[s][0] for s in seeds]
     if options.sitl:
         if sitl_dir is None:
@@ -350,5 +361,5 @@ def run_corpus(
             results[i] = replace(result, flights=result.flights + runs)
             flown += 1
             if progress is not None:
-                progress(f"SITL scenario {seed}")
+                progress(results[i])
     return results

@@ -97,7 +97,9 @@ class DualConic(BeamConic):
             if cert.ok:
                 self._start = sol.start
                 self.log.add(cert, "dual")
-                return ConicResult(True, "Dual", sol.y, sol.received, 0.0, wall, wall)
+                # its multipliers are the split search's (same rows and objective units)
+                lam, nu = np.array(cert.lam, dtype=float), np.array(cert.nu, dtype=float)
+                return ConicResult(True, "Dual", sol.y, sol.received, 0.0, wall, wall, lam=lam, nu=nu)
             if cert.status == "infeasible":
                 self.log.add(cert, "dual-infeasible")
                 return ConicResult(False, "DualInfeasible", sol.y, sol.received, 0.0, wall, wall)
