@@ -103,7 +103,7 @@ def test_a_lost_side_channel_datagram_is_a_counted_decode_error() -> None:
         assert not by_slot[0].tx_config_missing and by_slot[0].sinr > 0
         assert by_slot[1].tx_config_missing and not by_slot[1].decoded
         assert (by_slot[1].sinr, by_slot[1].eps, by_slot[1].harvested_power_w) == (0.0, 1.0, 0.0)
-        assert sim.rejected.get("tx_config_missing") == 1 and "bad_tx_config" not in sim.rejected
+        assert sim.counters.extra.get("tx_config_missing") == 1 and "bad_tx_config" not in sim.rejected
         assert sim.counters.failed_decodes == 1 + (not by_slot[0].decoded)
     finally:
         gcs.close()

@@ -626,7 +626,8 @@ class VehicleSim:
         elif rec is not None:
             self.counters.failed_decodes += 1
             if rec.tx_config_missing:  # the slot's side channel never completed (a lost chunk): no powers, no decode
-                self._count("tx_config_missing")
+                extra = self.counters.extra  # a command it could not apply, not a refused frame
+                extra["tx_config_missing"] = extra.get("tx_config_missing", 0) + 1
         self.holding = not decoded
         policy = self.config.scenario.link.decode_failure_policy
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
