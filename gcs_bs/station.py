@@ -20,7 +20,12 @@ an unsigned datagram. Every applied frame also passes the tracker's range checks
 While it waits in lockstep the station sends a HEARTBEAT every ``keepalive_s`` of wall clock,
 so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A station started
 while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
-has flown, plus ``resume_margin_s``, so its first commands are not stale.
+has flown, plus ``resume_margin_s``, so its first commands are not stale. The same holds
+within a lockstep run: a slot that stalled the station for longer than the vehicles'
+failsafe (a slow solve on a loaded host) lets them fly hold slots on their own clocks, past
+the station's; the station then resynchronises at the first slot none has flown plus the
+margin (a ResumeRecord, counted in ``StationResult.resyncs``), instead of commanding slots
+the vehicles have left behind and waiting out every report.
 
 Every active UAS is served every slot (the side channel carries up to 64 beams); when a
 slot's side channel does not fit one datagram with the command (K = Nt = 64 with a full-rank V)
@@ -123,6 +128,8 @@ class StationResult:
     reacquired: list[int] = field(default_factory=list)
     #: the UAS that acknowledged the end of the run (landed), see :meth:`Station.end_run`
     end_acknowledged: list[int] = field(default_factory=list)
+    #: lockstep resynchronisations after the vehicles flew hold past a stalled slot
+    resyncs: int = 0
 
 
 class Station:
@@ -387,8 +394,10 @@ class Station:
         self.result.start_slot = first
         start_wall = self.wall_s() - first * self.dt_s
         pace_origin = start_wall + first * self.dt_s  # --speedup: slot n ends no sooner than (n + 1 - first) dt / X
-        n = first
-        for n in range(first, max(n_max, first + 1)):
+        n, n_end = first, max(n_max, first + 1)
+        last = n
+        while n < n_end:
+            last = n
             if self.stop_requested:
                 self.result.end_reason = "stopped"
                 break
@@ -424,10 +433,23 @@ class Station:
                 self.result.lost.append(k)
             if progress is not None:
                 progress(n + 1, n_max)
+            n = self._next_lockstep_slot(n) if self.config.lockstep else n + 1
         else:
             self.result.end_reason = "duration reached"
-        self.result.slots = n + 1
+        self.result.slots = last + 1
         return self.result
+
+    def _next_lockstep_slot(self, n: int) -> int:
+        """``n + 1``, unless a vehicle flew hold slots past ``n`` meanwhile (the station stalled for
+        longer than its failsafe): then the first slot none has flown plus ``resume_margin_s``."""
+        ahead = self.fleet.next_free_slot(self.dt_s)
+        if ahead <= n + 1:
+            return n + 1
+        nxt = ahead + int(math.ceil(self.config.resume_margin_s / self.dt_s))
+        self.result.resyncs += 1
+        if self.log is not None:
+            self.log.write_record(ResumeRecord(nxt), sim_time_ns(nxt * self.dt_s))
+        return nxt
 
     def _pace(self, deadline: float, t_s: float) -> None:
         """Wait until wall time ``deadline``, reading what arrives and keeping the vehicles' link alive."""

@@ -19,7 +19,7 @@ from lawn_swipt.cli.common import FAILSAFE_ACTIONS as CLI_ACTIONS
 from lawn_swipt.cli.common import FENCE_TYPES as CLI_FENCES
 from lawn_swipt.kit import launch_sitl
 from logs.reader import open_run
-from logs.records import CountersRecord, FailsafeRecord, LandedRecord, TruthRecord
+from logs.records import CountersRecord, DecisionRecord, FailsafeRecord, LandedRecord, ResumeRecord, TruthRecord
 from protocol.mavlink import MavCodec
 from protocol.scenario_load import load_scenario
 from uas_sim.failsafe import FAILSAFE_ACTIONS
@@ -126,3 +126,33 @@ def test_run_fleet_and_bench_take_the_vehicle_options(command: list[str]) -> Non
     assert args.fence == "off" and getattr(args, "failsafe_action", "rtl") == "rtl"
     with pytest.raises(SystemExit):
         parser.parse_args(command + ["--fence", "edge"])
+
+
+def test_lockstep_resynchronises_after_a_stall_longer_than_the_failsafe(tmp_path) -> None:
+    """A lockstep GCS stalled (SIGSTOP) past the vehicles' failsafe: they fly hold slots on their
+    own clocks, past the station's. On SIGCONT the station must not command the slots they left
+    behind (each dropped as stale, each report waited out for 2 s): it resumes at the first slot
+    none has flown plus its margin (a ResumeRecord) and the run goes on under command to its end."""
+    s = load_scenario()
+    dt = s.control.dt_s
+    with launch_sitl(s, run_dir=tmp_path / "run", vehicles=1, duration_s=6.0, seed=7) as sitl:
+        sitl.wait_for_slot(20, 1, timeout_s=scaled_s(120))
+        gcs = sitl.processes["gcs"]
+        gcs.send_signal(signal.SIGSTOP)
+        stopped_at = sitl.vehicle(1).slot
+        try:
+            wait_until(lambda: sitl.vehicle(1).slot >= stopped_at + 15, 60.0, "hold slots flown", poll_s=0.05)
+        finally:
+            gcs.send_signal(signal.SIGCONT)
+        assert sitl.wait_for_end(timeout_s=scaled_s(120)) == 0
+    run = open_run(tmp_path / "run")
+    resumes = [r.start_slot for r in run.records(ResumeRecord, "gcs")]
+    assert len(resumes) == 1 and resumes[0] >= stopped_at + 15 + int(round(1.0 / dt))
+    counters = run.records(CountersRecord, "uas1")[-1]
+    assert counters.failsafe_events >= 1 and counters.failsafe_resumes >= 1
+    # at most the one command the station had in hand when it was stopped arrives stale; then
+    # commanded again after the resume, every slot of it: no report waited out
+    assert counters.stale_commands <= 1
+    decisions = [r for r in run.records(DecisionRecord, "gcs") if r.slot >= resumes[0]]
+    assert decisions and not any(u.stale_estimate for d in decisions for u in d.uas)
+    assert decisions[-1].slot == int(round(6.0 / dt)) - 1
