@@ -233,7 +233,7 @@ def test_bad_beams_ahead_are_refused_and_do_not_displace_the_genuine_ones(
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("alpha", 0.0), ("alpha", 1.5), ("rate_bits_per_use", 0.0), ("rate_bits_per_use", 1e6), ("target_eps", 1.0),
+    [("alpha", -0.1), ("alpha", 1.5), ("rate_bits_per_use", 0.0), ("rate_bits_per_use", 1e6), ("target_eps", 1.0),
      ("blocklength", 0), ("u1_mps2", _NAN)],
 )  # fmt: skip
 def test_out_of_range_command_fields_are_dropped_and_counted(

@@ -63,6 +63,9 @@ def test_twenty_uas_are_all_commanded_and_described_every_slot(tmp_path: Path) -
     for k in range(1, K + 1):
         draws = [r.value for r in run.messages([f"/uas{k}/link"]) if r.value["slot"] < SLOTS]
         assert all(not d["tx_config_missing"] for d in draws), k  # every slot's 20-beam configuration arrived
+        # every slot is drawn, the unserved ones too (alpha = 0: no stream, all of it harvested)
+        assert sorted(d["slot"] for d in draws) == list(range(SLOTS)), k
+        assert all(d["harvested_power_w"] > 0.0 and not d["decoded"] for d in draws if (d["slot"], k) not in served), k
         for d in draws:
             if (d["slot"], k) in served:  # its beam was meant for it: decoded iff the draw clears eps
                 assert d["decoded"] == (d["uniform"] >= d["eps"]), (k, d["slot"])

@@ -21,7 +21,7 @@ only the common dialect sees no unknown frame.
 Range checks, signed or not (each refusal counted in ``CountersRecord.rejected`` or its own
 counter): a slot command must be for a slot no earlier than the next one flown and at most
 :attr:`VehicleSim.max_lead_slots` ahead of it (a far-future slot would be flown as a burst of
-skipped slots), with u finite, alpha in (0, 1], rate in (0, :data:`MAX_RATE_BITS_PER_USE`],
+skipped slots), with u finite, alpha in [0, 1] (0: no data stream, an unserved UAS), rate in (0, :data:`MAX_RATE_BITS_PER_USE`],
 blocklength >= 1 and eps in (0, 1); of the commands that arrive together (a vehicle that was
 frozen reads its queue at once) only the newest is flown, the others are ``superseded``; a
 vehicle cut off from the GCS for ``failsafe_s`` takes the newest command's slot as its clock
@@ -244,10 +244,12 @@ def _finite(*values: float) -> bool:
 
 
 def _command_values_ok(cmd: SlotCommand) -> bool:
-    """A command's values in range: u finite, alpha in (0, 1], rate in (0, max], l >= 1, eps in (0, 1)."""
+    """A command's values in range: u finite, alpha in [0, 1], rate in (0, max], l >= 1, eps in (0, 1).
+    alpha = 0 is the base station's "no data stream for you this slot" (an unserved UAS harvests
+    everything and cannot decode): a valid command, flown and drawn like any other."""
     return (
         _finite(cmd.u1_mps2, cmd.u2_mps2, cmd.alpha, cmd.rate_bits_per_use, cmd.target_eps)
-        and 0.0 < cmd.alpha <= 1.0
+        and 0.0 <= cmd.alpha <= 1.0
         and cmd.blocklength >= 1
         and 0.0 < cmd.rate_bits_per_use <= MAX_RATE_BITS_PER_USE
         and 0.0 < cmd.target_eps < 1.0
