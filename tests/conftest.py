@@ -10,3 +10,10 @@ _AUTOLOADED = not os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") and any(
     ep.value == _PLUGIN for ep in importlib.metadata.entry_points(group="pytest11")
 )
 pytest_plugins = [] if _AUTOLOADED else [_PLUGIN]
+
+# The suite's property tests draw the same examples every run (a CI failure reproduces as is;
+# no example database carried between runs): deterministic by construction, like the runs.
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("lawn-swipt", derandomize=True, database=None)
+settings.load_profile("lawn-swipt")

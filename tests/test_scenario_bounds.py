@@ -24,6 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs_bs.planner import plan_references
+from gcs_bs.planner.errors import PlannerError
 from gcs_bs.slot_decision import SlotDecider
 from lawn_swipt.cli import main
 from lawn_swipt.loop import vehicle_step
@@ -150,8 +151,15 @@ def _mutated(path: Path_, value: Any) -> dict[str, Any]:
 
 
 def _fly_one_slot(scenario: Scenario, tmp: Path) -> None:
-    """Plan, decide slot 0, send it through the side channel, fly it and log it."""
-    refs = plan_references(scenario)
+    """Plan, decide slot 0, send it through the side channel, fly it and log it; or the planner's
+    one-line refusal naming the UAS, the zone and the time (issue 15: a scenario whose references
+    cannot be made safe, e.g. a 100 m/s mover sweeping a start at t = 0.1 s)."""
+    try:
+        refs = plan_references(scenario)
+    except PlannerError as exc:
+        text = str(exc)
+        assert "\n" not in text and "UAS " in text, text
+        return
     assert set(refs) == {u.id for u in scenario.uas}
     frame_bits = command_frame_bits(True)
     decider = SlotDecider(scenario, scenario.seed, "exact", "mpc", frame_bits, refs)
