@@ -578,9 +578,10 @@ class MpcController:
             z = warm.copy()
             du = np.clip(z[:2], lim.du_min_mps2, lim.du_max_mps2)
             cost = float(const)
-        # Keep-out infeasible: the least-violating plan still enters an NFZ itself (its slack
-        # exceeds the tube; keep_out module). Then the relaxed plan is not flown: brake and
-        # turn away from the most threatening zone instead. A failed solve near a zone too.
+        # Keep-out infeasible: the least-violating plan still may enter an NFZ itself (it crosses
+        # a row of its first Nc steps by more than that row's tube; keep_out module). Then that
+        # plan is not flown: brake and turn away from the most threatening zone instead. A
+        # failed solve near a zone too.
         used = qp.ko_zone >= 0
         entering = solved and not relaxed and self._plan_enters(qp, z[:nu])
         if entering or (not solved and used.any()):
