@@ -29,8 +29,9 @@ leaves out, bounded per step j (the numbers for the default scenario, dt = 0.1 s
   0.25 / 0.74 / 2.06 m;
 * the speed envelope, the one mismatch of the double integrator: the truth keeps the
   airspeed in ``[min_speed, max_speed]``. Inside it the prediction is exact; a plan that
-  brakes through ``min_speed`` (1 m/s) is flown at >= 1 m/s, so the flown point can run
-  ahead of the plan by at most ``min_speed * j dt`` (0.5 m at j = 5, 1.0 m at j = 10). The
+  brakes through ``min_speed`` (1 m/s) is flown at >= 1 m/s, so the flown point runs ahead
+  of the plan by about ``min_speed * j dt`` at most (0.5 m at j = 5, 1.0 m at j = 10; an
+  estimate, not a proof: the floor also turns the flown heading). The
   plan's speed is not constrained above; it never reaches 16 m/s near a zone here (the
   references fly at <= 13.5 m/s), and the closed loop re-plans every slot from the truth.
 
@@ -42,7 +43,8 @@ within one horizon: every slot re-plans from the reported state, so it does not 
 
 Look-ahead past the horizon (``MpcOptions.keep_out_extra_steps``, default 10 slots). A 1 s
 horizon sees a zone only when braking no longer helps: at 10 m/s with the 4 m/s^2 box and
-the 1 m/s^2-per-slot increment box, stopping the inward speed takes ~2 s and ~15 m. So the
+the 1 m/s^2-per-slot increment box, stopping the inward speed takes ~3 s and ~16 m (0.4 s
+of ramp to full braking, then 2.5 s). So the
 rows continue to j = Nc + 10 with the plan's last input held (a backup manoeuvre: held
 outward acceleration only diverges, and a held centripetal input stays outside the circle
 it turns on, the parabola lying outside its osculating circle). Their tube is the same
@@ -52,9 +54,9 @@ shape the plan; "infeasible" looks at the first Nc steps.
 Rows are soft (one slack per NFZ, large L1 penalty) so the QP always solves; a plan that
 crosses a row of its first Nc steps by more than that row's tube may enter the NFZ itself,
 which the MPC then treats as infeasible and does not fly: it brakes and turns away
-(:meth:`KeepOutZones.escape_direction`). An NFZ is "reachable" when some predicted point is within ``reach_m`` of its
-tightened circle; the MPC keeps a fixed number of keep-out slots filled with the nearest
-reachable NFZs, so the QP stays small.
+(:meth:`KeepOutZones.escape_direction`). An NFZ is "reachable" when some predicted point is
+within ``reach_m`` of its tightened circle; the MPC keeps a fixed number of keep-out slots
+filled with the nearest reachable NFZs, so the QP stays small.
 """
 
 from __future__ import annotations
