@@ -62,7 +62,7 @@ def test_the_fixed_point_brackets_the_sdp_minimum_power() -> None:
     for _ in range(30):
         k = int(rng.integers(2, 5))
         prob = _problem(opt, rng.uniform(0, 500, size=(k, 2)), float(rng.uniform(0.5, 3.0)))
-        test = min_power(prob.red.c, prob.g_min, prob.n_p, prob.served)
+        test = min_power(prob.red.c, prob.g_min, 1 + prob.n_p, prob.served)
         ref = _sdp_min_power(prob.red.c, prob.g_min, prob.n_p, prob.served)
         assert test.decided
         if ref is None:
@@ -112,7 +112,7 @@ def test_the_drop_keeps_the_most_streams_then_the_most_harvest() -> None:
                 mask = np.zeros(k, dtype=bool)
                 mask[list(subset)] = True
                 # the test's certificate, and the reference SDP where its answer is clean
-                assert min_power(prob.red.c, prob.g_min, prob.n_p, mask).lower > 1.0
+                assert min_power(prob.red.c, prob.g_min, 1 + prob.n_p, mask).lower > 1.0
                 ref = _sdp_min_power(prob.red.c, prob.g_min, prob.n_p, mask)
                 assert ref is None or ref > 1.0 - 1e-6
         for i in np.flatnonzero(prob.served & ~d.served):
@@ -126,8 +126,8 @@ def test_the_drop_keeps_the_most_streams_then_the_most_harvest() -> None:
 def test_greedy_beyond_the_enumeration_limit_keeps_a_servable_set() -> None:
     opt = SlotOptimiser(BS, LINK)
     prob = _problem(opt, np.array([[400.0, 400.0], [400.5, 400.0], [401.0, 400.0], [100.0, 300.0]]), 1.5)
-    exact, whole, method, _ = servable_subsets(prob.red.c, prob.g_min, prob.n_p, prob.served)
+    exact, whole, method, _ = servable_subsets(prob.red.c, prob.g_min, 1 + prob.n_p, prob.served)
     assert method == "enumeration" and whole.lower > 1.0
-    greedy, _, method, _ = servable_subsets(prob.red.c, prob.g_min, prob.n_p, prob.served, enumerate_max=1)
+    greedy, _, method, _ = servable_subsets(prob.red.c, prob.g_min, 1 + prob.n_p, prob.served, enumerate_max=1)
     assert method == "greedy" and len(greedy) == 1 and greedy[0].servable
     assert int(np.sum(greedy[0].served)) == int(np.sum(exact[0].served))  # here greedy finds the most

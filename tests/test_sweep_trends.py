@@ -65,8 +65,10 @@ def test_threshold_below_the_frame_floor_changes_nothing(slots):
 def test_served_sets_shrink_as_the_threshold_rises(by_threshold):
     for scheme, runs in by_threshold.items():
         for lo, hi in itertools.pairwise(runs):
-            # A UAS served at the stricter threshold is served at the looser one, slot by slot.
-            assert np.all(hi["served_mask"] <= lo["served_mask"]), scheme
+            # As many UAS served at the looser threshold as at the stricter one, slot by slot: a
+            # set servable at the stricter is servable at the looser, and the drop decision keeps
+            # the most streams (then the most harvest, so which UAS may differ; issue 17).
+            assert np.all(hi["served_mask"].sum(axis=1) <= lo["served_mask"].sum(axis=1)), scheme
         assert np.mean(runs[-1]["served"]) < np.mean(runs[0]["served"]), scheme
 
 

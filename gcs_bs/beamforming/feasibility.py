@@ -59,14 +59,14 @@ class MinPower:
         return self.upper <= 1.0 or self.lower > 1.0
 
 
-def _primal(c: np.ndarray, g: np.ndarray, b: float, binv: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def _primal(c: np.ndarray, g: np.ndarray, b: np.ndarray, binv: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Beams along ``B^-1 c_k``, powers meeting every SINR row with equality, their total (inf
     when no nonnegative powers meet the rows)."""
     u = c @ binv  # rows: (B^-1 c_k)^T (B symmetric)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     gram = (c @ u.T) ** 2  # G[k, j] = (c_k . u_j)^2
     m = np.diag((1.0 + 1.0 / g) * np.diag(gram)) - gram
-    rhs = np.full(c.shape[0], b)
+    rhs = b
     try:
         p = np.linalg.solve(m, rhs)
         for _ in range(2):  # iterative refinement: each row is a difference of large terms
@@ -84,15 +84,18 @@ def _primal(c: np.ndarray, g: np.ndarray, b: float, binv: np.ndarray) -> tuple[n
     return u, p, float(np.sum(p))
 
 
-def min_power(c: np.ndarray, g: np.ndarray, n_p: float, served: np.ndarray, max_iterations: int = 2000) -> MinPower:
+def min_power(
+    c: np.ndarray, g: np.ndarray, b: float | np.ndarray, served: np.ndarray, max_iterations: int = 2000
+) -> MinPower:
     """The test of the module docstring for the streams ``served`` of reduced channels ``c``
-    (K, r) with thresholds ``g``."""
+    (K, r) with thresholds ``g`` and right-hand sides ``b`` (scalar or per UAS): ``1 + n_p``
+    for a free split (alpha = 1), ``1 + n_p / alpha_k`` for a fixed one (``random-ps``)."""
     k, r = c.shape
     idx = np.flatnonzero(served)
     beams, powers, lam = np.zeros((k, r)), np.zeros(k), np.zeros(k)
     if idx.size == 0:
         return MinPower(served.copy(), 0.0, 0.0, beams, powers, lam, 0)
-    cs, gs, b = c[idx], g[idx], 1.0 + n_p
+    cs, gs, b = c[idx], g[idx], np.broadcast_to(np.asarray(b, dtype=float), (k,))[idx]
     a = 1.0 + 1.0 / gs
     lk = np.zeros(idx.size)
     lower, upper, u, p, it = 0.0, np.inf, np.zeros_like(cs), np.zeros(idx.size), 0
@@ -102,7 +105,7 @@ def min_power(c: np.ndarray, g: np.ndarray, n_p: float, served: np.ndarray, max_
         quad = np.einsum("kr,rs,ks->k", cs, binv, cs)
         # the dual point lk (from the last step) is feasible iff lk a quad <= 1: check, then bound
         if np.all(lk * a * quad <= 1.0 + 1e-12):
-            lower = max(lower, float(np.sum(lk)) * b / (1.0 + 1e-12))
+            lower = max(lower, float(lk @ b) / (1.0 + 1e-12))
         if it % 5 == 1 or lower > 1.0:
             u_new, p_new, total = _primal(cs, gs, b, binv)
             if total < upper:  # the best verified point so far
@@ -115,12 +118,12 @@ def min_power(c: np.ndarray, g: np.ndarray, n_p: float, served: np.ndarray, max_
 
 
 def servable_subsets(
-    c: np.ndarray, g: np.ndarray, n_p: float, reachable: np.ndarray, enumerate_max: int = ENUMERATE_MAX
+    c: np.ndarray, g: np.ndarray, b: float | np.ndarray, reachable: np.ndarray, enumerate_max: int = ENUMERATE_MAX
 ) -> tuple[list[MinPower], MinPower, str, int]:
     """The largest servable subsets of the ``reachable`` streams (all of that size when
     enumerated; one when greedy), the test of the whole set, the method used (``none``: the
     whole set is servable) and the number of tests run."""
-    whole = min_power(c, g, n_p, reachable)
+    whole = min_power(c, g, b, reachable)
     if whole.servable:
         return [whole], whole, "none", 1
     idx = list(np.flatnonzero(reachable))
@@ -131,7 +134,7 @@ def servable_subsets(
             for keep in itertools.combinations(idx, size):
                 mask = np.zeros_like(reachable)
                 mask[list(keep)] = True
-                test = min_power(c, g, n_p, mask)
+                test = min_power(c, g, b, mask)
                 tests += 1
                 if test.servable:
                     found.append(test)
@@ -144,12 +147,12 @@ def servable_subsets(
         worst = int(np.argmax(np.where(mask, test.lam, -np.inf)))  # the costliest row of the bound
         mask[worst] = False
         dropped.append(worst)
-        test = min_power(c, g, n_p, mask)
+        test = min_power(c, g, b, mask)
         tests += 1
     for i in reversed(dropped):  # add back whatever still fits
         trial = mask.copy()
         trial[i] = True
-        more = min_power(c, g, n_p, trial)
+        more = min_power(c, g, b, trial)
         tests += 1
         if more.servable:
             mask, test = trial, more

@@ -202,7 +202,8 @@ class SlotOptimiser:
             attempt = self._attempt(scheme, problem, a0, state)
             if attempt.ok:
                 return attempt, problem, None
-        decided = self._decide_streams(scheme, problem, reasons)
+        fixed = starts[0][0] if starts[0][1].fixed_split else None  # random-ps keeps its split
+        decided = self._decide_streams(scheme, problem, reasons, fixed)
         if decided is not None:
             return decided
         # Not for the SDP schemes (the minimum-power point is a feasible start), but mrt's fixed
@@ -218,18 +219,21 @@ class SlotOptimiser:
                     return attempt, problem, None
 
     def _decide_streams(
-        self, scheme: str, problem: SlotProblem, reasons: list[str]
+        self, scheme: str, problem: SlotProblem, reasons: list[str], fixed: np.ndarray | None = None
     ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate] | None:
         """Whom to serve when the AO's starts failed, by the exact minimum-power test
         (:mod:`~gcs_bs.beamforming.feasibility`): the most streams, then the most harvest.
         Each candidate set runs the AO from its minimum-power point, with the EH floors and,
-        failing that, without them. None if no candidate's AO succeeds."""
+        failing that, without them; a ``fixed`` split (``random-ps``) is tested and kept as
+        it is. None if no candidate's AO succeeds."""
         red, g, n_p = problem.red, problem.g_min, problem.n_p
-        candidates, whole, method, tests = servable_subsets(red.c, g, n_p, problem.served)
+        with np.errstate(divide="ignore"):
+            rhs = 1.0 + n_p if fixed is None else 1.0 + n_p / np.where(fixed > 0, fixed, 1e-300)
+        candidates, whole, method, tests = servable_subsets(red.c, g, rhs, problem.served)
         best: tuple[AoResult, SlotProblem, MinPower, bool] | None = None
         for test in candidates:
             trial = replace(problem, served=test.served.copy())
-            got = self._from_min_power(scheme, trial, test)
+            got = self._from_min_power(scheme, trial, test, fixed)
             if got is not None and (best is None or got[0].harvest[-1] > best[0].harvest[-1]):
                 best = (got[0], got[1], test, got[2])
         if best is None:
@@ -257,16 +261,20 @@ class SlotOptimiser:
         return result, chosen, certificate
 
     def _from_min_power(
-        self, scheme: str, problem: SlotProblem, test: MinPower
+        self, scheme: str, problem: SlotProblem, test: MinPower, fixed: np.ndarray | None = None
     ) -> tuple[AoResult, SlotProblem, bool] | None:
         """The AO from the split at which the minimum-power point, scaled onto Pmax, meets
-        every SINR row with slack; with the EH floors, else without them."""
+        every SINR row with slack (or from the ``fixed`` split); with the EH floors, else
+        without them."""
         for floors in (True, False):
             trial = problem if floors else problem.without_eh_floors()
             if not floors and not np.any(problem.eh_active):
                 break
-            a0 = _min_power_alpha(trial, test)
-            attempt = self._attempt(scheme, trial, a0, self.policy.start("cold", scheme))
+            if fixed is None:
+                a0, state = _min_power_alpha(trial, test), self.policy.start("cold", scheme)
+            else:
+                a0, state = np.where(trial.served, fixed, 0.0), self.policy.start("fixed", scheme)
+            attempt = self._attempt(scheme, trial, a0, state)
             if attempt.ok:
                 return attempt, trial, not floors
         return None
