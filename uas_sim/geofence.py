@@ -167,8 +167,9 @@ class Geofence:
         self._primitives = EscapePrimitives(limits, dt_s, speeds[0])
         self._first_rows = np.array(EscapePrimitives.FIRST_ROWS)
         self._ahead_s = ahead
+        # any finite edge (``nfz``: none, every airspace term is +inf and is skipped)
         self._bounded = bool(
-            np.all(np.isfinite([airspace.x_min_m, airspace.x_max_m, airspace.y_min_m, airspace.y_max_m]))
+            np.any(np.isfinite([airspace.x_min_m, airspace.x_max_m, airspace.y_min_m, airspace.y_max_m]))
         )
         self._zone_c = zones.centre_m[:, 0] + 1j * zones.centre_m[:, 1] if len(zones) else np.zeros(0, complex)
         self._zone_v = zones.velocity_mps[:, 0] + 1j * zones.velocity_mps[:, 1] if len(zones) else np.zeros(0, complex)
@@ -266,6 +267,27 @@ class Geofence:
         out[:, 3] = np.minimum(np.maximum(v + h * vdot, lim.min_speed_mps), lim.max_speed_mps)
         return out
 
+    def _step_one(self, x: np.ndarray, u: np.ndarray, wind: np.ndarray) -> np.ndarray:
+        """:meth:`_step` of one state in scalar arithmetic (the same formulas, a few microseconds)."""
+        lim, h = self.limits, self.dt_s
+        th, v = float(x[2]), float(x[3])
+        c, s = math.cos(th), math.sin(th)
+        u0, u1 = float(u[0]), float(u[1])
+        vdot = u0 * c + u1 * s
+        if (v <= lim.min_speed_mps and vdot < 0) or (v >= lim.max_speed_mps and vdot > 0):
+            vdot = 0.0
+        omega = (-u0 * s + u1 * c) / max(v, lim.min_speed_mps)
+        th_m = th + 0.5 * h * omega
+        v_m = min(max(v + 0.5 * h * vdot, lim.min_speed_mps), lim.max_speed_mps)
+        return np.array(
+            [
+                float(x[0]) + h * (v_m * math.cos(th_m) + float(wind[0])),
+                float(x[1]) + h * (v_m * math.sin(th_m) + float(wind[1])),
+                th + h * omega,
+                min(max(v + h * vdot, lim.min_speed_mps), lim.max_speed_mps),
+            ]
+        )
+
     def _rollout(
         self, x0: np.ndarray, t0_s: float, wind: np.ndarray, first_u: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -307,7 +329,7 @@ class Geofence:
         a2 = self._a_max  # half the bound: the escape brakes while it turns
         out = m_air.copy()
         a = self.airspace
-        for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)):
+        for axis, lo, hi in ((0, a.x_min_m, a.x_max_m), (1, a.y_min_m, a.y_max_m)) if self._bounded else ():
             out = np.minimum(out, x[:, axis] - lo - np.maximum(-vg[:, axis], 0.0) ** 2 / a2)
             out = np.minimum(out, hi - x[:, axis] - np.maximum(vg[:, axis], 0.0) ** 2 / a2)
         if len(self.zones):
@@ -423,7 +445,7 @@ class Geofence:
         if air_lb >= release_m and not near.size:  # nothing within reach: every candidate is clear
             return accept
         # the requested input for one slot, then the primitives (one numpy pass): the usual answer
-        x1 = self._step(x0[None, :], np.minimum(np.maximum(u, self._lo), self._hi)[None, :], wind)[0]
+        x1 = self._step_one(x0, np.minimum(np.maximum(u, self._lo), self._hi), wind)
         flown = np.array([complex(x1[0], x1[1])])
         p_worst, _, _, _ = self._primitive_margins(x1, t_s + self.dt_s, wind, 1, flown, near, self._first_rows)
         if float(np.max(p_worst)) >= release_m:
