@@ -129,3 +129,11 @@ def test_primitives_are_the_fence_model_flown_with_inputs_in_the_box(scenario: S
             np.testing.assert_allclose(x[:, 0] + 1j * x[:, 1], paths.position_m[:, k], atol=1e-9)
             if end_v is not None:
                 np.testing.assert_allclose(x[:, 3], end_v, atol=1e-9)
+
+
+def test_the_scalar_first_slot_is_the_vector_step(scenario: Scenario) -> None:
+    g = Geofence.for_scenario(scenario, HoldSettings.for_scenario(scenario).speed_mps, "nfz")
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        x0, _, u, wind = _random_state(rng, scenario, 0.0)
+        np.testing.assert_allclose(g._step_one(x0, u, wind), g._step(x0[None, :], u[None, :], wind)[0], atol=1e-12)
