@@ -196,12 +196,9 @@ class SlotOptimiser:
     ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate | None]:
         """The AO from each start in turn; if none is feasible, the exact stream test decides
         whom to serve (:meth:`_decide_streams`); ``reasons`` gets each cut's reason."""
-        alpha0 = _default_alpha(problem)
-        for start, state in starts:
-            a0 = alpha0 if start is None else np.where(np.isfinite(start) & problem.served, start, alpha0)
-            attempt = self._attempt(scheme, problem, a0, state)
-            if attempt.ok:
-                return attempt, problem, None
+        attempt = self._first_ok(scheme, problem, starts)
+        if attempt.ok:
+            return attempt, problem, None
         fixed = starts[0][0] if starts[0][1].fixed_split else None  # random-ps keeps its split
         decided = self._decide_streams(scheme, problem, reasons, fixed)
         if decided is not None:
@@ -211,12 +208,20 @@ class SlotOptimiser:
         # 17, drop the weakest stream, then the EH floors, and again
         while True:
             problem = _relax(problem, reasons, attempt.statuses)
-            alpha0 = _default_alpha(problem)
-            for start, state in starts:
-                a0 = alpha0 if start is None else np.where(np.isfinite(start) & problem.served, start, alpha0)
-                attempt = self._attempt(scheme, problem, a0, state)
-                if attempt.ok:
-                    return attempt, problem, None
+            attempt = self._first_ok(scheme, problem, starts)
+            if attempt.ok:
+                return attempt, problem, None
+
+    def _first_ok(self, scheme: str, problem: SlotProblem, starts: list[_Start]) -> AoResult:
+        """The AO from each start in turn (a start's unserved or non-finite splits take the
+        default): the first that solves, else the last attempt."""
+        alpha0 = _default_alpha(problem)
+        for start, state in starts:
+            a0 = alpha0 if start is None else np.where(np.isfinite(start) & problem.served, start, alpha0)
+            attempt = self._attempt(scheme, problem, a0, state)
+            if attempt.ok:
+                break
+        return attempt
 
     def _decide_streams(
         self, scheme: str, problem: SlotProblem, reasons: list[str], fixed: np.ndarray | None = None
