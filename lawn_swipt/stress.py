@@ -6,8 +6,9 @@ draws of run ``seed_index``) and link, in process (:func:`lawn_swipt.loop.fly`, 
 ``lawn-swipt track`` runs) and optionally as a real SITL run (:class:`lawn_swipt.launch.SitlRun`,
 what ``lawn-swipt run`` launches). Links: ``lossless`` is perfect delivery in process and a block
 error target of 1e-9 over SITL; ``lossy`` is the scenario's own link (target 1e-3): in process
-each command is lost with that probability (:func:`lawn_swipt.loop.fly`'s ``link_eps``), over
-SITL the vehicles draw decodes from the SINR they truly receive.
+each command is lost with that probability (:func:`lawn_swipt.loop.fly`'s ``link_eps``, or
+``loss`` if given: a harsher stand-in such as 5 %), over SITL the vehicles draw decodes from
+the SINR they truly receive.
 
 Every figure uses the project's one definition of it: NFZ clearance
 (:meth:`protocol.scenario.NfzSet.min_clearance_m`, the planner's
@@ -212,11 +213,16 @@ def _track_miss(scenario: Scenario, ref: Reference, track: UasTrack) -> str:
 
 
 def _track_flights(
-    scenario: Scenario, refs: dict[int, Reference], spec: ControllerSpec, flight_seeds: int, links: tuple[str, ...]
+    scenario: Scenario,
+    refs: dict[int, Reference],
+    spec: ControllerSpec,
+    flight_seeds: int,
+    links: tuple[str, ...],
+    loss: float | None = None,
 ) -> list[FlightResult]:
     flights = []
     for link in links:
-        eps = scenario.link.target_eps if link == "lossy" else None
+        eps = (scenario.link.target_eps if loss is None else loss) if link == "lossy" else None
         for j in range(flight_seeds):
             result = fly(scenario, refs, spec, j, link_eps=eps)
             uas = []
@@ -229,9 +235,10 @@ def _track_flights(
 
 
 def stress_scenario(
-    seed: int, flight_seeds: int, links: tuple[str, ...], spec: ControllerSpec
+    seed: int, flight_seeds: int, links: tuple[str, ...], spec: ControllerSpec, loss: float | None = None
 ) -> tuple[ScenarioResult, Scenario | None]:
-    """Generate, plan and fly (in process) corpus scenario ``seed``: a pool task.
+    """Generate, plan and fly (in process) corpus scenario ``seed``: a pool task (``loss``: the
+    in-process lossy link's command loss probability, None for the scenario's block error target).
 
     Returns the result and the scenario (None when it could not be generated). A scenario the
     generator or the planner refuses is a user error of theirs: its one line is kept as the reason.
@@ -247,7 +254,7 @@ def stress_scenario(
     except GcsUserError as exc:
         return ScenarioResult(*head, f"plan: {exc}", (), ()), scenario
     references = tuple(_reference_outcome(scenario, refs[k]) for k in sorted(refs))
-    flights = _track_flights(scenario, refs, spec, flight_seeds, links)
+    flights = _track_flights(scenario, refs, spec, flight_seeds, links, loss)
     return ScenarioResult(*head, "", references, tuple(flights)), scenario
 
 
@@ -317,6 +324,8 @@ class StressOptions:
     sitl: int = 0
     sitl_scheme: str = "exact"
     workers: int = 1
+    #: the in-process lossy link's command loss probability (None: the scenario's target eps)
+    loss: float | None = None
 
 
 def run_corpus(
@@ -333,12 +342,15 @@ def run_corpus(
     done: dict[int, tuple[ScenarioResult, Scenario | None]] = {}
     if options.workers <= 1:
         for seed in seeds:
-            done[seed] = stress_scenario(seed, options.flight_seeds, options.links, spec)
+            done[seed] = stress_scenario(seed, options.flight_seeds, options.links, spec, options.loss)
             if progress is not None:
                 progress(done[seed][0])
     else:
         with ProcessPoolExecutor(max_workers=options.workers) as pool:
-            futures = {pool.submit(stress_scenario, s, options.flight_seeds, options.links, spec): s for s in seeds}
+            futures = {
+                pool.submit(stress_scenario, s, options.flight_seeds, options.links, spec, options.loss): s
+                for s in seeds
+            }
             for fut in as_completed(futures):
                 done[futures[fut]] = fut.result()
                 if progress is not None:

@@ -138,6 +138,8 @@ def test_stress_command_flies_in_process_and_sitl_alike(tmp_path, capsys) -> Non
         (["--seeds", "0"], "--seeds must be >= 1, got 0"),
         (["--seed-start", "-1"], "--seed-start must be >= 0, got -1"),
         (["--workers", "0"], "--workers must be >= 1, got 0"),
+        (["--loss", "1.5"], "--loss must be in (0, 1), got 1.5"),
+        (["--loss", "nan"], "--loss must be in (0, 1), got nan"),
     ],
 )
 def test_stress_bad_options_are_one_line_and_exit_2(argv, message, capsys) -> None:

@@ -39,6 +39,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="lossless (perfect delivery; SITL: block error target 1e-9) or lossy (the scenario's "
         "link, target 1e-3) or both (default)",
     )
+    p.add_argument(
+        "--loss",
+        type=float,
+        default=None,
+        metavar="P",
+        help="in-process lossy link: lose each command with probability P instead of the scenario's "
+        "block error target (e.g. 0.05, a harsher stand-in); SITL runs always draw from the FBL model",
+    )
     p.add_argument("--controller", choices=("mpc", "lqr", "pid"), default="mpc", help="controller (default mpc)")
     p.add_argument("--sitl", type=int, default=0, metavar="K", help="also fly the first K planned scenarios as SITL")
     p.add_argument("--sitl-scheme", default="exact", help="beamforming scheme of the SITL runs (default exact)")
@@ -85,6 +93,8 @@ def _stress(args: argparse.Namespace) -> int:
     for name, value in (("--seed-start", args.seed_start), ("--sitl", args.sitl)):
         if value < 0:
             raise UsageError(f"{name} must be >= 0, got {value}")
+    if args.loss is not None and not 0.0 < args.loss < 1.0:
+        raise UsageError(f"--loss must be in (0, 1), got {args.loss:g}")
     workers = len(os.sched_getaffinity(0)) if args.workers is None else args.workers
     if workers < 1:
         raise UsageError(f"--workers must be >= 1, got {workers}")
@@ -99,12 +109,14 @@ def _stress(args: argparse.Namespace) -> int:
         sitl=args.sitl,
         sitl_scheme=args.sitl_scheme,
         workers=workers,
+        loss=args.loss,
     )
     total = args.scenarios + min(args.sitl, args.scenarios)
     last = args.seed_start + args.scenarios - 1
     title = (
         f"corpus: scenario seeds {args.seed_start}..{last}, flight seeds 0..{args.seeds - 1}, controller "
         f"{args.controller}, links {', '.join(options.links)}"
+        + (f" (lossy in process: {args.loss:g} of commands lost)" if args.loss is not None else "")
         + (f", SITL on the first {args.sitl} planned ({args.sitl_scheme})" if args.sitl else "")
     )
     with (
