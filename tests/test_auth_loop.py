@@ -266,8 +266,10 @@ def test_a_huge_u_is_clipped_and_logged_as_applied(
         ("LAWN_DT_S", -3.4e38, 9, "param_set_out_of_range"),
         ("LAWN_DT_S", _NAN, 9, "param_set_out_of_range"),
         ("LAWN_DT_S", 0.1, 6, "param_set_out_of_range"),  # INT32: the wrong type
-        ("SYSID_THISMAV", 0.0, 9, "param_set_out_of_range"),
-        ("SYSID_THISMAV", 2.0, 9, "param_set_read_only"),
+        ("MAV_SYS_ID", 0.0, 9, "param_set_out_of_range"),
+        ("MAV_SYS_ID", 2.0, 9, "param_set_read_only"),
+        ("NAV_DLL_ACT", 1.5, 9, "param_set_out_of_range"),  # an enumeration: 1, 2 or 3
+        ("COM_DL_LOSS_T", 301.0, 9, "param_set_out_of_range"),
         ("NO_SUCH_PARAM", 1.0, 9, "param_set_unknown"),
     ],
 )
@@ -275,12 +277,13 @@ def test_param_set_is_validated_and_answered_with_param_error(
     vehicle: tuple[VehicleSim, MavCodec, socket.socket, _Records], pid: str, value: float, ptype: int, kind: str
 ) -> None:
     sim, gcs, gcs_sock, _ = vehicle
-    before = dict(sim.services.params)
+    table = sim.link.params
+    before = {name: table.get(name) for name in table.names}
     _replies(gcs_sock)
     frame = gcs.encode("PARAM_SET", target_system=1, target_component=1, param_id=pid, param_value=value,
                        param_type=ptype)  # fmt: skip
     sim.handle_datagram(frame, gcs_sock.getsockname())
-    assert sim.services.params == before
+    assert {name: table.get(name) for name in table.names} == before
     assert _replies(gcs_sock) == ["PARAM_ERROR"]  # never a PARAM_VALUE echoing what was not applied
     assert sim.counters_record().rejected == {kind: 1}
 

@@ -6,7 +6,7 @@ replayed (the GCS's own stream with a timestamp that does not advance, or one fa
 future) LAWN_SLOT_COMMAND frames, a HEARTBEAT stamped now + 55 s on the GCS's stream, an
 unsigned SET_MESSAGE_INTERVAL that would stop its position reports, and frames authentic
 with the run's key but with values never to apply (slots +20,000 and 2^32-1, beams of 3e38 and
-NaN beams for a slot ahead, PARAM_SET LAWN_DT_S = -3.4e38 and SYSID_THISMAV = 0); the GCS gets
+NaN beams for a slot ahead, PARAM_SET LAWN_DT_S = -3.4e38 and MAV_SYS_ID = 0); the GCS gets
 unsigned HEARTBEATs with each vehicle's id (the address hijack), unsigned NaN positions,
 positions with their signature stripped and signed ones on a link no vehicle uses. All must be
 rejected and counted by kind, the attacker must get nothing but PARAM_ERROR answers, and the
@@ -174,7 +174,7 @@ def _issue16_frames(key: bytes, authentic: MavCodec, target: int, slot: int) -> 
             authentic.encode(
                 "PARAM_SET", target_system=target, target_component=1, param_id=pid, param_value=v, param_type=9
             )
-            for pid, v in (("LAWN_DT_S", -3.4e38), ("SYSID_THISMAV", 0.0))
+            for pid, v in (("LAWN_DT_S", -3.4e38), ("MAV_SYS_ID", 0.0))
         ],
     }
 

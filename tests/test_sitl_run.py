@@ -472,7 +472,7 @@ def test_vehicle_answers_a_third_party_gcs(tmp_path: Path) -> None:
                     params[m.param_id] = m
         assert params and len(params) == next(iter(params.values())).param_count
         assert sorted(p.param_index for p in params.values()) == list(range(len(params)))
-        assert params["SYSID_THISMAV"].param_value == 1.0
+        assert params["MAV_SYS_ID"].param_value == 1.0
 
         send(gcs.mission_request_list_encode(1, 1))
         got = _recv_until(sock, rx, "MISSION_COUNT")

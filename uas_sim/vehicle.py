@@ -85,6 +85,7 @@ from protocol.mavlink import (
     Transport,
     TxConfig,
     TxConfigAssembler,
+    load_dialect,
 )
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult, side_channel_datagram_bytes
 from protocol.mavlink.messages import END_REASON_NAMES
@@ -97,7 +98,10 @@ from uas_sim.battery import BatteryModel
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
 from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
+from uas_sim.link_services import LinkServices, follow_settings, with_unsigned_reads
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
+from uas_sim.mission import MissionProtocol
+from uas_sim.params import FAILSAFE_ACTION_CODES, FENCE_CODES, STREAM_PARAMS, ParamTable, vehicle_param_specs
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
@@ -278,7 +282,10 @@ class VehicleSim:
         self.dt_s = s.control.dt_s
         self.transport = transport
         self.log = log
-        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=config.signing)
+        signing = config.signing
+        if signing is not None and config.outputs:  # unsigned reads are answered on the outputs
+            signing = with_unsigned_reads(signing, load_dialect())
+        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=signing)
         self.plain_codec = MavCodec(config.uas_id, 1)  # unsigned frames for tools that do not sign
         #: one codec (one sequence number) per extra output: each output's frames are numbered 0, 1, 2...
         self._out_codecs = {
@@ -290,6 +297,7 @@ class VehicleSim:
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
         self.battery = BatteryModel(self.uas.battery)
         self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)
+        self.link = self._link_services()
         self.assembler = TxConfigAssembler(max_pending=8, max_power_w=s.base_station.pmax_w)
         self.max_lead_slots = max(MIN_LEAD_SLOTS, int(math.ceil(MAX_LEAD_S / self.dt_s - 1e-9)))
         self._signed_only = config.signing is not None and config.signing.policy == "required"
@@ -304,7 +312,7 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
-        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
         self.failsafe_guide: FailsafeGuide | None = None  # the failsafe action's guidance, once in failsafe
@@ -333,6 +341,72 @@ class VehicleSim:
         self.parent_gone: Callable[[], bool] = lambda: False
 
     # ------------------------------------------------------------------ helpers
+    def _link_services(self) -> LinkServices:
+        """The parameter table (defaults: the scenario and this config), mission store and follower."""
+        c, s = self.config, self.config.scenario
+        specs = vehicle_param_specs(
+            s,
+            c.uas_id,
+            failsafe_s=c.failsafe_s,
+            failsafe_action=c.failsafe_action,
+            fence=c.fence,
+            hold_accel_mps2=self.hold.max_accel_mps2,
+            stream_intervals_s=self.services.intervals_s,
+        )
+        live = {param: self._stream_rate_getter(stream) for stream, param in STREAM_PARAMS.items()}
+        table = ParamTable(specs, on_change=self._param_changed, live=live)
+        return LinkServices(c.uas_id, table, MissionProtocol(c.uas_id, s.origin, s.airspace))
+
+    def _stream_rate_getter(self, stream: str) -> Callable[[], float]:
+        def rate() -> float:
+            interval = self.services.intervals_s.get(stream, math.inf)
+            return 0.0 if not math.isfinite(interval) or interval <= 0 else min(1.0 / self.dt_s, 1.0 / interval)
+
+        return rate
+
+    def _param_changed(self, name: str, value: float) -> None:
+        """Apply an accepted PARAM_SET at once (the others are read where they are used)."""
+        s = self.config.scenario
+        if name in ("MPC_XY_VEL_MAX", "MPC_ACC_HOR_MAX"):
+            self.hold = self._hold_settings()
+        elif name == "LAWN_FENCE":
+            self.fence.fence = Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type)
+        for stream, param in STREAM_PARAMS.items():
+            if name == param:
+                self.services.intervals_s[stream] = math.inf if value == 0 else 1.0 / value
+
+    def _hold_settings(self) -> HoldSettings:
+        """The hold law under the speed and acceleration caps (the scenario's when they are at their defaults)."""
+        base = HoldSettings.for_scenario(self.config.scenario)
+        a_max, v_max = self.link.params.get("MPC_ACC_HOR_MAX"), self.link.params.get("MPC_XY_VEL_MAX")
+        if a_max == base.max_accel_mps2 and v_max >= base.speed_mps:
+            return base
+        speed = min(base.speed_mps, v_max)
+        radius = max(speed * speed / max(0.5 * a_max, 1e-6), self.config.scenario.stream.arrival_radius_m)
+        return HoldSettings(speed, radius, max_accel_mps2=a_max)
+
+    @property
+    def failsafe_s(self) -> float:
+        """The GCS link-loss time (COM_DL_LOSS_T; default ``--failsafe-s``)."""
+        return self.link.params.get("COM_DL_LOSS_T")
+
+    @property
+    def failsafe_action(self) -> str:
+        """What link loss does (NAV_DLL_ACT; default ``--failsafe-action``)."""
+        code = self.link.params.get("NAV_DLL_ACT")
+        return next(name for name, value in FAILSAFE_ACTION_CODES.items() if value == code)
+
+    @property
+    def fence_type(self) -> str:
+        """What the geofence keeps (LAWN_FENCE; default ``--fence``)."""
+        code = self.link.params.get("LAWN_FENCE")
+        return next(name for name, value in FENCE_CODES.items() if value == code)
+
+    @property
+    def mission_active(self) -> bool:
+        """A mission is being flown whenever the base station is not commanding (MAV_CMD_MISSION_START)."""
+        return self.link.follower is not None
+
     def _params(self) -> dict[str, float]:
         return {
             "SYSID_THISMAV": float(self.config.uas_id),
@@ -481,7 +555,7 @@ class VehicleSim:
 
     def _cut_off(self) -> bool:
         """No valid command for ``failsafe_s`` (in failsafe, or about to be: e.g. just resumed after SIGSTOP)."""
-        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.config.failsafe_s)
+        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.failsafe_s)
 
     def _apply(self, data: bytes, addr: Address, result: ParseResult, newest_slot: int | None) -> None:
         """Log and dispatch one parsed datagram (commands older than ``newest_slot`` are superseded)."""
@@ -509,6 +583,11 @@ class VehicleSim:
 
     def _dispatch(self, rx: Received, addr: Address) -> None:
         msg, kind = rx.message, rx.name
+        if self.link.owns(msg) and (self._trusted(rx) or addr in self.config.outputs):
+            # parameters, missions, PING, TIMESYNC (uas_sim.link_services: unsigned reads only on an output)
+            for name, fields in self.link.handle(msg, self._trusted(rx), addr, self._wall(), self.t_s):
+                self._send(name, fields, to=addr)
+            return
         if not self._trusted(rx):  # the allow-list (HEARTBEAT, RADIO_STATUS) informs; it changes nothing
             self._count("unsigned_not_applied")
             return
@@ -570,6 +649,7 @@ class VehicleSim:
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
             self.next_slot = cmd.slot
             self.started = True
+            self._next_hold_wall = math.inf  # a mission flown on its own clock until now: the GCS paces it
         self._last_valid_wall = self._wall()
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
@@ -637,6 +717,8 @@ class VehicleSim:
         source = "command" if decoded else "held"
         if setpoint is not None:
             u, source = np.array(setpoint.u_mps2), "setpoint"
+        elif cmd is None and self.mission_active and (self.failsafe or not self.started):
+            u, source = self._mission_input(start), "mission"
         elif cmd is None and self.failsafe and self.hold_centre_m is not None:
             centre, guide = self._loiter_centre(start, t0), self.failsafe_guide
             if guide is not None:  # the failsafe action's centre (uas_sim.failsafe)
@@ -726,6 +808,21 @@ class VehicleSim:
         self._send(LINK_REPORT, report.fields())
         return rec
 
+    def _mission_input(self, state: np.ndarray) -> np.ndarray:
+        """The mission follower's input (uas_sim.mission_follow); at the end of the mission a vehicle
+        in failsafe goes on with its failsafe action from where it is, one never commanded circles
+        the last waypoint."""
+        settings = follow_settings(self.link.params.get, self.hold.radius_m, self.hold.speed_mps)
+        step, frames = self.link.mission_step(state, settings)
+        for name, fields in frames:
+            self._send(name, fields)
+        if step.done and self.failsafe:
+            self.link.stop_mission()
+            s, here = self.config.scenario, (float(state[0]), float(state[1]))
+            args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+            self.hold_centre_m = pick_loiter_centre(s.airspace, s.nfz_set, here, self.t_s, *args)
+        return step.u_mps2
+
     def _failsafe_touchdown(self, state: np.ndarray) -> None:
         """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
         and disarmed; it stays cut off (failsafe) and flies no further slot."""
@@ -735,7 +832,7 @@ class VehicleSim:
             rec = LandedRecord(
                 self.next_slot,
                 self.last_decoded_slot,
-                f"failsafe {self.config.failsafe_action}",
+                f"failsafe {self.failsafe_action}",
                 (float(state[0]), float(state[1])),
             )
             self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
@@ -789,9 +886,13 @@ class VehicleSim:
     def check_failsafe(self) -> None:
         """Enter hold after ``failsafe_s`` without a valid command; in hold, fly one slot per dt of wall clock."""
         now = self._wall()
+        if not self.started and self.mission_active and not self.landed:  # a mission, no base station yet
+            self._next_hold_wall = min(self._next_hold_wall, now)
+            self._fly_self_clocked(now)
+            return
         if not self.started or self.landed:
             return
-        if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
+        if not self.failsafe and now - self._last_valid_wall > self.failsafe_s:
             self.failsafe = True
             self.counters.failsafe_events += 1
             st, s = self.truth.state, self.config.scenario
@@ -801,9 +902,9 @@ class VehicleSim:
             )
             self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
-            action = self.config.failsafe_action
+            action = self.failsafe_action
             args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
-            cruise = s.stream.cruise_speed_mps
+            cruise = min(self.link.params.get("MPC_XY_CRUISE"), self.link.params.get("MPC_XY_VEL_MAX"))
             self.failsafe_guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, cruise)
             if self.log is not None:
                 self.log.write_record(
@@ -812,7 +913,13 @@ class VehicleSim:
                 )
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
-        while self.failsafe and not self.landed and now >= self._next_hold_wall:
+        if self.failsafe:
+            self._fly_self_clocked(now)
+
+    def _fly_self_clocked(self, now: float) -> None:
+        """Fly the slots due on the vehicle's own wall clock (one per dt): in failsafe, or on a mission
+        before any base station commanded it."""
+        while not self.landed and now >= self._next_hold_wall:
             self._fly_slot(None, None)
             self.flush_outbox()
             self._next_hold_wall += self.dt_s
@@ -823,7 +930,8 @@ class VehicleSim:
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
         orphaned_wall = math.inf
         while not self.stop_requested:
-            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
+            clocked = self.failsafe or (self.mission_active and not self.started)
+            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if clocked else 0.05
             self.poll(wait)
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
@@ -878,7 +986,7 @@ class VehicleSim:
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
-            rejected={**self.rejected, **self.services.rejected},
+            rejected={**self.rejected, **self.services.rejected, **self.link.rejected, **self.link.mission.rejected},
             kernel_dropped=self.transport.kernel_dropped,
             fence_limited_slots=self.fence.monitor.limited_slots,
             fence_episodes=self.fence.monitor.episodes,
