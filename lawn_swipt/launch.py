@@ -16,6 +16,11 @@ MAVProxy in between), and a command prefix per role (``ip netns exec NS``, ``ssh
 so the GCS and the vehicles can run in other network namespaces or on other machines.
 Each process writes a ready file with the address it bound; the run directory must be
 visible to every process (one machine, or a shared file system).
+
+Telemetry outputs (``RunOptions.mavlink_out``, repeatable): a ``udpout:`` (or ``udp:``) endpoint
+is handed to every vehicle, which sends there itself; ``udpin:`` and ``tcpin:`` endpoints are
+served by one :class:`~lawn_swipt.mavlink_router.MavlinkRouter` in this process that every
+vehicle streams to (so one port carries the whole fleet, as MAVProxy's ``--out`` does).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lawn_swipt.errors import LaunchError
+from lawn_swipt.mavlink_router import MavlinkRouter, parse_out_endpoint
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
@@ -124,6 +130,20 @@ class SitlRun:
     gcs_restarts: int = 0
     _gcs_argv: list[str] = field(default_factory=list, repr=False)
     _gcs_bound: str = ""
+    #: the ``udpin:`` / ``tcpin:`` outputs' listener (None when there are none)
+    router: MavlinkRouter | None = None
+
+    def _start_router(self) -> None:
+        """Listen on the ``udpin:`` / ``tcpin:`` outputs (before any vehicle starts streaming)."""
+        listening = [ep for ep in map(parse_out_endpoint, self.options.mavlink_out) if ep.mode != "udpout"]
+        if listening and self.router is None:
+            self.router = MavlinkRouter(listening, self.options.vehicle_bind_host)
+            self.router.start()
+
+    def _vehicle_outputs(self) -> list[str]:
+        """The vehicles' own ``udpout:`` outputs: the ``udpout:`` endpoints and the router's tap."""
+        outs = [str(ep) for ep in map(parse_out_endpoint, self.options.mavlink_out) if ep.mode == "udpout"]
+        return outs + ([self.router.tap_endpoint] if self.router is not None else [])
 
     def _signing_args(self) -> list[str]:
         """``--signing`` / ``--key-file`` for a child (making the per-run key once), and in lockstep
@@ -167,6 +187,7 @@ class SitlRun:
     def start(self) -> None:
         """Write the scenario and start every process; returns once all are listening."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._start_router()  # a port already taken: refused before any process starts
         scenario_path = self.run_dir / "scenario.yaml"
         scenario_path.write_text(dump_scenario(self.scenario), "utf-8")
         o = self.options
@@ -215,6 +236,7 @@ class SitlRun:
         """Start only the vehicles, pointed at a GCS that runs elsewhere (another host); returns
         once all are listening. ``stop`` and ``wait_fleet`` end them."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._start_router()  # a port already taken: refused before any process starts
         (self.run_dir / "scenario.yaml").write_text(dump_scenario(self.scenario), "utf-8")
         if not self.spawns:
             from gcs_bs.planner import plan_references
@@ -270,7 +292,7 @@ class SitlRun:
             args += ["--seed", str(o.seed)]
         if uas_id in self.spawns:
             args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
-        for endpoint in o.mavlink_out:
+        for endpoint in self._vehicle_outputs():
             args += ["--out-lawn" if o.mavlink_out_dialect == "lawn" else "--out", endpoint]
         for endpoint in o.mavlink_tap:
             args += ["--out-lawn", endpoint]
@@ -391,6 +413,9 @@ class SitlRun:
         for proc in procs:
             if proc.stdout is not None:
                 proc.stdout.close()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
 
     def __enter__(self) -> SitlRun:
         try:

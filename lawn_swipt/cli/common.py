@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ __all__ = [
     "check_output_file",
     "check_scheme",
     "check_speedup",
+    "fleet_from_args",
     "positive_seconds",
     "scenario_from_args",
     "write_json",
@@ -50,9 +52,10 @@ def add_mavlink_out_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink-out",
         action="append",
         default=[],
-        metavar="udpout:HOST:PORT",
-        help="forward every vehicle's telemetry there too (repeatable), e.g. for MAVProxy or QGC; "
-        "each output numbers its frames itself",
+        metavar="ENDPOINT",
+        help="also send every vehicle's telemetry to udpout:HOST:PORT (or udp:), to the last sender to "
+        "udpin:HOST:PORT, or to each TCP client of tcpin:HOST:PORT (repeatable; as MAVProxy's --out), e.g. "
+        "for MAVProxy or QGC; each output numbers its frames itself",
     )
     parser.add_argument(
         "--mavlink-out-dialect",
@@ -64,11 +67,11 @@ def add_mavlink_out_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_mavlink_out(args: argparse.Namespace) -> None:
-    """Refuse a malformed ``--mavlink-out`` endpoint before anything starts (EndpointError, exit 2)."""
-    from protocol.mavlink import parse_endpoint
+    """Refuse a malformed ``--mavlink-out`` endpoint before anything starts (one line, exit 2)."""
+    from lawn_swipt.mavlink_router import parse_out_endpoint
 
     for endpoint in args.mavlink_out:
-        parse_endpoint(endpoint)
+        parse_out_endpoint(endpoint)
 
 
 def bind_addresses(text: str) -> tuple[str, str]:
@@ -154,6 +157,29 @@ def add_vehicle_safety_arguments(parser: argparse.ArgumentParser) -> None:
         help="what a vehicle cut off from the GCS does: loiter clear of the zones (hold, default), "
         "land where clear (land), return to its start and land (rtl)",
     )
+
+
+def _point(option: str, text: str) -> tuple[float, float]:
+    from lawn_swipt.errors import UsageError
+
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(map(math.isfinite, values)):
+        raise UsageError(f"{option} {text!r}: expected two finite numbers X,Y (metres)")
+    return values[0], values[1]
+
+
+def fleet_from_args(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with ``-n K``, ``--start X,Y`` and ``--goal X,Y`` applied (:mod:`protocol.scenario_fleet`)."""
+    from protocol.scenario_fleet import resize_fleet
+
+    starts = [_point("--start", t) for t in args.start]
+    goals = [_point("--goal", t) for t in args.goal]
+    if args.n_uas is None and not starts and not goals:
+        return scenario
+    return resize_fleet(scenario, args.n_uas, starts, goals, seed=args.seed)
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

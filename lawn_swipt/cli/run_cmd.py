@@ -16,6 +16,7 @@ from lawn_swipt.cli.common import (
     check_mavlink_out,
     check_scheme,
     check_speedup,
+    fleet_from_args,
     positive_seconds,
     scenario_from_args,
 )
@@ -41,6 +42,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    p.add_argument(
+        "-n",
+        "--uas",
+        dest="n_uas",
+        type=int,
+        default=None,
+        metavar="K",
+        help="fly K UAS: the scenario's first K, and beyond its fleet UAS with seeded starts and goals "
+        "(copies of its last UAS; the same seed gives the same fleet)",
+    )
+    p.add_argument(
+        "--start",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="start position (m) of the first UAS, repeated for the next ones in order",
+    )
+    p.add_argument(
+        "--goal",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="destination (m) of the first UAS, repeated for the next ones in order",
+    )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         "--lockstep",
@@ -103,7 +128,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.inject_solver_failure < 0:
         raise LaunchError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
-    scenario = scenario_from_args(args)
+    scenario = fleet_from_args(scenario_from_args(args), args)
     check_mavlink_out(args)
     positive_seconds("--duration", args.duration)
     check_scheme(args.scheme)
