@@ -32,7 +32,10 @@ slot's side channel does not fit one datagram with the command (K = Nt = 64 with
 it goes in several, the command in the last.
 
 A UAS is done (no longer commanded) at the first slot at which its reference has ended
-and its estimate lies within the arrival radius (the rule of the in-process loop).
+and its estimate lies within the arrival radius (the rule of the in-process loop). The station
+then commands it to land (a signed COMMAND_LONG MAV_CMD_NAV_LAND, sent ``LAND_REPEATS`` times:
+at once and with the next keepalive HEARTBEATs, ``confirmation`` counting up; the vehicle's
+COMMAND_ACK is not needed): it descends where it is, touches down, disarms and stands by.
 
 When the run ends, for any reason, :meth:`Station.end_run` tells every vehicle it knows an
 address for with a signed LAWN_END_OF_RUN (slot, reason), repeated every
@@ -86,6 +89,9 @@ MAV_AUTOPILOT_INVALID = 8
 #: LAWN_END_OF_RUN is sent at most this many times, this far apart (wall clock), until acknowledged.
 END_OF_RUN_REPEATS = 5
 END_OF_RUN_INTERVAL_S = 0.2
+#: MAV_CMD_NAV_LAND to an arrived UAS is sent this many times (UDP may lose one)
+LAND_REPEATS = 3
+MAV_CMD_NAV_LAND = 21
 
 
 @dataclass(frozen=True)
@@ -185,6 +191,7 @@ class Station:
         self._estimate_seen: dict[int, int] = {}
         self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
+        self._land_sent: dict[int, int] = {}  # per arrived UAS, how often NAV_LAND went out
 
     # ------------------------------------------------------------------ I/O
     def peer_label(self, addr: Address) -> str:
@@ -259,6 +266,33 @@ class Station:
         for track in self.fleet.tracks.values():
             if track.address is not None:
                 self._send(frame, track.address, t_s)
+        for k, sent in self._land_sent.items():
+            if sent < LAND_REPEATS:
+                self._command_land(k, t_s)
+
+    def _command_land(self, k: int, t_s: float) -> None:
+        """Tell arrived UAS ``k`` to land (MAV_CMD_NAV_LAND, signed like every command)."""
+        address = self.fleet.tracks[k].address
+        sent = self._land_sent.get(k, 0)
+        if address is None or sent >= LAND_REPEATS:
+            return
+        self._land_sent[k] = sent + 1
+        nan = float("nan")
+        frame = self.codec.encode(
+            "COMMAND_LONG",
+            target_system=k,
+            target_component=MAV_COMP_ID_AUTOPILOT1,
+            command=MAV_CMD_NAV_LAND,
+            confirmation=sent,
+            param1=0.0,
+            param2=0.0,
+            param3=0.0,
+            param4=nan,
+            param5=nan,
+            param6=nan,
+            param7=nan,
+        )
+        self._send(frame, address, t_s)
 
     def wait_for_vehicles(self) -> None:
         """Block until every vehicle has sent its initial estimate (or the start timeout ends)."""
@@ -286,6 +320,7 @@ class Station:
                 self.result.first_arrival[k] = n
             if near and n >= len(self.refs[k]) - 1:
                 self.result.done[k] = n
+                self._command_land(k, n * self.dt_s)
                 continue
             out.append(k)
         return out

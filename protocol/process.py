@@ -42,10 +42,10 @@ def load_run_scenario(path: str | Path | None, seed: int | None) -> Scenario:
     return scenario if seed is None else with_overrides(scenario, {"seed": seed})
 
 
-def write_ready_file(path: Path, address: tuple[str, int]) -> None:
-    """Atomically write ``{"host": ..., "port": ...}`` once the process listens."""
+def write_ready_file(path: Path, address: tuple[str, int], **extra: int) -> None:
+    """Atomically write ``{"host": ..., "port": ..., **extra}`` once the process listens."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps({"host": address[0], "port": address[1]}))
+    tmp.write_text(json.dumps({"host": address[0], "port": address[1], **extra}))
     tmp.replace(path)
 
 

@@ -23,6 +23,7 @@ from protocol.process import host_port, install_stop_handlers, load_run_scenario
 from uas_sim.errors import UasSimUserError
 from uas_sim.failsafe import FAILSAFE_ACTIONS
 from uas_sim.geofence import FENCE_TYPES
+from uas_sim.operator import OperatorLink
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
 __all__ = ["build_parser", "main"]
@@ -104,6 +105,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="after --failsafe-s without the GCS: loiter clear of the zones (hold, default), land where clear "
         "(land), or return to the start and land there (rtl)",
     )
+    p.add_argument(
+        "--on-ground",
+        action="store_true",
+        help="start disarmed on the ground at the start (AUTO.LOITER, STANDBY) instead of armed in the air "
+        "under the base station; arm and take off with MAVLink commands",
+    )
+    p.add_argument(
+        "--operator-port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="also listen on this UDP port (on the --bind host) for a tool that cannot sign: its unsigned "
+        "commands, requests and setpoints are accepted there, never on the BS link (default: no operator link)",
+    )
     add_signing_arguments(p)
     return p
 
@@ -158,13 +173,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.fence,
             frozenset(lawn_outputs),
             args.failsafe_action,
+            args.on_ground,
         )
+        if args.operator_port is not None and not 0 <= args.operator_port <= 65535:
+            raise UasSimUserError(f"--operator-port must be 0..65535, got {args.operator_port}")
         transport = UdpTransport(bind=args.bind)
+        operator = (
+            OperatorLink((args.bind[0], args.operator_port), args.id, scenario.control.dt_s)
+            if args.operator_port is not None
+            else None
+        )
         log = McapLog(args.run_dir, f"uas{args.id}", scenario=scenario) if args.run_dir is not None else None
     except (ProtocolUserError, UasSimUserError, LogUserError) as exc:
         print(f"uas_sim: error: {exc}", file=sys.stderr)
         return 2
-    sim = VehicleSim(config, transport, log)
+    sim = VehicleSim(config, transport, log, operator=operator)
     if parent_gone is not None:
         sim.parent_gone = parent_gone
 
@@ -173,7 +196,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     install_stop_handlers(_stop)
     if args.ready_file is not None:
-        write_ready_file(args.ready_file, transport.local_address)
+        write_ready_file(
+            args.ready_file,
+            transport.local_address,
+            **({"operator_port": operator.local_address[1]} if operator is not None else {}),
+        )
     status = "ok"
     try:
         return sim.run()
@@ -186,3 +213,5 @@ def main(argv: Sequence[str] | None = None) -> int:
             log.write_record(sim.counters_record(), int(round(sim.t_s * 1e9)))
             log.close(status)
         transport.close()
+        if operator is not None:
+            operator.close()

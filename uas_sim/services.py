@@ -1,8 +1,9 @@
 """The vehicle's answers to a GCS: commands, parameters, missions and external setpoints.
 
 ``VehicleServices.handle(msg, now_s)`` returns the replies as ``(message name, fields)``;
-it never raises on odd input (unknown commands get COMMAND_ACK UNSUPPORTED, unknown
-parameters no reply to a read, non-finite setpoints are ignored and counted).
+it never raises on odd input (unknown parameters get no reply to a read, non-finite setpoints
+are ignored and counted). Commands (COMMAND_LONG / COMMAND_INT) come in through
+:meth:`VehicleServices.command` (the vehicle sends the one COMMAND_ACK, :mod:`uas_sim.commands`).
 
 PARAM_SET is checked per parameter (:data:`PARAM_SPECS`: type, bounds, writable) and a refused
 one is answered with the common message PARAM_ERROR (DOES_NOT_EXIST, VALUE_OUT_OF_RANGE for a
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocol.mavlink import MavMessage
+from uas_sim.commands import CommandRequest
 from uas_sim.telemetry import MESSAGE_IDS, STREAM_INTERVALS_S
 
 __all__ = ["FIELD_VALUE_ERRORS", "PARAM_SPECS", "ExternalSetpoint", "ParamSpec", "VehicleServices"]
@@ -110,14 +112,9 @@ class VehicleServices:
             "param_index": names.index(name),
         }
 
-    def _ack(self, command: int, result: int) -> tuple[str, dict]:
-        return "COMMAND_ACK", {"command": command, "result": result}
-
     def handle(self, msg: MavMessage, now_s: float) -> list[tuple[str, dict]]:
         """Replies to one message (empty for messages this service does not own)."""
         kind = msg.get_type()
-        if kind == "COMMAND_LONG" and self._for_us(msg):
-            return self._command(msg)
         if kind == "PARAM_REQUEST_LIST" and self._for_us(msg):
             return [self._param_value(name) for name in sorted(self.params)]
         if kind == "PARAM_REQUEST_READ" and self._for_us(msg):
@@ -180,25 +177,27 @@ class VehicleServices:
         # NED acceleration (north, east) -> paper plane (x east, y north).
         self.setpoint = ExternalSetpoint((afy, afx), now_s)
 
-    def _command(self, msg: MavMessage) -> list[tuple[str, dict]]:
-        cmd = int(msg.command)
+    def command(self, req: CommandRequest) -> tuple[int, list[tuple[str, dict]]]:
+        """A non-flight command (COMMAND_LONG or COMMAND_INT): its MAV_RESULT and the messages that
+        follow the COMMAND_ACK (a requested message). UNSUPPORTED for a command we do not have."""
+        cmd, p1 = req.command, req.param(1)
         if cmd in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msg_id = 148 if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(msg.param1)
+            msg_id = 148 if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(p1) if np.isfinite(p1) else -1
             name = MESSAGE_IDS.get(msg_id)
             reply = self.reply_message(name) if name else None
             if reply is None:
-                return [self._ack(cmd, MAV_RESULT_DENIED)]
-            return [self._ack(cmd, MAV_RESULT_ACCEPTED), reply]
+                return MAV_RESULT_DENIED, []
+            return MAV_RESULT_ACCEPTED, [reply]
         if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = MESSAGE_IDS.get(int(msg.param1)) if np.isfinite(msg.param1) else None
-            interval_us = float(msg.param2)
+            name = MESSAGE_IDS.get(int(p1)) if np.isfinite(p1) else None
+            interval_us = req.param(2)
             if name is None or name not in self.intervals_s or not math.isfinite(interval_us):
-                return [self._ack(cmd, MAV_RESULT_DENIED)]
+                return MAV_RESULT_DENIED, []
             if interval_us == 0:
                 self.intervals_s[name] = STREAM_INTERVALS_S[name]
             elif interval_us < 0:
                 self.intervals_s[name] = math.inf
             else:
                 self.intervals_s[name] = interval_us / 1e6
-            return [self._ack(cmd, MAV_RESULT_ACCEPTED)]
-        return [self._ack(cmd, MAV_RESULT_UNSUPPORTED)]
+            return MAV_RESULT_ACCEPTED, []
+        return MAV_RESULT_UNSUPPORTED, []

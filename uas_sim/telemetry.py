@@ -13,9 +13,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.frames import GeodeticOrigin, theta_to_yaw_rad
+from uas_sim import modes as md
 from uas_sim.battery import BatteryState
+from uas_sim.modes import (
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+)
 
 __all__ = [
+    "MAV_LANDED_STATE_IN_AIR",
+    "MAV_LANDED_STATE_ON_GROUND",
+    "MAV_MODE_FLAG_SAFETY_ARMED",
+    "MAV_STATE_ACTIVE",
+    "MAV_STATE_CRITICAL",
+    "MAV_STATE_STANDBY",
     "MESSAGE_IDS",
     "STREAM_INTERVALS_S",
     "VehicleSnapshot",
@@ -34,22 +49,14 @@ __all__ = [
 
 # MAVLink enum values used here (common.xml / minimal.xml).
 MAV_TYPE_QUADROTOR = 2
-MAV_AUTOPILOT_GENERIC = 0
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-MAV_LANDED_STATE_ON_GROUND = 1
-MAV_LANDED_STATE_IN_AIR = 2
+#: PX4's custom modes (:mod:`uas_sim.modes`), which MAVSDK, MAVProxy and QGroundControl decode
+MAV_AUTOPILOT_PX4 = 12
 MAV_BATTERY_FUNCTION_ALL = 1
 MAV_BATTERY_TYPE_LIPO = 1
 GPS_FIX_TYPE_3D_FIX = 3
-#: Custom modes shown in HEARTBEAT.custom_mode.
-CUSTOM_MODE_BS_CONTROL = 0
-CUSTOM_MODE_HOLD = 1
-CUSTOM_MODE_OFFBOARD = 2
+#: HEARTBEAT.custom_mode of the failsafe hold and of flight under the base station
+CUSTOM_MODE_HOLD = md.LOITER.custom_mode
+CUSTOM_MODE_OFFBOARD = md.OFFBOARD.custom_mode
 
 # SYS_STATUS sensor bits: gyro, accel, mag, abs pressure, GPS, angular rate control,
 # attitude stabilisation, yaw position, xy position control, motor outputs, battery.
@@ -59,8 +66,12 @@ MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 65536  # stands for "command link" health in
 #: stabilisation, yaw position, xy position control, motor outputs (present, not enabled).
 SENSORS_FLIGHT_CONTROL = 1024 | 2048 | 4096 | 16384 | 32768
 MAV_SYS_STATUS_GEOFENCE = 1 << 20  # present and enabled always; unhealthy while in breach
+#: MAVSDK's ``is_armable`` is this health bit: set while the vehicle could arm (or stay armed):
+#: the BS link (or no BS yet), the fence and the battery are fine
+MAV_SYS_STATUS_PREARM_CHECK = 1 << 28
 MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_CRITICAL = 2
+MAV_SEVERITY_INFO = 6
 
 #: Default stream intervals (simulation seconds); SET_MESSAGE_INTERVAL changes them.
 STREAM_INTERVALS_S: dict[str, float] = {
@@ -103,12 +114,17 @@ class VehicleSnapshot:
     ground_velocity_mps: tuple[float, float]
     yaw_rate_rad_s: float
     battery: BatteryState
-    hold: bool
-    offboard: bool
     command_link_ok: bool
-    #: landed and disarmed at the end of the run (LAWN_END_OF_RUN)
-    landed: bool = False
+    #: the flight phase (:class:`uas_sim.modes.FlightPhase`): HEARTBEAT's modes and status, landed state
+    custom_mode: int = md.OFFBOARD.custom_mode
+    base_mode: int = md.ARMED_AUTO_BASE_MODE
+    system_status: int = MAV_STATE_ACTIVE
+    landed_state: int = MAV_LANDED_STATE_IN_AIR
     geofence_ok: bool = True
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
     @property
     def time_boot_ms(self) -> int:
@@ -124,29 +140,28 @@ def _voltage_v(soc: float) -> float:
 
 
 def heartbeat(s: VehicleSnapshot) -> tuple[str, dict]:
-    mode = CUSTOM_MODE_HOLD if s.hold else (CUSTOM_MODE_OFFBOARD if s.offboard else CUSTOM_MODE_BS_CONTROL)
-    base = MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if s.landed:  # disarmed on the ground: the armed flag cleared, standing by
-        status = MAV_STATE_STANDBY
-    else:
-        base |= MAV_MODE_FLAG_SAFETY_ARMED
-        status = MAV_STATE_CRITICAL if s.hold else MAV_STATE_ACTIVE
+    """PX4's custom mode and base-mode flags, MAV_STATE STANDBY / ACTIVE / CRITICAL (failsafe)."""
     return "HEARTBEAT", {
         "type": MAV_TYPE_QUADROTOR,
-        "autopilot": MAV_AUTOPILOT_GENERIC,
-        "base_mode": base,
-        "custom_mode": mode,
-        "system_status": status,
+        "autopilot": MAV_AUTOPILOT_PX4,
+        "base_mode": s.base_mode,
+        "custom_mode": s.custom_mode,
+        "system_status": s.system_status,
         "mavlink_version": 3,
     }
 
 
 def sys_status(s: VehicleSnapshot) -> tuple[str, dict]:
+    """Sensors present, enabled (the flight controllers and motors only while armed) and healthy
+    (the command link unhealthy in failsafe, the fence in breach, the pre-arm check while either is)."""
     present = SENSORS_PRESENT | MAV_SYS_STATUS_SENSOR_RC_RECEIVER | MAV_SYS_STATUS_GEOFENCE
+    present |= MAV_SYS_STATUS_PREARM_CHECK
     health = present if s.command_link_ok else present & ~MAV_SYS_STATUS_SENSOR_RC_RECEIVER
-    enabled = present & ~SENSORS_FLIGHT_CONTROL if s.landed else present
+    enabled = present if s.armed else present & ~SENSORS_FLIGHT_CONTROL
     if not s.geofence_ok:
         health &= ~MAV_SYS_STATUS_GEOFENCE
+    if not (s.command_link_ok and s.geofence_ok and s.battery.soc > 0.0):
+        health &= ~MAV_SYS_STATUS_PREARM_CHECK
     return "SYS_STATUS", {
         "onboard_control_sensors_present": present,
         "onboard_control_sensors_enabled": enabled,
@@ -264,9 +279,9 @@ def home_position(origin: GeodeticOrigin, start_m: tuple[float, float]) -> tuple
     }
 
 
-def extended_sys_state(landed: bool = False) -> tuple[str, dict]:
-    state = MAV_LANDED_STATE_ON_GROUND if landed else MAV_LANDED_STATE_IN_AIR
-    return "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": state}
+def extended_sys_state(landed_state: int = MAV_LANDED_STATE_IN_AIR) -> tuple[str, dict]:
+    """MAV_LANDED_STATE: ON_GROUND, TAKEOFF, IN_AIR or LANDING (:mod:`uas_sim.modes`)."""
+    return "EXTENDED_SYS_STATE", {"vtol_state": 0, "landed_state": landed_state}
 
 
 def autopilot_version(system_id: int, version: tuple[int, int, int]) -> tuple[str, dict]:

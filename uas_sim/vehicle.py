@@ -57,6 +57,7 @@ finishes its log and exits 0). A vehicle whose launcher ends (``parent_gone``) w
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -92,18 +93,26 @@ from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
+from uas_sim import modes as md
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
+from uas_sim.commands import FLIGHT_COMMANDS, CommandRequest, command_ack, decide_flight_command
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
 from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
+from uas_sim.operator import OperatorLink
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
 __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "hold_input", "spawn_state"]
 
 _HELLO_INTERVAL_S = 0.2
+#: a vehicle that has flown no slot for this long (wall clock) streams on its own (every
+#: ``_HELLO_INTERVAL_S``) and climbs or descends on the wall clock: before the first command, on
+#: the ground, in a takeoff or landing without the BS, after the BS's last command (arrival)
+_IDLE_AFTER_S = 1.0
+_RESULT_NAMES = {1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed"}
 _VERSION = (0, 1, 0)
 #: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
 ORPHAN_GRACE_S = 2.0
@@ -207,6 +216,8 @@ class VehicleConfig:
     lawn_outputs: frozenset[Address] = frozenset()
     #: what the GCS failsafe does (:data:`uas_sim.failsafe.FAILSAFE_ACTIONS`)
     failsafe_action: str = "hold"
+    #: start disarmed on the ground at the start position (else armed in the air under the BS)
+    on_ground: bool = False
 
 
 @dataclass
@@ -271,8 +282,11 @@ class VehicleSim:
         log: RecordSink | None = None,
         codec: MavCodec | None = None,
         wall_s: Callable[[], float] = time.monotonic,
+        operator: OperatorLink | None = None,
     ) -> None:
         s = config.scenario
+        #: the operator port (:mod:`uas_sim.operator`), where unsigned commands are accepted; None: none
+        self.operator = operator
         self.config = config
         self.uas = s.uas_by_id(config.uas_id)
         self.dt_s = s.control.dt_s
@@ -327,8 +341,19 @@ class VehicleSim:
         self._next_hold_wall = math.inf
         self.started = False
         self.stop_requested = False
-        #: landed and disarmed at the GCS's end of the run (see :meth:`_on_end_of_run`)
-        self.landed = False
+        #: mode, arming, landed state and altitude (:mod:`uas_sim.modes`)
+        alt = self.uas.altitude_m
+        self.phase = md.FlightPhase.on_ground(alt) if config.on_ground else md.FlightPhase.in_flight(alt)
+        #: the mode the hold/rtl guidance was set up for (a commanded hold, rtl or reposition)
+        self._guided_mode: md.FlightMode | None = None
+        #: AUTO.MISSION's input: the acceleration the stored mission asks for in this state at this
+        #: time, None once it is complete (the mission service fills it; None: no mission)
+        self.setpoint_source: Callable[[np.ndarray, float], np.ndarray | None] | None = None
+        self._last_slot_wall = -math.inf
+        self._last_idle_wall = wall_s()
+        self._last_command_wall = -math.inf
+        self._was_on_ground = self.phase.on_the_ground
+        self._arrived = False
         #: True once the process that launched this vehicle has ended (the main sets it)
         self.parent_gone: Callable[[], bool] = lambda: False
 
@@ -343,6 +368,11 @@ class VehicleSim:
         }
 
     @property
+    def landed(self) -> bool:
+        """On the ground (disarmed after a touchdown, or not taken off yet): no slot is flown."""
+        return self.phase.on_the_ground
+
+    @property
     def t_s(self) -> float:
         """Simulation time: the start of the next slot."""
         return self.next_slot * self.dt_s
@@ -350,20 +380,22 @@ class VehicleSim:
     def snapshot(self) -> tm.VehicleSnapshot:
         st = self.truth.state
         vg = self.truth.ground_velocity_mps()
-        landed = self.landed  # on the ground: altitude and velocities 0
+        ph = self.phase
+        still = not ph.airborne  # on the ground, climbing or descending in place: no planar motion
         return tm.VehicleSnapshot(
             self.t_s,
             float(st[0]),
             float(st[1]),
-            0.0 if landed else self.uas.altitude_m,
+            ph.altitude_m,
             float(st[2]),
-            (0.0, 0.0) if landed else (float(vg[0]), float(vg[1])),
-            0.0 if landed else self._yaw_rate,
+            (0.0, 0.0) if still else (float(vg[0]), float(vg[1])),
+            0.0 if still else self._yaw_rate,
             self.battery.state(),
-            self.holding or self.failsafe,
-            self.services.active_setpoint(self.t_s) is not None,
             not self.failsafe,
-            landed=landed,
+            custom_mode=ph.mode.custom_mode,
+            base_mode=ph.base_mode(),
+            system_status=ph.system_status(),
+            landed_state=ph.landed_state,
             geofence_ok=self.fence.monitor.healthy,
         )
 
@@ -371,7 +403,7 @@ class VehicleSim:
         """``(name, fields)`` of message ``name`` now (from ``snap`` if given), None if we do not send it."""
         origin = self.config.scenario.origin
         if name == "EXTENDED_SYS_STATE":
-            return tm.extended_sys_state(self.landed)
+            return tm.extended_sys_state(self.phase.landed_state)
         if name == "HOME_POSITION":
             return tm.home_position(origin, self.uas.start_m)
         if name == "AUTOPILOT_VERSION":
@@ -387,17 +419,22 @@ class VehicleSim:
             return "gcs"
         if addr in self.config.outputs:
             return f"out{self.config.outputs.index(addr)}"
+        if self.operator is not None and self.operator.is_peer(addr):
+            return "operator"
         return "other"
 
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
-        gcs = self.config.gcs
+        gcs, op = self.config.gcs, self.operator
         lawn_only = name.startswith("LAWN_")
-        for addr in [to] if to is not None else [gcs, *self.config.outputs]:
+        peers = op.peers(self._wall()) if op is not None and to is None else []
+        for addr in [to] if to is not None else [gcs, *self.config.outputs, *peers]:
             if addr == gcs:
                 codec = self.codec if self.config.sign_gcs_link else self.plain_codec
             elif lawn_only and addr not in self.config.lawn_outputs:
                 continue  # a common-dialect output: no frame it could not decode
+            elif op is not None and op.is_peer(addr):
+                codec = op.codec(addr)
             else:
                 codec = self._out_codecs.get(addr, self.plain_codec)
             self._outbox.setdefault(addr, []).append(codec.encode(name, **fields))
@@ -406,10 +443,12 @@ class VehicleSim:
         """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
         frames per datagram, as autopilots send them); then the deferred log writes, and each
         datagram logged as sent."""
+        self._announce()
         sent = []
+        op = self.operator
         for addr, frames in self._outbox.items():
             data = b"".join(frames)
-            self.transport.sendto(data, addr)
+            (op.transport if op is not None and op.is_peer(addr) else self.transport).sendto(data, addr)
             sent.append((addr, data))
         self._outbox.clear()
         if self.log is not None:  # logged once sent: the GCS waits for the report, not for our log
@@ -543,8 +582,57 @@ class VehicleSim:
         if kind == SLOT_COMMAND:
             self._on_command(SlotCommand.from_message(msg))
             return
+        self._serve(rx, addr)
+
+    def _serve(self, rx: Received, addr: Address) -> None:
+        """Commands, parameters, missions and setpoints: from the BS (signed) or an operator port."""
+        msg = rx.message
+        if rx.name in ("COMMAND_LONG", "COMMAND_INT") and int(msg.target_system) in (0, self.config.uas_id):
+            self._on_command_request(CommandRequest.from_message(msg), addr)
+            return
         for name, fields in self.services.handle(msg, self.t_s):
             self._send(name, fields, to=addr)
+
+    def _on_operator(self, addr: Address, result: ParseResult) -> None:
+        """What came in on the operator port (:mod:`uas_sim.operator`): unsigned is fine here, the BS's
+        own messages are not; nothing here counts as the BS's contact."""
+        for rx in result.received:
+            if rx.name.startswith("LAWN_"):
+                self._count("operator_lawn_refused")
+                continue
+            if rx.name == "HEARTBEAT":
+                continue
+            try:
+                self._serve(rx, addr)
+            except FIELD_VALUE_ERRORS as exc:
+                key = f"unapplicable_{type(exc).__name__}"
+                self.counters.extra[key] = self.counters.extra.get(key, 0) + 1
+        self.flush_outbox()
+
+    def _bs_driving(self) -> bool:
+        """The BS's slot commands fly this vehicle (one within the failsafe time)."""
+        return self.started and self._wall() - self._last_command_wall <= self.config.failsafe_s
+
+    def _on_command_request(self, req: CommandRequest, addr: Address) -> None:
+        """One COMMAND_LONG / COMMAND_INT: exactly one COMMAND_ACK, to the requester's ids; a flight
+        command changes the phase (:mod:`uas_sim.commands`); a refusal is announced."""
+        if req.command in FLIGHT_COMMANDS:
+            setpoint = self.services.active_setpoint(self.t_s) is not None
+            can_offboard = self.phase.airborne and (self._bs_driving() or setpoint)
+            out = decide_flight_command(
+                req, self.phase, self.config.scenario.origin, can_offboard, self.setpoint_source is not None
+            )
+            if out.reposition_m is not None:
+                self._start_guidance("hold", out.reposition_m)
+            result, replies = out.result, list[tuple[str, dict]]()
+        else:
+            result, replies = self.services.command(req)
+        self._send(*command_ack(req, result), to=addr)
+        for reply in replies:
+            self._send(*reply, to=addr)
+        if result != md.MAV_RESULT_ACCEPTED:
+            self.phase.texts.append(f"{req.name} rejected: {_RESULT_NAMES.get(result, str(result))}")
+        self._note_touchdown()
 
     def _on_command(self, cmd: SlotCommand) -> None:
         if cmd.target_system != self.config.uas_id:
@@ -571,6 +659,7 @@ class VehicleSim:
             self.next_slot = cmd.slot
             self.started = True
         self._last_valid_wall = self._wall()
+        self._last_command_wall = self._last_valid_wall
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
             self._fly_slot(None, None)
@@ -581,6 +670,7 @@ class VehicleSim:
             self.failsafe = False
             self.counters.failsafe_resumes += 1
             self._next_hold_wall = math.inf
+            self.phase.leave_failsafe()
         self._fly_slot(cmd, self._tx.pop(cmd.slot, None))
 
     def _on_end_of_run(self, msg: MavMessage) -> None:
@@ -592,7 +682,8 @@ class VehicleSim:
             return
         reason = int(msg.reason)
         if not self.landed:
-            self.landed = True
+            self.phase.touchdown("end of run")
+            self._was_on_ground = True
             self.failsafe = False
             self._next_hold_wall = math.inf
             st = self.truth.state
@@ -635,9 +726,16 @@ class VehicleSim:
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
         setpoint = self.services.active_setpoint(t0)
         source = "command" if decoded else "held"
-        if setpoint is not None:
+        self._last_slot_wall = self._wall()
+        mission_u = self._mission_input(start, t0)
+        guided = self._guided()  # a commanded hold, reposition or return (uas_sim.modes)
+        if not self.phase.airborne:  # climbing or descending in place (uas_sim.modes)
+            u, source = np.zeros(2), "vertical"
+        elif mission_u is not None:
+            u, source = mission_u, "mission"
+        elif setpoint is not None and not guided:
             u, source = np.array(setpoint.u_mps2), "setpoint"
-        elif cmd is None and self.failsafe and self.hold_centre_m is not None:
+        elif (guided or (cmd is None and self.failsafe)) and self.hold_centre_m is not None:
             centre, guide = self._loiter_centre(start, t0), self.failsafe_guide
             if guide is not None:  # the failsafe action's centre (uas_sim.failsafe)
                 centre = guide.centre(start, t0, centre)
@@ -645,12 +743,16 @@ class VehicleSim:
                 u = goto_input(start, centre, guide.transit_speed_mps, self.hold.max_accel_mps2)
             else:
                 u = hold_input(start, centre, self.hold)
-            source = "hold"
-            self.counters.hold_slots += 1
+            source = "hold" if not guided else self.phase.mode.name.lower()
+            self.counters.hold_slots += not guided
         u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
-        u = self._fenced(slot, t0, start, wind, u, source)
-        end = self.truth.step(u, self.dt_s)
+        if source == "vertical":
+            u, end = np.zeros(2), start
+            self.phase.climb_or_descend(self.dt_s)
+        else:
+            u = self._fenced(slot, t0, start, wind, u, source)
+            end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
         harvested = rec.harvested_power_w if rec is not None else 0.0
         battery = self.battery.step(harvested, self.dt_s)
@@ -719,6 +821,12 @@ class VehicleSim:
         )
         if source == "hold" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
             self._failsafe_touchdown(end)
+        elif source == "auto.rtl" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
+            self.phase.request_mode(md.LAND)  # home: descend here
+        self._note_touchdown()
+        if not self._arrived and self.config.scenario.has_arrived(self.uas, end[:2]):
+            self._arrived = True
+            self.phase.texts.append("Arrived at destination")
         # One datagram a slot: the due streams, then the report. (The position and the report
         # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
         # extra wake-up cost more than the two or three encodes they would skip.)
@@ -729,7 +837,7 @@ class VehicleSim:
     def _failsafe_touchdown(self, state: np.ndarray) -> None:
         """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
         and disarmed; it stays cut off (failsafe) and flies no further slot."""
-        self.landed = True
+        self.phase.touchdown(f"failsafe {self.config.failsafe_action}")
         self._next_hold_wall = math.inf
         if self.log is not None:
             rec = LandedRecord(
@@ -739,7 +847,102 @@ class VehicleSim:
                 (float(state[0]), float(state[1])),
             )
             self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        self._was_on_ground = True
         self.send_streams(force=True)  # disarmed, standby, on the ground
+
+    # ------------------------------------------------------------------ flight phases (uas_sim.modes)
+    def _mission_input(self, state: np.ndarray, t_s: float) -> np.ndarray | None:
+        """AUTO.MISSION's acceleration from :attr:`setpoint_source`; at its end the vehicle holds there."""
+        if self.phase.mode != md.MISSION or self.failsafe or not self.phase.airborne:
+            return None
+        u = self.setpoint_source(state, t_s) if self.setpoint_source is not None else None
+        if u is None:
+            self.phase.texts.append("Mission complete")
+            self.phase.request_mode(md.LOITER)
+            return None
+        return np.asarray(u, dtype=float)
+
+    def _guided(self) -> bool:
+        """In a commanded hold or return (not the failsafe's): its centre set up on entering the mode."""
+        mode = self.phase.mode
+        if self.failsafe or not self.phase.airborne or mode not in (md.LOITER, md.RTL):
+            self._guided_mode = None
+            return False
+        if self._guided_mode != mode:
+            self._start_guidance("rtl" if mode == md.RTL else "hold")
+        return True
+
+    def _start_guidance(self, action: str, centre_m: tuple[float, float] | None = None) -> None:
+        """Hold (circle ``centre_m``, default a clear centre near here) or return, as the failsafe flies them."""
+        st, s = self.truth.state, self.config.scenario
+        args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+        here = (float(st[0]), float(st[1]))
+        self.hold_centre_m = (
+            centre_m if centre_m is not None else pick_loiter_centre(s.airspace, s.nfz_set, here, self.t_s, *args)
+        )
+        self._next_loiter_check_s = self.t_s + 1.0
+        guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, s.stream.cruise_speed_mps)
+        self.failsafe_guide = guide
+        self._guided_mode = self.phase.mode
+
+    def _note_touchdown(self) -> None:
+        """A landing that ended on the ground (a descent, a forced disarm): logged once, streamed at once;
+        a takeoff that left it: the slot clock runs on (:meth:`_self_paced`)."""
+        on_ground = self.phase.on_the_ground
+        if on_ground and not self._was_on_ground:
+            st = self.truth.state
+            if self.log is not None:
+                rec = LandedRecord(self.next_slot, self.last_decoded_slot, "land", (float(st[0]), float(st[1])))
+                self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+            self.send_streams(force=True)
+        self._was_on_ground = on_ground
+
+    def _announce(self) -> None:
+        """The phase's STATUSTEXT lines: failsafe CRITICAL, refusals WARNING, the rest INFO."""
+        for text in self.phase.texts:
+            sev = tm.MAV_SEVERITY_CRITICAL if text.startswith("Failsafe:") else tm.MAV_SEVERITY_INFO
+            self._send(*tm.statustext(text, tm.MAV_SEVERITY_WARNING if "rejected" in text else sev))
+        self.phase.texts.clear()
+
+    def _self_paced(self) -> bool:
+        """Whether the vehicle flies slots on its own wall clock (every dt): in failsafe, or airborne in a
+        mode the BS does not fly (hold, return, mission, an operator's offboard setpoints) while no BS
+        command comes."""
+        if self.landed or self.stop_requested:
+            return False
+        if self.failsafe:
+            return True
+        if not self.phase.airborne or self._bs_driving():
+            return False
+        if self.phase.mode == md.OFFBOARD:
+            return not self.started and self.services.active_setpoint(self.t_s) is not None
+        return True
+
+    def _idle_tick(self) -> None:
+        """No slot flown for ``_IDLE_AFTER_S``: climb or descend on the wall clock and stream every
+        ``_HELLO_INTERVAL_S`` (a vehicle before its first command says hello this way); an operator's
+        offboard without setpoints falls back to hold (PX4's offboard loss)."""
+        now = self._wall()
+        dt, self._last_idle_wall = now - self._last_idle_wall, now
+        if now - self._last_slot_wall < _IDLE_AFTER_S:
+            return
+        ph = self.phase
+        if ph.landed_state in (md.MAV_LANDED_STATE_TAKEOFF, md.MAV_LANDED_STATE_LANDING):
+            ph.climb_or_descend(min(dt, 1.0))
+            self._note_touchdown()
+        if (
+            ph.mode == md.OFFBOARD
+            and ph.airborne
+            and not self.started
+            and self.services.setpoint is not None
+            and self.services.active_setpoint(self.t_s) is None
+        ):
+            ph.texts.append("Offboard setpoints lost")
+            ph.request_mode(md.LOITER)
+        if now - self._last_hello_wall >= _HELLO_INTERVAL_S:
+            self.send_streams(force=True)
+            self._last_hello_wall = now
+        self.flush_outbox()
 
     def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
         """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
@@ -770,10 +973,10 @@ class VehicleSim:
     # ------------------------------------------------------------------ loop
     def poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
-        if not self.started and self._wall() - self._last_hello_wall >= _HELLO_INTERVAL_S:
-            self.send_streams(force=True)
-            self.flush_outbox()
-            self._last_hello_wall = self._wall()
+        self._idle_tick()
+        if self.operator is not None:
+            self._poll_operator(timeout_s)
+            timeout_s = 0.0
         if self.transport.wait(timeout_s):
             admitted = [(data, addr) for data, addr in self.transport.recv_all() if self._admit(data, addr)]
             batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in admitted]
@@ -786,10 +989,20 @@ class VehicleSim:
         if self.log is not None:
             self.log.maybe_flush()
 
+    def _poll_operator(self, timeout_s: float) -> None:
+        """Wait on both ports up to ``timeout_s``; handle what the operator port received."""
+        assert self.operator is not None
+        ready, _, _ = select.select([self.transport.fileno(), self.operator.transport.fileno()], [], [], timeout_s)
+        if self.operator.transport.fileno() in ready:
+            for addr, result in self.operator.receive(self._wall(), self.next_slot):
+                self._on_operator(addr, result)
+
     def check_failsafe(self) -> None:
-        """Enter hold after ``failsafe_s`` without a valid command; in hold, fly one slot per dt of wall clock."""
+        """Enter the failsafe action after ``failsafe_s`` without a valid command while the BS flies the
+        vehicle (OFFBOARD); fly one slot per dt of wall clock while :meth:`_self_paced`."""
         now = self._wall()
-        if not self.started or self.landed:
+        if not self.started or self.landed or (self.phase.mode != md.OFFBOARD and not self.failsafe):
+            self._pace_self(now)
             return
         if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
             self.failsafe = True
@@ -810,9 +1023,20 @@ class VehicleSim:
                     FailsafeRecord(action, self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
                     sim_time_ns(self.t_s),
                 )
+            self.phase.enter_failsafe(action)
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
-        while self.failsafe and not self.landed and now >= self._next_hold_wall:
+        self._pace_self(now)
+
+    def _pace_self(self, now: float) -> None:
+        """Fly the slots that are due on the vehicle's own clock (:meth:`_self_paced`)."""
+        if not self._self_paced():
+            if not self.failsafe:
+                self._next_hold_wall = math.inf
+            return
+        if self._next_hold_wall == math.inf:
+            self._next_hold_wall = now
+        while self._self_paced() and now >= self._next_hold_wall:
             self._fly_slot(None, None)
             self.flush_outbox()
             self._next_hold_wall += self.dt_s
@@ -823,7 +1047,7 @@ class VehicleSim:
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
         orphaned_wall = math.inf
         while not self.stop_requested:
-            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
+            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall()))
             self.poll(wait)
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
