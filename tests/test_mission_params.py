@@ -206,3 +206,43 @@ def test_unsigned_reads_are_answered_only_on_a_telemetry_output_and_unsigned_wri
             assert counters.rejected == {"unsigned_not_applied": 4}  # the reads from elsewhere: parsed, not answered
         finally:
             transport.close()
+
+
+def test_each_writable_parameter_changes_what_the_vehicle_does() -> None:
+    """In process (signing off): PARAM_SET of the link-loss time and action, the fence, the guidance
+    caps and a stream rate each reach the state the vehicle flies by; the list is throttled."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", 0))
+        gcs.settimeout(0.2)
+        transport = UdpTransport()
+        sim = VehicleSim(VehicleConfig(load_scenario(), 1, 7, gcs.getsockname()), transport)
+        codec = MavCodec(255, 190)
+
+        def param_set(name: str, value: float) -> None:
+            frame = codec.encode("PARAM_SET", target_system=1, target_component=1, param_id=name,
+                                 param_value=value, param_type=9)  # fmt: skip
+            sim.handle_datagram(frame, gcs.getsockname())
+
+        try:
+            base_hold = sim.hold
+            assert (sim.failsafe_s, sim.failsafe_action, sim.fence_type) == (1.0, "hold", "nfz")
+            param_set("COM_DL_LOSS_T", 3.5)
+            param_set("NAV_DLL_ACT", 2.0)
+            param_set("LAWN_FENCE", 0.0)
+            param_set("MPC_ACC_HOR_MAX", 1.0)
+            param_set("MPC_XY_VEL_MAX", 5.0)
+            param_set("LAWN_SR_ATT", 2.0)
+            param_set("LAWN_SR_GPS", 0.0)
+            assert (sim.failsafe_s, sim.failsafe_action, sim.fence_type) == (3.5, "rtl", "off")
+            assert not sim.fence.fence.settings.enabled
+            # the hold law under the caps: slower, gentler, and a wider circle (speed^2 / (a / 2))
+            assert sim.hold.speed_mps == min(base_hold.speed_mps, 5.0) and sim.hold.max_accel_mps2 == 1.0
+            assert sim.hold.radius_m == max(sim.hold.speed_mps**2 / 0.5, 10.0)
+            assert sim.services.intervals_s["ATTITUDE"] == 0.5 and math.isinf(sim.services.intervals_s["GPS_RAW_INT"])
+            assert sim.link.params.get("LAWN_SR_ATT") == 2.0  # read back from the stream state
+            list_request = codec.encode("PARAM_REQUEST_LIST", target_system=1, target_component=1)
+            sim.handle_datagram(list_request, gcs.getsockname())
+            sim.handle_datagram(list_request, gcs.getsockname())  # within a second: not answered again
+            assert sim.counters_record().rejected == {"param_list_throttled": 1}
+        finally:
+            transport.close()

@@ -4,10 +4,13 @@
 protocol (:mod:`uas_sim.mission`) and the mission follower (:mod:`uas_sim.mission_follow`); the
 vehicle hands it every frame of :data:`OWNED_MESSAGES` and sends the replies back to the source.
 
-Who may ask (the attacker's view): a *write* (PARAM_SET, mission upload, clear, set-current,
-MAV_CMD_MISSION_START) is applied only from a trusted frame: signed under signing ``required``
-(the base-station link), or whatever the vehicle's operator-link rule trusts; an untrusted write
-is refused and counted, never answered. A *read* (:data:`READ_ONLY_MESSAGES`: the parameter
+Who may ask (the attacker's view): a *write* (PARAM_SET, mission upload, clear, set-current) is
+applied only from a trusted frame: signed under signing ``required`` (the base-station link), or
+unsigned on the operator port (:mod:`uas_sim.operator`, none by default); an untrusted write is
+refused and counted, never answered (under ``required`` the parser already drops it).
+Flying the mission is a mode (AUTO.MISSION: MAV_CMD_MISSION_START or DO_SET_MODE,
+:mod:`uas_sim.commands`), offered while a mission is stored; the vehicle then calls
+:meth:`LinkServices.mission_step` once a slot. A *read* (:data:`READ_ONLY_MESSAGES`: the parameter
 list or one parameter, the mission download, PING, TIMESYNC) is answered unsigned too, but only
 to a telemetry output the vehicle was started with (``--out``: where its telemetry goes anyway),
 never to any other source, so a spoofed request cannot turn the vehicle into a reflector
@@ -37,7 +40,6 @@ from uas_sim.params import (
 )
 
 __all__ = [
-    "MAV_CMD_MISSION_START",
     "OWNED_MESSAGES",
     "PARAM_LIST_INTERVAL_S",
     "READ_ONLY_MESSAGES",
@@ -46,9 +48,6 @@ __all__ = [
     "with_unsigned_reads",
 ]
 
-MAV_CMD_MISSION_START = 300
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_DENIED = 2
 #: a source's PARAM_REQUEST_LIST is answered at most this often (wall clock)
 PARAM_LIST_INTERVAL_S = 1.0
 #: requests answered unsigned on a telemetry output (they change nothing)
@@ -65,7 +64,7 @@ READ_ONLY_MESSAGES = frozenset(
     }
 )
 _PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
-#: everything :meth:`LinkServices.handle` answers (COMMAND_LONG / COMMAND_INT only for MISSION_START)
+#: everything :meth:`LinkServices.handle` answers
 OWNED_MESSAGES = _PARAM_MESSAGES | MISSION_MESSAGES | {"PING", "TIMESYNC"}
 Reply = tuple[str, dict]
 #: the counter name of each PARAM_ERROR code (``param_set_<name>``)
@@ -99,10 +98,7 @@ class LinkServices:
     @staticmethod
     def owns(msg: MavMessage) -> bool:
         """Whether :meth:`handle` answers ``msg``."""
-        kind = msg.get_type()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            return int(msg.command) == MAV_CMD_MISSION_START
-        return kind in OWNED_MESSAGES
+        return msg.get_type() in OWNED_MESSAGES
 
     def handle(self, msg: MavMessage, trusted: bool, source: Address, wall_s: float, t_s: float) -> list[Reply]:
         """The replies to one owned frame (``trusted``: it may write; else only reads are answered)."""
@@ -118,11 +114,6 @@ class LinkServices:
             return self._ping(msg, t_s)
         if kind == "TIMESYNC":
             return self._timesync(msg, t_s)
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            ok = self.start_mission(None)
-            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
-            to = {"target_system": msg.get_srcSystem(), "target_component": msg.get_srcComponent()}
-            return [("COMMAND_ACK", {"command": MAV_CMD_MISSION_START, "result": result, **to})]
         version, current = self.mission.version, self.mission.current
         replies = self.mission.handle(msg, wall_s)
         if self.follower is not None and self.mission.version != version:
