@@ -34,6 +34,7 @@ from protocol.keys import signing_config, write_key_file
 from protocol.mavlink import MavCodec, UdpTransport, load_dialect
 from protocol.scenario_load import load_scenario
 from tests.waits import scaled_s
+from uas_sim.mission import MissionProtocol
 from uas_sim.vehicle import VehicleConfig, VehicleSim
 
 REPO = Path(__file__).resolve().parents[1]
@@ -246,3 +247,44 @@ def test_each_writable_parameter_changes_what_the_vehicle_does() -> None:
             assert sim.counters_record().rejected == {"param_list_throttled": 1}
         finally:
             transport.close()
+
+
+def test_mission_protocol_edge_cases_keep_the_stored_mission_whole() -> None:
+    """Pure protocol (no process): items out of turn are asked for again, a bad item ends the upload
+    with its error and the old mission stays, a lost request is repeated, a repeated last item is
+    acknowledged again, other mission types are refused, clear empties the store."""
+    s = load_scenario()
+    store = MissionProtocol(1, s.origin, s.airspace)
+    tool, rx = MavCodec(255, 190), MavCodec(1, 1)
+    addr = ("127.0.0.1", 9)
+
+    def send(name: str, **fields: Any) -> list[tuple[str, dict]]:
+        msg = rx.parse_datagram(tool.encode(name, target_system=1, target_component=1, **fields)).received[0].message
+        return store.handle(msg, now[0], addr)
+
+    def item(seq: int, north_m: float, east_m: float, command: int = 16) -> list[tuple[str, dict]]:
+        return send("MISSION_ITEM_INT", seq=seq, frame=1, command=command, current=0, autocontinue=1, param1=0,
+                    param2=0, param3=0, param4=0, x=int(north_m * 1e4), y=int(east_m * 1e4), z=0, mission_type=0)  # fmt: skip
+
+    now = [0.0]
+    assert send("MISSION_COUNT", count=2, mission_type=0) == [
+        ("MISSION_REQUEST_INT", {"target_system": 255, "target_component": 190, "seq": 0, "mission_type": 0})
+    ]
+    assert item(1, 10, 10)[0][1]["seq"] == 0  # out of turn: item 0 again
+    now[0] = 1.5
+    ((again, to),) = store.retransmits(now[0])  # no item for 1.5 s: the request again
+    assert again[1]["seq"] == 0 and to == addr
+    assert item(0, 100, 200)[0][1]["seq"] == 1
+    assert item(1, 300, 400)[0] == ("MISSION_ACK", {"target_system": 255, "target_component": 190, "type": 0,
+                                                    "mission_type": 0})  # fmt: skip
+    assert [(w.x_m, w.y_m) for w in store.mission.waypoints] == [(200.0, 100.0), (400.0, 300.0)]  # NED -> (east, north)
+    assert item(1, 300, 400)[0][1]["type"] == 0  # our ACK was lost: the last item again is acknowledged again
+    kept = store.mission
+    send("MISSION_COUNT", count=2, mission_type=0)
+    assert item(0, 100, 900)[0][1]["type"] == 11  # east 900 m: outside the 500 m airspace (INVALID_PARAM6_Y)
+    send("MISSION_COUNT", count=1, mission_type=0)
+    assert item(0, 100, 100, command=22)[0][1]["type"] == 3  # NAV_TAKEOFF: UNSUPPORTED
+    assert store.mission == kept
+    assert send("MISSION_COUNT", count=1, mission_type=1)[0][1]["type"] == 3  # a fence list: UNSUPPORTED
+    assert send("MISSION_REQUEST_LIST", mission_type=2)[0][1]["count"] == 0  # rally: empty
+    assert send("MISSION_CLEAR_ALL", mission_type=0)[0][1]["type"] == 0 and store.mission.items == ()

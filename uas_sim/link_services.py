@@ -115,7 +115,7 @@ class LinkServices:
         if kind == "TIMESYNC":
             return self._timesync(msg, t_s)
         version, current = self.mission.version, self.mission.current
-        replies = self.mission.handle(msg, wall_s)
+        replies = self.mission.handle(msg, wall_s, source)
         if self.follower is not None and self.mission.version != version:
             self.follower = MissionFollower(self.mission.mission) if self.mission.mission.items else None
         elif self.follower is not None and self.mission.current != current:

@@ -5,8 +5,9 @@ the tool answers MISSION_ITEM_INT (MISSION_ITEM accepted too), and the vehicle e
 MISSION_ACK. The new mission replaces the old one only when every item arrived and was valid
 (atomic, as PX4 does); a refused item ends the transfer with the ACK's error and the old mission
 stays. An item out of turn is answered with a request for the expected one; a new MISSION_COUNT
-restarts the transfer; a transfer silent for :data:`TRANSFER_TIMEOUT_S` is dropped (the tool
-retries, as the protocol leaves retries to the sender of the data).
+restarts the transfer; a request not answered within :data:`REQUEST_RETRY_S` is sent again
+(:meth:`MissionProtocol.retransmits`, up to :data:`REQUEST_RETRIES` times, then the transfer is
+dropped), and the last item repeated after the ACK (the tool missed it) gets the ACK again.
 
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT / MISSION_REQUEST for each
 item -> MISSION_ITEM_INT, exactly as uploaded (frame, command, params, coordinates). Other mission
@@ -27,12 +28,14 @@ import math
 from dataclasses import dataclass
 
 from protocol.frames import GeodeticOrigin
-from protocol.mavlink import MavMessage
+from protocol.mavlink import Address, MavMessage
 from protocol.scenario import Airspace
 
 __all__ = [
     "MAX_ITEMS",
     "MISSION_MESSAGES",
+    "REQUEST_RETRIES",
+    "REQUEST_RETRY_S",
     "TRANSFER_TIMEOUT_S",
     "Mission",
     "MissionItem",
@@ -42,6 +45,10 @@ __all__ = [
 
 MAX_ITEMS = 256
 TRANSFER_TIMEOUT_S = 5.0
+#: an upload's request is sent again after this long without the item (wall clock), at most
+#: :data:`REQUEST_RETRIES` times, then the transfer is dropped
+REQUEST_RETRY_S = 1.0
+REQUEST_RETRIES = 4
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_LOCAL_NED = 1
@@ -121,6 +128,9 @@ class _Upload:
     count: int
     items: list[MissionItem]
     last_s: float
+    #: where the requests go (the caller's source address) and how often one was repeated
+    address: Address | None = None
+    retries: int = 0
 
 
 def _item_fields(msg: MavMessage) -> tuple[int, int, float]:
@@ -163,8 +173,24 @@ class MissionProtocol:
     def _ack(self, msg: MavMessage, result: int, mission_type: int = MAV_MISSION_TYPE_MISSION) -> Reply:
         return "MISSION_ACK", {**self._to(msg), "type": result, "mission_type": mission_type}
 
-    def handle(self, msg: MavMessage, now_s: float) -> list[Reply]:
-        """The replies to one mission message (a write only when the caller trusts its sender)."""
+    def retransmits(self, now_s: float) -> list[tuple[Reply, Address]]:
+        """The upload's request again, with the address it goes to, once :data:`REQUEST_RETRY_S` passed."""
+        up = self._upload
+        if up is None or up.address is None or now_s - up.last_s < REQUEST_RETRY_S:
+            return []
+        if up.retries >= REQUEST_RETRIES:
+            self._upload = None
+            self._count("mission_upload_timeout")
+            return []
+        up.retries += 1
+        up.last_s = now_s
+        to = {"target_system": up.partner[0], "target_component": up.partner[1]}
+        seq = len(up.items)
+        return [(("MISSION_REQUEST_INT", {**to, "seq": seq, "mission_type": MAV_MISSION_TYPE_MISSION}), up.address)]
+
+    def handle(self, msg: MavMessage, now_s: float, source: Address | None = None) -> list[Reply]:
+        """The replies to one mission message (a write only when the caller trusts its sender);
+        ``source`` is where an upload's repeated requests go (:meth:`retransmits`)."""
         kind = msg.get_type()
         if not self._for_us(msg):
             return []
@@ -188,7 +214,10 @@ class MissionProtocol:
             self.current = seq
             return [self.current_message()]
         if kind == "MISSION_COUNT":
-            return self._start_upload(msg, mission_type, now_s)
+            replies = self._start_upload(msg, mission_type, now_s)
+            if self._upload is not None:
+                self._upload.address = source
+            return replies
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             return self._item(msg, now_s)
         return []
@@ -255,6 +284,9 @@ class MissionProtocol:
         if up is not None and now_s - up.last_s > TRANSFER_TIMEOUT_S:
             self._upload = up = None
             self._count("mission_upload_timeout")
+        items = self.mission.items
+        if up is None and items and int(msg.seq) == len(items) - 1:
+            return [self._ack(msg, MAV_MISSION_ACCEPTED)]  # the last item again: our ACK was lost
         if up is None or (msg.get_srcSystem(), msg.get_srcComponent()) != up.partner:
             self._count("mission_item_without_upload")
             return [self._ack(msg, MAV_MISSION_DENIED)] if up is None else []
@@ -264,7 +296,7 @@ class MissionProtocol:
         expected = len(up.items)
         if seq != expected:  # a repeat or one out of turn: ask again for the one expected
             return [self._request(msg, expected)]
-        up.last_s = now_s
+        up.last_s, up.retries = now_s, 0
         result, item = self._parse_item(msg)
         if item is None:
             self._upload = None

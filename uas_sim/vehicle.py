@@ -1079,6 +1079,9 @@ class VehicleSim:
             for data, addr, result in batch:  # of the commands that came together only the newest flies
                 self._apply(data, addr, result, newest)
                 self.flush_outbox()
+        for (name, fields), to in self.link.mission.retransmits(self._wall()):  # a lost upload request
+            self._send(name, fields, to=to)
+            self.flush_outbox()
         self.check_failsafe()
         if self.log is not None:
             self.log.maybe_flush()
