@@ -142,3 +142,11 @@ def test_out_endpoints_are_spelled_as_mavproxys_and_tcp_bytes_split_into_frames(
     assert bytes(stream) == frames[2][:5]  # the partial frame waits for the rest
     stream += frames[2][5:]
     assert split_frames(stream) == [frames[2]] and not stream
+
+
+def test_a_vehicle_refuses_a_listening_out_endpoint(capsys: pytest.CaptureFixture[str]) -> None:
+    from uas_sim.main import main as vehicle_main
+
+    assert vehicle_main(["--id", "1", "--gcs", "127.0.0.1:9", "--out", "udpin:127.0.0.1:5000"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a vehicle sends to udpout:HOST:PORT" in err, err

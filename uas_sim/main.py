@@ -135,6 +135,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         outputs, lawn_outputs = [], set()
         for text in [*args.out, *args.out_lawn]:
             ep = parse_endpoint(text)
+            if ep.mode != "udpout":  # a vehicle sends; the listening outputs are the launcher's
+                raise UasSimUserError(
+                    f"--out {text}: a vehicle sends to udpout:HOST:PORT (`lawn-swipt run --mavlink-out` "
+                    "also serves udpin: and tcpin:)"
+                )
             outputs.append((ep.host, ep.port))
         for text in args.out_lawn:
             ep = parse_endpoint(text)
