@@ -85,6 +85,8 @@ class RunOptions:
     inject_solver_failure_every: int = 0
 
 
+#: how long :meth:`SitlRun.stop` lets the vehicles end by themselves after their GCS ended the run
+VEHICLE_END_GRACE_S = 3.0
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
 
 
@@ -394,13 +396,21 @@ class SitlRun:
         """Stop every process: SIGTERM (each finishes its log), SIGKILL what is still there after ``timeout_s``.
 
         The GCS first, for up to half of ``timeout_s``: it ends the run at the vehicles, which
-        land and end by themselves; then the vehicles still running."""
+        land and end by themselves (after a GCS that ended cleanly they get
+        :data:`VEHICLE_END_GRACE_S` for that: a SIGTERM that reaches a vehicle in its interpreter's
+        last moments, when Python has put the default handlers back, would kill it with -15);
+        then the vehicles still running."""
         procs = [p for p in [self.gcs, *self.vehicles.values()] if p is not None]
         deadline = time.monotonic() + timeout_s
         if self.gcs is not None and self.gcs.poll() is None:
             self.gcs.send_signal(signal.SIGTERM)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.gcs.wait(timeout=timeout_s / 2)
+        if self.gcs is not None and self.gcs.poll() == 0:
+            grace_end = min(deadline, time.monotonic() + VEHICLE_END_GRACE_S)
+            for proc in self.vehicles.values():
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(timeout=max(0.0, grace_end - time.monotonic()))
         for proc in procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
