@@ -75,6 +75,9 @@ class RunOptions:
     #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
     fence: str = "nfz"
     failsafe_action: str = "hold"
+    #: the first vehicle's operator port (UDP, on the vehicles' bind host): the scenario's i-th UAS
+    #: listens on ``operator_port + i`` for tools that cannot sign (None: no operator link)
+    operator_port: int | None = None
     #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
     inject_solver_failure_every: int = 0
 
@@ -277,6 +280,9 @@ class SitlRun:
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
         args += ["--fence", o.fence, "--failsafe-action", o.failsafe_action]
+        if o.operator_port is not None:
+            index = [u.id for u in self.scenario.uas].index(uas_id)
+            args += ["--operator-port", str(o.operator_port + index if o.operator_port else 0)]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
         if wait:

@@ -111,7 +111,7 @@ _HELLO_INTERVAL_S = 0.2
 #: a vehicle that has flown no slot for this long (wall clock) streams on its own (every
 #: ``_HELLO_INTERVAL_S``) and climbs or descends on the wall clock: before the first command, on
 #: the ground, in a takeoff or landing without the BS, after the BS's last command (arrival)
-_IDLE_AFTER_S = 1.0
+_IDLE_AFTER_S = 0.5
 _RESULT_NAMES = {1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed"}
 _VERSION = (0, 1, 0)
 #: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
@@ -632,6 +632,8 @@ class VehicleSim:
             self._send(*reply, to=addr)
         if result != md.MAV_RESULT_ACCEPTED:
             self.phase.texts.append(f"{req.name} rejected: {_RESULT_NAMES.get(result, str(result))}")
+        elif req.command in FLIGHT_COMMANDS:
+            self.send_streams(force=True)  # the new phase at once (HEARTBEAT, EXTENDED_SYS_STATE)
         self._note_touchdown()
 
     def _on_command(self, cmd: SlotCommand) -> None:

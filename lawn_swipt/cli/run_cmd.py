@@ -23,6 +23,16 @@ from lawn_swipt.cli.common import (
 __all__ = ["register"]
 
 
+def _operator_port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535 - 64:
+        raise argparse.ArgumentTypeError(f"expected a UDP port 1..65471 (PORT+i for each UAS), got {text!r}")
+    return port
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "run",
@@ -83,6 +93,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_vehicle_safety_arguments(p)
     p.add_argument(
+        "--operator-port",
+        type=_operator_port,
+        default=None,
+        metavar="PORT",
+        help="an operator link for tools that cannot sign (MAVSDK, MAVProxy): the i-th UAS (0-based) accepts "
+        "unsigned commands on UDP PORT+i of the vehicles' bind host, never on its BS link (default: none)",
+    )
+    p.add_argument(
         "--inject-solver-failure",
         type=int,
         default=0,
@@ -130,6 +148,7 @@ def _run(args: argparse.Namespace) -> int:
         key_file=str(args.key_file) if args.key_file is not None else None,
         fence=args.fence,
         failsafe_action=args.failsafe_action,
+        operator_port=args.operator_port,
         inject_solver_failure_every=args.inject_solver_failure,
     )
     with (
