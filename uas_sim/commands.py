@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from protocol.frames import GeodeticOrigin
 from protocol.mavlink import MavMessage
+from protocol.scenario import Airspace
 from uas_sim import modes as md
 
 __all__ = [
@@ -123,11 +124,13 @@ def decide_flight_command(
     req: CommandRequest,
     phase: md.FlightPhase,
     origin: GeodeticOrigin,
+    airspace: Airspace,
     can_offboard: bool,
     can_mission: bool,
 ) -> CommandOutcome:
-    """Apply one flight command to ``phase``: ACCEPTED, DENIED where it makes no sense now, or
-    UNSUPPORTED (a mode or option we do not have)."""
+    """Apply one flight command to ``phase``: ACCEPTED, DENIED where it makes no sense now (a
+    reposition outside the airspace, a takeoff while disarmed), or UNSUPPORTED (a mode or option we
+    do not have)."""
     cmd, p = req.command, req.param
     if cmd == MAV_CMD_COMPONENT_ARM_DISARM:
         if p(1) == 1.0:
@@ -157,9 +160,11 @@ def decide_flight_command(
         return CommandOutcome(phase.request_mode(mode, can_offboard, can_mission))
     if cmd == MAV_CMD_DO_REPOSITION:
         lat, lon = p(5), p(6)
-        if not (math.isfinite(lat) and math.isfinite(lon)) or not phase.airborne:
+        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180) or not phase.airborne:
             return CommandOutcome(md.MAV_RESULT_DENIED)
         x, y, _ = origin.to_plane(lat, lon, 0.0)
+        if not airspace.contains(x, y):
+            return CommandOutcome(md.MAV_RESULT_DENIED)
         result = phase.request_mode(md.LOITER)
         return CommandOutcome(result, (x, y) if result == md.MAV_RESULT_ACCEPTED else None)
     return CommandOutcome(md.MAV_RESULT_UNSUPPORTED)

@@ -34,9 +34,25 @@ Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no v
 and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
 on its own wall clock (every dt), brakes to the hold speed and circles a loiter centre that
 stays clear of every NFZ over time (:mod:`uas_sim.loiter`: where the failsafe began if clear,
-moved when a mover comes near; :func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
-HEARTBEAT and the command link unhealthy in SYS_STATUS, and resumes at the next valid
-command (flying in hold any slots between its own clock and the command's slot).
+moved when a mover comes near; :func:`hold_input`), shows the failsafe action's mode (AUTO.LOITER,
+AUTO.LAND or AUTO.RTL) with MAV_STATE_CRITICAL in HEARTBEAT and the command link unhealthy in
+SYS_STATUS, and resumes (OFFBOARD) at the next valid command (flying in hold any slots between
+its own clock and the command's slot). A decode failure is not a failsafe: the vehicle stays in
+OFFBOARD, ACTIVE, flying the decode-failure policy.
+
+Flight phases (:mod:`uas_sim.modes`, PX4's custom modes): launched by ``lawn-swipt run`` a
+vehicle starts armed in the air in OFFBOARD, waiting for the BS's first command, so the BS's
+flight starts as before; with ``on_ground`` it starts disarmed on the ground (AUTO.LOITER,
+STANDBY). COMMAND_LONG / COMMAND_INT arm, take off (a climb in place on the wall clock, or on
+the BS's slots if they come), hold, reposition, return, land (a descent in place), set modes
+(:mod:`uas_sim.commands`); each gets one COMMAND_ACK to the requester's ids and every transition
+a STATUSTEXT. A vehicle flies slots on its own wall clock (:meth:`VehicleSim._self_paced`) in
+failsafe and when airborne in a mode the BS does not fly (hold, return, mission via
+:attr:`VehicleSim.setpoint_source`, an operator's offboard setpoints) while no BS command comes;
+a commanded mode also replaces the BS's input in the slots the BS does command. When the BS
+is done with a UAS (arrived) it commands NAV_LAND: the vehicle descends where it is, touches
+down, disarms (STANDBY, ON_GROUND) and keeps streaming (every 0.2 s) until the end of the run.
+Commands from tools that cannot sign come in on the operator port only (:mod:`uas_sim.operator`).
 
 Geofence: every input about to fly (command, held command, setpoint, hold) passes
 :mod:`uas_sim.geofence` (``VehicleConfig.fence``); a limited one is logged, counted and announced.
@@ -45,8 +61,8 @@ A vehicle that has not flown yet takes its slot clock from the first valid comma
 restarted vehicle process rejoins a run in progress.
 
 End of run: on the GCS's LAWN_END_OF_RUN (signed and fresh under ``required``, like every
-command) the vehicle lands and disarms at once where it is (an immediate touchdown, no
-simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTENDED_SYS_STATE
+command) a vehicle still in the air lands and disarms at once where it is (an immediate
+touchdown, no simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTENDED_SYS_STATE
 ON_GROUND, SYS_STATUS with the flight controllers and motors present but not enabled, altitude
 and velocity 0. It sends that telemetry at once with LAWN_END_OF_RUN_ACK, logs a
 :class:`~logs.records.LandedRecord`, flies no further slot and ends its loop (the process then
@@ -620,7 +636,12 @@ class VehicleSim:
             setpoint = self.services.active_setpoint(self.t_s) is not None
             can_offboard = self.phase.airborne and (self._bs_driving() or setpoint)
             out = decide_flight_command(
-                req, self.phase, self.config.scenario.origin, can_offboard, self.setpoint_source is not None
+                req,
+                self.phase,
+                self.config.scenario.origin,
+                self.config.scenario.airspace,
+                can_offboard,
+                self.setpoint_source is not None,
             )
             if out.reposition_m is not None:
                 self._start_guidance("hold", out.reposition_m)
