@@ -1,7 +1,8 @@
 """MAVSDK-Python (its C core in the wheel) against real vehicle processes.
 
 * A vehicle on the ground with an operator port: MAVSDK discovers it, reads Hold / disarmed /
-  on the ground / armable, arms, takes off, holds and lands it through the operator link (the
+  on the ground / armable, arms, takes off, flies it offboard (acceleration setpoints), holds,
+  returns and lands it through the operator link (the
   vehicle's BS link stays signed), reading flight mode, armed and landed state in each phase.
 * A 2-UAS ``lawn-swipt run`` (lockstep, at most 2x real time) streaming to MAVSDK over
   ``--mavlink-out``: MAVSDK discovers both systems and sees each fly Offboard armed in the air,
@@ -32,6 +33,7 @@ from protocol.scenario_load import dump_scenario, load_scenario, parse_scenario,
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.offboard import AccelerationNed, Offboard  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,6 +110,14 @@ def test_mavsdk_arms_takes_off_holds_and_lands_a_vehicle_through_the_operator_li
             assert mode() in (FlightMode.TAKEOFF, FlightMode.HOLD) and armed()
             _eventually(landed, lambda s: s == LandedState.IN_AIR, "in the air")
             _eventually(mode, lambda f: f == FlightMode.HOLD, "holding after the takeoff")
+            # offboard: MAVSDK streams an acceleration setpoint, then switches the mode
+            off = Offboard(system)
+            off.set_acceleration_ned(AccelerationNed(0.5, 0.0, 0.0))
+            off.start()
+            _eventually(mode, lambda f: f == FlightMode.OFFBOARD, "offboard")
+            assert off.is_active() and armed() and landed() == LandedState.IN_AIR
+            off.stop()
+            _eventually(mode, lambda f: f == FlightMode.HOLD, "holding after offboard")
             act.return_to_launch()
             _eventually(mode, lambda f: f == FlightMode.RETURN_TO_LAUNCH, "returning")
             act.hold()
