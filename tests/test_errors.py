@@ -283,13 +283,19 @@ def test_hostile_field_values_are_counted_but_a_handler_bug_surfaces(
     sim, transport = _vehicle(tmp_path)
     try:
         tool = MavCodec(255, 190)
-        # MAV_CMD_REQUEST_MESSAGE for message id NaN: well formed, but the id does not convert
+        # MAV_CMD_REQUEST_MESSAGE for message id NaN: well formed, and answered (DENIED), not dropped
         frame = tool.encode(
             "COMMAND_LONG", target_system=1, target_component=1, command=512, confirmation=0,
             param1=math.nan, param2=0, param3=0, param4=0, param5=0, param6=0, param7=0,
         )  # fmt: skip
-        sim.handle_datagram(frame, ("127.0.0.1", 40000))
-        assert sim.counters_record().unapplicable == {"unapplicable_ValueError": 1}
+        with UdpTransport() as requester:
+            sim.handle_datagram(frame, requester.local_address)
+            assert requester.wait(5.0)
+            acks = [rx.message for data, _ in requester.recv_all() for rx in tool.parse_datagram(data).received]
+        assert [(a.command, a.result, a.target_system) for a in acks if a.get_type() == "COMMAND_ACK"] == [
+            (512, 2, 255)
+        ]
+        assert sim.counters_record().unapplicable == {}
 
         def buggy(msg: object, now_s: float) -> list[tuple[str, dict]]:
             raise AttributeError("a typo in a handler")

@@ -31,6 +31,7 @@ from waits import scaled_s, wait_until
 from protocol.keys import generate_key
 from protocol.scenario_load import dump_scenario, load_scenario, parse_scenario, scenario_to_dict
 
+pytestmark = pytest.mark.slow
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import AccelerationNed, Offboard  # noqa: E402

@@ -947,9 +947,9 @@ class VehicleSim:
         offboard without setpoints falls back to hold (PX4's offboard loss)."""
         now = self._wall()
         dt, self._last_idle_wall = now - self._last_idle_wall, now
-        if now - self._last_slot_wall < _IDLE_AFTER_S:
-            return
         ph = self.phase
+        if now - self._last_slot_wall < _IDLE_AFTER_S or (self.started and ph.mode == md.OFFBOARD and ph.airborne):
+            return  # flying slots, or the BS's (its slots carry the streams, a slow slot is no idle time)
         if ph.landed_state in (md.MAV_LANDED_STATE_TAKEOFF, md.MAV_LANDED_STATE_LANDING):
             ph.climb_or_descend(min(dt, 1.0))
             self._note_touchdown()
