@@ -4,12 +4,12 @@ One short recorded SITL flight of the default scenario (``lawn-swipt run --durat
 processes and UDP): its slot requests (estimates, rates, from ``/gcs/decision``) are replayed
 through the optimiser warm (each slot from the previous slot's decision, as the station runs)
 and cold, for the three UAS and for pairs of them (the K=2 slots where warm starts stalled).
-:mod:`swipt_oracle` (its own physics and cvxpy SDPs, no ``gcs_bs``) checks each decision's
-harvest and SINR on sampled slots and bounds the optimum: the certified gap
-``(upper - harvest) / upper`` is at most 1e-4 (the acceptance of issue 17; the oracle itself
-closes to 1e-5 at K <= 2). At K=3 its bracket closes more slowly (the split's share of the
-harvest, ~alpha, sets the bound's slack per box), so one sampled slot is held to 1e-3 within
-the node budget; ``scripts/oracle_gap.py`` runs the whole default flight.
+:mod:`swipt_oracle` (its own physics, cvxpy SDPs and dual function, no ``gcs_bs``) checks
+each decision's harvest and SINR on sampled slots and bounds the optimum: the certified gap
+``(upper - harvest) / upper`` is at most 1e-4 in each sampled slot. Issue 17 asks for 1e-4 in
+>= 99 % of a flight's slots and 1e-3 in all; over the whole default flight (``scripts/
+oracle_gap.py``) the worst slot is below 1e-4, so a handful of sampled slots is held to 1e-4
+each, and the oracle's own bracket (1e-6, its default) is far inside that.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 import pytest
-from swipt_oracle import g_min, slot_bound, slot_physics
+from swipt_oracle import dual_bound, g_min, slot_bound, slot_physics
 
 from gcs_bs.beamforming import SlotOptimiser
 from gcs_bs.beamforming.decision import BeamformingDecision, SlotRequest
@@ -83,8 +83,7 @@ def test_exact_is_within_1e_4_of_the_certified_optimum_warm_and_cold(
             scenario.link,  # type: ignore[attr-defined]
         ),
     )
-    sample = {3, 11, 19} if len(ids) == 2 else {11}
-    tolerance = 1e-4 if len(ids) <= 2 else 1e-3
+    sample = {3, 11, 19}
     cache: dict = {}
     previous, checked = None, 0
     for d in decisions[:20]:
@@ -99,19 +98,37 @@ def test_exact_is_within_1e_4_of_the_certified_optimum_warm_and_cold(
             harvest = _independent_harvest(scenario, req, ids, dec)
             assert harvest == pytest.approx(dec.sum_harvested_w, rel=1e-9)
             assert harvest <= bound.upper_w
-            assert (bound.upper_w - harvest) / bound.upper_w <= tolerance, (d.slot, bound, harvest)
+            assert (bound.upper_w - harvest) / bound.upper_w <= 1e-4, (d.slot, bound, harvest)
+        assert bound.gap <= 1e-6, bound
         checked += 1
     assert checked == len(sample)
 
 
-def test_the_oracle_brackets_what_it_finds() -> None:
-    """On a random K=2 slot the oracle's own bracket closes to its tolerance, and its lower
-    bound (a point it verified) never exceeds its upper bound."""
+@pytest.mark.parametrize("k", [2, 4])
+def test_the_oracle_brackets_what_it_finds(k: int) -> None:
+    """On a random slot (K=2, and K=4 with a fourth UAS like the others) the oracle's own
+    bracket closes to its tolerance, its lower bound (a point it verified) never exceeds its
+    upper bound, and the dual function bounds that point for any multipliers (weak duality:
+    the certificate does not depend on the solver that proposed them)."""
+    import dataclasses
+    import types
+
     from protocol.scenario_load import load_scenario
 
     scenario = load_scenario(None)
+    if k > len(scenario.uas):
+        extra = dataclasses.replace(scenario.uas[-1], id=max(u.id for u in scenario.uas) + 1)
+        scenario = types.SimpleNamespace(
+            base_station=scenario.base_station, link=scenario.link, uas=(*scenario.uas, extra)
+        )
     rng = np.random.default_rng(5)
-    pos = rng.uniform(50.0, 450.0, size=(2, 2))
-    s = slot_physics(scenario, pos, [1, 2], np.array([0.5, 0.5]))
+    pos = rng.uniform(50.0, 450.0, size=(k, 2))
+    s = slot_physics(scenario, pos, [u.id for u in scenario.uas[:k]], np.full(k, 0.5))
     b = slot_bound(s)
-    assert b.lower_w <= b.upper_w and b.gap <= 1e-5
+    assert b.lower_w <= b.upper_w and b.gap <= 1e-6 and b.inaccurate == 0
+    q, _ = np.linalg.qr(s.h.T)
+    coef = (np.conj(q).T @ s.h.T).T
+    lo, hi = np.maximum(1.0, s.pe / s.eta), np.real(np.sum(s.h * np.conj(s.h), axis=1)) + 1.0
+    for _ in range(20):
+        mult = np.concatenate([rng.normal(0.0, 2.0, k), rng.exponential(1.0, k)])
+        assert dual_bound(s, coef, lo, hi, mult) * s.noise_w >= b.lower_w
