@@ -132,3 +132,19 @@ def test_the_oracle_brackets_what_it_finds(k: int) -> None:
     for _ in range(20):
         mult = np.concatenate([rng.normal(0.0, 2.0, k), rng.exponential(1.0, k)])
         assert dual_bound(s, coef, lo, hi, mult) * s.noise_w >= b.lower_w
+
+
+def test_the_bound_brackets_the_closed_form_optimum_of_one_uas() -> None:
+    """One UAS: all the power on its beam maximises both its received power and its signal,
+    so the optimum is closed-form, eta (1 - n_p / X) (|h|^2 + 1) with X = |h|^2 / g - 1, and
+    the certified bracket (1e-6) must hold it, far and near."""
+    from protocol.scenario_load import load_scenario
+
+    scenario = load_scenario(None)
+    cache: dict = {}
+    for pos in ([[210.0, 205.0]], [[420.0, 40.0]]):
+        s = slot_physics(scenario, np.array(pos), [1], np.array([0.8]))
+        h2 = float(np.sum(np.abs(s.h) ** 2))
+        exact = s.eta[0] * (1.0 - s.n_p / (h2 / s.g[0] - 1.0)) * (h2 + 1.0) * s.noise_w
+        b = slot_bound(s, cache=cache)
+        assert b.lower_w <= exact * (1 + 1e-12) and exact <= b.upper_w * (1 + 1e-12) and b.gap <= 1e-6, (exact, b)
