@@ -265,13 +265,16 @@ class _NodeSdp:
         rl, ru = np.sqrt(self.pl.value), np.sqrt(self.pu.value)
         self.slope.value, self.icpt.value = 1.0 / (rl + ru), rl * ru / (rl + ru)
         self.ct.value, self.wt.value, self.itau.value = self.c.value * tau, self.weight.value / tau, 1.0 / tau
-        try:
-            with warnings.catch_warnings():  # "optimal_inaccurate": the status is what counts
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL)
-            status = self.problem.status
-        except cp.SolverError:
-            status = "failed"
+        status = "failed"
+        for solver in (cp.CLARABEL, cp.SCS):  # SCS only where Clarabel raises (its multipliers bound too)
+            try:
+                with warnings.catch_warnings():  # "optimal_inaccurate": the status is what counts
+                    warnings.simplefilter("ignore", UserWarning)
+                    self.problem.solve(solver=solver)
+                status = self.problem.status
+                break
+            except cp.SolverError:
+                continue
         duals = None
         if status in ("optimal", "optimal_inaccurate"):
             # cvxpy's multipliers of the scaled rows, in noise units (rows divided by |h_k|^2,
