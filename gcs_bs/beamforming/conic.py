@@ -205,12 +205,13 @@ class BeamConic:
         sinr[owner, :, owner] = -f[owner, owner] / need[:, None]
         sinr[:, :, ~served] = 0.0
         b_top[:k] = np.where(served, -1.0, 1.0)
-        # An inactive EH row may have b_eh = -inf (alpha = 1): zero it before scaling, so that
-        # no inf x 0 is formed for a row the solver never sees.
+        # A split of 1 gives b_eh = -inf: the scaled row's limit is 0 <= -1 (no harvest can meet
+        # the floor: infeasible, as it is), written without forming inf x 0.
         b_eh = np.where(eh_active, b_eh, 0.0)
         eh_scale = np.where(eh_active, 1.0 / np.maximum(np.abs(b_eh), 1.0), 0.0)
         np.negative(ft * eh_scale, out=cols[:, :, k + 1 : 2 * k + 1])
-        b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh * eh_scale, 1.0)
+        b_eh_scaled = np.where(np.isinf(b_eh), np.sign(b_eh), np.nan_to_num(b_eh) * eh_scale)
+        b_top[k + 1 : 2 * k + 1] = np.where(eh_active, b_eh_scaled, 1.0)
         q = np.zeros(self.n)
         weights = eta * one_minus  # harvest per unit received power
         z_scale = float(np.sum(weights * norm2))
