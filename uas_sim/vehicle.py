@@ -102,6 +102,7 @@ from protocol.mavlink import (
     Transport,
     TxConfig,
     TxConfigAssembler,
+    load_dialect,
 )
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult, side_channel_datagram_bytes
 from protocol.mavlink.messages import END_REASON_NAMES
@@ -116,8 +117,11 @@ from uas_sim.commands import FLIGHT_COMMANDS, CommandRequest, command_ack, decid
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
 from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
+from uas_sim.link_services import LinkServices, follow_settings, with_unsigned_reads
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
+from uas_sim.mission import MissionProtocol
 from uas_sim.operator import OperatorLink
+from uas_sim.params import FAILSAFE_ACTION_CODES, FENCE_CODES, STREAM_PARAMS, ParamTable, vehicle_param_specs
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
@@ -308,7 +312,10 @@ class VehicleSim:
         self.dt_s = s.control.dt_s
         self.transport = transport
         self.log = log
-        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=config.signing)
+        signing = config.signing
+        if signing is not None and config.outputs:  # unsigned reads are answered on the outputs
+            signing = with_unsigned_reads(signing, load_dialect())
+        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=signing)
         self.plain_codec = MavCodec(config.uas_id, 1)  # unsigned frames for tools that do not sign
         #: one codec (one sequence number) per extra output: each output's frames are numbered 0, 1, 2...
         self._out_codecs = {
@@ -319,7 +326,8 @@ class VehicleSim:
         self.truth: TruthModel = truth_model_for(s, x0, wind_rng(config.seed, config.uas_id))
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
         self.battery = BatteryModel(self.uas.battery)
-        self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)
+        self.services = VehicleServices(config.uas_id, self._reply_message)
+        self.link = self._link_services()
         self.assembler = TxConfigAssembler(max_pending=8, max_power_w=s.base_station.pmax_w)
         self.max_lead_slots = max(MIN_LEAD_SLOTS, int(math.ceil(MAX_LEAD_S / self.dt_s - 1e-9)))
         self._signed_only = config.signing is not None and config.signing.policy == "required"
@@ -334,7 +342,7 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
-        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
         self.failsafe_guide: FailsafeGuide | None = None  # the failsafe action's guidance, once in failsafe
@@ -374,14 +382,93 @@ class VehicleSim:
         self.parent_gone: Callable[[], bool] = lambda: False
 
     # ------------------------------------------------------------------ helpers
-    def _params(self) -> dict[str, float]:
-        return {
-            "SYSID_THISMAV": float(self.config.uas_id),
-            "LAWN_ALT_M": self.uas.altitude_m,
-            "LAWN_EH_ETA": self.uas.eh_efficiency,
-            "LAWN_DT_S": self.dt_s,
-            "LAWN_FAIL_POLICY": 0.0 if self.config.scenario.link.decode_failure_policy == "hold" else 1.0,
-        }
+    def _link_services(self) -> LinkServices:
+        """The parameter table (defaults: the scenario and this config), mission store and follower."""
+        c, s = self.config, self.config.scenario
+        specs = vehicle_param_specs(
+            s,
+            c.uas_id,
+            failsafe_s=c.failsafe_s,
+            failsafe_action=c.failsafe_action,
+            fence=c.fence,
+            hold_accel_mps2=self.hold.max_accel_mps2,
+            stream_intervals_s=self.services.intervals_s,
+        )
+        live = {param: self._stream_rate_getter(stream) for stream, param in STREAM_PARAMS.items()}
+        table = ParamTable(specs, on_change=self._param_changed, live=live)
+        return LinkServices(c.uas_id, table, MissionProtocol(c.uas_id, s.origin, s.airspace))
+
+    def _stream_rate_getter(self, stream: str) -> Callable[[], float]:
+        def rate() -> float:
+            interval = self.services.intervals_s.get(stream, math.inf)
+            return 0.0 if not math.isfinite(interval) or interval <= 0 else min(1.0 / self.dt_s, 1.0 / interval)
+
+        return rate
+
+    def _param_changed(self, name: str, value: float) -> None:
+        """Apply an accepted PARAM_SET at once (the others are read where they are used)."""
+        s = self.config.scenario
+        if name in ("MPC_XY_VEL_MAX", "MPC_ACC_HOR_MAX"):
+            self.hold = self._hold_settings()
+        elif name == "LAWN_FENCE":
+            self.fence.fence = Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type)
+        for stream, param in STREAM_PARAMS.items():
+            if name == param:
+                self.services.intervals_s[stream] = math.inf if value == 0 else 1.0 / value
+
+    def _hold_settings(self) -> HoldSettings:
+        """The hold law under the speed and acceleration caps (the scenario's when they are at their defaults)."""
+        base = HoldSettings.for_scenario(self.config.scenario)
+        a_max, v_max = self.link.params.get("MPC_ACC_HOR_MAX"), self.link.params.get("MPC_XY_VEL_MAX")
+        if a_max == base.max_accel_mps2 and v_max >= base.speed_mps:
+            return base
+        speed = min(base.speed_mps, v_max)
+        radius = max(speed * speed / max(0.5 * a_max, 1e-6), self.config.scenario.stream.arrival_radius_m)
+        return HoldSettings(speed, radius, max_accel_mps2=a_max)
+
+    @property
+    def failsafe_s(self) -> float:
+        """The GCS link-loss time (COM_DL_LOSS_T; default ``--failsafe-s``)."""
+        return self.link.params.get("COM_DL_LOSS_T")
+
+    @property
+    def failsafe_action(self) -> str:
+        """What link loss does (NAV_DLL_ACT; default ``--failsafe-action``)."""
+        code = self.link.params.get("NAV_DLL_ACT")
+        return next(name for name, value in FAILSAFE_ACTION_CODES.items() if value == code)
+
+    @property
+    def fence_type(self) -> str:
+        """What the geofence keeps (LAWN_FENCE; default ``--fence``)."""
+        code = self.link.params.get("LAWN_FENCE")
+        return next(name for name, value in FENCE_CODES.items() if value == code)
+
+    def _cruise_mps(self) -> float:
+        """The vehicle's own guidance speed (return, missions): MPC_XY_CRUISE capped by MPC_XY_VEL_MAX."""
+        return min(self.link.params.get("MPC_XY_CRUISE"), self.link.params.get("MPC_XY_VEL_MAX"))
+
+    def _link_request(self, msg: MavMessage, trusted: bool, addr: Address) -> None:
+        """Parameters, missions, PING, TIMESYNC (:mod:`uas_sim.link_services`), answered to ``addr``;
+        AUTO.MISSION is offered while a mission is stored (:attr:`setpoint_source`)."""
+        for name, fields in self.link.handle(msg, trusted, addr, self._wall(), self.t_s):
+            self._send(name, fields, to=addr)
+        self.setpoint_source = self._mission_setpoint if self.link.mission.mission.items else None
+
+    def _mission_setpoint(self, state: np.ndarray, t_s: float) -> np.ndarray | None:
+        """AUTO.MISSION's input (:mod:`uas_sim.mission_follow`), from the current item on; progress is
+        announced (MISSION_ITEM_REACHED, MISSION_CURRENT); None once the last waypoint is reached
+        (the next start begins at the first item)."""
+        if self.link.follower is None and not self.link.start_mission():
+            return None
+        settings = follow_settings(self.link.params.get, self.hold.radius_m, self.hold.speed_mps)
+        step, frames = self.link.mission_step(state, settings)
+        for name, fields in frames:
+            self._send(name, fields)
+        if step.done:
+            self.link.stop_mission()
+            self.link.mission.current = 0
+            return None
+        return step.u_mps2
 
     @property
     def landed(self) -> bool:
@@ -536,7 +623,7 @@ class VehicleSim:
 
     def _cut_off(self) -> bool:
         """No valid command for ``failsafe_s`` (in failsafe, or about to be: e.g. just resumed after SIGSTOP)."""
-        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.config.failsafe_s)
+        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.failsafe_s)
 
     def _apply(self, data: bytes, addr: Address, result: ParseResult, newest_slot: int | None) -> None:
         """Log and dispatch one parsed datagram (commands older than ``newest_slot`` are superseded)."""
@@ -564,6 +651,9 @@ class VehicleSim:
 
     def _dispatch(self, rx: Received, addr: Address) -> None:
         msg, kind = rx.message, rx.name
+        if not self._trusted(rx) and addr in self.config.outputs and self.link.owns(msg):
+            self._link_request(msg, False, addr)  # a read on a telemetry output (uas_sim.link_services)
+            return
         if not self._trusted(rx):  # the allow-list (HEARTBEAT, RADIO_STATUS) informs; it changes nothing
             self._count("unsigned_not_applied")
             return
@@ -606,6 +696,9 @@ class VehicleSim:
         if rx.name in ("COMMAND_LONG", "COMMAND_INT") and int(msg.target_system) in (0, self.config.uas_id):
             self._on_command_request(CommandRequest.from_message(msg), addr)
             return
+        if self.link.owns(msg):
+            self._link_request(msg, True, addr)
+            return
         for name, fields in self.services.handle(msg, self.t_s):
             self._send(name, fields, to=addr)
 
@@ -627,7 +720,7 @@ class VehicleSim:
 
     def _bs_driving(self) -> bool:
         """The BS's slot commands fly this vehicle (one within the failsafe time)."""
-        return self.started and self._wall() - self._last_command_wall <= self.config.failsafe_s
+        return self.started and self._wall() - self._last_command_wall <= self.failsafe_s
 
     def _on_command_request(self, req: CommandRequest, addr: Address) -> None:
         """One COMMAND_LONG / COMMAND_INT: exactly one COMMAND_ACK, to the requester's ids; a flight
@@ -681,6 +774,7 @@ class VehicleSim:
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
             self.next_slot = cmd.slot
             self.started = True
+            self._next_hold_wall = math.inf  # a mission flown on its own clock until now: the GCS paces it
         self._last_valid_wall = self._wall()
         self._last_command_wall = self._last_valid_wall
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
@@ -860,13 +954,13 @@ class VehicleSim:
     def _failsafe_touchdown(self, state: np.ndarray) -> None:
         """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
         and disarmed; it stays cut off (failsafe) and flies no further slot."""
-        self.phase.touchdown(f"failsafe {self.config.failsafe_action}")
+        self.phase.touchdown(f"failsafe {self.failsafe_action}")
         self._next_hold_wall = math.inf
         if self.log is not None:
             rec = LandedRecord(
                 self.next_slot,
                 self.last_decoded_slot,
-                f"failsafe {self.config.failsafe_action}",
+                f"failsafe {self.failsafe_action}",
                 (float(state[0]), float(state[1])),
             )
             self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
@@ -904,7 +998,7 @@ class VehicleSim:
             centre_m if centre_m is not None else pick_loiter_centre(s.airspace, s.nfz_set, here, self.t_s, *args)
         )
         self._next_loiter_check_s = self.t_s + 1.0
-        guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, s.stream.cruise_speed_mps)
+        guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, self._cruise_mps())
         self.failsafe_guide = guide
         self._guided_mode = self.phase.mode
 
@@ -1008,6 +1102,9 @@ class VehicleSim:
             for data, addr, result in batch:  # of the commands that came together only the newest flies
                 self._apply(data, addr, result, newest)
                 self.flush_outbox()
+        for (name, fields), to in self.link.mission.retransmits(self._wall()):  # a lost upload request
+            self._send(name, fields, to=to)
+            self.flush_outbox()
         self.check_failsafe()
         if self.log is not None:
             self.log.maybe_flush()
@@ -1027,7 +1124,7 @@ class VehicleSim:
         if not self.started or self.landed or (self.phase.mode != md.OFFBOARD and not self.failsafe):
             self._pace_self(now)
             return
-        if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
+        if not self.failsafe and now - self._last_valid_wall > self.failsafe_s:
             self.failsafe = True
             self.counters.failsafe_events += 1
             st, s = self.truth.state, self.config.scenario
@@ -1037,9 +1134,9 @@ class VehicleSim:
             )
             self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
-            action = self.config.failsafe_action
+            action = self.failsafe_action
             args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
-            cruise = s.stream.cruise_speed_mps
+            cruise = self._cruise_mps()
             self.failsafe_guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, cruise)
             if self.log is not None:
                 self.log.write_record(
@@ -1125,7 +1222,7 @@ class VehicleSim:
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
-            rejected={**self.rejected, **self.services.rejected},
+            rejected={**self.rejected, **self.services.rejected, **self.link.rejected, **self.link.mission.rejected},
             kernel_dropped=self.transport.kernel_dropped,
             fence_limited_slots=self.fence.monitor.limited_slots,
             fence_episodes=self.fence.monitor.episodes,
