@@ -10,6 +10,7 @@ every host and run, so a re-run finds what is done.
 :func:`run_job` turns a description into a result record (what ``DIR/jobs/<key>.json`` holds)::
 
     {"key", "job", "status": "done" | "failed", "summary": {scalars}, "rows": [{...}, ...],
+     "detail": {...} (track: TrackResult.summary(), what ``track --json`` writes; not in the table),
      "error": one line, "traceback": text (failed only), "wall_s", "worker"}
 
 Rows by kind (one row per UAS, per slot, ...; the table's row columns, :mod:`.results`):
@@ -20,7 +21,7 @@ Rows by kind (one row per UAS, per slot, ...; the table's row columns, :mod:`.re
 - ``slot-sweep``: ``slot, t_s, sum_harvest_w, objective_per_w, iterations, served, feasible,
   served_set`` (the served UAS ids, ``"1,3"``), ``harvest_uas_w`` and ``history_w`` (JSON lists:
   per UAS in scenario order; sum P^e after each AO iteration), ``solve_wall_s``; summary
-  ``n_uas, rate_req_bit_per_use, stride``.
+  ``n_uas, uas_ids`` (``"1,2,3"``: the order of ``harvest_uas_w``), ``rate_req_bit_per_use, stride``.
 - ``sitl``: ``uas_id, rmse_m, max_error_m, min_clearance_m, arrived, arrival_time_s, slots, lost,
   commands_sent, commands_decoded, decode_failures, mean_eps, mean_harvested_power_w,
   harvested_energy_j, battery_soc``; summary ``end_reason, finished, run_slots, missed_deadlines``.
@@ -41,7 +42,7 @@ import os
 import socket
 import time
 import traceback
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from itertools import product
 from typing import Any
 
@@ -97,8 +98,10 @@ def run_job(job: Mapping[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     record: dict[str, Any] = {"key": job_key(job), "job": dict(job)}
     try:
-        summary, rows = _RUNNERS[job["kind"]](job)
+        summary, rows, *detail = _RUNNERS[job["kind"]](job)
         record.update(status="done", summary=_clean(summary), rows=_clean(rows))
+        if detail:
+            record["detail"] = _clean(detail[0])
     except Exception as exc:  # noqa: BLE001 - kept in the record: a failed job never loses the campaign
         record.update(
             status="failed",
@@ -137,7 +140,7 @@ def _nearest(clearance: Mapping[str, float]) -> tuple[float, str]:
     return float(clearance[name]), name
 
 
-def _track(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _track(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
     import numpy as np
 
     from lawn_swipt.loop import fly, plan_for_seed
@@ -165,7 +168,7 @@ def _track(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]
             }
         )
     starts_text = json.dumps({str(k): list(v) for k, v in sorted(starts.items())})
-    return {"starts_m": starts_text}, rows
+    return {"starts_m": starts_text}, rows, result.summary()
 
 
 def _slot_sweep(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -214,7 +217,12 @@ def _slot_sweep(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, 
                 "solve_wall_s": float(out["wall_s"][n]),
             }
         )
-    summary = {"n_uas": out["n_uas"], "rate_req_bit_per_use": float(out["rate_req"]), "stride": stride}
+    summary = {
+        "n_uas": out["n_uas"],
+        "uas_ids": ",".join(str(k) for k in ids),
+        "rate_req_bit_per_use": float(out["rate_req"]),
+        "stride": stride,
+    }
     return summary, rows
 
 
@@ -326,4 +334,10 @@ def _noop(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]
     return {}, []
 
 
-_RUNNERS = {"track": _track, "slot-sweep": _slot_sweep, "sitl": _sitl, "stress": _stress, "noop": _noop}
+_RUNNERS: dict[str, Callable[[Mapping[str, Any]], tuple[Any, ...]]] = {
+    "track": _track,
+    "slot-sweep": _slot_sweep,
+    "sitl": _sitl,
+    "stress": _stress,
+    "noop": _noop,
+}

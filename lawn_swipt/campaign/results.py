@@ -54,6 +54,7 @@ __all__ = [
     "campaign_status",
     "code_version",
     "collect_rows",
+    "failed_records",
     "open_campaign",
     "read_record",
     "write_campaign",
@@ -150,6 +151,18 @@ def campaign_status(out_dir: Path) -> dict[str, int]:
         counts[record["status"] if record else "pending"] += 1
     counts["total"] = len(header["jobs"])
     return counts
+
+
+def failed_records(out_dir: Path, limit: int | None = None) -> list[dict[str, Any]]:
+    """The records of failed jobs, in job order (at most ``limit``)."""
+    out: list[dict[str, Any]] = []
+    for key in open_campaign(out_dir)["jobs"]:
+        if limit is not None and len(out) >= limit:
+            break
+        record = read_record(out_dir, key)
+        if record is not None and record["status"] == "failed":
+            out.append(record)
+    return out
 
 
 def collect_rows(out_dir: Path) -> tuple[list[str], list[dict[str, Any]]]:

@@ -41,6 +41,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "lawn_swipt.cli.stress_cmd",
     "lawn_swipt.cli.slot_cmd",
     "lawn_swipt.cli.sweep_cmd",
+    "lawn_swipt.cli.campaign_cmd",
     "lawn_swipt.cli.run_cmd",
     "lawn_swipt.cli.fleet_cmd",
     "lawn_swipt.cli.keygen_cmd",

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args
+from lawn_swipt.cli.engine_args import add_engine_arguments, engine_options
 
 __all__ = ["register"]
 
@@ -36,15 +38,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="a coarser stride for the slow paper scheme (default: --stride); "
         "its averages are then over other slots than the other schemes'",
     )
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_engine_arguments(parser, "the (setting, scheme) jobs")
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from gcs_bs.beamforming.sweep import plot_sweep, run_sweep, write_sweep_csv
+    from gcs_bs.beamforming.sweep import flight_slots, plot_sweep, write_sweep_csv
     from gcs_bs.beamforming.sweep_plot import fixed_settings_text
     from lawn_swipt.errors import UsageError
     from protocol.mavlink import command_frame_bits
@@ -54,20 +55,12 @@ def _run(args: argparse.Namespace) -> int:
     bad = [s for s in schemes if s not in _SCHEMES]
     if bad or not schemes:
         raise UsageError(f"--schemes: unknown {', '.join(bad) or '(none given)'} (choose from {', '.join(_SCHEMES)})")
-    if args.stride < 1 or args.workers < 1 or (args.paper_stride is not None and args.paper_stride < 1):
-        raise UsageError("--stride, --paper-stride and --workers must be >= 1")
+    if args.stride < 1 or (args.paper_stride is not None and args.paper_stride < 1):
+        raise UsageError("--stride and --paper-stride must be >= 1")
     frame_bits = command_frame_bits(False)
     t0 = time.perf_counter()
-    rows, slots = run_sweep(
-        args.kind,
-        scenario,
-        schemes,
-        args.stride,
-        frame_bits,
-        workers=args.workers,
-        progress=not args.no_progress,
-        paper_stride=args.paper_stride,
-    )
+    rows = _sweep_rows(args, schemes)
+    slots = flight_slots(scenario, args.stride)
     elapsed = time.perf_counter() - t0
     out = Path(args.out)
     dt = scenario.control.dt_s
@@ -94,3 +87,65 @@ def _run(args: argparse.Namespace) -> int:
             f"max {int(np.max(r['iterations']))}, {r['task_s']:.1f} s"
         )
     return 0
+
+
+def _sweep_rows(args: argparse.Namespace, schemes: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Run the sweep as a slot-sweep campaign (one job per setting x scheme) and return its rows as
+    ``gcs_bs.beamforming.sweep.run_sweep`` did: per (x, scheme), the per-slot arrays of ``run_flight``."""
+    from gcs_bs.beamforming.sweep import sweep_settings
+    from lawn_swipt.campaign.engine import run_records
+
+    points = sweep_settings(args.kind)
+    options: dict[str, Any] = {"stride": args.stride, "warm_start": args.kind != "convergence"}
+    if args.paper_stride:
+        options["stride_by_scheme"] = {"paper": args.paper_stride}
+    data: dict[str, Any] = {
+        "kind": "slot-sweep",
+        "scenarios": [args.scenario or "default"],
+        "schemes": list(schemes),
+        "options": options,
+    }
+    keys = {key for _, ov in points for key in ov}
+    if keys:
+        (key,) = keys
+        data["grid"] = {key: [ov[key] for _, ov in points]}
+    records = run_records(data, engine_options(args), Path(args.campaign) if args.campaign else None)
+    # job order: scheme-major, the grid inside; the rows run_sweep gave: x-major, schemes inside
+    by_job = {(r["job"]["scheme"], tuple(r["job"]["grid"].values())): r for r in records}
+    rows = []
+    for x, ov in points:
+        for scheme in schemes:
+            rows.append({"x": x, "scheme": scheme, **_flight_arrays(by_job[(scheme, tuple(ov.values()))])})
+    return rows
+
+
+def _flight_arrays(record: dict[str, Any]) -> dict[str, Any]:
+    """A slot-sweep job's record as ``run_flight``'s per-slot arrays."""
+    import json
+
+    import numpy as np
+
+    slots = record["rows"]
+    n_uas = int(record["summary"]["n_uas"])
+    ids = str(record["summary"]["uas_ids"]).split(",")
+
+    def col(name: str, dtype: Any = float) -> np.ndarray:
+        return np.array([row[name] for row in slots], dtype=dtype)
+
+    harvest_uas = np.array([json.loads(row["harvest_uas_w"]) for row in slots], dtype=float).reshape(-1, n_uas)
+    return {
+        "harvest_w": col("sum_harvest_w"),
+        "objective": col("objective_per_w"),
+        "iterations": col("iterations", int),
+        "served": col("served", int),
+        "served_mask": np.array([[k in row["served_set"].split(",") for k in ids] for row in slots], dtype=bool),
+        "harvest_uas_w": harvest_uas,
+        "feasible": col("feasible", int),
+        "wall_s": col("solve_wall_s"),
+        "index": col("slot", int),
+        "t_s": col("t_s"),
+        "histories": [tuple(json.loads(row["history_w"])) for row in slots],
+        "rate_req": float(record["summary"]["rate_req_bit_per_use"]),
+        "n_uas": n_uas,
+        "task_s": float(record["wall_s"] or 0.0),
+    }

@@ -4,18 +4,20 @@ One run (default): the scenario's starts, one controller, per-UAS RMSE to the re
 (flown position at slot n vs reference at slot n), max error, minimum clearance to every
 NFZ (at that NFZ's position at the time) and arrival. ``--seeds N``: N runs (run 0 from the
 scenario's starts, runs 1.. from random boundary entries) for each of Fig. 4's controllers
-(MPC Nc=10, MPC Nc=20, LQR, PID) on two worker processes, and the CDF of RMSE per
-controller as CSV and PNG.
+(MPC Nc=10, MPC Nc=20, LQR, PID), one campaign job per (seed, controller) on the campaign engine
+(:mod:`lawn_swipt.campaign`: a 2-worker Dask LocalCluster by default, ``--scheduler`` for a
+cluster, ``--campaign DIR`` to keep the job files and resume), and the CDF of RMSE per controller
+as CSV and PNG.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import sys
 from pathlib import Path
 
 from lawn_swipt.cli.common import add_scenario_argument, scenario_from_args, write_json
+from lawn_swipt.cli.engine_args import add_engine_arguments, engine_options
 
 __all__ = ["register"]
 
@@ -39,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="compare all four controllers over N seeds and write the RMSE CDF",
     )
     parser.add_argument("--no-keep-out", action="store_true", help="drop the MPC's NFZ keep-out rows")
-    parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes for --seeds (default 2)")
+    add_engine_arguments(parser, "--seeds")
     parser.add_argument("--json", default=None, metavar="OUT", help="write the metrics as JSON")
     parser.add_argument(
         "--plot",
@@ -99,24 +101,23 @@ def _single(args: argparse.Namespace, scenario) -> int:
 
 
 def _sweep(args: argparse.Namespace, scenario) -> int:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     import numpy as np
-    from tqdm import tqdm
 
-    from lawn_swipt.loop import PAPER_SPECS, ControllerSpec, run_seed
+    from lawn_swipt.campaign.engine import run_records
+    from lawn_swipt.loop import PAPER_SPECS, ControllerSpec
 
     specs = tuple(
         ControllerSpec(s.kind, s.horizon, False if (args.no_keep_out and s.kind == "mpc") else None)
         for s in PAPER_SPECS
     )
-    results = []
-    workers = max(1, int(args.workers))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_seed, scenario, i, specs) for i in range(args.seeds)]
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="seeds", unit="seed", file=sys.stderr):
-            results.extend(fut.result())
-    results.sort(key=lambda r: (r.seed_index, r.label))
+    data = {
+        "kind": "track",
+        "scenarios": [args.scenario or "default"],
+        "seeds": {"start": 0, "count": args.seeds},
+        "controllers": [s.label for s in specs],
+    }
+    records = run_records(data, engine_options(args), Path(args.campaign) if args.campaign else None)
+    results = sorted((_track_result(r["detail"]) for r in records), key=lambda r: (r.seed_index, r.label))
     labels = [s.label for s in specs]
     rmse = {lab: np.sort([t.rmse_m for r in results if r.label == lab for t in r.tracks]) for lab in labels}
     print(f"{args.seeds} seeds x {len(scenario.uas)} UAS, scenario {scenario.name}")
@@ -151,3 +152,36 @@ def _sweep(args: argparse.Namespace, scenario) -> int:
     if args.json:
         write_json(args.json, {"seeds": args.seeds, "runs": [r.summary() for r in results]})
     return 0
+
+
+def _track_result(detail: dict):
+    """A TrackResult (metrics only, no trajectories) from a track job's record detail (its summary())."""
+    import math
+
+    import numpy as np
+
+    from lawn_swipt.loop import TrackResult, UasTrack
+
+    empty = np.zeros((0, 4))
+
+    def track(u: dict) -> UasTrack:
+        clearance = {k: (math.inf if v is None else float(v)) for k, v in u["clearance_m"].items()}
+        return UasTrack(
+            u["uas_id"],
+            np.zeros(0),
+            empty,
+            empty,
+            np.zeros((0, 2)),
+            np.array([u["max_r_st_bits"]]),
+            np.array([u["median_solve_time_s"]]),
+            float(u["rmse_m"]),
+            float(u["max_error_m"]),
+            clearance,
+            bool(u["arrived"]),
+            math.inf if u["arrival_time_s"] is None else float(u["arrival_time_s"]),
+            int(u["failed_solves"]),
+            int(u["lost_commands"]),
+        )
+
+    starts = {int(k): (float(v[0]), float(v[1])) for k, v in detail["starts_m"].items()}
+    return TrackResult(detail["controller"], int(detail["seed_index"]), starts, tuple(track(u) for u in detail["uas"]))
