@@ -53,7 +53,7 @@ class EngineOptions:
     scheduler: str | None = None
     retries: int = 2
     progress: bool = True
-    connect_timeout_s: float = 8.0
+    connect_timeout_s: float = 5.0
     #: at most this many jobs queued at the scheduler at once (0: 16 per worker thread, at least 64)
     window: int = 0
 
@@ -139,29 +139,29 @@ def run_jobs(
     from tqdm import tqdm
 
     counts = {"done": 0, "failed": 0}
-    bar = tqdm(total=len(jobs), desc="campaign", unit="job", disable=not options.progress, file=sys.stderr)
 
-    def finish(record: dict[str, Any], running: int) -> None:
+    def finish(bar: Any, record: dict[str, Any], running: int) -> None:
         counts["done" if record["status"] == "done" else "failed"] += 1
         write(record)
         bar.set_postfix(done=counts["done"], failed=counts["failed"], running=running, refresh=False)
         bar.update(1)
 
-    dashboard = ""
-    try:
-        if not jobs:
-            return 0, 0, ""
-        if options.scheduler is None and options.workers == 0:
+    def progress_bar() -> Any:
+        return tqdm(total=len(jobs), desc="campaign", unit="job", disable=not options.progress, file=sys.stderr)
+
+    if not jobs:
+        return 0, 0, ""
+    if options.scheduler is None and options.workers == 0:
+        with progress_bar() as bar:
             for job in jobs:
-                finish(run_job(job), 1)
-            return counts["done"], counts["failed"], ""
-        with _client(options) as client:
-            dashboard = _dashboard(client)
-            if options.progress:
-                print(f"campaign: {len(jobs)} jobs on {_describe(client)}; dashboard {dashboard}", file=sys.stderr)
-            _run_on(client, jobs, options, finish)
-    finally:
-        bar.close()
+                finish(bar, run_job(job), 1)
+        return counts["done"], counts["failed"], ""
+    with _client(options) as client:
+        dashboard = _dashboard(client)
+        if options.progress:
+            print(f"campaign: {len(jobs)} jobs on {_describe(client)}; dashboard {dashboard}", file=sys.stderr)
+        with progress_bar() as bar:
+            _run_on(client, jobs, options, lambda record, running: finish(bar, record, running))
     return counts["done"], counts["failed"], dashboard
 
 
