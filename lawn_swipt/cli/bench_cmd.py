@@ -17,6 +17,7 @@ BENCH_TARGETS: tuple[str, ...] = (
     "lawn_swipt.bench.mpc",
     "lawn_swipt.bench.slot",
     "lawn_swipt.bench.run",
+    "lawn_swipt.bench.campaign",
 )
 
 
