@@ -298,3 +298,26 @@ def test_track_seeds_and_sweep_fronts_write_their_files(specs, tmp_path):
         assert [r["pmax"] for r in csv.DictReader(fh)] == ["25.0", "30.0", "35.0", "40.0", "45.0"]
     assert (tmp_path / "sw" / "pmax.png").exists()
     assert campaign_status(tmp_path / "c") == {"done": 5, "failed": 0, "pending": 0, "total": 5}
+
+
+def test_a_job_that_raises_is_kept_failed_with_its_traceback(tmp_path, capsys):
+    """Values valid alone but not together (horizon x dt > the stream's duration) fail in the job:
+    the campaign finishes, the record keeps the error and traceback, run exits 3, status lists it;
+    the same folder refuses another spec."""
+    from lawn_swipt.cli import main
+
+    spec = tmp_path / "s.yaml"
+    grid = "grid:\n  control.horizon: [50]\n  stream.max_duration_s: [4.0]\n"
+    spec.write_text("kind: slot-sweep\nschemes: [mrt]\n" + grid)
+    out = tmp_path / "c"
+    assert main(["campaign", "run", str(spec), "--out", str(out), "--workers", "0", "--no-progress"]) == 3
+    (record,) = [json.loads(p.read_text()) for p in (out / "jobs").glob("*.json")]
+    assert record["status"] == "failed" and record["error"].startswith("ScenarioError: control.horizon")
+    assert "Traceback" in record["traceback"] and "with_overrides" in record["traceback"]
+    assert main(["campaign", "status", str(out)]) == 0
+    assert f"failed {record['key']}: ScenarioError" in capsys.readouterr().out
+    (row,) = collect_rows(out)[1]
+    assert (row["status"], row["control.horizon"], row["error"]) == ("failed", 50, record["error"])
+    spec.write_text("kind: slot-sweep\nschemes: [exact]\n" + grid)
+    assert main(["campaign", "run", str(spec), "--out", str(out), "--workers", "0"]) == 2
+    assert "holds another campaign" in capsys.readouterr().err
