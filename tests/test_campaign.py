@@ -45,6 +45,8 @@ def specs(tmp_path_factory) -> dict[str, Path]:
     data = scenario_to_dict(load_scenario(None))
     data["uas"] = data["uas"][:1]
     (folder / "one.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    data["uas"][0]["destination_m"] = [420.0, 150.0]  # a short flight from its start at (500, 230)
+    (folder / "short.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     sweep = {
         "kind": "slot-sweep",
         "scenarios": ["one.yaml"],
@@ -288,7 +290,8 @@ def test_track_seeds_and_sweep_fronts_write_their_files(specs, tmp_path):
 
     one = str(specs["sweep"].parent / "one.yaml")
     plot = tmp_path / "cdf.png"
-    assert main(["track", one, "--seeds", "1", "--workers", "0", "--no-progress", "--plot", str(plot)]) == 0
+    short = str(specs["sweep"].parent / "short.yaml")
+    assert main(["track", short, "--seeds", "1", "--workers", "0", "--no-progress", "--plot", str(plot)]) == 0
     with plot.with_suffix(".csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert sorted(r["controller"] for r in rows) == ["lqr", "mpc-N10", "mpc-N20", "pid"] and plot.exists()
