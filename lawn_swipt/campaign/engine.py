@@ -11,6 +11,10 @@ LocalCluster, the scheduler's own setting on an existing one); a job that killed
 workers is a ``failed`` record (``KilledWorker``). No job is ever lost: it is done, failed, or
 still pending for the next run.
 
+Work several jobs share (a ``track`` plan, the same for every controller: :func:`.jobs.shared_key`)
+is one Dask task whose result the jobs take as an argument (in process: computed once), so a
+job's result is the same as if it had planned itself, and a lost plan is recomputed by Dask.
+
 Workers: a LocalCluster has ``workers`` processes of one thread each, with OpenMP/OpenBLAS/MKL
 pinned to one thread (one solver per core; more threads only fight over the same cores).
 """
@@ -20,12 +24,13 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lawn_swipt.campaign.jobs import expand_jobs, job_key, run_job
+from lawn_swipt.campaign.jobs import expand_jobs, job_key, prepare, run_job, shared_key
 from lawn_swipt.campaign.results import campaign_header, read_record, write_campaign, write_record
 from lawn_swipt.campaign.spec import CampaignSpec
 from lawn_swipt.errors import UsageError
@@ -153,8 +158,7 @@ def run_jobs(
         return 0, 0, ""
     if options.scheduler is None and options.workers == 0:
         with progress_bar() as bar:
-            for job in jobs:
-                finish(bar, run_job(job), 1)
+            _run_serial(jobs, lambda record: finish(bar, record, 1))
         return counts["done"], counts["failed"], ""
     with _client(options) as client:
         dashboard = _dashboard(client)
@@ -163,6 +167,24 @@ def run_jobs(
         with progress_bar() as bar:
             _run_on(client, jobs, options, lambda record, running: finish(bar, record, running))
     return counts["done"], counts["failed"], dashboard
+
+
+def _run_serial(jobs: Sequence[dict[str, Any]], finish: Callable[[dict[str, Any]], None]) -> None:
+    """Run the jobs in this process, each shared preparation once (kept while a job still needs it)."""
+    needs = Counter(k for k in map(shared_key, jobs) if k is not None)
+    shared: dict[str, Any] = {}
+    for job in jobs:
+        key = shared_key(job)
+        if key is not None and key not in shared:
+            try:
+                shared[key] = prepare(job)
+            except Exception:  # noqa: BLE001 - the job itself prepares again and records the failure
+                shared[key] = None
+        finish(run_job(job, shared.get(key) if key is not None else None))
+        if key is not None:
+            needs[key] -= 1
+            if not needs[key]:
+                del shared[key]
 
 
 def _run_on(
@@ -175,15 +197,27 @@ def _run_on(
     window = options.window or max(64, 16 * threads)
     queue = iter(jobs)
     futures: dict[Any, dict[str, Any]] = {}
+    needs = Counter(k for k in map(shared_key, jobs) if k is not None)
+    shared: dict[str, Any] = {}  # shared key -> the future of its preparation, while a job needs it
 
     def submit() -> Any | None:
         job = next(queue, None)
         if job is None:
             return None
-        key = job_key(job)
-        fut = client.submit(run_job, job, key=f"lawn-job-{key}", retries=options.retries, pure=False)
+        key, sk = job_key(job), shared_key(job)
+        if sk is not None and sk not in shared:
+            shared[sk] = client.submit(prepare, job, key=f"lawn-prep-{sk}", retries=options.retries, pure=False)
+        arg = shared[sk] if sk is not None else None
+        fut = client.submit(run_job, job, arg, key=f"lawn-job-{key}", retries=options.retries, pure=False)
         futures[fut] = job
         return fut
+
+    def done_with(job: dict[str, Any]) -> None:
+        sk = shared_key(job)
+        if sk is not None:
+            needs[sk] -= 1
+            if not needs[sk]:
+                shared.pop(sk).release()
 
     started = [f for f in (submit() for _ in range(window)) if f is not None]
     pool = as_completed(started, loop=client.loop)
@@ -191,6 +225,7 @@ def _run_on(
         job = futures.pop(fut)
         record = _record_of(fut, job)
         fut.release()
+        done_with(job)
         nxt = submit()
         if nxt is not None:
             pool.add(nxt)

@@ -48,7 +48,7 @@ from typing import Any
 
 from lawn_swipt.campaign.spec import CampaignSpec, parse_controller, spec_digest
 
-__all__ = ["expand_jobs", "job_key", "run_job", "scenario_of"]
+__all__ = ["expand_jobs", "job_key", "prepare", "run_job", "scenario_of", "shared_key"]
 
 
 def expand_jobs(spec: CampaignSpec) -> Iterator[dict[str, Any]]:
@@ -93,12 +93,31 @@ def scenario_of(job: Mapping[str, Any]) -> Any:
     return with_overrides(scenario, job["grid"]) if job["grid"] else scenario
 
 
-def run_job(job: Mapping[str, Any]) -> dict[str, Any]:
-    """Run one job: its result record (status ``failed`` with the error and traceback if it raised)."""
+def shared_key(job: Mapping[str, Any]) -> str | None:
+    """The key of the work this job shares with others (None: none): a ``track`` job's plan (entry
+    points and references), the same for every controller of one scenario, grid point and seed."""
+    if job["kind"] != "track":
+        return None
+    what = {k: job[k] for k in ("scenario_source", "scenario_text", "scenario_seed", "grid", "seed")}
+    return spec_digest({"plan": what, "scenario": job["scenario"]})
+
+
+def prepare(job: Mapping[str, Any]) -> Any:
+    """The shared work of :func:`shared_key` (a pure function of the job's scenario, grid and seed):
+    what :func:`run_job` takes as ``shared`` instead of computing it again."""
+    from lawn_swipt.loop import plan_for_seed
+
+    return plan_for_seed(scenario_of(job), int(job["seed"]))
+
+
+def run_job(job: Mapping[str, Any], shared: Any = None) -> dict[str, Any]:
+    """Run one job: its result record (status ``failed`` with the error and traceback if it raised).
+
+    ``shared``: :func:`prepare` of the job, if the caller has it (the same result either way)."""
     t0 = time.perf_counter()
     record: dict[str, Any] = {"key": job_key(job), "job": dict(job)}
     try:
-        summary, rows, *detail = _RUNNERS[job["kind"]](job)
+        summary, rows, *detail = _RUNNERS[job["kind"]](job, shared)
         record.update(status="done", summary=_clean(summary), rows=_clean(rows))
         if detail:
             record["detail"] = _clean(detail[0])
@@ -140,14 +159,14 @@ def _nearest(clearance: Mapping[str, float]) -> tuple[float, str]:
     return float(clearance[name]), name
 
 
-def _track(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
+def _track(job: Mapping[str, Any], shared: Any) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
     import numpy as np
 
-    from lawn_swipt.loop import fly, plan_for_seed
+    from lawn_swipt.loop import fly
 
     scenario = scenario_of(job)
     seed = int(job["seed"])
-    starts, refs = plan_for_seed(scenario, seed)
+    starts, refs = shared if shared is not None else prepare(job)
     result = fly(scenario, refs, _controller(job["controller"]), seed, starts_m=starts)
     rows = []
     for t in result.tracks:
@@ -171,7 +190,7 @@ def _track(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]
     return {"starts_m": starts_text}, rows, result.summary()
 
 
-def _slot_sweep(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _slot_sweep(job: Mapping[str, Any], shared: Any = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     import numpy as np
 
     from gcs_bs.beamforming.sweep import FlightSlots, flight_slots, run_flight
@@ -226,7 +245,7 @@ def _slot_sweep(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, 
     return summary, rows
 
 
-def _sitl(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _sitl(job: Mapping[str, Any], shared: Any = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     import tempfile
     from pathlib import Path
 
@@ -282,7 +301,7 @@ def _sitl(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]
     return head, rows
 
 
-def _stress(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _stress(job: Mapping[str, Any], shared: Any = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     from gcs_bs.errors import GcsUserError
     from gcs_bs.planner import plan_references
     from lawn_swipt.cli.plan_cmd import reference_figures
@@ -327,14 +346,14 @@ def _stress(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]
     return {"classes": classes, "refused": ""}, rows
 
 
-def _noop(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def _noop(job: Mapping[str, Any], shared: Any = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     sleep_s = float(job["options"]["sleep_s"])
     if sleep_s > 0:
         time.sleep(sleep_s)
     return {}, []
 
 
-_RUNNERS: dict[str, Callable[[Mapping[str, Any]], tuple[Any, ...]]] = {
+_RUNNERS: dict[str, Callable[[Mapping[str, Any], Any], tuple[Any, ...]]] = {
     "track": _track,
     "slot-sweep": _slot_sweep,
     "sitl": _sitl,
