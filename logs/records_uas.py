@@ -185,6 +185,8 @@ class CountersRecord:
     fence_episodes: int = 0
     fence_breaches: int = 0
     fence_breach_slots: int = 0
+    #: HEARTBEATs from peers other than the GCS (tools on an output or the operator port): not dropped
+    peer_heartbeats: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -212,6 +214,7 @@ class CountersRecord:
             "fence_episodes": self.fence_episodes,
             "fence_breaches": self.fence_breaches,
             "fence_breach_slots": self.fence_breach_slots,
+            "peer_heartbeats": self.peer_heartbeats,
         }
 
     @classmethod
@@ -241,6 +244,7 @@ class CountersRecord:
             d.get("fence_episodes", 0),
             d.get("fence_breaches", 0),
             d.get("fence_breach_slots", 0),
+            d.get("peer_heartbeats", 0),
         )
 
     def dropped(self) -> dict[str, int]:

@@ -67,6 +67,8 @@ class UasSummary:
     #: the vehicle's geofence: its counters (``limited_slots``, ``episodes``, ``breaches``,
     #: ``breach_slots``) and its logged limits (FenceRecord) by source and by zone (``source_*``, ``zone_*``)
     fence: dict[str, int] = field(default_factory=dict)
+    #: HEARTBEATs the vehicle heard from tools (an output's or the operator port's peers): not dropped input
+    peer_heartbeats: int = 0
 
 
 def fence_counts(counters: CountersRecord | None, limits: Sequence[FenceRecord]) -> dict[str, int]:
@@ -250,6 +252,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
                 battery_soc=float(end.battery_soc),
                 dropped=dropped,
                 fence=fence_counts(counters, run.records(FenceRecord, f"uas{k}")),
+                peer_heartbeats=counters.peer_heartbeats if counters is not None else 0,
             )
         )
     if times.size:
@@ -300,6 +303,9 @@ def format_summary(s: RunSummary) -> str:
             lines.append(
                 f"UAS {u.uas_id} dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(u.dropped.items()))
             )
+    heard = [f"UAS {u.uas_id} {u.peer_heartbeats}" for u in s.uas if u.peer_heartbeats]
+    if heard:
+        lines.append("tool heartbeats heard (MAVProxy, QGC, MAVSDK; not dropped): " + ", ".join(heard))
     if s.gcs_dropped:
         lines.append("GCS dropped input: " + ", ".join(f"{k} {v}" for k, v in sorted(s.gcs_dropped.items())))
     if s.stale_estimates:

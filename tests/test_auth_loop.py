@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from gcs_bs.station import Station, StationConfig
-from logs.records import JsonRecord, TruthRecord
+from logs.records import CountersRecord, JsonRecord, TruthRecord
+from logs.summary import RunSummary, UasSummary, format_summary
 from protocol.keys import signing_config
 from protocol.mavlink import MavCodec, SigningConfig, SlotCommand, TxConfig, UdpTransport, load_dialect
 from protocol.mavlink.signing import FUTURE_WINDOW_TICKS, SignatureVerdict, SignatureVerifier
@@ -177,6 +178,31 @@ def test_unsigned_set_message_interval_and_requests_change_nothing_and_get_no_re
     )
     sim.handle_datagram(heartbeat, gcs_sock.getsockname())  # the allow-list: parsed, not acted on
     assert sim.counters_record().rejected == {"unsigned_not_applied": 1}
+
+
+def test_a_tools_heartbeat_is_a_heard_peer_not_dropped_input(
+    vehicle: tuple[VehicleSim, MavCodec, socket.socket, _Records],
+) -> None:
+    """MAVProxy, QGC and MAVSDK send unsigned HEARTBEATs to the outputs they read: counted as heard peers
+    (``peer_heartbeats``), not as dropped input; the same unsigned frame from the BS's address still is."""
+    sim, _, gcs_sock, _ = vehicle
+    before = sim.counters_record().dropped()  # the fixture's first command flew without a side channel
+    tool = MavCodec(255, 190)
+    heartbeat = tool.encode("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
+                            mavlink_version=3)  # fmt: skip
+    for _ in range(3):
+        sim.handle_datagram(heartbeat, ("127.0.0.1", 9))  # a tool on a telemetry output
+    counters = CountersRecord.from_record(sim.counters_record().to_record())
+    assert counters.peer_heartbeats == 3 and counters.dropped() == before
+    sim.handle_datagram(heartbeat, gcs_sock.getsockname())  # unsigned on the BS link: dropped
+    assert sim.counters_record().dropped() == {**before, "unsigned_not_applied": 1}
+    assert sim.counters_record().peer_heartbeats == 3
+    uas = UasSummary(1, 10, 0.0, 0.0, 1.0, {}, True, 1.0, False, 10, 10, 0, 0.0, 0.0, 0.0, 1.0, {}, peer_heartbeats=3)
+    text = format_summary(
+        RunSummary("r", True, "duration reached", 10, (uas,), dict.fromkeys(("p50", "p90", "p99", "max"), 0.0))
+    )
+    assert "dropped input" not in text
+    assert "tool heartbeats heard (MAVProxy, QGC, MAVSDK; not dropped): UAS 1 3" in text
 
 
 @pytest.mark.parametrize("slot", [20_000, 2**32 - 1])

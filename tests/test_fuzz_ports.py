@@ -160,12 +160,14 @@ def test_every_datagram_sent_is_counted_by_kind(runs: dict[str, FlightResult], p
     # each structured kind exactly by its counter (none of them rate limited: see ROUND)
     allowed = UNSIGNED_ALLOWED_MESSAGES if applied is None else UNSIGNED_ALLOWED_MESSAGES & set(applied)
     assert p["unsigned_rejected"] == _sum(sent, "unsigned", applied, allowed) + _sum(sent, "stripped", applied, allowed)
-    assert rejected.get("unsigned_not_applied", 0) == _sum(sent, "unsigned", allowed) + _sum(sent, "stripped", allowed)
+    # the allow-list, unsigned: a vehicle counts a HEARTBEAT from elsewhere than its GCS as a heard peer
+    not_applied = rejected.get("unsigned_not_applied", 0) + c.get("peer_heartbeats", 0)
+    assert not_applied == _sum(sent, "unsigned", allowed) + _sum(sent, "stripped", allowed)
     assert p["replayed"] == _sum(sent, "replay", applied) + _sum(sent, "far_past")
     assert p["future"] == _sum(sent, "far_future")
     # a wrong key, and bit flips that hit a signature (or its timestamp or link id)
     assert _sum(sent, "wrong_key") <= p["bad_signature"] <= _sum(sent, "wrong_key") + _sum(sent, "bitflip")
     assert p["truncated"] >= _sum(sent, "truncated") > 0 and p["garbage_bytes"] > 0  # MAVLink 1 among them
-    assert p["signed_frames"] == p["frames"] - (rejected.get("unsigned_not_applied", 0))
+    assert p["signed_frames"] == p["frames"] - not_applied
     # rejected datagrams are logged truncated, within their sources' budgets, then only counted
     assert c["unlogged_rejected_datagrams"] > 0

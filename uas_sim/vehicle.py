@@ -10,7 +10,9 @@ and LAWN_LINK_REPORT (in that order), plus the slower standard streams on simula
 
 Security: frames to and from the GCS are MAVLink 2 signed (``VehicleConfig.signing``); under
 policy ``required`` the codec refuses and counts every unsigned frame but HEARTBEAT and
-RADIO_STATUS, and those change nothing here (counted ``unsigned_not_applied``): no command,
+RADIO_STATUS, and those change nothing here (counted ``unsigned_not_applied``; a HEARTBEAT from
+elsewhere than the GCS's address, a tool on an output, is counted as a heard peer,
+``peer_heartbeats``, not as dropped input): no command,
 parameter, mission, setpoint, side-channel frame or request is obeyed or answered unsigned;
 bad signatures, replays and future-stamped frames are refused and counted by the codec.
 Telemetry to extra outputs is unsigned, so tools that do not sign can read it, and each output
@@ -197,4 +199,5 @@ class VehicleSim(VehicleIntake):
             fence_episodes=self.fence.monitor.episodes,
             fence_breaches=self.fence.monitor.breaches,
             fence_breach_slots=self.fence.monitor.breach_slots,
+            peer_heartbeats=c.peer_heartbeats,
         )

@@ -93,4 +93,6 @@ class VehicleCounters:
     hold_slots: int = 0
     unlogged_rejected_datagrams: int = 0
     logged_rejected_datagrams: int = 0
+    #: HEARTBEATs of other peers (a tool on an output or the operator port): heard, not dropped
+    peer_heartbeats: int = 0
     extra: dict[str, int] = field(default_factory=dict)

@@ -129,6 +129,10 @@ class VehicleIntake(VehicleOwnClock):
         if not self._trusted(rx) and addr in self.config.outputs and self.link.owns(msg):
             self._link_request(msg, False, addr)  # a read on a telemetry output (uas_sim.link_services)
             return
+        if kind == "HEARTBEAT" and addr != self.config.gcs:  # a tool saying hello (MAVProxy, QGC; system 255
+            self.counters.peer_heartbeats += 1  # as the GCS, so told apart by address): heard, not dropped
+            if not self._trusted(rx):
+                return
         if not self._trusted(rx):  # the allow-list (HEARTBEAT, RADIO_STATUS) informs; it changes nothing
             self._count("unsigned_not_applied")
             return
@@ -185,6 +189,7 @@ class VehicleIntake(VehicleOwnClock):
                 self._count("operator_lawn_refused")
                 continue
             if rx.name == "HEARTBEAT":
+                self.counters.peer_heartbeats += 1
                 continue
             try:
                 self._serve(rx, addr)
