@@ -193,6 +193,11 @@ class SitlHandle:
         return GCS_SYSTEM_ID
 
     @property
+    def operator_addresses(self) -> dict[int, Address]:
+        """Each vehicle's operator port (``launch_sitl(operator_port=...)``; empty without one)."""
+        return dict(self._run.operator_addresses)
+
+    @property
     def endpoints(self) -> SitlEndpoints:
         assert self._run.gcs_address is not None
         return SitlEndpoints(self._run.gcs_address, dict(self._run.vehicle_addresses), self.mavlink_out)
@@ -423,6 +428,7 @@ def launch_sitl(
     stop_timeout_s: float = 15.0,
     fence: str = "nfz",
     failsafe_action: str = "hold",
+    operator_port: int | None = None,
 ) -> Iterator[SitlHandle]:
     """Start a SITL run (GCS + one vehicle per UAS) and yield its :class:`SitlHandle`.
 
@@ -436,7 +442,9 @@ def launch_sitl(
     :class:`lawn_swipt.launch.RunOptions`). ``spawns`` (UAS id -> x, y, theta, v) skips planning
     the entry states again (:attr:`SitlHandle.spawns` of an earlier run of the same scenario).
     ``fence`` (``nfz``, ``all``, ``off``) and ``failsafe_action`` (``hold``, ``land``, ``rtl``) are
-    the vehicles' ``--fence`` and ``--failsafe-action``. Every process is stopped when the block is left.
+    the vehicles' ``--fence`` and ``--failsafe-action``. ``operator_port`` P opens an operator link
+    (unsigned commands, for tools that cannot sign) on P+i for the i-th UAS, as ``run --operator-port``
+    (0: each on an ephemeral port); :attr:`SitlHandle.operator_addresses` says where. Every process is stopped when the block is left.
     """
     from protocol.mavlink import parse_endpoint
 
@@ -458,6 +466,10 @@ def launch_sitl(
         raise LaunchError(f"fence={fence!r}: expected one of {', '.join(FENCE_TYPES)}")
     if failsafe_action not in FAILSAFE_ACTIONS:
         raise LaunchError(f"failsafe_action={failsafe_action!r}: expected one of {', '.join(FAILSAFE_ACTIONS)}")
+    if operator_port is not None and not (operator_port == 0 or 1 <= operator_port <= 65535 - len(s.uas)):
+        raise LaunchError(
+            f"operator_port={operator_port!r}: expected 0 or a UDP port P with P+{len(s.uas) - 1} <= 65535"
+        )
     if signing_key is not None:
         from protocol.keys import write_key_file
 
@@ -482,6 +494,7 @@ def launch_sitl(
         vehicle_command_prefix=tuple(vehicle_command_prefix),
         fence=fence,
         failsafe_action=failsafe_action,
+        operator_port=operator_port,
     )
     kwargs.update(signing=signing, key_file=None if key_file is None else str(key_file))
     run = SitlRun(

@@ -130,6 +130,8 @@ class SitlRun:
     spawns: dict[int, tuple[float, ...]] = field(default_factory=dict)
     #: where each vehicle process is bound (from its ready file)
     vehicle_addresses: dict[int, tuple[str, int]] = field(default_factory=dict)
+    #: where each vehicle's operator port is bound (``RunOptions.operator_port``; from its ready file)
+    operator_addresses: dict[int, tuple[str, int]] = field(default_factory=dict)
     #: how many times each vehicle was restarted (earlier logs are kept under ``restarts/``)
     restarts: dict[int, int] = field(default_factory=dict)
     gcs_restarts: int = 0
@@ -268,6 +270,8 @@ class SitlRun:
             f"the vehicle of UAS {uas_id}",
         )
         self.vehicle_addresses[uas_id] = (ready["host"], int(ready["port"]))
+        if "operator_port" in ready:
+            self.operator_addresses[uas_id] = (ready["host"], int(ready["operator_port"]))
         return self.vehicle_addresses[uas_id]
 
     def start_vehicle(self, uas_id: int, wait: bool = True) -> subprocess.Popen:

@@ -212,3 +212,24 @@ def test_an_unsigned_command_on_the_bs_link_is_refused(tmp_path: Path) -> None:
         # the same command on the operator port is accepted
         op = _Tool(("127.0.0.1", info["operator_port"]))
         assert op.command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == mavcommon.MAV_RESULT_ACCEPTED
+
+
+def test_launch_sitl_opens_the_operator_port(tmp_path: Path) -> None:
+    """``launch_sitl(operator_port=P)``, as ``run --operator-port``: the vehicle answers an unsigned
+    pymavlink COMMAND_LONG on P (its BS link stays signed), to the requester's ids."""
+    from lawn_swipt.kit import launch_sitl
+    from lawn_swipt.ports import reserve_udp_port
+
+    with (
+        reserve_udp_port() as port,
+        launch_sitl(vehicles=1, duration_s=20.0, run_dir=tmp_path / "run", operator_port=port.port) as sitl,
+    ):
+        assert sitl.operator_addresses == {1: ("127.0.0.1", port.port)}
+        tool = _Tool(sitl.operator_addresses[1])
+        try:
+            ack = tool.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, mavcommon.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            assert ack.result == mavcommon.MAV_RESULT_ACCEPTED
+            assert (ack.target_system, ack.target_component) == OPERATOR
+            assert tool.until(lambda m: m.get_type() == "AUTOPILOT_VERSION") is not None
+        finally:
+            tool.sock.close()

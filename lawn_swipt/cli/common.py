@@ -17,6 +17,7 @@ __all__ = [
     "FAILSAFE_ACTIONS",
     "FENCE_TYPES",
     "add_mavlink_out_arguments",
+    "add_operator_port_argument",
     "add_scenario_argument",
     "add_vehicle_safety_arguments",
     "bind_addresses",
@@ -140,6 +141,28 @@ def positive_seconds(option: str, value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{option} must be > 0 s, got {value:g}")
     return value
+
+
+def _operator_port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535 - 64:
+        raise argparse.ArgumentTypeError(f"expected a UDP port 1..65471 (PORT+i for each UAS), got {text!r}")
+    return port
+
+
+def add_operator_port_argument(parser: argparse.ArgumentParser) -> None:
+    """``--operator-port PORT``: the i-th UAS accepts unsigned commands on PORT+i (``run``, ``fleet``)."""
+    parser.add_argument(
+        "--operator-port",
+        type=_operator_port,
+        default=None,
+        metavar="PORT",
+        help="an operator link for tools that cannot sign (MAVSDK, MAVProxy): the i-th UAS (0-based) accepts "
+        "unsigned commands on UDP PORT+i of the vehicles' bind host, never on its BS link (default: none)",
+    )
 
 
 def add_vehicle_safety_arguments(parser: argparse.ArgumentParser) -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from lawn_swipt.cli.common import (
     add_mavlink_out_arguments,
+    add_operator_port_argument,
     add_scenario_argument,
     add_vehicle_safety_arguments,
     check_mavlink_out,
@@ -61,6 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="MAVLink 2 signing policy, as the GCS's (default required)",
     )
     add_vehicle_safety_arguments(p)
+    add_operator_port_argument(p)
     p.set_defaults(func=_fleet)
 
 
@@ -97,6 +99,7 @@ def _fleet(args: argparse.Namespace) -> int:
         key_file=args.key_file,
         fence=args.fence,
         failsafe_action=args.failsafe_action,
+        operator_port=args.operator_port,
     )
     run = SitlRun(scenario, args.out, options)
     # SIGTERM, the fleet's normal end: stop it below (every log finished), exit 0; Ctrl-C and
@@ -106,7 +109,9 @@ def _fleet(args: argparse.Namespace) -> int:
             try:
                 run.start_fleet(gcs)
                 for k, (host, port) in sorted(run.vehicle_addresses.items()):
-                    print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}", flush=True)
+                    op = run.operator_addresses.get(k)
+                    operator = f", operator port {op[1]}" if op is not None else ""
+                    print(f"uas {k} listening on {host}:{port}, sending to {args.gcs}{operator}", flush=True)
                 run.wait_fleet()
             finally:
                 run.stop()

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from lawn_swipt.cli.common import (
     add_mavlink_out_arguments,
+    add_operator_port_argument,
     add_scenario_argument,
     add_vehicle_safety_arguments,
     bind_addresses,
@@ -22,16 +23,6 @@ from lawn_swipt.cli.common import (
 )
 
 __all__ = ["register"]
-
-
-def _operator_port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        port = -1
-    if not 1 <= port <= 65535 - 64:
-        raise argparse.ArgumentTypeError(f"expected a UDP port 1..65471 (PORT+i for each UAS), got {text!r}")
-    return port
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -117,14 +108,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default 127.0.0.1; 0.0.0.0 for tools on other hosts)",
     )
     add_vehicle_safety_arguments(p)
-    p.add_argument(
-        "--operator-port",
-        type=_operator_port,
-        default=None,
-        metavar="PORT",
-        help="an operator link for tools that cannot sign (MAVSDK, MAVProxy): the i-th UAS (0-based) accepts "
-        "unsigned commands on UDP PORT+i of the vehicles' bind host, never on its BS link (default: none)",
-    )
+    add_operator_port_argument(p)
     p.add_argument(
         "--inject-solver-failure",
         type=int,
