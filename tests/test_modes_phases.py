@@ -79,3 +79,46 @@ def test_a_forced_disarm_in_the_air_lands_at_once() -> None:
     ph = md.FlightPhase.in_flight(20.0)
     assert ph.disarm(force=True) == md.MAV_RESULT_ACCEPTED
     assert (ph.armed, ph.landed_state, ph.altitude_m) == (False, md.MAV_LANDED_STATE_ON_GROUND, 0.0)
+
+
+def test_vertical_speed_is_the_modelled_climb_and_descent_rate() -> None:
+    """LOCAL_POSITION_NED and GLOBAL_POSITION_INT report the climb (3 m/s) and descent (2 m/s) that
+    the altitude they report follows (NED: down positive), and 0 on the ground and in level flight."""
+    import socket
+
+    from protocol.mavlink import UdpTransport
+    from protocol.scenario_load import load_scenario
+    from uas_sim import telemetry as tm
+    from uas_sim.vehicle import VehicleConfig, VehicleSim
+
+    s = load_scenario()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", 0))
+        transport = UdpTransport()
+        try:
+            sim = VehicleSim(VehicleConfig(s, 1, 7, gcs.getsockname(), on_ground=True), transport)
+
+            def vz() -> tuple[float, int, float]:
+                snap = sim.snapshot()
+                local, glob = tm.local_position_ned(snap)[1], tm.global_position_int(snap, s.origin)[1]
+                assert local["z"] == -snap.altitude_m and glob["relative_alt"] == round(snap.altitude_m * 1000)
+                return local["vz"], glob["vz"], snap.altitude_m
+
+            assert vz() == (0.0, 0, 0.0)  # standing by
+            ph = sim.phase
+            assert ph.arm() == md.MAV_RESULT_ACCEPTED and ph.takeoff() == md.MAV_RESULT_ACCEPTED
+            local_vz, global_vz, alt0 = vz()
+            ph.climb_or_descend(0.5)
+            assert (local_vz, global_vz) == (-md.CLIMB_RATE_MPS, -300)
+            assert vz()[2] - alt0 == pytest.approx(-local_vz * 0.5)  # the altitude follows the rate reported
+            ph.climb_or_descend(1e3)  # at the cruise altitude: level
+            assert ph.airborne and vz()[:2] == (0.0, 0)
+            assert ph.request_mode(md.LAND) == md.MAV_RESULT_ACCEPTED
+            local_vz, global_vz, alt0 = vz()
+            ph.climb_or_descend(0.5)
+            assert (local_vz, global_vz) == (md.DESCENT_RATE_MPS, 200)
+            assert alt0 - vz()[2] == pytest.approx(local_vz * 0.5)
+            ph.climb_or_descend(1e3)
+            assert ph.on_the_ground and vz() == (0.0, 0, 0.0)
+        finally:
+            transport.close()

@@ -161,6 +161,16 @@ class FlightPhase:
         """In the air with the planar flight running (not climbing, descending or landed)."""
         return self.landed_state == MAV_LANDED_STATE_IN_AIR
 
+    @property
+    def vertical_speed_mps(self) -> float:
+        """The modelled vertical speed, up positive: the climb rate in a takeoff, minus the descent
+        rate in a landing, else 0 (the altitude :meth:`climb_or_descend` advances at that rate)."""
+        if self.landed_state == MAV_LANDED_STATE_TAKEOFF:
+            return CLIMB_RATE_MPS
+        if self.landed_state == MAV_LANDED_STATE_LANDING:
+            return -DESCENT_RATE_MPS
+        return 0.0
+
     def base_mode(self) -> int:
         return ARMED_AUTO_BASE_MODE if self.armed else ARMED_AUTO_BASE_MODE & ~MAV_MODE_FLAG_SAFETY_ARMED
 

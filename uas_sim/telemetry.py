@@ -121,6 +121,8 @@ class VehicleSnapshot:
     system_status: int = MAV_STATE_ACTIVE
     landed_state: int = MAV_LANDED_STATE_IN_AIR
     geofence_ok: bool = True
+    #: vertical speed, up positive (the takeoff climb and the landing descent, :mod:`uas_sim.modes`)
+    vertical_speed_mps: float = 0.0
 
     @property
     def armed(self) -> bool:
@@ -220,7 +222,7 @@ def local_position_ned(s: VehicleSnapshot) -> tuple[str, dict]:
         "z": -s.altitude_m,
         "vx": vy,
         "vy": vx,
-        "vz": 0.0,
+        "vz": -s.vertical_speed_mps,  # NED: down positive
     }
 
 
@@ -241,7 +243,7 @@ def global_position_int(s: VehicleSnapshot, origin: GeodeticOrigin) -> tuple[str
         "relative_alt": int(round(s.altitude_m * 1000)),
         "vx": int(round(vy * 100)),
         "vy": int(round(vx * 100)),
-        "vz": 0,
+        "vz": int(round(-s.vertical_speed_mps * 100)),  # cm/s, down positive
         "hdg": hdg,
     }
 

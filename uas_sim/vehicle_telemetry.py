@@ -51,6 +51,7 @@ class VehicleTelemetry(VehicleState):
             system_status=ph.system_status(),
             landed_state=ph.landed_state,
             geofence_ok=self.fence.monitor.healthy,
+            vertical_speed_mps=ph.vertical_speed_mps,
         )
 
     def _reply_message(self, name: str, snap: tm.VehicleSnapshot | None = None) -> tuple[str, dict] | None:
