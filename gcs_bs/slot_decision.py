@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision, SlotOptimiser, SlotRequest
+from gcs_bs.beamforming.budget import SlotBudget
 from gcs_bs.beamforming.decision import SlotCertificate
 from gcs_bs.beamforming.fallback import fallback_decision
 from gcs_bs.control import Command
@@ -97,6 +98,7 @@ class SlotDecider:
         references: Mapping[int, Reference],
         controller_worker: bool = False,
         inject_solver_failure_every: int = 0,
+        beam_budget: SlotBudget | None = None,
     ) -> None:
         self.scenario, self.scheme, self.controller_kind = scenario, scheme, controller
         self.frame_bits = int(frame_bits)
@@ -106,8 +108,11 @@ class SlotDecider:
         self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
         self._rates = ReferenceRates(scenario.control.dt_s, scenario.control.min_speed_mps)
         self.faults = FaultInjector(inject_solver_failure_every) if inject_solver_failure_every else None
-        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link, faults=self.faults)
+        #: ``beam_budget``: when a slot's beamforming stops refining (real time; None in lockstep)
+        self.optimiser = SlotOptimiser(scenario.base_station, scenario.link, faults=self.faults, budget=beam_budget)
         self.solver_failures = 0  # slots whose beamforming flew the fallback decision
+        #: slots by beamforming outcome (``logs.records.SummaryRecord.beamforming_slots``)
+        self.beamforming_slots = dict.fromkeys(("certified", "fallback", "uncertified", "dropped", "cut_short"), 0)
         self.mpc_fallbacks = 0  # controller steps whose QP failed (Command.status "fallback (...)")
         self.rng = random_ps_rng(seed)  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
@@ -143,6 +148,7 @@ class SlotDecider:
         request = SlotRequest.for_scenario(s, [np.asarray(estimates[k])[:2] for k in ids], rate_req, costs, ids)
         previous = self.previous if self.previous is not None and self.previous.alpha.shape == (len(ids),) else None
         decision, failure = self._beamforming(n, ids, request, previous)
+        self._count(decision, failure is not None)
         t2 = time.perf_counter()
         if on_beamforming is not None:
             on_beamforming(decision)
@@ -160,6 +166,16 @@ class SlotDecider:
         return SlotOutcome(
             n, tuple(ids), estimates_used, commands, rate_req, decision, (t1 - t0) + (t3 - t2), t2 - t1, failure
         )
+
+    def _count(self, d: BeamformingDecision, failed: bool) -> None:
+        """Count the slot's beamforming outcome (a solver failure's fallback is uncertified)."""
+        c, counts = d.certificate, self.beamforming_slots
+        if failed or c is None:
+            counts["uncertified"] += 1
+        else:
+            counts["fallback" if c.fallback else "certified"] += 1
+        counts["dropped"] += d.feasibility is not None and d.feasibility.method != "none"
+        counts["cut_short"] += d.cut_short
 
     def _beamforming(
         self, n: int, ids: list[int], request: SlotRequest, previous: BeamformingDecision | None
@@ -295,6 +311,7 @@ class SlotDecider:
                 certificate=_certificate(d.certificate),
                 search_solves=d.search_solves,
                 **_feasibility_fields(d),
+                cut_short=d.cut_short,
             ),
             objective=objective if math.isfinite(objective) else None,
             status="ok" if d.all_feasible else "degraded",

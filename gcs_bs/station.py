@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision
+from gcs_bs.beamforming.budget import SlotBudget
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
@@ -108,6 +109,9 @@ class StationConfig:
     controller_worker: bool = False
     #: lockstep no faster than this many times real time (None: as fast as the vehicles answer)
     speedup: float | None = None
+    #: real time only: a slot's beamforming stops refining this fraction of dt after it starts,
+    #: on its best certified point (``gcs_bs.beamforming.budget``; None: never)
+    beam_budget_fraction: float | None = 0.5
     #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
     inject_solver_failure_every: int = 0
 
@@ -170,6 +174,9 @@ class Station:
             self.refs,
             controller_worker=config.controller_worker,
             inject_solver_failure_every=config.inject_solver_failure_every,
+            beam_budget=None
+            if config.lockstep or config.beam_budget_fraction is None
+            else SlotBudget(wall_s=config.beam_budget_fraction * self.dt_s),
         )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
@@ -552,4 +559,5 @@ class Station:
                 "beamforming_injected": self.decider.faults.injected if self.decider.faults is not None else 0,
                 "mpc": self.decider.mpc_fallbacks,
             },
+            beamforming_slots=dict(self.decider.beamforming_slots),
         )

@@ -216,6 +216,8 @@ class BeamformingRecord:
     min_power_lower_w: float | None = None
     min_power_w: float | None = None
     floors_dropped: bool = False
+    #: the slot's compute budget ended its refinement on its best certified point (written only when true)
+    cut_short: bool = False
 
     def to_record(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -239,6 +241,8 @@ class BeamformingRecord:
         }
         if self.certificate is not None:
             out["certificate"] = self.certificate.to_record()
+        if self.cut_short:
+            out["cut_short"] = True
         return out
 
     @classmethod
@@ -263,6 +267,7 @@ class BeamformingRecord:
             d.get("min_power_lower_w"),
             d.get("min_power_w"),
             bool(d.get("floors_dropped", False)),
+            bool(d.get("cut_short", False)),
         )
 
 
@@ -442,6 +447,11 @@ class SummaryRecord:
     #: solver failures the station survived, by kind (``beamforming``: slots that flew the fallback
     #: decision, of them ``beamforming_injected`` injected; ``mpc``: controller steps on their fallback)
     solver_failures: dict[str, int] = field(default_factory=dict)
+    #: the slots' beamforming by outcome (``gcs_bs.slot_decision.SlotDecider.beamforming_slots``):
+    #: ``certified`` (every fixed-alpha solve certified by the dual solver), ``fallback`` (some
+    #: solve fell back to Clarabel), ``uncertified`` (a scheme without the dual solver), and of
+    #: all of them ``dropped`` (streams dropped by the exact test) and ``cut_short`` (ended by the budget)
+    beamforming_slots: dict[str, int] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -468,6 +478,7 @@ class SummaryRecord:
             "kernel_dropped": self.kernel_dropped,
             "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
             "solver_failures": dict(self.solver_failures),
+            "beamforming_slots": dict(self.beamforming_slots),
         }
 
     @classmethod
@@ -496,6 +507,7 @@ class SummaryRecord:
             int(d.get("kernel_dropped", 0)),
             _ints(d.get("stale_estimate_slots", {})),
             {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
+            {str(k): int(v) for k, v in d.get("beamforming_slots", {}).items()},  # absent before issue 17 6
         )
 
 

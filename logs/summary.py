@@ -118,6 +118,8 @@ class RunSummary:
     #: per UAS, the slots the GCS decided on a stale estimate (no fresh position report)
     stale_estimates: dict[int, int] = field(default_factory=dict)
     solver_failures: dict[str, int] = field(default_factory=dict)
+    #: the GCS's slots by beamforming outcome (``SummaryRecord.beamforming_slots``; empty in old logs)
+    beamforming_slots: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -132,6 +134,7 @@ class RunSummary:
             "gcs_dropped": self.gcs_dropped,
             "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
             "solver_failures": self.solver_failures,
+            "beamforming_slots": self.beamforming_slots,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -277,6 +280,7 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         _gcs_dropped(station),
         {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
         {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
+        dict(station.beamforming_slots) if station is not None else {},
     )
 
 
@@ -310,6 +314,14 @@ def format_summary(s: RunSummary) -> str:
     if s.solver_failures:
         lines.append(
             "GCS solver failures survived: " + ", ".join(f"{k} {v}" for k, v in sorted(s.solver_failures.items()))
+        )
+    if s.beamforming_slots:
+        b = s.beamforming_slots
+        lines.append(
+            f"GCS beamforming: {b.get('certified', 0)} slots certified, {b.get('fallback', 0)} with a Clarabel "
+            f"fallback, {b.get('uncertified', 0)} uncertified (scheme without the dual solver, or a solver "
+            f"failure); {b.get('dropped', 0)} dropped streams (exact test), {b.get('cut_short', 0)} cut short "
+            "by the slot budget"
         )
     st = s.slot_time_s
     if math.isnan(st["p50"]):

@@ -58,13 +58,16 @@ def search_split(
     tolerance: float,
     max_solves: int,
     curvature: np.ndarray | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> tuple[SearchPoint, int, np.ndarray]:
     """BFGS ascent on ``log alpha`` from ``start``; ``evaluate`` solves one split (None when
     infeasible). Stops when the predicted gain of a step is below ``tolerance`` (relative) or
     after ``max_solves`` solves. ``curvature`` (K,): the diagonal of the inverse Hessian a
     previous slot's search ended with (NaN where unknown), the first step's scale: along a
-    flight it changes slowly, so the first step needs no backtracking. Returns the best point,
-    the solves used and this search's diagonal for the next slot."""
+    flight it changes slowly, so the first step needs no backtracking. ``stop`` (the slot's
+    budget) is asked before every solve: True ends the search on the best point so far
+    (every point it holds is a solved one). Returns the best point, the solves used and this
+    search's diagonal for the next slot."""
     k = start.alpha.shape[0]
     free = np.flatnonzero(served & (start.alpha > 0))
     best, solves = start, 0
@@ -90,6 +93,8 @@ def search_split(
             break
         t, moved = 1.0, False
         while solves < max_solves:
+            if stop is not None and stop():
+                break
             u_new = np.minimum(u + t * d, np.log1p(-1e-9))
             alpha = best.alpha.copy()
             alpha[free] = np.exp(u_new)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs_bs.beamforming.alpha_search import SearchPoint, harvest_gradient, search_split
+from gcs_bs.beamforming.budget import SlotClock
 from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.geometry import closed_form_alpha, lift
 from gcs_bs.beamforming.probe import AoState, Outcome, ProbePolicy, probe_split
@@ -98,19 +99,26 @@ def conic_ao(
     search_factor: float = 0.1,
     max_search_solves: int = 12,
     curvature: np.ndarray | None = None,
+    clock: SlotClock | None = None,
 ) -> AoResult:
     """Alternate ``conic`` (its kind and fairness say the scheme) and the split from ``alpha0``;
     for ``exact`` then the quasi-Newton split search until a step's predicted gain is below
     ``search_factor`` times the run's tolerance (relative), within ``max_search_solves``
-    solves (0: none), its first step scaled by ``curvature`` (the previous slot's, if any)."""
+    solves (0: none), its first step scaled by ``curvature`` (the previous slot's, if any).
+    ``clock`` counts the solves; once a point is accepted, a spent budget ends the run on the
+    best point (:mod:`~gcs_bs.beamforming.budget`)."""
     red, served = problem.red, problem.served
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
     trace = _Trace(problem.noise_w)
     alpha = alpha0.copy()
     for _ in range(max_iterations):
+        if trace.best is not None and clock is not None and clock.exhausted():
+            break
         res = conic.solve(problem, np.where(served, alpha, 0.0), directions)
         trace.solved(res)
+        if clock is not None:
+            clock.solved()
         point, outcome = _evaluate(problem, res, alpha, state.fixed_split, value) if res.ok else (None, Outcome(False))
         decision = policy.next(state, outcome)
         state = decision.state
@@ -128,7 +136,7 @@ def conic_ao(
         and not conic.fairness
         and not state.fixed_split
     ):
-        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature)
+        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature, clock)
     return _result(problem, conic, directions, trace, alpha0, state)
 
 
@@ -140,6 +148,7 @@ def _search(
     tolerance: float,
     max_solves: int,
     curvature: np.ndarray | None,
+    clock: SlotClock | None = None,
 ) -> None:
     """The quasi-Newton split search (:mod:`~gcs_bs.beamforming.alpha_search`) from the AO's
     best split; its end point, re-split in closed form, is accepted if it gains."""
@@ -156,6 +165,8 @@ def _search(
         res = conic.solve(problem, np.where(served, alpha, 0.0))
         trace.solved(res)
         trace.search_solves += 1
+        if clock is not None:
+            clock.solved()
         return point(alpha, res)
 
     best = trace.best
@@ -163,7 +174,8 @@ def _search(
     start = point(*trace.best_solve)  # the AO's own solve: its multipliers cost nothing more
     if start is None:
         return
-    end, _, trace.curvature = search_split(start, evaluate, served, tolerance, max_solves, curvature)
+    stop = None if clock is None else clock.exhausted
+    end, _, trace.curvature = search_split(start, evaluate, served, tolerance, max_solves, curvature, stop)
     if end is start:
         return
     res = end.result

@@ -105,6 +105,8 @@ class FeasibilityCertificate:
     kept_power_w: float
     tests: int
     floors_dropped: bool
+    #: the dual point of the whole set's test (per UAS): the next slot's test starts from it
+    full_lam: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,9 @@ class BeamformingDecision:
     summarises the slot's dual solves (None when no dual solver ran). ``search_solves`` says
     how many of ``solver_status`` (the last ones) the split search made (``search_curvature``:
     its inverse Hessian's diagonal, the next slot's first step); ``feasibility`` is the
-    exact stream test's certificate when the AO's starts failed (None otherwise).
+    exact stream test's certificate when the AO's starts failed (None otherwise);
+    ``cut_short``: the slot's budget ended its refinement early, on its best certified point
+    (:mod:`~gcs_bs.beamforming.budget`).
     """
 
     scheme: str
@@ -181,6 +185,7 @@ class BeamformingDecision:
     search_solves: int = 0
     search_curvature: np.ndarray | None = None
     feasibility: FeasibilityCertificate | None = None
+    cut_short: bool = False
 
     @property
     def sum_harvested_w(self) -> float:

@@ -18,6 +18,13 @@ verified primal point, an upper bound. The test ends when the upper bound is <= 
 point is). Whom to drop when the whole set is not servable: every subset, largest first
 (exact, up to ``ENUMERATE_MAX`` streams), or greedily beyond (drop the stream with the
 largest multiplier until servable, then add back any that fit).
+
+Warm starts (fleet scale, issue 17 6): the iteration may start from any dual point scaled
+into the dual-feasible set (:func:`_feasible_start`): from a feasible ``lam0`` (``lam0 <=
+f(lam0)``, ``f`` the fixed-point map, which is monotone) every iterate stays feasible and
+climbs, so each lower bound is as certified as from 0 and the end point is the same fixed
+point; only the number of iterations changes. The greedy's tests start from the previous
+test's point (without the dropped stream) and the whole set's from the previous slot's.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ENUMERATE_MAX", "MinPower", "min_power", "servable_subsets"]
+__all__ = ["ENUMERATE_MAX", "MinPower", "min_power", "servable_subsets", "unservable_batch"]
 
 #: up to this many reachable streams the drop choice enumerates every subset (2^K tests)
 ENUMERATE_MAX = 8
@@ -84,12 +91,36 @@ def _primal(c: np.ndarray, g: np.ndarray, b: np.ndarray, binv: np.ndarray) -> tu
     return u, p, float(np.sum(p))
 
 
+def _feasible_start(cs: np.ndarray, a: np.ndarray, lam0: np.ndarray) -> np.ndarray:
+    """``lam0`` scaled down into the dual-feasible set ``lam_k a_k c_k^T B(lam)^-1 c_k <= 1``
+    (0 if a few scalings do not get there). ``t lam0`` is feasible for t small enough: the
+    row ``t lam_k a_k c_k^T (I / t + sum lam_j c_j c_j^T)^-1 c_k`` falls with t."""
+    r = cs.shape[1]
+    lam = np.where(np.isfinite(lam0) & (lam0 > 0), lam0, 0.0)
+    for _ in range(6):
+        if not np.any(lam > 0):
+            break
+        binv = np.linalg.inv(np.eye(r) + (cs.T * lam) @ cs)
+        worst = float(np.max(lam * a * np.einsum("kr,rs,ks->k", cs, binv, cs)))
+        if worst <= 1.0:
+            return lam
+        lam = lam * (0.95 / worst)
+    return np.zeros_like(lam)
+
+
 def min_power(
-    c: np.ndarray, g: np.ndarray, b: float | np.ndarray, served: np.ndarray, max_iterations: int = 2000
+    c: np.ndarray,
+    g: np.ndarray,
+    b: float | np.ndarray,
+    served: np.ndarray,
+    max_iterations: int = 2000,
+    start: np.ndarray | None = None,
 ) -> MinPower:
     """The test of the module docstring for the streams ``served`` of reduced channels ``c``
     (K, r) with thresholds ``g`` and right-hand sides ``b`` (scalar or per UAS): ``1 + n_p``
-    for a free split (alpha = 1), ``1 + n_p / alpha_k`` for a fixed one (``random-ps``)."""
+    for a free split (alpha = 1), ``1 + n_p / alpha_k`` for a fixed one (``random-ps``).
+    ``start`` (K,): a dual point to start from (a previous test's ``lam``; scaled into the
+    feasible set first, see the module docstring), else 0."""
     k, r = c.shape
     idx = np.flatnonzero(served)
     beams, powers, lam = np.zeros((k, r)), np.zeros(k), np.zeros(k)
@@ -97,7 +128,7 @@ def min_power(
         return MinPower(served.copy(), 0.0, 0.0, beams, powers, lam, 0)
     cs, gs, b = c[idx], g[idx], np.broadcast_to(np.asarray(b, dtype=float), (k,))[idx]
     a = 1.0 + 1.0 / gs
-    lk = np.zeros(idx.size)
+    lk = np.zeros(idx.size) if start is None else _feasible_start(cs, a, np.asarray(start, dtype=float)[idx])
     lower, upper, u, p, it = 0.0, np.inf, np.zeros_like(cs), np.zeros(idx.size), 0
     for it in range(1, max_iterations + 1):
         bmat = np.eye(r) + (cs.T * lk) @ cs
@@ -117,13 +148,64 @@ def min_power(
     return MinPower(served.copy(), lower, upper, beams, powers, lam, it)
 
 
+def unservable_batch(
+    c: np.ndarray, g: np.ndarray, b: float | np.ndarray, masks: np.ndarray, starts: np.ndarray, iterations: int = 60
+) -> np.ndarray:
+    """Which of the stream sets ``masks`` (T, K) the fixed point proves unservable within
+    ``iterations`` steps, all T at once (one batched inverse a step instead of T): from the
+    dual points ``starts`` (T, K), each scaled into its feasible set as in :func:`min_power`,
+    a set is proved unservable when a checked dual-feasible iterate's bound exceeds 1. False
+    says only "not proved": the caller tests those one by one."""
+    t_n, k = masks.shape
+    r = c.shape[1]
+    a = 1.0 + 1.0 / g
+    bb = np.broadcast_to(np.asarray(b, dtype=float), (k,))
+    lam = np.zeros((t_n, k))
+    for t in range(t_n):
+        idx = np.flatnonzero(masks[t])
+        lam[t, idx] = _feasible_start(c[idx], a[idx], np.asarray(starts[t], dtype=float)[idx])
+    proved = np.zeros(t_n, dtype=bool)
+    live = np.ones(t_n, dtype=bool)
+    eye = np.eye(r)
+    for _ in range(iterations):
+        rows = np.flatnonzero(live)
+        if rows.size == 0:
+            break
+        lr = lam[rows]
+        binv = np.linalg.inv(eye + np.einsum("tk,kr,ks->trs", lr, c, c))
+        quad = np.einsum("kr,trs,ks->tk", c, binv, c)
+        feasible = np.all(np.where(masks[rows], lr * a * quad <= 1.0 + 1e-12, True), axis=1)
+        bound = (lr @ bb) / (1.0 + 1e-12)
+        done = feasible & (bound > 1.0)
+        proved[rows[done]] = True
+        live[rows[done]] = False
+        lam[rows] = np.where(masks[rows], 1.0 / (a * quad), 0.0)
+    return proved
+
+
 def servable_subsets(
-    c: np.ndarray, g: np.ndarray, b: float | np.ndarray, reachable: np.ndarray, enumerate_max: int = ENUMERATE_MAX
+    c: np.ndarray,
+    g: np.ndarray,
+    b: float | np.ndarray,
+    reachable: np.ndarray,
+    enumerate_max: int = ENUMERATE_MAX,
+    whole: MinPower | None = None,
+    warm_kept: np.ndarray | None = None,
 ) -> tuple[list[MinPower], MinPower, str, int]:
     """The largest servable subsets of the ``reachable`` streams (all of that size when
     enumerated; one when greedy), the test of the whole set, the method used (``none``: the
-    whole set is servable) and the number of tests run."""
-    whole = min_power(c, g, b, reachable)
+    whole set is servable) and the number of tests run (the whole set's counted, also when
+    given as ``whole``: the caller ran it, warm from the previous slot).
+
+    The greedy's tests start from the test before them; its drop order follows each test's
+    final multipliers: a heuristic, with every kept set certified servable and every drop
+    after an unservable test. ``warm_kept`` (greedy only): the previous slot's kept set; if it
+    is still servable the drop phase starts there instead of at the whole set (a warm greedy:
+    the kept set changes only when the geometry forces it). The add-back then tries every
+    other stream; the sets a batched fixed point proves unservable (:func:`unservable_batch`)
+    are skipped, which changes no outcome: a superset of an unservable set is unservable."""
+    if whole is None:
+        whole = min_power(c, g, b, reachable)
     if whole.servable:
         return [whole], whole, "none", 1
     idx = list(np.flatnonzero(reachable))
@@ -143,16 +225,29 @@ def servable_subsets(
         return [], whole, "enumeration", tests
     mask, test = reachable.copy(), whole
     dropped: list[int] = []
+    if warm_kept is not None and np.any(warm_kept & reachable) and np.any(reachable & ~warm_kept):
+        kept = warm_kept & reachable
+        trial_test = min_power(c, g, b, kept, start=np.where(kept, whole.lam, 0.0))
+        tests += 1
+        if trial_test.servable:
+            mask, test = kept.copy(), trial_test
+            dropped = [int(i) for i in np.flatnonzero(reachable & ~kept)][::-1]
     while not test.servable and np.any(mask):
         worst = int(np.argmax(np.where(mask, test.lam, -np.inf)))  # the costliest row of the bound
         mask[worst] = False
         dropped.append(worst)
-        test = min_power(c, g, b, mask)
+        test = min_power(c, g, b, mask, start=np.where(mask, test.lam, 0.0))
         tests += 1
+    if dropped and test.servable:
+        trials = np.repeat(mask[None, :], len(dropped), axis=0)
+        trials[np.arange(len(dropped)), dropped] = True
+        skip = unservable_batch(c, g, b, trials, np.repeat(test.lam[None, :], len(dropped), axis=0))
+        tests += len(dropped)
+        dropped = [i for i, out in zip(dropped, skip, strict=True) if not out]
     for i in reversed(dropped):  # add back whatever still fits
         trial = mask.copy()
         trial[i] = True
-        more = min_power(c, g, b, trial)
+        more = min_power(c, g, b, trial, start=test.lam)
         tests += 1
         if more.servable:
             mask, test = trial, more

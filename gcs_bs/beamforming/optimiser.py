@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs_bs.beamforming.ao import conic_ao
+from gcs_bs.beamforming.budget import SlotBudget, SlotClock
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import (
     SCHEMES,
@@ -35,7 +36,7 @@ from gcs_bs.beamforming.decision import (
     SlotRequest,
 )
 from gcs_bs.beamforming.dual_conic import BEAM_SOLVERS, CertificateLog, DualConic
-from gcs_bs.beamforming.feasibility import MinPower, servable_subsets
+from gcs_bs.beamforming.feasibility import MinPower, min_power, servable_subsets
 from gcs_bs.beamforming.geometry import (
     ReducedChannels,
     closed_form_alpha,
@@ -81,6 +82,7 @@ class SlotOptimiser:
         search_factor: float = 0.1,
         max_search_solves: int = 12,
         faults: FaultInjector | None = None,
+        budget: SlotBudget | None = None,
     ) -> None:
         if probe_interval < 1:
             raise BeamformingError(f"probe_interval must be >= 1 slot, got {probe_interval}")
@@ -109,6 +111,13 @@ class SlotOptimiser:
         #: every solver call is guarded (a failure raises SolverFailure, for the caller's
         #: fallback); ``faults`` injects failures for tests (gcs_bs.solver_guard)
         self.faults = faults
+        #: ``budget``: when a slot's solve may stop refining (:mod:`~gcs_bs.beamforming.budget`;
+        #: None: never, the lockstep default); ``_clock`` counts the current slot against it
+        self.budget = budget
+        self._clock = SlotClock(None)
+        #: the current slot's warm start for the drop decision: the previous slot's kept set,
+        #: its split and probe state (None: no previous drop decision to start from)
+        self._warm_drop: tuple[np.ndarray, np.ndarray, AoState] | None = None
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
 
@@ -167,12 +176,14 @@ class SlotOptimiser:
             raise BeamformingError("the random-ps scheme needs a seeded numpy Generator")
         t0 = time.perf_counter()
         self.certificates.clear()
+        self._clock = SlotClock(self.budget)
         #: the previous slot's split-search curvature scales this slot's first step
         self._curvature = None if previous is None else previous.search_curvature
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
-        result, problem, certificate = self._solve_relaxing(scheme, problem, reasons, starts)
+        whole = self._whole_test(scheme, problem, previous)
+        result, problem, certificate = self._solve_relaxing(scheme, problem, reasons, starts, whole)
         age = self.policy.probe_age(result.probed, None if previous is None else previous.probe_age)
         return self._finish(scheme, problem, result, reasons, t0, age, certificate)
 
@@ -191,16 +202,58 @@ class SlotOptimiser:
         warm = np.where(previous.served & (previous.alpha > 0), previous.alpha, np.nan)
         return [(warm, policy.start("warm", scheme, probes)), (None, policy.start("cold", scheme))]
 
+    def _whole_test(self, scheme: str, problem: SlotProblem, previous: BeamformingDecision | None) -> MinPower | None:
+        """This slot's exact test of every reachable stream (``exact``), before the AO, when the
+        warm start does not already serve them all: on a cold slot, after a slot that dropped
+        streams (warm from its dual point) or when the reachable set changed. It lets
+        :meth:`_solve_relaxing` skip the AO's starts on a set it proves unservable. Skipped
+        (None) when the previous slot served the same set: the warm AO's certified solve is
+        then the proof, and the test runs only if it fails. Also sets the drop decision's warm
+        start (the previous slot's kept set and split)."""
+        self._warm_drop = None
+        if scheme != "exact":
+            return None
+        cert = None if previous is None else previous.feasibility
+        dropped = cert is not None and cert.method != "none"
+        warm = previous is not None and previous.alpha.shape == (problem.n_uas,)
+        if warm and not dropped and np.array_equal(previous.served, problem.served):  # type: ignore[union-attr]
+            return None
+        lam = None
+        if warm and dropped and len(cert.full_lam) == problem.n_uas:  # type: ignore[union-attr]
+            assert previous is not None and cert is not None
+            lam = np.array(cert.full_lam, dtype=float)
+            kept = previous.served & problem.served
+            if np.any(kept):
+                alpha = np.where(kept & (previous.alpha > 0), previous.alpha, np.nan)
+                probes = self.policy.warm_probes(previous.probe_gained, previous.probe_age)
+                self._warm_drop = (kept, alpha, self.policy.start("warm", scheme, probes))
+        return min_power(problem.red.c, problem.g_min, 1.0 + problem.n_p, problem.served, start=lam)
+
     def _solve_relaxing(
-        self, scheme: str, problem: SlotProblem, reasons: list[str], starts: list[_Start]
+        self,
+        scheme: str,
+        problem: SlotProblem,
+        reasons: list[str],
+        starts: list[_Start],
+        whole: MinPower | None = None,
     ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate | None]:
         """The AO from each start in turn; if none is feasible, the exact stream test decides
-        whom to serve (:meth:`_decide_streams`); ``reasons`` gets each cut's reason."""
-        attempt = self._first_ok(scheme, problem, starts)
-        if attempt.ok:
-            return attempt, problem, None
+        whom to serve (:meth:`_decide_streams`); ``reasons`` gets each cut's reason.
+
+        ``whole``: this slot's test of every reachable stream, when already run. If it proves
+        them unservable (its certified lower bound is above Pmax) the AO's starts are skipped:
+        a fixed-alpha beam problem feasible at any split, EH floors included, would be a point
+        of the minimum-power problem at alpha = 1 without them (its rows' right-hand sides
+        ``1 + n_p / alpha_k`` only fall as alpha_k rises to 1) within Pmax, which the bound
+        excludes, so every start would fail."""
+        if whole is not None and whole.lower > 1.0:
+            attempt = AoResult.failed(_default_alpha(problem), ("skipped: certified unservable",), 0.0)
+        else:
+            attempt = self._first_ok(scheme, problem, starts)
+            if attempt.ok:
+                return attempt, problem, None
         fixed = starts[0][0] if starts[0][1].fixed_split else None  # random-ps keeps its split
-        decided = self._decide_streams(scheme, problem, reasons, fixed)
+        decided = self._decide_streams(scheme, problem, reasons, fixed, whole)
         if decided is not None:
             return decided
         # Not for the SDP schemes (the minimum-power point is a feasible start), but mrt's fixed
@@ -224,21 +277,35 @@ class SlotOptimiser:
         return attempt
 
     def _decide_streams(
-        self, scheme: str, problem: SlotProblem, reasons: list[str], fixed: np.ndarray | None = None
+        self,
+        scheme: str,
+        problem: SlotProblem,
+        reasons: list[str],
+        fixed: np.ndarray | None = None,
+        whole: MinPower | None = None,
     ) -> tuple[AoResult, SlotProblem, FeasibilityCertificate] | None:
         """Whom to serve when the AO's starts failed, by the exact minimum-power test
         (:mod:`~gcs_bs.beamforming.feasibility`): the most streams, then the most harvest.
-        Each candidate set runs the AO from its minimum-power point, with the EH floors and,
+        Each candidate set runs the AO from its minimum-power point (the previous slot's kept
+        set from the previous split first, when it is a candidate), with the EH floors and,
         failing that, without them; a ``fixed`` split (``random-ps``) is tested and kept as
-        it is. None if no candidate's AO succeeds."""
+        it is. ``whole``: the test of every reachable stream, when already run. Once one
+        candidate is solved a spent budget skips the rest. None if no candidate's AO succeeds."""
         red, g, n_p = problem.red, problem.g_min, problem.n_p
         with np.errstate(divide="ignore"):
             rhs = 1.0 + n_p if fixed is None else 1.0 + n_p / np.where(fixed > 0, fixed, 1e-300)
-        candidates, whole, method, tests = servable_subsets(red.c, g, rhs, problem.served)
+        warm = self._warm_drop if fixed is None else None
+        kept = None if warm is None else warm[0]
+        candidates, whole, method, tests = servable_subsets(red.c, g, rhs, problem.served, whole=whole, warm_kept=kept)
+        if warm is not None:  # the previous slot's kept set first: its AO starts warm
+            candidates = sorted(candidates, key=lambda t: not np.array_equal(t.served, warm[0]))
         best: tuple[AoResult, SlotProblem, MinPower, bool] | None = None
         for test in candidates:
+            if best is not None and self._clock.exhausted():
+                break
             trial = replace(problem, served=test.served.copy())
-            got = self._from_min_power(scheme, trial, test, fixed)
+            start = warm if warm is not None and np.array_equal(test.served, warm[0]) else None
+            got = self._from_min_power(scheme, trial, test, fixed, start)
             if got is not None and (best is None or got[0].harvest[-1] > best[0].harvest[-1]):
                 best = (got[0], got[1], test, got[2])
         if best is None:
@@ -262,15 +329,22 @@ class SlotOptimiser:
             kept_power_w=test.upper * to_w,
             tests=tests,
             floors_dropped=floors_dropped,
+            full_lam=tuple(float(v) for v in whole.lam),
         )
         return result, chosen, certificate
 
     def _from_min_power(
-        self, scheme: str, problem: SlotProblem, test: MinPower, fixed: np.ndarray | None = None
+        self,
+        scheme: str,
+        problem: SlotProblem,
+        test: MinPower,
+        fixed: np.ndarray | None = None,
+        warm: tuple[np.ndarray, np.ndarray, AoState] | None = None,
     ) -> tuple[AoResult, SlotProblem, bool] | None:
         """The AO from the split at which the minimum-power point, scaled onto Pmax, meets
         every SINR row with slack (or from the ``fixed`` split); with the EH floors, else
-        without them."""
+        without them. ``warm``: the previous slot's split for this set (NaN where it had
+        none: the minimum-power split there) and probe state, tried first."""
         for floors in (True, False):
             trial = problem if floors else problem.without_eh_floors()
             if not floors and not np.any(problem.eh_active):
@@ -279,6 +353,11 @@ class SlotOptimiser:
                 a0, state = _min_power_alpha(trial, test), self.policy.start("cold", scheme)
             else:
                 a0, state = np.where(trial.served, fixed, 0.0), self.policy.start("fixed", scheme)
+            if warm is not None:
+                a_warm = np.where(trial.served & np.isfinite(warm[1]), warm[1], a0)
+                attempt = self._attempt(scheme, trial, a_warm, warm[2])
+                if attempt.ok:
+                    return attempt, trial, not floors
             attempt = self._attempt(scheme, trial, a0, state)
             if attempt.ok:
                 return attempt, trial, not floors
@@ -300,6 +379,7 @@ class SlotOptimiser:
                 self.search_factor,
                 self.max_search_solves,
                 self._curvature,
+                self._clock,
             )
         from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
@@ -366,6 +446,7 @@ class SlotOptimiser:
             search_solves=res.search_solves,
             search_curvature=res.search_curvature,
             feasibility=certificate,
+            cut_short=self._clock.cut_short,
         )
 
 
