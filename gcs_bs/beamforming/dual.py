@@ -39,6 +39,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from gcs_bs.beamforming.dual_barrier import DualData, _cold_start, _Dual, _Eval, _feasible, _synchronised_t, dual_data
+from gcs_bs.beamforming.dual_pd import primal_dual
 
 __all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual"]
 
@@ -50,8 +51,10 @@ _GAP_TARGET = 3e-7
 _T_FACTOR = 10.0
 _WARM_GAP = 1e-2  # the warm start: the path's point at this relative gap
 _FINAL_DECREMENT = 1e-3
+_PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
+_MAX_POLISH = 60
 _MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
-_MAX_NEWTON = 400
+_MAX_NEWTON = 120  # then the primal-dual method (dual_pd) from the cold start
 
 
 @dataclass(frozen=True, eq=False)
@@ -235,8 +238,13 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
             return _failed(dual, _cold_start(dual), steps)
         t = _synchronised_t(dual, x) or dual.degree / max(abs(float(dual.cost @ x)), 1e-300)
         path = _follow(dual, x, t)
-        if path is None:
-            return _failed(dual, x, steps)
+        if path is None or path.status == "failed":  # the barrier cannot follow the path
+            steps += 0 if path is None else path.steps
+            path, pd_steps = _primal_dual(dual, x)
+            steps += pd_steps
+            if path is None:
+                return _failed(dual, x, steps)
+            path.steps = 0
     path.steps += steps
     if path.status == "infeasible":
         return _infeasible(dual, path.x, path.steps)
@@ -253,6 +261,22 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
             break
         sol = _recover(dual, path, path.steps)
     return sol
+
+
+def _primal_dual(dual: _Dual, x0: np.ndarray) -> tuple[_Path | None, int]:
+    """The primal-dual method (``dual_pd``) from ``x0`` to a moderate gap, then the barrier
+    path from its point (near the optimum the barrier's centring is quick, and its central
+    primal is what :func:`_recover` builds and certifies). Returns the path (None: the method
+    failed) and the Newton steps taken (the method's iterations and the path's)."""
+    res = primal_dual(dual, x0, _PD_GAP)
+    ev = dual.evaluate(res.x, 1.0) if res.status != "failed" else None
+    if ev is None:
+        return None, res.iterations
+    if res.status == "infeasible":
+        return _Path(dual, res.x, 1.0, ev, status="infeasible"), res.iterations
+    t = _synchronised_t(dual, res.x) or 1.0 / res.mu
+    path = _follow(dual, res.x, t, _MAX_POLISH)
+    return path, res.iterations + (0 if path is None else path.steps)
 
 
 def _lam_nu(dual: _Dual, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -274,16 +298,25 @@ def _empty(dual: _Dual) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros((dual.k + 1, dual.r, dual.r)), np.zeros((dual.k, dual.k + 1))
 
 
+def _finite_or_inf(v: float) -> float:
+    return v if math.isfinite(v) else math.inf
+
+
 def _failed(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    """No primal point: gap and residual are ``inf`` (never nan: a certificate that fails says
+    so with numbers that compare as failing), the dual objective that of ``x``."""
     y, rec = _empty(dual)
-    nan = math.nan
-    return DualSolution(y, rec, _certificate(dual, x, "failed", nan, nan, nan, nan, steps), None)
+    d_val = _finite_or_inf(float(dual.cost @ x))
+    return DualSolution(y, rec, _certificate(dual, x, "failed", math.inf, math.inf, d_val, -math.inf, steps), None)
 
 
 def _infeasible(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    """The proof is ``x`` (dual feasible, ``d(x) < 0``); no primal point: gap and residual
+    ``inf``, the primal objective ``-inf`` (the supremum over an empty set)."""
     y, rec = _empty(dual)
     d_val = float(dual.cost @ x)
-    return DualSolution(y, rec, _certificate(dual, x, "infeasible", math.nan, math.nan, d_val, math.nan, steps), None)
+    cert = _certificate(dual, x, "infeasible", math.inf, math.inf, d_val, -math.inf, steps)
+    return DualSolution(y, rec, cert, None)
 
 
 def _refine_powers(dual: _Dual, y: np.ndarray, t: float, mu: float, lam_k: np.ndarray) -> np.ndarray:
@@ -357,6 +390,9 @@ def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
         e_i = dual.e_idx
         viol.extend(((data.e[e_i] - total[e_i]) / np.maximum(np.abs(data.e[e_i]), 1.0)).tolist())
     resid = max(0.0, max(viol))
+    gap, resid = _finite_or_inf(gap), _finite_or_inf(resid)  # nan rows (a non-finite block) fail as inf
+    if not math.isfinite(p_val):
+        gap = math.inf
     ok = abs(gap) <= GAP_TOL and resid <= RESIDUAL_TOL and bool(np.all(np.isfinite(y)))
     cert = _certificate(dual, x, "optimal" if ok else "failed", gap, resid, d_val, p_val, steps)
     mid = path.mid if path.mid is not None else (x.copy(), t)

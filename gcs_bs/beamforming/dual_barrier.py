@@ -18,6 +18,12 @@ from gcs_bs.beamforming.problem import SlotProblem
 
 __all__ = ["DualData", "dual_data"]
 
+#: The cold start's uplink fixed point: its damping (s_k = 1 - tau at the fixed point) and
+#: iteration cap (measured: 100 iterations take K=32 near its feasibility edge from 332 to
+#: 84 Newton steps, each iteration a Cholesky, ~1/6 of a Newton step).
+_UPLINK_TAU = 0.7
+_UPLINK_ITERS = 100
+
 
 @dataclass(frozen=True, eq=False)
 class DualData:
@@ -187,8 +193,17 @@ class _Dual:
 
 
 def _cold_start(dual: _Dual) -> np.ndarray:
-    """``mu`` above the harvest weights' spectrum (B > 0 at lambda = nu = 0), each
-    ``lambda_k`` halfway to its bound ``1 / (a_k q_k)`` there, ``nu_k`` a hundredth of it."""
+    """``mu`` above the harvest weights' spectrum (B > 0 at lambda = nu = 0), each ``lambda_k``
+    at a damped uplink fixed point ``lambda_k = tau / (a_k q_k(lambda))`` there (at most
+    :data:`_UPLINK_ITERS` iterations), ``nu_k`` a hundredth of it.
+
+    Why the fixed point: ``s_k = 1 - a_k lambda_k q_k`` couples the multipliers of UAS whose
+    channels are nearly collinear (a ULA's users at close angles, cos > 0.999 at K=32): a
+    ``lambda_k`` can only grow with its neighbours' (they raise B along ``c_k``). From the
+    independent guess ``1 / (2 a_k q_k)`` at lambda = 0 the barrier's first centring has to
+    walk that curved valley a few per cent per Newton step (280 of 332 steps measured near the
+    SINR feasibility edge at K=32); the standard-interference-function iteration (Yates 1995)
+    walks it at one Cholesky a step and lands within a few Newton steps of the valley floor."""
     data = dual.data
     c, w = data.c, data.w
     norms2 = np.sum(c * c, axis=1)
@@ -198,7 +213,22 @@ def _cold_start(dual: _Dual) -> np.ndarray:
     lam_k = 0.5 / np.maximum(data.a * q, 1e-300)
     nu = 0.01 * lam_k[dual.e_idx]
     nu = np.where(data.served[dual.e_idx], nu, 0.01 * mu / np.maximum(norms2[dual.e_idx], 1e-300))
-    return np.concatenate([[mu], lam_k[dual.s_idx], nu])
+    x = np.concatenate([[mu], lam_k[dual.s_idx], nu])
+    n_s = dual.s_idx.size
+    for _ in range(_UPLINK_ITERS if n_s else 0):
+        bmat = (dual.ct * dual.d_coeffs(x)) @ c
+        bmat.flat[:: dual.r + 1] += mu
+        chol, info = lapack.dpotrf(bmat, lower=1)
+        if info != 0:
+            break
+        linv, info = lapack.dtrtri(chol, lower=1)
+        z = linv @ dual.cs_t
+        new = _UPLINK_TAU / np.maximum(dual.a_s * np.einsum("ij,ij->j", z, z), 1e-300)
+        change = float(np.max(np.abs(new - x[1 : 1 + n_s]) / new))
+        x[1 : 1 + n_s] = new
+        if info != 0 or change < 1e-2:
+            break
+    return x
 
 
 def _feasible(dual: _Dual, x: np.ndarray) -> np.ndarray | None:
