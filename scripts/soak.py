@@ -7,8 +7,9 @@ through :class:`lawn_swipt.launch.SitlRun`, samples every process's CPU time
 (``/proc/<pid>/stat`` utime + stime) and resident memory (``/proc/<pid>/status`` VmRSS)
 every ``--sample-s`` seconds, and writes ``soak.csv`` (one row per process and sample),
 ``soak.png`` (memory over time, CPU per process) and ``soak.json`` (the figures: missed slot
-deadlines, slot-time percentiles, CPU per process, memory growth per process by a least-
-squares line over the samples after the first minute).
+deadlines, slot-time percentiles, the beamforming slots by outcome (certified, Clarabel
+fallback, cut short by the slot budget), the load average at start and end, CPU per process,
+memory growth per process by a least-squares line over the samples after the first minute).
 
     /work/venv/bin/python scripts/soak.py --out runs/soak [--duration 300] [--uas 20]
 """
@@ -165,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     options = RunOptions(lockstep=False, duration_s=args.duration, scheme=args.scheme, start_timeout_s=180.0)
     rows: list[dict[str, Any]] = []
     stop = threading.Event()
+    load_start = os.getloadavg()  # the machine may be shared: its load says what the figures mean
     t0 = time.monotonic()
     with SitlRun(scenario, args.out, options) as run:
         t_started = time.monotonic() - t0
@@ -203,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
         "slots": station["slots"],
         "missed_deadlines": station["missed_deadlines"],
         "slot_time_s": station["slot_time_s"],
+        "beamforming_slots": station.get("beamforming_slots", {}),
+        "load_average_start": load_start,
+        "load_average_end": os.getloadavg(),
         "end_reason": station["end_reason"],
         "lost": station["lost"],
         "gcs": per.get("gcs"),

@@ -12,6 +12,7 @@ with ``lam_k`` the SINR row's multiplier and ``nu_k`` the EH row's (``ConicResul
 ``.nu``: any fixed-alpha solver that returns them serves). The search runs BFGS on
 ``u = log alpha`` (the splits span decades) with a backtracking line search on ``F``
 itself, so every accepted step is a solved, feasible point and the harvest never falls.
+A split at its bound 1 whose gradient points past it is held (projected BFGS).
 """
 
 from __future__ import annotations
@@ -84,7 +85,14 @@ def search_split(
     while solves < max_solves:
         u = np.log(best.alpha[free])
         gu = best.gradient[free] * best.alpha[free]  # dF/du
+        # a split at its bound alpha = 1 whose gradient pushes past it is held there (its KKT
+        # condition holds): left in, the clipped step would miss the predicted gain it counts
+        # and the search would crawl on to max_solves (seen at K = 50)
+        g_full = gu
+        held = (best.alpha[free] >= 1.0 - 1e-6) & (gu > 0)
+        gu = np.where(held, 0.0, gu)
         d = hinv @ gu
+        d[held] = 0.0
         if first:  # no curvature yet: the largest coordinate moves by a factor e^0.5 at most
             d *= 0.5 / max(float(np.max(np.abs(d))), 1e-300)
         d = np.clip(d, -2.0, 2.0)
@@ -102,7 +110,7 @@ def search_split(
             solves += 1
             if point is not None and point.value >= best.value + 1e-4 * t * predicted:
                 s = u_new - u
-                y = -(point.gradient[free] * point.alpha[free] - gu)  # minus: BFGS on -F
+                y = -(point.gradient[free] * point.alpha[free] - g_full)  # minus: BFGS on -F
                 sy = float(s @ y)
                 if sy > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
                     if first:
