@@ -235,3 +235,128 @@ def test_recorded_slots_certified_in_the_log_and_match_clarabel(tmp_path):
         assert sol.certificate.ok and ref.ok
         p_ref = float(data.w @ ref.received.sum(axis=1))
         assert abs(_check_primal(data, sol.y, RESIDUAL_TOL) - p_ref) <= (GAP_TOL + 1e-7) * p_ref
+
+
+def _check_dual_bound(data: DualData, cert) -> float:
+    """The certificate's multipliers checked independently of the solver: x >= 0, B PSD and
+    every served ``B - a_k lambda_k c_k c_k^T`` PSD (eigenvalues), so ``d(x)`` is an upper bound
+    on the primal optimum by weak duality; returns ``d(x)`` recomputed."""
+    lam, nu, mu = np.array(cert.lam), np.array(cert.nu), cert.mu
+    assert np.all(lam >= 0) and np.all(nu >= 0) and mu > 0
+    c = data.c
+    bmat = mu * np.eye(c.shape[1]) + (c.T * (lam - nu - data.w)) @ c
+    scale = np.max(np.abs(bmat))
+    assert np.min(np.linalg.eigvalsh(bmat)) >= -1e-12 * scale
+    for i in np.flatnonzero(data.served):
+        assert np.min(np.linalg.eigvalsh(bmat - data.a[i] * lam[i] * np.outer(c[i], c[i]))) >= -1e-12 * scale
+    return float(mu - lam @ data.b - nu @ data.e)
+
+
+def _scaled_sinr(data: DualData, factor: float) -> DualData:
+    """The same problem with every SINR target g_min scaled by ``factor`` (a = 1 + 1/g)."""
+    import dataclasses
+
+    g = 1.0 / np.where(data.served, data.a - 1.0, 1.0)
+    return dataclasses.replace(data, a=np.where(data.served, 1.0 + 1.0 / (g * factor), 0.0))
+
+
+def test_k32_nt64_near_the_feasibility_edge_certified_by_the_primal_dual_fallback():
+    """K=32 on 64 antennas, at 90 % of the SINR level where the bench flight's first slot turns
+    infeasible (clusters of nearly collinear ULA channels, cos > 0.999): the barrier path needs
+    hundreds of Newton steps there, the primal-dual method ~40 iterations. The certificate is
+    checked independently of the solver (a Clarabel solve of this size takes ~30 s): the primal
+    recomputed from the blocks is feasible, the certificate's multipliers are dual feasible
+    (eigenvalues), and the two objectives are within the gap, which proves optimality to 1e-6."""
+    from gcs_bs.beamforming.dual_barrier import _feasible
+    from gcs_bs.beamforming.dual_pd import primal_dual
+    from lawn_swipt.bench.slot import _flight
+
+    sc, start, _, rate = _flight(32, 64, 7)
+    req = SlotRequest.for_scenario(sc, start, rate, uas_ids=[sc.uas[i % len(sc.uas)].id for i in range(32)])
+    problem, _ = SlotOptimiser(sc.base_station, sc.link).problem(req)
+    c = problem.red.c
+    cos = np.abs((c / np.linalg.norm(c, axis=1)[:, None]) @ (c / np.linalg.norm(c, axis=1)[:, None]).T)
+    assert np.max(cos - np.eye(32)) > 0.999  # the degenerate geometry this case is about
+    data = _scaled_sinr(dual_data(problem, np.where(problem.served, 0.5, 0.0)), 0.9)
+    dual = _Dual(data)
+    x0 = _feasible(dual, _cold_start(dual))
+    res = primal_dual(dual, x0, 1e-3)
+    assert res.status == "converged" and res.iterations <= 60
+    sol = solve_dual(data, budget=60)  # the barrier stalls in 60 steps: the primal-dual path certifies
+    cert = sol.certificate
+    assert cert.ok, cert
+    p_val = _check_primal(data, sol.y, RESIDUAL_TOL)
+    d_val = _check_dual_bound(data, cert)
+    assert d_val == pytest.approx(cert.dual_objective, rel=1e-12)
+    assert p_val <= d_val * (1 + 1e-12) and (d_val - p_val) <= GAP_TOL * d_val
+    w_phys = lift(sol.y[:32], problem.red, problem.pmax_w)
+    assert np.all(numerical_rank(w_phys)[problem.served] == 1)
+
+
+def test_more_uas_than_antennas_infeasible_proved_without_nan_and_feasible_matches_clarabel():
+    """K=20 on Nt=6 (the 'gap nan' case): at SE 0.2 the dual proves infeasibility, with a
+    certificate that carries inf where there is no primal (never nan) and a dual point checked
+    independently; at SE 0.05 the same geometry is feasible and agrees with Clarabel."""
+    import math
+
+    problem, alpha = _problem(20, 6, 0, se=0.2)
+    data = dual_data(problem, alpha)
+    cert = solve_dual(data).certificate
+    assert cert.status == "infeasible"
+    values = (cert.gap_rel, cert.residual_rel, cert.dual_objective, cert.primal_objective, cert.mu, *cert.lam, *cert.nu)
+    assert not any(math.isnan(v) for v in values)
+    assert cert.gap_rel == math.inf and cert.primal_objective == -math.inf
+    assert _check_dual_bound(data, cert) < 0  # a dual-feasible point below 0 <= any primal value
+    problem, alpha = _problem(20, 6, 0, se=0.05)
+    data = dual_data(problem, alpha)
+    sol = solve_dual(data)
+    assert sol.certificate.ok, sol.certificate
+    ref = BeamConic("psd", 20, problem.red.c.shape[1], False).solve(problem, alpha)
+    assert ref.ok
+    p_ref = float(data.w @ ref.received.sum(axis=1))
+    assert abs(_check_primal(data, sol.y, RESIDUAL_TOL) - p_ref) <= (GAP_TOL + 1e-7) * p_ref
+
+
+def test_degenerate_channels_collinear_and_duplicated_uas_match_clarabel():
+    """Two UAS on exactly collinear channels (one 3 dB weaker) and a third duplicated: the
+    channel matrix is rank deficient, the dual's multipliers of the pair are coupled; the
+    certified solve agrees with Clarabel and its beams are rank one."""
+    from gcs_bs.beamforming.geometry import reduce_channels
+
+    problem, alpha = _problem(4, 8, 21, se=0.05)
+    bs = with_overrides(SC, {"base_station.n_antennas": 8}).base_station
+    h = problem.h.copy()
+    h[1] = h[0] / np.sqrt(2.0)
+    h[3] = h[2]
+    red = reduce_channels(h, bs.pmax_w, bs.noise_w)
+    degenerate = problem.__class__(**{**problem.__dict__, "h": h, "red": red})
+    assert np.linalg.matrix_rank(red.c, tol=1e-9 * np.abs(red.c).max()) < 4
+    data = dual_data(degenerate, alpha)
+    sol = solve_dual(data)
+    ref = BeamConic("psd", 4, red.c.shape[1], False).solve(degenerate, alpha)
+    if not ref.ok:
+        assert sol.certificate.status == "infeasible" or ref.status != "PrimalInfeasible"
+        return
+    assert sol.certificate.ok, sol.certificate
+    p_ref = float(data.w @ ref.received.sum(axis=1))
+    assert abs(_check_primal(data, sol.y, RESIDUAL_TOL) - p_ref) <= (GAP_TOL + 1e-7) * p_ref
+
+
+def test_failed_certificate_falls_back_to_clarabel_and_is_counted():
+    """A dual solve that runs out of its Newton budget (2 steps from the cold start, and 2
+    primal-dual iterations) is not certified: the slot's solve is Clarabel's, the fallback is
+    counted in the slot summary and the run total, and the failed certificate has no nan."""
+    problem, alpha = _problem(3, 6, 5)
+    data = dual_data(problem, alpha)
+    cert = solve_dual(data, budget=2).certificate
+    assert cert.status == "failed" and not cert.ok
+    assert cert.gap_rel == float("inf") and cert.residual_rel == float("inf")
+    log = CertificateLog()
+    conic = DualConic(3, problem.red.c.shape[1], log, budget=2)
+    res = conic.solve(problem, alpha)
+    assert res.ok and res.status != "Dual"
+    ref = BeamConic("psd", 3, problem.red.c.shape[1], False).solve(problem, alpha)
+    np.testing.assert_allclose(res.received, ref.received, rtol=1e-9, atol=0)  # the Clarabel path's answer
+    summary = log.summary()
+    assert summary is not None and summary.solves == 1 and summary.fallbacks == 1 and summary.method == "clarabel"
+    assert summary.gap_rel is None and log.fallbacks_total == 1

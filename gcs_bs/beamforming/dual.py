@@ -52,6 +52,7 @@ _T_FACTOR = 10.0
 _WARM_GAP = 1e-2  # the warm start: the path's point at this relative gap
 _FINAL_DECREMENT = 1e-3
 _PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
+_MAX_PD = 80
 _MAX_POLISH = 60
 _MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
 _MAX_NEWTON = 120  # then the primal-dual method (dual_pd) from the cold start
@@ -217,10 +218,13 @@ def _follow(dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON) 
         factor = min(factor * 4.0, 1e4) if used <= 2 else (max(factor / 4.0, 4.0) if used > 4 else factor)
 
 
-def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
+def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MAX_NEWTON) -> DualSolution:
     """Follow the dual's central path to the target gap, recover and certify the primal
     (warm from ``start``: the previous solve's centred point at a moderate gap, when it is
-    feasible here; the path from there on costs a few Newton steps)."""
+    feasible here; the path from there on costs a few Newton steps). From the cold start the
+    barrier path gets ``budget`` Newton steps; if it stalls (near the feasibility edge), the
+    primal-dual method (``dual_pd``, at most ``budget`` iterations) takes over from the cold
+    start and hands its point back to the barrier path for the certified polish."""
     dual = _Dual(data)
     path = None
     steps = 0
@@ -237,10 +241,10 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
         if x is None:
             return _failed(dual, _cold_start(dual), steps)
         t = _synchronised_t(dual, x) or dual.degree / max(abs(float(dual.cost @ x)), 1e-300)
-        path = _follow(dual, x, t)
+        path = _follow(dual, x, t, budget)
         if path is None or path.status == "failed":  # the barrier cannot follow the path
             steps += 0 if path is None else path.steps
-            path, pd_steps = _primal_dual(dual, x)
+            path, pd_steps = _primal_dual(dual, x, budget)
             steps += pd_steps
             if path is None:
                 return _failed(dual, x, steps)
@@ -263,12 +267,12 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
     return sol
 
 
-def _primal_dual(dual: _Dual, x0: np.ndarray) -> tuple[_Path | None, int]:
+def _primal_dual(dual: _Dual, x0: np.ndarray, budget: int) -> tuple[_Path | None, int]:
     """The primal-dual method (``dual_pd``) from ``x0`` to a moderate gap, then the barrier
     path from its point (near the optimum the barrier's centring is quick, and its central
     primal is what :func:`_recover` builds and certifies). Returns the path (None: the method
     failed) and the Newton steps taken (the method's iterations and the path's)."""
-    res = primal_dual(dual, x0, _PD_GAP)
+    res = primal_dual(dual, x0, _PD_GAP, min(budget, _MAX_PD))
     ev = dual.evaluate(res.x, 1.0) if res.status != "failed" else None
     if ev is None:
         return None, res.iterations

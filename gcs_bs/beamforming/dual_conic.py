@@ -72,9 +72,12 @@ class CertificateLog:
 class DualConic(BeamConic):
     """The ``psd`` beam problem (no fairness) by its dual, falling back to Clarabel."""
 
-    def __init__(self, n_uas: int, r: int, log: CertificateLog, faults: FaultInjector | None = None) -> None:
+    def __init__(
+        self, n_uas: int, r: int, log: CertificateLog, faults: FaultInjector | None = None, budget: int | None = None
+    ) -> None:
         super().__init__("psd", n_uas, r, False, faults)
         self.log = log
+        self.budget = budget  # the dual's Newton-step budget from a cold start (None: its default)
         self._start: DualStart | None = None
 
     def solve(self, problem: SlotProblem, alpha: np.ndarray, directions: np.ndarray | None = None) -> ConicResult:
@@ -85,7 +88,11 @@ class DualConic(BeamConic):
         if data is not None:
             try:  # a numerical error inside the dual solver: the Clarabel path below, as uncertified
                 with solver_call("dual", self.faults):
-                    sol = solve_dual(data, self._start)
+                    sol = (
+                        solve_dual(data, self._start)
+                        if self.budget is None
+                        else solve_dual(data, self._start, self.budget)
+                    )
             except SolverFailure as exc:
                 if exc.injected:  # a test's injected failure is the slot's: the station's fallback
                     raise

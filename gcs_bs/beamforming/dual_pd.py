@@ -175,7 +175,7 @@ def _max_vec(v: np.ndarray, dv: np.ndarray) -> float:
     return min(1.0, float(np.min(-v[neg] / dv[neg]))) if np.any(neg) else 1.0
 
 
-def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float) -> PdResult:
+def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _MAX_ITER) -> PdResult:
     """Mehrotra predictor-corrector from the strictly dual-feasible ``x`` (the primal starts
     perfectly centred, ``X_b = mu m_b Z_b^-1``, ``p = mu / x``) until ``degree * mu`` is below
     ``gap_target`` relative to the dual objective."""
@@ -194,7 +194,7 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float) -> PdResult:
         mu = float(cost @ x) / degree
     xb = mu * mult[:, None, None] * blocks.zi
     p = mu / x
-    for it in range(1, _MAX_ITER + 1):
+    for it in range(1, max_iter + 1):
         try:
             m = _schur(dual, xb, blocks.zi)
             m[np.diag_indices_from(m)] += p / x
@@ -249,4 +249,4 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float) -> PdResult:
             return PdResult(x, mu, it, "failed")
         if degree * mu <= gap_target * abs(d_val):
             return PdResult(x, mu, it, "converged")
-    return PdResult(x, mu, _MAX_ITER, "failed")
+    return PdResult(x, mu, max_iter, "failed")
