@@ -360,3 +360,25 @@ def test_failed_certificate_falls_back_to_clarabel_and_is_counted():
     summary = log.summary()
     assert summary is not None and summary.solves == 1 and summary.fallbacks == 1 and summary.method == "clarabel"
     assert summary.gap_rel is None and log.fallbacks_total == 1
+
+
+def test_bench_slot_json_has_both_solvers_and_every_timed_solve_certified(tmp_path, capsys):
+    """``bench slot --no-large --slots 3 --json``: the dual and Clarabel timed on the same
+    problems, wall and CPU percentiles, the certificate counted on every timed solve."""
+    import argparse
+    import json
+
+    from lawn_swipt.bench import slot
+
+    parser = argparse.ArgumentParser()
+    slot.add_arguments(parser)
+    out = tmp_path / "slot.json"
+    assert slot.run(parser.parse_args(["--no-large", "--slots", "3", "--json", str(out)])) == 0
+    (case,) = json.loads(out.read_text())["cases"]
+    assert (case["k"], case["nt"]) == (3, 6) and case["target_p50_ms"] == 0.3
+    timed = case["dual_solve_ms"]["n"]
+    assert timed == 2 == case["clarabel_solve_cpu_ms"]["n"]  # slot 1's cold start is not timed
+    assert case["certified"] + case["infeasible"] + case["fallbacks"] == timed
+    assert case["max_gap_rel"] <= GAP_TOL and case["max_residual_rel"] <= RESIDUAL_TOL
+    assert case["speedup_cpu"] > 0 and case["dual_solve_cpu_ms"]["p50"] > 0
+    assert "K=3 Nt=6" in capsys.readouterr().out

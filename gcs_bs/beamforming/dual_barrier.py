@@ -173,7 +173,8 @@ class _Dual:
             gq[:, 0] = -np.diag(rm)[s_idx]
             gq[:, 1:] = -(q[s_idx] ** 2)
             coef = a * lam / s
-            tq = np.einsum("ik,ij,jk->k", xm, minv, xm)[s_idx]  # c_k^T B^-3 c_k
+            lx = (ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]) @ xm[:, s_idx]
+            tq = np.sum(lx * lx, axis=0)  # c_k^T B^-3 c_k = |L^-1 B^-1 c_k|^2
             qs = q[s_idx]  # (n_S, K)
             hq = np.empty((1 + k, 1 + k))
             hq[0, 0] = 2.0 * float(coef @ tq)

@@ -3,8 +3,8 @@ the structured dual solver beside the Clarabel path in the same run.
 
 Two things are timed per case (K UAS, Nt antennas), slot by slot along the flight:
 
-* ``fixed-alpha``: one fixed-alpha beam solve at the split the previous slot's decision ended
-  at, by the dual solver (warm from its own previous slot's duals, certificate checked: a
+* ``fixed-alpha``: one fixed-alpha beam solve at the split and served set the previous slot's
+  decision ended at, by the dual solver (warm from its own previous slot's duals, certificate checked: a
   solve that is not certified counts as a fallback and its Clarabel time is included) and by
   Clarabel (``BeamConic.solve``) on the same problem;
 * ``(CPU)``: the process CPU time of the same fixed-alpha solves (on a loaded machine the
@@ -140,7 +140,10 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
         problem, _ = opts["dual"].problem(req)
         r = problem.red.c.shape[1]
         if prev["dual"] is not None:
-            alpha = np.where(problem.served, prev["dual"].alpha, 0.0)
+            # the problem the previous decision solved last: its served set and split
+            served = problem.served & prev["dual"].served
+            problem = problem.__class__(**{**problem.__dict__, "served": served})
+            alpha = np.where(served, prev["dual"].alpha, 0.0)
             if dual_conic is None:
                 dual_conic, clar_conic = DualConic(k, r, log), BeamConic("psd", k, r, False)
             log.clear()
@@ -206,13 +209,12 @@ def run(args: argparse.Namespace) -> int:
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
     cases = [(3, 6)] + ([] if args.no_large else [(16, 32), (32, 64)])
     print(f"{'case':>14} {'solver':>8} {'timed':>11} {'n':>5} {'p50_ms':>9} {'p99_ms':>9}  target / certificate")
-    results = []
+    summaries: list[dict[str, Any]] = []
     for k, nt in cases:
         small = k <= 3
         slots = args.slots if small else args.large_slots
         clar = slots if small else (args.clarabel_slots if k <= 16 else min(args.clarabel_slots, 1))
         res = bench_case(k, nt, slots, clar, slots if small else (1 if k <= 16 else 0))
-        results.append(res)
         case = f"K={k} Nt={nt}"
         p50, p99 = TARGETS.get((k, nt), (None, None))
         goal = f"p50 <= {p50:g} ms" + (f", p99 <= {p99:g} ms" if p99 else "") if p50 else ""
@@ -234,13 +236,18 @@ def run(args: argparse.Namespace) -> int:
         print(_row(case, "clarabel", "  (CPU)", res.clarabel_solve_cpu_ms, ""))
         print(_row(case, "dual", "slot", res.dual_slot_ms, cert))
         print(_row(case, "clarabel", "slot", res.clarabel_slot_ms, ""))
-        if k == 16 and res.clarabel_solve_ms and res.dual_solve_ms:
-            speed = np.median(res.clarabel_solve_ms) / np.median(res.dual_solve_ms)
-            cpu = np.median(res.clarabel_solve_cpu_ms) / np.median(res.dual_solve_cpu_ms)
-            print(
-                f"{'':>14} speed-up of the dual over Clarabel at K=16 (fixed-alpha p50): {speed:.1f}x wall, {cpu:.1f}x CPU"
-            )
+        extra: dict[str, Any] = {"target_p50_ms": p50, "target_p99_ms": p99}
+        if res.clarabel_solve_ms and res.dual_solve_ms:
+            speed = float(np.median(res.clarabel_solve_ms) / np.median(res.dual_solve_ms))
+            cpu = float(np.median(res.clarabel_solve_cpu_ms) / np.median(res.dual_solve_cpu_ms))
+            extra.update(speedup_wall=speed, speedup_cpu=cpu)
+            if k == 16:
+                print(
+                    f"{'':>14} speed-up of the dual over Clarabel at K=16 (fixed-alpha p50): "
+                    f"{speed:.1f}x wall, {cpu:.1f}x CPU"
+                )
+        summaries.append({**res.summary(), **extra})
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"cases": [r.summary() for r in results]}, fh, indent=2)
+            json.dump({"cases": summaries}, fh, indent=2)
     return 0
