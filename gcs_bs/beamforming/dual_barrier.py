@@ -105,6 +105,10 @@ class _Dual:
         self.ct = np.ascontiguousarray(data.c.T)
         self.cs_t = np.ascontiguousarray(data.c[self.s_idx].T)
         self.ar_s = np.arange(n_s)
+        # the K channels and the r unit vectors of mu I, and x's map onto their coefficients
+        self.cx = np.vstack([data.c, np.eye(r)])
+        self.cx_t = np.ascontiguousarray(self.cx.T)
+        self.px = np.vstack([p[1:], np.tile(p[:1], (r, 1))])
 
     def split(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         n_s = self.s_idx.size
@@ -151,45 +155,40 @@ class _Dual:
         return ev.minv, ev.x_mat, ev.q
 
     def newton(self, x: np.ndarray, t: float, ev: _Eval) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient and Hessian of the barrier objective at ``x`` (see the module docstring)."""
-        k, p, s_idx = self.k, self.p, self.s_idx
-        minv, xm, q = self.factors(ev)
-        _, lam, _ = self.split(x)
-        rm = xm.T @ xm  # c B^-2 c^T
-        qd = np.diag(q)
-        # log det B in z = (mu, d): gradient and Hessian
-        gz = np.concatenate([[np.trace(minv)], qd])
-        hz = np.empty((1 + k, 1 + k))
-        hz[0, 0] = float(np.sum(minv * minv))
-        hz[0, 1:] = hz[1:, 0] = np.diag(rm)
-        hz[1:, 1:] = q * q
-        grad = t * self.cost - self.m_det * (p.T @ gz) - 1.0 / x
-        hess = self.m_det * (p.T @ hz @ p) + np.diag(1.0 / (x * x))
-        n_s = s_idx.size
+        """Gradient and Hessian of the barrier objective at ``x`` (see the module docstring).
+
+        ``mu I`` is treated as r more rank-one terms ``e_i e_i^T`` sharing one coefficient:
+        with ``C_x = [C; I]`` and ``Q_x = C_x B^-1 C_x^T``, the log det B part is
+        ``P_x^T diag(Q_x)`` and ``P_x^T (Q_x o Q_x) P_x`` (``P_x`` maps x onto the K + r
+        coefficients), and each ``q_k = (Q_x)_kk`` has gradient ``-(Q_x)_k.^2`` and Hessian
+        ``2 (Q_x)_k. (Q_x)_.k o Q_x``: a handful of array operations whatever K."""
+        minv = ev.minv
+        if minv is None:
+            linv = ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]
+            minv = ev.minv = linv.T @ linv
+        qx = self.cx @ (minv @ self.cx_t)  # (K + r, K + r)
+        px = self.px
+        grad = t * self.cost - self.m_det * (px.T @ np.diagonal(qx)) - 1.0 / x
+        inner = self.m_det * (qx * qx)
+        n_s = self.s_idx.size
         if n_s:
-            a, s = self.a_s, ev.s
-            # q_k's z-gradient (rows k in S) and the weighted sum of its z-Hessians
-            gq = np.empty((n_s, 1 + k))
-            gq[:, 0] = -np.diag(rm)[s_idx]
-            gq[:, 1:] = -(q[s_idx] ** 2)
+            a, s, lam = self.a_s, ev.s, x[1 : 1 + n_s]
+            qs = qx[self.s_idx]  # (n_S, K + r)
             coef = a * lam / s
-            lx = (ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]) @ xm[:, s_idx]
-            tq = np.sum(lx * lx, axis=0)  # c_k^T B^-3 c_k = |L^-1 B^-1 c_k|^2
-            qs = q[s_idx]  # (n_S, K)
-            hq = np.empty((1 + k, 1 + k))
-            hq[0, 0] = 2.0 * float(coef @ tq)
-            hq[0, 1:] = hq[1:, 0] = 2.0 * (coef @ (rm[s_idx] * qs))
-            hq[1:, 1:] = 2.0 * q * ((qs.T * coef) @ qs)
-            gqx = gq @ p  # (n_S, n): x-gradient of each q_k
-            # s_k = 1 - a_k lambda_k q_k;  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
+            inner += 2.0 * qx * ((qs.T * coef) @ qs)
+            gqx = -(qs * qs) @ px  # (n_S, n): x-gradient of each q_k
+            # s_k = 1 - a_k lambda_k q_k:  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
             gs = -(a * lam)[:, None] * gqx
-            gs[self.ar_s, 1 + self.ar_s] -= a * qd[s_idx]
+            gs[self.ar_s, 1 + self.ar_s] -= a * qs[self.ar_s, self.s_idx]
             v = gs / s[:, None]
-            grad -= np.sum(v, axis=0)
-            # -sum log s: Hessian = -sum (hess s)/s + v v^T, hess s_k = -a_k(e gq^T + gq e^T + lambda_k P^T Hq_k P)
-            cross = np.zeros((self.n, self.n))
-            cross[1 : 1 + n_s, :] = (a / s)[:, None] * gqx
-            hess += cross + cross.T + p.T @ hq @ p + v.T @ v
+            grad -= v.sum(axis=0)
+            hess = px.T @ inner @ px + v.T @ v
+            cross = (a / s)[:, None] * gqx  # rows lambda_k of -sum (hess s_k) / s_k's cross terms
+            hess[1 : 1 + n_s, :] += cross
+            hess[:, 1 : 1 + n_s] += cross.T
+        else:
+            hess = px.T @ inner @ px
+        hess[np.diag_indices_from(hess)] += 1.0 / (x * x)
         return grad, hess
 
 
