@@ -378,11 +378,11 @@ def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
     u = x_mat.T  # u_k = B^-1 c_k
     qd = np.diag(q)
     y = np.zeros((k + 1, r, r))
-    v = (dual.m_det - dual.s_idx.size) * minv
-    for j, i in enumerate(dual.s_idx):
-        sp = data.a[i] * lam_k[i] / ev.s[j]  # B_k^-1 = B^-1 + sp u u^T
-        y[i] = ((1.0 + sp * qd[i]) / qd[i]) * np.outer(u[i], u[i])
-        v = v + minv - np.outer(u[i], u[i]) / qd[i]
+    s_i = dual.s_idx
+    us, qs = u[s_i], qd[s_i]
+    sp = data.a[s_i] * lam_k[s_i] / ev.s  # B_k^-1 = B^-1 + sp u u^T
+    y[s_i] = ((1.0 + sp * qs) / qs)[:, None, None] * (us[:, :, None] * us[:, None, :])
+    v = dual.m_det * minv - (us.T / qs) @ us  # V: each served block's PSD remainder, and B^-1 per other block
     y[k] = 0.5 * (v + v.T)
     y /= t
     y = _refine_powers(dual, y, t, float(x[0]), lam_k)
