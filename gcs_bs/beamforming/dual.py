@@ -25,6 +25,20 @@ keeps the beam ``w_k`` along ``u_k`` (along ``B^-1 h_k``) with every row value u
 the PSD remainder ``(B^-1 - u_k u_k^T / q_k) / t`` into V. The powers come from the dual
 directly (no ill-conditioned SINR system, NOTES 8).
 
+Convergence. The barrier is self-concordant (log det and log terms), so each damped Newton
+step lowers it by at least a constant (~0.09) and a centring costs O(distance in barrier value
+to the centre) steps, a few per increase of t along the path once centred. The cold start
+(``dual_barrier._cold_start``: mu above the harvest spectrum, lambda at a damped uplink fixed
+point) puts the first centre within reach for well-conditioned slots; near the SINR
+feasibility edge that distance is large (the centre at a small t lies far along a curved
+valley where the multipliers of UAS on nearly collinear channels must grow together: 280 of
+332 steps measured at K=32), so after ``budget`` cold steps the primal-dual method of
+``dual_pd`` takes over (its iteration count does not depend on that distance) and returns a
+near-optimal dual point, from which the barrier's centring at the matching t is short and
+ends on the central path, where the primal below is exact. A warm start that does not centre
+within 25 steps restarts cold. Whatever fails is reported as ``failed`` (with ``inf``
+gap/residual, never nan) and the caller falls back to Clarabel.
+
 Every solve is certified on the returned primal, recomputed from scratch: relative gap
 ``(d - p) / max(|d|, |p|) <= 1e-6`` and every row's violation <= 1e-9 relative. A dual-feasible
 ``x`` with ``d(x) < 0`` proves the primal infeasible (weak duality: its optimum is >= 0).
