@@ -89,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
         "auto: on with 2 or more CPUs)",
     )
     p.add_argument(
+        "--start-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wait this long for every vehicle's first report before flying without it (default 60)",
+    )
+    p.add_argument(
         "--inject-solver-failure",
         type=int,
         default=0,
@@ -150,6 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             controller_worker=worker,
             speedup=args.speedup,
             inject_solver_failure_every=args.inject_solver_failure,
+            start_timeout_s=args.start_timeout,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
         station = Station(config, transport, log)

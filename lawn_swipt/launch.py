@@ -194,6 +194,8 @@ class SitlRun:
             gcs_args += ["--speedup", repr(float(o.speedup))]
         if o.inject_solver_failure_every:
             gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
+        if o.start_timeout_s != 60.0:  # the vehicles' start timeout is the GCS's wait for them too
+            gcs_args += ["--start-timeout", str(o.start_timeout_s)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``

@@ -60,10 +60,14 @@ def search_split(
     max_solves: int,
     curvature: np.ndarray | None = None,
     stop: Callable[[], bool] | None = None,
+    max_infeasible: int = 3,
 ) -> tuple[SearchPoint, int, np.ndarray]:
     """BFGS ascent on ``log alpha`` from ``start``; ``evaluate`` solves one split (None when
     infeasible). Stops when the predicted gain of a step is below ``tolerance`` (relative) or
-    after ``max_solves`` solves. ``curvature`` (K,): the diagonal of the inverse Hessian a
+    after ``max_solves`` solves, or at the ``max_infeasible``-th infeasible trial: the split then
+    sits on the edge of the feasible set, where the SINR multipliers blow up and the model
+    with them, and the search would crawl on (each short step preceded by infeasible ones) to
+    ``max_solves`` for gains of ~1e-4 (the 20-UAS soak geometry). ``curvature`` (K,): the diagonal of the inverse Hessian a
     previous slot's search ended with (NaN where unknown), the first step's scale: along a
     flight it changes slowly, so the first step needs no backtracking. ``stop`` (the slot's
     budget) is asked before every solve: True ends the search on the best point so far
@@ -71,7 +75,7 @@ def search_split(
     search's diagonal for the next slot."""
     k = start.alpha.shape[0]
     free = np.flatnonzero(served & (start.alpha > 0))
-    best, solves = start, 0
+    best, solves, infeasible = start, 0, 0
     out = np.full(k, np.nan)
     if free.size == 0:
         return best, 0, out
@@ -108,6 +112,7 @@ def search_split(
             alpha[free] = np.exp(u_new)
             point = evaluate(alpha)
             solves += 1
+            infeasible += point is None
             if point is not None and point.value >= best.value + 1e-4 * t * predicted:
                 s = u_new - u
                 y = -(point.gradient[free] * point.alpha[free] - g_full)  # minus: BFGS on -F
@@ -122,7 +127,7 @@ def search_split(
                 best, moved = point, True
                 break
             t *= 0.25
-            if t * float(np.max(np.abs(d))) < 1e-7:
+            if t * float(np.max(np.abs(d))) < 1e-7 or infeasible >= max_infeasible:
                 break
         if not moved:
             break
