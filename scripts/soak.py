@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         t_started = time.monotonic() - t0
         thread = threading.Thread(target=_sampler, args=(run, args.sample_s, rows, stop, time.monotonic()), daemon=True)
         thread.start()
-        status = run.wait(timeout_s=args.duration + 300.0)
+        status = run.wait(timeout_s=3.0 * args.duration + 300.0)  # late slots stretch the wall time
         stop.set()
         thread.join(5)
     wall_s = time.monotonic() - t0
