@@ -25,6 +25,20 @@ keeps the beam ``w_k`` along ``u_k`` (along ``B^-1 h_k``) with every row value u
 the PSD remainder ``(B^-1 - u_k u_k^T / q_k) / t`` into V. The powers come from the dual
 directly (no ill-conditioned SINR system, NOTES 8).
 
+Convergence. The barrier is self-concordant (log det and log terms), so each damped Newton
+step lowers it by at least a constant (~0.09) and a centring costs O(distance in barrier value
+to the centre) steps, a few per increase of t along the path once centred. The cold start
+(``dual_barrier._cold_start``: mu above the harvest spectrum, lambda at a damped uplink fixed
+point) puts the first centre within reach for well-conditioned slots; near the SINR
+feasibility edge that distance is large (the centre at a small t lies far along a curved
+valley where the multipliers of UAS on nearly collinear channels must grow together: 280 of
+332 steps measured at K=32), so after ``budget`` cold steps the primal-dual method of
+``dual_pd`` takes over (its iteration count does not depend on that distance) and returns a
+near-optimal dual point, from which the barrier's centring at the matching t is short and
+ends on the central path, where the primal below is exact. A warm start that does not centre
+within 25 steps restarts cold. Whatever fails is reported as ``failed`` (with ``inf``
+gap/residual, never nan) and the caller falls back to Clarabel.
+
 Every solve is certified on the returned primal, recomputed from scratch: relative gap
 ``(d - p) / max(|d|, |p|) <= 1e-6`` and every row's violation <= 1e-9 relative. A dual-feasible
 ``x`` with ``d(x) < 0`` proves the primal infeasible (weak duality: its optimum is >= 0).
@@ -39,6 +53,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from gcs_bs.beamforming.dual_barrier import DualData, _cold_start, _Dual, _Eval, _feasible, _synchronised_t, dual_data
+from gcs_bs.beamforming.dual_pd import primal_dual
 
 __all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual"]
 
@@ -48,10 +63,15 @@ RESIDUAL_TOL = 1e-9
 #: The gap the path is followed to (the certificate then holds with two orders to spare).
 _GAP_TARGET = 3e-7
 _T_FACTOR = 10.0
-_WARM_GAP = 1e-2  # the warm start: the path's point at this relative gap
+# the warm start: the path's point at this relative gap (measured along the bench flights:
+# 15-20 % fewer warm Newton steps than from 1e-2, no more cold restarts)
+_WARM_GAP = 1e-4
 _FINAL_DECREMENT = 1e-3
+_PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
+_MAX_PD = 80
+_MAX_POLISH = 60
 _MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
-_MAX_NEWTON = 400
+_MAX_NEWTON = 120  # then the primal-dual method (dual_pd) from the cold start
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,10 +234,13 @@ def _follow(dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON) 
         factor = min(factor * 4.0, 1e4) if used <= 2 else (max(factor / 4.0, 4.0) if used > 4 else factor)
 
 
-def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
+def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MAX_NEWTON) -> DualSolution:
     """Follow the dual's central path to the target gap, recover and certify the primal
     (warm from ``start``: the previous solve's centred point at a moderate gap, when it is
-    feasible here; the path from there on costs a few Newton steps)."""
+    feasible here; the path from there on costs a few Newton steps). From the cold start the
+    barrier path gets ``budget`` Newton steps; if it stalls (near the feasibility edge), the
+    primal-dual method (``dual_pd``, at most ``budget`` iterations) takes over from the cold
+    start and hands its point back to the barrier path for the certified polish."""
     dual = _Dual(data)
     path = None
     steps = 0
@@ -234,9 +257,14 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
         if x is None:
             return _failed(dual, _cold_start(dual), steps)
         t = _synchronised_t(dual, x) or dual.degree / max(abs(float(dual.cost @ x)), 1e-300)
-        path = _follow(dual, x, t)
-        if path is None:
-            return _failed(dual, x, steps)
+        path = _follow(dual, x, t, budget)
+        if path is None or path.status == "failed":  # the barrier cannot follow the path
+            steps += 0 if path is None else path.steps
+            path, pd_steps = _primal_dual(dual, x, budget)
+            steps += pd_steps
+            if path is None:
+                return _failed(dual, x, steps)
+            path.steps = 0
     path.steps += steps
     if path.status == "infeasible":
         return _infeasible(dual, path.x, path.steps)
@@ -253,6 +281,22 @@ def solve_dual(data: DualData, start: DualStart | None = None) -> DualSolution:
             break
         sol = _recover(dual, path, path.steps)
     return sol
+
+
+def _primal_dual(dual: _Dual, x0: np.ndarray, budget: int) -> tuple[_Path | None, int]:
+    """The primal-dual method (``dual_pd``) from ``x0`` to a moderate gap, then the barrier
+    path from its point (near the optimum the barrier's centring is quick, and its central
+    primal is what :func:`_recover` builds and certifies). Returns the path (None: the method
+    failed) and the Newton steps taken (the method's iterations and the path's)."""
+    res = primal_dual(dual, x0, _PD_GAP, min(budget, _MAX_PD))
+    ev = dual.evaluate(res.x, 1.0) if res.status != "failed" else None
+    if ev is None:
+        return None, res.iterations
+    if res.status == "infeasible":
+        return _Path(dual, res.x, 1.0, ev, status="infeasible"), res.iterations
+    t = _synchronised_t(dual, res.x) or 1.0 / res.mu
+    path = _follow(dual, res.x, t, _MAX_POLISH)
+    return path, res.iterations + (0 if path is None else path.steps)
 
 
 def _lam_nu(dual: _Dual, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -274,16 +318,30 @@ def _empty(dual: _Dual) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros((dual.k + 1, dual.r, dual.r)), np.zeros((dual.k, dual.k + 1))
 
 
+def _finite_or_inf(v: float) -> float:
+    return v if math.isfinite(v) else math.inf
+
+
 def _failed(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    """No primal point: gap and residual are ``inf`` (never nan: a certificate that fails says
+    so with numbers that compare as failing), the dual objective that of ``x``."""
     y, rec = _empty(dual)
-    nan = math.nan
-    return DualSolution(y, rec, _certificate(dual, x, "failed", nan, nan, nan, nan, steps), None)
+    d_val = _finite_or_inf(float(dual.cost @ x))
+    return DualSolution(y, rec, _certificate(dual, x, "failed", math.inf, math.inf, d_val, -math.inf, steps), None)
 
 
 def _infeasible(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
+    """The proof is ``x`` (dual feasible, ``d(x) < 0``); no primal point: gap and residual
+    ``inf``, the primal objective ``-inf`` (the supremum over an empty set)."""
     y, rec = _empty(dual)
     d_val = float(dual.cost @ x)
-    return DualSolution(y, rec, _certificate(dual, x, "infeasible", math.nan, math.nan, d_val, math.nan, steps), None)
+    cert = _certificate(dual, x, "infeasible", math.inf, math.inf, d_val, -math.inf, steps)
+    return DualSolution(y, rec, cert, None)
+
+
+def _quad_forms(c: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``out[k, b] = c_k^T y_b c_k`` for a stack of blocks (batched products, not a 3-operand einsum)."""
+    return np.sum((c @ y) * c, axis=2).T
 
 
 def _refine_powers(dual: _Dual, y: np.ndarray, t: float, mu: float, lam_k: np.ndarray) -> np.ndarray:
@@ -300,7 +358,7 @@ def _refine_powers(dual: _Dual, y: np.ndarray, t: float, mu: float, lam_k: np.nd
     pw = np.einsum("kii->k", y[s_idx])  # beam powers (traces of the rank-one blocks)
     safe = np.where(pw > 0, pw, 1.0)
     dirs = y[s_idx] / safe[:, None, None]  # unit-trace rank-one directions
-    g = np.einsum("kr,jrs,ks->kj", c[s_idx], dirs, c[s_idx])  # (n_S, n_S) c_k^T D_j c_k
+    g = _quad_forms(c[s_idx], dirs)  # (n_S, n_S) c_k^T D_j c_k
     a_mat = np.diag(data.a[s_idx] * np.diag(g)) - g
     other = y[-1]  # V
     interf = np.einsum("kr,rs,ks->k", c[s_idx], other, c[s_idx])
@@ -334,15 +392,15 @@ def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
     u = x_mat.T  # u_k = B^-1 c_k
     qd = np.diag(q)
     y = np.zeros((k + 1, r, r))
-    v = (dual.m_det - dual.s_idx.size) * minv
-    for j, i in enumerate(dual.s_idx):
-        sp = data.a[i] * lam_k[i] / ev.s[j]  # B_k^-1 = B^-1 + sp u u^T
-        y[i] = ((1.0 + sp * qd[i]) / qd[i]) * np.outer(u[i], u[i])
-        v = v + minv - np.outer(u[i], u[i]) / qd[i]
+    s_i = dual.s_idx
+    us, qs = u[s_i], qd[s_i]
+    sp = data.a[s_i] * lam_k[s_i] / ev.s  # B_k^-1 = B^-1 + sp u u^T
+    y[s_i] = ((1.0 + sp * qs) / qs)[:, None, None] * (us[:, :, None] * us[:, None, :])
+    v = dual.m_det * minv - (us.T / qs) @ us  # V: each served block's PSD remainder, and B^-1 per other block
     y[k] = 0.5 * (v + v.T)
     y /= t
     y = _refine_powers(dual, y, t, float(x[0]), lam_k)
-    received = np.einsum("kr,brs,ks->kb", c, y, c)
+    received = _quad_forms(c, y)
     # the certificate, from the blocks alone
     total = received.sum(axis=1)
     own = received[np.arange(k), np.arange(k)]
@@ -357,6 +415,9 @@ def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
         e_i = dual.e_idx
         viol.extend(((data.e[e_i] - total[e_i]) / np.maximum(np.abs(data.e[e_i]), 1.0)).tolist())
     resid = max(0.0, max(viol))
+    gap, resid = _finite_or_inf(gap), _finite_or_inf(resid)  # nan rows (a non-finite block) fail as inf
+    if not math.isfinite(p_val):
+        gap = math.inf
     ok = abs(gap) <= GAP_TOL and resid <= RESIDUAL_TOL and bool(np.all(np.isfinite(y)))
     cert = _certificate(dual, x, "optimal" if ok else "failed", gap, resid, d_val, p_val, steps)
     mid = path.mid if path.mid is not None else (x.copy(), t)
