@@ -63,9 +63,9 @@ RESIDUAL_TOL = 1e-9
 #: The gap the path is followed to (the certificate then holds with two orders to spare).
 _GAP_TARGET = 3e-7
 _T_FACTOR = 10.0
-# the warm start: the path's point at this relative gap (measured along the bench flights:
-# 15-20 % fewer warm Newton steps than from 1e-2, no more cold restarts)
-_WARM_GAP = 1e-4
+# the warm start: the path's point at this relative gap (measured in the K=16 AO: from 1e-3 or
+# 1e-4 a third of the warm starts fail and restart cold, from 3e-2 more steps)
+_WARM_GAP = 1e-2
 _FINAL_DECREMENT = 1e-3
 _PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
 _MAX_PD = 80
