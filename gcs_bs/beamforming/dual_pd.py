@@ -18,9 +18,12 @@ The primal-dual method never minimises a fixed barrier: the dual iterate stays s
 feasible (``Z`` is computed from ``x``), the primal moves with it (the HKM step removes the
 primal residual at a full step), and Mehrotra's centring ``sigma = (mu_aff / mu)^3`` chooses
 per iteration how far to go; the iteration count is that of a generic SDP interior-point
-method (20-40), bounded by the duality measure's geometric decrease, not by the barrier's
-level-set distance. It returns the dual point at a small duality measure; the caller recovers
-and certifies the primal exactly as for the barrier path (``1 / mu`` playing ``t``).
+method (measured: 8-12 on ordinary slots, up to ~60 at 95 % of the SINR edge at K=32), set by
+the duality measure's geometric decrease, not by the barrier's level-set distance. It returns
+the dual point at a moderate duality measure; the caller (``dual._primal_dual``) continues the
+barrier path from there, and that path's central primal is what is recovered and certified.
+Limitation: without a homogeneous embedding, a problem that is infeasible or feasible only in
+a sliver makes the primal steps stall (~1e-3); the iteration cap then reports ``failed``.
 """
 
 from __future__ import annotations
