@@ -16,11 +16,22 @@ from lawn_swipt.cli.common import (
     check_mavlink_out,
     check_scheme,
     check_speedup,
+    fleet_from_args,
     positive_seconds,
     scenario_from_args,
 )
 
 __all__ = ["register"]
+
+
+def _operator_port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535 - 64:
+        raise argparse.ArgumentTypeError(f"expected a UDP port 1..65471 (PORT+i for each UAS), got {text!r}")
+    return port
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,6 +52,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds at most")
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    p.add_argument(
+        "-n",
+        "--uas",
+        dest="n_uas",
+        type=int,
+        default=None,
+        metavar="K",
+        help="fly K UAS: the scenario's first K, and beyond its fleet UAS with seeded starts and goals "
+        "(copies of its last UAS; the same seed gives the same fleet)",
+    )
+    p.add_argument(
+        "--start",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="start position (m) of the first UAS, repeated for the next ones in order",
+    )
+    p.add_argument(
+        "--goal",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="destination (m) of the first UAS, repeated for the next ones in order",
+    )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         "--lockstep",
@@ -83,6 +118,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_vehicle_safety_arguments(p)
     p.add_argument(
+        "--operator-port",
+        type=_operator_port,
+        default=None,
+        metavar="PORT",
+        help="an operator link for tools that cannot sign (MAVSDK, MAVProxy): the i-th UAS (0-based) accepts "
+        "unsigned commands on UDP PORT+i of the vehicles' bind host, never on its BS link (default: none)",
+    )
+    p.add_argument(
         "--inject-solver-failure",
         type=int,
         default=0,
@@ -103,7 +146,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.inject_solver_failure < 0:
         raise LaunchError(f"--inject-solver-failure must be >= 0, got {args.inject_solver_failure}")
-    scenario = scenario_from_args(args)
+    scenario = fleet_from_args(scenario_from_args(args), args)
     check_mavlink_out(args)
     positive_seconds("--duration", args.duration)
     check_scheme(args.scheme)
@@ -130,6 +173,7 @@ def _run(args: argparse.Namespace) -> int:
         key_file=str(args.key_file) if args.key_file is not None else None,
         fence=args.fence,
         failsafe_action=args.failsafe_action,
+        operator_port=args.operator_port,
         inject_solver_failure_every=args.inject_solver_failure,
     )
     with (
