@@ -70,7 +70,10 @@ _FINAL_DECREMENT = 1e-3
 _PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
 _MAX_PD = 80
 _MAX_POLISH = 60
-_MAX_WARM = 25  # a warm start that needs more Newton steps restarts cold
+# a warm start that needs more Newton steps restarts cold (measured: 40 instead of 25 takes the
+# default flight from 30402 to 26634 Newton steps and the K=32 flight's warm solves from 69-71 to
+# 27 steps when they were failing at 25; the K=16 AO unchanged)
+_MAX_WARM = 40
 _MAX_NEWTON = 120  # then the primal-dual method (dual_pd) from the cold start
 
 
