@@ -39,6 +39,7 @@ from pathlib import Path
 
 from lawn_swipt.errors import LaunchError
 from lawn_swipt.mavlink_router import MavlinkRouter, parse_out_endpoint
+from protocol.process import child_env
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
@@ -186,6 +187,7 @@ class SitlRun:
                 stderr=err,
                 stdin=subprocess.DEVNULL,
                 text=True,
+                env=child_env(),
             )
         return proc
 

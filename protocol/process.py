@@ -17,12 +17,26 @@ from protocol.scenario_load import load_scenario, with_overrides
 
 __all__ = [
     "STOP_SIGNALS",
+    "THREAD_ENV",
+    "child_env",
     "host_port",
     "install_stop_handlers",
     "load_run_scenario",
     "parent_watch",
     "write_ready_file",
 ]
+
+#: One BLAS/OpenMP thread per process. Every process here solves small dense problems (the
+#: beamforming duals, the MPC, the vehicle's fence): OpenBLAS's worker threads only spin, doubling
+#: a K=16 dual solve's CPU time (8-9 ms vs 4.2-4.7 ms), and the GCS, its controller worker and
+#: every vehicle share the same cores. One thread also fixes BLAS's summation order.
+THREAD_ENV: dict[str, str] = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for a child process: :data:`THREAD_ENV` unless the user set those variables, then ``extra``."""
+    return {**THREAD_ENV, **os.environ, **(extra or {})}
+
 
 #: The signals that end a process cleanly (its log finished): Ctrl-C, kill, and a closed terminal.
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)

@@ -29,6 +29,7 @@ import numpy as np
 from gcs_bs.control.base import Command, ControlError
 from gcs_bs.control.factory import make_controller
 from gcs_bs.planner.reference import Reference
+from protocol.process import child_env
 from protocol.scenario import Scenario
 
 __all__ = ["ControllerWorkerError", "LocalControllers", "WorkerControllers", "make_controller_bank"]
@@ -134,7 +135,7 @@ class WorkerControllers:
     ) -> None:
         ours, theirs = socket.socketpair()
         root = str(Path(__file__).resolve().parents[2])  # where gcs_bs is importable from
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+        env = child_env({"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)})
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "gcs_bs.control.bank", str(theirs.fileno())],
             pass_fds=(theirs.fileno(),),

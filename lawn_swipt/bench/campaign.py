@@ -63,9 +63,9 @@ def run(args: argparse.Namespace) -> int:
 
     from distributed import LocalCluster
 
-    from lawn_swipt.campaign.engine import THREAD_ENV
     from lawn_swipt.cli.common import write_json
     from lawn_swipt.errors import UsageError
+    from protocol.process import THREAD_ENV
 
     if min(args.jobs, args.slots, args.noop_jobs, args.repeats) < 1:
         raise UsageError("--jobs, --slots, --noop-jobs and --repeats must be >= 1")

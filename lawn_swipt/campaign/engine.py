@@ -34,9 +34,9 @@ from lawn_swipt.campaign.jobs import expand_jobs, job_key, prepare, run_job, sha
 from lawn_swipt.campaign.results import campaign_header, read_record, write_campaign, write_record
 from lawn_swipt.campaign.spec import CampaignSpec
 from lawn_swipt.errors import UsageError
+from protocol.process import THREAD_ENV
 
 __all__ = [
-    "THREAD_ENV",
     "CampaignOutcome",
     "EngineOptions",
     "machine_workers",
@@ -44,9 +44,6 @@ __all__ = [
     "run_jobs",
     "run_records",
 ]
-
-#: The environment of every LocalCluster worker: one BLAS/OpenMP thread.
-THREAD_ENV: dict[str, str] = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 @dataclass(frozen=True)
