@@ -10,6 +10,7 @@ costs little more than the clusters' start-up. Tables are compared cell by cell 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -120,7 +121,14 @@ def cluster(tmp_path_factory):
         stdout=subprocess.DEVNULL,
         stderr=(folder / "scheduler.log").open("w"),
     )
-    wait_until(sched_file.exists, 60, "the scheduler file")
+
+    def _address() -> str | None:  # the scheduler writes its file non-atomically: wait for a whole one
+        with contextlib.suppress(OSError, yaml.YAMLError):
+            data = yaml.safe_load(sched_file.read_text())
+            return data.get("address") if isinstance(data, dict) else None
+        return None
+
+    wait_until(lambda: _address() is not None, 60, "the scheduler file")
     for name in ("wA", "wB"):
         procs[name] = subprocess.Popen(
             [
@@ -143,7 +151,7 @@ def cluster(tmp_path_factory):
         )
     from distributed import Client
 
-    address = yaml.safe_load(sched_file.read_text())["address"]
+    address = _address()
     with Client(address, timeout="30s", set_as_default=False) as client:
         client.wait_for_workers(2, timeout=scaled_s(60))
         yield address, client, procs
@@ -324,3 +332,26 @@ def test_a_job_that_raises_is_kept_failed_with_its_traceback(tmp_path, capsys):
     spec.write_text("kind: slot-sweep\nschemes: [exact]\n" + grid)
     assert main(["campaign", "run", str(spec), "--out", str(out), "--workers", "0"]) == 2
     assert "holds another campaign" in capsys.readouterr().err
+
+
+def test_parquet_table_holds_the_csv_table_typed(specs, oracle, tmp_path):
+    """`collect` with pyarrow (the test extra installs it) writes the same table as Parquet, typed."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    _run(specs["sweep"], tmp_path, workers=0)
+    assert write_table(tmp_path).suffix == ".parquet"  # auto picks Parquet when pyarrow imports
+    table = pq.read_table(tmp_path / "table.parquet")
+    rows = [{k: v for k, v in row.items() if not k.endswith("wall_s")} for row in table.to_pylist()]
+    assert table.schema.field("seed").type == "int64" and table.schema.field("sum_harvest_w").type == "double"
+    assert len(rows) == len(oracle["sweep"])
+    for got, want in zip(rows, oracle["sweep"], strict=True):
+        assert set(got) == set(want)
+        for column, text in want.items():
+            value = got[column]
+            if value is None:
+                assert text == "", column
+            elif isinstance(value, bool):
+                assert text == ("true" if value else "false"), column
+            elif isinstance(value, float):
+                assert value == float(text), column  # CSV holds repr(float): exact round trip
+            else:
+                assert str(value) == text, column
