@@ -180,6 +180,7 @@ class VehicleFlight(VehicleTelemetry):
                 (float(state[0]), float(state[1])),
             )
             self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        self._landed_logged = True
         self._was_on_ground = True
         self.send_streams(force=True)  # disarmed, standby, on the ground
 
@@ -233,15 +234,17 @@ class VehicleFlight(VehicleTelemetry):
         self.failsafe_guide = guide
         self._guided_mode = self.phase.mode
 
-    def _note_touchdown(self) -> None:
-        """A landing that ended on the ground (a descent, a forced disarm): logged once, streamed at once;
-        a takeoff that left it: the slot clock runs on (:meth:`_self_paced`)."""
+    def _note_touchdown(self, log_it: bool = True) -> None:
+        """A landing that ended on the ground (a descent, a forced disarm): logged once (unless
+        ``log_it`` is False), streamed at once; a takeoff that left it: the slot clock runs on
+        (:meth:`_self_paced`)."""
         on_ground = self.phase.on_the_ground
         if on_ground and not self._was_on_ground:
             st = self.truth.state
-            if self.log is not None:
+            if self.log is not None and log_it and not self._landed_logged:
                 rec = LandedRecord(self.next_slot, self.last_decoded_slot, "land", (float(st[0]), float(st[1])))
                 self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+                self._landed_logged = True
             self.send_streams(force=True)
         self._was_on_ground = on_ground
 

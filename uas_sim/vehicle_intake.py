@@ -274,13 +274,15 @@ class VehicleIntake(VehicleOwnClock):
             self.counters.foreign_commands += 1
             return
         reason = int(msg.reason)
-        if not self.landed:
-            self.phase.touchdown("end of run")
+        if not self.landed or not self._landed_logged:
+            if not self.landed:
+                self.phase.touchdown("end of run")
             self._was_on_ground = True
             self.failsafe = False
             self._next_hold_wall = math.inf
             st = self.truth.state
-            if self.log is not None:
+            if self.log is not None and not self._landed_logged:
+                self._landed_logged = True
                 self._deferred.append(
                     (
                         self.log.write_record,

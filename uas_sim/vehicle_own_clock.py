@@ -100,7 +100,11 @@ class VehicleOwnClock(VehicleFlight):
             return  # flying slots, or the BS's (its slots carry the streams, a slow slot is no idle time)
         if ph.landed_state in (md.MAV_LANDED_STATE_TAKEOFF, md.MAV_LANDED_STATE_LANDING):
             ph.climb_or_descend(min(dt, 1.0))
-            self._note_touchdown()
+            # An idle descent (an arrived UAS landing in place) flies no slot, so no simulated time
+            # passes: whether it touches down before the run ends depends on the wall clock only.
+            # Its LandedRecord is written with the run's end (a simulated slot), so that the same
+            # seed gives the same log on a busy machine and an idle one.
+            self._note_touchdown(log_it=False)
         if (
             ph.mode == md.OFFBOARD
             and ph.airborne

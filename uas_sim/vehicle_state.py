@@ -125,6 +125,8 @@ class VehicleState:
         self._last_idle_wall = wall_s()
         self._last_command_wall = -math.inf
         self._was_on_ground = self.phase.on_the_ground
+        #: whether this flight's LandedRecord is written (once; the end of the run writes it if not)
+        self._landed_logged = False
         self._arrived = False
         #: True once the process that launched this vehicle has ended (the main sets it)
         self.parent_gone: Callable[[], bool] = lambda: False
