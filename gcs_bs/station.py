@@ -525,7 +525,10 @@ class Station:
         reason = END_REASONS.get(r.end_reason, END_REASON_STOPPED)
         t_s = r.slots * self.dt_s
         targets = {k: t.address for k, t in self.fleet.tracks.items() if t.address is not None}
-        ack_ids = self.codec.message_ids(END_OF_RUN_ACK)
+        # The acks, and what the station verifies in every slot: a vehicle's last telemetry (its
+        # landing's COMMAND_ACK and STATUSTEXT beside a signed HEARTBEAT) is then logged whole, not
+        # cut as a rejected datagram.
+        ack_ids = self._apply_ids | self.codec.message_ids(END_OF_RUN_ACK)
         acked: set[int] = set()
         for _ in range(END_OF_RUN_REPEATS):
             pending = [k for k in targets if k not in acked]
