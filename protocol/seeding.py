@@ -15,11 +15,12 @@ decode draw of UAS k, n     ``[seed, run, k, n, 1]`` the vehicle's receiver, one
 random-ps scheme's splits   ``[seed, 0, 0, 2]``      the station's ``SlotDecider``
 one-slot tools              ``seed``                 ``lawn-swipt slot``, ``bench slot``, sweeps
 random scenario ``seed``    ``[seed, 0, 0, 3]``      ``protocol.scenario_random`` (its retries too)
+figure bootstrap            ``[seed, 0, 0, 4]``      ``lawn-swipt campaign plot``'s bootstrap CIs
 ==========================  =======================  ==============================================
 
 The words never collide: a wind stream has three words with ``k >= 1``, the entry points
 three with 0 last, the decode draws five and the random-ps and random-scenario streams four
-(last word 2 and 3). The in-process
+(last word 2, 3 and 4). The in-process
 ``track`` loop and the networked vehicle use the same wind stream, so both fly the same
 wind; each decode draw has its own stream so a lost or reordered datagram never shifts the
 draws of later slots; every controller of one Monte Carlo run sees the same wind and entry
@@ -30,11 +31,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["decode_uniform", "entry_point_rng", "random_ps_rng", "scenario_rng", "tool_rng", "wind_rng"]
+__all__ = [
+    "bootstrap_rng",
+    "decode_uniform",
+    "entry_point_rng",
+    "random_ps_rng",
+    "scenario_rng",
+    "tool_rng",
+    "wind_rng",
+]
 
 _DECODE_STREAM = 1
 _RANDOM_PS_STREAM = 2
 _SCENARIO_STREAM = 3
+_BOOTSTRAP_STREAM = 4
 
 
 def wind_rng(seed: int, uas_id: int, seed_index: int = 0) -> np.random.Generator:
@@ -67,3 +77,8 @@ def tool_rng(seed: int) -> np.random.Generator:
     """The Generator of a one-slot tool (``slot``, ``bench slot``, the sweeps): random-ps splits
     and a bench's synthetic positions."""
     return np.random.default_rng(seed)
+
+
+def bootstrap_rng(seed: int) -> np.random.Generator:
+    """The Generator of a figure's bootstrap resamples (``campaign plot --seed seed``)."""
+    return np.random.default_rng([seed, 0, 0, _BOOTSTRAP_STREAM])
