@@ -36,14 +36,23 @@ class RmseSummary:
 
 
 def rmse_summaries(table: CampaignTable, rng: np.random.Generator) -> list[RmseSummary]:
-    """Per controller (in table order): the RMSE values with bootstrap CIs over seeds."""
+    """Per controller (in table order): the RMSE values over the seeds every controller has,
+    with bootstrap CIs over seeds."""
     table.require(TRACK_COLUMNS, "Fig. 4 (RMSE CDF)")
     seeds = table.col("seed")
     ctrl = table.col("controller")
     rmse = table.col("rmse_m").astype(float)
+    labels = list(dict.fromkeys(ctrl.tolist()))
+    # Only the seeds every controller flew (common random numbers: the same entries and wind).
+    common = (
+        set.intersection(*({s for s, c in zip(seeds.tolist(), ctrl.tolist(), strict=True) if c == k} for k in labels))
+        if labels
+        else set()
+    )
+    same = np.isin(seeds, sorted(common))
     out = []
-    for c in dict.fromkeys(ctrl.tolist()):
-        m = (ctrl == c) & np.isfinite(rmse)
+    for c in labels:
+        m = (ctrl == c) & np.isfinite(rmse) & same
         v, s = rmse[m], seeds[m]
         out.append(
             RmseSummary(
@@ -64,6 +73,7 @@ def plot_rmse_cdf(summaries: list[RmseSummary], png: Path, csv_path: Path, subti
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(7.0, 5.0), dpi=110)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -72,21 +82,28 @@ def plot_rmse_cdf(summaries: list[RmseSummary], png: Path, csv_path: Path, subti
         v, y = ecdf(s.rmse_m)
         lo, hi = np.clip(y - s.dkw, 0, 1), np.clip(y + s.dkw, 0, 1)
         col = colours[i % len(colours)]
-        label = f"{s.controller}: median {s.median.estimate:.3f} m [{s.median.low:.3f}, {s.median.high:.3f}]"
-        ax.step(np.r_[v[0], v], np.r_[0.0, y], where="post", color=col, label=label, lw=1.4)
-        ax.fill_between(v, lo, hi, step="post", color=col, alpha=0.15, lw=0)
+        label = f"{s.controller}: {s.median.estimate:.3f} m [{s.median.low:.3f}, {s.median.high:.3f}]"
+        ax.step(np.r_[v[0], v], np.r_[0.0, y], where="post", color=col, label=label, lw=1.5)
+        ax.fill_between(v, lo, hi, step="post", color=col, alpha=0.07, lw=0)
+        for edge in (lo, hi):  # the band's edges, thin, so four overlapping bands stay readable
+            ax.step(v, edge, where="post", color=col, lw=0.6, ls=":")
         rows += [
             (s.controller, f"{a:.6f}", f"{b:.6f}", f"{c:.6f}", f"{d:.6f}")
             for a, b, c, d in zip(v, y, lo, hi, strict=True)
         ]
     ax.set_xscale("log")  # a few runs with large errors would otherwise squash the bulk
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.tick_params(axis="x", which="minor", labelsize=7)
     ax.set_xlabel("RMSE of position to the reference, m (log scale)")
     ax.set_ylabel("CDF")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="lower right", title=f"median [{CI_LEVEL:.0%} bootstrap CI over seeds]", title_fontsize=8)
+    ax.legend(
+        fontsize=8, loc="lower right", title=f"median RMSE [{CI_LEVEL:.0%} bootstrap CI over seeds]", title_fontsize=8
+    )
     n = max((s.rmse_m.size for s in summaries), default=0)
-    title = f"Fig. 4: tracking RMSE CDF, shaded: {CI_LEVEL:.0%} DKW band (n = {n} per controller)"
+    title = f"Fig. 4: tracking RMSE CDF; dotted: {CI_LEVEL:.0%} DKW band (n = {n} UAS flights per controller)"
     ax.set_title(title + (f"\n{subtitle}" if subtitle else ""), fontsize=9)
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)

@@ -1,14 +1,15 @@
-"""The ``campaign plot`` subcommand: options, and the command that writes and summarises the figures."""
+"""``lawn-swipt campaign plot DIR --out FIGDIR``: the paper's figures from a collected campaign table
+(registered by :mod:`lawn_swipt.cli.campaign_cmd`; the figures: :mod:`lawn_swipt.campaign.figures`)."""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
-__all__ = ["register_plot"]
+__all__ = ["register"]
 
 
-def register_plot(subparsers: Any) -> None:
+def register(subparsers: Any) -> None:
     """Add ``plot DIR --out FIGDIR`` to the ``campaign`` command's subparsers."""
     p = subparsers.add_parser(
         "plot",
