@@ -90,11 +90,16 @@ def run_flight(
 
     Returns per-slot arrays: ``harvest_w`` (sum P^e), ``objective`` (sum ell / sum P^e, 1/W),
     ``iterations``, ``served`` / ``feasible`` counts, ``served_mask`` and ``harvest_uas_w`` (N, K), ``wall_s``, the slot ``index`` and
-    ``t_s``, and ``histories`` (sum P^e after every AO iteration, W).
+    ``t_s``, and ``histories`` (sum P^e after every AO iteration, W). A slot whose solver fails
+    (``SolverFailure``: the paper scheme's cvxpy/Clarabel steps do, now and then) gets the
+    station's safe decision (``fallback.fallback_decision``) and ``fallback`` 1, so one slot
+    never loses a flight's results.
     """
     import warnings
 
     from gcs_bs.beamforming import SlotOptimiser, SlotRequest
+    from gcs_bs.beamforming.fallback import fallback_decision
+    from gcs_bs.solver_guard import SolverFailure
     from protocol.link import required_rate
     from protocol.seeding import tool_rng
 
@@ -105,11 +110,16 @@ def run_flight(
     rng = tool_rng(scenario.seed)
     prev = None
     harvest, objective, iters, served, feasible, wall, masks = [], [], [], [], [], [], []
-    histories, per_uas = [], []
+    histories, per_uas, fallbacks = [], [], []
     for n in range(slots.index.shape[0]):
         req = SlotRequest.build(slots.position_m[n], slots.altitude_m, rate, 1.0, slots.eta)
         t0 = time.perf_counter()
-        d = opt.solve(req, scheme, previous=prev if warm_start else None, rng=rng)
+        try:
+            d = opt.solve(req, scheme, previous=prev if warm_start else None, rng=rng)
+            fallbacks.append(0)
+        except SolverFailure:  # as the station answers it: the closed-form safe decision, counted
+            d, _ = fallback_decision(opt, req, scheme, prev if warm_start else None)
+            fallbacks.append(1)
         wall.append(time.perf_counter() - t0)
         prev = d
         harvest.append(d.sum_harvested_w)
@@ -129,6 +139,7 @@ def run_flight(
         "harvest_uas_w": np.array(per_uas),
         "feasible": np.array(feasible),
         "wall_s": np.array(wall),
+        "fallback": np.array(fallbacks, dtype=int),
         "index": slots.index.copy(),
         "t_s": slots.t_s.copy(),
         "histories": histories,

@@ -47,13 +47,19 @@ def _rows_of(table: CampaignTable, kinds: tuple[str, ...], needed: tuple[str, ..
     return table if table.has(*needed) else None
 
 
-def _defaults() -> tuple[float, float]:
-    """dt and the D/l rate floor of the packaged scenario (the sweeps' fixed settings)."""
+def _defaults(table: CampaignTable) -> tuple[float, float, dict[str, str]]:
+    """dt, the D/l rate floor and each sweep's fixed-settings line, of the packaged scenario when
+    the table's flights are all of it (else no settings line: they may differ per scenario)."""
+    from gcs_bs.beamforming.sweep_plot import fixed_settings_text
     from protocol.mavlink import command_frame_bits
     from protocol.scenario_load import load_scenario
 
     sc = load_scenario(None)
-    return sc.control.dt_s, command_frame_bits(False) / sc.link.blocklength
+    bits = command_frame_bits(False)
+    default = not table.has("scenario") or set(table.col("scenario").astype(str).tolist()) <= {"default"}
+    lines = {k: fixed_settings_text(k, sc, bits) if default else "" for k in ("pmax", "antennas", "threshold")}
+    lines["flight"] = fixed_settings_text("none", sc, bits) if default else ""
+    return sc.control.dt_s, bits / sc.link.blocklength, lines
 
 
 def _fmt_ci(ci, scale: float = 1.0, unit: str = "") -> str:
@@ -87,7 +93,7 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
         results.append(PlotResult(png, csv_path, lines))
     if slots is None:
         return results
-    dt_s, floor = _defaults()
+    dt_s, floor, fixed = _defaults(slots)
     if slots.has("control.dt_s"):
         dt_s = float(np.nanmedian(slots.col("control.dt_s").astype(float)))
     if slots.has("warm_start"):
@@ -96,12 +102,24 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
         cold = np.full(len(slots), not bool(slots.option("warm_start", True)))
     if np.any(cold):
         png, csv_path = out / "convergence.png", out / "convergence.csv"
-        summary = plot_convergence(slots.where(cold), png, csv_path)
+        summary = plot_convergence(slots.where(cold), png, csv_path, fixed["flight"])
         lines = tuple(f"{s}: AO iterations {_fmt_ci(ci)}, max {mx}" for s, (ci, mx) in summary.items())
         results.append(PlotResult(png, csv_path, lines))
     warm = slots.where(~cold)
-    if not len(warm):
-        return results
+    if len(warm):
+        results += _warm_figures(warm, out, reference, dt_s, floor, fixed)
+    fallbacks = _fallback_lines(slots)
+    if fallbacks and results:  # printed with the last figure drawn from these slots
+        last = results[-1]
+        results[-1] = PlotResult(last.png, last.csv, last.lines + fallbacks)
+    return results
+
+
+def _warm_figures(
+    warm: CampaignTable, out: Path, reference: str, dt_s: float, floor: float, fixed: dict[str, str]
+) -> list[PlotResult]:
+    """Figs. 7-9 for every swept key, or Fig. 6 when none is swept."""
+    results: list[PlotResult] = []
     schemes = list(dict.fromkeys(warm.col("scheme").tolist()))
     ref = reference if reference in schemes else schemes[0]
     swept = [k for k in AXES if warm.has(k) and len(warm.distinct(k)) > 1]
@@ -114,7 +132,7 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
         view = slot_view(warm.where(keep), key)
         short = AXES[key][0]
         png, csv_path = out / f"{short}.png", out / f"{short}.csv"
-        points = plot_value_sweep(view, ref, dt_s, png, csv_path, rate_floor=floor)
+        points = plot_value_sweep(view, ref, dt_s, png, csv_path, rate_floor=floor, subtitle=fixed[short])
         lines = tuple(
             f"{short} {p.x:g} {p.scheme}: energy/slot {_fmt_ci(p.harvest_w, dt_s * 1e6, ' uJ')}, served "
             f"{_fmt_ci(p.served)}, vs {ref} at equal served sets {_fmt_ci(p.ratio_equal)} on {p.n_equal}/{p.n_slots}"
@@ -124,10 +142,23 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
     if not swept:
         view = slot_view(warm, None)
         png, csv_path = out / "objective.png", out / "objective.csv"
-        means = plot_objective(view, png, csv_path)
+        means = plot_objective(view, png, csv_path, fixed["flight"])
         lines = tuple(f"{s}: mean normalised objective {_fmt_ci(m, unit=' 1/W')}" for s, m in means.items())
         results.append(PlotResult(png, csv_path, lines))
     return results
+
+
+def _fallback_lines(slots: CampaignTable) -> tuple[str, ...]:
+    """Per scheme, how many slots took the station's safe decision (their solver failed)."""
+    if not slots.has("fallback"):
+        return ()
+    fb = slots.col("fallback").astype(float) > 0
+    lines = []
+    for s in dict.fromkeys(slots.col("scheme").tolist()):
+        mine = slots.col("scheme") == s
+        if np.any(fb & mine):
+            lines.append(f"{s}: {int(np.sum(fb & mine))} of {int(np.sum(mine))} slots took the safe fallback decision")
+    return tuple(lines)
 
 
 def plot_campaign(source: str | Path, out: str | Path, seed: int = 0, reference: str = "exact") -> list[PlotResult]:

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import csv
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +59,9 @@ def _err(cis: list[MeanCI], scale: float) -> tuple[np.ndarray, np.ndarray]:
     return est, np.vstack([np.nan_to_num(est - lo), np.nan_to_num(hi - est)])
 
 
-def _finish(fig: Any, title: str, note: str, png: Path) -> None:
+def _finish(fig: Any, title: str, note: str, png: Path, subtitle: str = "") -> None:
+    if subtitle:
+        title += "\n" + textwrap.fill(subtitle, width=110 if fig.get_figwidth() > 9 else 80)
     fig.suptitle(title, fontsize=10)
     fig.text(0.99, 0.005, note, ha="right", va="bottom", fontsize=7, color="dimgrey")
     fig.tight_layout(rect=(0, 0.025, 1, 1))
@@ -90,7 +93,13 @@ def _write_points(points: list[PointStats], x_short: str, reference: str, path: 
 
 
 def plot_value_sweep(
-    view: SlotView, reference: str, dt_s: float, png: Path, csv_path: Path, rate_floor: float | None = None
+    view: SlotView,
+    reference: str,
+    dt_s: float,
+    png: Path,
+    csv_path: Path,
+    rate_floor: float | None = None,
+    subtitle: str = "",
 ) -> list[PointStats]:
     """Figs. 7-9: harvest; harvest relative to ``reference`` at equal served sets, and on how
     many slots the sets were equal; served count."""
@@ -149,12 +158,12 @@ def plot_value_sweep(
         f"{n_slots}+ slots from {n_flights} flight(s) per point, the same slots for every scheme; "
         f"bars: {CI_LEVEL:.0%} t interval ({over})"
     )
-    _finish(fig, f"{fig_no}: harvested energy vs {xlabel}", note, png)
+    _finish(fig, f"{fig_no}: harvested energy vs {xlabel}", note, png, subtitle)
     _write_points(points, short, reference, csv_path)
     return points
 
 
-def plot_objective(view: SlotView, png: Path, csv_path: Path) -> dict[str, MeanCI]:
+def plot_objective(view: SlotView, png: Path, csv_path: Path, subtitle: str = "") -> dict[str, MeanCI]:
     """Fig. 6: the normalised objective per slot (mean over flights) and the served count."""
     table = view.table
     table.require(("objective_per_w",), "Fig. 6 (objective over the flight)")
@@ -193,7 +202,7 @@ def plot_objective(view: SlotView, png: Path, csv_path: Path) -> dict[str, MeanC
         ]
     top.set_yscale("log")
     top.set_ylabel(r"$\sum \ell_k / \sum P^e_k$ (1/W)")
-    top.legend(fontsize=7, loc="upper center", title=f"flight mean [{CI_LEVEL:.0%} CI]", title_fontsize=7)
+    top.legend(fontsize=7, loc="lower left", title=f"flight mean [{CI_LEVEL:.0%} CI]", title_fontsize=7)
     bottom.set_ylabel("UAS served")
     bottom.set_ylim(-0.3, k_max + 0.4)
     bottom.set_yticks(range(k_max + 1))
@@ -205,7 +214,7 @@ def plot_objective(view: SlotView, png: Path, csv_path: Path) -> dict[str, MeanC
         f"{len(slots)} slots x {n_flights} flight(s), the same slots for every scheme; {band}"
         f"legend CI: t over {'per-flight means' if n_flights > 1 else 'slots'}"
     )
-    _finish(fig, "Fig. 6: normalised objective along the flight (lower is better)", note, png)
+    _finish(fig, "Fig. 6: normalised objective along the flight (lower is better)", note, png, subtitle)
     with csv_path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["scheme", "slot", "t_s", "objective_mean", "ci_low", "ci_high", "served_mean", "n_flights"])
@@ -213,7 +222,9 @@ def plot_objective(view: SlotView, png: Path, csv_path: Path) -> dict[str, MeanC
     return means
 
 
-def plot_convergence(table: CampaignTable, png: Path, csv_path: Path) -> dict[str, tuple[MeanCI, int]]:
+def plot_convergence(
+    table: CampaignTable, png: Path, csv_path: Path, subtitle: str = ""
+) -> dict[str, tuple[MeanCI, int]]:
     """Fig. 5: mean (with band) of each slot's harvest after every AO iteration, cold starts."""
     table.require(("scheme", "seed", "history_w"), "Fig. 5 (convergence)")
     flights = flight_labels(table)
@@ -281,7 +292,7 @@ def plot_convergence(table: CampaignTable, png: Path, csv_path: Path) -> dict[st
         f"{n_rows} slots x scheme, {n_fl} flight(s), cold start every slot; a finished slot holds its value; "
         f"bands: {CI_LEVEL:.0%} t interval ({'over per-flight means' if n_fl > 1 else 'over slots'})"
     )
-    _finish(fig, "Fig. 5: AO convergence, sum of harvested power after each iteration", note, png)
+    _finish(fig, "Fig. 5: AO convergence, sum of harvested power after each iteration", note, png, subtitle)
     with csv_path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(

@@ -20,7 +20,8 @@ Rows by kind (one row per UAS, per slot, ...; the table's row columns, :mod:`.re
   (JSON text).
 - ``slot-sweep``: ``slot, t_s, sum_harvest_w, objective_per_w, iterations, served, feasible,
   served_set`` (the served UAS ids, ``"1,3"``), ``harvest_uas_w`` and ``history_w`` (JSON lists:
-  per UAS in scenario order; sum P^e after each AO iteration), ``solve_wall_s``; summary
+  per UAS in scenario order; sum P^e after each AO iteration), ``solve_wall_s``, ``fallback`` (1: the
+  solver failed and the slot took the station's safe decision); summary
   ``n_uas, uas_ids`` (``"1,2,3"``: the order of ``harvest_uas_w``), ``rate_req_bit_per_use, stride``.
 - ``sitl``: ``uas_id, rmse_m, max_error_m, min_clearance_m, arrived, arrival_time_s, slots, lost,
   commands_sent, commands_decoded, decode_failures, mean_eps, mean_harvested_power_w,
@@ -215,6 +216,7 @@ def _slot_sweep(job: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, 
                 "harvest_uas_w": json.dumps([float(x) for x in out["harvest_uas_w"][n]]),
                 "history_w": json.dumps([float(x) for x in out["histories"][n]]),
                 "solve_wall_s": float(out["wall_s"][n]),
+                "fallback": int(out["fallback"][n]),
             }
         )
     summary = {

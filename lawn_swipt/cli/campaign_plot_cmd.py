@@ -40,7 +40,8 @@ def _plot(args: argparse.Namespace) -> int:
     src = Path(args.dir)
     out = Path(args.out) if args.out else (src if src.is_dir() else src.parent) / "figures"
     for result in plot_campaign(args.dir, out, seed=args.seed, reference=args.reference):
-        print(f"wrote {result.png} and {result.csv}")
+        if result.png.suffix == ".png":
+            print(f"wrote {result.png} and {result.csv}")
         for line in result.lines:
             print(f"  {line}")
     return 0
