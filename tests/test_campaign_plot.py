@@ -126,7 +126,7 @@ def test_plot_writes_every_figure(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert sizes == {
         "convergence.png": (1040, 460),
         "fig4_rmse_cdf.png": (770, 550),
-        "objective.png": (740, 580),
+        "objective.png": (740, 640),
         "threshold.png": (760, 1000),
     }
     for name in sizes:

@@ -142,8 +142,11 @@ def _warm_figures(
     if not swept:
         view = slot_view(warm, None)
         png, csv_path = out / "objective.png", out / "objective.csv"
-        means = plot_objective(view, png, csv_path, fixed["flight"])
-        lines = tuple(f"{s}: mean normalised objective {_fmt_ci(m, unit=' 1/W')}" for s, m in means.items())
+        means = plot_objective(view, ref, png, csv_path, fixed["flight"])
+        lines = tuple(
+            f"{s}: mean normalised objective {_fmt_ci(m, unit=' 1/W')}, per-slot ratio to {ref} {_fmt_ci(r)}"
+            for s, (m, r) in means.items()
+        )
         results.append(PlotResult(png, csv_path, lines))
     return results
 

@@ -163,35 +163,42 @@ def plot_value_sweep(
     return points
 
 
-def plot_objective(view: SlotView, png: Path, csv_path: Path, subtitle: str = "") -> dict[str, MeanCI]:
-    """Fig. 6: the normalised objective per slot (mean over flights) and the served count."""
+def plot_objective(
+    view: SlotView, reference: str, png: Path, csv_path: Path, subtitle: str = ""
+) -> dict[str, tuple[MeanCI, MeanCI]]:
+    """Fig. 6: the normalised objective per slot (mean over flights) and the served count; per
+    scheme the flight mean and the mean per-slot ratio to ``reference``'s objective (paired)."""
     table = view.table
     table.require(("objective_per_w",), "Fig. 6 (objective over the flight)")
     t_col = table.col("t_s").astype(float) if table.has("t_s") else None
     plt = _plt()
     fig, (top, bottom) = plt.subplots(
-        2, 1, figsize=(7.4, 5.8), dpi=100, sharex=True, gridspec_kw={"height_ratios": [2.6, 1.0]}
+        2, 1, figsize=(7.4, 6.4), dpi=100, sharex=True, gridspec_kw={"height_ratios": [3.0, 1.0]}
     )
     keys = sorted(
         set.intersection(*(set(d) for d in view.rows.values())) if view.rows else set(), key=lambda k: (k[2], k[1])
     )
-    means: dict[str, MeanCI] = {}
+    means: dict[str, tuple[MeanCI, MeanCI]] = {}
+    obj = table.col("objective_per_w").astype(float)
+    ref = reference if reference in view.rows else view.schemes[0]
+    ref_obj = obj[[view.rows[ref][k] for k in keys]]
     rows = []
     slots = sorted({k[2] for k in keys})
     k_max = int(np.nanmax(table.col("served"))) if len(table) else 1
     n_flights = len({k[1] for k in keys})
     for i, s in enumerate(view.schemes):
         st = style(s)
-        obj = table.col("objective_per_w").astype(float)
         idx = [view.rows[s][k] for k in keys]
-        means[s] = cluster_t_interval(obj[idx], [k[1] for k in keys])
+        flights = [k[1] for k in keys]
+        means[s] = (cluster_t_interval(obj[idx], flights), cluster_t_interval(obj[idx] / ref_obj, flights))
         per_slot = [[view.rows[s][k] for k in keys if k[2] == n] for n in slots]
         t = np.array([np.mean(t_col[ix]) if t_col is not None else n for n, ix in zip(slots, per_slot, strict=True)])
         cis = [cluster_t_interval(obj[ix], [str(j) for j in ix]) for ix in per_slot]
         est = np.array([c.estimate for c in cis])
-        m = means[s]
+        m, r = means[s]
         top.plot(t, est, linewidth=1, markersize=2, color=st["color"], marker=st["marker"])
-        top.plot([], [], color=st["color"], marker=st["marker"], label=f"{s}: mean {m.text()} 1/W")
+        ratio = "" if s == ref else f"; / {ref}'s {r.estimate:.3f} [{r.low:.3f}, {r.high:.3f}]"
+        top.plot([], [], color=st["color"], marker=st["marker"], label=f"{s}: {m.text()} 1/W{ratio}")
         if n_flights > 1:
             top.fill_between(t, [c.low for c in cis], [c.high for c in cis], color=st["color"], alpha=0.15, lw=0)
         served = np.array([np.mean(table.col("served")[ix].astype(float)) for ix in per_slot])
@@ -202,7 +209,15 @@ def plot_objective(view: SlotView, png: Path, csv_path: Path, subtitle: str = ""
         ]
     top.set_yscale("log")
     top.set_ylabel(r"$\sum \ell_k / \sum P^e_k$ (1/W)")
-    top.legend(fontsize=7, loc="lower left", title=f"flight mean [{CI_LEVEL:.0%} CI]", title_fontsize=7)
+    # Headroom above the curves (log axis) for the legend, so it covers none of them.
+    lo_y, hi_y = top.get_ylim()
+    top.set_ylim(lo_y, hi_y * (hi_y / lo_y) ** 0.6)
+    top.legend(
+        fontsize=7,
+        loc="upper center",
+        title=f"flight mean [{CI_LEVEL:.0%} CI]; mean per-slot ratio to {ref} (paired)",
+        title_fontsize=7,
+    )
     bottom.set_ylabel("UAS served")
     bottom.set_ylim(-0.3, k_max + 0.4)
     bottom.set_yticks(range(k_max + 1))
