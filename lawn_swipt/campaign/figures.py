@@ -70,8 +70,14 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
     """Every figure the table's rows give, written under ``out``."""
     from protocol.seeding import bootstrap_rng
 
+    undrawn = ""
     if table.has("status"):
-        table = table.where(table.col("status").astype(str) == "done")
+        done = table.col("status").astype(str) == "done"
+        if table.has("scheme"):  # a scheme none of whose jobs is done yet is named under the title
+            names = table.col("scheme").astype(str)
+            missing = [s for s in dict.fromkeys(names[~done].tolist()) if s and s not in set(names[done].tolist())]
+            undrawn = f"; not drawn (no job done): {', '.join(missing)}" if missing else ""
+        table = table.where(done)
     results: list[PlotResult] = []
     track = _rows_of(table, _TRACK_KINDS, ("controller", "rmse_m"))
     slots = _rows_of(table, _SLOT_KINDS, ("scheme", "sum_harvest_w"))
@@ -94,6 +100,7 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
     if slots is None:
         return results
     dt_s, floor, fixed = _defaults(slots)
+    fixed = {k: v + undrawn for k, v in fixed.items()}
     if slots.has("control.dt_s"):
         dt_s = float(np.nanmedian(slots.col("control.dt_s").astype(float)))
     if slots.has("warm_start"):

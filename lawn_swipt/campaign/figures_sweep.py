@@ -24,7 +24,7 @@ from lawn_swipt.campaign.figstats import CI_LEVEL, MeanCI, cluster_t_interval, p
 from lawn_swipt.campaign.figtable import CampaignTable, split_floats
 from lawn_swipt.campaign.sweep_points import PointStats, SlotView, flight_labels, point_stats
 
-__all__ = ["AXES", "plot_convergence", "plot_objective", "plot_value_sweep", "style"]
+__all__ = ["AXES", "MIN_EQUAL_SLOTS", "plot_convergence", "plot_objective", "plot_value_sweep", "style"]
 
 #: Swept scenario keys: (short name, figure, axis label).
 AXES: dict[str, tuple[str, str, str]] = {
@@ -32,6 +32,9 @@ AXES: dict[str, tuple[str, str, str]] = {
     "base_station.n_antennas": ("antennas", "Fig. 8", "transmit antennas $N_t$"),
     "link.se_threshold_bps_hz": ("threshold", "Fig. 9", "SE threshold (bit/s/Hz)"),
 }
+
+#: Fewest slots with the reference's served set for a ratio point to be drawn.
+MIN_EQUAL_SLOTS: int = 5
 
 _COLOURS = {"exact": "tab:blue", "paper": "tab:orange", "fairness": "tab:green", "mrt": "tab:red"}
 _COLOURS["random-ps"] = "tab:purple"
@@ -114,7 +117,7 @@ def plot_value_sweep(
     xs = np.array(view.xs())
     span = float(np.ptp(xs)) if xs.size > 1 else 1.0
     k = int(np.nanmax(view.table.col("served"))) if len(view.table) else 1
-    energies = []
+    energies, ratios = [], [np.ones(1)]
     for i, s in enumerate(schemes):
         mine = [p for p in points if p.scheme == s]
         x = np.array([p.x for p in mine]) + span * 0.008 * (i - (len(schemes) - 1) / 2)
@@ -124,6 +127,9 @@ def plot_value_sweep(
         top.errorbar(x, e, yerr=e_err, capsize=2, markersize=4, **st)
         if s != reference:
             r, r_err = _err([p.ratio_equal for p in mine], 1.0)
+            few = np.array([p.n_equal < MIN_EQUAL_SLOTS for p in mine])
+            r[few] = np.nan  # too few comparable slots for a ratio (the share panel shows how few)
+            ratios.append(r)
             mid.errorbar(x, r, yerr=r_err, capsize=2, markersize=4, **st)
             frac = np.array([p.n_equal / p.n_slots if p.n_slots else np.nan for p in mine])
             share.plot(x, frac, markersize=4, linewidth=1, **st)
@@ -137,6 +143,10 @@ def plot_value_sweep(
     top.set_ylabel(f"harvested energy per slot\n(µJ, dt = {dt_s:g} s), all slots")
     top.legend(fontsize=8, ncol=min(len(schemes), 5), loc="best")
     mid.axhline(1.0, color=style(reference)["color"], linewidth=1, linestyle="--")
+    r_all = np.concatenate(ratios)
+    r_all = r_all[np.isfinite(r_all)]
+    pad = 0.1 * max(float(np.ptp(r_all)), 0.2)
+    mid.set_ylim(float(r_all.min()) - pad, float(r_all.max()) + pad)  # a wide bar is clipped, not the means
     mid.set_ylabel(f"harvest / {reference}'s on\nslots serving the same\nUAS set as {reference}")
     share.set_ylabel(f"share of slots,\nsame set as {reference}")
     share.set_ylim(-0.05, 1.05)
@@ -156,7 +166,7 @@ def plot_value_sweep(
     over = "over per-flight means" if n_flights > 1 else "over slots"
     note = (
         f"{n_slots}+ slots from {n_flights} flight(s) per point, the same slots for every scheme; "
-        f"bars: {CI_LEVEL:.0%} t interval ({over})"
+        f"bars: {CI_LEVEL:.0%} t interval ({over}); ratios need >= {MIN_EQUAL_SLOTS} comparable slots"
     )
     _finish(fig, f"{fig_no}: harvested energy vs {xlabel}", note, png, subtitle)
     _write_points(points, short, reference, csv_path)
