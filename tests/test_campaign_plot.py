@@ -112,7 +112,9 @@ def test_plot_writes_every_figure(tmp_path: Path, capsys: pytest.CaptureFixture[
     ]
     track.append({"key": "tf", "status": "failed", "kind": "track", "seed": 9, "controller": "pid", "error": "boom"})
     _write(tmp_path / "track" / "table.csv", [*_HEAD, "error", "uas_id", "rmse_m"], track)
-    _write(tmp_path / "sweep" / "table.csv", [*_HEAD, _THR, "error", *_SLOT], _sweep_rows())
+    # a paper job still pending: paper is left out of the figure rather than cutting the others' slots
+    pending = {"key": "pp", "status": "pending", "kind": "slot-sweep", "seed": 2, "scheme": "paper", _THR: 0.5}
+    _write(tmp_path / "sweep" / "table.csv", [*_HEAD, _THR, "error", *_SLOT], [*_sweep_rows(), pending])
     flight = [r | {"kind": "slot-sweep"} for r in _sweep_rows() if r[_THR] == 0.5]
     _write(tmp_path / "objective" / "table.csv", [*_HEAD, "error", *_SLOT], flight)
     cold = [r | {"warm_start": "false"} for r in flight]
@@ -122,6 +124,7 @@ def test_plot_writes_every_figure(tmp_path: Path, capsys: pytest.CaptureFixture[
         assert main(["campaign", "plot", str(tmp_path / name), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "mpc-N20: median RMSE" in printed and "vs exact at equal served sets" in printed
+    assert "threshold 0.5 mrt" in printed and "threshold 0.5 paper" not in printed
     sizes = {p.name: _png_size(p) for p in sorted(out.glob("*.png"))}
     assert sizes == {
         "convergence.png": (1040, 460),

@@ -73,10 +73,17 @@ def plot_table(table: CampaignTable, out: Path, seed: int = 0, reference: str = 
     undrawn = ""
     if table.has("status"):
         done = table.col("status").astype(str) == "done"
-        if table.has("scheme"):  # a scheme none of whose jobs is done yet is named under the title
-            names = table.col("scheme").astype(str)
-            missing = [s for s in dict.fromkeys(names[~done].tolist()) if s and s not in set(names[done].tolist())]
-            undrawn = f"; not drawn (no job done): {', '.join(missing)}" if missing else ""
+        if table.has("scheme") and table.has("key"):
+            # A scheme with jobs not done (a campaign still running, or failed jobs) is left out of
+            # the slot figures, so it never restricts the others to its few slots; named in the title.
+            names, keys = table.col("scheme").astype(str), table.col("key").astype(str)
+            partial = []
+            for s in dict.fromkeys(names[~done].tolist()):
+                if s:
+                    ok, total = len(set(keys[(names == s) & done].tolist())), len(set(keys[names == s].tolist()))
+                    partial.append(f"{s} ({ok}/{total} jobs done)")
+                    done &= names != s
+            undrawn = f"; not drawn: {', '.join(partial)}" if partial else ""
         table = table.where(done)
     results: list[PlotResult] = []
     track = _rows_of(table, _TRACK_KINDS, ("controller", "rmse_m"))
