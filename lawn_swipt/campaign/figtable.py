@@ -67,7 +67,9 @@ class CampaignTable:
 
 
 def _column(values: list[str]) -> np.ndarray:
-    """Floats when every non-empty cell parses as one, else strings."""
+    """Floats when every non-empty cell parses as one (and one is not empty), else strings."""
+    if all(v == "" for v in values):
+        return np.array(values, dtype=str)
     try:
         return np.array([float(v) if v != "" else np.nan for v in values], dtype=float)
     except ValueError:
