@@ -45,6 +45,8 @@ def specs(tmp_path_factory) -> dict[str, Path]:
     data = scenario_to_dict(load_scenario(None))
     data["uas"] = data["uas"][:1]
     (folder / "one.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    data["uas"][0]["destination_m"] = [420.0, 150.0]  # a short flight from its start at (500, 230)
+    (folder / "short.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     sweep = {
         "kind": "slot-sweep",
         "scenarios": ["one.yaml"],
@@ -288,7 +290,8 @@ def test_track_seeds_and_sweep_fronts_write_their_files(specs, tmp_path):
 
     one = str(specs["sweep"].parent / "one.yaml")
     plot = tmp_path / "cdf.png"
-    assert main(["track", one, "--seeds", "1", "--workers", "0", "--no-progress", "--plot", str(plot)]) == 0
+    short = str(specs["sweep"].parent / "short.yaml")
+    assert main(["track", short, "--seeds", "1", "--workers", "0", "--no-progress", "--plot", str(plot)]) == 0
     with plot.with_suffix(".csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert sorted(r["controller"] for r in rows) == ["lqr", "mpc-N10", "mpc-N20", "pid"] and plot.exists()
@@ -298,3 +301,26 @@ def test_track_seeds_and_sweep_fronts_write_their_files(specs, tmp_path):
         assert [r["pmax"] for r in csv.DictReader(fh)] == ["25.0", "30.0", "35.0", "40.0", "45.0"]
     assert (tmp_path / "sw" / "pmax.png").exists()
     assert campaign_status(tmp_path / "c") == {"done": 5, "failed": 0, "pending": 0, "total": 5}
+
+
+def test_a_job_that_raises_is_kept_failed_with_its_traceback(tmp_path, capsys):
+    """Values valid alone but not together (horizon x dt > the stream's duration) fail in the job:
+    the campaign finishes, the record keeps the error and traceback, run exits 3, status lists it;
+    the same folder refuses another spec."""
+    from lawn_swipt.cli import main
+
+    spec = tmp_path / "s.yaml"
+    grid = "grid:\n  control.horizon: [50]\n  stream.max_duration_s: [4.0]\n"
+    spec.write_text("kind: slot-sweep\nschemes: [mrt]\n" + grid)
+    out = tmp_path / "c"
+    assert main(["campaign", "run", str(spec), "--out", str(out), "--workers", "0", "--no-progress"]) == 3
+    (record,) = [json.loads(p.read_text()) for p in (out / "jobs").glob("*.json")]
+    assert record["status"] == "failed" and record["error"].startswith("ScenarioError: control.horizon")
+    assert "Traceback" in record["traceback"] and "with_overrides" in record["traceback"]
+    assert main(["campaign", "status", str(out)]) == 0
+    assert f"failed {record['key']}: ScenarioError" in capsys.readouterr().out
+    (row,) = collect_rows(out)[1]
+    assert (row["status"], row["control.horizon"], row["error"]) == ("failed", 50, record["error"])
+    spec.write_text("kind: slot-sweep\nschemes: [exact]\n" + grid)
+    assert main(["campaign", "run", str(spec), "--out", str(out), "--workers", "0"]) == 2
+    assert "holds another campaign" in capsys.readouterr().err
