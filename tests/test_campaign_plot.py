@@ -149,3 +149,21 @@ def test_missing_columns_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     _write(tmp_path / "odd.csv", ["a", "b"], [{"a": 1, "b": 2}])
     assert main(["campaign", "plot", str(tmp_path / "odd.csv")]) == 2
     assert "no track rows" in capsys.readouterr().err
+
+
+def test_a_failed_slot_takes_the_safe_decision_not_the_job() -> None:
+    """A solver failure in one slot of a sweep flight (injected the station's way) gives that slot
+    the station's fallback decision, counted, and the flight's other slots their own solves."""
+    from gcs_bs.beamforming.sweep import flight_slots, run_flight
+    from gcs_bs.solver_guard import FaultInjector
+    from protocol.mavlink import command_frame_bits
+    from protocol.scenario_load import load_scenario
+
+    scenario = load_scenario(None)
+    slots = flight_slots(scenario, 300)  # slots 0, 300, 600
+    faults = FaultInjector(every_n=2)  # fails the first solver call of slot 1
+    out = run_flight(scenario, "exact", slots, command_frame_bits(False), faults=faults)
+    assert faults.injected == 1
+    assert out["fallback"].tolist() == [0, 1, 0]
+    assert np.all(np.isfinite(out["harvest_w"])) and np.all(out["harvest_w"] > 0)
+    assert out["iterations"][1] == 0 and out["iterations"][0] >= 1

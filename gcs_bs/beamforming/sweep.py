@@ -26,6 +26,7 @@ import numpy as np
 
 from gcs_bs.beamforming.sweep_plot import plot_sweep
 from gcs_bs.beamforming.sweep_stats import CONVERGED_WITHIN, iterations_to_within, mean_history
+from gcs_bs.solver_guard import FaultInjector
 from protocol.scenario import Scenario
 
 __all__ = [
@@ -84,7 +85,12 @@ def flight_slots(scenario: Scenario, stride: int) -> FlightSlots:
 
 
 def run_flight(
-    scenario: Scenario, scheme: str, slots: FlightSlots, frame_bits: int, warm_start: bool = True
+    scenario: Scenario,
+    scheme: str,
+    slots: FlightSlots,
+    frame_bits: int,
+    warm_start: bool = True,
+    faults: FaultInjector | None = None,
 ) -> dict[str, Any]:
     """Solve every slot in order (warm-started from the previous one unless told not to).
 
@@ -106,13 +112,15 @@ def run_flight(
     warnings.filterwarnings("ignore", module="cvxpy")
     link = scenario.link
     rate = required_rate(0.0, frame_bits, link.blocklength, link.se_threshold_bps_hz)
-    opt = SlotOptimiser(scenario.base_station, link)
+    opt = SlotOptimiser(scenario.base_station, link, faults=faults)
     rng = tool_rng(scenario.seed)
     prev = None
     harvest, objective, iters, served, feasible, wall, masks = [], [], [], [], [], [], []
     histories, per_uas, fallbacks = [], [], []
     for n in range(slots.index.shape[0]):
         req = SlotRequest.build(slots.position_m[n], slots.altitude_m, rate, 1.0, slots.eta)
+        if faults is not None:  # tests: the same injected solver failures as the station's
+            faults.arm(n)
         t0 = time.perf_counter()
         try:
             d = opt.solve(req, scheme, previous=prev if warm_start else None, rng=rng)
