@@ -140,6 +140,8 @@ def plot_value_sweep(
     if est.size and est.max() / est.min() > 10.0:
         top.set_yscale("log")
         top.set_ylim(est.min() / 4.0, est.max() * 3.0)  # a wide lower CI bar must not squash the means
+    else:
+        top.set_ylim(bottom=0.0)  # a harvest is >= 0: a t bar below 0 is clipped at the axis
     top.set_ylabel(f"harvested energy per slot\n(µJ, dt = {dt_s:g} s), all slots")
     top.legend(fontsize=8, ncol=min(len(schemes), 5), loc="best")
     mid.axhline(1.0, color=style(reference)["color"], linewidth=1, linestyle="--")
