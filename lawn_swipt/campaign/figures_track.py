@@ -93,8 +93,9 @@ def plot_rmse_cdf(summaries: list[RmseSummary], png: Path, csv_path: Path, subti
         ]
     ax.set_xscale("log")  # a few runs with large errors would otherwise squash the bulk
     ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_locator(matplotlib.ticker.LogLocator(base=10.0, subs=(2.0, 3.0, 5.0)))
     ax.xaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-    ax.tick_params(axis="x", which="minor", labelsize=7)
+    ax.tick_params(axis="x", which="both", labelsize=8)
     ax.set_xlabel("RMSE of position to the reference, m (log scale)")
     ax.set_ylabel("CDF")
     ax.set_ylim(0, 1.02)
