@@ -16,6 +16,11 @@ MAVProxy in between), and a command prefix per role (``ip netns exec NS``, ``ssh
 so the GCS and the vehicles can run in other network namespaces or on other machines.
 Each process writes a ready file with the address it bound; the run directory must be
 visible to every process (one machine, or a shared file system).
+
+Telemetry outputs (``RunOptions.mavlink_out``, repeatable): a ``udpout:`` (or ``udp:``) endpoint
+is handed to every vehicle, which sends there itself; ``udpin:`` and ``tcpin:`` endpoints are
+served by one :class:`~lawn_swipt.mavlink_router.MavlinkRouter` in this process that every
+vehicle streams to (so one port carries the whole fleet, as MAVProxy's ``--out`` does).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lawn_swipt.errors import LaunchError
+from lawn_swipt.mavlink_router import MavlinkRouter, parse_out_endpoint
+from protocol.process import child_env
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
@@ -75,10 +82,15 @@ class RunOptions:
     #: the vehicles' geofence (``nfz``, ``all``, ``off``) and GCS-failsafe action (``hold``, ``land``, ``rtl``)
     fence: str = "nfz"
     failsafe_action: str = "hold"
+    #: the first vehicle's operator port (UDP, on the vehicles' bind host): the scenario's i-th UAS
+    #: listens on ``operator_port + i`` for tools that cannot sign (None: no operator link)
+    operator_port: int | None = None
     #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
     inject_solver_failure_every: int = 0
 
 
+#: how long :meth:`SitlRun.stop` lets the vehicles end by themselves after their GCS ended the run
+VEHICLE_END_GRACE_S = 3.0
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
 
 
@@ -124,6 +136,20 @@ class SitlRun:
     gcs_restarts: int = 0
     _gcs_argv: list[str] = field(default_factory=list, repr=False)
     _gcs_bound: str = ""
+    #: the ``udpin:`` / ``tcpin:`` outputs' listener (None when there are none)
+    router: MavlinkRouter | None = None
+
+    def _start_router(self) -> None:
+        """Listen on the ``udpin:`` / ``tcpin:`` outputs (before any vehicle starts streaming)."""
+        listening = [ep for ep in map(parse_out_endpoint, self.options.mavlink_out) if ep.mode != "udpout"]
+        if listening and self.router is None:
+            self.router = MavlinkRouter(listening, self.options.vehicle_bind_host)
+            self.router.start()
+
+    def _vehicle_outputs(self) -> list[str]:
+        """The vehicles' own ``udpout:`` outputs: the ``udpout:`` endpoints and the router's tap."""
+        outs = [str(ep) for ep in map(parse_out_endpoint, self.options.mavlink_out) if ep.mode == "udpout"]
+        return outs + ([self.router.tap_endpoint] if self.router is not None else [])
 
     def _signing_args(self) -> list[str]:
         """``--signing`` / ``--key-file`` for a child (making the per-run key once), and in lockstep
@@ -161,12 +187,14 @@ class SitlRun:
                 stderr=err,
                 stdin=subprocess.DEVNULL,
                 text=True,
+                env=child_env(),
             )
         return proc
 
     def start(self) -> None:
         """Write the scenario and start every process; returns once all are listening."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._start_router()  # a port already taken: refused before any process starts
         scenario_path = self.run_dir / "scenario.yaml"
         scenario_path.write_text(dump_scenario(self.scenario), "utf-8")
         o = self.options
@@ -194,6 +222,8 @@ class SitlRun:
             gcs_args += ["--speedup", repr(float(o.speedup))]
         if o.inject_solver_failure_every:
             gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
+        if o.start_timeout_s != 60.0:  # the vehicles' start timeout is the GCS's wait for them too
+            gcs_args += ["--start-timeout", str(o.start_timeout_s)]
         self._gcs_argv = gcs_args
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
@@ -215,6 +245,7 @@ class SitlRun:
         """Start only the vehicles, pointed at a GCS that runs elsewhere (another host); returns
         once all are listening. ``stop`` and ``wait_fleet`` end them."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._start_router()  # a port already taken: refused before any process starts
         (self.run_dir / "scenario.yaml").write_text(dump_scenario(self.scenario), "utf-8")
         if not self.spawns:
             from gcs_bs.planner import plan_references
@@ -270,13 +301,16 @@ class SitlRun:
             args += ["--seed", str(o.seed)]
         if uas_id in self.spawns:
             args += ["--spawn", ",".join(repr(v) for v in self.spawns[uas_id])]
-        for endpoint in o.mavlink_out:
+        for endpoint in self._vehicle_outputs():
             args += ["--out-lawn" if o.mavlink_out_dialect == "lawn" else "--out", endpoint]
         for endpoint in o.mavlink_tap:
             args += ["--out-lawn", endpoint]
         if o.vehicle_idle_exit_s is not None:
             args += ["--idle-exit-s", str(o.vehicle_idle_exit_s)]
         args += ["--fence", o.fence, "--failsafe-action", o.failsafe_action]
+        if o.operator_port is not None:
+            index = [u.id for u in self.scenario.uas].index(uas_id)
+            args += ["--operator-port", str(o.operator_port + index if o.operator_port else 0)]
         proc = self._spawn(args + self._signing_args(), f"uas{uas_id}")
         self.vehicles[uas_id] = proc
         if wait:
@@ -372,13 +406,21 @@ class SitlRun:
         """Stop every process: SIGTERM (each finishes its log), SIGKILL what is still there after ``timeout_s``.
 
         The GCS first, for up to half of ``timeout_s``: it ends the run at the vehicles, which
-        land and end by themselves; then the vehicles still running."""
+        land and end by themselves (after a GCS that ended cleanly they get
+        :data:`VEHICLE_END_GRACE_S` for that: a SIGTERM that reaches a vehicle in its interpreter's
+        last moments, when Python has put the default handlers back, would kill it with -15);
+        then the vehicles still running."""
         procs = [p for p in [self.gcs, *self.vehicles.values()] if p is not None]
         deadline = time.monotonic() + timeout_s
         if self.gcs is not None and self.gcs.poll() is None:
             self.gcs.send_signal(signal.SIGTERM)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.gcs.wait(timeout=timeout_s / 2)
+        if self.gcs is not None and self.gcs.poll() == 0:
+            grace_end = min(deadline, time.monotonic() + VEHICLE_END_GRACE_S)
+            for proc in self.vehicles.values():
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(timeout=max(0.0, grace_end - time.monotonic()))
         for proc in procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
@@ -391,6 +433,9 @@ class SitlRun:
         for proc in procs:
             if proc.stdout is not None:
                 proc.stdout.close()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
 
     def __enter__(self) -> SitlRun:
         try:

@@ -34,9 +34,25 @@ Failsafe (an autopilot's GCS failsafe): once flying, a vehicle that has had no v
 and no authentic GCS heartbeat for ``failsafe_s`` of wall clock enters hold: it flies slots
 on its own wall clock (every dt), brakes to the hold speed and circles a loiter centre that
 stays clear of every NFZ over time (:mod:`uas_sim.loiter`: where the failsafe began if clear,
-moved when a mover comes near; :func:`hold_input`), shows CUSTOM_MODE_HOLD / MAV_STATE_CRITICAL in
-HEARTBEAT and the command link unhealthy in SYS_STATUS, and resumes at the next valid
-command (flying in hold any slots between its own clock and the command's slot).
+moved when a mover comes near; :func:`hold_input`), shows the failsafe action's mode (AUTO.LOITER,
+AUTO.LAND or AUTO.RTL) with MAV_STATE_CRITICAL in HEARTBEAT and the command link unhealthy in
+SYS_STATUS, and resumes (OFFBOARD) at the next valid command (flying in hold any slots between
+its own clock and the command's slot). A decode failure is not a failsafe: the vehicle stays in
+OFFBOARD, ACTIVE, flying the decode-failure policy.
+
+Flight phases (:mod:`uas_sim.modes`, PX4's custom modes): launched by ``lawn-swipt run`` a
+vehicle starts armed in the air in OFFBOARD, waiting for the BS's first command, so the BS's
+flight starts as before; with ``on_ground`` it starts disarmed on the ground (AUTO.LOITER,
+STANDBY). COMMAND_LONG / COMMAND_INT arm, take off (a climb in place on the wall clock, or on
+the BS's slots if they come), hold, reposition, return, land (a descent in place), set modes
+(:mod:`uas_sim.commands`); each gets one COMMAND_ACK to the requester's ids and every transition
+a STATUSTEXT. A vehicle flies slots on its own wall clock (:meth:`VehicleSim._self_paced`) in
+failsafe and when airborne in a mode the BS does not fly (hold, return, mission via
+:attr:`VehicleSim.setpoint_source`, an operator's offboard setpoints) while no BS command comes;
+a commanded mode also replaces the BS's input in the slots the BS does command. When the BS
+is done with a UAS (arrived) it commands NAV_LAND: the vehicle descends where it is, touches
+down, disarms (STANDBY, ON_GROUND) and keeps streaming (every 0.2 s) until the end of the run.
+Commands from tools that cannot sign come in on the operator port only (:mod:`uas_sim.operator`).
 
 Geofence: every input about to fly (command, held command, setpoint, hold) passes
 :mod:`uas_sim.geofence` (``VehicleConfig.fence``); a limited one is logged, counted and announced.
@@ -45,8 +61,8 @@ A vehicle that has not flown yet takes its slot clock from the first valid comma
 restarted vehicle process rejoins a run in progress.
 
 End of run: on the GCS's LAWN_END_OF_RUN (signed and fresh under ``required``, like every
-command) the vehicle lands and disarms at once where it is (an immediate touchdown, no
-simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTENDED_SYS_STATE
+command) a vehicle still in the air lands and disarms at once where it is (an immediate
+touchdown, no simulated descent): HEARTBEAT without the armed flag and MAV_STATE_STANDBY, EXTENDED_SYS_STATE
 ON_GROUND, SYS_STATUS with the flight controllers and motors present but not enabled, altitude
 and velocity 0. It sends that telemetry at once with LAWN_END_OF_RUN_ACK, logs a
 :class:`~logs.records.LandedRecord`, flies no further slot and ends its loop (the process then
@@ -57,6 +73,7 @@ finishes its log and exits 0). A vehicle whose launcher ends (``parent_gone``) w
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -85,6 +102,7 @@ from protocol.mavlink import (
     Transport,
     TxConfig,
     TxConfigAssembler,
+    load_dialect,
 )
 from protocol.mavlink.codec import MAX_DATAGRAM_BYTES, ParseResult, side_channel_datagram_bytes
 from protocol.mavlink.messages import END_REASON_NAMES
@@ -92,18 +110,29 @@ from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_
 from protocol.mavlink.signing import SigningConfig
 from protocol.scenario import Scenario
 from protocol.seeding import wind_rng
+from uas_sim import modes as md
 from uas_sim import telemetry as tm
 from uas_sim.battery import BatteryModel
+from uas_sim.commands import FLIGHT_COMMANDS, CommandRequest, command_ack, decide_flight_command
 from uas_sim.dynamics import TruthModel, VehicleLimits, truth_model_for
 from uas_sim.failsafe import FailsafeGuide, goto_input
 from uas_sim.geofence import Geofence, VehicleFence
+from uas_sim.link_services import LinkServices, follow_settings, with_unsigned_reads
 from uas_sim.loiter import LoiterSettings, centre_still_clear, pick_loiter_centre
+from uas_sim.mission import MissionProtocol
+from uas_sim.operator import OperatorLink
+from uas_sim.params import FAILSAFE_ACTION_CODES, FENCE_CODES, STREAM_PARAMS, ParamTable, vehicle_param_specs
 from uas_sim.receiver import Receiver, Reception
 from uas_sim.services import FIELD_VALUE_ERRORS, VehicleServices
 
 __all__ = ["HoldSettings", "VehicleConfig", "VehicleCounters", "VehicleSim", "hold_input", "spawn_state"]
 
 _HELLO_INTERVAL_S = 0.2
+#: a vehicle that has flown no slot for this long (wall clock) streams on its own (every
+#: ``_HELLO_INTERVAL_S``) and climbs or descends on the wall clock: before the first command, on
+#: the ground, in a takeoff or landing without the BS, after the BS's last command (arrival)
+_IDLE_AFTER_S = 0.5
+_RESULT_NAMES = {1: "temporarily rejected", 2: "denied", 3: "unsupported", 4: "failed"}
 _VERSION = (0, 1, 0)
 #: A vehicle whose launcher ended waits this long (wall clock) for its GCS's end of run, then stops.
 ORPHAN_GRACE_S = 2.0
@@ -207,6 +236,8 @@ class VehicleConfig:
     lawn_outputs: frozenset[Address] = frozenset()
     #: what the GCS failsafe does (:data:`uas_sim.failsafe.FAILSAFE_ACTIONS`)
     failsafe_action: str = "hold"
+    #: start disarmed on the ground at the start position (else armed in the air under the BS)
+    on_ground: bool = False
 
 
 @dataclass
@@ -271,14 +302,20 @@ class VehicleSim:
         log: RecordSink | None = None,
         codec: MavCodec | None = None,
         wall_s: Callable[[], float] = time.monotonic,
+        operator: OperatorLink | None = None,
     ) -> None:
         s = config.scenario
+        #: the operator port (:mod:`uas_sim.operator`), where unsigned commands are accepted; None: none
+        self.operator = operator
         self.config = config
         self.uas = s.uas_by_id(config.uas_id)
         self.dt_s = s.control.dt_s
         self.transport = transport
         self.log = log
-        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=config.signing)
+        signing = config.signing
+        if signing is not None and config.outputs:  # unsigned reads are answered on the outputs
+            signing = with_unsigned_reads(signing, load_dialect())
+        self.codec = codec if codec is not None else MavCodec(config.uas_id, 1, signing=signing)
         self.plain_codec = MavCodec(config.uas_id, 1)  # unsigned frames for tools that do not sign
         #: one codec (one sequence number) per extra output: each output's frames are numbered 0, 1, 2...
         self._out_codecs = {
@@ -289,7 +326,8 @@ class VehicleSim:
         self.truth: TruthModel = truth_model_for(s, x0, wind_rng(config.seed, config.uas_id))
         self.receiver = Receiver(s.base_station, self.uas, s.link, config.seed)
         self.battery = BatteryModel(self.uas.battery)
-        self.services = VehicleServices(config.uas_id, self._params(), self._reply_message)
+        self.services = VehicleServices(config.uas_id, self._reply_message)
+        self.link = self._link_services()
         self.assembler = TxConfigAssembler(max_pending=8, max_power_w=s.base_station.pmax_w)
         self.max_lead_slots = max(MIN_LEAD_SLOTS, int(math.ceil(MAX_LEAD_S / self.dt_s - 1e-9)))
         self._signed_only = config.signing is not None and config.signing.policy == "required"
@@ -304,7 +342,7 @@ class VehicleSim:
         self.holding = False
         self.failsafe = False
         self.hold_centre_m: tuple[float, float] | None = None
-        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, config.fence))
+        self.fence = VehicleFence(Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type))
         self.loiter = LoiterSettings()
         self._next_loiter_check_s = math.inf
         self.failsafe_guide: FailsafeGuide | None = None  # the failsafe action's guidance, once in failsafe
@@ -327,20 +365,115 @@ class VehicleSim:
         self._next_hold_wall = math.inf
         self.started = False
         self.stop_requested = False
-        #: landed and disarmed at the GCS's end of the run (see :meth:`_on_end_of_run`)
-        self.landed = False
+        #: mode, arming, landed state and altitude (:mod:`uas_sim.modes`)
+        alt = self.uas.altitude_m
+        self.phase = md.FlightPhase.on_ground(alt) if config.on_ground else md.FlightPhase.in_flight(alt)
+        #: the mode the hold/rtl guidance was set up for (a commanded hold, rtl or reposition)
+        self._guided_mode: md.FlightMode | None = None
+        #: AUTO.MISSION's input: the acceleration the stored mission asks for in this state at this
+        #: time, None once it is complete (the mission service fills it; None: no mission)
+        self.setpoint_source: Callable[[np.ndarray, float], np.ndarray | None] | None = None
+        self._last_slot_wall = -math.inf
+        self._last_idle_wall = wall_s()
+        self._last_command_wall = -math.inf
+        self._was_on_ground = self.phase.on_the_ground
+        self._arrived = False
         #: True once the process that launched this vehicle has ended (the main sets it)
         self.parent_gone: Callable[[], bool] = lambda: False
 
     # ------------------------------------------------------------------ helpers
-    def _params(self) -> dict[str, float]:
-        return {
-            "SYSID_THISMAV": float(self.config.uas_id),
-            "LAWN_ALT_M": self.uas.altitude_m,
-            "LAWN_EH_ETA": self.uas.eh_efficiency,
-            "LAWN_DT_S": self.dt_s,
-            "LAWN_FAIL_POLICY": 0.0 if self.config.scenario.link.decode_failure_policy == "hold" else 1.0,
-        }
+    def _link_services(self) -> LinkServices:
+        """The parameter table (defaults: the scenario and this config), mission store and follower."""
+        c, s = self.config, self.config.scenario
+        specs = vehicle_param_specs(
+            s,
+            c.uas_id,
+            failsafe_s=c.failsafe_s,
+            failsafe_action=c.failsafe_action,
+            fence=c.fence,
+            hold_accel_mps2=self.hold.max_accel_mps2,
+            stream_intervals_s=self.services.intervals_s,
+        )
+        live = {param: self._stream_rate_getter(stream) for stream, param in STREAM_PARAMS.items()}
+        table = ParamTable(specs, on_change=self._param_changed, live=live)
+        return LinkServices(c.uas_id, table, MissionProtocol(c.uas_id, s.origin, s.airspace))
+
+    def _stream_rate_getter(self, stream: str) -> Callable[[], float]:
+        def rate() -> float:
+            interval = self.services.intervals_s.get(stream, math.inf)
+            return 0.0 if not math.isfinite(interval) or interval <= 0 else min(1.0 / self.dt_s, 1.0 / interval)
+
+        return rate
+
+    def _param_changed(self, name: str, value: float) -> None:
+        """Apply an accepted PARAM_SET at once (the others are read where they are used)."""
+        s = self.config.scenario
+        if name in ("MPC_XY_VEL_MAX", "MPC_ACC_HOR_MAX"):
+            self.hold = self._hold_settings()
+        elif name == "LAWN_FENCE":
+            self.fence.fence = Geofence.for_scenario(s, self.hold.speed_mps, self.fence_type)
+        for stream, param in STREAM_PARAMS.items():
+            if name == param:
+                self.services.intervals_s[stream] = math.inf if value == 0 else 1.0 / value
+
+    def _hold_settings(self) -> HoldSettings:
+        """The hold law under the speed and acceleration caps (the scenario's when they are at their defaults)."""
+        base = HoldSettings.for_scenario(self.config.scenario)
+        a_max, v_max = self.link.params.get("MPC_ACC_HOR_MAX"), self.link.params.get("MPC_XY_VEL_MAX")
+        if a_max == base.max_accel_mps2 and v_max >= base.speed_mps:
+            return base
+        speed = min(base.speed_mps, v_max)
+        radius = max(speed * speed / max(0.5 * a_max, 1e-6), self.config.scenario.stream.arrival_radius_m)
+        return HoldSettings(speed, radius, max_accel_mps2=a_max)
+
+    @property
+    def failsafe_s(self) -> float:
+        """The GCS link-loss time (COM_DL_LOSS_T; default ``--failsafe-s``)."""
+        return self.link.params.get("COM_DL_LOSS_T")
+
+    @property
+    def failsafe_action(self) -> str:
+        """What link loss does (NAV_DLL_ACT; default ``--failsafe-action``)."""
+        code = self.link.params.get("NAV_DLL_ACT")
+        return next(name for name, value in FAILSAFE_ACTION_CODES.items() if value == code)
+
+    @property
+    def fence_type(self) -> str:
+        """What the geofence keeps (LAWN_FENCE; default ``--fence``)."""
+        code = self.link.params.get("LAWN_FENCE")
+        return next(name for name, value in FENCE_CODES.items() if value == code)
+
+    def _cruise_mps(self) -> float:
+        """The vehicle's own guidance speed (return, missions): MPC_XY_CRUISE capped by MPC_XY_VEL_MAX."""
+        return min(self.link.params.get("MPC_XY_CRUISE"), self.link.params.get("MPC_XY_VEL_MAX"))
+
+    def _link_request(self, msg: MavMessage, trusted: bool, addr: Address) -> None:
+        """Parameters, missions, PING, TIMESYNC (:mod:`uas_sim.link_services`), answered to ``addr``;
+        AUTO.MISSION is offered while a mission is stored (:attr:`setpoint_source`)."""
+        for name, fields in self.link.handle(msg, trusted, addr, self._wall(), self.t_s):
+            self._send(name, fields, to=addr)
+        self.setpoint_source = self._mission_setpoint if self.link.mission.mission.items else None
+
+    def _mission_setpoint(self, state: np.ndarray, t_s: float) -> np.ndarray | None:
+        """AUTO.MISSION's input (:mod:`uas_sim.mission_follow`), from the current item on; progress is
+        announced (MISSION_ITEM_REACHED, MISSION_CURRENT); None once the last waypoint is reached
+        (the next start begins at the first item)."""
+        if self.link.follower is None and not self.link.start_mission():
+            return None
+        settings = follow_settings(self.link.params.get, self.hold.radius_m, self.hold.speed_mps)
+        step, frames = self.link.mission_step(state, settings)
+        for name, fields in frames:
+            self._send(name, fields)
+        if step.done:
+            self.link.stop_mission()
+            self.link.mission.current = 0
+            return None
+        return step.u_mps2
+
+    @property
+    def landed(self) -> bool:
+        """On the ground (disarmed after a touchdown, or not taken off yet): no slot is flown."""
+        return self.phase.on_the_ground
 
     @property
     def t_s(self) -> float:
@@ -350,20 +483,22 @@ class VehicleSim:
     def snapshot(self) -> tm.VehicleSnapshot:
         st = self.truth.state
         vg = self.truth.ground_velocity_mps()
-        landed = self.landed  # on the ground: altitude and velocities 0
+        ph = self.phase
+        still = not ph.airborne  # on the ground, climbing or descending in place: no planar motion
         return tm.VehicleSnapshot(
             self.t_s,
             float(st[0]),
             float(st[1]),
-            0.0 if landed else self.uas.altitude_m,
+            ph.altitude_m,
             float(st[2]),
-            (0.0, 0.0) if landed else (float(vg[0]), float(vg[1])),
-            0.0 if landed else self._yaw_rate,
+            (0.0, 0.0) if still else (float(vg[0]), float(vg[1])),
+            0.0 if still else self._yaw_rate,
             self.battery.state(),
-            self.holding or self.failsafe,
-            self.services.active_setpoint(self.t_s) is not None,
             not self.failsafe,
-            landed=landed,
+            custom_mode=ph.mode.custom_mode,
+            base_mode=ph.base_mode(),
+            system_status=ph.system_status(),
+            landed_state=ph.landed_state,
             geofence_ok=self.fence.monitor.healthy,
         )
 
@@ -371,7 +506,7 @@ class VehicleSim:
         """``(name, fields)`` of message ``name`` now (from ``snap`` if given), None if we do not send it."""
         origin = self.config.scenario.origin
         if name == "EXTENDED_SYS_STATE":
-            return tm.extended_sys_state(self.landed)
+            return tm.extended_sys_state(self.phase.landed_state)
         if name == "HOME_POSITION":
             return tm.home_position(origin, self.uas.start_m)
         if name == "AUTOPILOT_VERSION":
@@ -387,17 +522,22 @@ class VehicleSim:
             return "gcs"
         if addr in self.config.outputs:
             return f"out{self.config.outputs.index(addr)}"
+        if self.operator is not None and self.operator.is_peer(addr):
+            return "operator"
         return "other"
 
     def _send(self, name: str, fields: dict, to: Address | None = None) -> None:
         """Queue one frame for ``to`` (default: the GCS and every extra output); see :meth:`flush_outbox`."""
-        gcs = self.config.gcs
+        gcs, op = self.config.gcs, self.operator
         lawn_only = name.startswith("LAWN_")
-        for addr in [to] if to is not None else [gcs, *self.config.outputs]:
+        peers = op.peers(self._wall()) if op is not None and to is None else []
+        for addr in [to] if to is not None else [gcs, *self.config.outputs, *peers]:
             if addr == gcs:
                 codec = self.codec if self.config.sign_gcs_link else self.plain_codec
             elif lawn_only and addr not in self.config.lawn_outputs:
                 continue  # a common-dialect output: no frame it could not decode
+            elif op is not None and op.is_peer(addr):
+                codec = op.codec(addr)
             else:
                 codec = self._out_codecs.get(addr, self.plain_codec)
             self._outbox.setdefault(addr, []).append(codec.encode(name, **fields))
@@ -406,10 +546,12 @@ class VehicleSim:
         """Send the queued frames: one datagram per destination (MAVLink over UDP allows several
         frames per datagram, as autopilots send them); then the deferred log writes, and each
         datagram logged as sent."""
+        self._announce()
         sent = []
+        op = self.operator
         for addr, frames in self._outbox.items():
             data = b"".join(frames)
-            self.transport.sendto(data, addr)
+            (op.transport if op is not None and op.is_peer(addr) else self.transport).sendto(data, addr)
             sent.append((addr, data))
         self._outbox.clear()
         if self.log is not None:  # logged once sent: the GCS waits for the report, not for our log
@@ -481,7 +623,7 @@ class VehicleSim:
 
     def _cut_off(self) -> bool:
         """No valid command for ``failsafe_s`` (in failsafe, or about to be: e.g. just resumed after SIGSTOP)."""
-        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.config.failsafe_s)
+        return self.started and (self.failsafe or self._wall() - self._last_valid_wall > self.failsafe_s)
 
     def _apply(self, data: bytes, addr: Address, result: ParseResult, newest_slot: int | None) -> None:
         """Log and dispatch one parsed datagram (commands older than ``newest_slot`` are superseded)."""
@@ -509,6 +651,9 @@ class VehicleSim:
 
     def _dispatch(self, rx: Received, addr: Address) -> None:
         msg, kind = rx.message, rx.name
+        if not self._trusted(rx) and addr in self.config.outputs and self.link.owns(msg):
+            self._link_request(msg, False, addr)  # a read on a telemetry output (uas_sim.link_services)
+            return
         if not self._trusted(rx):  # the allow-list (HEARTBEAT, RADIO_STATUS) informs; it changes nothing
             self._count("unsigned_not_applied")
             return
@@ -543,8 +688,67 @@ class VehicleSim:
         if kind == SLOT_COMMAND:
             self._on_command(SlotCommand.from_message(msg))
             return
+        self._serve(rx, addr)
+
+    def _serve(self, rx: Received, addr: Address) -> None:
+        """Commands, parameters, missions and setpoints: from the BS (signed) or an operator port."""
+        msg = rx.message
+        if rx.name in ("COMMAND_LONG", "COMMAND_INT") and int(msg.target_system) in (0, self.config.uas_id):
+            self._on_command_request(CommandRequest.from_message(msg), addr)
+            return
+        if self.link.owns(msg):
+            self._link_request(msg, True, addr)
+            return
         for name, fields in self.services.handle(msg, self.t_s):
             self._send(name, fields, to=addr)
+
+    def _on_operator(self, addr: Address, result: ParseResult) -> None:
+        """What came in on the operator port (:mod:`uas_sim.operator`): unsigned is fine here, the BS's
+        own messages are not; nothing here counts as the BS's contact."""
+        for rx in result.received:
+            if rx.name.startswith("LAWN_"):
+                self._count("operator_lawn_refused")
+                continue
+            if rx.name == "HEARTBEAT":
+                continue
+            try:
+                self._serve(rx, addr)
+            except FIELD_VALUE_ERRORS as exc:
+                key = f"unapplicable_{type(exc).__name__}"
+                self.counters.extra[key] = self.counters.extra.get(key, 0) + 1
+        self.flush_outbox()
+
+    def _bs_driving(self) -> bool:
+        """The BS's slot commands fly this vehicle (one within the failsafe time)."""
+        return self.started and self._wall() - self._last_command_wall <= self.failsafe_s
+
+    def _on_command_request(self, req: CommandRequest, addr: Address) -> None:
+        """One COMMAND_LONG / COMMAND_INT: exactly one COMMAND_ACK, to the requester's ids; a flight
+        command changes the phase (:mod:`uas_sim.commands`); a refusal is announced."""
+        if req.command in FLIGHT_COMMANDS:
+            setpoint = self.services.active_setpoint(self.t_s) is not None
+            can_offboard = self.phase.airborne and (self._bs_driving() or setpoint)
+            out = decide_flight_command(
+                req,
+                self.phase,
+                self.config.scenario.origin,
+                self.config.scenario.airspace,
+                can_offboard,
+                self.setpoint_source is not None,
+            )
+            if out.reposition_m is not None:
+                self._start_guidance("hold", out.reposition_m)
+            result, replies = out.result, list[tuple[str, dict]]()
+        else:
+            result, replies = self.services.command(req)
+        self._send(*command_ack(req, result), to=addr)
+        for reply in replies:
+            self._send(*reply, to=addr)
+        if result != md.MAV_RESULT_ACCEPTED:
+            self.phase.texts.append(f"{req.name} rejected: {_RESULT_NAMES.get(result, str(result))}")
+        elif req.command in FLIGHT_COMMANDS:
+            self.send_streams(force=True)  # the new phase at once (HEARTBEAT, EXTENDED_SYS_STATE)
+        self._note_touchdown()
 
     def _on_command(self, cmd: SlotCommand) -> None:
         if cmd.target_system != self.config.uas_id:
@@ -570,7 +774,9 @@ class VehicleSim:
         if not self.started:  # the first command sets the clock: a restarted process rejoins its run
             self.next_slot = cmd.slot
             self.started = True
+            self._next_hold_wall = math.inf  # a mission flown on its own clock until now: the GCS paces it
         self._last_valid_wall = self._wall()
+        self._last_command_wall = self._last_valid_wall
         while self.next_slot < cmd.slot:  # slots the BS skipped: the failure policy (hold, in failsafe)
             self.counters.skipped_slots += 1
             self._fly_slot(None, None)
@@ -581,6 +787,7 @@ class VehicleSim:
             self.failsafe = False
             self.counters.failsafe_resumes += 1
             self._next_hold_wall = math.inf
+            self.phase.leave_failsafe()
         self._fly_slot(cmd, self._tx.pop(cmd.slot, None))
 
     def _on_end_of_run(self, msg: MavMessage) -> None:
@@ -592,7 +799,8 @@ class VehicleSim:
             return
         reason = int(msg.reason)
         if not self.landed:
-            self.landed = True
+            self.phase.touchdown("end of run")
+            self._was_on_ground = True
             self.failsafe = False
             self._next_hold_wall = math.inf
             st = self.truth.state
@@ -635,9 +843,16 @@ class VehicleSim:
         u = self.last_decoded_u if decoded or policy == "hold" else np.zeros(2)
         setpoint = self.services.active_setpoint(t0)
         source = "command" if decoded else "held"
-        if setpoint is not None:
+        self._last_slot_wall = self._wall()
+        mission_u = self._mission_input(start, t0)
+        guided = self._guided()  # a commanded hold, reposition or return (uas_sim.modes)
+        if not self.phase.airborne:  # climbing or descending in place (uas_sim.modes)
+            u, source = np.zeros(2), "vertical"
+        elif mission_u is not None:
+            u, source = mission_u, "mission"
+        elif setpoint is not None and not guided:
             u, source = np.array(setpoint.u_mps2), "setpoint"
-        elif cmd is None and self.failsafe and self.hold_centre_m is not None:
+        elif (guided or (cmd is None and self.failsafe)) and self.hold_centre_m is not None:
             centre, guide = self._loiter_centre(start, t0), self.failsafe_guide
             if guide is not None:  # the failsafe action's centre (uas_sim.failsafe)
                 centre = guide.centre(start, t0, centre)
@@ -645,12 +860,16 @@ class VehicleSim:
                 u = goto_input(start, centre, guide.transit_speed_mps, self.hold.max_accel_mps2)
             else:
                 u = hold_input(start, centre, self.hold)
-            source = "hold"
-            self.counters.hold_slots += 1
+            source = "hold" if not guided else self.phase.mode.name.lower()
+            self.counters.hold_slots += not guided
         u = self._limits.clip_input(u)  # what the actuators apply, and what the truth record logs
         wind = self.truth.wind_mps()
-        u = self._fenced(slot, t0, start, wind, u, source)
-        end = self.truth.step(u, self.dt_s)
+        if source == "vertical":
+            u, end = np.zeros(2), start
+            self.phase.climb_or_descend(self.dt_s)
+        else:
+            u = self._fenced(slot, t0, start, wind, u, source)
+            end = self.truth.step(u, self.dt_s)
         self._yaw_rate = wrap_angle_rad(float(end[2] - start[2])) / self.dt_s
         harvested = rec.harvested_power_w if rec is not None else 0.0
         battery = self.battery.step(harvested, self.dt_s)
@@ -719,6 +938,12 @@ class VehicleSim:
         )
         if source == "hold" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
             self._failsafe_touchdown(end)
+        elif source == "auto.rtl" and self.failsafe_guide is not None and self.failsafe_guide.touchdown(end, self.t_s):
+            self.phase.request_mode(md.LAND)  # home: descend here
+        self._note_touchdown()
+        if not self._arrived and self.config.scenario.has_arrived(self.uas, end[:2]):
+            self._arrived = True
+            self.phase.texts.append("Arrived at destination")
         # One datagram a slot: the due streams, then the report. (The position and the report
         # ahead in a datagram of their own measured slower: a loopback sendto and the BS's
         # extra wake-up cost more than the two or three encodes they would skip.)
@@ -729,17 +954,112 @@ class VehicleSim:
     def _failsafe_touchdown(self, state: np.ndarray) -> None:
         """The failsafe action lands here (:mod:`uas_sim.failsafe`): as at the end of the run, landed
         and disarmed; it stays cut off (failsafe) and flies no further slot."""
-        self.landed = True
+        self.phase.touchdown(f"failsafe {self.failsafe_action}")
         self._next_hold_wall = math.inf
         if self.log is not None:
             rec = LandedRecord(
                 self.next_slot,
                 self.last_decoded_slot,
-                f"failsafe {self.config.failsafe_action}",
+                f"failsafe {self.failsafe_action}",
                 (float(state[0]), float(state[1])),
             )
             self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        self._was_on_ground = True
         self.send_streams(force=True)  # disarmed, standby, on the ground
+
+    # ------------------------------------------------------------------ flight phases (uas_sim.modes)
+    def _mission_input(self, state: np.ndarray, t_s: float) -> np.ndarray | None:
+        """AUTO.MISSION's acceleration from :attr:`setpoint_source`; at its end the vehicle holds there."""
+        if self.phase.mode != md.MISSION or self.failsafe or not self.phase.airborne:
+            return None
+        u = self.setpoint_source(state, t_s) if self.setpoint_source is not None else None
+        if u is None:
+            self.phase.texts.append("Mission complete")
+            self.phase.request_mode(md.LOITER)
+            return None
+        return np.asarray(u, dtype=float)
+
+    def _guided(self) -> bool:
+        """In a commanded hold or return (not the failsafe's): its centre set up on entering the mode."""
+        mode = self.phase.mode
+        if self.failsafe or not self.phase.airborne or mode not in (md.LOITER, md.RTL):
+            self._guided_mode = None
+            return False
+        if self._guided_mode != mode:
+            self._start_guidance("rtl" if mode == md.RTL else "hold")
+        return True
+
+    def _start_guidance(self, action: str, centre_m: tuple[float, float] | None = None) -> None:
+        """Hold (circle ``centre_m``, default a clear centre near here) or return, as the failsafe flies them."""
+        st, s = self.truth.state, self.config.scenario
+        args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
+        here = (float(st[0]), float(st[1]))
+        self.hold_centre_m = (
+            centre_m if centre_m is not None else pick_loiter_centre(s.airspace, s.nfz_set, here, self.t_s, *args)
+        )
+        self._next_loiter_check_s = self.t_s + 1.0
+        guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, self._cruise_mps())
+        self.failsafe_guide = guide
+        self._guided_mode = self.phase.mode
+
+    def _note_touchdown(self) -> None:
+        """A landing that ended on the ground (a descent, a forced disarm): logged once, streamed at once;
+        a takeoff that left it: the slot clock runs on (:meth:`_self_paced`)."""
+        on_ground = self.phase.on_the_ground
+        if on_ground and not self._was_on_ground:
+            st = self.truth.state
+            if self.log is not None:
+                rec = LandedRecord(self.next_slot, self.last_decoded_slot, "land", (float(st[0]), float(st[1])))
+                self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+            self.send_streams(force=True)
+        self._was_on_ground = on_ground
+
+    def _announce(self) -> None:
+        """The phase's STATUSTEXT lines: failsafe CRITICAL, refusals WARNING, the rest INFO."""
+        for text in self.phase.texts:
+            sev = tm.MAV_SEVERITY_CRITICAL if text.startswith("Failsafe:") else tm.MAV_SEVERITY_INFO
+            self._send(*tm.statustext(text, tm.MAV_SEVERITY_WARNING if "rejected" in text else sev))
+        self.phase.texts.clear()
+
+    def _self_paced(self) -> bool:
+        """Whether the vehicle flies slots on its own wall clock (every dt): in failsafe, or airborne in a
+        mode the BS does not fly (hold, return, mission, an operator's offboard setpoints) while no BS
+        command comes."""
+        if self.landed or self.stop_requested:
+            return False
+        if self.failsafe:
+            return True
+        if not self.phase.airborne or self._bs_driving():
+            return False
+        if self.phase.mode == md.OFFBOARD:
+            return not self.started and self.services.active_setpoint(self.t_s) is not None
+        return True
+
+    def _idle_tick(self) -> None:
+        """No slot flown for ``_IDLE_AFTER_S``: climb or descend on the wall clock and stream every
+        ``_HELLO_INTERVAL_S`` (a vehicle before its first command says hello this way); an operator's
+        offboard without setpoints falls back to hold (PX4's offboard loss)."""
+        now = self._wall()
+        dt, self._last_idle_wall = now - self._last_idle_wall, now
+        ph = self.phase
+        if now - self._last_slot_wall < _IDLE_AFTER_S or (self.started and ph.mode == md.OFFBOARD and ph.airborne):
+            return  # flying slots, or the BS's (its slots carry the streams, a slow slot is no idle time)
+        if ph.landed_state in (md.MAV_LANDED_STATE_TAKEOFF, md.MAV_LANDED_STATE_LANDING):
+            ph.climb_or_descend(min(dt, 1.0))
+            self._note_touchdown()
+        if (
+            ph.mode == md.OFFBOARD
+            and ph.airborne
+            and not self.started
+            and self.services.setpoint is not None
+            and self.services.active_setpoint(self.t_s) is None
+        ):
+            ph.texts.append("Offboard setpoints lost")
+            ph.request_mode(md.LOITER)
+        if now - self._last_hello_wall >= _HELLO_INTERVAL_S:
+            self.send_streams(force=True)
+            self._last_hello_wall = now
+        self.flush_outbox()
 
     def _loiter_centre(self, state: np.ndarray, t_s: float) -> tuple[float, float]:
         """The hold's loiter centre, moved (once a second's check) when a zone would come near it."""
@@ -770,10 +1090,10 @@ class VehicleSim:
     # ------------------------------------------------------------------ loop
     def poll(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for datagrams and handle all that arrived; say hello until started."""
-        if not self.started and self._wall() - self._last_hello_wall >= _HELLO_INTERVAL_S:
-            self.send_streams(force=True)
-            self.flush_outbox()
-            self._last_hello_wall = self._wall()
+        self._idle_tick()
+        if self.operator is not None:
+            self._poll_operator(timeout_s)
+            timeout_s = 0.0
         if self.transport.wait(timeout_s):
             admitted = [(data, addr) for data, addr in self.transport.recv_all() if self._admit(data, addr)]
             batch = [(data, addr, self.codec.parse_datagram(data)) for data, addr in admitted]
@@ -782,16 +1102,29 @@ class VehicleSim:
             for data, addr, result in batch:  # of the commands that came together only the newest flies
                 self._apply(data, addr, result, newest)
                 self.flush_outbox()
+        for (name, fields), to in self.link.mission.retransmits(self._wall()):  # a lost upload request
+            self._send(name, fields, to=to)
+            self.flush_outbox()
         self.check_failsafe()
         if self.log is not None:
             self.log.maybe_flush()
 
+    def _poll_operator(self, timeout_s: float) -> None:
+        """Wait on both ports up to ``timeout_s``; handle what the operator port received."""
+        assert self.operator is not None
+        ready, _, _ = select.select([self.transport.fileno(), self.operator.transport.fileno()], [], [], timeout_s)
+        if self.operator.transport.fileno() in ready:
+            for addr, result in self.operator.receive(self._wall(), self.next_slot):
+                self._on_operator(addr, result)
+
     def check_failsafe(self) -> None:
-        """Enter hold after ``failsafe_s`` without a valid command; in hold, fly one slot per dt of wall clock."""
+        """Enter the failsafe action after ``failsafe_s`` without a valid command while the BS flies the
+        vehicle (OFFBOARD); fly one slot per dt of wall clock while :meth:`_self_paced`."""
         now = self._wall()
-        if not self.started or self.landed:
+        if not self.started or self.landed or (self.phase.mode != md.OFFBOARD and not self.failsafe):
+            self._pace_self(now)
             return
-        if not self.failsafe and now - self._last_valid_wall > self.config.failsafe_s:
+        if not self.failsafe and now - self._last_valid_wall > self.failsafe_s:
             self.failsafe = True
             self.counters.failsafe_events += 1
             st, s = self.truth.state, self.config.scenario
@@ -801,18 +1134,29 @@ class VehicleSim:
             )
             self._next_loiter_check_s = self.t_s + 1.0
             self._next_hold_wall = now
-            action = self.config.failsafe_action
+            action = self.failsafe_action
             args = (self.hold.radius_m, self.hold.speed_mps, self.loiter)
-            cruise = s.stream.cruise_speed_mps
+            cruise = self._cruise_mps()
             self.failsafe_guide = FailsafeGuide(action, s.airspace, s.nfz_set, self.uas.start_m, *args, cruise)
             if self.log is not None:
                 self.log.write_record(
                     FailsafeRecord(action, self.next_slot, self.hold_centre_m, now - self._last_valid_wall),
                     sim_time_ns(self.t_s),
                 )
+            self.phase.enter_failsafe(action)
             self.send_streams(force=True)  # HEARTBEAT and SYS_STATUS show the hold at once
             self.flush_outbox()
-        while self.failsafe and not self.landed and now >= self._next_hold_wall:
+        self._pace_self(now)
+
+    def _pace_self(self, now: float) -> None:
+        """Fly the slots that are due on the vehicle's own clock (:meth:`_self_paced`)."""
+        if not self._self_paced():
+            if not self.failsafe:
+                self._next_hold_wall = math.inf
+            return
+        if self._next_hold_wall == math.inf:
+            self._next_hold_wall = now
+        while self._self_paced() and now >= self._next_hold_wall:
             self._fly_slot(None, None)
             self.flush_outbox()
             self._next_hold_wall += self.dt_s
@@ -823,7 +1167,7 @@ class VehicleSim:
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
         orphaned_wall = math.inf
         while not self.stop_requested:
-            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall())) if self.failsafe else 0.05
+            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall()))
             self.poll(wait)
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
@@ -878,7 +1222,7 @@ class VehicleSim:
             tx_chunks_bad=self.assembler.bad_chunks,
             tx_slots_dropped=self.assembler.dropped_slots,
             parser=self.codec.stats.as_dict(),
-            rejected={**self.rejected, **self.services.rejected},
+            rejected={**self.rejected, **self.services.rejected, **self.link.rejected, **self.link.mission.rejected},
             kernel_dropped=self.transport.kernel_dropped,
             fence_limited_slots=self.fence.monitor.limited_slots,
             fence_episodes=self.fence.monitor.episodes,
