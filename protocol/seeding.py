@@ -16,11 +16,12 @@ random-ps scheme's splits   ``[seed, 0, 0, 2]``      the station's ``SlotDecider
 one-slot tools              ``seed``                 ``lawn-swipt slot``, ``bench slot``, sweeps
 random scenario ``seed``    ``[seed, 0, 0, 3]``      ``protocol.scenario_random`` (its retries too)
 UAS added by ``run -n K``   ``[seed, 0, 0, 4]``      ``protocol.scenario_fleet`` (their starts, goals)
+figure bootstrap            ``[seed, 0, 0, 5]``      ``lawn-swipt campaign plot``'s bootstrap CIs
 ==========================  =======================  ==============================================
 
 The words never collide: a wind stream has three words with ``k >= 1``, the entry points
-three with 0 last, the decode draws five and the random-ps, random-scenario and added-fleet
-streams four (last word 2, 3 and 4). The in-process
+three with 0 last, the decode draws five and the random-ps, random-scenario, added-fleet and
+bootstrap streams four (last word 2, 3, 4 and 5). The in-process
 ``track`` loop and the networked vehicle use the same wind stream, so both fly the same
 wind; each decode draw has its own stream so a lost or reordered datagram never shifts the
 draws of later slots; every controller of one Monte Carlo run sees the same wind and entry
@@ -32,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "bootstrap_rng",
     "decode_uniform",
     "entry_point_rng",
     "fleet_rng",
@@ -45,6 +47,7 @@ _DECODE_STREAM = 1
 _RANDOM_PS_STREAM = 2
 _SCENARIO_STREAM = 3
 _FLEET_STREAM = 4
+_BOOTSTRAP_STREAM = 5
 
 
 def wind_rng(seed: int, uas_id: int, seed_index: int = 0) -> np.random.Generator:
@@ -82,3 +85,8 @@ def tool_rng(seed: int) -> np.random.Generator:
     """The Generator of a one-slot tool (``slot``, ``bench slot``, the sweeps): random-ps splits
     and a bench's synthetic positions."""
     return np.random.default_rng(seed)
+
+
+def bootstrap_rng(seed: int) -> np.random.Generator:
+    """The Generator of a figure's bootstrap resamples (``campaign plot --seed seed``)."""
+    return np.random.default_rng([seed, 0, 0, _BOOTSTRAP_STREAM])
