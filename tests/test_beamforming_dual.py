@@ -382,3 +382,43 @@ def test_bench_slot_json_has_both_solvers_and_every_timed_solve_certified(tmp_pa
     assert case["max_gap_rel"] <= GAP_TOL and case["max_residual_rel"] <= RESIDUAL_TOL
     assert case["speedup_cpu"] > 0 and case["dual_solve_cpu_ms"]["p50"] > 0
     assert "K=3 Nt=6" in capsys.readouterr().out
+
+
+def test_infeasible_k32_is_decided_by_the_min_power_test_without_clarabel():
+    """K=32 on 64 antennas, a fixed split whose SINR rows alone need more than Pmax (the
+    minimum-power test's lower bound 1.007): with the dual's budget cut to 2 steps (so it
+    cannot decide) the solve is the min-power test's infeasibility proof, no Clarabel solve
+    runs, and the proof is checked here independently by weak duality: for any ``Y_k, S``
+    with ``tr S <= 1`` meeting the rows, ``sum lam_k b_k <= tr S - sum_k tr(Y_k B_k) <=
+    1 + eps`` with ``B_k = I + sum_j lam_j c_j c_j^T - a_k lam_k c_k c_k^T`` and
+    ``-eps`` the least eigenvalue of the ``B_k`` (``tr Y_k <= tr S <= 1``), so ``lam.b > 1 +
+    eps`` excludes every feasible point. Then a feasible K=32 problem with the dual capped
+    the same way is not handed to Clarabel either (above CLARABEL_MAX_K), counted."""
+    from gcs_bs.beamforming.dual_conic import CLARABEL_MAX_K
+
+    problem, alpha = _problem(32, 64, 1, 0.2)
+    data = dual_data(problem, alpha)
+    assert int(np.sum(data.served)) == 32 > CLARABEL_MAX_K
+    log = CertificateLog()
+    conic = DualConic(32, problem.red.c.shape[1], log, budget=2)
+    res = conic.solve(problem, alpha)
+    assert not res.ok and res.status == "MinPowerInfeasible"
+    summary = log.summary()
+    assert summary is not None and summary.method == "minpower-infeasible"
+    assert summary.infeasible == 1 and summary.fallbacks == 0 and log.fallbacks_total == 0
+    lam = np.array(summary.lam)
+    assert np.all(lam >= 0) and np.all(lam[~data.served] == 0)
+    c = data.c
+    b_mat = np.eye(c.shape[1]) + (c.T * lam) @ c
+    eps = 0.0
+    for k in np.flatnonzero(data.served):
+        bk = b_mat - data.a[k] * lam[k] * np.outer(c[k], c[k])
+        eps = max(eps, -float(np.min(np.linalg.eigvalsh(bk))))
+    assert float(lam @ data.b) > 1.0 + eps
+    # the same problem with the rows made easier (rate 0.02 bit/use): feasible, and with the
+    # dual unable to certify it the solve returns uncertified instead of a minute of Clarabel
+    easy, alpha_e = _problem(32, 64, 1, 0.02)
+    res = conic.solve(easy, alpha_e)
+    assert not res.ok and res.status == "DualUncertified"
+    summary = log.summary()
+    assert summary is not None and summary.method == "uncertified" and log.fallbacks_total == 1

@@ -9,6 +9,18 @@ fallback is counted. A :class:`CertificateLog` shared by the optimiser's solvers
 every call of a slot; :meth:`CertificateLog.summary` is what the decision record carries.
 The fairness epigraph and the ``mrt`` LP keep the Clarabel path (their duals are other
 structures).
+
+Before any fallback the SINR rows alone are decided by the downlink minimum-power test
+(:func:`~gcs_bs.beamforming.feasibility.min_power`, the uplink-downlink fixed point): the
+fixed-alpha problem's rows ``a_k c_k^T Y_k c_k - c_k^T S c_k >= b_k`` with ``tr S <= 1`` are
+exactly that test's at right-hand sides ``b_k``, and the EH floors only remove points, so a
+certified lower bound above 1 proves the problem infeasible (status ``MinPowerInfeasible``,
+method ``minpower-infeasible``; its dual point ``lam`` is a ray of this problem's dual:
+``x = s (1, lam, 0)`` is dual feasible for large s with objective ``s (1 - lam.b) < 0``). No
+Clarabel solve runs then. Above :data:`CLARABEL_MAX_K` UAS (33 PSD blocks at K=32 cost
+Clarabel 30-60 s) an uncertified problem that is not proved infeasible is not handed to
+Clarabel either: the solve returns ``DualUncertified`` (not ok: the AO treats that split as
+failed, as a Clarabel failure), counted as a fallback (method ``uncertified``) and logged.
 """
 
 from __future__ import annotations
@@ -22,16 +34,34 @@ import numpy as np
 
 from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.decision import SlotCertificate
-from gcs_bs.beamforming.dual import DualCertificate, DualStart, dual_data, solve_dual
+from gcs_bs.beamforming.dual import DualCertificate, DualData, DualStart, dual_data, solve_dual
+from gcs_bs.beamforming.feasibility import MinPower, min_power
 from gcs_bs.beamforming.problem import SlotProblem
 from gcs_bs.solver_guard import FaultInjector, SolverFailure, solver_call
 
-__all__ = ["BEAM_SOLVERS", "CertificateLog", "DualConic"]
+__all__ = ["BEAM_SOLVERS", "CLARABEL_MAX_K", "CertificateLog", "DualConic", "sinr_min_power"]
 
 #: ``dual``: the structured dual solver with the Clarabel fallback; ``clarabel``: Clarabel only.
 BEAM_SOLVERS: tuple[str, ...] = ("dual", "clarabel")
 
+#: Above this many UAS an uncertified dual solve gets no Clarabel fallback (its cost: minutes).
+CLARABEL_MAX_K = 16
+
+#: The log's methods that are fallbacks (no certified optimum) and certified infeasibility.
+_FALLBACKS = ("clarabel", "uncertified")
+_INFEASIBLE = ("dual-infeasible", "minpower-infeasible")
+
 _log = logging.getLogger(__name__)
+
+
+def sinr_min_power(data: DualData) -> MinPower:
+    """The downlink minimum-power test of ``data``'s SINR rows (EH floors dropped; powers in
+    Pmax): ``lower > 1`` proves the fixed-alpha problem infeasible. ``g`` is recovered from
+    ``a = 1 + 1/g`` so the rows are the dual's own (margins included)."""
+    served = np.asarray(data.served, dtype=bool)
+    with np.errstate(divide="ignore"):
+        g = np.where(served, 1.0 / np.where(served, data.a - 1.0, 1.0), 1.0)
+    return min_power(data.c, g, np.where(served, data.b, 1.0), served)
 
 
 @dataclass(eq=False)
@@ -46,7 +76,7 @@ class CertificateLog:
 
     def add(self, cert: DualCertificate | None, method: str) -> None:
         self.calls.append((cert, method))
-        if method == "clarabel":
+        if method in _FALLBACKS:
             self.fallbacks_total += 1
 
     def summary(self) -> SlotCertificate | None:
@@ -59,8 +89,8 @@ class CertificateLog:
         mu = last_cert.mu if last_cert is not None else None
         return SlotCertificate(
             solves=len(self.calls),
-            fallbacks=sum(1 for _, m in self.calls if m == "clarabel"),
-            infeasible=sum(1 for _, m in self.calls if m == "dual-infeasible"),
+            fallbacks=sum(1 for _, m in self.calls if m in _FALLBACKS),
+            infeasible=sum(1 for _, m in self.calls if m in _INFEASIBLE),
             gap_rel=max(c.gap_rel for c in certified) if certified else None,
             residual_rel=max(c.residual_rel for c in certified) if certified else None,
             mu=mu if mu is None or math.isfinite(mu) else None,
@@ -112,13 +142,53 @@ class DualConic(BeamConic):
                 return ConicResult(False, "DualInfeasible", sol.y, sol.received, 0.0, wall, wall)
             self._start = None
             _log.warning(
-                "dual beam solver not certified (gap %.3g, residual %.3g, %d Newton steps): Clarabel fallback",
+                "dual beam solver not certified (gap %.3g, residual %.3g, %d Newton steps): fallback",
                 cert.gap_rel,
                 cert.residual_rel,
                 cert.newton_steps,
             )
         else:
             cert = None
+        if data is not None and np.any(data.served):
+            early = self._decide_without_clarabel(data, cert, t0)
+            if early is not None:
+                return early
         res = super().solve(problem, alpha, directions)
         self.log.add(cert, "clarabel")
         return res
+
+    def _decide_without_clarabel(self, data: DualData, cert: DualCertificate | None, t0: float) -> ConicResult | None:
+        """The min-power test's infeasibility proof, or above :data:`CLARABEL_MAX_K` the
+        uncertified result; None: the Clarabel fallback runs."""
+        try:
+            with solver_call("min-power", self.faults):
+                test = sinr_min_power(data)
+        except SolverFailure as exc:
+            if exc.injected:
+                raise
+            _log.warning("min-power test failed (%s)", exc)
+            test = None
+        k, r = data.c.shape
+        empty_y, empty_rec = np.zeros((k + 1, r, r)), np.zeros((k, k + 1))
+        if test is not None and test.lower > 1.0:
+            lam = np.asarray(test.lam, dtype=float)
+            steps = (0 if cert is None else cert.newton_steps) + test.iterations
+            proof = DualCertificate(
+                "infeasible", math.inf, math.inf, 1.0 - test.lower, -math.inf, math.nan, tuple(lam.tolist()),
+                (0.0,) * k, steps,
+            )  # fmt: skip
+            self.log.add(proof, "minpower-infeasible")
+            wall = time.perf_counter() - t0
+            return ConicResult(False, "MinPowerInfeasible", empty_y, empty_rec, 0.0, wall, wall)
+        if int(np.sum(data.served)) <= CLARABEL_MAX_K:
+            return None
+        _log.warning(
+            "dual beam solver not certified at K=%d (min power in [%.9g, %.9g] Pmax): no Clarabel fallback above K=%d",
+            int(np.sum(data.served)),
+            math.nan if test is None else test.lower,
+            math.nan if test is None else test.upper,
+            CLARABEL_MAX_K,
+        )
+        self.log.add(cert, "uncertified")
+        wall = time.perf_counter() - t0
+        return ConicResult(False, "DualUncertified", empty_y, empty_rec, 0.0, wall, wall)

@@ -159,7 +159,7 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     out.certified += int(ok)
                     out.max_gap_rel = max(out.max_gap_rel, abs(cert.gap_rel or 0.0))
                     out.max_residual_rel = max(out.max_residual_rel, cert.residual_rel or 0.0)
-                elif cert is not None and cert.method == "dual-infeasible":
+                elif cert is not None and cert.method in ("dual-infeasible", "minpower-infeasible"):
                     out.infeasible += 1
                 else:
                     out.fallbacks += 1
@@ -191,6 +191,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--clarabel-slots", type=int, default=3, help="slots Clarabel is timed in the large cases (default 3)"
     )
     parser.add_argument("--no-large", action="store_true", help="only K=3/Nt=6")
+    parser.add_argument(
+        "--only", type=int, metavar="K", choices=[k for k, _ in TARGETS], help="only the case with K UAS (3, 16 or 32)"
+    )
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
 
 
@@ -208,6 +211,8 @@ def run(args: argparse.Namespace) -> int:
 
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
     cases = [(3, 6)] + ([] if args.no_large else [(16, 32), (32, 64)])
+    if args.only is not None:
+        cases = [c for c in cases if c[0] == args.only]
     print(f"{'case':>14} {'solver':>8} {'timed':>11} {'n':>5} {'p50_ms':>9} {'p99_ms':>9}  target / certificate")
     summaries: list[dict[str, Any]] = []
     for k, nt in cases:
