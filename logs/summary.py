@@ -318,8 +318,8 @@ def format_summary(s: RunSummary) -> str:
     if s.beamforming_slots:
         b = s.beamforming_slots
         lines.append(
-            f"GCS beamforming: {b.get('certified', 0)} slots certified, {b.get('fallback', 0)} with a Clarabel "
-            f"fallback, {b.get('uncertified', 0)} uncertified (scheme without the dual solver, or a solver "
+            f"GCS beamforming: {b.get('certified', 0)} slots certified, {b.get('fallback', 0)} with a fallback "
+            f"(Clarabel; above K=16 an uncertified split), {b.get('uncertified', 0)} uncertified (scheme without the dual solver, or a solver "
             f"failure); {b.get('dropped', 0)} dropped streams (exact test), {b.get('cut_short', 0)} cut short "
             "by the slot budget"
         )

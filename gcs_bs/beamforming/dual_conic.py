@@ -126,7 +126,7 @@ class DualConic(BeamConic):
             except SolverFailure as exc:
                 if exc.injected:  # a test's injected failure is the slot's: the station's fallback
                     raise
-                _log.warning("dual beam solver failed (%s): Clarabel fallback", exc)
+                _log.warning("dual beam solver failed (%s): fallback", exc)
                 self._start = None
         if data is not None and sol is not None:
             cert = sol.certificate
