@@ -94,7 +94,9 @@ class CaseResult:
     clarabel_slot_ms: list[float] = field(default_factory=list)
     certified: int = 0
     infeasible: int = 0
+    infeasible_min_power: int = 0  # of ``infeasible``: proved by the min-power test (the dual could not)
     fallbacks: int = 0
+    slot_fallbacks: int = 0  # the whole dual slots' fallbacks (Clarabel, or uncertified above K=16), slot 0 included
     max_gap_rel: float = 0.0
     max_residual_rel: float = 0.0
     max_objective_diff_rel: float = 0.0
@@ -161,6 +163,7 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     out.max_residual_rel = max(out.max_residual_rel, cert.residual_rel or 0.0)
                 elif cert is not None and cert.method in ("dual-infeasible", "minpower-infeasible"):
                     out.infeasible += 1
+                    out.infeasible_min_power += cert.method == "minpower-infeasible"
                 else:
                     out.fallbacks += 1
             if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 1:
@@ -173,14 +176,15 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     p_ref, p_dual = float(w @ ref.received.sum(axis=1)), float(w @ res.received.sum(axis=1))
                     out.max_objective_diff_rel = max(out.max_objective_diff_rel, abs(p_dual - p_ref) / abs(p_ref))
         for name, opt in opts.items():
-            if name == "clarabel" and n > slot_slots:
-                continue
+            if name == "clarabel" and (n > slot_slots or slot_slots == 0):
+                continue  # (at 0 timed slots not even the untimed first: K=32's costs minutes)
             t0 = time.perf_counter()
             prev[name] = opt.solve(req, "exact", previous=prev[name])
             if n > 0:
                 getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
         if n > slot_slots:
             prev["clarabel"] = None
+    out.slot_fallbacks = opts["dual"].certificates.fallbacks_total
     return out
 
 
@@ -224,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
         p50, p99 = TARGETS.get((k, nt), (None, None))
         goal = f"p50 <= {p50:g} ms" + (f", p99 <= {p99:g} ms" if p99 else "") if p50 else ""
         cert = (
-            f"{res.certified} certified, {res.infeasible} proved infeasible, {res.fallbacks} fallbacks; "
+            f"{res.certified} certified, {res.infeasible} proved infeasible ({res.infeasible_min_power} by the "
+            f"min-power test), {res.fallbacks} fallbacks (whole slots: {res.slot_fallbacks}); "
             f"gap <= {res.max_gap_rel:.1e}, residual <= {res.max_residual_rel:.1e}"
         )
         print(_row(case, "dual", "fixed-alpha", res.dual_solve_ms, goal))
