@@ -94,7 +94,9 @@ class CaseResult:
     clarabel_slot_ms: list[float] = field(default_factory=list)
     certified: int = 0
     infeasible: int = 0
+    infeasible_min_power: int = 0  # of ``infeasible``: proved by the min-power test (the dual could not)
     fallbacks: int = 0
+    slot_fallbacks: int = 0  # the whole dual slots' fallbacks (Clarabel, or uncertified above K=16), slot 0 included
     max_gap_rel: float = 0.0
     max_residual_rel: float = 0.0
     max_objective_diff_rel: float = 0.0
@@ -159,8 +161,9 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     out.certified += int(ok)
                     out.max_gap_rel = max(out.max_gap_rel, abs(cert.gap_rel or 0.0))
                     out.max_residual_rel = max(out.max_residual_rel, cert.residual_rel or 0.0)
-                elif cert is not None and cert.method == "dual-infeasible":
+                elif cert is not None and cert.method in ("dual-infeasible", "minpower-infeasible"):
                     out.infeasible += 1
+                    out.infeasible_min_power += cert.method == "minpower-infeasible"
                 else:
                     out.fallbacks += 1
             if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 1:
@@ -173,14 +176,15 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     p_ref, p_dual = float(w @ ref.received.sum(axis=1)), float(w @ res.received.sum(axis=1))
                     out.max_objective_diff_rel = max(out.max_objective_diff_rel, abs(p_dual - p_ref) / abs(p_ref))
         for name, opt in opts.items():
-            if name == "clarabel" and n > slot_slots:
-                continue
+            if name == "clarabel" and (n > slot_slots or slot_slots == 0):
+                continue  # (at 0 timed slots not even the untimed first: K=32's costs minutes)
             t0 = time.perf_counter()
             prev[name] = opt.solve(req, "exact", previous=prev[name])
             if n > 0:
                 getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
         if n > slot_slots:
             prev["clarabel"] = None
+    out.slot_fallbacks = opts["dual"].certificates.fallbacks_total
     return out
 
 
@@ -191,6 +195,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--clarabel-slots", type=int, default=3, help="slots Clarabel is timed in the large cases (default 3)"
     )
     parser.add_argument("--no-large", action="store_true", help="only K=3/Nt=6")
+    parser.add_argument(
+        "--only", type=int, metavar="K", choices=[k for k, _ in TARGETS], help="only the case with K UAS (3, 16 or 32)"
+    )
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
 
 
@@ -208,6 +215,8 @@ def run(args: argparse.Namespace) -> int:
 
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
     cases = [(3, 6)] + ([] if args.no_large else [(16, 32), (32, 64)])
+    if args.only is not None:
+        cases = [c for c in cases if c[0] == args.only]
     print(f"{'case':>14} {'solver':>8} {'timed':>11} {'n':>5} {'p50_ms':>9} {'p99_ms':>9}  target / certificate")
     summaries: list[dict[str, Any]] = []
     for k, nt in cases:
@@ -219,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
         p50, p99 = TARGETS.get((k, nt), (None, None))
         goal = f"p50 <= {p50:g} ms" + (f", p99 <= {p99:g} ms" if p99 else "") if p50 else ""
         cert = (
-            f"{res.certified} certified, {res.infeasible} proved infeasible, {res.fallbacks} fallbacks; "
+            f"{res.certified} certified, {res.infeasible} proved infeasible ({res.infeasible_min_power} by the "
+            f"min-power test), {res.fallbacks} fallbacks (whole slots: {res.slot_fallbacks}); "
             f"gap <= {res.max_gap_rel:.1e}, residual <= {res.max_residual_rel:.1e}"
         )
         print(_row(case, "dual", "fixed-alpha", res.dual_solve_ms, goal))
