@@ -11,6 +11,7 @@ harvest, averaged per flight and then over flights (:func:`figstats.cluster_t_in
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,9 +95,29 @@ def _stat(view: SlotView, scheme: str, keys: list, column: str) -> MeanCI:
     return cluster_t_interval(view.table.col(column)[idx].astype(float), [k[1] for k in keys])
 
 
+def _served_labels(view: SlotView) -> Callable[[str, tuple[float, str, int]], str]:
+    """The UAS set a slot's decision serves. A decision that meets no SINR targets (``feasible``
+    0) or is the station's safe fallback (``fallback`` 1, uncertified) serves no set and matches
+    no other scheme's slot: comparing its harvest would reward missing the targets. (Rows from
+    before a column existed read as empty: feasible, no fallback.)"""
+    t = view.table
+    sets = t.col("served_set")
+    n = len(sets)
+    feasible = t.col("feasible").astype(float) if t.has("feasible") else np.ones(n)
+    fallback = t.col("fallback").astype(float) if t.has("fallback") else np.zeros(n)
+    unserved = (feasible == 0) | (np.nan_to_num(fallback) != 0)
+
+    def label(scheme: str, key: tuple[float, str, int]) -> str:
+        row = view.rows[scheme][key]
+        return f"{scheme}: none" if unserved[row] else str(sets[row])
+
+    return label
+
+
 def point_stats(view: SlotView, reference: str) -> list[PointStats]:
     """Statistics of every (x, scheme), x ascending, schemes in table order."""
     has_sets = view.table.has("served_set")
+    served_label = _served_labels(view) if has_sets else None
     harvest = view.table.col("sum_harvest_w").astype(float)
     out = []
     for x in view.xs():
@@ -105,7 +126,8 @@ def point_stats(view: SlotView, reference: str) -> list[PointStats]:
         keys = sorted(common_keys(at_x), key=lambda k: (k[1], k[2]))
         sets: dict[str, dict[tuple[float, str, int], str]] = {}
         if has_sets:
-            sets = {s: {k: str(view.table.col("served_set")[view.rows[s][k]]) for k in keys} for s in at_x}
+            assert served_label is not None
+            sets = {s: {k: served_label(s, k) for k in keys} for s in at_x}
         all_equal = sorted(equal_served_keys(sets), key=lambda k: (k[1], k[2])) if has_sets else []
         for s in at_x:
             ratio, n_eq = MeanCI(math.nan, math.nan, math.nan, 0), 0
