@@ -79,13 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def package_version() -> str:
-    """The installed distribution's version (``--version``; "unknown" when run from a tree never installed)."""
-    import importlib.metadata
+    """This code's version (``--version``): ``lawn_swipt.__version__``, which pyproject reads too,
+    so that a tree, its installed metadata and a campaign's recorded code version agree."""
+    import lawn_swipt
 
-    try:
-        return importlib.metadata.version("lawn-swipt")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown (not installed)"
+    return lawn_swipt.__version__
 
 
 def main(argv: Sequence[str] | None = None) -> int:
