@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 
-from logs.recorder import sim_time_ns
 from logs.records import FenceRecord, LandedRecord, LinkDrawRecord, TruthRecord
 from protocol.frames import wrap_angle_rad
 from protocol.mavlink import (
@@ -90,54 +89,42 @@ class VehicleFlight(VehicleTelemetry):
         harvested = rec.harvested_power_w if rec is not None else 0.0
         battery = self.battery.step(harvested, self.dt_s)
         self.next_slot += 1
-        if self.log is not None:
-            t_ns = sim_time_ns(t0)
-            self._deferred.append(
-                (
-                    self.log.write_record,
-                    (
-                        TruthRecord(
-                            slot=slot,
-                            t_s=t0,
-                            uas_id=self.uas.id,
-                            x_m=float(start[0]),
-                            y_m=float(start[1]),
-                            theta_rad=float(start[2]),
-                            v_mps=float(start[3]),
-                            u_applied_mps2=(float(u[0]), float(u[1])),
-                            battery_energy_j=battery.energy_j,
-                            battery_soc=battery.soc,
-                            harvested_energy_j=battery.harvested_j,
-                            wind_mps=(float(wind[0]), float(wind[1])),
-                        ),
-                        t_ns,
-                    ),
-                )
+        self._log_later(
+            TruthRecord(
+                slot=slot,
+                t_s=t0,
+                uas_id=self.uas.id,
+                x_m=float(start[0]),
+                y_m=float(start[1]),
+                theta_rad=float(start[2]),
+                v_mps=float(start[3]),
+                u_applied_mps2=(float(u[0]), float(u[1])),
+                battery_energy_j=battery.energy_j,
+                battery_soc=battery.soc,
+                harvested_energy_j=battery.harvested_j,
+                wind_mps=(float(wind[0]), float(wind[1])),
+            ),
+            t0,
+        )
+        if rec is not None:
+            self._log_later(
+                LinkDrawRecord(
+                    slot=slot,
+                    t_s=t0,
+                    uas_id=self.uas.id,
+                    decoded=rec.decoded,
+                    sinr=rec.sinr,
+                    eps=rec.eps,
+                    uniform=rec.uniform,
+                    rate_bits_per_use=rec.rate_bits_per_use,
+                    blocklength=rec.blocklength,
+                    signal_power_w=rec.signal_power_w,
+                    interference_power_w=rec.interference_power_w,
+                    harvested_power_w=rec.harvested_power_w,
+                    tx_config_missing=rec.tx_config_missing,
+                ),
+                t0,
             )
-            if rec is not None:
-                self._deferred.append(
-                    (
-                        self.log.write_record,
-                        (
-                            LinkDrawRecord(
-                                slot=slot,
-                                t_s=t0,
-                                uas_id=self.uas.id,
-                                decoded=rec.decoded,
-                                sinr=rec.sinr,
-                                eps=rec.eps,
-                                uniform=rec.uniform,
-                                rate_bits_per_use=rec.rate_bits_per_use,
-                                blocklength=rec.blocklength,
-                                signal_power_w=rec.signal_power_w,
-                                interference_power_w=rec.interference_power_w,
-                                harvested_power_w=rec.harvested_power_w,
-                                tx_config_missing=rec.tx_config_missing,
-                            ),
-                            t_ns,
-                        ),
-                    )
-                )
         report = LinkReport(
             slot=slot,
             time_usec=int(round(t0 * 1e6)),
@@ -172,14 +159,10 @@ class VehicleFlight(VehicleTelemetry):
         and disarmed; it stays cut off (failsafe) and flies no further slot."""
         self.phase.touchdown(f"failsafe {self.failsafe_action}")
         self._next_hold_wall = math.inf
-        if self.log is not None:
-            rec = LandedRecord(
-                self.next_slot,
-                self.last_decoded_slot,
-                f"failsafe {self.failsafe_action}",
-                (float(state[0]), float(state[1])),
-            )
-            self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+        where = (float(state[0]), float(state[1]))
+        self._log_later(
+            LandedRecord(self.next_slot, self.last_decoded_slot, f"failsafe {self.failsafe_action}", where), self.t_s
+        )
         self._landed_logged = True
         self._was_on_ground = True
         self.send_streams(force=True)  # disarmed, standby, on the ground
@@ -242,8 +225,8 @@ class VehicleFlight(VehicleTelemetry):
         if on_ground and not self._was_on_ground:
             st = self.truth.state
             if self.log is not None and log_it and not self._landed_logged:
-                rec = LandedRecord(self.next_slot, self.last_decoded_slot, "land", (float(st[0]), float(st[1])))
-                self._deferred.append((self.log.write_record, (rec, sim_time_ns(self.t_s))))
+                where = (float(st[0]), float(st[1]))
+                self._log_later(LandedRecord(self.next_slot, self.last_decoded_slot, "land", where), self.t_s)
                 self._landed_logged = True
             self.send_streams(force=True)
         self._was_on_ground = on_ground
@@ -271,5 +254,5 @@ class VehicleFlight(VehicleTelemetry):
             rec = FenceRecord(
                 slot, t_s, self.uas.id, source, (float(u[0]), float(u[1])), d.u_mps2, d.reason, d.zone, d.clearance_m
             )
-            self._deferred.append((self.log.write_record, (rec, sim_time_ns(t_s))))
+            self._log_later(rec, t_s)
         return out.u_mps2

@@ -283,20 +283,9 @@ class VehicleIntake(VehicleOwnClock):
             st = self.truth.state
             if self.log is not None and not self._landed_logged:
                 self._landed_logged = True
-                self._deferred.append(
-                    (
-                        self.log.write_record,
-                        (
-                            LandedRecord(
-                                self.next_slot,
-                                int(msg.slot),
-                                END_REASON_NAMES.get(reason, f"reason {reason}"),
-                                (float(st[0]), float(st[1])),
-                            ),
-                            sim_time_ns(self.t_s),
-                        ),
-                    )
-                )
+                end = END_REASON_NAMES.get(reason, f"reason {reason}")
+                where = (float(st[0]), float(st[1]))
+                self._log_later(LandedRecord(self.next_slot, int(msg.slot), end, where), self.t_s)
             self.send_streams(force=True)  # the last telemetry: disarmed, standby, on the ground
         self._send(END_OF_RUN_ACK, {"slot": self.next_slot, "reason": reason}, to=self.config.gcs)
         self.stop_requested = True

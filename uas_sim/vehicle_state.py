@@ -9,6 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from logs.recorder import sim_time_ns
 from logs.sink import RecordSink
 from protocol.mavlink import (
     Address,
@@ -209,6 +210,11 @@ class VehicleState:
     def t_s(self) -> float:
         """Simulation time: the start of the next slot."""
         return self.next_slot * self.dt_s
+
+    def _log_later(self, record: object, t_s: float) -> None:
+        """Log ``record`` at simulated time ``t_s`` once this input's replies are sent (no log: nothing)."""
+        if self.log is not None:
+            self._deferred.append((self.log.write_record, (record, sim_time_ns(t_s))))
 
     def _count(self, kind: str) -> None:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
