@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +37,6 @@ __all__ = [
     "mean_history",
     "plot_sweep",
     "run_flight",
-    "run_sweep",
     "sweep_settings",
     "write_sweep_csv",
 ]
@@ -162,63 +160,6 @@ def sweep_settings(kind: str) -> list[tuple[float, dict[str, Any]]]:
         key, values = _VALUES[kind]
         return [(float(v), {key: v}) for v in values]
     return [(float("nan"), {})]
-
-
-def _task(args: tuple[Scenario, dict[str, Any], str, int, int, bool]) -> dict[str, Any]:
-    from protocol.scenario_load import with_overrides
-
-    scenario, overrides, scheme, stride, frame_bits, warm = args
-    sc = with_overrides(scenario, overrides) if overrides else scenario
-    t0 = time.perf_counter()
-    out = run_flight(sc, scheme, flight_slots(sc, stride), frame_bits, warm_start=warm)
-    out["task_s"] = time.perf_counter() - t0
-    return out
-
-
-def run_sweep(
-    kind: str,
-    scenario: Scenario,
-    schemes: tuple[str, ...],
-    stride: int,
-    frame_bits: int,
-    workers: int = 2,
-    progress: bool = True,
-    paper_stride: int | None = None,
-) -> tuple[list[dict[str, Any]], FlightSlots]:
-    """Run a sweep; one result row per (x value, scheme) with the per-slot arrays.
-
-    ``paper_stride`` subsamples the ``paper`` scheme more coarsely (it rebuilds cvxpy problems
-    every iteration and is ~100x slower); each row carries its own slot ``index`` / ``t_s``.
-    """
-    from tqdm import tqdm
-
-    points = sweep_settings(kind)
-    jobs = [(x, ov, s) for x, ov in points for s in schemes]
-    warm = kind != "convergence"
-    # Slow schemes first so the workers finish together.
-    order = sorted(range(len(jobs)), key=lambda j: jobs[j][2] != "paper")
-    args = [
-        (
-            scenario,
-            jobs[j][1],
-            jobs[j][2],
-            paper_stride if (paper_stride and jobs[j][2] == "paper") else stride,
-            frame_bits,
-            warm,
-        )
-        for j in order
-    ]
-    results: list[dict[str, Any] | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_task, a): j for a, j in zip(args, order, strict=True)}
-        bar = tqdm(total=len(futures), desc=f"sweep {kind}", disable=not progress, unit="run")
-        for fut in as_completed(futures):
-            j = futures[fut]
-            x, _, s = jobs[j]
-            results[j] = {"x": x, "scheme": s, **fut.result()}
-            bar.update(1)
-        bar.close()
-    return [r for r in results if r is not None], flight_slots(scenario, stride)
 
 
 def write_sweep_csv(kind: str, rows: list[dict[str, Any]], slots: FlightSlots, path: Path, dt_s: float) -> None:

@@ -1,4 +1,5 @@
-"""Figures of the sweeps (paper Figs. 5-9) as PNG, from the rows of ``sweep.run_sweep``.
+"""Figures of the sweeps (paper Figs. 5-9) as PNG, from the sweep rows (``lawn-swipt sweep``:
+one per (x, scheme) with the per-slot arrays of ``sweep.run_flight``).
 
 Every value sweep has a second panel with the mean number of UAS served per slot: an unserved
 UAS's beam becomes energy, so a scheme that serves fewer UAS harvests more, and the harvest

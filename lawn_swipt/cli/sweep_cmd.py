@@ -91,7 +91,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _sweep_rows(args: argparse.Namespace, schemes: tuple[str, ...]) -> list[dict[str, Any]]:
     """Run the sweep as a slot-sweep campaign (one job per setting x scheme) and return its rows as
-    ``gcs_bs.beamforming.sweep.run_sweep`` did: per (x, scheme), the per-slot arrays of ``run_flight``."""
+    the sweep rows hold: per (x, scheme), the per-slot arrays of ``run_flight``."""
     from gcs_bs.beamforming.sweep import sweep_settings
     from lawn_swipt.campaign.engine import run_records
 
@@ -110,7 +110,7 @@ def _sweep_rows(args: argparse.Namespace, schemes: tuple[str, ...]) -> list[dict
         (key,) = keys
         data["grid"] = {key: [ov[key] for _, ov in points]}
     records = run_records(data, engine_options(args), Path(args.campaign) if args.campaign else None)
-    # job order: scheme-major, the grid inside; the rows run_sweep gave: x-major, schemes inside
+    # job order: scheme-major, the grid inside; the sweep rows: x-major, schemes inside
     by_job = {(r["job"]["scheme"], tuple(r["job"]["grid"].values())): r for r in records}
     rows = []
     for x, ov in points:
