@@ -112,7 +112,9 @@ class SlotDecider:
         self.optimiser = SlotOptimiser(scenario.base_station, scenario.link, faults=self.faults, budget=beam_budget)
         self.solver_failures = 0  # slots whose beamforming flew the fallback decision
         #: slots by beamforming outcome (``logs.records.SummaryRecord.beamforming_slots``)
-        self.beamforming_slots = dict.fromkeys(("certified", "fallback", "uncertified", "dropped", "cut_short"), 0)
+        self.beamforming_slots = dict.fromkeys(
+            ("certified", "fallback", "uncertified", "deadline", "dropped", "cut_short"), 0
+        )
         self.mpc_fallbacks = 0  # controller steps whose QP failed (Command.status "fallback (...)")
         self.rng = random_ps_rng(seed)  # the random-ps scheme's draws
         self.previous: BeamformingDecision | None = None
@@ -168,9 +170,12 @@ class SlotDecider:
         )
 
     def _count(self, d: BeamformingDecision, failed: bool) -> None:
-        """Count the slot's beamforming outcome (a solver failure's fallback is uncertified)."""
+        """Count the slot's beamforming outcome (a solver failure's fallback is uncertified; a
+        slot whose deadline passed before a certified point flew the safe decision)."""
         c, counts = d.certificate, self.beamforming_slots
-        if failed or c is None:
+        if d.deadline:
+            counts["deadline"] += 1
+        elif failed or c is None:
             counts["uncertified"] += 1
         else:
             counts["fallback" if c.fallback else "certified"] += 1
@@ -312,6 +317,7 @@ class SlotDecider:
                 search_solves=d.search_solves,
                 **_feasibility_fields(d),
                 cut_short=d.cut_short,
+                deadline=d.deadline,
             ),
             objective=objective if math.isfinite(objective) else None,
             status="ok" if d.all_feasible else "degraded",

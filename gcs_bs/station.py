@@ -118,8 +118,25 @@ class StationConfig:
     #: real time only: a slot's beamforming stops refining this fraction of dt after it starts,
     #: on its best certified point (``gcs_bs.beamforming.budget``; None: never)
     beam_budget_fraction: float | None = 0.5
+    #: real time only: and stops at this fraction of dt even before a certified point, on the
+    #: safe decision (the previous slot's beams at the new channels; None: never). The rest of
+    #: dt is for the solve in progress, the commands, their datagrams and the log
+    beam_deadline_fraction: float | None = 0.7
     #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
     inject_solver_failure_every: int = 0
+
+
+def _beam_budget(config: StationConfig, dt_s: float) -> SlotBudget | None:
+    """The real-time slot's beamforming budget (``StationConfig.beam_*_fraction`` of dt); the
+    deadline preempts a solve in progress (the station's loop runs in its main thread)."""
+    soft, hard = config.beam_budget_fraction, config.beam_deadline_fraction
+    if soft is None and hard is None:
+        return None
+    return SlotBudget(
+        wall_s=None if soft is None else soft * dt_s,
+        deadline_s=None if hard is None else hard * dt_s,
+        preempt=hard is not None,
+    )
 
 
 @dataclass
@@ -133,6 +150,8 @@ class StationResult:
     lost: list[int] = field(default_factory=list)
     missed_deadlines: int = 0
     slot_times_s: list[float] = field(default_factory=list)
+    #: the station's CPU seconds of each slot, over the span of ``slot_times_s``
+    slot_cpu_s: list[float] = field(default_factory=list)
     end_reason: str = ""
     start_slot: int = 0
     reacquired: list[int] = field(default_factory=list)
@@ -180,9 +199,7 @@ class Station:
             self.refs,
             controller_worker=config.controller_worker,
             inject_solver_failure_every=config.inject_solver_failure_every,
-            beam_budget=None
-            if config.lockstep or config.beam_budget_fraction is None
-            else SlotBudget(wall_s=config.beam_budget_fraction * self.dt_s),
+            beam_budget=None if config.lockstep else _beam_budget(config, self.dt_s),
         )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
@@ -360,7 +377,7 @@ class Station:
         ids = self._active(n)
         if not ids:
             return []
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         side: list[list[bytes]] = []
 
         def encode_side_channel(bf: BeamformingDecision) -> None:
@@ -406,17 +423,19 @@ class Station:
                 data = side_last + command
                 self.transport.sendto(data, track.address)
                 sent.append((data, track.address))
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         if self.log is not None:
             for data, addr in sent:
                 self.log.write_mavlink("tx", self.peer_label(addr), data, sim_time_ns(t_s))
             self.log.write_record(self.decider.record(out).with_stale_estimates(stale), sim_time_ns(t_s))
             if out.solver_failure is not None:  # the slot flew the fallback: the solver's input, for replay
                 self.log.write_record(out.solver_failure, sim_time_ns(t_s))
-            self.log.write_record(
-                TimingRecord(n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s), sim_time_ns(t_s)
+            timing = TimingRecord(
+                n, t_s, out.mpc_s, out.beamforming_s, t3 - t0, decision.solver_time_s, c3 - c0, dict(decision.cpu_s)
             )
+            self.log.write_record(timing, sim_time_ns(t_s))
         self.result.slot_times_s.append(t3 - t0)
+        self.result.slot_cpu_s.append(c3 - c0)
         return ids
 
     # ------------------------------------------------------------------ loop
@@ -564,6 +583,7 @@ class Station:
         """The run's outcome as the station saw it."""
         r = self.result
         times = np.array(r.slot_times_s) if r.slot_times_s else np.zeros(1)
+        cpu = np.array(r.slot_cpu_s) if r.slot_cpu_s else np.zeros(1)
         return SummaryRecord(
             slots=r.slots,
             end_reason=r.end_reason,
@@ -575,12 +595,7 @@ class Station:
             lockstep=self.config.lockstep,
             scheme=self.config.scheme,
             controller=self.config.controller,
-            slot_time_s={
-                "p50": float(np.percentile(times, 50)),
-                "p90": float(np.percentile(times, 90)),
-                "p99": float(np.percentile(times, 99)),
-                "max": float(times.max()),
-            },
+            slot_time_s=_percentiles(times),
             unknown_systems=self.fleet.unknown_systems,
             parser=self.codec.stats.as_dict(),
             start_slot=r.start_slot,
@@ -598,4 +613,16 @@ class Station:
                 "mpc": self.decider.mpc_fallbacks,
             },
             beamforming_slots=dict(self.decider.beamforming_slots),
+            slot_cpu_s=_percentiles(cpu),
+            cpu_over_dt=int(np.sum(cpu > self.dt_s)),
         )
+
+
+def _percentiles(a: np.ndarray) -> dict[str, float]:
+    """p50, p90, p99 and max of ``a``."""
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p90": float(np.percentile(a, 90)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }

@@ -218,6 +218,8 @@ class BeamformingRecord:
     floors_dropped: bool = False
     #: the slot's compute budget ended its refinement on its best certified point (written only when true)
     cut_short: bool = False
+    #: the slot's deadline passed before a certified point: it flew the safe decision (written only when true)
+    deadline: bool = False
 
     def to_record(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -243,6 +245,8 @@ class BeamformingRecord:
             out["certificate"] = self.certificate.to_record()
         if self.cut_short:
             out["cut_short"] = True
+        if self.deadline:
+            out["deadline"] = True
         return out
 
     @classmethod
@@ -268,6 +272,7 @@ class BeamformingRecord:
             d.get("min_power_w"),
             bool(d.get("floors_dropped", False)),
             bool(d.get("cut_short", False)),
+            bool(d.get("deadline", False)),
         )
 
 
@@ -351,6 +356,11 @@ class TimingRecord:
     beamforming_s: float
     total_s: float
     solver_s: float
+    #: the station process's CPU seconds over the same span as ``total_s`` (the slot's own
+    #: compute, apart from what other processes took of the cores; None in older logs)
+    cpu_s: float | None = None
+    #: the beamforming solve's CPU seconds by phase (``gcs_bs.beamforming.budget.SlotClock.phase``)
+    beamforming_cpu_s: dict[str, float] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -360,11 +370,22 @@ class TimingRecord:
             "beamforming_s": self.beamforming_s,
             "total_s": self.total_s,
             "solver_s": self.solver_s,
+            "cpu_s": self.cpu_s,
+            "beamforming_cpu_s": dict(self.beamforming_cpu_s),
         }
 
     @classmethod
     def from_record(cls, d: Mapping[str, Any], version: int = RECORDS_VERSION) -> Self:
-        return cls(d["slot"], d["t_s"], d["mpc_s"], d["beamforming_s"], d["total_s"], d["solver_s"])
+        return cls(
+            d["slot"],
+            d["t_s"],
+            d["mpc_s"],
+            d["beamforming_s"],
+            d["total_s"],
+            d["solver_s"],
+            d.get("cpu_s"),  # absent before issue 17 6
+            {str(k): float(v) for k, v in d.get("beamforming_cpu_s", {}).items()},
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -450,8 +471,14 @@ class SummaryRecord:
     #: the slots' beamforming by outcome (``gcs_bs.slot_decision.SlotDecider.beamforming_slots``):
     #: ``certified`` (every fixed-alpha solve certified by the dual solver), ``fallback`` (some
     #: solve fell back to Clarabel), ``uncertified`` (a scheme without the dual solver), and of
-    #: all of them ``dropped`` (streams dropped by the exact test) and ``cut_short`` (ended by the budget)
+    #: all of them ``dropped`` (streams dropped by the exact test) and ``cut_short`` (ended by the budget);
+    #: ``deadline``: the slot's hard limit passed before a certified point (it flew the safe decision)
     beamforming_slots: dict[str, int] = field(default_factory=dict)
+    #: the station's CPU seconds per slot (``TimingRecord.cpu_s``): p50, p90, p99, max; empty in
+    #: older logs. In real time the wall ``slot_time_s`` adds what other processes took of the
+    #: cores; ``cpu_over_dt`` counts the slots whose own CPU exceeded dt (those no idle machine saves)
+    slot_cpu_s: dict[str, float] = field(default_factory=dict)
+    cpu_over_dt: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -479,6 +506,8 @@ class SummaryRecord:
             "stale_estimate_slots": {str(k): v for k, v in self.stale_estimate_slots.items()},
             "solver_failures": dict(self.solver_failures),
             "beamforming_slots": dict(self.beamforming_slots),
+            "slot_cpu_s": dict(self.slot_cpu_s),
+            "cpu_over_dt": self.cpu_over_dt,
         }
 
     @classmethod
@@ -508,6 +537,8 @@ class SummaryRecord:
             _ints(d.get("stale_estimate_slots", {})),
             {str(k): int(v) for k, v in d.get("solver_failures", {}).items()},
             {str(k): int(v) for k, v in d.get("beamforming_slots", {}).items()},  # absent before issue 17 6
+            {str(k): float(v) for k, v in d.get("slot_cpu_s", {}).items()},
+            int(d.get("cpu_over_dt", 0)),
         )
 
 

@@ -122,6 +122,9 @@ class RunSummary:
     solver_failures: dict[str, int] = field(default_factory=dict)
     #: the GCS's slots by beamforming outcome (``SummaryRecord.beamforming_slots``; empty in old logs)
     beamforming_slots: dict[str, int] = field(default_factory=dict)
+    #: the GCS's own CPU seconds per slot (``SummaryRecord.slot_cpu_s``) and the slots over dt
+    slot_cpu_s: dict[str, float] = field(default_factory=dict)
+    cpu_over_dt: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -137,6 +140,8 @@ class RunSummary:
             "stale_estimates": {str(k): v for k, v in self.stale_estimates.items()},
             "solver_failures": self.solver_failures,
             "beamforming_slots": self.beamforming_slots,
+            "slot_cpu_s": self.slot_cpu_s,
+            "cpu_over_dt": self.cpu_over_dt,
             "uas": [u.__dict__ for u in self.uas],
         }
 
@@ -284,6 +289,8 @@ def summarise_run(run_dir: str | Path) -> RunSummary:
         {k: v for k, v in station.stale_estimate_slots.items() if v} if station is not None else {},
         {k: v for k, v in station.solver_failures.items() if v} if station is not None else {},
         dict(station.beamforming_slots) if station is not None else {},
+        dict(station.slot_cpu_s) if station is not None else {},
+        station.cpu_over_dt if station is not None else 0,
     )
 
 
@@ -327,7 +334,7 @@ def format_summary(s: RunSummary) -> str:
             f"GCS beamforming: {b.get('certified', 0)} slots certified, {b.get('fallback', 0)} with a fallback "
             f"(Clarabel; above K=16 an uncertified split), {b.get('uncertified', 0)} uncertified (scheme without the dual solver, or a solver "
             f"failure); {b.get('dropped', 0)} dropped streams (exact test), {b.get('cut_short', 0)} cut short "
-            "by the slot budget"
+            f"by the slot budget, {b.get('deadline', 0)} past the slot's deadline (the safe decision flew)"
         )
     st = s.slot_time_s
     if math.isnan(st["p50"]):
@@ -338,4 +345,10 @@ def format_summary(s: RunSummary) -> str:
         f"p99 {st['p99'] * 1e3:.2f} ms, max {st['max'] * 1e3:.2f} ms"
         + ("" if s.lockstep else f"; missed slot deadlines: {s.missed_deadlines}")
     )
+    if s.slot_cpu_s:
+        c = s.slot_cpu_s
+        lines.append(
+            f"GCS slot CPU (its own compute): p50 {c['p50'] * 1e3:.2f} ms, p99 {c['p99'] * 1e3:.2f} ms, "
+            f"max {c['max'] * 1e3:.2f} ms; {s.cpu_over_dt} slots over dt"
+        )
     return "\n".join(lines)

@@ -8,8 +8,17 @@ through :class:`lawn_swipt.launch.SitlRun`, samples every process's CPU time
 every ``--sample-s`` seconds, and writes ``soak.csv`` (one row per process and sample),
 ``soak.png`` (memory over time, CPU per process) and ``soak.json`` (the figures: missed slot
 deadlines, slot-time percentiles, the beamforming slots by outcome (certified, Clarabel
-fallback, cut short by the slot budget), the load average at start and end, CPU per process,
-memory growth per process by a least-squares line over the samples after the first minute).
+fallback, past the slot's deadline on the safe decision, cut short by the slot budget), the
+load average at start and end, CPU per process, memory growth per process by a least-squares
+line over the samples after the first minute).
+
+The station's own compute is told apart from what the other processes took of the cores:
+``slot_cpu_s`` is the station process's CPU time per slot (over the span of the wall
+``slot_time_s``), ``cpu_over_dt`` the slots whose own CPU exceeded dt (a deadline no idle
+machine would meet), ``beamforming_cpu_ms`` the beamforming's CPU by phase (the exact stream
+test, the AO, the split search, the final construction), and ``station_cpu_over_wall`` the
+station's (and its controller worker's) CPU seconds over the run's wall seconds. On a shared
+machine a real-time run misses deadlines from CPU starvation alone: judge it by these.
 
     /work/venv/bin/python scripts/soak.py --out runs/soak [--duration 300] [--uas 20]
 """
@@ -76,10 +85,11 @@ def _sampler(run: Any, period_s: float, rows: list[dict[str, Any]], stop: thread
     while not stop.wait(period_s):
         now = time.monotonic()
         procs = {"gcs": run.gcs, **{f"uas{k}": p for k, p in run.vehicles.items()}}
-        for name, proc in procs.items():
-            if proc is None or proc.poll() is not None:
-                continue
-            got = read_proc(proc.pid)
+        pids = {name: proc.pid for name, proc in procs.items() if proc is not None and proc.poll() is None}
+        if "gcs" in pids:  # the station's controller worker (its child process)
+            pids.update({f"gcs-worker{i}": pid for i, pid in enumerate(_children(pids["gcs"]))})
+        for name, pid in pids.items():
+            got = read_proc(pid)
             if got is None:
                 continue
             cpu_s, rss = got
@@ -90,12 +100,49 @@ def _sampler(run: Any, period_s: float, rows: list[dict[str, Any]], stop: thread
                 {
                     "t_s": round(now - t0, 3),
                     "process": name,
-                    "pid": proc.pid,
+                    "pid": pid,
                     "cpu_s": cpu_s,
                     "cpu_percent": pct,
                     "rss_mb": rss / 2**20,
                 }
             )
+
+
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (its main thread's), [] if unknown."""
+    try:
+        return [int(v) for v in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except (OSError, ValueError):
+        return []
+
+
+def _ms(a: np.ndarray) -> dict[str, float]:
+    """p50 / p90 / p99 / max of seconds ``a``, in ms."""
+    if a.size == 0:
+        return {}
+    return {q: float(np.percentile(a, v) * 1e3) for q, v in (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))}
+
+
+def _timing_figures(log: Any, dt_s: float) -> dict[str, Any]:
+    """The station's per-slot CPU against dt and the beamforming's CPU by phase, from the
+    ``/gcs/timing`` records (``logs.records.TimingRecord``)."""
+    timing = [r.value for r in log.messages(["/gcs/timing"])]
+    cpu = np.array([t["cpu_s"] for t in timing if t.get("cpu_s") is not None])
+    wall = np.array([t["total_s"] for t in timing])
+    phases = sorted({k for t in timing for k in t.get("beamforming_cpu_s", {})})
+    per_phase = {
+        k: np.array([t.get("beamforming_cpu_s", {}).get(k, 0.0) for t in timing if t.get("beamforming_cpu_s")])
+        for k in phases
+    }
+    bf = sum(per_phase.values()) if per_phase else np.zeros(0)
+    return {
+        "slot_wall_ms": _ms(wall),
+        "slot_cpu_ms": _ms(cpu),
+        "cpu_over_dt": int(np.sum(cpu > dt_s)),
+        "cpu_over_half_dt": int(np.sum(cpu > 0.5 * dt_s)),
+        "beamforming_cpu_ms": {"total": _ms(np.asarray(bf))} | {k: _ms(v) for k, v in per_phase.items()},
+        "beamforming_cpu_mean_ms": {k: float(v.mean() * 1e3) for k, v in per_phase.items()},
+    }
 
 
 def _growth_mb_per_min(t: np.ndarray, rss: np.ndarray, after_s: float) -> float:
@@ -194,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
             "rss_last_min_mb": float(rss[t >= t.max() - 60].mean()),
             "rss_growth_mb_per_min": _growth_mb_per_min(t, rss, 60.0),
         }
-    vehicles = [v for k, v in per.items() if k != "gcs"]
+    vehicles = [v for k, v in per.items() if k.startswith("uas")]
+    station_cpu_s = sum(
+        max(r["cpu_s"] for r in rows if r["process"] == k) for k in per if k == "gcs" or k.startswith("gcs-worker")
+    )
     result = {
         "uas": args.uas,
         "duration_s": args.duration,
@@ -206,13 +256,18 @@ def main(argv: list[str] | None = None) -> int:
         "missed_deadlines": station["missed_deadlines"],
         "slot_time_s": station["slot_time_s"],
         "beamforming_slots": station.get("beamforming_slots", {}),
+        **_timing_figures(log, scenario.control.dt_s),
+        "station_cpu_over_wall": station_cpu_s / wall_s,
         "load_average_start": load_start,
         "load_average_end": os.getloadavg(),
         "end_reason": station["end_reason"],
         "lost": station["lost"],
         "gcs": per.get("gcs"),
         "vehicles_mean_cpu_percent": float(np.mean([v["mean_cpu_percent"] for v in vehicles])),
-        "vehicles_max_rss_growth_mb_per_min": float(np.nanmax([v["rss_growth_mb_per_min"] for v in vehicles])),
+        "vehicles_max_rss_growth_mb_per_min": max(
+            (v["rss_growth_mb_per_min"] for v in vehicles if math.isfinite(v["rss_growth_mb_per_min"])),
+            default=math.nan,
+        ),
         "vehicle_failsafe_events": sum(
             int(r.value.get("failsafe_events", 0))
             for k in range(1, args.uas + 1)
@@ -230,6 +285,16 @@ def main(argv: list[str] | None = None) -> int:
         f"slot p50 {st['p50'] * 1e3:.0f} ms",
     )
     print(json.dumps({k: v for k, v in result.items() if k != "per_process"}, indent=2))
+    b, cpu = result["beamforming_slots"], result["slot_cpu_ms"]
+    print(
+        f"{result['missed_deadlines']} of {result['slots']} deadlines missed; slot wall p50 {st['p50'] * 1e3:.1f} ms, "
+        f"p99 {st['p99'] * 1e3:.1f} ms, max {st['max'] * 1e3:.1f} ms; the station's own CPU a slot p50 "
+        f"{cpu.get('p50', math.nan):.1f} ms, p99 {cpu.get('p99', math.nan):.1f} ms, max {cpu.get('max', math.nan):.1f} ms, "
+        f"{result['cpu_over_dt']} slots over dt; beamforming {b.get('certified', 0)} certified, {b.get('fallback', 0)} "
+        f"fallback, {b.get('deadline', 0)} past the deadline (safe decision), {b.get('cut_short', 0)} cut short; "
+        f"station CPU / wall {result['station_cpu_over_wall']:.2f}; load average {load_start[0]:.1f} -> "
+        f"{result['load_average_end'][0]:.1f}"
+    )
     return 0 if status == 0 else 1
 
 

@@ -7,13 +7,14 @@ solve, the split, the harvest); what to do next (go on, probe another split, sto
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs_bs.beamforming.alpha_search import SearchPoint, harvest_gradient, search_split
-from gcs_bs.beamforming.budget import SlotClock
+from gcs_bs.beamforming.budget import SlotClock, SlotDeadline
 from gcs_bs.beamforming.conic import BeamConic, ConicResult
 from gcs_bs.beamforming.geometry import closed_form_alpha, lift
 from gcs_bs.beamforming.probe import AoState, Outcome, ProbePolicy, probe_split
@@ -106,15 +107,54 @@ def conic_ao(
     ``search_factor`` times the run's tolerance (relative), within ``max_search_solves``
     solves (0: none), its first step scaled by ``curvature`` (the previous slot's, if any).
     ``clock`` counts the solves; once a point is accepted, a spent budget ends the run on the
-    best point (:mod:`~gcs_bs.beamforming.budget`)."""
-    red, served = problem.red, problem.served
+    best point; before one, a passed deadline raises ``SlotDeadline`` (:mod:`~gcs_bs.beamforming.budget`)."""
+    red = problem.red
     directions = red.c / np.sqrt(red.norms2)[:, None] if conic.kind == "mrt" else None
     value = _objective(conic.fairness, problem.ell)
     trace = _Trace(problem.noise_w)
+    try:
+        state = _iterate(problem, conic, alpha0, state, policy, max_iterations, clock, trace, directions, value)
+    except SlotDeadline:  # preempted (budget.preempting): a certified point in hand ends the run on it
+        if trace.best is None or trace.best_solve is None:
+            raise
+    if (
+        max_search_solves > 0
+        and trace.best is not None
+        and conic.kind == "psd"
+        and not conic.fairness
+        and not state.fixed_split
+        and not (clock is not None and clock.deadline)
+    ):
+        if clock is None:
+            _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature)
+        else:
+            with clock.phase("search"), contextlib.suppress(SlotDeadline):  # preempted: the AO's best stands
+                _search(
+                    problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature, clock
+                )
+    return _result(problem, conic, directions, trace, alpha0, state)
+
+
+def _iterate(
+    problem: SlotProblem,
+    conic: BeamConic,
+    alpha0: np.ndarray,
+    state: AoState,
+    policy: ProbePolicy,
+    max_iterations: int,
+    clock: SlotClock | None,
+    trace: _Trace,
+    directions: np.ndarray | None,
+    value: Callable[[np.ndarray], float],
+) -> AoState:
+    """The AO iterations from ``alpha0`` into ``trace``; returns the policy's final state."""
+    served = problem.served
     alpha = alpha0.copy()
     for _ in range(max_iterations):
         if trace.best is not None and clock is not None and clock.exhausted():
             break
+        if clock is not None:
+            clock.check()
         res = conic.solve(problem, np.where(served, alpha, 0.0), directions)
         trace.solved(res)
         if clock is not None:
@@ -129,15 +169,7 @@ def conic_ao(
             break
         best = trace.best
         alpha = best.alpha if decision.probe is None else probe_split(decision.probe, best.alpha, served, best.harvest)
-    if (
-        max_search_solves > 0
-        and trace.best is not None
-        and conic.kind == "psd"
-        and not conic.fairness
-        and not state.fixed_split
-    ):
-        _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature, clock)
-    return _result(problem, conic, directions, trace, alpha0, state)
+    return state
 
 
 def _search(

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -153,7 +153,9 @@ class BeamformingDecision:
     its inverse Hessian's diagonal, the next slot's first step); ``feasibility`` is the
     exact stream test's certificate when the AO's starts failed (None otherwise);
     ``cut_short``: the slot's budget ended its refinement early, on its best certified point
-    (:mod:`~gcs_bs.beamforming.budget`).
+    (:mod:`~gcs_bs.beamforming.budget`); ``deadline``: its hard limit passed before one, and
+    the slot flew the safe decision (``gcs_bs.beamforming.fallback.deadline_decision``).
+    ``cpu_s``: CPU seconds by phase of the solve (a timing, like ``wall_time_s``).
     """
 
     scheme: str
@@ -186,6 +188,8 @@ class BeamformingDecision:
     search_curvature: np.ndarray | None = None
     feasibility: FeasibilityCertificate | None = None
     cut_short: bool = False
+    deadline: bool = False
+    cpu_s: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def sum_harvested_w(self) -> float:

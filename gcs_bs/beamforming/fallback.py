@@ -10,6 +10,11 @@ self-consistent and within Pmax):
 
 The one serving more UAS feasibly wins, then the larger harvest. A UAS that cannot be served
 with these beams gets a reason, as in any degraded slot; nothing here can fail on a solver.
+
+The same candidates are a slot's safe decision when its deadline passed before a certified
+point (:func:`deadline_decision`, ``gcs_bs.beamforming.budget``): then the streams the previous
+slot's exact test dropped stay dropped (its certificate carries over, so the next slot's test
+and AO start warm from it, as after any slot), and the split search's curvature carries over.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from gcs_bs.beamforming.decision import BeamformingDecision, SlotRequest
 from gcs_bs.beamforming.optimiser import SlotOptimiser
 from gcs_bs.beamforming.problem import AoResult, SlotProblem
 
-__all__ = ["fallback_decision", "warm_stub"]
+__all__ = ["deadline_decision", "fallback_decision", "warm_stub"]
 
 
 def _mrt_blocks(problem: SlotProblem) -> np.ndarray:
@@ -48,15 +53,10 @@ def _previous_blocks(problem: SlotProblem, previous: BeamformingDecision) -> np.
     return blocks * (problem.pmax_w / previous.total_power_w)
 
 
-def fallback_decision(
-    optimiser: SlotOptimiser,
-    request: SlotRequest,
-    scheme: str,
-    previous: BeamformingDecision | None,
-) -> tuple[BeamformingDecision, str]:
-    """The slot's safe decision, labelled ``scheme``, and which candidate it is."""
-    t0 = time.perf_counter()
-    problem, reasons = optimiser.problem(request)
+def _safest(
+    optimiser: SlotOptimiser, problem: SlotProblem, reasons: list[str], previous: BeamformingDecision | None, t0: float
+) -> BeamformingDecision:
+    """The candidate serving the most UAS feasibly, then the most harvest (module docstring)."""
     candidates = [("mrt", _mrt_blocks(problem))]
     if previous is not None and (blocks := _previous_blocks(problem, previous)) is not None:
         candidates.insert(0, ("previous", blocks))
@@ -70,7 +70,19 @@ def fallback_decision(
         if best is None or key > best[0]:
             best = (key, d)
     assert best is not None
-    d = best[1]
+    return best[1]
+
+
+def fallback_decision(
+    optimiser: SlotOptimiser,
+    request: SlotRequest,
+    scheme: str,
+    previous: BeamformingDecision | None,
+) -> tuple[BeamformingDecision, str]:
+    """The slot's safe decision, labelled ``scheme``, and which candidate it is."""
+    t0 = time.perf_counter()
+    problem, reasons = optimiser.problem(request)
+    d = _safest(optimiser, problem, reasons, previous, t0)
     return replace(
         d,
         scheme=scheme,
@@ -80,6 +92,42 @@ def fallback_decision(
         wall_time_s=time.perf_counter() - t0,
         reason=tuple(r or "" for r in d.reason),
     ), d.solver_status[0].removeprefix("fallback:")
+
+
+def deadline_decision(
+    optimiser: SlotOptimiser,
+    problem: SlotProblem,
+    reasons: list[str],
+    scheme: str,
+    previous: BeamformingDecision | None,
+    t0: float,
+) -> BeamformingDecision:
+    """The safe decision of a slot whose deadline passed (module docstring): flagged
+    ``deadline`` and ``cut_short``, its status ``deadline, fallback:<candidate>``."""
+    feasibility, curvature = None, None
+    if previous is not None and previous.alpha.shape == (problem.n_uas,):
+        feasibility, curvature = previous.feasibility, previous.search_curvature
+        if feasibility is not None and feasibility.method != "none":
+            kept = problem.served & previous.served
+            for i in np.flatnonzero(problem.served & ~kept):
+                reasons[i] = "slot deadline: the previous slot's exact test dropped this stream"
+            problem = replace(problem, served=kept)
+    d = _safest(optimiser, problem, reasons, previous, t0)
+    return replace(
+        d,
+        scheme=scheme,
+        solver_status=("deadline", *d.solver_status),
+        objective_history=(d.sum_harvested_w,),
+        harvest_history_w=(d.sum_harvested_w,),
+        wall_time_s=time.perf_counter() - t0,
+        reason=tuple(r or "" for r in d.reason),
+        probe_age=0 if previous is None else previous.probe_age,
+        probe_gained=False,
+        search_curvature=curvature,
+        feasibility=feasibility,
+        cut_short=True,
+        deadline=True,
+    )
 
 
 def warm_stub(alpha: np.ndarray, served: np.ndarray, probe_age: int, probe_gained: bool) -> BeamformingDecision:

@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs_bs.beamforming.ao import conic_ao
-from gcs_bs.beamforming.budget import SlotBudget, SlotClock
+from gcs_bs.beamforming.budget import SlotBudget, SlotClock, SlotDeadline, preempting
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import (
     SCHEMES,
@@ -182,10 +182,22 @@ class SlotOptimiser:
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
-        whole = self._whole_test(scheme, problem, previous)
-        result, problem, certificate = self._solve_relaxing(scheme, problem, reasons, starts, whole)
+        clock = self._clock
+        try:
+            with preempting(clock):
+                with clock.phase("test"):
+                    whole = self._whole_test(scheme, problem, previous)
+                result, solved, certificate = self._solve_relaxing(scheme, problem, reasons, starts, whole)
+        except SlotDeadline:  # the hard limit passed before a certified point: the safe decision
+            from gcs_bs.beamforming.fallback import deadline_decision  # it imports this module
+
+            with clock.phase("finish"):
+                d = deadline_decision(self, problem, list(reasons), scheme, previous, t0)
+            return replace(d, certificate=self.certificates.summary(), cpu_s=clock.cpu_by_phase())
         age = self.policy.probe_age(result.probed, None if previous is None else previous.probe_age)
-        return self._finish(scheme, problem, result, reasons, t0, age, certificate)
+        with clock.phase("finish"):
+            d = self._finish(scheme, solved, result, reasons, t0, age, certificate)
+        return replace(d, cpu_s=clock.cpu_by_phase())
 
     def _starts(
         self, scheme: str, k: int, previous: BeamformingDecision | None, random_alpha: np.ndarray | None
@@ -227,6 +239,7 @@ class SlotOptimiser:
                 alpha = np.where(kept & (previous.alpha > 0), previous.alpha, np.nan)
                 probes = self.policy.warm_probes(previous.probe_gained, previous.probe_age)
                 self._warm_drop = (kept, alpha, self.policy.start("warm", scheme, probes))
+        self._clock.check()
         return min_power(problem.red.c, problem.g_min, 1.0 + problem.n_p, problem.served, start=lam)
 
     def _solve_relaxing(
@@ -296,7 +309,11 @@ class SlotOptimiser:
             rhs = 1.0 + n_p if fixed is None else 1.0 + n_p / np.where(fixed > 0, fixed, 1e-300)
         warm = self._warm_drop if fixed is None else None
         kept = None if warm is None else warm[0]
-        candidates, whole, method, tests = servable_subsets(red.c, g, rhs, problem.served, whole=whole, warm_kept=kept)
+        self._clock.check()
+        with self._clock.phase("test"):
+            candidates, whole, method, tests = servable_subsets(
+                red.c, g, rhs, problem.served, whole=whole, warm_kept=kept
+            )
         if warm is not None:  # the previous slot's kept set first: its AO starts warm
             candidates = sorted(candidates, key=lambda t: not np.array_equal(t.served, warm[0]))
         best: tuple[AoResult, SlotProblem, MinPower, bool] | None = None
@@ -369,18 +386,19 @@ class SlotOptimiser:
         if scheme != "paper":
             kind = "mrt" if scheme == "mrt" else "psd"
             conic = self._conic(kind, k, r, scheme == "fairness")
-            return conic_ao(
-                problem,
-                conic,
-                alpha0,
-                state,
-                self.policy,
-                self.max_iterations,
-                self.search_factor,
-                self.max_search_solves,
-                self._curvature,
-                self._clock,
-            )
+            with self._clock.phase("ao"):
+                return conic_ao(
+                    problem,
+                    conic,
+                    alpha0,
+                    state,
+                    self.policy,
+                    self.max_iterations,
+                    self.search_factor,
+                    self.max_search_solves,
+                    self._curvature,
+                    self._clock,
+                )
         from gcs_bs.beamforming.paper import paper_ao  # cvxpy is heavy: import on use
 
         # SCA needs a feasible point to linearise at: the fixed-alpha SDP solution at alpha0.

@@ -1,0 +1,113 @@
+"""The bounded real-time slot (issue 17, 6): a slot's hard limit ends its work, on the best
+certified point when it has one, else on the safe decision (the previous slot's beams at this
+slot's channels), and the next slot starts warm from it.
+
+In process, on the soak's geometry (``tests/test_beamforming_fleet.py``: 20 UAS, 6 antennas,
+only a few streams fit). Every limit here is simulated (a number of fixed-alpha solves) or
+already passed when the slot starts; the one test of the preempting timer waits for its
+signal with a bound that is never the assertion.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+from test_beamforming_fleet import BS, LINK, SC, _check_certified, _request
+from waits import scaled_s
+
+from gcs_bs.beamforming import SlotOptimiser
+from gcs_bs.beamforming.budget import SlotBudget, SlotClock, SlotDeadline, preempting
+from gcs_bs.slot_decision import SlotDecider
+from gcs_bs.solver_guard import solver_call
+from protocol.mavlink import command_frame_bits
+
+
+def test_a_deadline_before_a_certified_point_flies_the_previous_beams_and_the_next_slot_is_warm() -> None:
+    opt = SlotOptimiser(BS, LINK)
+    first = opt.solve(_request(0), "exact")
+    _check_certified(opt, _request(0), first)
+    assert first.feasibility is not None and first.certificate is not None
+
+    opt.budget = SlotBudget(deadline_solves=0)  # the deadline has passed before the first solve
+    safe = opt.solve(_request(1), "exact", first)
+    assert safe.deadline and safe.cut_short
+    assert safe.solver_status == ("deadline", "fallback:previous")
+    assert safe.certificate is None  # no solve ran this slot
+    # the previous slot's kept set and its certificate carry over; the beams still serve it
+    assert np.array_equal(safe.served, first.served) and safe.feasibility is first.feasibility
+    assert np.all(safe.feasible[safe.served])
+    assert safe.total_power_w <= BS.pmax_w * (1 + 1e-9)
+    for i in np.flatnonzero(~safe.served):
+        assert safe.reason[i]
+
+    opt.budget = None
+    after = opt.solve(_request(2), "exact", safe)
+    assert not after.deadline and not after.cut_short
+    _check_certified(opt, _request(2), after)
+    assert after.certificate is not None and after.certificate.solves < first.certificate.solves  # warm
+
+
+def test_a_deadline_after_a_certified_point_ends_the_slot_on_it() -> None:
+    """With the hard limit at one solve a cold 20-UAS slot (the AO skipped on the unservable
+    whole set, the kept set solved once) stops on that certified point, not the safe one."""
+    opt = SlotOptimiser(BS, LINK, budget=SlotBudget(deadline_solves=1))
+    d = opt.solve(_request(0), "exact")
+    assert d.cut_short and not d.deadline
+    assert d.certificate is not None and d.certificate.solves == 1
+    _check_certified(opt, _request(0), d)
+
+
+def test_the_decider_counts_deadline_slots_and_records_them() -> None:
+    """The default flight: a certified first slot, then two slots past their deadline from the
+    start, which fly the previous slot's beams; counted apart from the certified slots."""
+    from gcs_bs.planner import plan_references
+
+    refs = plan_references(SC)
+    decider = SlotDecider(SC, 7, "exact", "pid", command_frame_bits(False), refs)
+    try:
+        outs = []
+        for n in range(3):
+            decider.optimiser.budget = None if n == 0 else SlotBudget(deadline_solves=0)
+            outs.append(decider.decide(n, {u.id: refs[u.id].state_at(n) for u in SC.uas}))
+    finally:
+        decider.close()
+    counts = decider.beamforming_slots
+    assert counts["deadline"] == 2 and counts["certified"] == 1 and counts["uncertified"] == 0
+    assert counts["cut_short"] == 2
+    assert [o.decision.solver_status[:2] for o in outs[1:]] == [("deadline", "fallback:previous")] * 2
+    assert all(np.all(o.decision.feasible) for o in outs)
+    record = decider.record(outs[1])
+    assert record.beamforming.deadline and record.beamforming.cut_short
+    assert record.to_record()["beamforming"]["deadline"] is True
+
+
+def test_the_deadline_is_no_solver_failure() -> None:
+    """A preempted solve is not taken for the solver's failure (the guard lets it through)."""
+    with pytest.raises(SlotDeadline), solver_call("dual"):
+        raise SlotDeadline
+
+
+def test_the_preempting_timer_interrupts_a_long_computation_and_restores_the_handler() -> None:
+    before = signal.getsignal(signal.SIGALRM)
+    clock = SlotClock(SlotBudget(deadline_s=0.01, preempt=True))
+    bound = time.monotonic() + scaled_s(30.0)
+    with pytest.raises(SlotDeadline), preempting(clock):
+        while time.monotonic() < bound:  # a stand-in for a long solve: Python code the signal interrupts
+            sum(range(1000))
+    assert clock.deadline and clock.cut_short
+    assert signal.getsignal(signal.SIGALRM) is before
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    # a passed deadline raises at once; without preempt the block runs as it is
+    with pytest.raises(SlotDeadline), preempting(SlotClock(SlotBudget(deadline_s=0.0, preempt=True))):
+        pass
+    with preempting(SlotClock(SlotBudget(deadline_s=0.0))):
+        pass
+
+
+def test_cpu_time_is_charged_to_phases() -> None:
+    """The solve reports its CPU time by phase (the timing record's ``beamforming_cpu_s``)."""
+    d = SlotOptimiser(BS, LINK).solve(_request(0), "exact")
+    assert {"test", "ao", "finish"} <= set(d.cpu_s) and all(v >= 0.0 for v in d.cpu_s.values())
