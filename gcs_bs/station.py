@@ -126,15 +126,27 @@ class StationConfig:
     inject_solver_failure_every: int = 0
 
 
-def _beam_budget(config: StationConfig, dt_s: float) -> SlotBudget | None:
-    """The real-time slot's beamforming budget (``StationConfig.beam_*_fraction`` of dt); the
-    deadline preempts a solve in progress (the station's loop runs in its main thread)."""
+#: a real-time slot that starts late still gets this fraction of dt for its beamforming (so a
+#: station behind its schedule catches up on cheap slots but still decides afresh)
+MIN_BEAM_FRACTION = 0.2
+
+
+def _beam_budget(config: StationConfig, dt_s: float, left_s: float | None = None) -> SlotBudget | None:
+    """The real-time slot's beamforming budget: ``StationConfig.beam_*_fraction`` of dt, less
+    what the slot started late (``left_s``: wall seconds to its deadline; None: dt), at least
+    :data:`MIN_BEAM_FRACTION` of dt. The deadline preempts a solve in progress (the station's
+    loop runs in its main thread)."""
     soft, hard = config.beam_budget_fraction, config.beam_deadline_fraction
     if soft is None and hard is None:
         return None
+    left = dt_s if left_s is None else left_s
+
+    def until(fraction: float) -> float:
+        return max(MIN_BEAM_FRACTION * dt_s, left - (1.0 - fraction) * dt_s)
+
     return SlotBudget(
-        wall_s=None if soft is None else soft * dt_s,
-        deadline_s=None if hard is None else hard * dt_s,
+        wall_s=None if soft is None else until(soft),
+        deadline_s=None if hard is None else until(hard),
         preempt=hard is not None,
     )
 
@@ -215,6 +227,7 @@ class Station:
         self._estimate_seen: dict[int, int] = {}
         self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
+        self._slot_deadline_wall: float | None = None  # real time: the wall clock the current slot ends by
         self._land_sent: dict[int, int] = {}  # per arrived UAS, how often NAV_LAND went out
 
     # ------------------------------------------------------------------ I/O
@@ -387,6 +400,10 @@ class Station:
             side.append(split_datagrams(self.codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, self._command_bytes))
 
         self._commanded_slot = n
+        if not self.config.lockstep and self._slot_deadline_wall is not None:  # what is left of this slot
+            self.decider.optimiser.budget = _beam_budget(
+                self.config, self.dt_s, self._slot_deadline_wall - self.wall_s()
+            )
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
         stale = self._stale_estimates(n, ids)
         out = self.decider.decide(n, estimates, encode_side_channel)
@@ -468,6 +485,7 @@ class Station:
                 or self.wall_s() - self._last_heartbeat_wall >= self.config.keepalive_s
             ):
                 self._heartbeat(t_s)
+            self._slot_deadline_wall = start_wall + (n + 1) * self.dt_s
             ids = self.step_slot(n)
             if self.foxglove is not None and self.log is not None:  # the slot's Foxglove channels (sim time only)
                 self.foxglove.slot(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import signal
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -51,13 +52,17 @@ def test_a_deadline_before_a_certified_point_flies_the_previous_beams_and_the_ne
 
 
 def test_a_deadline_after_a_certified_point_ends_the_slot_on_it() -> None:
-    """With the hard limit at one solve a cold 20-UAS slot (the AO skipped on the unservable
-    whole set, the kept set solved once) stops on that certified point, not the safe one."""
-    opt = SlotOptimiser(BS, LINK, budget=SlotBudget(deadline_solves=1))
-    d = opt.solve(_request(0), "exact")
+    """With the hard limit at one solve a warm 20-UAS slot (the AO skipped on the unservable
+    whole set) solves the previous slot's kept set first and stops on that certified point
+    before its own drop decision, not on the safe one; the previous certificate carries over."""
+    opt = SlotOptimiser(BS, LINK)
+    first = opt.solve(_request(0), "exact")
+    opt.budget = SlotBudget(deadline_solves=1)
+    d = opt.solve(_request(1), "exact", first)
     assert d.cut_short and not d.deadline
     assert d.certificate is not None and d.certificate.solves == 1
-    _check_certified(opt, _request(0), d)
+    assert np.array_equal(d.served, first.served) and d.feasibility is first.feasibility
+    _check_certified(opt, _request(1), d)
 
 
 def test_the_decider_counts_deadline_slots_and_records_them() -> None:
@@ -111,3 +116,34 @@ def test_cpu_time_is_charged_to_phases() -> None:
     """The solve reports its CPU time by phase (the timing record's ``beamforming_cpu_s``)."""
     d = SlotOptimiser(BS, LINK).solve(_request(0), "exact")
     assert {"test", "ao", "finish"} <= set(d.cpu_s) and all(v >= 0.0 for v in d.cpu_s.values())
+
+
+def test_a_late_real_time_slot_gets_what_is_left_of_its_budget() -> None:
+    """The station's budget for a slot: the configured fractions of dt on time, less the delay
+    when the slot starts late, never below ``MIN_BEAM_FRACTION`` of dt; none in lockstep."""
+    from gcs_bs.station import MIN_BEAM_FRACTION, StationConfig, _beam_budget
+
+    config, dt = StationConfig(SC, 7, lockstep=False), 0.1
+    on_time = _beam_budget(config, dt)
+    assert on_time is not None and on_time.preempt
+    assert on_time.wall_s == pytest.approx(0.5 * dt) and on_time.deadline_s == pytest.approx(0.7 * dt)
+    late = _beam_budget(config, dt, left_s=0.07)  # started 30 ms late
+    assert late is not None and late.wall_s == pytest.approx(0.02) and late.deadline_s == pytest.approx(0.04)
+    behind = _beam_budget(config, dt, left_s=-0.5)
+    assert behind is not None and behind.wall_s == behind.deadline_s == pytest.approx(MIN_BEAM_FRACTION * dt)
+    assert _beam_budget(StationConfig(SC, 7, beam_budget_fraction=None, beam_deadline_fraction=None), dt) is None
+
+
+def test_without_a_safe_previous_decision_the_slot_runs_to_its_first_certified_point() -> None:
+    """No previous decision, or a solver failure's fallback, is no safe decision to fall back
+    on: the hard limit then waits for the first certified point. A previous safe decision is."""
+    opt = SlotOptimiser(BS, LINK, budget=SlotBudget(deadline_solves=0))
+    d = opt.solve(_request(0), "exact")
+    assert not d.deadline and not d.cut_short
+    _check_certified(opt, _request(0), d)
+    failed = replace(d, solver_status=("solver_failure", "fallback:previous"))
+    again = opt.solve(_request(1), "exact", failed)
+    assert not again.deadline and again.certificate is not None and again.certificate.solves >= 1
+    safe = opt.solve(_request(1), "exact", d)
+    assert safe.deadline
+    assert opt.solve(_request(2), "exact", safe).deadline  # its beams are d's, carried on

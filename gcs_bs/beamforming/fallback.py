@@ -65,7 +65,13 @@ def _safest(
     for name, blocks in candidates:
         res = AoResult(True, blocks, zeros, 0, (), (), (f"fallback:{name}",), 0.0)
         # the optimiser's own finish: rank-one beams, closed-form split, predicted link
-        d = optimiser._finish("mrt", problem, res, list(reasons), t0, 0)
+        why = list(reasons)
+        d = optimiser._finish("mrt", problem, res, why, t0, 0)
+        bad = problem.served & ~(np.isfinite(d.alpha) & (d.alpha > 0.0))
+        if np.any(bad):  # no split reaches g_min with these beams (the closed form went negative)
+            for i in np.flatnonzero(bad):
+                why[i] = f"the {name} beams do not reach g_min here: no data stream this slot"
+            d = optimiser._finish("mrt", replace(problem, served=problem.served & ~bad), res, why, t0, 0)
         key = (int(np.sum(d.feasible)), d.sum_harvested_w if math.isfinite(d.sum_harvested_w) else 0.0)
         if best is None or key > best[0]:
             best = (key, d)
@@ -110,7 +116,9 @@ def deadline_decision(
         if feasibility is not None and feasibility.method != "none":
             kept = problem.served & previous.served
             for i in np.flatnonzero(problem.served & ~kept):
-                reasons[i] = "slot deadline: the previous slot's exact test dropped this stream"
+                reasons[i] = (
+                    f"{previous.reason[i] or 'dropped'} [the previous slot's test: this slot's deadline came first]"
+                )
             problem = replace(problem, served=kept)
     d = _safest(optimiser, problem, reasons, previous, t0)
     return replace(

@@ -118,6 +118,9 @@ class SlotOptimiser:
         #: the current slot's warm start for the drop decision: the previous slot's kept set,
         #: its split and probe state (None: no previous drop decision to start from)
         self._warm_drop: tuple[np.ndarray, np.ndarray, AoState] | None = None
+        #: a real-time slot's AO on the previous slot's kept set, solved before this slot's drop
+        #: decision (:meth:`_keep_first`): the certified point the deadline falls back on
+        self._kept_first: tuple[AoResult, SlotProblem] | None = None
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
 
@@ -176,13 +179,14 @@ class SlotOptimiser:
             raise BeamformingError("the random-ps scheme needs a seeded numpy Generator")
         t0 = time.perf_counter()
         self.certificates.clear()
-        self._clock = SlotClock(self.budget)
+        self._clock = SlotClock(_hard_limit_if_safe(self.budget, previous, request.n_uas))
         #: the previous slot's split-search curvature scales this slot's first step
         self._curvature = None if previous is None else previous.search_curvature
         problem, reasons = self.problem(request)
         random_alpha = rng.uniform(0.0, 1.0, size=problem.n_uas) if rng is not None and scheme == "random-ps" else None
         starts = self._starts(scheme, problem.n_uas, previous, random_alpha)
         clock = self._clock
+        self._kept_first = None
         try:
             with preempting(clock):
                 with clock.phase("test"):
@@ -191,6 +195,8 @@ class SlotOptimiser:
         except SlotDeadline:  # the hard limit passed before a certified point: the safe decision
             from gcs_bs.beamforming.fallback import deadline_decision  # it imports this module
 
+            if self._kept_first is not None and previous is not None:  # the kept set's certified point
+                return self._finish_kept(scheme, problem, reasons, t0, previous)
             with clock.phase("finish"):
                 d = deadline_decision(self, problem, list(reasons), scheme, previous, t0)
             return replace(d, certificate=self.certificates.summary(), cpu_s=clock.cpu_by_phase())
@@ -198,6 +204,23 @@ class SlotOptimiser:
         with clock.phase("finish"):
             d = self._finish(scheme, solved, result, reasons, t0, age, certificate)
         return replace(d, cpu_s=clock.cpu_by_phase())
+
+    def _finish_kept(
+        self, scheme: str, problem: SlotProblem, reasons: list[str], t0: float, previous: BeamformingDecision
+    ) -> BeamformingDecision:
+        """The slot's decision on :meth:`_keep_first`'s point when the deadline passed during
+        the drop decision: certified beams for the previous slot's kept set, which its
+        certificate (carried over) proves servable then; flagged cut short."""
+        assert self._kept_first is not None
+        result, kept = self._kept_first
+        for i in np.flatnonzero(problem.served & ~kept.served):
+            reasons[i] = (
+                f"{previous.reason[i] or 'dropped'} [the previous slot's test: this slot's deadline came first]"
+            )
+        age = self.policy.probe_age(result.probed, previous.probe_age)
+        with self._clock.phase("finish"):
+            d = self._finish(scheme, kept, result, reasons, t0, age, previous.feasibility)
+        return replace(d, cut_short=True, cpu_s=self._clock.cpu_by_phase())
 
     def _starts(
         self, scheme: str, k: int, previous: BeamformingDecision | None, random_alpha: np.ndarray | None
@@ -261,6 +284,7 @@ class SlotOptimiser:
         excludes, so every start would fail."""
         if whole is not None and whole.lower > 1.0:
             attempt = AoResult.failed(_default_alpha(problem), ("skipped: certified unservable",), 0.0)
+            self._keep_first(scheme, problem)
         else:
             attempt = self._first_ok(scheme, problem, starts)
             if attempt.ok:
@@ -277,6 +301,24 @@ class SlotOptimiser:
             attempt = self._first_ok(scheme, problem, starts)
             if attempt.ok:
                 return attempt, problem, None
+
+    def _keep_first(self, scheme: str, problem: SlotProblem) -> None:
+        """Real time (a budget with a hard limit) only: the AO on the previous slot's kept set,
+        warm from its split, before this slot's drop decision, so a certified point is in hand
+        whatever the exact test costs (near the boundary of the servable sets its fixed points
+        converge slowly: 30-60 ms measured late in the 20-UAS soak). The drop decision then
+        reuses it when it keeps the same set (the same AO from the same start, as it would run
+        it); if the deadline passes first, the slot ends on it (:meth:`solve`). The order of
+        lockstep slots, with no hard limit, is unchanged."""
+        self._kept_first = None
+        b, warm = self._clock.budget, self._warm_drop
+        if warm is None or b is None or (b.deadline_s is None and b.deadline_solves is None):
+            return
+        trial = replace(problem, served=warm[0].copy())
+        alpha0 = np.where(trial.served & np.isfinite(warm[1]), warm[1], _default_alpha(trial))
+        attempt = self._attempt(scheme, trial, alpha0, warm[2])
+        if attempt.ok:
+            self._kept_first = (attempt, trial)
 
     def _first_ok(self, scheme: str, problem: SlotProblem, starts: list[_Start]) -> AoResult:
         """The AO from each start in turn (a start's unserved or non-finite splits take the
@@ -322,7 +364,11 @@ class SlotOptimiser:
                 break
             trial = replace(problem, served=test.served.copy())
             start = warm if warm is not None and np.array_equal(test.served, warm[0]) else None
-            got = self._from_min_power(scheme, trial, test, fixed, start)
+            first = self._kept_first
+            if start is not None and first is not None:  # solved already, from the same start
+                got: tuple[AoResult, SlotProblem, bool] | None = (first[0], first[1], False)
+            else:
+                got = self._from_min_power(scheme, trial, test, fixed, start)
             if got is not None and (best is None or got[0].harvest[-1] > best[0].harvest[-1]):
                 best = (got[0], got[1], test, got[2])
         if best is None:
@@ -466,6 +512,19 @@ class SlotOptimiser:
             feasibility=certificate,
             cut_short=self._clock.cut_short,
         )
+
+
+def _hard_limit_if_safe(budget: SlotBudget | None, previous: BeamformingDecision | None, k: int) -> SlotBudget | None:
+    """``budget``, without its hard limit when no safe decision stands behind it: no previous
+    decision of the same UAS, or a solver failure's fallback (``gcs_bs.beamforming.fallback``);
+    that slot then runs to its first certified point. A previous safe decision is one: its
+    beams are the last certified ones (each safe decision carries them on), its split and
+    link recomputed at this slot's channels."""
+    if budget is None or (budget.deadline_s is None and budget.deadline_solves is None):
+        return budget
+    if previous is not None and previous.alpha.shape == (k,) and previous.solver_status[:1] != ("solver_failure",):
+        return budget
+    return replace(budget, deadline_s=None, deadline_solves=None, preempt=False)
 
 
 def _precheck(
