@@ -17,3 +17,14 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("lawn-swipt", derandomize=True, database=None)
 settings.load_profile("lawn-swipt")
+
+
+def pytest_configure(config: object) -> None:
+    """Compile the dual solver's numba kernels once, in the controlling process, before any
+    test (or xdist worker) starts: on a fresh clone that is ~15 s of CPU, which every GCS the
+    tests launch would otherwise pay in parallel until one of them had written numba's cache."""
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller has compiled them
+        return
+    from gcs_bs.beamforming.dual import warm_up
+
+    warm_up()

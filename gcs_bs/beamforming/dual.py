@@ -42,6 +42,10 @@ gap/residual, never nan) and the caller falls back to Clarabel.
 Every solve is certified on the returned primal, recomputed from scratch: relative gap
 ``(d - p) / max(|d|, |p|) <= 1e-6`` and every row's violation <= 1e-9 relative. A dual-feasible
 ``x`` with ``d(x) < 0`` proves the primal infeasible (weak duality: its optimum is >= 0).
+
+Speed. The Newton loop, the path following, the starting points and the recovery are compiled
+(``dual_kernels``, numba): at K=3/Nt=6 the same steps written with numpy spent ~0.1 ms each
+on per-call overhead (a warm solve 2.1 ms, compiled 0.16 ms); this module keeps the policy.
 """
 
 from __future__ import annotations
@@ -50,12 +54,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack
 
+from gcs_bs.beamforming import dual_kernels as kernels
+from gcs_bs.beamforming.decision import BeamformingError
 from gcs_bs.beamforming.dual_barrier import DualData, _cold_start, _Dual, _Eval, _feasible, _synchronised_t, dual_data
 from gcs_bs.beamforming.dual_pd import primal_dual
 
-__all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual"]
+__all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual", "warm_up"]
 
 #: Certificate thresholds (issue 17): relative duality gap and relative row violation.
 GAP_TOL = 1e-6
@@ -138,57 +143,17 @@ class _Path:
         return 1.01 * self.dual.degree / (_GAP_TARGET * max(abs(self.dual_value()), 1e-300))
 
     def center(self, tol: float) -> bool:
-        """Damped Newton at ``t`` until the squared decrement is below ``tol`` (False: stopped)."""
-        dual = self.dual
-        while self.steps < self.max_steps:
-            if self.dual_value() < -1e-9 * float(np.abs(dual.cost) @ self.x):
-                self.status = "infeasible"  # a dual-feasible point below 0 <= the primal optimum
-                return False
-            grad, hess = dual.newton(self.x, self.t, self.ev)
-            self.steps += 1
-            chol, info = lapack.dpotrf(hess, lower=1)
-            step, info2 = lapack.dpotrs(chol, -grad, lower=1) if info == 0 else (grad, 1)
-            if info2 != 0 or not np.all(np.isfinite(step)):
-                self.status = "failed"
-                return False
-            dec2 = -float(grad @ step)
-            if dec2 <= tol:
-                self.chol = chol
-                return True
-            if not self.line_search(step, dec2):
-                self.status = "failed"
-                return False
-        self.status = "failed"
+        """Damped Newton at ``t`` until the squared decrement is below ``tol`` (False: stopped;
+        the compiled loop: ``dual_kernels.center``, with its line search and step doubling)."""
+        status, x, f, chol, s, hchol, steps = kernels.center(
+            self.dual.prob, self.x, self.t, self.ev.f, self.ev.chol, self.ev.s, tol, self.steps, self.max_steps
+        )
+        self.x, self.ev, self.steps = x, _Eval(f, chol, s), steps
+        if status == kernels.CENTRED:
+            self.chol = hchol
+            return True
+        self.status = "infeasible" if status == kernels.INFEASIBLE else "failed"
         return False
-
-    def line_search(self, step: np.ndarray, dec2: float) -> bool:
-        """Backtracking from the largest step that keeps x > 0 (Armijo on the barrier value);
-        a full step that is accepted is doubled while the barrier keeps falling (far from the
-        centre, e.g. along an infeasibility ray, Newton's steps are too short)."""
-        x, ev = self.x, self.ev
-        neg = step < 0
-        h_max = 0.99 * float(np.min(-x[neg] / step[neg])) if np.any(neg) else math.inf
-        h = min(1.0, h_max)
-        while h >= 1e-12:
-            cand = x + h * step
-            ev_new = self.dual.evaluate(cand, self.t)
-            if ev_new is not None and ev_new.f <= ev.f - 0.25 * h * dec2 + 1e-13 * abs(ev.f):
-                self.x, self.ev = cand, ev_new
-                if h == 1.0 and dec2 > 1.0:
-                    self._expand(step, h_max)
-                return True
-            h *= 0.5
-        return False
-
-    def _expand(self, step: np.ndarray, h_max: float) -> None:
-        base = self.x - step
-        h = 1.0
-        while 2.0 * h < h_max and h < 1e12:
-            cand = base + 2.0 * h * step
-            ev_new = self.dual.evaluate(cand, self.t)
-            if ev_new is None or ev_new.f >= self.ev.f:
-                return
-            self.x, self.ev, h = cand, ev_new, 2.0 * h
 
     def advance(self, t_new: float) -> bool:
         """Move to ``t_new`` with the path's tangent in 1/t as predictor (x(t) ~ x* + a/t),
@@ -196,45 +161,32 @@ class _Path:
         if self.chol is None:
             self.status = "failed"
             return False
-        dxdt, info = lapack.dpotrs(self.chol, -self.dual.cost, lower=1)  # d(grad)/dt = cost
-        t_old, self.t = self.t, t_new
-        ev = self.dual.evaluate(self.x, t_new)
-        if ev is None or info != 0:
+        ok, x, f, chol, s = kernels.advance(self.dual.prob, self.x, self.t, float(t_new), self.chol)
+        self.t, self.chol = float(t_new), None
+        if not ok:
             self.status = "failed"
             return False
-        self.ev, self.chol = ev, None
-        pred = t_old * (1.0 - t_old / t_new) * dxdt
-        for frac in (1.0, 0.5):
-            cand = self.x + frac * pred
-            ev_new = self.dual.evaluate(cand, t_new)
-            if ev_new is not None and ev_new.f < self.ev.f:
-                self.x, self.ev = cand, ev_new
-                break
+        self.x, self.ev = x, _Eval(f, chol, s)
         return True
 
 
 def _follow(dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON) -> _Path | None:
     """Center at ``t`` and follow the path to the target gap; None if ``x`` is not feasible.
-    The step in t grows while the corrector needs at most one Newton step, shrinks past three."""
-    ev = dual.evaluate(x, t)
-    if ev is None:
+    The step in t grows while the corrector needs at most two Newton steps, shrinks past four
+    (the loop is compiled: ``dual_kernels.follow``)."""
+    status, x, t, f, chol, s, hchol, steps, mid_x, mid_t = kernels.follow(
+        dual.prob, dual.degree, np.ascontiguousarray(x, dtype=float), float(t), max_steps, max_steps,
+        _T_FACTOR, _WARM_GAP, _GAP_TARGET, _FINAL_DECREMENT,
+    )  # fmt: skip
+    if status == kernels.OUTSIDE:
         return None
-    path = _Path(dual, x, t, ev, max_steps=max_steps)
-    if not path.center(0.5):
-        return path
-    factor = _T_FACTOR
-    while True:
-        t_final = path.t_final()
-        if path.mid is None and dual.degree / path.t <= _WARM_GAP * abs(path.dual_value()):
-            path.mid = (path.x.copy(), path.t)
-        if path.t >= t_final / 1.01 * 0.999:
-            path.center(_FINAL_DECREMENT)
-            return path
-        before = path.steps
-        if not path.advance(min(path.t * factor, t_final)) or not path.center(0.5):
-            return path
-        used = path.steps - before
-        factor = min(factor * 4.0, 1e4) if used <= 2 else (max(factor / 4.0, 4.0) if used > 4 else factor)
+    path = _Path(dual, x, t, _Eval(f, chol, s), steps=steps, max_steps=max_steps)
+    path.mid = (mid_x, mid_t) if mid_t > 0 else None
+    if status == kernels.CENTRED:
+        path.chol = hchol
+    else:
+        path.status = "infeasible" if status == kernels.INFEASIBLE else "failed"
+    return path
 
 
 def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MAX_NEWTON) -> DualSolution:
@@ -342,86 +294,40 @@ def _infeasible(dual: _Dual, x: np.ndarray, steps: int) -> DualSolution:
     return DualSolution(y, rec, cert, None)
 
 
-def _quad_forms(c: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``out[k, b] = c_k^T y_b c_k`` for a stack of blocks (batched products, not a 3-operand einsum)."""
-    return np.sum((c @ y) * c, axis=2).T
-
-
-def _refine_powers(dual: _Dual, y: np.ndarray, t: float, mu: float, lam_k: np.ndarray) -> np.ndarray:
-    """The beam powers re-solved from the K SINR rows at the central slacks ``1 / (t lambda_k)``.
-
-    Each row is a difference of terms up to ~1e4 times its right side (NOTES 8), so the
-    powers of the dual formula carry the round-off of ``s_k = 1 - a_k lambda_k q_k``; the K x K
-    system with the same directions reproduces the rows to round-off of the system itself.
-    When the new powers overrun the budget, V is scaled down (it only adds interference)."""
-    s_idx, c, data = dual.s_idx, dual.data.c, dual.data
-    if s_idx.size == 0:
-        return y
-    n_s = s_idx.size
-    pw = np.einsum("kii->k", y[s_idx])  # beam powers (traces of the rank-one blocks)
-    safe = np.where(pw > 0, pw, 1.0)
-    dirs = y[s_idx] / safe[:, None, None]  # unit-trace rank-one directions
-    g = _quad_forms(c[s_idx], dirs)  # (n_S, n_S) c_k^T D_j c_k
-    a_mat = np.diag(data.a[s_idx] * np.diag(g)) - g
-    other = y[-1]  # V
-    interf = np.einsum("kr,rs,ks->k", c[s_idx], other, c[s_idx])
-    target = data.b[s_idx] + 1.0 / (t * lam_k[s_idx])
-    _, _, sol, info = lapack.dgesv(a_mat, np.column_stack([target, interf]))
-    if info != 0:
-        return y
-    p0, p1 = sol[:, 0], sol[:, 1]
-    budget = 1.0 - 1.0 / (t * mu)  # the central slack of the power row
-    tr_other = float(np.trace(other))
-    theta = 1.0
-    power = float(np.sum(p0 + p1)) + tr_other
-    if power > budget and tr_other + float(np.sum(p1)) > 0:
-        theta = max(0.0, (budget - float(np.sum(p0))) / (tr_other + float(np.sum(p1))))
-    p = p0 + theta * p1
-    if np.any(p <= 0) or n_s != p.size:
-        return y
-    out = y * 1.0
-    out[s_idx] = dirs * p[:, None, None]
-    out[-1] = theta * y[-1]  # V (the unserved blocks are empty: their share is in V)
-    return out
-
-
 def _recover(dual: _Dual, path: _Path, steps: int) -> DualSolution:
-    """The central primal in rank-one form, and its certificate recomputed from the blocks."""
-    data, k, r = dual.data, dual.k, dual.r
-    x, t, ev = path.x, path.t, path.ev
-    c = data.c
-    _, lam_k, _ = _lam_nu(dual, x)
-    minv, x_mat, q = dual.factors(ev)
-    u = x_mat.T  # u_k = B^-1 c_k
-    qd = np.diag(q)
-    y = np.zeros((k + 1, r, r))
-    s_i = dual.s_idx
-    us, qs = u[s_i], qd[s_i]
-    sp = data.a[s_i] * lam_k[s_i] / ev.s  # B_k^-1 = B^-1 + sp u u^T
-    y[s_i] = ((1.0 + sp * qs) / qs)[:, None, None] * (us[:, :, None] * us[:, None, :])
-    v = dual.m_det * minv - (us.T / qs) @ us  # V: each served block's PSD remainder, and B^-1 per other block
-    y[k] = 0.5 * (v + v.T)
-    y /= t
-    y = _refine_powers(dual, y, t, float(x[0]), lam_k)
-    received = _quad_forms(c, y)
-    # the certificate, from the blocks alone
-    total = received.sum(axis=1)
-    own = received[np.arange(k), np.arange(k)]
-    p_val = float(data.w @ total)
-    d_val = float(dual.cost @ x)
-    gap = (d_val - p_val) / max(abs(d_val), abs(p_val), 1e-300)
-    viol = [float(np.sum(np.trace(y, axis1=1, axis2=2))) - 1.0]
-    if dual.s_idx.size:
-        s_i = dual.s_idx
-        viol.extend(((data.b[s_i] - (data.a[s_i] * own[s_i] - total[s_i])) / data.b[s_i]).tolist())
-    if dual.e_idx.size:
-        e_i = dual.e_idx
-        viol.extend(((data.e[e_i] - total[e_i]) / np.maximum(np.abs(data.e[e_i]), 1.0)).tolist())
-    resid = max(0.0, max(viol))
-    gap, resid = _finite_or_inf(gap), _finite_or_inf(resid)  # nan rows (a non-finite block) fail as inf
+    """The central primal in rank-one form, and its certificate recomputed from the blocks
+    (``dual_kernels.recover``: the beams along ``B^-1 h_k``, V the PSD remainder, the powers
+    re-solved from the SINR rows at the central slacks, then every row checked)."""
+    data, x, t = dual.data, path.x, path.t
+    y, received, gap, resid, p_val, d_val, finite = kernels.recover(
+        dual.prob, data.a, data.b, data.e, dual.e_idx, x, t, path.ev.chol, path.ev.s
+    )
+    gap, resid = _finite_or_inf(float(gap)), _finite_or_inf(float(resid))  # nan rows fail as inf
     if not math.isfinite(p_val):
         gap = math.inf
-    ok = abs(gap) <= GAP_TOL and resid <= RESIDUAL_TOL and bool(np.all(np.isfinite(y)))
-    cert = _certificate(dual, x, "optimal" if ok else "failed", gap, resid, d_val, p_val, steps)
+    ok = abs(gap) <= GAP_TOL and resid <= RESIDUAL_TOL and bool(finite)
+    cert = _certificate(dual, x, "optimal" if ok else "failed", gap, resid, float(d_val), float(p_val), steps)
     mid = path.mid if path.mid is not None else (x.copy(), t)
     return DualSolution(y, received, cert, DualStart(mid[0], mid[1]) if ok else None)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the solver's kernels on a two-UAS problem, so that
+    a process's first real solve costs what the later ones do (a real-time loop calls this
+    before its first slot; measured: ~20 s of compilation once per installation, then ~0.5 s
+    a process to load)."""
+    c = np.array([[10.0, 2.0], [1.0, 9.0]])  # well inside the feasible set: certified
+    one, served = np.ones(2), np.array([True, True])
+    data = DualData(c, 0.5 * one, 3.0 * one, 1.5 * one, 0.1 * one, served, served)
+    sol = solve_dual(data)
+    if not sol.certificate.ok:  # the tiny problem is certified by construction: a broken build
+        raise BeamformingError(f"the dual solver's warm-up problem is not certified: {sol.certificate}")
+    dual = _Dual(data)
+    x = sol.start.x if sol.start is not None else _cold_start(dual)
+    ev = dual.evaluate(x, 1.0)
+    if ev is not None:
+        path = _Path(dual, x, 1.0, ev)
+        if path.center(0.5):
+            path.advance(10.0)
+        dual.newton(x, 1.0, ev)
+        dual.factors(ev)

@@ -8,12 +8,12 @@ the barrier objective is ``t d(x) - m log det B - sum_S log s_k - sum log x``, w
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from scipy.linalg import lapack
 
+from gcs_bs.beamforming import dual_kernels as kernels
 from gcs_bs.beamforming.problem import SlotProblem
 
 __all__ = ["DualData", "dual_data"]
@@ -70,19 +70,19 @@ def dual_data(problem: SlotProblem, alpha: np.ndarray) -> DualData | None:
 @dataclass(eq=False)
 class _Eval:
     """The barrier's value at one dual point, the Cholesky factor of B and ``s``; the full
-    factors (:meth:`_Dual.factors`) only where a Newton step is taken."""
+    factors (:meth:`_Dual.factors`) only where they are needed."""
 
     f: float
     chol: np.ndarray
     s: np.ndarray  # (n_S,) 1 - a lambda q
-    linv: np.ndarray | None = None  # L^-1
     minv: np.ndarray | None = None  # B^-1
     x_mat: np.ndarray | None = None  # B^-1 c^T (r, K)
     q: np.ndarray | None = None  # (K, K) c B^-1 c^T
 
 
 class _Dual:
-    """Index bookkeeping of one problem: ``x = (mu, lambda_S, nu_E)`` mapped onto ``(mu, d)``."""
+    """Index bookkeeping of one problem: ``x = (mu, lambda_S, nu_E)`` mapped onto ``(mu, d)``;
+    :attr:`prob` is the same problem as the compiled kernels (``dual_kernels``) take it."""
 
     def __init__(self, data: DualData) -> None:
         self.data = data
@@ -91,24 +91,41 @@ class _Dual:
         self.s_idx = np.flatnonzero(data.served)
         self.e_idx = np.flatnonzero(data.eh)
         self.n = 1 + n_s + n_e
-        self.cost = np.concatenate([[1.0], -data.b[self.s_idx], -data.e[self.e_idx]])
-        # P: dz/dx with z = (mu, d_1..d_K), d_k = lambda_k - nu_k - w_k
+        self.cost = np.concatenate(([1.0], -data.b[self.s_idx], -data.e[self.e_idx]))
+        self.m_det = (k - n_s + 1) + n_s  # log det B: once for V and per unserved block; B_k share it
+        self.degree = float(self.m_det * r + self.n)  # the barrier's degree: the gap is degree / t
+        self.a_s = np.ascontiguousarray(data.a[self.s_idx])
+        # P (dz/dx, z = (mu, d_1..d_K), d_k = lambda_k - nu_k - w_k) as the kernels take it:
+        # x's entry of lambda_k and of nu_k, or -1
+        lam_col, nu_col = np.full(k, -1, dtype=np.int64), np.full(k, -1, dtype=np.int64)
+        lam_col[self.s_idx] = np.arange(1, 1 + n_s)
+        nu_col[self.e_idx] = np.arange(1 + n_s, 1 + n_s + n_e)
+        c = np.ascontiguousarray(data.c, dtype=float)
+        w = np.ascontiguousarray(data.w, dtype=float)
+        self.prob = (c, w, self.s_idx, self.a_s, self.cost, lam_col, nu_col, float(self.m_det))
+
+    @cached_property
+    def p(self) -> np.ndarray:
+        """P as a matrix (1 + K, n): dz/dx."""
+        k, n_s, n_e = self.k, self.s_idx.size, self.e_idx.size
         p = np.zeros((1 + k, self.n))
         p[0, 0] = 1.0
         p[1 + self.s_idx, 1 + np.arange(n_s)] = 1.0
         p[1 + self.e_idx, 1 + n_s + np.arange(n_e)] = -1.0
-        self.p = p
-        self.m_det = (k - n_s + 1) + n_s  # log det B: once for V and per unserved block; B_k share it
-        self.degree = float(self.m_det * r + self.n)  # the barrier's degree: the gap is degree / t
-        self.a_s = data.a[self.s_idx]
-        self.pd = p[1:, :]  # d = pd x - w
-        self.ct = np.ascontiguousarray(data.c.T)
-        self.cs_t = np.ascontiguousarray(data.c[self.s_idx].T)
-        self.ar_s = np.arange(n_s)
-        # the K channels and the r unit vectors of mu I, and x's map onto their coefficients
-        self.cx = np.vstack([data.c, np.eye(r)])
-        self.cx_t = np.ascontiguousarray(self.cx.T)
-        self.px = np.vstack([p[1:], np.tile(p[:1], (r, 1))])
+        return p
+
+    @cached_property
+    def pd(self) -> np.ndarray:
+        """The rows of P that give ``d = pd x - w``."""
+        return np.ascontiguousarray(self.p[1:, :])
+
+    @cached_property
+    def ct(self) -> np.ndarray:
+        return np.ascontiguousarray(self.data.c.T)
+
+    @cached_property
+    def cs_t(self) -> np.ndarray:
+        return np.ascontiguousarray(self.data.c[self.s_idx].T)
 
     def split(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         n_s = self.s_idx.size
@@ -119,39 +136,13 @@ class _Dual:
 
     def evaluate(self, x: np.ndarray, t: float) -> _Eval | None:
         """The barrier value at ``x``, or None outside the domain (the line search's test)."""
-        if x.min() <= 0.0:
-            return None
-        c = self.data.c
-        bmat = (self.ct * (self.pd @ x - self.data.w)) @ c
-        bmat.flat[:: self.r + 1] += x[0]
-        # LAPACK directly: scipy.linalg's wrappers cost more than these small factorisations
-        chol, info = lapack.dpotrf(bmat, lower=1)
-        if info != 0:
-            return None
-        diag = chol.diagonal()
-        if diag.min() <= 0.0:
-            return None
-        n_s = self.s_idx.size
-        if n_s:
-            # (dtrtri and a product: LAPACK's triangular solve dtrtrs is ~1000x slower here)
-            linv, info = lapack.dtrtri(chol, lower=1)
-            z = linv @ self.cs_t
-            s = 1.0 - self.a_s * x[1 : 1 + n_s] * np.einsum("ij,ij->j", z, z)
-            if info != 0 or s.min() <= 0.0:
-                return None
-            log_s = float(np.log(s).sum())
-        else:
-            s, log_s = np.zeros(0), 0.0
-        f = t * float(self.cost @ x) - 2.0 * self.m_det * float(np.log(diag).sum()) - log_s - float(np.log(x).sum())
-        return _Eval(f, chol, s, linv=linv if n_s else None)
+        ok, f, chol, s = kernels.barrier(self.prob, np.ascontiguousarray(x, dtype=float), float(t))
+        return _Eval(f, chol, s) if ok else None
 
     def factors(self, ev: _Eval) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``B^-1``, ``B^-1 c^T`` and ``c B^-1 c^T`` from the Cholesky factor (kept on ``ev``)."""
         if ev.minv is None or ev.x_mat is None or ev.q is None:
-            linv = ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]
-            ev.minv = linv.T @ linv
-            ev.x_mat = ev.minv @ self.ct
-            ev.q = self.data.c @ ev.x_mat
+            ev.minv, ev.x_mat, ev.q = kernels.factors(self.prob[0], ev.chol)
         return ev.minv, ev.x_mat, ev.q
 
     def newton(self, x: np.ndarray, t: float, ev: _Eval) -> tuple[np.ndarray, np.ndarray]:
@@ -162,33 +153,7 @@ class _Dual:
         ``P_x^T diag(Q_x)`` and ``P_x^T (Q_x o Q_x) P_x`` (``P_x`` maps x onto the K + r
         coefficients), and each ``q_k = (Q_x)_kk`` has gradient ``-(Q_x)_k.^2`` and Hessian
         ``2 (Q_x)_k. (Q_x)_.k o Q_x``: a handful of array operations whatever K."""
-        minv = ev.minv
-        if minv is None:
-            linv = ev.linv if ev.linv is not None else lapack.dtrtri(ev.chol, lower=1)[0]
-            minv = ev.minv = linv.T @ linv
-        qx = self.cx @ (minv @ self.cx_t)  # (K + r, K + r)
-        px = self.px
-        grad = t * self.cost - self.m_det * (px.T @ np.diagonal(qx)) - 1.0 / x
-        inner = self.m_det * (qx * qx)
-        n_s = self.s_idx.size
-        if n_s:
-            a, s, lam = self.a_s, ev.s, x[1 : 1 + n_s]
-            qs = qx[self.s_idx]  # (n_S, K + r)
-            coef = a * lam / s
-            inner += 2.0 * qx * ((qs.T * coef) @ qs)
-            gqx = -(qs * qs) @ px  # (n_S, n): x-gradient of each q_k
-            # s_k = 1 - a_k lambda_k q_k:  grad s_k = -a_k (q_k e_lambda_k + lambda_k grad q_k)
-            gs = -(a * lam)[:, None] * gqx
-            gs[self.ar_s, 1 + self.ar_s] -= a * qs[self.ar_s, self.s_idx]
-            v = gs / s[:, None]
-            grad -= v.sum(axis=0)
-            hess = px.T @ inner @ px + v.T @ v
-            cross = (a / s)[:, None] * gqx  # rows lambda_k of -sum (hess s_k) / s_k's cross terms
-            hess[1 : 1 + n_s, :] += cross
-            hess[:, 1 : 1 + n_s] += cross.T
-        else:
-            hess = px.T @ inner @ px
-        hess[np.diag_indices_from(hess)] += 1.0 / (x * x)
+        grad, hess = kernels.newton(self.prob, np.ascontiguousarray(x, dtype=float), float(t), ev.chol, ev.s)
         return grad, hess
 
 
@@ -205,70 +170,21 @@ def _cold_start(dual: _Dual) -> np.ndarray:
     SINR feasibility edge at K=32); the standard-interference-function iteration (Yates 1995)
     walks it at one Cholesky a step and lands within a few Newton steps of the valley floor."""
     data = dual.data
-    c, w = data.c, data.w
-    norms2 = np.sum(c * c, axis=1)
-    mu = 2.0 * (float(np.sum(w * norms2)) + float(np.max(norms2)) * 1e-3 + 1e-12)
-    bmat = mu * np.eye(dual.r) - (c.T * w) @ c
-    q = np.einsum("kr,rs,ks->k", c, np.linalg.inv(bmat), c)
-    lam_k = 0.5 / np.maximum(data.a * q, 1e-300)
-    nu = 0.01 * lam_k[dual.e_idx]
-    nu = np.where(data.served[dual.e_idx], nu, 0.01 * mu / np.maximum(norms2[dual.e_idx], 1e-300))
-    x = np.concatenate([[mu], lam_k[dual.s_idx], nu])
-    n_s = dual.s_idx.size
-    for _ in range(_UPLINK_ITERS if n_s else 0):
-        bmat = (dual.ct * dual.d_coeffs(x)) @ c
-        bmat.flat[:: dual.r + 1] += mu
-        chol, info = lapack.dpotrf(bmat, lower=1)
-        if info != 0:
-            break
-        linv, info = lapack.dtrtri(chol, lower=1)
-        z = linv @ dual.cs_t
-        new = _UPLINK_TAU / np.maximum(dual.a_s * np.einsum("ij,ij->j", z, z), 1e-300)
-        change = float(np.max(np.abs(new - x[1 : 1 + n_s]) / new))
-        x[1 : 1 + n_s] = new
-        if info != 0 or change < 1e-2:
-            break
-    return x
+    return kernels.cold_start(
+        dual.prob, np.ascontiguousarray(data.a, dtype=float), np.asarray(data.served, dtype=np.bool_),
+        dual.e_idx, _UPLINK_TAU, _UPLINK_ITERS,
+    )  # fmt: skip
 
 
 def _feasible(dual: _Dual, x: np.ndarray) -> np.ndarray | None:
     """``x`` made strictly dual feasible with small moves: a row with ``s_k <= 0`` gets a
     smaller ``lambda_k`` (s_k grows as lambda_k falls), an indefinite B a larger ``mu``."""
-    x = x.copy()
-    n_s = dual.s_idx.size
-    c = dual.data.c
-    for _ in range(60):
-        if dual.evaluate(x, 1.0) is not None:
-            return x
-        bmat = (c.T * dual.d_coeffs(x)) @ c
-        bmat[np.diag_indices(dual.r)] += x[0]
-        chol, info = lapack.dpotrf(bmat, lower=1)
-        if info != 0 or n_s == 0:
-            x[0] *= 1.25
-            continue
-        linv, _ = lapack.dtrtri(chol, lower=1)
-        z = linv @ c[dual.s_idx].T
-        q = np.sum(z * z, axis=0)
-        lam = x[1 : 1 + n_s]
-        s_k = 1.0 - dual.a_s * lam * q
-        # lambda_k to where s_k = 0.1 (where it is below), then the loop rechecks B
-        x[1 : 1 + n_s] = np.where(s_k < 0.1, 0.9 / np.maximum(dual.a_s * q, 1e-300), lam)
-    return None
+    ok, out = kernels.feasible(dual.prob, np.ascontiguousarray(x, dtype=float))
+    return out if ok else None
 
 
 def _synchronised_t(dual: _Dual, x: np.ndarray) -> float | None:
     """The barrier parameter at which ``x`` is most central (least Newton decrement): the
     Hessian does not depend on t, the gradient is affine in it (``g0 + t cost``)."""
-    ev = dual.evaluate(x, 0.0)
-    if ev is None:
-        return None
-    g0, hess = dual.newton(x, 0.0, ev)
-    chol, info = lapack.dpotrf(hess, lower=1)
-    if info != 0:
-        return None
-    sol, info = lapack.dpotrs(chol, np.column_stack([dual.cost, g0]), lower=1)
-    if info != 0:
-        return None
-    denom = float(dual.cost @ sol[:, 0])
-    t = -float(dual.cost @ sol[:, 1]) / denom if denom > 0 else -1.0
-    return t if t > 0 and math.isfinite(t) else None
+    t = float(kernels.synchronised_t(dual.prob, np.ascontiguousarray(x, dtype=float)))
+    return t if t > 0 else None

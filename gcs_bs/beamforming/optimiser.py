@@ -35,6 +35,7 @@ from gcs_bs.beamforming.decision import (
     FeasibilityCertificate,
     SlotRequest,
 )
+from gcs_bs.beamforming.dual import warm_up
 from gcs_bs.beamforming.dual_conic import BEAM_SOLVERS, CertificateLog, DualConic
 from gcs_bs.beamforming.feasibility import MinPower, min_power, servable_subsets
 from gcs_bs.beamforming.geometry import (
@@ -92,6 +93,8 @@ class SlotOptimiser:
         #: ``beam_solver``: ``dual`` solves the fixed-alpha SDP without fairness by its dual
         #: (certified each call, Clarabel as fallback; ``dual_conic``), ``clarabel`` by Clarabel.
         self.beam_solver = beam_solver
+        if beam_solver == "dual":
+            warm_up()  # the compiled kernels loaded now, not in the first slot (~0.5 s a process)
         self.certificates = CertificateLog()
         self.bs, self.link = bs, link
         self.max_iterations = max_iterations
