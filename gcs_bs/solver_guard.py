@@ -5,7 +5,9 @@ A solver is third-party code that may fail on data it finds hard: Clarabel raise
 it) on an ``Eigval error`` of an ill-conditioned 20-UAS SDP, a bare ``Exception`` on data it
 refuses ("Bad input data: ..."), cvxpy raises ``SolverError``, and any of them may raise
 ``ValueError`` or ``ArithmeticError`` inside. :func:`solver_call` wraps exactly the solver's
-own call (nothing of ours) and turns each of these into :class:`SolverFailure`,
+own call (nothing of ours) and turns each of these into :class:`SolverFailure` (but the real-time
+slot's deadline, ``gcs_bs.beamforming.budget.SlotDeadline``, even when a compiled call surfaced
+it as a ``SystemError``),
 which the slot decider answers with a safe decision (:mod:`gcs_bs.beamforming.fallback`),
 logs with the solver's input and counts. ``KeyboardInterrupt``, ``SystemExit`` and every
 other ``BaseException`` pass through untouched; so do our own errors outside the wrapped call.
@@ -22,7 +24,27 @@ from contextlib import contextmanager
 
 from gcs_bs.errors import GcsError
 
-__all__ = ["FaultInjector", "SolverFailure", "is_solver_panic", "solver_call"]
+__all__ = ["FaultInjector", "SlotDeadline", "SolverFailure", "is_deadline", "is_solver_panic", "solver_call"]
+
+
+class SlotDeadline(BaseException):
+    """A real-time slot's hard limit passed (``gcs_bs.beamforming.budget``): the optimiser
+    returns its safe decision. A ``BaseException``, so that no guard takes it for a solver's
+    failure; defined here, beside the guard it passes through."""
+
+
+def is_deadline(exc: BaseException) -> bool:
+    """Whether ``exc`` is :class:`SlotDeadline` or was raised while handling one: the timer's
+    signal handled inside a compiled call (a numba kernel's dispatcher) surfaces as the
+    ``SystemError`` "returned a result with an exception set", its context the deadline."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, SlotDeadline):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 class SolverFailure(GcsError):
@@ -77,6 +99,8 @@ def solver_call(solver: str, faults: FaultInjector | None = None) -> Iterator[No
     except SolverFailure:
         raise
     except Exception as exc:  # the body is the solver's call alone: whatever it raises is its failure
+        if is_deadline(exc):  # the slot's deadline signal, handled inside the solver's compiled call
+            raise SlotDeadline from exc
         raise SolverFailure(solver, f"{type(exc).__name__}: {exc}") from exc
     except BaseException as exc:
         if not is_solver_panic(exc):

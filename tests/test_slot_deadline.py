@@ -22,7 +22,7 @@ from waits import scaled_s
 from gcs_bs.beamforming import SlotOptimiser
 from gcs_bs.beamforming.budget import SlotBudget, SlotClock, SlotDeadline, preempting
 from gcs_bs.slot_decision import SlotDecider
-from gcs_bs.solver_guard import solver_call
+from gcs_bs.solver_guard import SolverFailure, solver_call
 from protocol.mavlink import command_frame_bits
 
 
@@ -90,9 +90,17 @@ def test_the_decider_counts_deadline_slots_and_records_them() -> None:
 
 
 def test_the_deadline_is_no_solver_failure() -> None:
-    """A preempted solve is not taken for the solver's failure (the guard lets it through)."""
+    """A preempted solve is not taken for the solver's failure: the guard lets the deadline
+    through, also when a compiled call surfaced it as a SystemError (numba's dispatcher)."""
     with pytest.raises(SlotDeadline), solver_call("dual"):
         raise SlotDeadline
+    with pytest.raises(SlotDeadline), solver_call("dual"):
+        try:
+            raise SlotDeadline
+        except SlotDeadline:
+            raise SystemError("CPUDispatcher(<function follow>) returned a result with an exception set") from None
+    with pytest.raises(SolverFailure), solver_call("dual"):
+        raise SystemError("a solver's own error")
 
 
 def test_the_preempting_timer_interrupts_a_long_computation_and_restores_the_handler() -> None:

@@ -32,13 +32,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-__all__ = ["SlotBudget", "SlotClock", "SlotDeadline", "preempting"]
+from gcs_bs.solver_guard import SlotDeadline, is_deadline
 
-
-class SlotDeadline(BaseException):
-    """The slot's hard limit passed: the optimiser returns its safe decision. A
-    ``BaseException``, so that no solver guard (``gcs_bs.solver_guard.solver_call``) takes it
-    for a solver's failure."""
+__all__ = ["SlotBudget", "SlotClock", "SlotDeadline", "is_deadline", "preempting"]
 
 
 @dataclass(frozen=True)

@@ -22,14 +22,32 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
+from typing import Protocol
 
 import numpy as np
 
-from gcs_bs.beamforming.decision import BeamformingDecision, SlotRequest
-from gcs_bs.beamforming.optimiser import SlotOptimiser
+from gcs_bs.beamforming.decision import BeamformingDecision, FeasibilityCertificate, SlotRequest
 from gcs_bs.beamforming.problem import AoResult, SlotProblem
 
 __all__ = ["deadline_decision", "fallback_decision", "warm_stub"]
+
+
+class SlotOptimiser(Protocol):
+    """What of ``gcs_bs.beamforming.optimiser.SlotOptimiser`` the safe decisions use (a
+    protocol: the optimiser calls :func:`deadline_decision`, so this module cannot import it)."""
+
+    def problem(self, request: SlotRequest) -> tuple[SlotProblem, list[str]]: ...
+
+    def _finish(
+        self,
+        scheme: str,
+        problem: SlotProblem,
+        res: AoResult,
+        reasons: list[str],
+        t0: float,
+        probe_age: int,
+        certificate: FeasibilityCertificate | None = None,
+    ) -> BeamformingDecision: ...
 
 
 def _mrt_blocks(problem: SlotProblem) -> np.ndarray:

@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs_bs.beamforming.ao import conic_ao
-from gcs_bs.beamforming.budget import SlotBudget, SlotClock, SlotDeadline, preempting
+from gcs_bs.beamforming.budget import SlotBudget, SlotClock, SlotDeadline, is_deadline, preempting
 from gcs_bs.beamforming.conic import BeamConic
 from gcs_bs.beamforming.decision import (
     SCHEMES,
@@ -37,6 +37,7 @@ from gcs_bs.beamforming.decision import (
 )
 from gcs_bs.beamforming.dual import warm_up
 from gcs_bs.beamforming.dual_conic import BEAM_SOLVERS, CertificateLog, DualConic
+from gcs_bs.beamforming.fallback import deadline_decision
 from gcs_bs.beamforming.feasibility import MinPower, min_power, servable_subsets
 from gcs_bs.beamforming.geometry import (
     ReducedChannels,
@@ -195,9 +196,9 @@ class SlotOptimiser:
                 with clock.phase("test"):
                     whole = self._whole_test(scheme, problem, previous)
                 result, solved, certificate = self._solve_relaxing(scheme, problem, reasons, starts, whole)
-        except SlotDeadline:  # the hard limit passed before a certified point: the safe decision
-            from gcs_bs.beamforming.fallback import deadline_decision  # it imports this module
-
+        except (SlotDeadline, SystemError) as exc:  # the hard limit passed before a certified point
+            if not is_deadline(exc):  # (the timer's signal inside a compiled call: a SystemError)
+                raise
             if self._kept_first is not None and previous is not None:  # the kept set's certified point
                 return self._finish_kept(scheme, problem, reasons, t0, previous)
             with clock.phase("finish"):
