@@ -11,6 +11,7 @@ signal with a bound that is never the assertion.
 from __future__ import annotations
 
 import signal
+import threading
 import time
 from dataclasses import replace
 
@@ -104,6 +105,8 @@ def test_the_deadline_is_no_solver_failure() -> None:
 
 
 def test_the_preempting_timer_interrupts_a_long_computation_and_restores_the_handler() -> None:
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signals reach the main thread only (the station's loop runs there)")
     before = signal.getsignal(signal.SIGALRM)
     clock = SlotClock(SlotBudget(deadline_s=0.01, preempt=True))
     bound = time.monotonic() + scaled_s(30.0)
