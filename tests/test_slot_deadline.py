@@ -158,3 +158,23 @@ def test_without_a_safe_previous_decision_the_slot_runs_to_its_first_certified_p
     safe = opt.solve(_request(1), "exact", d)
     assert safe.deadline
     assert opt.solve(_request(2), "exact", safe).deadline  # its beams are d's, carried on
+
+
+def test_a_clarabel_solve_stops_at_the_deadline_callback() -> None:
+    """The Clarabel path asks the slot's deadline at every iteration (``BeamConic.stop``): a
+    passed deadline ends the solve, not ok; without it the same solve completes."""
+    from test_beamforming_fleet import RATE
+
+    from gcs_bs.beamforming.decision import SlotRequest
+
+    req = SlotRequest.build(np.array([[100.0, 50.0], [250.0, 300.0], [400.0, 120.0]]), 20.0, RATE, 1.0, 0.8)
+    opt = SlotOptimiser(BS, LINK, beam_solver="clarabel")
+    problem = opt.problem(req)[0]
+    k, r = problem.red.c.shape
+    conic = opt._conic("psd", k, r, False)
+    alpha = np.full(k, 0.5)
+    conic.stop = lambda: True
+    stopped = conic.solve(problem, alpha)
+    assert not stopped.ok and stopped.status == "CallbackTerminated"
+    conic.stop = None
+    assert conic.solve(problem, alpha).ok

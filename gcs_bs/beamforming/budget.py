@@ -94,6 +94,17 @@ class SlotClock:
         self.cut_short = self.cut_short or spent
         return spent
 
+    def past_deadline(self) -> bool:
+        """Has the hard limit passed? (Never raises: what a compiled solver's callback asks,
+        ``BeamConic.stop``.)"""
+        b = self.budget
+        return self.deadline or (b is not None and self._past(b.deadline_solves, b.deadline_s))
+
+    def has_deadline(self) -> bool:
+        """Does this slot's budget have a hard limit?"""
+        b = self.budget
+        return b is not None and (b.deadline_s is not None or b.deadline_solves is not None)
+
     def check(self) -> None:
         """Raise :class:`SlotDeadline` if the hard limit has passed (asked before every solve
         and stream test, module docstring; where a certified point is in hand

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -44,7 +45,7 @@ import scipy.sparse as sp
 
 from gcs_bs.beamforming.decision import BeamformingError
 from gcs_bs.beamforming.problem import SlotProblem
-from gcs_bs.solver_guard import FaultInjector, solver_call
+from gcs_bs.solver_guard import FaultInjector, SlotDeadline, solver_call
 
 __all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
@@ -134,6 +135,10 @@ class BeamConic:
             self._cones += [clarabel.NonnegativeConeT(self.n_cone)]
         self._p = sp.csc_matrix((self.n, self.n))
         self._solver: clarabel.DefaultSolver | None = None
+        #: a real-time slot's deadline (``SlotClock.past_deadline``), asked at every Clarabel
+        #: iteration: True ends the solve (status CallbackTerminated, not ok); None: never
+        self.stop: Callable[[], bool] | None = None
+        self._stop_set = False
         # The CSC values (pattern order: per cone column its top rows then its cone row, then
         # the columns without a cone row) and b, kept between slots: the constant entries
         # (power row, cone rows) are written once, each solve rewrites the others in place.
@@ -174,12 +179,32 @@ class BeamConic:
                 settings.input_sparse_dropzeros = False
                 a_mat = sp.csc_matrix((self._data.copy(), self._indices, self._indptr), shape=self._shape)
                 solver = clarabel.DefaultSolver(self._p, q, a_mat, self._b.copy(), self._cones, settings)
+                self._stop_set = False
             else:
                 solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
+            self._set_stop(solver)
             sol = solver.solve()
         self._solver = solver
         t_end = time.perf_counter()
         return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)
+
+    def _set_stop(self, solver: clarabel.DefaultSolver) -> None:
+        """Install :attr:`stop` as Clarabel's termination callback (or remove a previous one)."""
+        stop = self.stop
+        if stop is None:
+            if self._stop_set:
+                solver.unset_termination_callback()
+                self._stop_set = False
+            return
+
+        def callback(_info: object) -> bool:
+            try:
+                return stop()
+            except SlotDeadline:  # the deadline's signal handled here: it has passed
+                return True
+
+        solver.set_termination_callback(callback)
+        self._stop_set = True
 
     def _write(self, problem: SlotProblem, alpha: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float]:
         """Rewrite the constraint values and ``b`` in place for this slot; returns the cost ``q``

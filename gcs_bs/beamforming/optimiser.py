@@ -315,8 +315,8 @@ class SlotOptimiser:
         it); if the deadline passes first, the slot ends on it (:meth:`solve`). The order of
         lockstep slots, with no hard limit, is unchanged."""
         self._kept_first = None
-        b, warm = self._clock.budget, self._warm_drop
-        if warm is None or b is None or (b.deadline_s is None and b.deadline_solves is None):
+        warm = self._warm_drop
+        if warm is None or not self._clock.has_deadline():
             return
         trial = replace(problem, served=warm[0].copy())
         alpha0 = np.where(trial.served & np.isfinite(warm[1]), warm[1], _default_alpha(trial))
@@ -436,6 +436,7 @@ class SlotOptimiser:
         if scheme != "paper":
             kind = "mrt" if scheme == "mrt" else "psd"
             conic = self._conic(kind, k, r, scheme == "fairness")
+            conic.stop = self._clock.past_deadline if self._clock.has_deadline() else None  # Clarabel's too
             with self._clock.phase("ao"):
                 return conic_ao(
                     problem,
