@@ -34,6 +34,7 @@ an exception or panic there (``Eigval error`` on some 20-UAS slots) is a
 from __future__ import annotations
 
 import math
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ import scipy.sparse as sp
 
 from gcs_bs.beamforming.decision import BeamformingError
 from gcs_bs.beamforming.problem import SlotProblem
-from gcs_bs.solver_guard import FaultInjector, SlotDeadline, solver_call
+from gcs_bs.solver_guard import FaultInjector, solver_call
 
 __all__ = ["BeamConic", "BlockKind", "ConicResult", "smat", "svec", "svec_index"]
 
@@ -136,7 +137,9 @@ class BeamConic:
         self._p = sp.csc_matrix((self.n, self.n))
         self._solver: clarabel.DefaultSolver | None = None
         #: a real-time slot's deadline (``SlotClock.past_deadline``), asked at every Clarabel
-        #: iteration: True ends the solve (status CallbackTerminated, not ok); None: never
+        #: iteration: True ends the solve (status CallbackTerminated, not ok); None: never. With
+        #: it the slot's SIGALRM (``budget.preempting``) is held while Clarabel runs, so that its
+        #: handler never raises inside the callback, and is delivered when the solve returns
         self.stop: Callable[[], bool] | None = None
         self._stop_set = False
         # The CSC values (pattern order: per cone column its top rows then its cone row, then
@@ -183,7 +186,14 @@ class BeamConic:
             else:
                 solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
             self._set_stop(solver)
-            sol = solver.solve()
+            if self.stop is None:
+                sol = solver.solve()
+            else:  # the slot's timer signal waits until Clarabel returns (its callback stops it)
+                blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+                try:
+                    sol = solver.solve()
+                finally:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         self._solver = solver
         t_end = time.perf_counter()
         return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)
@@ -198,10 +208,7 @@ class BeamConic:
             return
 
         def callback(_info: object) -> bool:
-            try:
-                return stop()
-            except SlotDeadline:  # the deadline's signal handled here: it has passed
-                return True
+            return stop()
 
         solver.set_termination_callback(callback)
         self._stop_set = True
