@@ -116,6 +116,15 @@ def test_the_preempting_timer_interrupts_a_long_computation_and_restores_the_han
     assert clock.deadline and clock.cut_short
     assert signal.getsignal(signal.SIGALRM) is before
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    # inside held() (a compiled solver calling back into Python) the signal only marks the
+    # deadline, raised when the block ends
+    held = SlotClock(SlotBudget(deadline_s=0.01, preempt=True))
+    finished = False
+    with pytest.raises(SlotDeadline), preempting(held), held.held():
+        while not held.deadline and time.monotonic() < bound:
+            sum(range(1000))
+        finished = True
+    assert finished and held.deadline
     # a passed deadline raises at once; without preempt the block runs as it is
     with pytest.raises(SlotDeadline), preempting(SlotClock(SlotBudget(deadline_s=0.0, preempt=True))):
         pass

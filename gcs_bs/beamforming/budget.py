@@ -74,6 +74,8 @@ class SlotClock:
         self.cpu_s: dict[str, float] = {}
         self._phases: list[str] = ["other"]
         self._mark = cpu()
+        self._held = 0  # inside held(): the timer's signal is deferred
+        self._deferred = False
 
     def solved(self) -> None:
         """One more fixed-alpha solve spent."""
@@ -112,6 +114,19 @@ class SlotClock:
         b = self.budget
         if b is not None and self._past(b.deadline_solves, b.deadline_s):
             self.deadline = True
+            raise SlotDeadline
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        """While inside (a compiled solver that calls back into Python, ``BeamConic.hold``),
+        the preempting timer only marks the deadline; it is raised here on the way out."""
+        self._held += 1
+        try:
+            yield
+        finally:
+            self._held -= 1
+        if self._held == 0 and self._deferred:
+            self._deferred = False
             raise SlotDeadline
 
     @contextmanager
@@ -158,6 +173,9 @@ def preempting(clock: SlotClock) -> Iterator[None]:
         if armed[0]:
             armed[0] = False
             clock.deadline = clock.cut_short = True
+            if clock._held:  # inside a compiled solver's callback: raised once it returned
+                clock._deferred = True
+                return
             raise SlotDeadline
 
     previous = signal.signal(signal.SIGALRM, alarm)

@@ -34,9 +34,9 @@ an exception or panic there (``Eigval error`` on some 20-UAS slots) is a
 from __future__ import annotations
 
 import math
-import signal
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -137,10 +137,12 @@ class BeamConic:
         self._p = sp.csc_matrix((self.n, self.n))
         self._solver: clarabel.DefaultSolver | None = None
         #: a real-time slot's deadline (``SlotClock.past_deadline``), asked at every Clarabel
-        #: iteration: True ends the solve (status CallbackTerminated, not ok); None: never. With
-        #: it the slot's SIGALRM (``budget.preempting``) is held while Clarabel runs, so that its
-        #: handler never raises inside the callback, and is delivered when the solve returns
+        #: iteration: True ends the solve (status CallbackTerminated, not ok); None: never.
+        #: ``hold`` (``SlotClock.held``): while Clarabel runs, the slot's timer signal
+        #: (``budget.preempting``) only marks the deadline, raised once the solve returned, so
+        #: its handler never raises inside the callback (called from Rust)
         self.stop: Callable[[], bool] | None = None
+        self.hold: Callable[[], AbstractContextManager[None]] | None = None
         self._stop_set = False
         # The CSC values (pattern order: per cone column its top rows then its cone row, then
         # the columns without a cone row) and b, kept between slots: the constant entries
@@ -186,14 +188,11 @@ class BeamConic:
             else:
                 solver.update(q=q, A=self._data, b=self._b)  # same pattern: the values only
             self._set_stop(solver)
-            if self.stop is None:
+            if self.hold is None:
                 sol = solver.solve()
-            else:  # the slot's timer signal waits until Clarabel returns (its callback stops it)
-                blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
-                try:
+            else:  # the slot's deadline signal waits until Clarabel returns (its callback stops it)
+                with self.hold():
                     sol = solver.solve()
-                finally:
-                    signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         self._solver = solver
         t_end = time.perf_counter()
         return self._result(sol, f, t_scale, float(sol.solve_time), t_end - t0)

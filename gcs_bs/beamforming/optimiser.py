@@ -436,7 +436,8 @@ class SlotOptimiser:
         if scheme != "paper":
             kind = "mrt" if scheme == "mrt" else "psd"
             conic = self._conic(kind, k, r, scheme == "fairness")
-            conic.stop = self._clock.past_deadline if self._clock.has_deadline() else None  # Clarabel's too
+            timed = self._clock.has_deadline()  # Clarabel's iterations ask the deadline too
+            conic.stop, conic.hold = (self._clock.past_deadline, self._clock.held) if timed else (None, None)
             with self._clock.phase("ao"):
                 return conic_ao(
                     problem,
