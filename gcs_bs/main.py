@@ -41,6 +41,17 @@ def _floats(a: np.ndarray) -> tuple[float, ...]:
     return tuple(np.asarray(a, dtype=float).tolist())
 
 
+def _stall(text: str) -> tuple[int, float]:
+    slot, _, seconds = text.partition(":")
+    try:
+        value = int(slot), float(seconds)
+    except ValueError:
+        value = (-1, math.nan)
+    if value[0] < 0 or not (math.isfinite(value[1]) and value[1] >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected SLOT:SECONDS (slot >= 0, seconds >= 0), got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m gcs_bs", description="The lawn-swipt base station / GCS process.")
     p.add_argument("--scenario", default=None, metavar="FILE", help="scenario YAML (default: the paper scenario)")
@@ -104,6 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
         "the fallback decision, logged on /gcs/solver_failure and counted); 0 (default) injects nothing",
     )
     p.add_argument(
+        "--inject-slot-stall",
+        type=_stall,
+        default=(0, 0.0),
+        metavar="SLOT:SECONDS",
+        help="FOR TESTS: at slot SLOT compute (hold the CPU) for SECONDS of wall clock inside the "
+        "slot's decision, as a slow solve does; default: never",
+    )
+    p.add_argument(
         "--exit-with-parent",
         action="store_true",
         help="end the run (vehicles landed, log finished) when the process that started this one ends",
@@ -157,6 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             controller_worker=worker,
             speedup=args.speedup,
             inject_solver_failure_every=args.inject_solver_failure,
+            inject_stall=args.inject_slot_stall,
             start_timeout_s=args.start_timeout,
         )
         log = McapLog(args.run_dir, "gcs", scenario=scenario) if args.run_dir is not None else None
@@ -222,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             log.write_record(station.summary_record(), int(round(station.result.slots * station.dt_s * 1e9)))
             log.close(status)
         station.decider.close()
+        if station.keepalive is not None:
+            station.keepalive.close()
         transport.close()
 
 

@@ -18,14 +18,17 @@ neither a vehicle's estimate, its reports, its liveness nor its reply address ca
 an unsigned datagram. Every applied frame also passes the tracker's range checks
 (:mod:`gcs_bs.estimates`).
 While it waits in lockstep the station sends a HEARTBEAT every ``keepalive_s`` of wall clock,
-so vehicles do not take a slow slot for a lost link (their failsafe is 1 s). A station started
-while its vehicles are already flying (a restarted GCS) begins at the first slot none of them
-has flown, plus ``resume_margin_s``, so its first commands are not stale. The same holds
-within a lockstep run: a slot that stalled the station for longer than the vehicles'
-failsafe (a slow solve on a loaded host) lets them fly hold slots on their own clocks, past
-the station's; the station then resynchronises at the first slot none has flown plus the
-margin (a ResumeRecord, counted in ``StationResult.resyncs``), instead of commanding slots
-the vehicles have left behind and waiting out every report.
+so vehicles do not take a slow slot for a lost link (their failsafe is 1 s); while it decides a
+lockstep slot, however long, a thread does (:mod:`gcs_bs.keepalive`), so only a stopped or dead
+station sends the vehicles into failsafe. A lockstep report wait ends ``report_timeout_s`` after
+the last report that came in (a loaded host delivers 50 reports slowly, not never). A station
+started while its vehicles are already flying (a restarted GCS) begins at the first slot none
+of them has flown, plus ``resume_margin_s``, so its first commands are not stale. The same holds
+within a lockstep run: a station stalled for longer than the vehicles' failsafe (SIGSTOP)
+lets them fly hold slots on their own clocks, past the station's; the station then
+resynchronises at the first slot none has flown plus the margin (a ResumeRecord, counted in
+``StationResult.resyncs``), instead of commanding slots the vehicles have left behind and
+waiting out every report.
 
 Every active UAS is served every slot (the side channel carries up to 64 beams); when a
 slot's side channel does not fit one datagram with the command (K = Nt = 64 with a full-rank V)
@@ -45,6 +48,7 @@ answers LAWN_END_OF_RUN_ACK (UDP may lose either); the vehicles land, disarm and
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -55,6 +59,7 @@ import numpy as np
 from gcs_bs.beamforming import BeamformingDecision
 from gcs_bs.beamforming.budget import SlotBudget
 from gcs_bs.estimates import FleetTracker
+from gcs_bs.keepalive import Keepalive
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
 from logs.foxglove import FoxgloveChannels
@@ -120,6 +125,9 @@ class StationConfig:
     beam_budget_fraction: float | None = 0.5
     #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
     inject_solver_failure_every: int = 0
+    #: tests only: at slot ``inject_stall[0]`` the station computes (holding the CPU) for
+    #: ``inject_stall[1]`` s of wall clock inside the slot's decision, as a slow solve does
+    inject_stall: tuple[int, float] = (0, 0.0)
 
 
 @dataclass
@@ -199,6 +207,13 @@ class Station:
         self._last_commanded: dict[int, int] = {}
         self._commanded_slot: int | None = None  # the newest slot commanded (reports beyond it are refused)
         self._land_sent: dict[int, int] = {}  # per arrived UAS, how often NAV_LAND went out
+        #: lockstep: HEARTBEATs from a thread while a slot is decided (gcs_bs.keepalive), logged after it
+        self.keepalive = (
+            Keepalive(config.keepalive_s, self._keepalive_beat, lambda: self._last_heartbeat_wall, wall_s)
+            if config.lockstep
+            else None
+        )
+        self._keepalive_sent: list[tuple[bytes, Address]] = []
 
     # ------------------------------------------------------------------ I/O
     def peer_label(self, addr: Address) -> str:
@@ -259,9 +274,9 @@ class Station:
         if self.log is not None:
             self.log.maybe_flush()
 
-    def _heartbeat(self, t_s: float) -> None:
+    def _heartbeat_frame(self) -> bytes:
         self._last_heartbeat_wall = self.wall_s()
-        frame = self.codec.encode(
+        return self.codec.encode(
             "HEARTBEAT",
             type=MAV_TYPE_GCS,
             autopilot=MAV_AUTOPILOT_INVALID,
@@ -270,6 +285,17 @@ class Station:
             system_status=4,
             mavlink_version=3,
         )
+
+    def _keepalive_beat(self) -> None:
+        """The keepalive thread's HEARTBEAT to every known vehicle (logged by the main thread after the slot)."""
+        frame = self._heartbeat_frame()
+        for track in list(self.fleet.tracks.values()):
+            if track.address is not None:
+                self.transport.sendto(frame, track.address)
+                self._keepalive_sent.append((frame, track.address))
+
+    def _heartbeat(self, t_s: float) -> None:
+        frame = self._heartbeat_frame()
         for track in self.fleet.tracks.values():
             if track.address is not None:
                 self._send(frame, track.address, t_s)
@@ -367,12 +393,23 @@ class Station:
             # V's eigenvalues below 1e-9 of its largest are the rank-one construction's round-off
             # (near 1e-11 along the default flight): not radiated, one side-channel frame fewer
             tx = TxConfig.from_covariance(n, int(round(t_s * 1e6)), tuple(ids), bf.w, bf.cov_w, rank_rtol=1e-9)
-            side.append(split_datagrams(self.codec.encode_tx_config(tx), MAX_DATAGRAM_BYTES, self._command_bytes))
+            with codec_lock:  # the keepalive thread may be encoding a HEARTBEAT
+                frames = self.codec.encode_tx_config(tx)
+            side.append(split_datagrams(frames, MAX_DATAGRAM_BYTES, self._command_bytes))
 
         self._commanded_slot = n
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active
         stale = self._stale_estimates(n, ids)
-        out = self.decider.decide(n, estimates, encode_side_channel)
+        keepalive = self.keepalive
+        codec_lock = keepalive.lock if keepalive is not None else contextlib.nullcontext()
+        with keepalive.busy() if keepalive is not None else contextlib.nullcontext():
+            out = self.decider.decide(n, estimates, encode_side_channel)
+            if n == self.config.inject_stall[0] and self.config.inject_stall[1] > 0.0:
+                _compute_for(self.config.inject_stall[1], self.wall_s)
+        if self._keepalive_sent and self.log is not None:
+            for frame, addr in self._keepalive_sent:
+                self.log.write_mavlink("tx", self.peer_label(addr), frame, sim_time_ns(t_s))
+        self._keepalive_sent.clear()
         decision = out.decision
         l = s.link.blocklength
         coding_rate = self.frame_bits / l
@@ -503,11 +540,17 @@ class Station:
     def _await_reports(self, n: int, ids: list[int]) -> None:
         deadline = self.wall_s() + self.config.report_timeout_s
         t_s = n * self.dt_s
+        waiting = len(ids)
         while not self.stop_requested:
             pending = [k for k in ids if n not in self.fleet.tracks[k].reports and not self.fleet.tracks[k].lost]
             if not pending:
                 return
             now = self.wall_s()
+            if (
+                len(pending) < waiting
+            ):  # reports coming in: the fleet flies the slot (a loaded host is slow, not silent)
+                waiting = len(pending)
+                deadline = max(deadline, now + self.config.report_timeout_s)
             if now - self._last_heartbeat_wall >= self.config.keepalive_s:
                 self._heartbeat(t_s)  # keep the others out of failsafe while one is slow or silent
             if now >= deadline:
@@ -599,3 +642,10 @@ class Station:
             },
             beamforming_slots=dict(self.decider.beamforming_slots),
         )
+
+
+def _compute_for(seconds: float, wall_s: Callable[[], float]) -> None:
+    """Hold the CPU for ``seconds`` of wall clock in Python code, as the solver does (tests only)."""
+    end = wall_s() + seconds
+    while wall_s() < end:
+        sum(range(1000))

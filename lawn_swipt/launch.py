@@ -87,6 +87,8 @@ class RunOptions:
     operator_port: int | None = None
     #: tests only: the GCS's ``--inject-solver-failure EVERY_N`` (0: none)
     inject_solver_failure_every: int = 0
+    #: tests only: the GCS's ``--inject-slot-stall SLOT:SECONDS`` (None: none)
+    inject_slot_stall: tuple[int, float] | None = None
 
 
 #: how long :meth:`SitlRun.stop` lets the vehicles end by themselves after their GCS ended the run
@@ -224,6 +226,8 @@ class SitlRun:
             gcs_args += ["--speedup", repr(float(o.speedup))]
         if o.inject_solver_failure_every:
             gcs_args += ["--inject-solver-failure", str(o.inject_solver_failure_every)]
+        if o.inject_slot_stall is not None:
+            gcs_args += ["--inject-slot-stall", f"{o.inject_slot_stall[0]}:{o.inject_slot_stall[1]!r}"]
         if o.start_timeout_s != 60.0:  # the vehicles' start timeout is the GCS's wait for them too
             gcs_args += ["--start-timeout", str(o.start_timeout_s)]
         self._gcs_argv = gcs_args

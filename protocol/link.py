@@ -22,7 +22,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import brentq, minimize_scalar
 from scipy.special import ndtr, ndtri
 
 from protocol.errors import ProtocolError
@@ -232,6 +231,8 @@ class SinrThresholds:
         self.blocklength, self.eps, self.formula = int(blocklength), float(eps), formula
         self.max_cached = max(0, int(max_cached))
         self._cache: dict[float, float] = {}
+        from scipy.optimize import minimize_scalar  # here: a vehicle process never needs scipy.optimize (start-up)
+
         # Minimum of the rate on a log-scale in g (unimodal there); every root lies above it.
         res = minimize_scalar(
             lambda s: float(fbl_rate(math.exp(s), self.blocklength, self.eps, formula)),
@@ -257,6 +258,8 @@ class SinrThresholds:
         return g
 
     def _root(self, rate_req: float) -> float:
+        from scipy.optimize import brentq
+
         n, eps, formula = self.blocklength, self.eps, self.formula
 
         def lhs(g: float) -> float:

@@ -173,6 +173,11 @@ class MissionProtocol:
     def _ack(self, msg: MavMessage, result: int, mission_type: int = MAV_MISSION_TYPE_MISSION) -> Reply:
         return "MISSION_ACK", {**self._to(msg), "type": result, "mission_type": mission_type}
 
+    @property
+    def uploading(self) -> bool:
+        """An upload is in progress (its request is repeated on the wall clock, :meth:`retransmits`)."""
+        return self._upload is not None
+
     def retransmits(self, now_s: float) -> list[tuple[Reply, Address]]:
         """The upload's request again, with the address it goes to, once :data:`REQUEST_RETRY_S` passed."""
         up = self._upload

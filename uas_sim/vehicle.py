@@ -138,8 +138,7 @@ class VehicleSim(VehicleIntake):
         """Serve until asked to stop (signal) or the GCS has been silent for ``idle_exit_s``."""
         orphaned_wall = math.inf
         while not self.stop_requested:
-            wait = min(0.05, max(0.0, self._next_hold_wall - self._wall()))
-            self.poll(wait)
+            self.poll(self._poll_timeout_s())
             if self._wall() - self._last_gcs_wall > self.config.idle_exit_s:
                 break
             if orphaned_wall == math.inf and self.parent_gone():

@@ -20,6 +20,12 @@ _HELLO_INTERVAL_S = 0.2
 #: ``_HELLO_INTERVAL_S``) and climbs or descends on the wall clock: before the first command, on
 #: the ground, in a takeoff or landing without the BS, after the BS's last command (arrival)
 _IDLE_AFTER_S = 0.5
+#: the longest a vehicle waiting for the BS's next slot command blocks in one poll: it has nothing
+#: to do on its own but its failsafe deadline (and its log's flush, every 0.5 s); every datagram wakes
+#: it at once (in lockstep the GCS's keepalive HEARTBEAT comes every 0.5 s while it decides a slot)
+_BS_WAIT_MAX_S = 0.5
+#: the poll period otherwise (own-clock slots, the idle tick's climb, descent and hellos)
+_POLL_S = 0.05
 
 
 class VehicleOwnClock(VehicleFlight):
@@ -88,6 +94,29 @@ class VehicleOwnClock(VehicleFlight):
         if self.phase.mode == md.OFFBOARD:
             return not self.started and self.services.active_setpoint(self.t_s) is not None
         return True
+
+    def _waiting_for_bs(self) -> bool:
+        """Flying under the BS and between its slots: nothing on the wall clock but the failsafe."""
+        ph = self.phase
+        return (
+            self.started
+            and not self.failsafe
+            and not self.landed
+            and ph.mode == md.OFFBOARD
+            and ph.airborne
+            and self.operator is None
+            and not self.link.mission.uploading
+            and not self._self_paced()
+        )
+
+    def _poll_timeout_s(self) -> float:
+        """How long the next poll may block: until the failsafe deadline (just past it) while the
+        vehicle waits for the BS, else until its next own-clock slot, at most :data:`_POLL_S`. A waiting
+        vehicle thus costs no CPU however long a (lockstep) slot takes the GCS."""
+        now = self._wall()
+        if self._waiting_for_bs():
+            return min(_BS_WAIT_MAX_S, max(0.0, self._last_valid_wall + self.failsafe_s - now) + 1e-3)
+        return min(_POLL_S, max(0.0, self._next_hold_wall - now))
 
     def _idle_tick(self) -> None:
         """No slot flown for ``_IDLE_AFTER_S``: climb or descend on the wall clock and stream every
