@@ -43,7 +43,7 @@ from protocol.process import child_env
 from protocol.scenario import Scenario
 from protocol.scenario_load import dump_scenario
 
-__all__ = ["LaunchError", "RunOptions", "SitlRun"]
+__all__ = ["LaunchError", "RunOptions", "SitlRun", "starting_at_once"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,12 @@ class RunOptions:
 #: how long :meth:`SitlRun.stop` lets the vehicles end by themselves after their GCS ended the run
 VEHICLE_END_GRACE_S = 3.0
 _WILDCARD_TO_LOOPBACK = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}
+
+
+def starting_at_once() -> int:
+    """How many vehicle processes the launcher lets start at once: two per core (one imports while
+    the other waits on the disk), at least 4."""
+    return max(4, 2 * (os.cpu_count() or 1))
 
 
 def _join_host_port(host: str, port: int) -> str:
@@ -242,10 +248,7 @@ class SitlRun:
         host = o.gcs_advertise_host or _WILDCARD_TO_LOOPBACK.get(ready["host"], ready["host"])
         self.gcs_address = (host, int(ready["port"]))
         self._gcs_bound = _join_host_port(ready["host"], int(ready["port"]))
-        for uas in self.scenario.uas:
-            self.start_vehicle(uas.id, wait=False)
-        for uas in self.scenario.uas:
-            self._await_vehicle(uas.id)
+        self._start_vehicles()
 
     def start_fleet(self, gcs_address: tuple[str, int]) -> None:
         """Start only the vehicles, pointed at a GCS that runs elsewhere (another host); returns
@@ -260,10 +263,20 @@ class SitlRun:
                 k: tuple(float(v) for v in ref.state[0]) for k, ref in plan_references(self.scenario).items()
             }
         self.gcs_address = gcs_address
+        self._start_vehicles()
+
+    def _start_vehicles(self) -> None:
+        """Start every vehicle, at most :func:`starting_at_once` of them starting (importing) at a
+        time: 50 interpreters started together on 2 cores each take the whole fleet's start-up time
+        to listen (and the start timeout applies to each one); a few at a time listen in turn."""
+        limit, starting = starting_at_once(), []
         for uas in self.scenario.uas:
+            if len(starting) >= limit:
+                self._await_vehicle(starting.pop(0))
             self.start_vehicle(uas.id, wait=False)
-        for uas in self.scenario.uas:
-            self._await_vehicle(uas.id)
+            starting.append(uas.id)
+        for uas_id in starting:
+            self._await_vehicle(uas_id)
 
     def wait_fleet(self) -> dict[int, int]:
         """Wait until every vehicle process has ended (its GCS silent for the idle time, or a

@@ -109,13 +109,28 @@ class VehicleOwnClock(VehicleFlight):
             and not self._self_paced()
         )
 
+    def _streaming_only(self) -> bool:
+        """Not flying and not climbing or descending: only the idle tick's hello streams are due
+        (before the first command, on the ground, after the BS's last one)."""
+        return (
+            not self.failsafe
+            and self.phase.landed_state not in (md.MAV_LANDED_STATE_TAKEOFF, md.MAV_LANDED_STATE_LANDING)
+            and self.operator is None
+            and not self.link.mission.uploading
+            and not self._self_paced()
+        )
+
     def _poll_timeout_s(self) -> float:
-        """How long the next poll may block: until the failsafe deadline (just past it) while the
-        vehicle waits for the BS, else until its next own-clock slot, at most :data:`_POLL_S`. A waiting
+        """How long the next poll may block: while the vehicle waits for the BS, until its failsafe
+        deadline (just past it); while it only streams, until its next hello; else until its next
+        own-clock slot, at most :data:`_POLL_S`. Every datagram ends the wait at once; a waiting
         vehicle thus costs no CPU however long a (lockstep) slot takes the GCS."""
         now = self._wall()
         if self._waiting_for_bs():
             return min(_BS_WAIT_MAX_S, max(0.0, self._last_valid_wall + self.failsafe_s - now) + 1e-3)
+        if self._streaming_only():
+            due = max(self._last_hello_wall + _HELLO_INTERVAL_S, self._last_slot_wall + _IDLE_AFTER_S)
+            return min(_BS_WAIT_MAX_S, max(0.0, due - now) + 1e-3)
         return min(_POLL_S, max(0.0, self._next_hold_wall - now))
 
     def _idle_tick(self) -> None:
