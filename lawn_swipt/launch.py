@@ -2,7 +2,7 @@
 
 Used by ``lawn-swipt run`` (and by tests): writes the resolved scenario into the run
 directory, starts ``python -m gcs_bs`` on an ephemeral port, starts ``python -m uas_sim``
-for every UAS pointed at it, follows the GCS's progress and, when the GCS ends (it has told
+for every UAS pointed at it (a few at a time, :func:`starting_at_once`), follows the GCS's progress and, when the GCS ends (it has told
 the vehicles, which land and end by themselves), stops what is left cleanly (SIGTERM, so
 every MCAP file is finished). It never leaves a process behind, also on Ctrl-C or an
 exception: :meth:`SitlRun.stop` stops the GCS first (so it lands the vehicles), then the
