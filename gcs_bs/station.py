@@ -546,9 +546,8 @@ class Station:
             if not pending:
                 return
             now = self.wall_s()
-            if (
-                len(pending) < waiting
-            ):  # reports coming in: the fleet flies the slot (a loaded host is slow, not silent)
+            # reports coming in: the fleet flies the slot (a loaded host is slow, not silent)
+            if len(pending) < waiting:
                 waiting = len(pending)
                 deadline = max(deadline, now + self.config.report_timeout_s)
             if now - self._last_heartbeat_wall >= self.config.keepalive_s:

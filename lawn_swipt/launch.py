@@ -2,12 +2,12 @@
 
 Used by ``lawn-swipt run`` (and by tests): writes the resolved scenario into the run
 directory, starts ``python -m gcs_bs`` on an ephemeral port, starts ``python -m uas_sim``
-for every UAS pointed at it (a few at a time, :func:`starting_at_once`), follows the GCS's progress and, when the GCS ends (it has told
-the vehicles, which land and end by themselves), stops what is left cleanly (SIGTERM, so
-every MCAP file is finished). It never leaves a process behind, also on Ctrl-C or an
-exception: :meth:`SitlRun.stop` stops the GCS first (so it lands the vehicles), then the
-vehicles; and every child is started with ``--exit-with-parent``, so one whose launcher was
-killed outright (SIGKILL) ends by itself. The callers (``lawn-swipt run``, ``fleet``, the
+for every UAS pointed at it (a few at a time, :func:`starting_at_once`), follows the GCS's
+progress and, when the GCS ends (it has told the vehicles, which land and end by
+themselves), stops what is left cleanly (SIGTERM, so every MCAP file is finished). It never
+leaves a process behind, also on Ctrl-C or an exception: :meth:`SitlRun.stop` stops the GCS
+first (so it lands the vehicles), then the vehicles; and every child is started with
+``--exit-with-parent``, so one whose launcher was killed outright (SIGKILL) ends by itself. The callers (``lawn-swipt run``, ``fleet``, the
 kit) turn SIGTERM and SIGHUP into the same clean stop as Ctrl-C (:mod:`lawn_swipt.signals`).
 
 Every address is configurable (:class:`RunOptions`): where the GCS binds, the host the
@@ -269,7 +269,7 @@ class SitlRun:
         """Start every vehicle, at most :func:`starting_at_once` of them starting (importing) at a
         time: 50 interpreters started together on 2 cores each take the whole fleet's start-up time
         to listen (and the start timeout applies to each one); a few at a time listen in turn."""
-        limit, starting = starting_at_once(), []
+        limit, starting = starting_at_once(), list[int]()
         for uas in self.scenario.uas:
             if len(starting) >= limit:
                 self._await_vehicle(starting.pop(0))
