@@ -53,7 +53,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from gcs_bs.beamforming.dual_barrier import DualData, _cold_start, _Dual, _Eval, _feasible, _synchronised_t, dual_data
-from gcs_bs.beamforming.dual_pd import primal_dual
+from gcs_bs.beamforming.dual_pd import primal_dual_points
 
 __all__ = ["DualCertificate", "DualData", "DualSolution", "DualStart", "dual_data", "solve_dual"]
 
@@ -67,14 +67,24 @@ _T_FACTOR = 10.0
 # 1e-4 a third of the warm starts fail and restart cold, from 3e-2 more steps)
 _WARM_GAP = 1e-2
 _FINAL_DECREMENT = 1e-3
-_PD_GAP = 1e-3  # the primal-dual method's handover to the barrier path (relative gap)
+#: the primal-dual method's handovers to the barrier path (relative gaps), tried in turn: the
+#: polish from one of them either ends within a few Newton steps or stalls (module docstring)
+_PD_GAPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
 _MAX_PD = 80
-_MAX_POLISH = 60
+_MAX_POLISH = 20  # Newton steps of one polish attempt (measured at K=32: 3-16 when it succeeds)
+#: the cold start's first centring gets this many Newton steps before the primal-dual method
+#: takes over (measured: K <= 16 centres in 7-12, K=32 near its SINR edge needs 250-330)
+_MAX_FIRST_CENTRE = 40
 # a warm start that needs more Newton steps restarts cold (measured: 40 instead of 25 takes the
 # default flight from 30402 to 26634 Newton steps and the K=32 flight's warm solves from 69-71 to
 # 27 steps when they were failing at 25; the K=16 AO unchanged)
 _MAX_WARM = 40
 _MAX_NEWTON = 120  # then the primal-dual method (dual_pd) from the cold start
+#: above this many served UAS a warm start the barrier does not centre goes to the
+#: primal-dual method from the warm point before the cold start (measured at K=32: 16-60
+#: iterations and steps, 20-100 ms, against 120-290 ms cold; at K <= 16 the barrier's cold
+#: centring is short, and the default flight's decisions stay those of the barrier)
+_WARM_PD_MIN = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,15 +223,20 @@ class _Path:
         return True
 
 
-def _follow(dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON) -> _Path | None:
+def _follow(
+    dual: _Dual, x: np.ndarray, t: float, max_steps: int = _MAX_NEWTON, first: int | None = None
+) -> _Path | None:
     """Center at ``t`` and follow the path to the target gap; None if ``x`` is not feasible.
-    The step in t grows while the corrector needs at most one Newton step, shrinks past three."""
+    The step in t grows while the corrector needs at most one Newton step, shrinks past three.
+    ``first``: at most this many Newton steps for the first centring (a stall there is the
+    curved valley of the module docstring: the primal-dual method is cheaper from there)."""
     ev = dual.evaluate(x, t)
     if ev is None:
         return None
-    path = _Path(dual, x, t, ev, max_steps=max_steps)
+    path = _Path(dual, x, t, ev, max_steps=max_steps if first is None else min(first, max_steps))
     if not path.center(0.5):
         return path
+    path.max_steps = max_steps
     factor = _T_FACTOR
     while True:
         t_final = path.t_final()
@@ -250,17 +265,24 @@ def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MA
     if start is not None and start.x.shape == (dual.n,) and np.all(start.x > 0):
         x = _feasible(dual, start.x)
         t = None if x is None else _synchronised_t(dual, x)
+        if t is None and x is not None and dual.s_idx.size > _WARM_PD_MIN:
+            t = start.t  # (no synchronised t: measured at K=32, the start's own t centres in 20-26 steps)
         if x is not None and t is not None:
             t = max(t, start.t)  # measured: the later of the two needs the fewest steps
             path = _follow(dual, x, t, _MAX_WARM)
             if path is not None and path.status == "failed":
                 steps, path = path.steps, None
+                if dual.s_idx.size > _WARM_PD_MIN:
+                    path, pd_steps = _primal_dual(dual, x, budget)
+                    steps += pd_steps
+                    if path is not None:
+                        path.steps = 0
     if path is None:
         x = _feasible(dual, _cold_start(dual))
         if x is None:
             return _failed(dual, _cold_start(dual), steps)
         t = _synchronised_t(dual, x) or dual.degree / max(abs(float(dual.cost @ x)), 1e-300)
-        path = _follow(dual, x, t, budget)
+        path = _follow(dual, x, t, budget, _MAX_FIRST_CENTRE)
         if path is None or path.status == "failed":  # the barrier cannot follow the path
             steps += 0 if path is None else path.steps
             path, pd_steps = _primal_dual(dual, x, budget)
@@ -289,17 +311,29 @@ def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MA
 def _primal_dual(dual: _Dual, x0: np.ndarray, budget: int) -> tuple[_Path | None, int]:
     """The primal-dual method (``dual_pd``) from ``x0`` to a moderate gap, then the barrier
     path from its point (near the optimum the barrier's centring is quick, and its central
-    primal is what :func:`_recover` builds and certifies). Returns the path (None: the method
-    failed) and the Newton steps taken (the method's iterations and the path's)."""
-    res = primal_dual(dual, x0, _PD_GAP, min(budget, _MAX_PD))
-    ev = dual.evaluate(res.x, 1.0) if res.status != "failed" else None
-    if ev is None:
-        return None, res.iterations
-    if res.status == "infeasible":
-        return _Path(dual, res.x, 1.0, ev, status="infeasible"), res.iterations
-    t = _synchronised_t(dual, res.x) or 1.0 / res.mu
-    path = _follow(dual, res.x, t, _MAX_POLISH)
-    return path, res.iterations + (0 if path is None else path.steps)
+    primal is what :func:`_recover` builds and certifies). The polish either ends within a
+    few Newton steps or stalls, erratically in the handover gap and its t (the point's
+    synchronised t or the final one), so each handover of :data:`_PD_GAPS` tries both, with
+    :data:`_MAX_POLISH` steps each, until one certifies. Returns the path (None: nothing
+    certified) and the Newton steps taken (the method's iterations and the paths')."""
+    steps, iterations = 0, 0
+    for res in primal_dual_points(dual, x0, _PD_GAPS, min(budget, _MAX_PD)):
+        iterations = res.iterations
+        ev = dual.evaluate(res.x, 1.0) if res.status != "failed" else None
+        if ev is None:
+            break
+        if res.status == "infeasible":
+            return _Path(dual, res.x, 1.0, ev, status="infeasible"), iterations + steps
+        t_sync = _synchronised_t(dual, res.x) or 1.0 / res.mu
+        t_end = 1.01 * dual.degree / (_GAP_TARGET * max(abs(float(dual.cost @ res.x)), 1e-300))
+        for t in (t_sync, t_end):
+            path = _follow(dual, res.x, t, _MAX_POLISH)
+            steps += 0 if path is None else path.steps
+            if path is not None and path.status == "infeasible":
+                return path, iterations + steps
+            if path is not None and path.status == "running" and _recover(dual, path, 0).certificate.ok:
+                return path, iterations + steps
+    return None, iterations + steps
 
 
 def _lam_nu(dual: _Dual, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

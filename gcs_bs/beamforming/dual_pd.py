@@ -28,14 +28,14 @@ a sliver makes the primal steps stall (~1e-3); the iteration cap then reports ``
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 from scipy.linalg import lapack
 
 from gcs_bs.beamforming.dual_barrier import _Dual
 
-__all__ = ["PdResult", "primal_dual"]
+__all__ = ["PdResult", "primal_dual", "primal_dual_points"]
 
 _MAX_ITER = 80
 _STEP_FRACTION = 0.98
@@ -182,6 +182,19 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _
     """Mehrotra predictor-corrector from the strictly dual-feasible ``x`` (the primal starts
     perfectly centred, ``X_b = mu m_b Z_b^-1``, ``p = mu / x``) until ``degree * mu`` is below
     ``gap_target`` relative to the dual objective."""
+    return next(primal_dual_points(dual, x, (gap_target,), max_iter))
+
+
+def primal_dual_points(
+    dual: _Dual, x: np.ndarray, gap_targets: Sequence[float], max_iter: int = _MAX_ITER
+) -> Iterator[PdResult]:
+    """:func:`primal_dual` yielding a ``converged`` point at each of the decreasing
+    ``gap_targets`` in turn (one run: the iteration goes on from where it was when the caller
+    asks for the next), and a final ``failed``/``infeasible`` point if it ends otherwise.
+    Why: the barrier polish from a point of the primal-dual method succeeds or stalls
+    erratically with the handover gap (measured at K=32: from 1e-3 a third stall, from any
+    one of 1e-4..1e-7 some stall, but nearly never all), so the caller tries the next."""
+    targets = list(gap_targets)
     n_s = dual.s_idx.size
     mult = np.ones(1 + n_s)
     mult[0] = dual.m_det - n_s
@@ -190,7 +203,8 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _
     try:
         blocks = _Blocks(dual, x)
     except np.linalg.LinAlgError:
-        return PdResult(x, np.inf, 0, "failed")
+        yield PdResult(x, np.inf, 0, "failed")
+        return
     grad = _apply(dual, mult[:, None, None] * blocks.zi) + 1.0 / x  # the barrier's -gradient
     mu = float(cost @ grad) / float(grad @ grad)
     if not mu > 0:
@@ -203,7 +217,8 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _
             m[np.diag_indices_from(m)] += p / x
             chol, info = lapack.dpotrf(m, lower=1)
             if info != 0:
-                return PdResult(x, mu, it, "failed")
+                yield PdResult(x, mu, it, "failed")
+                return
             # predictor (sigma = 0)
             dx_a, _ = lapack.dpotrs(chol, -cost, lower=1)
             dz_a = _dz(dual, dx_a)
@@ -231,7 +246,8 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _
             a_p = _STEP_FRACTION * _step(_psd_ok(xb, dxb), _max_vec(p, dp), 5)
             a_d = _STEP_FRACTION * _step(_dual_ok(dual, x, dx), _max_vec(x, dx) * 0.999, 5)
         except np.linalg.LinAlgError:
-            return PdResult(x, mu, it, "failed")
+            yield PdResult(x, mu, it, "failed")
+            return
         xb, p = xb + a_p * dxb, p + a_p * dp
         x_new = x + a_d * dx
         for _ in range(30):  # the dual step must stay strictly feasible (round-off at the edge)
@@ -242,14 +258,20 @@ def primal_dual(dual: _Dual, x: np.ndarray, gap_target: float, max_iter: int = _
                 a_d *= 0.5
                 x_new = x + a_d * dx
         else:
-            return PdResult(x, mu, it, "failed")
+            yield PdResult(x, mu, it, "failed")
+            return
         x = x_new
         mu = (float(np.einsum("brs,brs->", xb, blocks.z)) + float(p @ x)) / degree
         d_val = float(cost @ x)
         if d_val < -1e-9 * float(np.abs(cost) @ x):
-            return PdResult(x, mu, it, "infeasible")
+            yield PdResult(x, mu, it, "infeasible")
+            return
         if not np.isfinite(mu):
-            return PdResult(x, mu, it, "failed")
-        if degree * mu <= gap_target * abs(d_val):
-            return PdResult(x, mu, it, "converged")
-    return PdResult(x, mu, max_iter, "failed")
+            yield PdResult(x, mu, it, "failed")
+            return
+        while targets and degree * mu <= targets[0] * abs(d_val):
+            targets.pop(0)
+            yield PdResult(x.copy(), mu, it, "converged")
+        if not targets:
+            return
+    yield PdResult(x, mu, max_iter, "failed")
