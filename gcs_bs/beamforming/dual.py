@@ -47,6 +47,7 @@ Every solve is certified on the returned primal, recomputed from scratch: relati
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,7 +71,7 @@ _FINAL_DECREMENT = 1e-3
 #: the primal-dual method's handovers to the barrier path (relative gaps), tried in turn: the
 #: polish from one of them either ends within a few Newton steps or stalls (module docstring)
 _PD_GAPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
-_MAX_PD = 80
+_MAX_PD = 120  # (measured at K=32 cold with EH floors: 86-110 iterations to 1e-7, a stall from 1e-1 to 1e-2)
 _MAX_POLISH = 20  # Newton steps of one polish attempt (measured at K=32: 3-16 when it succeeds)
 #: the cold start's first centring gets this many Newton steps before the primal-dual method
 #: takes over (measured: K <= 16 centres in 7-12, K=32 near its SINR edge needs 250-330)
@@ -252,14 +253,33 @@ def _follow(
         factor = min(factor * 4.0, 1e4) if used <= 2 else (max(factor / 4.0, 4.0) if used > 4 else factor)
 
 
-def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MAX_NEWTON) -> DualSolution:
+def solve_dual(
+    data: DualData,
+    start: DualStart | None = None,
+    budget: int = _MAX_NEWTON,
+    proved_infeasible: Callable[[], bool] | None = None,
+) -> DualSolution:
     """Follow the dual's central path to the target gap, recover and certify the primal
     (warm from ``start``: the previous solve's centred point at a moderate gap, when it is
     feasible here; the path from there on costs a few Newton steps). From the cold start the
     barrier path gets ``budget`` Newton steps; if it stalls (near the feasibility edge), the
     primal-dual method (``dual_pd``, at most ``budget`` iterations) takes over from the cold
-    start and hands its point back to the barrier path for the certified polish."""
+    start and hands its point back to the barrier path for the certified polish.
+    ``proved_infeasible``: a cheaper infeasibility proof the caller holds (the SINR rows'
+    minimum-power test), asked before the first primal-dual run; True ends the solve as
+    ``failed`` (the caller logs its own proof). Measured at K=32: the PD method proves the
+    splits that are infeasible by the SINR rows alone in 55-95 iterations (100-290 ms), the
+    minimum-power test in 5-10 ms."""
     dual = _Dual(data)
+    asked = False
+
+    def infeasible() -> bool:
+        nonlocal asked
+        if proved_infeasible is None or asked:
+            return False
+        asked = True
+        return proved_infeasible()
+
     path = None
     steps = 0
     if start is not None and start.x.shape == (dual.n,) and np.all(start.x > 0):
@@ -273,6 +293,8 @@ def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MA
             if path is not None and path.status == "failed":
                 steps, path = path.steps, None
                 if dual.s_idx.size > _WARM_PD_MIN:
+                    if infeasible():
+                        return _failed(dual, x, steps)
                     path, pd_steps = _primal_dual(dual, x, budget)
                     steps += pd_steps
                     if path is not None:
@@ -285,6 +307,8 @@ def solve_dual(data: DualData, start: DualStart | None = None, budget: int = _MA
         path = _follow(dual, x, t, budget, _MAX_FIRST_CENTRE)
         if path is None or path.status == "failed":  # the barrier cannot follow the path
             steps += 0 if path is None else path.steps
+            if infeasible():
+                return _failed(dual, x, steps)
             path, pd_steps = _primal_dual(dual, x, budget)
             steps += pd_steps
             if path is None:

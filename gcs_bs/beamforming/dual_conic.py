@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -115,13 +116,15 @@ class DualConic(BeamConic):
         t0 = time.perf_counter()
         data = dual_data(problem, np.asarray(alpha, dtype=float))
         sol = None
+        tested: list[MinPower | None] = []
         if data is not None:
+            proof = None if int(np.sum(data.served)) <= CLARABEL_MAX_K else self._prover(data, tested)
             try:  # a numerical error inside the dual solver: the Clarabel path below, as uncertified
                 with solver_call("dual", self.faults):
                     sol = (
-                        solve_dual(data, self._start)
+                        solve_dual(data, self._start, proved_infeasible=proof)
                         if self.budget is None
-                        else solve_dual(data, self._start, self.budget)
+                        else solve_dual(data, self._start, self.budget, proof)
                     )
             except SolverFailure as exc:
                 if exc.injected:  # a test's injected failure is the slot's: the station's fallback
@@ -140,34 +143,55 @@ class DualConic(BeamConic):
             if cert.status == "infeasible":
                 self.log.add(cert, "dual-infeasible")
                 return ConicResult(False, "DualInfeasible", sol.y, sol.received, 0.0, wall, wall)
-            self._start = None
-            _log.warning(
-                "dual beam solver not certified (gap %.3g, residual %.3g, %d Newton steps): fallback",
-                cert.gap_rel,
-                cert.residual_rel,
-                cert.newton_steps,
-            )
+            proved = bool(tested) and tested[0] is not None and tested[0].lower > 1.0
+            if int(np.sum(data.served)) <= CLARABEL_MAX_K:
+                # (above, the last certified point stays the warm start: the PD method from
+                # it is cheaper than from the cold start, measured at K=32)
+                self._start = None
+            if not proved:
+                _log.warning(
+                    "dual beam solver not certified (gap %.3g, residual %.3g, %d Newton steps): fallback",
+                    cert.gap_rel,
+                    cert.residual_rel,
+                    cert.newton_steps,
+                )
         else:
             cert = None
         if data is not None and np.any(data.served):
-            early = self._decide_without_clarabel(data, cert, t0)
+            early = self._decide_without_clarabel(data, cert, t0, tested)
             if early is not None:
                 return early
         res = super().solve(problem, alpha, directions)
         self.log.add(cert, "clarabel")
         return res
 
-    def _decide_without_clarabel(self, data: DualData, cert: DualCertificate | None, t0: float) -> ConicResult | None:
-        """The min-power test's infeasibility proof, or above :data:`CLARABEL_MAX_K` the
-        uncertified result; None: the Clarabel fallback runs."""
+    def _min_power(self, data: DualData) -> MinPower | None:
+        """:func:`sinr_min_power`, guarded (None: it failed)."""
         try:
             with solver_call("min-power", self.faults):
-                test = sinr_min_power(data)
+                return sinr_min_power(data)
         except SolverFailure as exc:
             if exc.injected:
                 raise
             _log.warning("min-power test failed (%s)", exc)
-            test = None
+            return None
+
+    def _prover(self, data: DualData, tested: list[MinPower | None]) -> Callable[[], bool]:
+        """The dual solver's early infeasibility question (large K): the min-power test, run
+        once and kept in ``tested`` for :meth:`_decide_without_clarabel`'s proof record."""
+
+        def proved() -> bool:
+            tested.append(self._min_power(data))
+            return tested[0] is not None and tested[0].lower > 1.0
+
+        return proved
+
+    def _decide_without_clarabel(
+        self, data: DualData, cert: DualCertificate | None, t0: float, tested: list[MinPower | None] | None = None
+    ) -> ConicResult | None:
+        """The min-power test's infeasibility proof (``tested``: already run this solve), or
+        above :data:`CLARABEL_MAX_K` the uncertified result; None: the Clarabel fallback runs."""
+        test = tested[0] if tested else self._min_power(data)
         k, r = data.c.shape
         empty_y, empty_rec = np.zeros((k + 1, r, r)), np.zeros((k, k + 1))
         if test is not None and test.lower > 1.0:

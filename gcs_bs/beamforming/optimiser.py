@@ -217,6 +217,12 @@ class SlotOptimiser:
         dropped = cert is not None and cert.method != "none"
         warm = previous is not None and previous.alpha.shape == (problem.n_uas,)
         if warm and not dropped and np.array_equal(previous.served, problem.served):  # type: ignore[union-attr]
+            if cert is not None and cert.floors_dropped:
+                # the previous slot served every stream without the EH floors: if this slot
+                # must too, its AO without them starts from that split, warm (measured at
+                # K=32: else 20 AO iterations a slot from the minimum-power split)
+                assert previous is not None
+                self._warm_drop = (previous.served & problem.served, *self._warm_split(scheme, previous))
             return None
         lam = None
         if warm and dropped and len(cert.full_lam) == problem.n_uas:  # type: ignore[union-attr]
@@ -224,10 +230,14 @@ class SlotOptimiser:
             lam = np.array(cert.full_lam, dtype=float)
             kept = previous.served & problem.served
             if np.any(kept):
-                alpha = np.where(kept & (previous.alpha > 0), previous.alpha, np.nan)
-                probes = self.policy.warm_probes(previous.probe_gained, previous.probe_age)
-                self._warm_drop = (kept, alpha, self.policy.start("warm", scheme, probes))
+                self._warm_drop = (kept, *self._warm_split(scheme, previous))
         return min_power(problem.red.c, problem.g_min, 1.0 + problem.n_p, problem.served, start=lam)
+
+    def _warm_split(self, scheme: str, previous: BeamformingDecision) -> tuple[np.ndarray, AoState]:
+        """The previous slot's split (NaN where it served nothing) and its warm probe state."""
+        alpha = np.where(previous.served & (previous.alpha > 0), previous.alpha, np.nan)
+        probes = self.policy.warm_probes(previous.probe_gained, previous.probe_age)
+        return alpha, self.policy.start("warm", scheme, probes)
 
     def _solve_relaxing(
         self,
