@@ -422,3 +422,35 @@ def test_infeasible_k32_is_decided_by_the_min_power_test_without_clarabel():
     assert not res.ok and res.status == "DualUncertified"
     summary = log.summary()
     assert summary is not None and summary.method == "uncertified" and log.fallbacks_total == 1
+
+
+def test_primal_dual_points_hand_over_at_each_gap_and_the_polish_certifies():
+    """The primal-dual method yields one point a handover gap (decreasing, each within its
+    target, one run: the iterations only grow), its first point is :func:`primal_dual`'s for
+    that target; on the K=32 near-edge slot (where the barrier's cold centring stalls) the
+    solve asks the caller's cheaper infeasibility proof once before the method, and certifies
+    when the proof says no; a well-conditioned K=3 solve never asks."""
+    from gcs_bs.beamforming.dual_barrier import _feasible
+    from gcs_bs.beamforming.dual_pd import primal_dual, primal_dual_points
+    from lawn_swipt.bench.slot import _flight
+
+    sc, start, _, rate = _flight(32, 64, 7)
+    req = SlotRequest.for_scenario(sc, start, rate, uas_ids=[sc.uas[i % len(sc.uas)].id for i in range(32)])
+    problem, _ = SlotOptimiser(sc.base_station, sc.link).problem(req)
+    data = _scaled_sinr(dual_data(problem, np.where(problem.served, 0.5, 0.0)), 0.9)
+    dual = _Dual(data)
+    x0 = _feasible(dual, _cold_start(dual))
+    gaps = (1e-2, 1e-4, 1e-6)
+    points = list(primal_dual_points(dual, x0, gaps))
+    assert [p.status for p in points] == ["converged"] * 3
+    assert [p.iterations for p in points] == sorted(p.iterations for p in points)
+    for p, gap in zip(points, gaps, strict=True):
+        assert dual.degree * p.mu <= gap * abs(float(dual.cost @ p.x))
+    first = primal_dual(dual, x0, gaps[0])
+    assert first.iterations == points[0].iterations and np.array_equal(first.x, points[0].x)
+    asked = []
+    sol = solve_dual(data, proved_infeasible=lambda: asked.append(1) is not None)
+    assert asked == [1] and sol.certificate.ok, sol.certificate
+    small, alpha = _problem(3, 6, 0)
+    sol = solve_dual(dual_data(small, alpha), proved_infeasible=lambda: asked.append(2) is not None)
+    assert asked == [1] and sol.certificate.ok

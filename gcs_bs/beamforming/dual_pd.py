@@ -38,7 +38,11 @@ from gcs_bs.beamforming.dual_barrier import _Dual
 __all__ = ["PdResult", "primal_dual", "primal_dual_points"]
 
 _MAX_ITER = 80
-_STEP_FRACTION = 0.98
+# the fraction of the step to the boundary taken (measured at K=32: 0.98 lets the primal blocks
+# reach eigenvalues ~1e-9 while the primal residual is still large, and the primal steps then
+# stall at ~1e-3 for 60-70 iterations; 0.9 takes the EH-floor slots from 86-110 iterations to
+# 58-61, the others from 27-38 to 18, the infeasible ones from 32-89 to 20-37)
+_STEP_FRACTION = 0.9
 
 
 class PdResult:

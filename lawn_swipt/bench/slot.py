@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from lawn_swipt.errors import LawnSwiptUserError
+
 __all__ = ["HELP", "NAME", "CaseResult", "add_arguments", "bench_case", "bench_slots", "run"]
 
 NAME = "slot"
@@ -92,6 +94,9 @@ class CaseResult:
     clarabel_solve_cpu_ms: list[float] = field(default_factory=list)
     dual_slot_ms: list[float] = field(default_factory=list)
     clarabel_slot_ms: list[float] = field(default_factory=list)
+    dual_slot_cpu_ms: list[float] = field(default_factory=list)
+    clarabel_slot_cpu_ms: list[float] = field(default_factory=list)
+    certified_slots: int = 0  # timed dual slots whose every fixed-alpha solve was certified (or proved infeasible)
     certified: int = 0
     infeasible: int = 0
     infeasible_min_power: int = 0  # of ``infeasible``: proved by the min-power test (the dual could not)
@@ -113,6 +118,8 @@ class CaseResult:
             "clarabel_solve_cpu_ms",
             "dual_slot_ms",
             "clarabel_slot_ms",
+            "dual_slot_cpu_ms",
+            "clarabel_slot_cpu_ms",
         ):
             vals = getattr(self, name)
             out[name] = {"n": len(vals), "p50": pct(vals, 50), "p99": pct(vals, 99)}
@@ -178,10 +185,13 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
         for name, opt in opts.items():
             if name == "clarabel" and (n > slot_slots or slot_slots == 0):
                 continue  # (at 0 timed slots not even the untimed first: K=32's costs minutes)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             prev[name] = opt.solve(req, "exact", previous=prev[name])
             if n > 0:
                 getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
+                getattr(out, f"{name}_slot_cpu_ms").append((time.process_time() - c0) * 1e3)
+                c = prev[name].certificate
+                out.certified_slots += name == "dual" and c is not None and not c.fallback
         if n > slot_slots:
             prev["clarabel"] = None
     out.slot_fallbacks = opts["dual"].certificates.fallbacks_total
@@ -198,6 +208,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--only", type=int, metavar="K", choices=[k for k, _ in TARGETS], help="only the case with K UAS (3, 16 or 32)"
     )
+    parser.add_argument("--k", type=int, metavar="K", help="only a case of K UAS (with --nt; e.g. 50: the fleet run's)")
+    parser.add_argument("--nt", type=int, metavar="NT", help="antennas of the --k case")
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON to FILE")
 
 
@@ -217,12 +229,17 @@ def run(args: argparse.Namespace) -> int:
     cases = [(3, 6)] + ([] if args.no_large else [(16, 32), (32, 64)])
     if args.only is not None:
         cases = [c for c in cases if c[0] == args.only]
+    if (args.k is None) != (args.nt is None) or (args.k is not None and min(args.k, args.nt) < 1):
+        raise LawnSwiptUserError("--k and --nt go together, each >= 1")
+    if args.k is not None:
+        cases = [(args.k, args.nt)]
     print(f"{'case':>14} {'solver':>8} {'timed':>11} {'n':>5} {'p50_ms':>9} {'p99_ms':>9}  target / certificate")
     summaries: list[dict[str, Any]] = []
     for k, nt in cases:
         small = k <= 3
         slots = args.slots if small else args.large_slots
-        clar = slots if small else (args.clarabel_slots if k <= 16 else min(args.clarabel_slots, 1))
+        # (above K=32 not even one Clarabel solve: its cost grows past minutes)
+        clar = slots if small else (args.clarabel_slots if k <= 16 else (min(args.clarabel_slots, 1) if k <= 32 else 0))
         res = bench_case(k, nt, slots, clar, slots if small else (1 if k <= 16 else 0))
         case = f"K={k} Nt={nt}"
         p50, p99 = TARGETS.get((k, nt), (None, None))
@@ -245,6 +262,12 @@ def run(args: argparse.Namespace) -> int:
         )
         print(_row(case, "clarabel", "  (CPU)", res.clarabel_solve_cpu_ms, ""))
         print(_row(case, "dual", "slot", res.dual_slot_ms, cert))
+        print(
+            _row(
+                case, "dual", "  (CPU)", res.dual_slot_cpu_ms,
+                f"{res.certified_slots} of {len(res.dual_slot_ms)} slots certified (no fallback in the slot)",
+            )
+        )  # fmt: skip
         print(_row(case, "clarabel", "slot", res.clarabel_slot_ms, ""))
         extra: dict[str, Any] = {"target_p50_ms": p50, "target_p99_ms": p99}
         if res.clarabel_solve_ms and res.dual_solve_ms:
