@@ -86,7 +86,15 @@ from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_
 from protocol.mavlink.txconfig import split_datagrams
 from protocol.scenario import Scenario
 
-__all__ = ["END_OF_RUN_INTERVAL_S", "END_OF_RUN_REPEATS", "GRACE_S", "Station", "StationConfig", "StationResult"]
+__all__ = [
+    "END_OF_RUN_INTERVAL_S",
+    "END_OF_RUN_REPEATS",
+    "GRACE_S",
+    "Station",
+    "StationConfig",
+    "StationResult",
+    "next_realtime_slot",
+]
 
 #: Flight time allowed beyond the longest reference (the in-process loop's grace).
 GRACE_S = 20.0
@@ -139,6 +147,12 @@ class StationConfig:
 MIN_BEAM_FRACTION = 0.2
 
 
+def next_realtime_slot(n: int, elapsed_s: float, dt_s: float) -> int:
+    """The real-time slot after ``n`` at ``elapsed_s`` from slot 0's start: ``n + 1``, or the
+    slot whose period holds that instant when it is later (so its deadline is still ahead)."""
+    return max(n + 1, math.floor(elapsed_s / dt_s))
+
+
 def _beam_budget(config: StationConfig, dt_s: float, left_s: float | None = None) -> SlotBudget | None:
     """The real-time slot's beamforming budget: ``StationConfig.beam_*_fraction`` of dt, less
     what the slot started late (``left_s``: wall seconds to its deadline; None: dt), at least
@@ -179,6 +193,8 @@ class StationResult:
     end_acknowledged: list[int] = field(default_factory=list)
     #: lockstep resynchronisations after the vehicles flew hold past a stalled slot
     resyncs: int = 0
+    #: real time: slots skipped after a stall of a whole slot or more (counted as missed deadlines too)
+    skipped_slots: int = 0
 
 
 class Station:
@@ -549,11 +565,22 @@ class Station:
                 self.result.lost.append(k)
             if progress is not None:
                 progress(n + 1, n_max)
-            n = self._next_lockstep_slot(n) if self.config.lockstep else n + 1
+            n = self._next_lockstep_slot(n) if self.config.lockstep else self._next_realtime_slot(n, start_wall)
         else:
             self.result.end_reason = "duration reached"
         self.result.slots = last + 1
         return self.result
+
+    def _next_realtime_slot(self, n: int, start_wall: float) -> int:
+        """Real time: ``n + 1``, unless the station stalled for a whole slot or more (another
+        process held the cores): then the slot whose period holds now, the ones between
+        skipped (their commands would reach vehicles already past them) and counted as missed
+        deadlines and in ``StationResult.skipped_slots``."""
+        nxt = next_realtime_slot(n, self.wall_s() - start_wall, self.dt_s)
+        skipped = nxt - n - 1
+        self.result.missed_deadlines += skipped
+        self.result.skipped_slots += skipped
+        return nxt
 
     def _next_lockstep_slot(self, n: int) -> int:
         """``n + 1``, unless a vehicle flew hold slots past ``n`` meanwhile (the station stalled for
@@ -675,6 +702,7 @@ class Station:
             beamforming_slots=dict(self.decider.beamforming_slots),
             slot_cpu_s=_percentiles(cpu),
             cpu_over_dt=int(np.sum(cpu > self.dt_s)),
+            skipped_slots=r.skipped_slots,
         )
 
 

@@ -479,6 +479,8 @@ class SummaryRecord:
     #: cores; ``cpu_over_dt`` counts the slots whose own CPU exceeded dt (those no idle machine saves)
     slot_cpu_s: dict[str, float] = field(default_factory=dict)
     cpu_over_dt: int = 0
+    #: real time: slots skipped after a stall of a whole slot or more (in ``missed_deadlines`` too)
+    skipped_slots: int = 0
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -508,6 +510,7 @@ class SummaryRecord:
             "beamforming_slots": dict(self.beamforming_slots),
             "slot_cpu_s": dict(self.slot_cpu_s),
             "cpu_over_dt": self.cpu_over_dt,
+            "skipped_slots": self.skipped_slots,
         }
 
     @classmethod
@@ -539,6 +542,7 @@ class SummaryRecord:
             {str(k): int(v) for k, v in d.get("beamforming_slots", {}).items()},  # absent before issue 17 6
             {str(k): float(v) for k, v in d.get("slot_cpu_s", {}).items()},
             int(d.get("cpu_over_dt", 0)),
+            int(d.get("skipped_slots", 0)),
         )
 
 

@@ -254,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": wall_s,
         "slots": station["slots"],
         "missed_deadlines": station["missed_deadlines"],
+        "skipped_slots": station.get("skipped_slots", 0),
         "slot_time_s": station["slot_time_s"],
         "beamforming_slots": station.get("beamforming_slots", {}),
         **_timing_figures(log, scenario.control.dt_s),
@@ -287,7 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({k: v for k, v in result.items() if k != "per_process"}, indent=2))
     b, cpu = result["beamforming_slots"], result["slot_cpu_ms"]
     print(
-        f"{result['missed_deadlines']} of {result['slots']} deadlines missed; slot wall p50 {st['p50'] * 1e3:.1f} ms, "
+        f"{result['missed_deadlines']} of {result['slots']} deadlines missed ({result['skipped_slots']} slots skipped "
+        f"after stalls); slot wall p50 {st['p50'] * 1e3:.1f} ms, "
         f"p99 {st['p99'] * 1e3:.1f} ms, max {st['max'] * 1e3:.1f} ms; the station's own CPU a slot p50 "
         f"{cpu.get('p50', math.nan):.1f} ms, p99 {cpu.get('p99', math.nan):.1f} ms, max {cpu.get('max', math.nan):.1f} ms, "
         f"{result['cpu_over_dt']} slots over dt; beamforming {b.get('certified', 0)} certified, {b.get('fallback', 0)} "

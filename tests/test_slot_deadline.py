@@ -187,3 +187,15 @@ def test_a_clarabel_solve_stops_at_the_deadline_callback() -> None:
     assert not stopped.ok and stopped.status == "CallbackTerminated"
     conic.stop = None
     assert conic.solve(problem, alpha).ok
+
+
+def test_a_stalled_real_time_station_skips_to_the_current_slot() -> None:
+    """After slot n the station goes on with n + 1, or after a stall of a whole slot or more
+    with the slot whose period holds now (simulated instants: elapsed from slot 0's start)."""
+    from gcs_bs.station import next_realtime_slot
+
+    dt = 0.1
+    assert next_realtime_slot(4, 0.5 + 1e-9, dt) == 5  # on time: slot 4 ended at its deadline
+    assert next_realtime_slot(4, 0.53, dt) == 5  # late, but inside slot 5's period
+    assert next_realtime_slot(4, 0.5 - 1e-12, dt) == 5  # round-off never goes back
+    assert next_realtime_slot(4, 1.07, dt) == 10  # a 0.6 s stall: slots 5..9 skipped
