@@ -45,25 +45,18 @@ class DualData:
 
 def dual_data(problem: SlotProblem, alpha: np.ndarray) -> DualData | None:
     """The dual's data for ``problem`` at ``alpha``, or None when a served split is not in (0, 1)
-    (the caller then uses the conic path)."""
-    served = np.asarray(problem.served, dtype=bool)
-    eh = np.asarray(problem.eh_active, dtype=bool)
-    alpha = np.asarray(alpha, dtype=float)
-    if np.any(served & ~((alpha > 0.0) & (alpha < 1.0))) or np.any(eh & (alpha >= 1.0)):
+    or a row's number is not finite (the caller then uses the conic path). The rows carry the
+    conic rows' 1e-7 margins on ``g`` and ``pe``; an EH floor ``e_k <= 0`` holds for every S
+    (``c_k^T S c_k >= 0``): it is dropped, since its multiplier would only have to travel to
+    ~``1/(t |e_k|)`` (the conic path keeps the row; the optimum is the same)."""
+    served = np.ascontiguousarray(problem.served, dtype=np.bool_)
+    ok, w, a, b, e, eh = kernels.problem_rows(
+        served, np.ascontiguousarray(problem.eh_active, dtype=np.bool_), np.ascontiguousarray(alpha, dtype=float),
+        np.ascontiguousarray(problem.g_min, dtype=float), np.ascontiguousarray(problem.eta, dtype=float),
+        float(problem.n_p), float(problem.pe),
+    )  # fmt: skip
+    if not ok:
         return None
-    g_eff = problem.g_min * (1.0 + 1e-7)  # the conic rows' margins
-    one_minus = 1.0 - alpha
-    w = problem.eta * one_minus
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(served, 1.0 + 1.0 / g_eff, 0.0)
-        b = np.where(served, 1.0 + problem.n_p / np.where(served, alpha, 1.0), 0.0)
-        e = np.where(eh, problem.pe * (1.0 + 1e-7) / (problem.eta * one_minus) - 1.0, 0.0)
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(e))):
-        return None
-    # a floor e_k <= 0 holds for every S (c_k^T S c_k >= 0): redundant, and its multiplier would
-    # only have to travel to ~1/(t |e_k|) (the conic path keeps the row; the optimum is the same)
-    eh = eh & (e > 0.0)
-    e = np.where(eh, e, 0.0)
     return DualData(np.asarray(problem.red.c, dtype=float), w, a, b, e, served, eh)
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "feasible",
     "follow",
     "newton",
+    "problem_rows",
     "recover",
     "synchronised_t",
 ]
@@ -143,6 +144,39 @@ def _lu_solve(a: np.ndarray, rhs: np.ndarray) -> tuple[bool, np.ndarray]:  # pra
                 v -= m[i, k] * z[k, j]
             z[i, j] = v / m[i, i]
     return True, z
+
+
+@njit(cache=True, error_model="numpy")
+def problem_rows(
+    served: np.ndarray, eh: np.ndarray, alpha: np.ndarray, g_min: np.ndarray, eta: np.ndarray, n_p: float, pe: float
+) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``(ok, w, a, b, e, eh)`` of ``dual_barrier.dual_data``: ``w = eta (1 - alpha)``,
+    ``a = 1 + 1/g`` and ``b = 1 + n_p/alpha`` (served), ``e = pe / (eta (1 - alpha)) - 1`` (EH
+    floors, kept where positive); ``ok`` False when a served split is not in (0, 1), a floor's
+    split is 1, or a number is not finite."""
+    k = served.size
+    w, a, b, e = np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k)
+    eh_out = np.zeros(k, dtype=np.bool_)
+    pe_eff = pe * (1.0 + 1e-7)
+    for i in range(k):
+        one_minus = 1.0 - alpha[i]
+        w[i] = eta[i] * one_minus
+        if served[i]:
+            if not (alpha[i] > 0.0 and alpha[i] < 1.0):
+                return False, w, a, b, e, eh_out
+            a[i] = 1.0 + 1.0 / (g_min[i] * (1.0 + 1e-7))
+            b[i] = 1.0 + n_p / alpha[i]
+        if eh[i]:
+            if alpha[i] >= 1.0:
+                return False, w, a, b, e, eh_out
+            e[i] = pe_eff / (eta[i] * one_minus) - 1.0
+        if not (math.isfinite(a[i]) and math.isfinite(b[i]) and math.isfinite(e[i])):
+            return False, w, a, b, e, eh_out
+        if eh[i] and e[i] > 0.0:
+            eh_out[i] = True
+        else:
+            e[i] = 0.0
+    return True, w, a, b, e, eh_out
 
 
 @njit(cache=True, error_model="numpy")
