@@ -52,16 +52,15 @@ import contextlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs_bs.beamforming import BeamformingDecision
-from gcs_bs.beamforming.budget import SlotBudget
 from gcs_bs.estimates import FleetTracker
 from gcs_bs.keepalive import Keepalive
 from gcs_bs.planner import Reference, plan_references
 from gcs_bs.slot_decision import SlotDecider
+from gcs_bs.station_config import StationConfig, StationResult, beam_budget, next_realtime_slot
 from logs.foxglove import FoxgloveChannels
 from logs.recorder import sim_time_ns
 from logs.records import ResumeRecord, SummaryRecord, TimingRecord
@@ -74,7 +73,6 @@ from protocol.mavlink import (
     LINK_REPORT,
     Address,
     MavCodec,
-    SigningConfig,
     SlotCommand,
     Transport,
     TxConfig,
@@ -84,7 +82,6 @@ from protocol.mavlink.codec import MAX_DATAGRAM_BYTES
 from protocol.mavlink.messages import END_REASON_STOPPED, END_REASONS, MAV_COMP_ID_AUTOPILOT1
 from protocol.mavlink.ratelimit import RejectLogBudget, SourceRateLimiter, peer_rate_limit
 from protocol.mavlink.txconfig import split_datagrams
-from protocol.scenario import Scenario
 
 __all__ = [
     "END_OF_RUN_INTERVAL_S",
@@ -106,95 +103,6 @@ END_OF_RUN_INTERVAL_S = 0.2
 #: MAV_CMD_NAV_LAND to an arrived UAS is sent this many times (UDP may lose one)
 LAND_REPEATS = 3
 MAV_CMD_NAV_LAND = 21
-
-
-@dataclass(frozen=True)
-class StationConfig:
-    """How the station runs."""
-
-    scenario: Scenario
-    seed: int
-    scheme: str = "exact"
-    controller: str = "mpc"
-    lockstep: bool = True
-    duration_s: float | None = None
-    report_timeout_s: float = 2.0
-    lost_after_s: float = 3.0
-    start_timeout_s: float = 60.0
-    signing: SigningConfig | None = None
-    keepalive_s: float = 0.5
-    resume_margin_s: float = 1.0
-    #: run the controllers in a worker process beside the beamforming (identical commands)
-    controller_worker: bool = False
-    #: lockstep no faster than this many times real time (None: as fast as the vehicles answer)
-    speedup: float | None = None
-    #: real time only: a slot's beamforming stops refining this fraction of dt after it starts,
-    #: on its best certified point (``gcs_bs.beamforming.budget``; None: never)
-    beam_budget_fraction: float | None = 0.5
-    #: real time only: and stops at this fraction of dt even before a certified point, on the
-    #: safe decision (the previous slot's beams at the new channels; None: never). The rest of
-    #: dt is for the solve in progress, the commands, their datagrams and the log
-    beam_deadline_fraction: float | None = 0.7
-    #: tests only: the first beamforming solver call of every N-th slot fails (0: never)
-    inject_solver_failure_every: int = 0
-    #: tests only: at slot ``inject_stall[0]`` the station computes (holding the CPU) for
-    #: ``inject_stall[1]`` s of wall clock inside the slot's decision, as a slow solve does
-    inject_stall: tuple[int, float] = (0, 0.0)
-
-
-#: a real-time slot that starts late still gets this fraction of dt for its beamforming (so a
-#: station behind its schedule catches up on cheap slots but still decides afresh)
-MIN_BEAM_FRACTION = 0.2
-
-
-def next_realtime_slot(n: int, elapsed_s: float, dt_s: float) -> int:
-    """The real-time slot after ``n`` at ``elapsed_s`` from slot 0's start: ``n + 1``, or the
-    slot whose period holds that instant when it is later (so its deadline is still ahead)."""
-    return max(n + 1, math.floor(elapsed_s / dt_s))
-
-
-def _beam_budget(config: StationConfig, dt_s: float, left_s: float | None = None) -> SlotBudget | None:
-    """The real-time slot's beamforming budget: ``StationConfig.beam_*_fraction`` of dt, less
-    what the slot started late (``left_s``: wall seconds to its deadline; None: dt), at least
-    :data:`MIN_BEAM_FRACTION` of dt. The deadline preempts a solve in progress (the station's
-    loop runs in its main thread)."""
-    soft, hard = config.beam_budget_fraction, config.beam_deadline_fraction
-    if soft is None and hard is None:
-        return None
-    left = dt_s if left_s is None else left_s
-
-    def until(fraction: float) -> float:
-        return max(MIN_BEAM_FRACTION * dt_s, left - (1.0 - fraction) * dt_s)
-
-    return SlotBudget(
-        wall_s=None if soft is None else until(soft),
-        deadline_s=None if hard is None else until(hard),
-        preempt=hard is not None,
-    )
-
-
-@dataclass
-class StationResult:
-    """What the run did, for the summary."""
-
-    slots: int = 0
-    done: dict[int, int] = field(default_factory=dict)
-    first_arrival: dict[int, int] = field(default_factory=dict)
-    commands_sent: dict[int, int] = field(default_factory=dict)
-    lost: list[int] = field(default_factory=list)
-    missed_deadlines: int = 0
-    slot_times_s: list[float] = field(default_factory=list)
-    #: the station's CPU seconds of each slot, over the span of ``slot_times_s``
-    slot_cpu_s: list[float] = field(default_factory=list)
-    end_reason: str = ""
-    start_slot: int = 0
-    reacquired: list[int] = field(default_factory=list)
-    #: the UAS that acknowledged the end of the run (landed), see :meth:`Station.end_run`
-    end_acknowledged: list[int] = field(default_factory=list)
-    #: lockstep resynchronisations after the vehicles flew hold past a stalled slot
-    resyncs: int = 0
-    #: real time: slots skipped after a stall of a whole slot or more (counted as missed deadlines too)
-    skipped_slots: int = 0
 
 
 class Station:
@@ -235,7 +143,7 @@ class Station:
             self.refs,
             controller_worker=config.controller_worker,
             inject_solver_failure_every=config.inject_solver_failure_every,
-            beam_budget=None if config.lockstep else _beam_budget(config, self.dt_s),
+            beam_budget=None if config.lockstep else beam_budget(config, self.dt_s),
         )
         self.optimiser = self.decider.optimiser
         self.foxglove = FoxgloveChannels(s, self.refs) if log is not None else None  # Map/3D panel channels
@@ -445,7 +353,7 @@ class Station:
 
         self._commanded_slot = n
         if not self.config.lockstep and self._slot_deadline_wall is not None:  # what is left of this slot
-            self.decider.optimiser.budget = _beam_budget(
+            self.decider.optimiser.budget = beam_budget(
                 self.config, self.dt_s, self._slot_deadline_wall - self.wall_s()
             )
         estimates = {k: e for k in ids if (e := self.fleet.tracks[k].estimate) is not None}  # all: _active

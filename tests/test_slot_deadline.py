@@ -141,17 +141,17 @@ def test_cpu_time_is_charged_to_phases() -> None:
 def test_a_late_real_time_slot_gets_what_is_left_of_its_budget() -> None:
     """The station's budget for a slot: the configured fractions of dt on time, less the delay
     when the slot starts late, never below ``MIN_BEAM_FRACTION`` of dt; none in lockstep."""
-    from gcs_bs.station import MIN_BEAM_FRACTION, StationConfig, _beam_budget
+    from gcs_bs.station_config import MIN_BEAM_FRACTION, StationConfig, beam_budget
 
     config, dt = StationConfig(SC, 7, lockstep=False), 0.1
-    on_time = _beam_budget(config, dt)
+    on_time = beam_budget(config, dt)
     assert on_time is not None and on_time.preempt
     assert on_time.wall_s == pytest.approx(0.5 * dt) and on_time.deadline_s == pytest.approx(0.7 * dt)
-    late = _beam_budget(config, dt, left_s=0.07)  # started 30 ms late
+    late = beam_budget(config, dt, left_s=0.07)  # started 30 ms late
     assert late is not None and late.wall_s == pytest.approx(0.02) and late.deadline_s == pytest.approx(0.04)
-    behind = _beam_budget(config, dt, left_s=-0.5)
+    behind = beam_budget(config, dt, left_s=-0.5)
     assert behind is not None and behind.wall_s == behind.deadline_s == pytest.approx(MIN_BEAM_FRACTION * dt)
-    assert _beam_budget(StationConfig(SC, 7, beam_budget_fraction=None, beam_deadline_fraction=None), dt) is None
+    assert beam_budget(StationConfig(SC, 7, beam_budget_fraction=None, beam_deadline_fraction=None), dt) is None
 
 
 def test_without_a_safe_previous_decision_the_slot_runs_to_its_first_certified_point() -> None:
