@@ -377,7 +377,7 @@ def test_bench_slot_json_has_both_solvers_and_every_timed_solve_certified(tmp_pa
     (case,) = json.loads(out.read_text())["cases"]
     assert (case["k"], case["nt"]) == (3, 6) and case["target_p50_ms"] == 0.3
     timed = case["dual_solve_ms"]["n"]
-    assert timed == 2 == case["clarabel_solve_cpu_ms"]["n"]  # slot 1's cold start is not timed
+    assert timed == 3 == case["clarabel_solve_cpu_ms"]["n"]  # slot 0's cold start is not timed
     assert case["certified"] + case["infeasible"] + case["fallbacks"] == timed
     assert case["max_gap_rel"] <= GAP_TOL and case["max_residual_rel"] <= RESIDUAL_TOL
     assert case["speedup_cpu"] > 0 and case["dual_solve_cpu_ms"]["p50"] > 0

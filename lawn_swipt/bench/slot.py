@@ -3,10 +3,12 @@ the structured dual solver beside the Clarabel path in the same run.
 
 Two things are timed per case (K UAS, Nt antennas), slot by slot along the flight:
 
-* ``fixed-alpha``: one fixed-alpha beam solve at the split and served set the previous slot's
-  decision ended at, by the dual solver (warm from its own previous slot's duals, certificate checked: a
-  solve that is not certified counts as a fallback and its Clarabel time is included) and by
-  Clarabel (``BeamConic.solve``) on the same problem;
+* ``fixed-alpha``: one fixed-alpha beam solve at the split and served set the slot's decision
+  ended at (a problem the slot proved feasible: the previous slot's split on the moved geometry
+  is often past the SINR edge at K=32, and an infeasibility proof is not what the targets time),
+  by the dual solver (warm from its own previous slot's duals, certificate checked: a solve that
+  is not certified counts as a fallback and its Clarabel time is included) and by Clarabel
+  (``BeamConic.solve``) on the same problem;
 * ``(CPU)``: the process CPU time of the same fixed-alpha solves (on a loaded machine the
   wall time of a Python loop is mostly waiting for a core);
 * ``slot``: the whole ``exact`` slot (``SlotOptimiser.solve``: channels, every AO iteration,
@@ -127,9 +129,10 @@ class CaseResult:
 
 
 def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: int, seed: int = 7) -> CaseResult:
-    """Along the flight: each slot's fixed-alpha problem at the previous decision's split,
-    solved by the dual (warm, certificate checked) and by Clarabel (the first
-    ``clarabel_slots``), and the whole slot with each solver (the first ``slot_slots``)."""
+    """Along the flight: the whole slot with each solver (Clarabel's the first ``slot_slots``),
+    then the fixed-alpha problem the dual slot's decision ended at (its split and served set),
+    solved by the dual (warm from the previous slot's, certificate checked) and by Clarabel
+    (the first ``clarabel_slots``)."""
     from gcs_bs.beamforming import SlotOptimiser, SlotRequest
     from gcs_bs.beamforming.conic import BeamConic
     from gcs_bs.beamforming.dual import GAP_TOL, RESIDUAL_TOL
@@ -146,12 +149,26 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
     for n in range(n_slots + 1):
         pos = np.clip(start + vel * n * sc.control.dt_s, 0, 500)
         req = SlotRequest.for_scenario(sc, pos, rate, uas_ids=fleet)
+        for name, opt in opts.items():
+            if name == "clarabel" and (n > slot_slots or slot_slots == 0):
+                continue  # (at 0 timed slots not even the untimed first: K=32's costs minutes)
+            t0, c0 = time.perf_counter(), time.process_time()
+            prev[name] = opt.solve(req, "exact", previous=prev[name])
+            if n > 0:
+                getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
+                getattr(out, f"{name}_slot_cpu_ms").append((time.process_time() - c0) * 1e3)
+                c = prev[name].certificate
+                out.certified_slots += name == "dual" and c is not None and not c.fallback
         problem, _ = opts["dual"].problem(req)
         r = problem.red.c.shape[1]
         if prev["dual"] is not None:
-            # the problem the previous decision solved last: its served set and split
+            # the problem this slot's decision solved last (its served set and split: certified
+            # feasible), warm from the previous slot's solve at that one's
             served = problem.served & prev["dual"].served
             problem = problem.__class__(**{**problem.__dict__, "served": served})
+            test = prev["dual"].feasibility
+            if test is not None and test.floors_dropped:  # the decision served its streams without them
+                problem = problem.without_eh_floors()
             alpha = np.where(served, prev["dual"].alpha, 0.0)
             if dual_conic is None:
                 dual_conic, clar_conic = DualConic(k, r, log), BeamConic("psd", k, r, False)
@@ -160,7 +177,7 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
             res = dual_conic.solve(problem, alpha)
             t_dual, c_dual = time.perf_counter() - t0, time.process_time() - c0
             cert = log.summary()
-            if n > 1:  # slot 1's solve is the dual's cold start
+            if n > 0:  # slot 0's solve is the dual's cold start
                 out.dual_solve_ms.append(t_dual * 1e3)
                 out.dual_solve_cpu_ms.append(c_dual * 1e3)
                 if cert is not None and cert.method == "dual":
@@ -173,7 +190,7 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     out.infeasible_min_power += cert.method == "minpower-infeasible"
                 else:
                     out.fallbacks += 1
-            if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 1:
+            if clar_conic is not None and len(out.clarabel_solve_ms) < clarabel_slots and n > 0:
                 t0, c0 = time.perf_counter(), time.process_time()
                 ref = clar_conic.solve(problem, alpha)
                 out.clarabel_solve_ms.append((time.perf_counter() - t0) * 1e3)
@@ -182,16 +199,6 @@ def bench_case(k: int, nt: int, n_slots: int, clarabel_slots: int, slot_slots: i
                     w = problem.eta * (1 - alpha)
                     p_ref, p_dual = float(w @ ref.received.sum(axis=1)), float(w @ res.received.sum(axis=1))
                     out.max_objective_diff_rel = max(out.max_objective_diff_rel, abs(p_dual - p_ref) / abs(p_ref))
-        for name, opt in opts.items():
-            if name == "clarabel" and (n > slot_slots or slot_slots == 0):
-                continue  # (at 0 timed slots not even the untimed first: K=32's costs minutes)
-            t0, c0 = time.perf_counter(), time.process_time()
-            prev[name] = opt.solve(req, "exact", previous=prev[name])
-            if n > 0:
-                getattr(out, f"{name}_slot_ms").append((time.perf_counter() - t0) * 1e3)
-                getattr(out, f"{name}_slot_cpu_ms").append((time.process_time() - c0) * 1e3)
-                c = prev[name].certificate
-                out.certified_slots += name == "dual" and c is not None and not c.fallback
         if n > slot_slots:
             prev["clarabel"] = None
     out.slot_fallbacks = opts["dual"].certificates.fallbacks_total
