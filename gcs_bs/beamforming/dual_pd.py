@@ -43,6 +43,13 @@ _MAX_ITER = 80
 # stall at ~1e-3 for 60-70 iterations; 0.9 takes the EH-floor slots from 86-110 iterations to
 # 58-61, the others from 27-38 to 18, the infeasible ones from 32-89 to 20-37)
 _STEP_FRACTION = 0.9
+# the step lengths' bisection after the halving (2^-refine of an octave; predictor,
+# corrector): each probe is a Cholesky of every block (at K=50 half the method's time);
+# measured at K=32, (1, 2) take the same iterations as (3, 5), 0.9 of the step being taken
+# anyway. Above _COARSE_MIN served UAS only: below, the default flight's decisions stay
+_REFINE = (3, 5)
+_REFINE_COARSE = (1, 2)
+_COARSE_MIN = 16
 
 
 class PdResult:
@@ -199,6 +206,7 @@ def primal_dual_points(
     erratically with the handover gap (measured at K=32: from 1e-3 a third stall, from any
     one of 1e-4..1e-7 some stall, but nearly never all), so the caller tries the next."""
     targets = list(gap_targets)
+    refine_p, refine_c = _REFINE_COARSE if dual.s_idx.size > _COARSE_MIN else _REFINE
     n_s = dual.s_idx.size
     mult = np.ones(1 + n_s)
     mult[0] = dual.m_det - n_s
@@ -229,8 +237,8 @@ def primal_dual_points(
             dxb_a = -xb - xb @ dz_a @ blocks.zi
             dxb_a = 0.5 * (dxb_a + np.swapaxes(dxb_a, 1, 2))
             dp_a = -p - p * dx_a / x
-            a_p = _step(_psd_ok(xb, dxb_a), _max_vec(p, dp_a), 3)
-            a_d = _step(_dual_ok(dual, x, dx_a), _max_vec(x, dx_a) * 0.999, 3)
+            a_p = _step(_psd_ok(xb, dxb_a), _max_vec(p, dp_a), refine_p)
+            a_d = _step(_dual_ok(dual, x, dx_a), _max_vec(x, dx_a) * 0.999, refine_p)
             mu_a = (
                 float(np.einsum("brs,brs->", xb + a_p * dxb_a, blocks.z + a_d * dz_a))
                 + float((p + a_p * dp_a) @ (x + a_d * dx_a))
@@ -247,8 +255,8 @@ def primal_dual_points(
             dxb = target - xb - xb @ dz @ blocks.zi - corr_x
             dxb = 0.5 * (dxb + np.swapaxes(dxb, 1, 2))
             dp = sigma * mu / x - p - p * dx / x - corr_p
-            a_p = _STEP_FRACTION * _step(_psd_ok(xb, dxb), _max_vec(p, dp), 5)
-            a_d = _STEP_FRACTION * _step(_dual_ok(dual, x, dx), _max_vec(x, dx) * 0.999, 5)
+            a_p = _STEP_FRACTION * _step(_psd_ok(xb, dxb), _max_vec(p, dp), refine_c)
+            a_d = _STEP_FRACTION * _step(_dual_ok(dual, x, dx), _max_vec(x, dx) * 0.999, refine_c)
         except np.linalg.LinAlgError:
             yield PdResult(x, mu, it, "failed")
             return

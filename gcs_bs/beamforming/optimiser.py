@@ -531,12 +531,31 @@ def _beams(problem: SlotProblem, res: AoResult) -> tuple[np.ndarray, np.ndarray,
     """Rank-one beams, energy covariance (both within Pmax) and each SDP block's rank."""
     k, pmax_w = problem.n_uas, problem.pmax_w
     w_mats, cov = res.w_blocks[:k], res.w_blocks[k]
-    ranks = np.where(problem.served, numerical_rank(w_mats), 0)
+    ranks = np.where(problem.served, _ranks(w_mats), 0)
     w, cov = rank_one_construction(w_mats, cov, problem.h, problem.served)
     total = float(np.sum(np.abs(w) ** 2) + np.real(np.trace(cov)))
     if total > pmax_w:
         w, cov = w * math.sqrt(pmax_w / total), cov * (pmax_w / total)
     return w, cov, ranks
+
+
+def _ranks(mats: np.ndarray) -> np.ndarray:
+    """:func:`numerical_rank` of PSD blocks, with a shortcut for those that are rank one: with
+    eigenvalues ``l_1 >= l_2 >= ... >= 0``, ``tr^2 - |W|_F^2 = 2 sum_{i<j} l_i l_j >= 2 l_1 l_2``
+    and ``l_1 >= |W|_F^2 / tr``, so ``l_2 / l_1 <= (tr^2 - |W|_F^2) tr^2 / (2 |W|_F^4)``; below
+    1e-8 (the rank tolerance 1e-6, a factor 100 to spare) the rank is 1 without the
+    eigenvalues (at K=50 on 64 antennas those cost ~0.18 s a slot; the dual's beams are rank
+    one by construction)."""
+    tr = np.real(np.trace(mats, axis1=-2, axis2=-1))
+    fro2 = np.sum(np.abs(mats) ** 2, axis=(-2, -1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = (tr**2 - fro2) * tr**2 / (2.0 * fro2**2)
+    one = (tr > 0) & (fro2 > 0) & (bound < 1e-8)
+    out = np.ones(mats.shape[:-2], dtype=int)
+    rest = ~one
+    if np.any(rest):
+        out[rest] = numerical_rank(mats[rest])
+    return out
 
 
 def _feasibility(
