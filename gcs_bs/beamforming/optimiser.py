@@ -121,6 +121,8 @@ class SlotOptimiser:
         #: the current slot's warm start for the drop decision: the previous slot's kept set,
         #: its split and probe state (None: no previous drop decision to start from)
         self._warm_drop: tuple[np.ndarray, np.ndarray, AoState] | None = None
+        #: the previous slot's dual point of the whole set's test (its feasibility certificate)
+        self._whole_start: np.ndarray | None = None
         self._gmin = SinrThresholds(link.blocklength, link.target_eps, link.fbl_formula)
         self._real_transform = unitary_real_transform(bs.n_antennas)
 
@@ -214,9 +216,12 @@ class SlotOptimiser:
         then the proof, and the test runs only if it fails. Also sets the drop decision's warm
         start (the previous slot's kept set and split)."""
         self._warm_drop = None
+        self._whole_start = None
         if scheme != "exact":
             return None
         cert = None if previous is None else previous.feasibility
+        if cert is not None and len(cert.full_lam) == problem.n_uas:
+            self._whole_start = np.array(cert.full_lam, dtype=float)
         dropped = cert is not None and cert.method != "none"
         warm = previous is not None and previous.alpha.shape == (problem.n_uas,)
         if warm and not dropped and np.array_equal(previous.served, problem.served):  # type: ignore[union-attr]
@@ -309,6 +314,10 @@ class SlotOptimiser:
             rhs = 1.0 + n_p if fixed is None else 1.0 + n_p / np.where(fixed > 0, fixed, 1e-300)
         warm = self._warm_drop if fixed is None else None
         kept = None if warm is None else warm[0]
+        if whole is None and fixed is None and self._whole_start is not None:
+            # the whole set's test from the previous slot's dual point (the same fixed point,
+            # fewer iterations: from 0 it took up to ~1 s at K=32 after a floor-free slot)
+            whole = min_power(red.c, g, rhs, problem.served, start=self._whole_start)
         candidates, whole, method, tests = servable_subsets(red.c, g, rhs, problem.served, whole=whole, warm_kept=kept)
         if warm is not None:  # the previous slot's kept set first: its AO starts warm
             candidates = sorted(candidates, key=lambda t: not np.array_equal(t.served, warm[0]))
