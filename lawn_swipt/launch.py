@@ -237,6 +237,7 @@ class SitlRun:
         if o.start_timeout_s != 60.0:  # the vehicles' start timeout is the GCS's wait for them too
             gcs_args += ["--start-timeout", str(o.start_timeout_s)]
         self._gcs_argv = gcs_args
+        _compile_beam_solver()  # here, not inside the GCS's start timeout (first run: ~20 s of CPU)
         self.gcs = self._spawn(gcs_args + self._signing_args(), "gcs")
         if not self.spawns:  # every vehicle enters on its reference's first state, as in ``track``
             from gcs_bs.planner import plan_references
@@ -468,3 +469,13 @@ class SitlRun:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _compile_beam_solver() -> None:
+    """Compile the dual beam solver's numba kernels (or load them from numba's cache) in the
+    launcher, before the GCS starts: a fresh installation compiles them once (~20 s of CPU, more
+    on a loaded host), which inside the GCS would count against its start timeout; with the cache
+    written the GCS loads them in well under a second."""
+    from gcs_bs.beamforming.dual import warm_up
+
+    warm_up()
