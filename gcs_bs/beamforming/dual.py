@@ -378,6 +378,7 @@ def warm_up() -> None:
     a process to load)."""
     c = np.array([[10.0, 2.0], [1.0, 9.0]])  # well inside the feasible set: certified
     one, served = np.ones(2), np.array([True, True])
+    kernels.problem_rows(served, served, 0.5 * one, 0.5 * one, one, 0.5, 0.1)  # dual_data's
     data = DualData(c, 0.5 * one, 3.0 * one, 1.5 * one, 0.1 * one, served, served)
     sol = solve_dual(data)
     if not sol.certificate.ok:  # the tiny problem is certified by construction: a broken build
