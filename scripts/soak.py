@@ -204,13 +204,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=300.0, help="simulated = wall seconds (real time)")
     p.add_argument("--scheme", default="exact")
     p.add_argument("--sample-s", type=float, default=5.0)
+    p.add_argument(
+        "--vehicle-nice",
+        type=int,
+        default=0,
+        help="run the vehicles at this nice level (e.g. 5: the station's real-time loop gets the cores first; default 0)",
+    )
     args = p.parse_args(argv)
 
     from lawn_swipt.launch import RunOptions, SitlRun
     from logs.reader import open_run
 
     scenario = soak_scenario(args.uas)
-    options = RunOptions(lockstep=False, duration_s=args.duration, scheme=args.scheme, start_timeout_s=180.0)
+    prefix = ("nice", "-n", str(args.vehicle_nice)) if args.vehicle_nice else ()
+    options = RunOptions(
+        lockstep=False,
+        duration_s=args.duration,
+        scheme=args.scheme,
+        start_timeout_s=180.0,
+        vehicle_command_prefix=prefix,
+    )
     rows: list[dict[str, Any]] = []
     stop = threading.Event()
     load_start = os.getloadavg()  # the machine may be shared: its load says what the figures mean
