@@ -107,6 +107,8 @@ class SlotDecider:
         #: the beamforming starts before the controllers finish: rates from the reference
         self.overlapped = controller in ("mpc", "pid") and scheme != "fairness"
         self._rates = ReferenceRates(scenario.control.dt_s, scenario.control.min_speed_mps)
+        for ref in self.refs.values():  # the tables now, not in the first slot (~8 ms a UAS)
+            self._rates.table(ref)
         self.faults = FaultInjector(inject_solver_failure_every) if inject_solver_failure_every else None
         #: ``beam_budget``: when a slot's beamforming stops refining (real time; None in lockstep)
         self.optimiser = SlotOptimiser(scenario.base_station, scenario.link, faults=self.faults, budget=beam_budget)

@@ -66,3 +66,19 @@ def test_rate_table_is_the_per_slot_rate() -> None:
     for ref in plan_references(scenario).values():
         for n in range(len(ref) + 3):  # and past the end, where the final state holds
             assert rates(ref, n) == _rate_at(ref, n, c.dt_s, c.min_speed_mps)
+
+
+@pytest.mark.parametrize("kind", ["mpc", "pid", "lqr"])
+def test_a_primed_controller_gives_the_same_commands(kind: str) -> None:
+    """``prime`` (what the bank does before slot 0) only moves work out of the first slot."""
+    from gcs_bs.control.factory import make_controller
+
+    scenario = load_scenario()
+    refs = plan_references(scenario)
+    k = sorted(refs)[0]
+    primed, fresh = make_controller(kind, scenario), make_controller(kind, scenario)
+    primed.prime(refs[k])
+    x = refs[k].state[0] + np.array([1.0, -0.5, 0.02, 0.3])
+    for n in range(5):
+        a, b = primed.step(x, n, refs[k]), fresh.step(x, n, refs[k])
+        assert np.array_equal(a.u, b.u) and a.r_st_bits == b.r_st_bits and a.status == b.status

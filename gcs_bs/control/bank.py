@@ -52,6 +52,9 @@ class LocalControllers:
     def __init__(self, scenario: Scenario, kind: str, references: Mapping[int, Reference]) -> None:
         self.refs = dict(references)
         self.controllers = {u.id: make_controller(kind, scenario) for u in scenario.uas}
+        for k, ref in self.refs.items():  # what depends on the references alone, before slot 0
+            if k in self.controllers:
+                self.controllers[k].prime(ref)
         self._pending: tuple[int, dict[int, np.ndarray]] | None = None
 
     def reset(self, uas_id: int, u_prev: np.ndarray | None) -> None:

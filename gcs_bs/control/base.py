@@ -64,6 +64,11 @@ class Controller(Protocol):
         """Forget the memory; seed the previous input (None: the reference input at the next step)."""
         ...
 
+    def prime(self, reference: Reference) -> None:
+        """Compute now what depends on ``reference`` alone (not on any state), so the first
+        slot does not pay for it; the commands are the same either way."""
+        ...
+
 
 @dataclass(frozen=True)
 class InputLimits:

@@ -54,6 +54,9 @@ class LqrController:
         self._r_st = 0.0
         self._u_prev: np.ndarray | None = None
 
+    def prime(self, reference: Reference) -> None:
+        """Nothing to compute ahead: the LQR relinearises about the state it is given."""
+
     def reset(self, u_prev: ArrayLike | None = None) -> None:
         """Forget the previous input (None: start from the reference input)."""
         self._u_prev = None if u_prev is None else np.asarray(u_prev, float).copy()

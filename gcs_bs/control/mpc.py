@@ -222,6 +222,11 @@ class MpcController:
 
     # -- memory ------------------------------------------------------------------------
 
+    def prime(self, reference: Reference) -> None:
+        """The reference's R_st table now (a batched eigenvalue pass over the whole reference,
+        ~8 ms a UAS), not in the first slot."""
+        self._rates.table(reference)
+
     def reset(self, u_prev: ArrayLike | None = None) -> None:
         """Forget the previous input and warm start; seed ``u_prev`` (None: the reference input)."""
         self._u_prev = (

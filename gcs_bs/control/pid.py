@@ -56,6 +56,11 @@ class PidController:
         self._integral = np.zeros(2)
         self._u_prev: np.ndarray | None = None
 
+    def prime(self, reference: Reference) -> None:
+        """The reference's R_st table now (a batched eigenvalue pass over the whole reference,
+        ~8 ms a UAS), not in the first slot."""
+        self._rates.table(reference)
+
     def reset(self, u_prev: ArrayLike | None = None) -> None:
         """Forget the integral and previous input (None: start from the reference input)."""
         self._integral = np.zeros(2)
