@@ -681,9 +681,8 @@ def recover(
 
     ``B_k^-1 = B^-1 + s'_k u_k u_k^T`` (``u_k = B^-1 c_k``, Sherman-Morrison): the beam keeps
     its direction ``u_k`` with every row value unchanged and V takes each block's PSD remainder
-    (``dual`` module docstring, NOTES 5); the powers are then re-solved (:func:`_refine_powers`),
-    and where that point violates a row, the unrefined one is kept if it is more feasible."""
-    c, s_idx, cost, m_det = prob[0], prob[2], prob[4], prob[7]
+    (``dual`` module docstring, NOTES 5); the powers are then re-solved (:func:`_refine_powers`)."""
+    c, w, s_idx, cost, m_det = prob[0], prob[1], prob[2], prob[4], prob[7]
     k, r = c.shape
     n_s = s_idx.size
     lam_k = np.zeros(k)
@@ -705,38 +704,20 @@ def recover(
                 v[i1, i2] -= uu / qk
     y[k] = 0.5 * (v + v.T)
     y /= t
-    d_val = cost @ x
-    refined = _refine_powers(c, a, b, s_idx, y, t, x[0], lam_k)
-    rec, gap, resid, p_val = _rows(prob, a, b, e, e_idx, refined, d_val)
-    if resid > 0.0:
-        # the refinement rescales V to keep the power row, which lowers every UAS's received
-        # power: an EH floor at its central slack may then miss by ~1e-9 (measured 5e-9 at
-        # K <= 16); the dual formula's own powers may hold there: the more feasible point wins
-        rec0, gap0, resid0, p_val0 = _rows(prob, a, b, e, e_idx, y, d_val)
-        if resid0 < resid:
-            refined, rec, gap, resid, p_val = y, rec0, gap0, resid0, p_val0
-    finite = bool(np.all(np.isfinite(refined)))
-    return refined, rec, gap, resid, p_val, d_val, finite
-
-
-@njit(cache=True, error_model="numpy")
-def _rows(
-    prob: Problem, a: np.ndarray, b: np.ndarray, e: np.ndarray, e_idx: np.ndarray, y: np.ndarray, d_val: float
-) -> tuple[np.ndarray, float, float, float]:  # pragma: no cover - compiled
-    """A primal point's received powers, relative gap to ``d_val``, largest relative row
-    violation (power, SINR, EH rows) and objective, from its blocks alone."""
-    c, w, s_idx = prob[0], prob[1], prob[2]
+    y = _refine_powers(c, a, b, s_idx, y, t, x[0], lam_k)
     received = _quad_forms(c, y)
     total = received.sum(axis=1)
     p_val = w @ total
+    d_val = cost @ x
     gap = (d_val - p_val) / max(abs(d_val), abs(p_val), 1e-300)
     tr = 0.0
-    for i in range(y.shape[0]):
+    for i in range(k + 1):
         tr += np.trace(y[i])
     resid = max(0.0, tr - 1.0)
-    for j in range(s_idx.size):
+    for j in range(n_s):
         kk = s_idx[j]
         resid = max(resid, (b[kk] - (a[kk] * received[kk, kk] - total[kk])) / b[kk])
     for kk in e_idx:
         resid = max(resid, (e[kk] - total[kk]) / max(abs(e[kk]), 1.0))
-    return received, gap, resid, p_val
+    finite = bool(np.all(np.isfinite(y)))
+    return y, received, gap, resid, p_val, d_val, finite
