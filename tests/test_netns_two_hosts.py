@@ -77,17 +77,22 @@ def two_hosts() -> Iterator[tuple[str, str]]:
             _ip("netns", "del", ns)
 
 
+#: the summary's figures that measure the machine, not the flight (wall and CPU time per slot)
+TIMING = ("slot_time_s", "slot_cpu_s", "cpu_over_dt")
+
+
 def _netns_inode(pid: int) -> int:
     return os.stat(f"/proc/{pid}/ns/net").st_ino
 
 
 def _comparable(summary: Any) -> dict[str, Any]:
-    """The summary without what depends on the wall clock or the directory: slot compute times,
-    and per-file message counts (a vehicle says hello every 0.2 s of wall time until the GCS
-    first commands it, so how many hello datagrams each file holds is timing, not flight)."""
+    """The summary without what depends on the wall clock, the CPU or the directory: slot
+    compute times (wall and CPU, and the count of slots whose CPU exceeded dt), and per-file
+    message counts (a vehicle says hello every 0.2 s of wall time until the GCS first commands
+    it, so how many hello datagrams each file holds is timing, not flight)."""
     d = summary.as_dict()
-    for key in ("run_dir", "slot_time_s"):
-        d.pop(key)
+    for key in ("run_dir", *TIMING):
+        d.pop(key, None)
     d["files"] = {name: {k: v for k, v in f.items() if k != "messages"} for name, f in d["files"].items()}
     return d
 
@@ -240,7 +245,7 @@ def test_cli_gcs_on_one_host_and_fleet_on_the_other(
     # the station's own summary, less wall-clock slot times and the parser's byte counts (the
     # vehicles' hellos before the first command come every 0.2 s of wall time, see _comparable)
     sa, sb = ([r.value for r in run.messages(["/gcs/summary"])][-1] for run in (ra, rb))
-    timing = ("slot_time_s", "parser")
+    timing = (*TIMING, "parser")
     assert {k: v for k, v in sa.items() if k not in timing} == {k: v for k, v in sb.items() if k not in timing}
     for k in (1, 2, 3):
         ta, tb = ([r.value for r in run.messages([f"/uas{k}/truth"]) if r.value["slot"] <= n] for run in (ra, rb))
