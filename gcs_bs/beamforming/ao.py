@@ -125,13 +125,9 @@ def conic_ao(
         and not state.fixed_split
         and not (clock is not None and clock.deadline)
     ):
-        if clock is None:
-            _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature)
-        else:
-            with clock.phase("search"), contextlib.suppress(SlotDeadline):  # preempted: the AO's best stands
-                _search(
-                    problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature, clock
-                )
+        phase = contextlib.nullcontext() if clock is None else clock.phase("search")
+        with phase, contextlib.suppress(SlotDeadline):  # preempted: the AO's best stands
+            _search(problem, conic, trace, value, search_factor * state.tolerance, max_search_solves, curvature, clock)
     return _result(problem, conic, directions, trace, alpha0, state)
 
 

@@ -219,12 +219,9 @@ def barrier(prob: Problem, x: np.ndarray, t: float) -> Barrier:  # pragma: no co
         return False, math.inf, low, s
     log_s = 0.0
     if n_s:
-        z = _forward(low, np.ascontiguousarray(c[s_idx].T))
+        q = _served_q(c, s_idx, low)
         for j in range(n_s):
-            q = 0.0
-            for i in range(r):
-                q += z[i, j] * z[i, j]
-            s[j] = 1.0 - a_s[j] * x[1 + j] * q
+            s[j] = 1.0 - a_s[j] * x[1 + j] * q[j]
             if not s[j] > 0.0:
                 return False, math.inf, low, s
             log_s += math.log(s[j])
@@ -492,14 +489,20 @@ def _uplink_q(prob: Problem, x: np.ndarray) -> tuple[bool, np.ndarray]:  # pragm
     """``q_k = c_k^T B(x)^-1 c_k`` of the served UAS (False: B not positive definite)."""
     c, s_idx = prob[0], prob[2]
     ok, low = _cholesky(_bmat(c, _d_coeffs(prob, x), x[0]))
-    q = np.zeros(s_idx.size)
     if not ok:
-        return False, q
+        return False, np.zeros(s_idx.size)
+    return True, _served_q(c, s_idx, low)
+
+
+@njit(cache=True, error_model="numpy")
+def _served_q(c: np.ndarray, s_idx: np.ndarray, low: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``q_j = c_k^T B^-1 c_k = |L^-1 c_k|^2`` of the served UAS ``k = s_idx[j]``."""
     z = _forward(low, np.ascontiguousarray(c[s_idx].T))
+    q = np.zeros(s_idx.size)
     for j in range(s_idx.size):
         for i in range(z.shape[0]):
             q[j] += z[i, j] * z[i, j]
-    return True, q
+    return q
 
 
 @njit(cache=True, error_model="numpy")
