@@ -66,8 +66,8 @@ def test_failsafe_action_after_the_gcs_stops(action: str, tmp_path) -> None:
                     for rx in codec.parse_datagram(data).received if data else []:
                         if rx.name == "HEARTBEAT" and not rx.message.base_mode & 128:  # MAV_MODE_FLAG_SAFETY_ARMED
                             disarmed.append(rx)
-                    if action == "hold":
-                        return sitl.vehicle(1).slot >= stopped_at + HOLD_SLOTS
+                    if action == "hold":  # + 1: a command the GCS sent just before its stop is flown, not held
+                        return sitl.vehicle(1).slot >= stopped_at + HOLD_SLOTS + 1
                     return bool(disarmed)
 
                 wait_until(done, 90.0, f"the failsafe {action}", poll_s=0.0)
